@@ -1,0 +1,339 @@
+//! # supervisor
+//!
+//! The cell's conductor. Today it runs the foundation's **status round trip**: wait for the
+//! first heartbeat of every service of the topology, ask them all for their status over
+//! iceoryx2 ([`StatusRequests`] → [`StatusReports`]), print the answers, and exit 0 (the
+//! topology marks it `ends_run`, so the launcher then stops the rest). The regrasp cycle's
+//! state machine lands with its own issue.
+//!
+//! The logic ([`RoundTrip`]) is plain data in, decisions out, and is unit-tested without IPC;
+//! [`run`] only moves messages between it and iceoryx2.
+
+use iceoryx2::prelude::*;
+use softjig_shared::ipc::{Ipc, IpcError, Pub, Sub};
+use softjig_shared::service::{CommonArgs, Runtime, RuntimeError, Shutdown};
+use softjig_shared::time::monotonic_ns;
+use softjig_shared::topics::{Heartbeats, StatusReports, StatusRequests, SupervisorStates};
+use softjig_shared::{
+    CellState, Heartbeat, ServiceId, StatusReport, StatusRequest, SupervisorState, Text,
+};
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+
+/// This process.
+pub const SERVICE: ServiceId = ServiceId::Supervisor;
+
+/// What the supervisor does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Mode {
+    /// Ask every service for its status, print the answers, exit 0.
+    RoundTrip,
+    /// Stay alive (heartbeat, status) until SIGINT/SIGTERM.
+    Serve,
+}
+
+/// The round trip's progress: which services have beaten, which have answered.
+#[derive(Debug, Clone)]
+pub struct RoundTrip {
+    expected: Vec<ServiceId>,
+    alive: BTreeMap<ServiceId, u32>,
+    answers: BTreeMap<ServiceId, StatusReport>,
+    request_id: Option<u64>,
+}
+
+/// What the round trip needs next.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Next {
+    /// Keep waiting.
+    Wait,
+    /// Everyone is alive: send the status request with this id.
+    SendRequest(u64),
+    /// Everyone answered.
+    Done,
+}
+
+impl RoundTrip {
+    /// A round trip over `expected` (the supervisor itself is left out).
+    pub fn new(expected: impl IntoIterator<Item = ServiceId>) -> Self {
+        let mut expected: Vec<_> = expected.into_iter().filter(|s| *s != SERVICE).collect();
+        expected.sort();
+        expected.dedup();
+        Self {
+            expected,
+            alive: BTreeMap::new(),
+            answers: BTreeMap::new(),
+            request_id: None,
+        }
+    }
+
+    /// Takes a heartbeat into account.
+    pub fn on_heartbeat(&mut self, hb: &Heartbeat) -> Next {
+        if self.expected.contains(&hb.service) {
+            self.alive.insert(hb.service, hb.pid);
+        }
+        self.next()
+    }
+
+    /// Takes a status report into account; reports to other requests are ignored.
+    pub fn on_report(&mut self, report: &StatusReport) -> Next {
+        if Some(report.request_id) == self.request_id && self.expected.contains(&report.service) {
+            self.answers.insert(report.service, *report);
+        }
+        self.next()
+    }
+
+    fn next(&mut self) -> Next {
+        match self.request_id {
+            None if self.expected.iter().all(|s| self.alive.contains_key(s)) => {
+                // Unique per run: the low bits of the clock; zero is never used.
+                let id = monotonic_ns() | 1;
+                self.request_id = Some(id);
+                Next::SendRequest(id)
+            }
+            None => Next::Wait,
+            Some(_) if self.expected.iter().all(|s| self.answers.contains_key(s)) => Next::Done,
+            Some(_) => Next::Wait,
+        }
+    }
+
+    /// The services that have not yet done what the current phase waits for.
+    pub fn missing(&self) -> Vec<ServiceId> {
+        let done: &dyn Fn(&ServiceId) -> bool = match self.request_id {
+            None => &|s| self.alive.contains_key(s),
+            Some(_) => &|s| self.answers.contains_key(s),
+        };
+        self.expected.iter().copied().filter(|s| !done(s)).collect()
+    }
+
+    /// The answers, by service.
+    pub fn answers(&self) -> impl Iterator<Item = &StatusReport> {
+        self.answers.values()
+    }
+
+    /// The answers as a table for the terminal.
+    pub fn table(&self) -> String {
+        let mut out = format!(
+            "{:<11} {:>7} {:>9} {:>7}  {:<12} detail\n",
+            "service", "pid", "uptime_s", "beats", "lifecycle"
+        );
+        for r in self.answers() {
+            out.push_str(&format!(
+                "{:<11} {:>7} {:>9.2} {:>7}  {:<12} {}\n",
+                r.service.name(),
+                r.pid,
+                r.uptime_s,
+                r.heartbeats,
+                format!("{:?}", r.lifecycle),
+                r.detail
+            ));
+        }
+        out
+    }
+}
+
+struct Ports {
+    heartbeats: Sub<Heartbeats>,
+    requests: Pub<StatusRequests>,
+    reports: Sub<StatusReports>,
+    states: Pub<SupervisorStates>,
+}
+
+impl Ports {
+    fn publish_state(&self, state: CellState, reason: &str) -> Result<(), IpcError> {
+        self.states
+            .send(SupervisorState {
+                stamp_ns: monotonic_ns(),
+                state,
+                cycle: 0,
+                part: Text::empty(),
+                attempt: 0,
+                reason: Text::new(reason),
+            })
+            .map(|_| ())
+    }
+}
+
+fn waitset_err(e: impl core::fmt::Debug) -> RuntimeError {
+    IpcError::WaitSet(format!("{e:?}")).into()
+}
+
+/// configure → run (the mode) → shutdown.
+pub fn run(args: &CommonArgs, mode: Mode) -> Result<Shutdown, RuntimeError> {
+    let rt = Runtime::configure(SERVICE, args)?;
+    match mode {
+        Mode::Serve => {
+            rt.set_detail("serving: regrasp cycle not implemented yet");
+            rt.run_until_stopped()
+        }
+        Mode::RoundTrip => round_trip(&rt),
+    }
+}
+
+fn round_trip(rt: &Runtime) -> Result<Shutdown, RuntimeError> {
+    rt.set_detail("status round trip");
+    let ports = Ports {
+        heartbeats: Sub::open(&rt.node)?,
+        requests: Pub::open(&rt.node)?,
+        reports: Sub::open(&rt.node)?,
+        states: Pub::open(&rt.node)?,
+    };
+    let mut trip = RoundTrip::new(rt.topology.services());
+    let started = Instant::now();
+    let wait_alive = Duration::from_millis(rt.topology.ready_timeout_ms);
+    let wait_answers = Duration::from_millis(rt.cell.timing.status_timeout_ms);
+    let mut asked_at: Option<Instant> = None;
+    ports.publish_state(CellState::Startup, "waiting for every service's heartbeat")?;
+
+    let waitset = WaitSetBuilder::new().create::<Ipc>().map_err(waitset_err)?;
+    let tick = waitset
+        .attach_interval(rt.heartbeat_period())
+        .map_err(waitset_err)?;
+    let hb_guard = waitset
+        .attach_notification(ports.heartbeats.listener())
+        .map_err(waitset_err)?;
+    let report_guard = waitset
+        .attach_notification(ports.reports.listener())
+        .map_err(waitset_err)?;
+    let status_guard = waitset
+        .attach_notification(rt.status_listener())
+        .map_err(waitset_err)?;
+    rt.beat()?;
+
+    let mut outcome: Option<Result<(), RuntimeError>> = None;
+    let mut step = |id: WaitSetAttachmentId<Ipc>| -> Result<bool, RuntimeError> {
+        let mut next = Next::Wait;
+        if id.has_event_from(&tick) {
+            rt.beat()?;
+            let (phase, limit, since) = match asked_at {
+                None => ("heartbeat", wait_alive, started),
+                Some(t) => ("status report", wait_answers, t),
+            };
+            if since.elapsed() > limit {
+                let missing: Vec<_> = trip.missing().iter().map(|s| s.name()).collect();
+                return Err(RuntimeError::Service(format!(
+                    "no {phase} within {} ms from: {}",
+                    limit.as_millis(),
+                    missing.join(", ")
+                )));
+            }
+        }
+        if id.has_event_from(&status_guard) {
+            rt.answer_status()?;
+        }
+        if id.has_event_from(&hb_guard) {
+            ports.heartbeats.clear_events();
+            while let Some(hb) = ports.heartbeats.take()? {
+                next = trip.on_heartbeat(&hb);
+                if next != Next::Wait {
+                    break;
+                }
+            }
+        }
+        if id.has_event_from(&report_guard) {
+            ports.reports.clear_events();
+            while let Some(r) = ports.reports.take()? {
+                next = trip.on_report(&r);
+            }
+        }
+        match next {
+            Next::SendRequest(request_id) => {
+                ports.publish_state(CellState::StatusRoundTrip, "asking every service")?;
+                asked_at = Some(Instant::now());
+                ports.requests.send(StatusRequest {
+                    request_id,
+                    stamp_ns: monotonic_ns(),
+                    from: SERVICE,
+                })?;
+                Ok(false)
+            }
+            Next::Done => Ok(true),
+            Next::Wait => Ok(false),
+        }
+    };
+    let result = waitset
+        .wait_and_process(|id| match step(id) {
+            Ok(false) => CallbackProgression::Continue,
+            Ok(true) => {
+                outcome = Some(Ok(()));
+                CallbackProgression::Stop
+            }
+            Err(e) => {
+                outcome = Some(Err(e));
+                CallbackProgression::Stop
+            }
+        })
+        .map_err(waitset_err)?;
+    match outcome {
+        Some(Ok(())) => {
+            let ms = asked_at
+                .map(|t| t.elapsed().as_secs_f64() * 1e3)
+                .unwrap_or(0.0);
+            println!(
+                "status round trip: {} of {} services answered over iceoryx2 in {ms:.1} ms\n{}",
+                trip.answers().count(),
+                trip.expected.len(),
+                trip.table()
+            );
+            ports.publish_state(CellState::Done, "status round trip complete")?;
+            Ok(Shutdown::Finished)
+        }
+        Some(Err(e)) => {
+            ports.publish_state(CellState::Safe, &e.to_string())?;
+            Err(e)
+        }
+        None => Ok(result.into()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use softjig_shared::Lifecycle;
+
+    fn hb(service: ServiceId) -> Heartbeat {
+        Heartbeat {
+            service,
+            pid: 7,
+            seq: 0,
+            stamp_ns: 0,
+            lifecycle: Lifecycle::Running,
+        }
+    }
+
+    fn report(service: ServiceId, request_id: u64) -> StatusReport {
+        StatusReport {
+            request_id,
+            service,
+            pid: 7,
+            uptime_s: 1.0,
+            heartbeats: 3,
+            lifecycle: Lifecycle::Running,
+            stamp_ns: 0,
+            detail: Text::new("ok"),
+        }
+    }
+
+    #[test]
+    fn asks_only_when_all_are_alive_and_finishes_when_all_answer() {
+        let mut trip = RoundTrip::new([ServiceId::Planner, ServiceId::Vacuum, SERVICE]);
+        assert_eq!(trip.missing(), vec![ServiceId::Planner, ServiceId::Vacuum]);
+        assert_eq!(trip.on_heartbeat(&hb(ServiceId::Planner)), Next::Wait);
+        assert_eq!(
+            trip.on_heartbeat(&hb(ServiceId::Grader)),
+            Next::Wait,
+            "not expected"
+        );
+        let Next::SendRequest(id) = trip.on_heartbeat(&hb(ServiceId::Vacuum)) else {
+            panic!("should ask once everyone beats");
+        };
+        assert_eq!(
+            trip.on_report(&report(ServiceId::Planner, id ^ 2)),
+            Next::Wait,
+            "stale"
+        );
+        assert_eq!(trip.on_report(&report(ServiceId::Planner, id)), Next::Wait);
+        assert_eq!(trip.missing(), vec![ServiceId::Vacuum]);
+        assert_eq!(trip.on_report(&report(ServiceId::Vacuum, id)), Next::Done);
+        assert!(trip.table().contains("planner"));
+    }
+}

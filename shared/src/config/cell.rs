@@ -1,0 +1,551 @@
+//! `config/cell.toml`: the physical cell (jig, stamp, gripper, camera, motion limits, I/O
+//! addresses, timing). Every section and field may be left out and then takes the default
+//! documented here; the defaults describe the paper's cell.
+
+use super::{Check, ConfigError, load_toml};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Standard atmosphere, kPa: a gauge pressure below −101.325 kPa is impossible.
+pub const ATMOSPHERE_KPA: f64 = 101.325;
+
+/// The whole cell.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct CellConfig {
+    /// The soft jig.
+    pub jig: JigConfig,
+    /// The triangular-pyramid stamp.
+    pub stamp: StampConfig,
+    /// The two-finger gripper.
+    pub gripper: GripperConfig,
+    /// The depth camera.
+    pub camera: CameraConfig,
+    /// Cartesian motion limits and the control loop.
+    pub motion: MotionConfig,
+    /// The I/O module (Modbus TCP) and the pneumatics.
+    pub io: IoConfig,
+    /// Heartbeats and timeouts.
+    pub timing: TimingConfig,
+}
+
+/// The jig: glass beads in a silicone membrane inside a rigid ring.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct JigConfig {
+    /// The jig frame's origin (centre of the ring's top plane) in the world frame, mm.
+    pub position_mm: [f64; 3],
+    /// Inner radius of the rigid ring, mm.
+    pub ring_radius_mm: f64,
+    /// Curvature radius of the membrane's free surface, mm (paper: about 60 mm).
+    pub dome_radius_mm: f64,
+    /// Thickness of the bead bed under the dome's apex, mm: no cavity may be deeper.
+    pub bed_thickness_mm: f64,
+    /// Friction coefficient of the silicone membrane (paper: 1.97 in sliding tests).
+    pub membrane_friction: f64,
+    /// Gauge pressure at or below which the jig counts as jammed, kPa (paper: about −90 kPa).
+    pub jam_threshold_kpa: f64,
+}
+
+impl Default for JigConfig {
+    fn default() -> Self {
+        Self {
+            position_mm: [450.0, 0.0, 0.0],
+            ring_radius_mm: 55.0,
+            dome_radius_mm: 60.0,
+            bed_thickness_mm: 45.0,
+            membrane_friction: 1.97,
+            jam_threshold_kpa: -90.0,
+        }
+    }
+}
+
+/// The stamp: a triangular pyramid with filleted edges, pressed apex-first.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StampConfig {
+    /// Angle between any two of the pyramid's three edges at the apex, deg. 90° is the cube
+    /// corner (three mutually orthogonal faces, the cube's diagonal vertical, each face at 54.7°
+    /// to the horizontal); see the planner's docs for why not the paper's "45°".
+    pub corner_angle_deg: f64,
+    /// Fillet radius of the pyramid's edges and apex, mm.
+    pub fillet_radius_mm: f64,
+    /// Height of the pyramid from apex to base, mm (designed to match the jig's thickness).
+    pub height_mm: f64,
+    /// The smallest stamping depth the planner scans, mm.
+    pub depth_min_mm: f64,
+    /// The largest stamping depth the planner scans, mm.
+    pub depth_max_mm: f64,
+    /// The planner's depth step, mm.
+    pub depth_step_mm: f64,
+    /// Where the stamp waits between uses: its apex in the world frame, mm.
+    pub holder_position_mm: [f64; 3],
+}
+
+impl Default for StampConfig {
+    fn default() -> Self {
+        Self {
+            corner_angle_deg: 90.0,
+            fillet_radius_mm: 3.0,
+            height_mm: 45.0,
+            depth_min_mm: 8.0,
+            depth_max_mm: 30.0,
+            depth_step_mm: 1.0,
+            holder_position_mm: [300.0, -200.0, 60.0],
+        }
+    }
+}
+
+/// The two-finger parallel gripper.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GripperConfig {
+    /// Largest opening between the fingers, mm.
+    pub stroke_mm: f64,
+    /// Finger width across the grasp axis, mm.
+    pub finger_width_mm: f64,
+    /// Finger thickness along the grasp axis, mm.
+    pub finger_thickness_mm: f64,
+    /// Finger length from palm to tip, mm.
+    pub finger_length_mm: f64,
+    /// Palm width (along the grasp axis), mm.
+    pub palm_width_mm: f64,
+    /// Palm depth (across the grasp axis), mm.
+    pub palm_depth_mm: f64,
+}
+
+impl Default for GripperConfig {
+    fn default() -> Self {
+        Self {
+            stroke_mm: 85.0,
+            finger_width_mm: 20.0,
+            finger_thickness_mm: 8.0,
+            finger_length_mm: 45.0,
+            palm_width_mm: 110.0,
+            palm_depth_mm: 40.0,
+        }
+    }
+}
+
+/// The depth camera (D455-like by default).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CameraConfig {
+    /// Depth image width, pixels (at most 848).
+    pub width_px: u32,
+    /// Depth image height, pixels (at most 480).
+    pub height_px: u32,
+    /// Focal length x, pixels.
+    pub fx_px: f64,
+    /// Focal length y, pixels.
+    pub fy_px: f64,
+    /// Principal point x, pixels.
+    pub cx_px: f64,
+    /// Principal point y, pixels.
+    pub cy_px: f64,
+    /// Frame rate, Hz.
+    pub rate_hz: f64,
+    /// The optical centre in the world frame, mm.
+    pub position_mm: [f64; 3],
+    /// The point the optical axis passes through, world frame, mm.
+    pub look_at_mm: [f64; 3],
+    /// Nearest valid depth, mm.
+    pub min_depth_mm: f64,
+    /// Farthest valid depth, mm.
+    pub max_depth_mm: f64,
+}
+
+impl Default for CameraConfig {
+    fn default() -> Self {
+        Self {
+            width_px: 848,
+            height_px: 480,
+            fx_px: 428.0,
+            fy_px: 428.0,
+            cx_px: 424.0,
+            cy_px: 240.0,
+            rate_hz: 30.0,
+            position_mm: [450.0, -150.0, 400.0],
+            look_at_mm: [450.0, 0.0, 0.0],
+            min_depth_mm: 400.0,
+            max_depth_mm: 6000.0,
+        }
+    }
+}
+
+/// Cartesian TCP limits (linear for x, y, z; angular for the rotation vector) and the loop rate.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MotionConfig {
+    /// Control-loop rate, Hz.
+    pub rate_hz: f64,
+    /// Motion-status publication rate, Hz.
+    pub status_rate_hz: f64,
+    /// Linear velocity limit, mm/s.
+    pub max_linear_velocity_mm_s: f64,
+    /// Linear acceleration limit, mm/s².
+    pub max_linear_acceleration_mm_s2: f64,
+    /// Linear jerk limit, mm/s³.
+    pub max_linear_jerk_mm_s3: f64,
+    /// Angular velocity limit, deg/s.
+    pub max_angular_velocity_deg_s: f64,
+    /// Angular acceleration limit, deg/s².
+    pub max_angular_acceleration_deg_s2: f64,
+    /// Angular jerk limit, deg/s³.
+    pub max_angular_jerk_deg_s3: f64,
+    /// Lower corner of the TCP's workspace box, world frame, mm.
+    pub workspace_min_mm: [f64; 3],
+    /// Upper corner of the TCP's workspace box, world frame, mm.
+    pub workspace_max_mm: [f64; 3],
+}
+
+impl Default for MotionConfig {
+    fn default() -> Self {
+        Self {
+            rate_hz: 1000.0,
+            status_rate_hz: 50.0,
+            max_linear_velocity_mm_s: 500.0,
+            max_linear_acceleration_mm_s2: 2000.0,
+            max_linear_jerk_mm_s3: 20000.0,
+            max_angular_velocity_deg_s: 180.0,
+            max_angular_acceleration_deg_s2: 720.0,
+            max_angular_jerk_deg_s3: 7200.0,
+            workspace_min_mm: [100.0, -400.0, -50.0],
+            workspace_max_mm: [800.0, 400.0, 600.0],
+        }
+    }
+}
+
+/// Where a Modbus value lives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RegisterKind {
+    /// A read-only input register (function code 4).
+    Input,
+    /// A holding register (function code 3).
+    Holding,
+}
+
+/// The I/O module and the pneumatics it drives.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct IoConfig {
+    /// The I/O module's host (an IP address or a name).
+    pub host: String,
+    /// The Modbus TCP port.
+    pub port: u16,
+    /// The Modbus unit id.
+    pub unit_id: u8,
+    /// Coil address of the vacuum valve (to the pump).
+    pub vacuum_valve_coil: u16,
+    /// Coil address of the positive-pressure (reset) valve.
+    pub reset_valve_coil: u16,
+    /// Register address of the pressure sensor.
+    pub pressure_register: u16,
+    /// Whether the pressure sensor is an input or a holding register.
+    pub pressure_register_kind: RegisterKind,
+    /// Sensor scale: pressure = raw × scale + offset, kPa per count.
+    pub pressure_scale_kpa_per_count: f64,
+    /// Sensor offset, kPa.
+    pub pressure_offset_kpa: f64,
+    /// Lowest plausible reading, kPa gauge; below is a sensor fault.
+    pub sensor_min_kpa: f64,
+    /// Highest plausible reading, kPa gauge; above is a sensor fault.
+    pub sensor_max_kpa: f64,
+    /// Length of the positive-pressure reset pulse, ms.
+    pub reset_pulse_ms: u64,
+    /// Time the pressure must stay at or below the threshold before "jammed", ms.
+    pub jam_settle_ms: u64,
+    /// Time allowed to reach the threshold, ms.
+    pub jam_timeout_ms: u64,
+    /// Hysteresis above the threshold before a jammed jig counts as lost, kPa.
+    pub jam_hysteresis_kpa: f64,
+    /// Pressure rise rate that counts as a leak while jammed, kPa/s.
+    pub leak_rate_kpa_s: f64,
+    /// State publication rate, Hz.
+    pub state_rate_hz: f64,
+    /// Vent the jig when the driver exits (SIGINT/SIGTERM).
+    pub vent_on_exit: bool,
+}
+
+impl Default for IoConfig {
+    fn default() -> Self {
+        Self {
+            host: "127.0.0.1".into(),
+            port: 15020,
+            unit_id: 1,
+            vacuum_valve_coil: 0,
+            reset_valve_coil: 1,
+            pressure_register: 0,
+            pressure_register_kind: RegisterKind::Input,
+            pressure_scale_kpa_per_count: 0.01,
+            pressure_offset_kpa: -150.0,
+            sensor_min_kpa: -101.325,
+            sensor_max_kpa: 200.0,
+            reset_pulse_ms: 500,
+            jam_settle_ms: 500,
+            jam_timeout_ms: 5000,
+            jam_hysteresis_kpa: 5.0,
+            leak_rate_kpa_s: 3.0,
+            state_rate_hz: 50.0,
+            vent_on_exit: true,
+        }
+    }
+}
+
+/// Liveness and timeouts shared by all processes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TimingConfig {
+    /// Every process's heartbeat period, ms.
+    pub heartbeat_period_ms: u64,
+    /// A critical process that has not beaten for this long counts as lost, ms.
+    pub heartbeat_timeout_ms: u64,
+    /// How long the supervisor waits for status reports, ms.
+    pub status_timeout_ms: u64,
+}
+
+impl Default for TimingConfig {
+    fn default() -> Self {
+        Self {
+            heartbeat_period_ms: 50,
+            heartbeat_timeout_ms: 300,
+            status_timeout_ms: 3000,
+        }
+    }
+}
+
+impl CellConfig {
+    /// Loads and validates `cell.toml`.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let cfg: CellConfig = load_toml(path)?;
+        cfg.validate(path)?;
+        Ok(cfg)
+    }
+
+    /// Checks every value against its physical meaning; `file` is named in the error.
+    pub fn validate(&self, file: &Path) -> Result<(), ConfigError> {
+        let c = Check::new(file);
+        let j = &self.jig;
+        c.finite_all("jig.position_mm", &j.position_mm)?;
+        c.positive("jig.ring_radius_mm", j.ring_radius_mm)?;
+        c.positive("jig.dome_radius_mm", j.dome_radius_mm)?;
+        c.that(
+            j.dome_radius_mm >= j.ring_radius_mm,
+            "jig.dome_radius_mm",
+            j.dome_radius_mm,
+            "must be at least jig.ring_radius_mm (a dome cannot be narrower than its ring)",
+        )?;
+        c.positive("jig.bed_thickness_mm", j.bed_thickness_mm)?;
+        c.positive("jig.membrane_friction", j.membrane_friction)?;
+        c.that(
+            j.jam_threshold_kpa.is_finite() && j.jam_threshold_kpa < 0.0,
+            "jig.jam_threshold_kpa",
+            j.jam_threshold_kpa,
+            "a gauge pressure below atmosphere (< 0 kPa) is needed to jam",
+        )?;
+        c.that(
+            j.jam_threshold_kpa > -ATMOSPHERE_KPA,
+            "jig.jam_threshold_kpa",
+            j.jam_threshold_kpa,
+            "is at or below absolute vacuum (−101.325 kPa gauge) and can never be reached",
+        )?;
+
+        let s = &self.stamp;
+        c.that(
+            s.corner_angle_deg.is_finite()
+                && s.corner_angle_deg > 20.0
+                && s.corner_angle_deg < 119.0,
+            "stamp.corner_angle_deg",
+            s.corner_angle_deg,
+            "must be in (20, 119) deg: three faces meet at an apex only below 120 deg",
+        )?;
+        c.that(
+            s.fillet_radius_mm.is_finite() && s.fillet_radius_mm >= 0.0,
+            "stamp.fillet_radius_mm",
+            s.fillet_radius_mm,
+            "must be a finite number ≥ 0",
+        )?;
+        c.positive("stamp.height_mm", s.height_mm)?;
+        c.positive("stamp.depth_min_mm", s.depth_min_mm)?;
+        c.positive("stamp.depth_step_mm", s.depth_step_mm)?;
+        c.that(
+            s.depth_max_mm.is_finite() && s.depth_max_mm > s.depth_min_mm,
+            "stamp.depth_max_mm",
+            s.depth_max_mm,
+            "must be above stamp.depth_min_mm",
+        )?;
+        c.that(
+            s.depth_max_mm <= s.height_mm.min(j.bed_thickness_mm),
+            "stamp.depth_max_mm",
+            s.depth_max_mm,
+            "must not exceed the stamp's height nor the jig's bed thickness",
+        )?;
+        c.finite_all("stamp.holder_position_mm", &s.holder_position_mm)?;
+
+        let g = &self.gripper;
+        c.positive("gripper.stroke_mm", g.stroke_mm)?;
+        c.positive("gripper.finger_width_mm", g.finger_width_mm)?;
+        c.positive("gripper.finger_thickness_mm", g.finger_thickness_mm)?;
+        c.positive("gripper.finger_length_mm", g.finger_length_mm)?;
+        c.positive("gripper.palm_width_mm", g.palm_width_mm)?;
+        c.positive("gripper.palm_depth_mm", g.palm_depth_mm)?;
+
+        let cam = &self.camera;
+        c.that(
+            (1..=crate::DEPTH_WIDTH).contains(&cam.width_px),
+            "camera.width_px",
+            cam.width_px,
+            "must be in 1..=848 (one D455 depth frame)",
+        )?;
+        c.that(
+            (1..=crate::DEPTH_HEIGHT).contains(&cam.height_px),
+            "camera.height_px",
+            cam.height_px,
+            "must be in 1..=480 (one D455 depth frame)",
+        )?;
+        c.positive("camera.fx_px", cam.fx_px)?;
+        c.positive("camera.fy_px", cam.fy_px)?;
+        c.finite("camera.cx_px", cam.cx_px)?;
+        c.finite("camera.cy_px", cam.cy_px)?;
+        c.positive("camera.rate_hz", cam.rate_hz)?;
+        c.finite_all("camera.position_mm", &cam.position_mm)?;
+        c.finite_all("camera.look_at_mm", &cam.look_at_mm)?;
+        c.that(
+            cam.position_mm != cam.look_at_mm,
+            "camera.look_at_mm",
+            format!("{:?}", cam.look_at_mm),
+            "must differ from camera.position_mm",
+        )?;
+        c.positive("camera.min_depth_mm", cam.min_depth_mm)?;
+        c.that(
+            cam.max_depth_mm > cam.min_depth_mm,
+            "camera.max_depth_mm",
+            cam.max_depth_mm,
+            "must be above camera.min_depth_mm",
+        )?;
+
+        let m = &self.motion;
+        c.positive("motion.rate_hz", m.rate_hz)?;
+        c.that(
+            m.status_rate_hz.is_finite() && m.status_rate_hz > 0.0 && m.status_rate_hz <= m.rate_hz,
+            "motion.status_rate_hz",
+            m.status_rate_hz,
+            "must be above 0 and at most motion.rate_hz",
+        )?;
+        c.positive(
+            "motion.max_linear_velocity_mm_s",
+            m.max_linear_velocity_mm_s,
+        )?;
+        c.positive(
+            "motion.max_linear_acceleration_mm_s2",
+            m.max_linear_acceleration_mm_s2,
+        )?;
+        c.positive("motion.max_linear_jerk_mm_s3", m.max_linear_jerk_mm_s3)?;
+        c.positive(
+            "motion.max_angular_velocity_deg_s",
+            m.max_angular_velocity_deg_s,
+        )?;
+        c.positive(
+            "motion.max_angular_acceleration_deg_s2",
+            m.max_angular_acceleration_deg_s2,
+        )?;
+        c.positive("motion.max_angular_jerk_deg_s3", m.max_angular_jerk_deg_s3)?;
+        c.finite_all("motion.workspace_min_mm", &m.workspace_min_mm)?;
+        c.finite_all("motion.workspace_max_mm", &m.workspace_max_mm)?;
+        for i in 0..3 {
+            c.that(
+                m.workspace_max_mm[i] > m.workspace_min_mm[i],
+                &format!("motion.workspace_max_mm[{i}]"),
+                m.workspace_max_mm[i],
+                "must be above motion.workspace_min_mm on every axis",
+            )?;
+        }
+
+        let io = &self.io;
+        c.that(
+            !io.host.trim().is_empty(),
+            "io.host",
+            "\"\"",
+            "must name a host",
+        )?;
+        c.that(
+            io.port != 0,
+            "io.port",
+            io.port,
+            "must be a TCP port in 1..=65535",
+        )?;
+        c.that(
+            io.vacuum_valve_coil != io.reset_valve_coil,
+            "io.reset_valve_coil",
+            io.reset_valve_coil,
+            "overlaps io.vacuum_valve_coil: each valve needs its own coil",
+        )?;
+        c.that(
+            io.pressure_scale_kpa_per_count.is_finite() && io.pressure_scale_kpa_per_count != 0.0,
+            "io.pressure_scale_kpa_per_count",
+            io.pressure_scale_kpa_per_count,
+            "must be a finite, non-zero scale",
+        )?;
+        c.finite("io.pressure_offset_kpa", io.pressure_offset_kpa)?;
+        c.that(
+            io.sensor_min_kpa.is_finite() && io.sensor_min_kpa >= -ATMOSPHERE_KPA,
+            "io.sensor_min_kpa",
+            io.sensor_min_kpa,
+            "must be at or above absolute vacuum (−101.325 kPa gauge)",
+        )?;
+        c.that(
+            io.sensor_max_kpa.is_finite() && io.sensor_max_kpa > io.sensor_min_kpa,
+            "io.sensor_max_kpa",
+            io.sensor_max_kpa,
+            "must be above io.sensor_min_kpa",
+        )?;
+        c.that(
+            j.jam_threshold_kpa > io.sensor_min_kpa,
+            "jig.jam_threshold_kpa",
+            j.jam_threshold_kpa,
+            "lies below the sensor's range (io.sensor_min_kpa) and could never be read",
+        )?;
+        c.that(
+            io.reset_pulse_ms > 0,
+            "io.reset_pulse_ms",
+            io.reset_pulse_ms,
+            "must be above 0",
+        )?;
+        c.that(
+            io.jam_timeout_ms > io.jam_settle_ms,
+            "io.jam_timeout_ms",
+            io.jam_timeout_ms,
+            "must be longer than io.jam_settle_ms",
+        )?;
+        c.that(
+            io.jam_hysteresis_kpa.is_finite() && io.jam_hysteresis_kpa >= 0.0,
+            "io.jam_hysteresis_kpa",
+            io.jam_hysteresis_kpa,
+            "must be a finite number ≥ 0",
+        )?;
+        c.positive("io.leak_rate_kpa_s", io.leak_rate_kpa_s)?;
+        c.positive("io.state_rate_hz", io.state_rate_hz)?;
+
+        let t = &self.timing;
+        c.that(
+            t.heartbeat_period_ms > 0,
+            "timing.heartbeat_period_ms",
+            t.heartbeat_period_ms,
+            "must be above 0",
+        )?;
+        c.that(
+            t.heartbeat_timeout_ms > t.heartbeat_period_ms,
+            "timing.heartbeat_timeout_ms",
+            t.heartbeat_timeout_ms,
+            "must be longer than timing.heartbeat_period_ms",
+        )?;
+        c.that(
+            t.status_timeout_ms > 0,
+            "timing.status_timeout_ms",
+            t.status_timeout_ms,
+            "must be above 0",
+        )?;
+        Ok(())
+    }
+}

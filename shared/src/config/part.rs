@@ -1,0 +1,261 @@
+//! `config/parts/*.toml`: the part catalog. A part is either one of the paper's parametric
+//! models (its Table I) or a user mesh (STL/OBJ) with its length unit and mass.
+
+use super::{Check, ConfigError, load_toml};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// The length unit a mesh file was exported in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum LengthUnit {
+    /// Metres.
+    #[serde(rename = "m")]
+    Metre,
+    /// Centimetres.
+    #[serde(rename = "cm")]
+    Centimetre,
+    /// Millimetres (most CAD exports).
+    #[serde(rename = "mm")]
+    Millimetre,
+    /// Inches.
+    #[serde(rename = "in")]
+    Inch,
+}
+
+impl LengthUnit {
+    /// Metres per unit.
+    pub fn to_metres(self) -> f64 {
+        match self {
+            LengthUnit::Metre => 1.0,
+            LengthUnit::Centimetre => 0.01,
+            LengthUnit::Millimetre => 0.001,
+            LengthUnit::Inch => 0.0254,
+        }
+    }
+}
+
+/// How the part's geometry is made. Parametric models are built by the planner to the
+/// part's `size_mm`; their parameters shape the details.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum PartModel {
+    /// (a) A sprocket: a toothed disc with a hub and a bore.
+    Sprocket {
+        /// Number of teeth.
+        teeth: u32,
+        /// Bore diameter, mm.
+        bore_mm: f64,
+    },
+    /// (b) A bearing holder: a square flange with a round boss.
+    BearingHolder {
+        /// Flange thickness, mm.
+        flange_thickness_mm: f64,
+        /// Bore diameter, mm.
+        bore_mm: f64,
+    },
+    /// (c) A timing pulley with two flanges and a bore.
+    TimingPulley {
+        /// Number of teeth.
+        teeth: u32,
+        /// Thickness of each flange, mm.
+        flange_thickness_mm: f64,
+        /// Bore diameter, mm.
+        bore_mm: f64,
+    },
+    /// (d) A terminal block: a box with a row of screw wells.
+    TerminalBlock {
+        /// Number of poles (screw wells).
+        poles: u32,
+    },
+    /// (e), (j) An L-bracket.
+    LBracket {
+        /// Plate thickness, mm.
+        thickness_mm: f64,
+    },
+    /// (f) An idler pulley: a disc with a bore.
+    IdlerPulley {
+        /// Bore diameter, mm.
+        bore_mm: f64,
+    },
+    /// (g) A shaft: a cylinder.
+    Shaft,
+    /// (h) A geared DC motor: a cylinder with a gearbox and an output shaft.
+    GearedMotor {
+        /// Output shaft diameter, mm.
+        shaft_diameter_mm: f64,
+        /// Output shaft length, mm.
+        shaft_length_mm: f64,
+    },
+    /// (i) A round-belt pulley: a disc with a V groove and a bore.
+    RoundBeltPulley {
+        /// Groove depth, mm.
+        groove_depth_mm: f64,
+        /// Bore diameter, mm.
+        bore_mm: f64,
+    },
+    /// A user mesh (binary or ASCII STL, or OBJ).
+    Mesh {
+        /// The mesh file, relative to the part's TOML file.
+        file: PathBuf,
+        /// The mesh's length unit.
+        unit: LengthUnit,
+    },
+}
+
+/// One part of the catalog.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PartConfig {
+    /// The catalog id (the paper's letter for its ten parts).
+    pub id: String,
+    /// A human name.
+    pub name: String,
+    /// Mass, g.
+    pub mass_g: f64,
+    /// Bounding box W × L × H, mm (the paper's Table I). A mesh's own size must match it within
+    /// 5 % when given; parametric models are built to it.
+    pub size_mm: Option<[f64; 3]>,
+    /// Overrides the centre of mass computed from the geometry, part frame, mm (e.g. a glued
+    /// marker shifts it).
+    #[serde(default)]
+    pub com_override_mm: Option<[f64; 3]>,
+    /// The geometry.
+    pub model: PartModel,
+}
+
+impl PartConfig {
+    /// Loads and validates one part file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let mut part: PartConfig = load_toml(path)?;
+        part.validate(path)?;
+        if let PartModel::Mesh { file, .. } = &mut part.model
+            && file.is_relative()
+        {
+            *file = path.parent().unwrap_or(Path::new(".")).join(&*file);
+        }
+        Ok(part)
+    }
+
+    /// Checks the values; `file` is named in errors.
+    pub fn validate(&self, file: &Path) -> Result<(), ConfigError> {
+        let c = Check::new(file);
+        c.that(
+            !self.id.is_empty()
+                && self.id.len() <= 32
+                && self
+                    .id
+                    .chars()
+                    .all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_'),
+            "id",
+            format!("{:?}", self.id),
+            "must be 1 to 32 characters of a-z, A-Z, 0-9, '-' or '_'",
+        )?;
+        c.positive("mass_g", self.mass_g)?;
+        if let Some(size) = &self.size_mm {
+            c.positive_all("size_mm", size)?;
+        }
+        if let Some(com) = &self.com_override_mm {
+            c.finite_all("com_override_mm", com)?;
+        }
+        let positive = |field: &str, v: f64| c.positive(&format!("model.{field}"), v);
+        match &self.model {
+            PartModel::Sprocket { teeth, bore_mm }
+            | PartModel::TimingPulley { teeth, bore_mm, .. } => {
+                c.that(*teeth >= 3, "model.teeth", teeth, "must be at least 3")?;
+                positive("bore_mm", *bore_mm)?;
+            }
+            PartModel::BearingHolder {
+                flange_thickness_mm,
+                bore_mm,
+            } => {
+                positive("flange_thickness_mm", *flange_thickness_mm)?;
+                positive("bore_mm", *bore_mm)?;
+            }
+            PartModel::TerminalBlock { poles } => {
+                c.that(*poles >= 1, "model.poles", poles, "must be at least 1")?;
+            }
+            PartModel::LBracket { thickness_mm } => positive("thickness_mm", *thickness_mm)?,
+            PartModel::IdlerPulley { bore_mm } => positive("bore_mm", *bore_mm)?,
+            PartModel::Shaft => {}
+            PartModel::GearedMotor {
+                shaft_diameter_mm,
+                shaft_length_mm,
+            } => {
+                positive("shaft_diameter_mm", *shaft_diameter_mm)?;
+                positive("shaft_length_mm", *shaft_length_mm)?;
+            }
+            PartModel::RoundBeltPulley {
+                groove_depth_mm,
+                bore_mm,
+            } => {
+                positive("groove_depth_mm", *groove_depth_mm)?;
+                positive("bore_mm", *bore_mm)?;
+            }
+            PartModel::Mesh { file: mesh, .. } => {
+                let resolved = file.parent().unwrap_or(Path::new(".")).join(mesh);
+                c.that(
+                    resolved.is_file(),
+                    "model.file",
+                    mesh.display(),
+                    "no such mesh file (paths are relative to the part's TOML file)",
+                )?;
+            }
+        }
+        if !matches!(self.model, PartModel::Mesh { .. }) {
+            c.that(
+                self.size_mm.is_some(),
+                "size_mm",
+                "(missing)",
+                "a parametric model needs its W x L x H",
+            )?;
+        }
+        Ok(())
+    }
+
+    /// Mass, kg.
+    pub fn mass_kg(&self) -> f64 {
+        self.mass_g * 1e-3
+    }
+}
+
+/// The part catalog: every `*.toml` of a folder, ordered by id.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PartCatalog {
+    /// The parts.
+    pub parts: Vec<PartConfig>,
+}
+
+impl PartCatalog {
+    /// Loads every `*.toml` in `dir`; ids must be unique.
+    pub fn load_dir(dir: &Path) -> Result<Self, ConfigError> {
+        let entries = std::fs::read_dir(dir).map_err(|source| ConfigError::Read {
+            file: dir.to_path_buf(),
+            source,
+        })?;
+        let mut files: Vec<PathBuf> = entries
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+            .collect();
+        files.sort();
+        let mut parts: Vec<PartConfig> = Vec::with_capacity(files.len());
+        for file in &files {
+            let part = PartConfig::load(file)?;
+            if parts.iter().any(|p| p.id == part.id) {
+                return Err(ConfigError::Invalid {
+                    file: file.clone(),
+                    field: "id".into(),
+                    value: format!("{:?}", part.id),
+                    reason: "another part of the catalog has the same id".into(),
+                });
+            }
+            parts.push(part);
+        }
+        parts.sort_by(|a, b| a.id.cmp(&b.id));
+        Ok(Self { parts })
+    }
+
+    /// The part with `id`.
+    pub fn get(&self, id: &str) -> Option<&PartConfig> {
+        self.parts.iter().find(|p| p.id == id)
+    }
+}

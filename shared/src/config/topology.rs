@@ -1,0 +1,227 @@
+//! `config/topologies/*.toml`: which processes make up a cell, and how the launcher runs them.
+//! The topology file is the single source of what runs (`cargo xtask sim|cell`, and later the
+//! systemd units).
+
+use super::{Check, ConfigError, load_toml};
+use crate::ServiceId;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// What the launcher does when a process exits on its own.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(tag = "policy", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum RestartPolicy {
+    /// Never restart.
+    #[default]
+    Never,
+    /// Restart after a non-zero exit or a signal, up to `max_restarts` times, waiting
+    /// `backoff_ms` before the first restart and doubling it for each further one.
+    OnFailure {
+        /// Restarts allowed over the run.
+        max_restarts: u32,
+        /// Wait before the first restart, ms.
+        backoff_ms: u64,
+    },
+}
+
+/// One process of the topology.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProcessConfig {
+    /// The process, by service name (`planner`, `trajgen`, `vacuum`, `grader`, `supervisor`,
+    /// `simcell`); also its binary and its iceoryx2 node name.
+    pub name: String,
+    /// Extra command-line arguments (the launcher adds `--config`, `--topology`, `--instance`).
+    #[serde(default)]
+    pub args: Vec<String>,
+    /// Extra environment variables.
+    #[serde(default)]
+    pub env: BTreeMap<String, String>,
+    /// Processes that must be ready (first heartbeat seen) before this one starts.
+    #[serde(default)]
+    pub after: Vec<String>,
+    /// When a critical process dies, the launcher stops the whole topology and fails.
+    #[serde(default = "yes")]
+    pub critical: bool,
+    /// When this process exits with status 0, the run is over: the launcher stops the others.
+    #[serde(default)]
+    pub ends_run: bool,
+    /// What to do when it exits on its own.
+    #[serde(default)]
+    pub restart: RestartPolicy,
+}
+
+fn yes() -> bool {
+    true
+}
+
+/// A topology: a named set of processes that share one iceoryx2 instance.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Topology {
+    /// The topology's name (`sim`, `cell`).
+    pub name: String,
+    /// The iceoryx2 isolation key: every shared-memory segment and file of this topology carries
+    /// it, so separate topologies (or concurrent test runs, which override it) never see each
+    /// other. 1 to 24 characters of a-z, 0-9 and '_'.
+    pub instance: String,
+    /// The cell config, relative to this file.
+    pub cell_config: PathBuf,
+    /// The part catalog folder, relative to this file.
+    pub parts_dir: PathBuf,
+    /// How long a process may take to send its first heartbeat, ms.
+    #[serde(default = "default_ready_timeout_ms")]
+    pub ready_timeout_ms: u64,
+    /// How long the launcher waits after SIGINT/SIGTERM before it escalates (SIGTERM, SIGKILL), ms.
+    #[serde(default = "default_stop_timeout_ms")]
+    pub stop_timeout_ms: u64,
+    /// The processes, in start order.
+    #[serde(rename = "process")]
+    pub processes: Vec<ProcessConfig>,
+    /// The file it was loaded from (not a TOML field).
+    #[serde(skip)]
+    pub file: PathBuf,
+}
+
+fn default_ready_timeout_ms() -> u64 {
+    20_000
+}
+
+fn default_stop_timeout_ms() -> u64 {
+    5_000
+}
+
+/// Checks an iceoryx2 instance name (it becomes part of file names in /dev/shm).
+pub fn valid_instance(name: &str) -> bool {
+    (1..=24).contains(&name.len())
+        && name
+            .chars()
+            .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_')
+}
+
+impl Topology {
+    /// Loads and validates a topology file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let mut t: Topology = load_toml(path)?;
+        t.file = path.to_path_buf();
+        t.validate()?;
+        Ok(t)
+    }
+
+    /// The cell config's path, resolved against this file's folder.
+    pub fn cell_config_path(&self) -> PathBuf {
+        self.resolve(&self.cell_config)
+    }
+
+    /// The part catalog's folder, resolved against this file's folder.
+    pub fn parts_dir_path(&self) -> PathBuf {
+        self.resolve(&self.parts_dir)
+    }
+
+    fn resolve(&self, p: &Path) -> PathBuf {
+        if p.is_absolute() {
+            p.to_path_buf()
+        } else {
+            self.file.parent().unwrap_or(Path::new(".")).join(p)
+        }
+    }
+
+    /// The process named `name`.
+    pub fn process(&self, name: &str) -> Option<&ProcessConfig> {
+        self.processes.iter().find(|p| p.name == name)
+    }
+
+    /// The process named `name`, to adjust a loaded topology (tests, overrides).
+    pub fn process_mut(&mut self, name: &str) -> Option<&mut ProcessConfig> {
+        self.processes.iter_mut().find(|p| p.name == name)
+    }
+
+    /// The services of this topology.
+    pub fn services(&self) -> Vec<ServiceId> {
+        self.processes
+            .iter()
+            .filter_map(|p| ServiceId::from_name(&p.name))
+            .collect()
+    }
+
+    /// Checks names, order and policies; errors name the field as `process[i].field`.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let c = Check::new(&self.file);
+        c.that(
+            !self.name.is_empty(),
+            "name",
+            "\"\"",
+            "must name the topology",
+        )?;
+        c.that(
+            valid_instance(&self.instance),
+            "instance",
+            format!("{:?}", self.instance),
+            "must be 1 to 24 characters of a-z, 0-9 and '_'",
+        )?;
+        c.that(
+            self.ready_timeout_ms > 0,
+            "ready_timeout_ms",
+            self.ready_timeout_ms,
+            "must be above 0",
+        )?;
+        c.that(
+            !self.processes.is_empty(),
+            "process",
+            "[]",
+            "a topology needs at least one [[process]]",
+        )?;
+        let mut ends_run = 0;
+        for (i, p) in self.processes.iter().enumerate() {
+            let field = |f: &str| format!("process[{i}].{f}");
+            let known = ServiceId::from_name(&p.name).filter(|s| *s != ServiceId::Launcher);
+            c.that(
+                known.is_some(),
+                &field("name"),
+                format!("{:?}", p.name),
+                "must be one of planner, trajgen, vacuum, grader, supervisor, simcell",
+            )?;
+            c.that(
+                !self.processes[..i].iter().any(|q| q.name == p.name),
+                &field("name"),
+                format!("{:?}", p.name),
+                "appears twice in this topology",
+            )?;
+            for (k, dep) in p.after.iter().enumerate() {
+                c.that(
+                    self.processes[..i].iter().any(|q| &q.name == dep),
+                    &format!("process[{i}].after[{k}]"),
+                    format!("{dep:?}"),
+                    "must name a process listed before this one (processes start in file order)",
+                )?;
+            }
+            for key in p.env.keys() {
+                c.that(
+                    !key.is_empty() && !key.contains('=') && !key.contains('\0'),
+                    &field("env"),
+                    format!("{key:?}"),
+                    "is not a valid environment variable name",
+                )?;
+            }
+            if let RestartPolicy::OnFailure { max_restarts, .. } = p.restart {
+                c.that(
+                    max_restarts > 0,
+                    &field("restart.max_restarts"),
+                    max_restarts,
+                    "must be at least 1 (use policy = \"never\" for none)",
+                )?;
+            }
+            if p.ends_run {
+                ends_run += 1;
+            }
+        }
+        c.that(
+            ends_run <= 1,
+            "process",
+            ends_run,
+            "at most one process may have ends_run = true",
+        )?;
+        Ok(())
+    }
+}

@@ -1,0 +1,406 @@
+//! iceoryx2 plumbing: isolated instances, nodes, topic ports, and cleanup.
+//!
+//! * An **instance** isolates one running topology: every file and shared-memory segment it
+//!   creates is prefixed `sj_<instance>_`, so `sim` and `cell`, or two test runs, never meet.
+//! * [`Pub`] pairs a publisher with a notifier of the topic's event service; [`Sub`] pairs a
+//!   subscriber with a listener that a `WaitSet` can wait on.
+//! * [`cleanup_dead_nodes`] removes what a killed process left (iceoryx2's dead-node detection:
+//!   a node's lock file is released by the OS when its process dies), and [`leftovers`] lists
+//!   whatever of an instance is still on disk.
+
+use crate::ServiceId;
+use crate::msg::{CloudHeader, CloudPoint, MAX_CLOUD_POINTS};
+use crate::topics::{Clouds, Overflow, Topic, TopicInfo};
+use iceoryx2::node::{Node, NodeBuilder, NodeState, NodeView};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
+use std::path::PathBuf;
+
+/// The iceoryx2 service type of the cell: inter-process, shared memory.
+pub type Ipc = ipc::Service;
+
+/// Environment variable through which the launcher hands every child its instance.
+pub const INSTANCE_ENV: &str = "SOFTJIG_INSTANCE";
+
+/// An iceoryx2 failure, with the topic and the operation that failed.
+#[derive(Debug, thiserror::Error)]
+pub enum IpcError {
+    /// The instance name cannot be part of a file name.
+    #[error("invalid iceoryx2 instance {0:?}: use 1 to 24 characters of a-z, 0-9 and '_'")]
+    Instance(String),
+    /// Creating the node failed.
+    #[error("cannot create iceoryx2 node {node}: {detail}")]
+    Node {
+        /// Node name.
+        node: String,
+        /// iceoryx2's error.
+        detail: String,
+    },
+    /// Opening or creating a service or a port failed.
+    #[error("topic {topic}: cannot {op}: {detail}")]
+    Port {
+        /// The topic.
+        topic: &'static str,
+        /// What was attempted.
+        op: &'static str,
+        /// iceoryx2's error.
+        detail: String,
+    },
+    /// A cloud larger than one full depth frame.
+    #[error("point cloud of {points} points exceeds the maximum of {max} (one 848x480 frame)")]
+    CloudTooLarge {
+        /// Points offered.
+        points: usize,
+        /// The maximum.
+        max: usize,
+    },
+    /// Waiting failed.
+    #[error("waitset: {0}")]
+    WaitSet(String),
+}
+
+/// An [`IpcError::Port`] for `topic`, from iceoryx2's error.
+pub(crate) fn port_error(
+    topic: &TopicInfo,
+    op: &'static str,
+    e: impl core::fmt::Debug,
+) -> IpcError {
+    IpcError::Port {
+        topic: topic.name,
+        op,
+        detail: format!("{e:?}"),
+    }
+}
+
+/// `name` as an iceoryx2 service name.
+pub(crate) fn service_name(topic: &TopicInfo, name: &str) -> Result<ServiceName, IpcError> {
+    name.try_into()
+        .map_err(|e| port_error(topic, "name the service", e))
+}
+
+/// The iceoryx2 config of an instance: default settings with the instance's file prefix.
+pub fn instance_config(instance: &str) -> Result<Config, IpcError> {
+    if !crate::config::valid_instance(instance) {
+        return Err(IpcError::Instance(instance.to_string()));
+    }
+    let mut config = Config::default();
+    config.global.prefix = FileName::new(prefix(instance).as_bytes())
+        .map_err(|_| IpcError::Instance(instance.to_string()))?;
+    Ok(config)
+}
+
+/// The file-name prefix of an instance's resources.
+pub fn prefix(instance: &str) -> String {
+    format!("sj_{instance}_")
+}
+
+/// Creates the node of `service` in `instance`. With `handle_signals`, iceoryx2 catches SIGINT
+/// and SIGTERM and `WaitSet`s report them (the services' shutdown path).
+pub fn node(
+    instance: &str,
+    service: ServiceId,
+    handle_signals: bool,
+) -> Result<Node<Ipc>, IpcError> {
+    let config = instance_config(instance)?;
+    let err = |detail: String| IpcError::Node {
+        node: service.name().to_string(),
+        detail,
+    };
+    let name = NodeName::new(service.name()).map_err(|e| err(format!("{e:?}")))?;
+    NodeBuilder::new()
+        .name(&name)
+        .config(&config)
+        .signal_handling_mode(if handle_signals {
+            SignalHandlingMode::HandleTerminationRequests
+        } else {
+            SignalHandlingMode::Disabled
+        })
+        .create::<Ipc>()
+        .map_err(|e| err(format!("{e:?}")))
+}
+
+fn event<T: Topic>(
+    node: &Node<Ipc>,
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<Ipc>, IpcError> {
+    let info = &T::INFO;
+    node.service_builder(&service_name(info, info.event)?)
+        .event()
+        .max_notifiers(info.qos.max_publishers)
+        .max_listeners(info.qos.max_subscribers)
+        .open_or_create()
+        .map_err(|e| port_error(info, "open the event service", e))
+}
+
+/// A publisher of topic `T` and the notifier that wakes its subscribers.
+#[derive(Debug)]
+pub struct Pub<T: Topic> {
+    port: Publisher<Ipc, T::Payload, T::Header>,
+    notifier: Notifier<Ipc>,
+}
+
+impl<T: Topic> Pub<T> {
+    /// The raw iceoryx2 publisher, for loaning samples in place.
+    pub fn port(&self) -> &Publisher<Ipc, T::Payload, T::Header> {
+        &self.port
+    }
+
+    /// Wakes every subscriber's `WaitSet`; call after sending a loaned sample.
+    pub fn notify(&self) -> Result<(), IpcError> {
+        self.notifier
+            .notify()
+            .map(|_| ())
+            .map_err(|e| port_error(&T::INFO, "notify", e))
+    }
+}
+
+impl<T: Topic> Pub<T>
+where
+    T::Payload: Sized + Copy + ZeroCopySend,
+{
+    /// Opens a publisher of a fixed-size topic.
+    pub fn open(node: &Node<Ipc>) -> Result<Self, IpcError> {
+        let info = &T::INFO;
+        let strategy = match info.qos.overflow {
+            Overflow::DropOldest => BackpressureStrategy::DiscardData,
+            Overflow::Block => BackpressureStrategy::RetryUntilDelivered,
+        };
+        let port = T::open_service(node)?
+            .publisher_builder()
+            .backpressure_strategy(strategy)
+            .create()
+            .map_err(|e| port_error(info, "create a publisher", e))?;
+        let notifier = event::<T>(node)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| port_error(info, "create a notifier", e))?;
+        Ok(Self { port, notifier })
+    }
+
+    /// Copies `value` into shared memory, sends it and wakes the subscribers. Returns the number
+    /// of subscribers it reached.
+    pub fn send(&self, value: T::Payload) -> Result<usize, IpcError> {
+        let reached = self
+            .port
+            .send_copy(value)
+            .map_err(|e| port_error(&T::INFO, "send", e))?;
+        self.notify()?;
+        Ok(reached)
+    }
+}
+
+/// The cloud publisher: slices of up to one full depth frame, written in place.
+pub type CloudPub = Pub<Clouds>;
+
+impl Pub<Clouds> {
+    /// Opens the cloud publisher with room for one full frame per sample.
+    pub fn open_clouds(node: &Node<Ipc>) -> Result<Self, IpcError> {
+        let info = &Clouds::INFO;
+        let port = Clouds::open_service(node)?
+            .publisher_builder()
+            .initial_max_slice_len(info.qos.max_slice_len)
+            .allocation_strategy(AllocationStrategy::Static)
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .create()
+            .map_err(|e| port_error(info, "create a publisher", e))?;
+        let notifier = event::<Clouds>(node)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| port_error(info, "create a notifier", e))?;
+        Ok(Self { port, notifier })
+    }
+
+    /// Publishes a cloud of `len` points written in place by `fill(index)`, with `header`
+    /// (its `num_points` is set to `len`). More than one full frame is an error, not a crash.
+    pub fn publish_with(
+        &self,
+        mut header: CloudHeader,
+        len: usize,
+        fill: impl FnMut(usize) -> CloudPoint,
+    ) -> Result<(), IpcError> {
+        if len > MAX_CLOUD_POINTS {
+            return Err(IpcError::CloudTooLarge {
+                points: len,
+                max: MAX_CLOUD_POINTS,
+            });
+        }
+        let info = &Clouds::INFO;
+        let mut sample = self
+            .port
+            .loan_slice_uninit(len)
+            .map_err(|e| port_error(info, "loan a cloud", e))?;
+        header.num_points = len as u32;
+        *sample.user_header_mut() = header;
+        let sample = sample.write_from_fn(fill);
+        sample.send().map_err(|e| port_error(info, "send", e))?;
+        self.notify()
+    }
+
+    /// Publishes a copy of `points` (see [`publish_with`](Self::publish_with)).
+    pub fn publish(&self, header: CloudHeader, points: &[CloudPoint]) -> Result<(), IpcError> {
+        self.publish_with(header, points.len(), |i| points[i])
+    }
+}
+
+/// A subscriber of topic `T` and the listener a `WaitSet` waits on.
+#[derive(Debug)]
+pub struct Sub<T: Topic> {
+    port: Subscriber<Ipc, T::Payload, T::Header>,
+    listener: Listener<Ipc>,
+}
+
+impl<T: Topic> Sub<T> {
+    /// Opens a subscriber of `T` (fixed-size or slice topic).
+    pub fn open(node: &Node<Ipc>) -> Result<Self, IpcError> {
+        let info = &T::INFO;
+        let port = T::open_service(node)?
+            .subscriber_builder()
+            .buffer_size(info.qos.buffer)
+            .create()
+            .map_err(|e| port_error(info, "create a subscriber", e))?;
+        let listener = event::<T>(node)?
+            .listener_builder()
+            .create()
+            .map_err(|e| port_error(info, "create a listener", e))?;
+        Ok(Self { port, listener })
+    }
+
+    /// The raw iceoryx2 subscriber (`receive()` works for fixed-size and slice topics).
+    pub fn port(&self) -> &Subscriber<Ipc, T::Payload, T::Header> {
+        &self.port
+    }
+
+    /// The listener to attach to a `WaitSet`.
+    pub fn listener(&self) -> &Listener<Ipc> {
+        &self.listener
+    }
+
+    /// Consumes pending wake-ups, so the `WaitSet` does not fire again for them. Call before
+    /// draining the samples (a sample sent in between then wakes the next wait).
+    pub fn clear_events(&self) {
+        // An error here means the event service is gone; the next receive reports it.
+        let _ = self.listener.try_wait(|_| {});
+    }
+}
+
+impl<T: Topic> Sub<T>
+where
+    T::Payload: Sized + Copy + ZeroCopySend,
+{
+    /// Takes the next sample, if any, by value.
+    pub fn take(&self) -> Result<Option<T::Payload>, IpcError> {
+        self.port
+            .receive()
+            .map(|s| s.map(|s| *s.payload()))
+            .map_err(|e| port_error(&T::INFO, "receive", e))
+    }
+}
+
+impl Sub<Clouds> {
+    /// Takes the next cloud, if any, without copying it: the sample borrows shared memory.
+    pub fn take_cloud(&self) -> Result<Option<Sample<Ipc, [CloudPoint], CloudHeader>>, IpcError> {
+        self.port
+            .receive()
+            .map_err(|e| port_error(&Clouds::INFO, "receive", e))
+    }
+}
+
+/// Removes the resources of every dead node of the instance (e.g. a process killed with
+/// SIGKILL). Returns the names of the nodes cleaned up.
+pub fn cleanup_dead_nodes(instance: &str) -> Result<Vec<String>, IpcError> {
+    let config = instance_config(instance)?;
+    let mut dead = Vec::new();
+    Node::<Ipc>::list(&config, |state| {
+        if let NodeState::Dead(view) = state {
+            let name = view
+                .details()
+                .as_ref()
+                .map(|d| d.name().to_string())
+                .unwrap_or_else(|| "(unnamed)".into());
+            if view.try_remove_stale_resources().is_ok() {
+                dead.push(name);
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| IpcError::Node {
+        node: "(list)".into(),
+        detail: format!("{e:?}"),
+    })?;
+    Ok(dead)
+}
+
+/// Counts the live nodes of an instance.
+pub fn alive_nodes(instance: &str) -> Result<usize, IpcError> {
+    let config = instance_config(instance)?;
+    let mut alive = 0;
+    Node::<Ipc>::list(&config, |state| {
+        if matches!(state, NodeState::Alive(_)) {
+            alive += 1;
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| IpcError::Node {
+        node: "(list)".into(),
+        detail: format!("{e:?}"),
+    })?;
+    Ok(alive)
+}
+
+/// Tears an instance down once its last process is gone: removes dead nodes' resources and then
+/// iceoryx2's per-instance management segment (a node counter iceoryx2 keeps across runs).
+/// Returns the dead nodes cleaned up. Does nothing while a node of the instance is alive, so it
+/// is safe to call from the launcher, which owns its instance.
+pub fn remove_instance(instance: &str) -> Result<Vec<String>, IpcError> {
+    let dead = cleanup_dead_nodes(instance)?;
+    if alive_nodes(instance)? == 0 {
+        let config = instance_config(instance)?;
+        // SAFETY: no node of this instance is alive (checked just above), and an instance
+        // belongs to one launcher, so nobody else uses the segment.
+        unsafe { iceoryx2::testing::remove_global_mgmt_segment::<Ipc>(&config) }.map_err(|e| {
+            IpcError::Node {
+                node: "(management segment)".into(),
+                detail: format!("{e:?}"),
+            }
+        })?;
+    }
+    Ok(dead)
+}
+
+/// Where iceoryx2 keeps the files of an instance: its root folder and `/dev/shm`.
+fn resource_dirs(config: &Config) -> Vec<PathBuf> {
+    let root = PathBuf::from(config.global.root_path().to_string());
+    let mut dirs = vec![PathBuf::from("/dev/shm"), root.clone()];
+    if let Ok(entries) = std::fs::read_dir(&root) {
+        dirs.extend(
+            entries
+                .filter_map(|e| e.ok())
+                .map(|e| e.path())
+                .filter(|p| p.is_dir()),
+        );
+    }
+    dirs
+}
+
+/// Every file of the instance still on disk (shared memory, node and service files, sockets).
+/// Empty after a clean shutdown.
+pub fn leftovers(instance: &str) -> Result<Vec<PathBuf>, IpcError> {
+    let config = instance_config(instance)?;
+    let prefix = prefix(instance);
+    let mut found = Vec::new();
+    for dir in resource_dirs(&config) {
+        let Ok(entries) = std::fs::read_dir(&dir) else {
+            continue;
+        };
+        for entry in entries.flatten() {
+            if entry.file_name().to_string_lossy().starts_with(&prefix) {
+                found.push(entry.path());
+            }
+        }
+    }
+    found.sort();
+    Ok(found)
+}

@@ -1,0 +1,108 @@
+//! Motion commands from the supervisor to the trajectory generator, and its status.
+
+use super::{Pose, Reason};
+use iceoryx2::prelude::ZeroCopySend;
+
+/// What the gripper does with a setpoint.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+pub enum GripperAction {
+    /// Keep the current state.
+    Keep,
+    /// Open to `width_m`.
+    Open,
+    /// Close (on the part or the stamp).
+    Close,
+}
+
+/// A gripper command that travels with a motion or a setpoint.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+pub struct GripperCommand {
+    /// Open, close or keep.
+    pub action: GripperAction,
+    /// Opening for `Open`, m.
+    pub width_m: f64,
+}
+
+/// The regrasp move a command belongs to (for status, logs and per-segment limits).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+pub enum Segment {
+    /// Free move above the target.
+    Approach,
+    /// Press the stamp into the membrane along C_f.
+    Press,
+    /// Hold the stamp at depth while the jig jams.
+    Hold,
+    /// Pull the stamp out of the jammed cavity.
+    Retract,
+    /// Move between stations.
+    Transfer,
+    /// Move above the DDP.
+    PreDrop,
+    /// Descend to the release height (the DDP).
+    Release,
+}
+
+/// What a motion command asks for.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+pub enum MotionKind {
+    /// Move the TCP to `target` (re-targets from the current state when a motion is running).
+    MoveTo,
+    /// Jerk-limited stop from the current state.
+    Stop,
+}
+
+/// A motion command from the supervisor.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+pub struct MotionCommand {
+    /// Unique per command; the status names it.
+    pub command_id: u64,
+    /// Move or stop.
+    pub kind: MotionKind,
+    /// The regrasp move this is.
+    pub segment: Segment,
+    /// Target TCP pose, in the world frame.
+    pub target: Pose,
+    /// The gripper command applied when the target is reached.
+    pub gripper: GripperCommand,
+    /// Scales the configured velocity limits, in (0, 1].
+    pub velocity_scale: f64,
+}
+
+/// Where the current motion is.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+pub enum MotionState {
+    /// No command yet.
+    Idle,
+    /// Moving towards the target.
+    Moving,
+    /// Reached the target (and applied the gripper command).
+    Done,
+    /// Stopped without reaching it; `reason` says why.
+    Failed,
+}
+
+/// Published by the trajectory generator at its status rate.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+pub struct MotionStatus {
+    /// The command this reports on.
+    pub command_id: u64,
+    /// Its state.
+    pub state: MotionState,
+    /// Fraction of the trajectory's duration elapsed, 0..=1.
+    pub progress: f64,
+    /// Time left to the target, s.
+    pub time_left_s: f64,
+    /// Control cycles that missed their deadline since start.
+    pub overruns: u64,
+    /// Why it failed; empty otherwise.
+    pub reason: Reason,
+    /// Send time, `CLOCK_MONOTONIC` ns.
+    pub stamp_ns: u64,
+}

@@ -1,0 +1,261 @@
+//! The lifecycle every service binary shares: `configure` (flags, config, node, heartbeat and
+//! status ports), `run` (a `WaitSet` loop), `shutdown` (on SIGINT/SIGTERM: finish the current
+//! step, drop the iceoryx2 ports and node, exit 0).
+//!
+//! A service's `main` is a few lines over its library: parse its flags (which flatten
+//! [`CommonArgs`]), call [`Runtime::configure`], run its loop, and return
+//! [`exit_code`]. Services attach their own listeners to a `WaitSet` next to the runtime's
+//! heartbeat interval and status listener, or call [`Runtime::run_until_stopped`] when they only
+//! need to be alive.
+
+use crate::config::{CellConfig, ConfigError, PartCatalog, Topology};
+use crate::ipc::{self, Ipc, IpcError, Pub, Sub};
+use crate::msg::{Heartbeat, Lifecycle, Reason, ServiceId, StatusReport, Text};
+use crate::time::monotonic_ns;
+use crate::topics::{Heartbeats, StatusReports, StatusRequests};
+use iceoryx2::node::Node;
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use std::cell::Cell;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+/// Flags every service binary takes (the launcher passes all three).
+#[derive(Debug, Clone, clap::Args)]
+pub struct CommonArgs {
+    /// The topology this process runs in (gives the cell config, the parts and the instance).
+    #[arg(
+        long,
+        value_name = "FILE",
+        default_value = "config/topologies/sim.toml"
+    )]
+    pub topology: PathBuf,
+    /// Override the topology's cell config.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Override the topology's iceoryx2 instance.
+    #[arg(long, env = ipc::INSTANCE_ENV, value_name = "NAME")]
+    pub instance: Option<String>,
+}
+
+/// Why a service could not start or stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum RuntimeError {
+    /// A config file is unusable.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// iceoryx2 failed.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// The service's own logic failed.
+    #[error("{0}")]
+    Service(String),
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Shutdown {
+    /// SIGINT (Ctrl-C).
+    Interrupt,
+    /// SIGTERM.
+    Terminate,
+    /// The service finished its work.
+    Finished,
+}
+
+impl From<WaitSetRunResult> for Shutdown {
+    fn from(r: WaitSetRunResult) -> Self {
+        match r {
+            WaitSetRunResult::Interrupt => Shutdown::Interrupt,
+            WaitSetRunResult::TerminationRequest => Shutdown::Terminate,
+            WaitSetRunResult::StopRequest | WaitSetRunResult::AllEventsHandled => {
+                Shutdown::Finished
+            }
+        }
+    }
+}
+
+/// Sets up `tracing` on stderr; `SOFTJIG_LOG` filters (default `info`).
+pub fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_env("SOFTJIG_LOG")
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
+}
+
+/// Turns a service's result into its exit status: 0 on a clean shutdown, 1 with the error
+/// logged otherwise.
+pub fn exit_code(service: ServiceId, result: Result<Shutdown, RuntimeError>) -> ExitCode {
+    match result {
+        Ok(how) => {
+            tracing::info!("{service}: shut down ({how:?})");
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            tracing::error!("{service}: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// A configured service: its config, its node, and the ports every service has.
+#[derive(Debug)]
+pub struct Runtime {
+    /// Who this process is.
+    pub service: ServiceId,
+    /// The topology it runs in.
+    pub topology: Topology,
+    /// The cell config.
+    pub cell: CellConfig,
+    /// The iceoryx2 instance.
+    pub instance: String,
+    /// The iceoryx2 node, named after the service (ports are opened through it).
+    pub node: Node<Ipc>,
+    heartbeat: Pub<Heartbeats>,
+    status_requests: Sub<StatusRequests>,
+    status_reports: Pub<StatusReports>,
+    started: Instant,
+    seq: Cell<u64>,
+    lifecycle: Cell<Lifecycle>,
+    detail: Cell<Reason>,
+}
+
+impl Runtime {
+    /// Loads the topology and the cell config, and opens the node and the common ports.
+    pub fn configure(service: ServiceId, args: &CommonArgs) -> Result<Self, RuntimeError> {
+        let topology = Topology::load(&args.topology)?;
+        let cell_path = args
+            .config
+            .clone()
+            .unwrap_or_else(|| topology.cell_config_path());
+        let cell = CellConfig::load(&cell_path)?;
+        let instance = args
+            .instance
+            .clone()
+            .unwrap_or_else(|| topology.instance.clone());
+        let node = ipc::node(&instance, service, true)?;
+        let rt = Self {
+            service,
+            heartbeat: Pub::open(&node)?,
+            status_requests: Sub::open(&node)?,
+            status_reports: Pub::open(&node)?,
+            node,
+            topology,
+            cell,
+            instance,
+            started: Instant::now(),
+            seq: Cell::new(0),
+            lifecycle: Cell::new(Lifecycle::Running),
+            detail: Cell::new(Text::new("running")),
+        };
+        tracing::info!(
+            "{service}: configured (topology {}, instance {}, pid {})",
+            rt.topology.name,
+            rt.instance,
+            std::process::id()
+        );
+        Ok(rt)
+    }
+
+    /// Loads the part catalog of the topology.
+    pub fn parts(&self) -> Result<PartCatalog, RuntimeError> {
+        Ok(PartCatalog::load_dir(&self.topology.parts_dir_path())?)
+    }
+
+    /// The configured heartbeat period.
+    pub fn heartbeat_period(&self) -> Duration {
+        Duration::from_millis(self.cell.timing.heartbeat_period_ms)
+    }
+
+    /// Sets the one-line status detail reported to status requests.
+    pub fn set_detail(&self, detail: &str) {
+        self.detail.set(Text::new(detail));
+    }
+
+    /// Sets the lifecycle state reported in heartbeats and status.
+    pub fn set_lifecycle(&self, lifecycle: Lifecycle) {
+        self.lifecycle.set(lifecycle);
+    }
+
+    /// Sends one heartbeat.
+    pub fn beat(&self) -> Result<(), IpcError> {
+        let seq = self.seq.get();
+        self.heartbeat.send(Heartbeat {
+            service: self.service,
+            pid: std::process::id(),
+            seq,
+            stamp_ns: monotonic_ns(),
+            lifecycle: self.lifecycle.get(),
+        })?;
+        self.seq.set(seq + 1);
+        Ok(())
+    }
+
+    /// The listener that fires when a status request arrives.
+    pub fn status_listener(&self) -> &iceoryx2::port::listener::Listener<Ipc> {
+        self.status_requests.listener()
+    }
+
+    /// Answers every pending status request; returns how many.
+    pub fn answer_status(&self) -> Result<usize, IpcError> {
+        self.status_requests.clear_events();
+        let mut answered = 0;
+        while let Some(request) = self.status_requests.take()? {
+            self.status_reports.send(StatusReport {
+                request_id: request.request_id,
+                service: self.service,
+                pid: std::process::id(),
+                uptime_s: self.started.elapsed().as_secs_f64(),
+                heartbeats: self.seq.get(),
+                lifecycle: self.lifecycle.get(),
+                stamp_ns: monotonic_ns(),
+                detail: self.detail.get(),
+            })?;
+            answered += 1;
+        }
+        Ok(answered)
+    }
+
+    /// The loop of a service that only has to be alive: heartbeat at its period, answer status
+    /// requests, and return on SIGINT/SIGTERM.
+    pub fn run_until_stopped(&self) -> Result<Shutdown, RuntimeError> {
+        let waitset = WaitSetBuilder::new()
+            .create::<Ipc>()
+            .map_err(|e| IpcError::WaitSet(format!("{e:?}")))?;
+        let tick = waitset
+            .attach_interval(self.heartbeat_period())
+            .map_err(|e| IpcError::WaitSet(format!("{e:?}")))?;
+        let status = waitset
+            .attach_notification(self.status_listener())
+            .map_err(|e| IpcError::WaitSet(format!("{e:?}")))?;
+        self.beat()?;
+        let mut failure = None;
+        let result = waitset
+            .wait_and_process(|id| {
+                let step = if id.has_event_from(&tick) {
+                    self.beat()
+                } else if id.has_event_from(&status) {
+                    self.answer_status().map(|_| ())
+                } else {
+                    Ok(())
+                };
+                match step {
+                    Ok(()) => CallbackProgression::Continue,
+                    Err(e) => {
+                        failure = Some(e);
+                        CallbackProgression::Stop
+                    }
+                }
+            })
+            .map_err(|e| IpcError::WaitSet(format!("{e:?}")))?;
+        if let Some(e) = failure {
+            return Err(e.into());
+        }
+        self.set_lifecycle(Lifecycle::ShuttingDown);
+        Ok(result.into())
+    }
+}

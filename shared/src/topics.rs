@@ -1,0 +1,277 @@
+//! The one table of topics.
+//!
+//! Every iceoryx2 service of the cell is declared here, once: its name, payload, user header,
+//! producers, consumers and QoS. Each topic is a zero-sized marker type implementing [`Topic`];
+//! [`ipc`](crate::ipc) opens ports only from these markers, so no service name or payload type is
+//! spelled twice. Each topic has a paired event service (`<name>/event`) that its publishers
+//! notify after every send, so consumers wait on it with a `WaitSet` instead of polling.
+//!
+//! [`TOPICS`] lists them for people: ARCHITECTURE.md embeds [`markdown_table`] and a test fails
+//! when the two differ (`cargo xtask topics` prints the current table).
+
+use crate::ServiceId::{self, *};
+use crate::ipc::{Ipc, IpcError};
+use crate::msg::*;
+use iceoryx2::node::Node;
+use iceoryx2::prelude::{IceoryxSend, ZeroCopySend};
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
+
+/// What a full subscriber buffer does to the next sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Overflow {
+    /// The oldest unread sample is overwritten (state streams: the newest value matters).
+    DropOldest,
+    /// The publisher retries until the subscriber has room (commands: none may be lost).
+    Block,
+}
+
+/// The quality of service of one topic. Every opener uses the same values, so the first
+/// process to create the service and every later one agree.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Qos {
+    /// Samples a late subscriber receives on connecting.
+    pub history: usize,
+    /// Unread samples a subscriber can hold.
+    pub buffer: usize,
+    /// Publishers allowed at once.
+    pub max_publishers: usize,
+    /// Subscribers allowed at once (consumers, the launcher, monitors, tests).
+    pub max_subscribers: usize,
+    /// What a full buffer does.
+    pub overflow: Overflow,
+    /// For slice topics: the most elements one sample may hold; 0 for fixed-size payloads.
+    pub max_slice_len: usize,
+}
+
+/// A topic's row in the table.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TopicInfo {
+    /// The marker type's name (`Heartbeats`).
+    pub marker: &'static str,
+    /// The iceoryx2 service name.
+    pub name: &'static str,
+    /// The paired event service's name.
+    pub event: &'static str,
+    /// The payload type as written in Rust.
+    pub payload: &'static str,
+    /// The user header type (`()` for none).
+    pub header: &'static str,
+    /// Who publishes. `simcell` stands for the hardware side: the twin in sim, hardware bridges
+    /// in the cell.
+    pub producers: &'static [ServiceId],
+    /// Who subscribes.
+    pub consumers: &'static [ServiceId],
+    /// QoS.
+    pub qos: Qos,
+}
+
+/// A topic of the cell: implemented only by the marker types of [`TOPICS`].
+pub trait Topic: 'static {
+    /// The payload: a fixed-size message, or `[T]` for a slice topic.
+    type Payload: core::fmt::Debug + IceoryxSend + ?Sized + 'static;
+    /// The user header (`()` for none).
+    type Header: core::fmt::Debug + ZeroCopySend + Default + 'static;
+    /// The row of the table.
+    const INFO: TopicInfo;
+
+    /// Opens (or creates) the iceoryx2 service with the table's QoS. Generated per topic, because
+    /// iceoryx2's builders differ for fixed-size and slice payloads.
+    fn open_service(
+        node: &Node<Ipc>,
+    ) -> Result<PortFactory<Ipc, Self::Payload, Self::Header>, IpcError>;
+}
+
+macro_rules! topics {
+    ($(
+        $(#[doc = $doc:literal])*
+        $marker:ident: $name:literal => $payload:ty, header $header:ty,
+            from [$($producer:ident),*] to [$($consumer:ident),*],
+            history $history:literal, buffer $buffer:literal,
+            publishers $pubs:literal, subscribers $subs:literal, $overflow:ident
+            $(, slice $slice:expr)?;
+    )*) => {
+        $(
+            $(#[doc = $doc])*
+            #[derive(Debug, Clone, Copy)]
+            pub struct $marker;
+
+            impl Topic for $marker {
+                type Payload = $payload;
+                type Header = $header;
+                const INFO: TopicInfo = TopicInfo {
+                    marker: stringify!($marker),
+                    name: $name,
+                    event: concat!($name, "/event"),
+                    payload: stringify!($payload),
+                    header: stringify!($header),
+                    producers: &[$($producer),*],
+                    consumers: &[$($consumer),*],
+                    qos: Qos {
+                        history: $history,
+                        buffer: $buffer,
+                        max_publishers: $pubs,
+                        max_subscribers: $subs,
+                        overflow: Overflow::$overflow,
+                        max_slice_len: 0 $(+ $slice)?,
+                    },
+                };
+
+                fn open_service(node: &Node<Ipc>) -> Result<PortFactory<Ipc, $payload, $header>, IpcError> {
+                    let info = &Self::INFO;
+                    let q = &info.qos;
+                    node.service_builder(&crate::ipc::service_name(info, info.name)?)
+                        .publish_subscribe::<$payload>()
+                        .user_header::<$header>()
+                        .history_size(q.history)
+                        .subscriber_max_buffer_size(q.buffer)
+                        .max_publishers(q.max_publishers)
+                        .max_subscribers(q.max_subscribers)
+                        .enable_safe_overflow(q.overflow == Overflow::DropOldest)
+                        .open_or_create()
+                        .map_err(|e| crate::ipc::port_error(info, "open the service", e))
+                }
+            }
+        )*
+
+        /// Every topic of the cell, in the order of the table.
+        pub const TOPICS: &[TopicInfo] = &[$(<$marker as Topic>::INFO),*];
+    };
+}
+
+topics! {
+    /// Liveness of every process; readiness for the launcher, deadlines for the supervisor.
+    Heartbeats: "softjig/heartbeat" => Heartbeat, header (),
+        from [Planner, Trajgen, Vacuum, Grader, Supervisor, Simcell] to [Supervisor, Launcher],
+        history 0, buffer 64, publishers 8, subscribers 6, DropOldest;
+    /// "Report your status": one request, answered by every process.
+    StatusRequests: "softjig/status/request" => StatusRequest, header (),
+        from [Supervisor, Launcher] to [Planner, Trajgen, Vacuum, Grader, Supervisor, Simcell],
+        history 0, buffer 8, publishers 4, subscribers 8, DropOldest;
+    /// The answers to [`StatusRequests`].
+    StatusReports: "softjig/status/report" => StatusReport, header (),
+        from [Planner, Trajgen, Vacuum, Grader, Supervisor, Simcell] to [Supervisor, Launcher],
+        history 0, buffer 32, publishers 8, subscribers 6, DropOldest;
+    /// The supervisor asks for a cavity plan.
+    PlanRequests: "softjig/plan/request" => PlanRequest, header (),
+        from [Supervisor] to [Planner],
+        history 0, buffer 8, publishers 2, subscribers 4, Block;
+    /// The planner's answers; a late subscriber gets the last one.
+    Plans: "softjig/plan" => CavityPlan, header (),
+        from [Planner] to [Supervisor, Grader],
+        history 1, buffer 8, publishers 2, subscribers 6, DropOldest;
+    /// Motion commands for the trajectory generator.
+    MotionCommands: "softjig/motion/command" => MotionCommand, header (),
+        from [Supervisor] to [Trajgen],
+        history 0, buffer 16, publishers 2, subscribers 4, Block;
+    /// Progress of the current motion, at the status rate.
+    MotionStatuses: "softjig/motion/status" => MotionStatus, header (),
+        from [Trajgen] to [Supervisor],
+        history 1, buffer 16, publishers 2, subscribers 6, DropOldest;
+    /// The 1 kHz TCP setpoint stream for the robot.
+    RobotSetpoints: "softjig/robot/setpoint" => RobotSetpoint, header (),
+        from [Trajgen] to [Simcell],
+        history 0, buffer 16, publishers 2, subscribers 4, DropOldest;
+    /// The robot's measured TCP and gripper state.
+    RobotStates: "softjig/robot/state" => RobotState, header (),
+        from [Simcell] to [Trajgen, Supervisor],
+        history 1, buffer 16, publishers 2, subscribers 6, DropOldest;
+    /// Commands for the jig's pneumatics.
+    VacuumCommands: "softjig/vacuum/command" => VacuumCommand, header (),
+        from [Supervisor] to [Vacuum],
+        history 0, buffer 8, publishers 2, subscribers 4, Block;
+    /// The jig's pressure, valves, phase and faults, at a fixed rate.
+    VacuumStates: "softjig/vacuum/state" => VacuumState, header (),
+        from [Vacuum] to [Supervisor],
+        history 1, buffer 16, publishers 2, subscribers 6, DropOldest;
+    /// Depth-camera point clouds, zero-copy: up to one full 848x480 frame per sample.
+    Clouds: "softjig/camera/cloud" => [CloudPoint], header CloudHeader,
+        from [Simcell] to [Grader],
+        history 0, buffer 2, publishers 2, subscribers 4, DropOldest, slice MAX_CLOUD_POINTS;
+    /// "Grade the next frame against this plan".
+    GradeRequests: "softjig/grade/request" => GradeRequest, header (),
+        from [Supervisor] to [Grader],
+        history 0, buffer 8, publishers 2, subscribers 4, Block;
+    /// Cavity grades (RANSAC + ICP residual).
+    CavityGrades: "softjig/grade/cavity" => CavityGrade, header (),
+        from [Grader] to [Supervisor],
+        history 1, buffer 8, publishers 2, subscribers 6, DropOldest;
+    /// Placement grades (estimated pose against the SPP).
+    PlacementGrades: "softjig/grade/placement" => PlacementGrade, header (),
+        from [Grader] to [Supervisor],
+        history 1, buffer 8, publishers 2, subscribers 6, DropOldest;
+    /// The supervisor's state on every transition.
+    SupervisorStates: "softjig/supervisor/state" => SupervisorState, header (),
+        from [Supervisor] to [Launcher],
+        history 1, buffer 32, publishers 2, subscribers 6, DropOldest;
+    /// Emergency stops, from the twin's panel in sim or an E-stop bridge in the cell.
+    EStops: "softjig/safety/estop" => EStop, header (),
+        from [Simcell] to [Supervisor, Trajgen],
+        history 1, buffer 8, publishers 4, subscribers 6, Block;
+}
+
+fn names(list: &[ServiceId]) -> String {
+    list.iter().map(|s| s.name()).collect::<Vec<_>>().join(", ")
+}
+
+/// The table as Markdown, as embedded in ARCHITECTURE.md.
+pub fn markdown_table() -> String {
+    let mut out = String::from(
+        "| topic (iceoryx2 service) | payload | header | producers | consumers | history | buffer | max pub/sub | overflow |\n\
+         |---|---|---|---|---|---|---|---|---|\n",
+    );
+    for t in TOPICS {
+        let q = &t.qos;
+        let payload = if q.max_slice_len > 0 {
+            format!("`{}` (≤ {})", t.payload, q.max_slice_len)
+        } else {
+            format!("`{}`", t.payload)
+        };
+        out.push_str(&format!(
+            "| `{}` | {} | `{}` | {} | {} | {} | {} | {}/{} | {:?} |\n",
+            t.name,
+            payload,
+            t.header,
+            names(t.producers),
+            names(t.consumers),
+            q.history,
+            q.buffer,
+            q.max_publishers,
+            q.max_subscribers,
+            q.overflow,
+        ));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_are_unique_and_every_topic_has_both_ends() {
+        for (i, t) in TOPICS.iter().enumerate() {
+            assert!(
+                !TOPICS[..i]
+                    .iter()
+                    .any(|u| u.name == t.name || u.marker == t.marker),
+                "{} is declared twice",
+                t.name
+            );
+            assert!(
+                !t.producers.is_empty() && !t.consumers.is_empty(),
+                "{}",
+                t.name
+            );
+            assert!(t.qos.buffer > 0 && t.qos.max_publishers >= t.producers.len().min(2));
+            assert!(t.name.starts_with("softjig/"));
+        }
+    }
+
+    #[test]
+    fn only_the_cloud_is_a_slice_topic_and_it_holds_a_full_frame() {
+        let slices: Vec<_> = TOPICS.iter().filter(|t| t.qos.max_slice_len > 0).collect();
+        assert_eq!(slices.len(), 1);
+        assert_eq!(slices[0].name, Clouds::INFO.name);
+        assert_eq!(Clouds::INFO.qos.max_slice_len, 848 * 480);
+    }
+}

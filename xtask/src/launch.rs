@@ -1,0 +1,675 @@
+//! The launcher: runs the processes of a topology file and leaves nothing behind.
+//!
+//! * Each child runs in its own process group, so a terminal's Ctrl-C reaches only the launcher,
+//!   which forwards it (SIGINT) to every group; teardown sends SIGTERM, and SIGKILL after the
+//!   topology's `stop_timeout_ms`.
+//! * A process counts as **ready** at its first heartbeat (the `Heartbeats` topic, waited on
+//!   with a `WaitSet`); a process listed with `after` starts once those are ready.
+//! * A critical process that dies stops the whole topology; `on-failure` restarts come first,
+//!   with exponential backoff, up to `max_restarts`. An `ends_run` process that exits 0 ends
+//!   the run.
+//! * After the last child is gone, the dead nodes' resources (e.g. of a SIGKILLed child) and the
+//!   instance's management segment are removed, and anything left of the instance is reported.
+//!
+//! The one timed wake-up is a 20 ms supervision tick of the `WaitSet` that reaps children with
+//! `waitpid(WNOHANG)` and checks timeouts; heartbeats wake it at once.
+
+use iceoryx2::prelude::*;
+use softjig_shared::ServiceId;
+use softjig_shared::config::{ProcessConfig, RestartPolicy, Topology};
+use softjig_shared::ipc::{self, Ipc, IpcError, Sub};
+use softjig_shared::topics::Heartbeats;
+use std::fs::File;
+use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::path::PathBuf;
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+/// How long between supervision ticks.
+const TICK: Duration = Duration::from_millis(20);
+
+/// How to launch.
+#[derive(Debug, Clone)]
+pub struct LaunchOptions {
+    /// Folder of the service binaries.
+    pub bin_dir: PathBuf,
+    /// Overrides the topology's iceoryx2 instance (tests use a unique one each).
+    pub instance: Option<String>,
+    /// When set, each child's stdout and stderr go to `<log_dir>/<name>.log` instead of the
+    /// terminal.
+    pub log_dir: Option<PathBuf>,
+    /// Extra environment for every child.
+    pub env: Vec<(String, String)>,
+}
+
+/// Asks a running launch to stop, as Ctrl-C does: the first request forwards SIGINT, a second
+/// one kills the children.
+#[derive(Debug, Clone, Default)]
+pub struct StopHandle(Arc<AtomicU32>);
+
+impl StopHandle {
+    /// A new handle.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Requests a stop (counted).
+    pub fn stop(&self) {
+        self.0.fetch_add(1, Ordering::SeqCst);
+    }
+
+    fn requests(&self) -> u32 {
+        self.0.load(Ordering::SeqCst)
+    }
+}
+
+/// How a child ended, as a shell reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ExitInfo {
+    /// The exit code, or 128 + signal for a child killed by a signal.
+    pub code: i32,
+    /// The signal that killed it, if one did.
+    pub signal: Option<i32>,
+}
+
+impl ExitInfo {
+    fn from_status(status: ExitStatus) -> Self {
+        match (status.code(), status.signal()) {
+            (Some(code), _) => Self { code, signal: None },
+            (None, Some(sig)) => Self {
+                code: 128 + sig,
+                signal: Some(sig),
+            },
+            (None, None) => Self {
+                code: 255,
+                signal: None,
+            },
+        }
+    }
+
+    /// Exit status 0.
+    pub fn success(&self) -> bool {
+        self.code == 0
+    }
+}
+
+impl core::fmt::Display for ExitInfo {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self.signal {
+            Some(sig) => write!(f, "killed by {} (exit {})", signal_name(sig), self.code),
+            None => write!(f, "exit {}", self.code),
+        }
+    }
+}
+
+fn signal_name(sig: i32) -> String {
+    match sig {
+        libc::SIGINT => "SIGINT".into(),
+        libc::SIGTERM => "SIGTERM".into(),
+        libc::SIGKILL => "SIGKILL".into(),
+        libc::SIGSEGV => "SIGSEGV".into(),
+        libc::SIGABRT => "SIGABRT".into(),
+        other => format!("signal {other}"),
+    }
+}
+
+/// What happens during a launch, for a progress display or a test.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Event {
+    /// A process was spawned.
+    Started {
+        /// Its name.
+        name: String,
+        /// Its pid.
+        pid: u32,
+    },
+    /// Its first heartbeat arrived.
+    Ready {
+        /// Its name.
+        name: String,
+        /// Its pid.
+        pid: u32,
+        /// Time from spawn to first heartbeat.
+        after: Duration,
+    },
+    /// Every process of the topology is ready.
+    AllReady,
+    /// A process exited.
+    Exited {
+        /// Its name.
+        name: String,
+        /// Its pid.
+        pid: u32,
+        /// How.
+        exit: ExitInfo,
+    },
+    /// A process will be restarted.
+    Restarting {
+        /// Its name.
+        name: String,
+        /// Restart number, from 1.
+        attempt: u32,
+        /// Wait before the restart.
+        backoff: Duration,
+    },
+    /// The topology is being stopped.
+    Stopping {
+        /// Why.
+        reason: String,
+    },
+    /// A child did not stop in time and is being killed.
+    Killing {
+        /// Its name.
+        name: String,
+    },
+    /// Dead nodes whose iceoryx2 resources were removed.
+    CleanedUp {
+        /// The nodes' names.
+        nodes: Vec<String>,
+    },
+}
+
+/// The final exit of one process.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ProcessExit {
+    /// Its name.
+    pub name: String,
+    /// Its last pid.
+    pub pid: u32,
+    /// How it ended.
+    pub exit: ExitInfo,
+}
+
+/// How a launch ended.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    /// Every process's last exit, in start order.
+    pub exits: Vec<ProcessExit>,
+    /// Why the launch failed (a critical process died, a timeout, ...), if it did.
+    pub failure: Option<String>,
+    /// Files of the instance still on disk after cleanup (should be empty).
+    pub leftovers: Vec<PathBuf>,
+}
+
+impl Outcome {
+    /// True when no failure happened, every process exited 0 and nothing was left behind.
+    pub fn success(&self) -> bool {
+        self.failure.is_none()
+            && self.exits.iter().all(|e| e.exit.success())
+            && self.leftovers.is_empty()
+    }
+}
+
+/// A launch that could not run at all.
+#[derive(Debug, thiserror::Error)]
+pub enum LaunchError {
+    /// iceoryx2 failed in the launcher itself.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// A binary could not be spawned.
+    #[error("cannot start {name} ({binary}): {source}")]
+    Spawn {
+        /// The process.
+        name: String,
+        /// The binary.
+        binary: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A log file could not be created.
+    #[error("cannot create log file {path}: {source}")]
+    Log {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+}
+
+#[derive(Debug)]
+struct Proc {
+    cfg: ProcessConfig,
+    service: Option<ServiceId>,
+    child: Option<Child>,
+    pid: u32,
+    spawned_at: Option<Instant>,
+    ready: bool,
+    restarts: u32,
+    restart_at: Option<Instant>,
+    last_exit: Option<ExitInfo>,
+    done: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    Running,
+    Stopping { since: Instant, killed: bool },
+}
+
+struct Launch<'a> {
+    topology: &'a Topology,
+    opts: &'a LaunchOptions,
+    instance: String,
+    procs: Vec<Proc>,
+    phase: Phase,
+    failure: Option<String>,
+    all_ready_sent: bool,
+    interrupts_forwarded: u32,
+}
+
+/// Runs `topology` until it ends (its `ends_run` process exits 0), fails, or `stop` is
+/// requested; then tears it down and cleans the instance up. `on_event` sees every step.
+pub fn launch(
+    topology: &Topology,
+    opts: &LaunchOptions,
+    stop: &StopHandle,
+    on_event: &mut dyn FnMut(&Event),
+) -> Result<Outcome, LaunchError> {
+    let instance = opts
+        .instance
+        .clone()
+        .unwrap_or_else(|| topology.instance.clone());
+    if let Some(dir) = &opts.log_dir {
+        std::fs::create_dir_all(dir).map_err(|source| LaunchError::Log {
+            path: dir.clone(),
+            source,
+        })?;
+    }
+    // Resources of an earlier run that was killed before it could clean up.
+    let stale = ipc::remove_instance(&instance)?;
+    if !stale.is_empty() {
+        on_event(&Event::CleanedUp { nodes: stale });
+    }
+    let mut run = Launch {
+        topology,
+        opts,
+        instance: instance.clone(),
+        procs: topology
+            .processes
+            .iter()
+            .map(|cfg| Proc {
+                cfg: cfg.clone(),
+                service: ServiceId::from_name(&cfg.name),
+                child: None,
+                pid: 0,
+                spawned_at: None,
+                ready: false,
+                restarts: 0,
+                restart_at: None,
+                last_exit: None,
+                done: false,
+            })
+            .collect(),
+        phase: Phase::Running,
+        failure: None,
+        all_ready_sent: false,
+        interrupts_forwarded: 0,
+    };
+    let result = run.supervise(stop, on_event);
+    // Whatever happened, no child outlives the launcher.
+    run.kill_all();
+    result?;
+
+    let cleaned = ipc::remove_instance(&instance)?;
+    if !cleaned.is_empty() {
+        on_event(&Event::CleanedUp { nodes: cleaned });
+    }
+    let leftovers = ipc::leftovers(&instance)?;
+    let exits = run
+        .procs
+        .iter()
+        .filter_map(|p| {
+            p.last_exit.map(|exit| ProcessExit {
+                name: p.cfg.name.clone(),
+                pid: p.pid,
+                exit,
+            })
+        })
+        .collect();
+    Ok(Outcome {
+        exits,
+        failure: run.failure,
+        leftovers,
+    })
+}
+
+impl Launch<'_> {
+    fn supervise(
+        &mut self,
+        stop: &StopHandle,
+        on_event: &mut dyn FnMut(&Event),
+    ) -> Result<(), LaunchError> {
+        let node = ipc::node(&self.instance, ServiceId::Launcher, false)?;
+        let heartbeats = Sub::<Heartbeats>::open(&node)?;
+        let waitset = WaitSetBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Ipc>()
+            .map_err(|e| IpcError::WaitSet(format!("{e:?}")))?;
+        let hb_guard = waitset
+            .attach_notification(heartbeats.listener())
+            .map_err(|e| IpcError::WaitSet(format!("{e:?}")))?;
+        let _tick = waitset
+            .attach_interval(TICK)
+            .map_err(|e| IpcError::WaitSet(format!("{e:?}")))?;
+
+        let mut error: Option<LaunchError> = None;
+        while !self.finished() {
+            let mut hb_fired = false;
+            waitset
+                .wait_and_process_once(|id| {
+                    hb_fired |= id.has_event_from(&hb_guard);
+                    CallbackProgression::Continue
+                })
+                .map_err(|e| IpcError::WaitSet(format!("{e:?}")))?;
+            if hb_fired {
+                heartbeats.clear_events();
+                while let Some(hb) = heartbeats.take()? {
+                    self.on_heartbeat(hb.service, hb.pid, on_event);
+                }
+            }
+            if let Err(e) = self.tick(stop, on_event) {
+                error = Some(e);
+                break;
+            }
+        }
+        match error {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    }
+
+    fn finished(&self) -> bool {
+        matches!(self.phase, Phase::Stopping { .. }) && self.procs.iter().all(|p| p.child.is_none())
+    }
+
+    fn on_heartbeat(&mut self, service: ServiceId, pid: u32, on_event: &mut dyn FnMut(&Event)) {
+        if let Some(p) = self
+            .procs
+            .iter_mut()
+            .find(|p| p.service == Some(service) && p.pid == pid && p.child.is_some())
+            && !p.ready
+        {
+            p.ready = true;
+            let after = p.spawned_at.map(|t| t.elapsed()).unwrap_or_default();
+            on_event(&Event::Ready {
+                name: p.cfg.name.clone(),
+                pid,
+                after,
+            });
+        }
+        if !self.all_ready_sent && self.procs.iter().all(|p| p.ready) {
+            self.all_ready_sent = true;
+            on_event(&Event::AllReady);
+        }
+    }
+
+    fn tick(
+        &mut self,
+        stop: &StopHandle,
+        on_event: &mut dyn FnMut(&Event),
+    ) -> Result<(), LaunchError> {
+        let requests = stop.requests();
+        if requests > self.interrupts_forwarded {
+            self.interrupts_forwarded = requests;
+            match self.phase {
+                Phase::Running => {
+                    self.begin_stop("stop requested (Ctrl-C)", libc::SIGINT, on_event);
+                }
+                Phase::Stopping { .. } if requests >= 2 => {
+                    self.kill_remaining(on_event);
+                }
+                Phase::Stopping { .. } => {}
+            }
+        }
+        self.reap(on_event);
+        if self.phase == Phase::Running {
+            self.start_due(on_event)?;
+            self.check_readiness(on_event);
+        }
+        if let Phase::Stopping {
+            since,
+            killed: false,
+        } = self.phase
+            && since.elapsed() > Duration::from_millis(self.topology.stop_timeout_ms)
+        {
+            self.kill_remaining(on_event);
+        }
+        Ok(())
+    }
+
+    fn spawn(&mut self, index: usize, on_event: &mut dyn FnMut(&Event)) -> Result<(), LaunchError> {
+        let opts = self.opts;
+        let p = &mut self.procs[index];
+        let binary = opts.bin_dir.join(&p.cfg.name);
+        let mut cmd = Command::new(&binary);
+        cmd.arg("--topology")
+            .arg(&self.topology.file)
+            .arg("--instance")
+            .arg(&self.instance)
+            .args(&p.cfg.args)
+            .env(ipc::INSTANCE_ENV, &self.instance)
+            .envs(p.cfg.env.iter())
+            .envs(opts.env.iter().map(|(k, v)| (k, v)))
+            .stdin(Stdio::null())
+            // Own process group: the terminal's Ctrl-C reaches only the launcher.
+            .process_group(0);
+        if let Some(dir) = &opts.log_dir {
+            let path = dir.join(format!("{}.log", p.cfg.name));
+            let file = File::options()
+                .create(true)
+                .append(true)
+                .open(&path)
+                .map_err(|source| LaunchError::Log {
+                    path: path.clone(),
+                    source,
+                })?;
+            let err = file
+                .try_clone()
+                .map_err(|source| LaunchError::Log { path, source })?;
+            cmd.stdout(file).stderr(err);
+        }
+        let child = cmd.spawn().map_err(|source| LaunchError::Spawn {
+            name: p.cfg.name.clone(),
+            binary: binary.clone(),
+            source,
+        })?;
+        p.pid = child.id();
+        p.child = Some(child);
+        p.spawned_at = Some(Instant::now());
+        p.ready = false;
+        p.restart_at = None;
+        on_event(&Event::Started {
+            name: p.cfg.name.clone(),
+            pid: p.pid,
+        });
+        Ok(())
+    }
+
+    fn start_due(&mut self, on_event: &mut dyn FnMut(&Event)) -> Result<(), LaunchError> {
+        for i in 0..self.procs.len() {
+            let p = &self.procs[i];
+            if p.child.is_some() || p.done {
+                continue;
+            }
+            let first_start = p.spawned_at.is_none();
+            let restart_due = p.restart_at.is_some_and(|t| Instant::now() >= t);
+            let deps_ready = p
+                .cfg
+                .after
+                .iter()
+                .all(|d| self.procs.iter().any(|q| &q.cfg.name == d && q.ready));
+            if (first_start && deps_ready) || restart_due {
+                self.spawn(i, on_event)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn check_readiness(&mut self, on_event: &mut dyn FnMut(&Event)) {
+        let limit = Duration::from_millis(self.topology.ready_timeout_ms);
+        let late = self.procs.iter().find(|p| {
+            p.child.is_some() && !p.ready && p.spawned_at.is_some_and(|t| t.elapsed() > limit)
+        });
+        if let Some(p) = late {
+            let reason = format!(
+                "{} sent no heartbeat within {} ms of its start",
+                p.cfg.name,
+                limit.as_millis()
+            );
+            self.fail(reason, on_event);
+        }
+    }
+
+    fn reap(&mut self, on_event: &mut dyn FnMut(&Event)) {
+        for i in 0..self.procs.len() {
+            let p = &mut self.procs[i];
+            let Some(child) = p.child.as_mut() else {
+                continue;
+            };
+            let status = match child.try_wait() {
+                Ok(Some(status)) => status,
+                Ok(None) => continue,
+                Err(_) => continue,
+            };
+            let exit = ExitInfo::from_status(status);
+            p.child = None;
+            p.last_exit = Some(exit);
+            let name = p.cfg.name.clone();
+            on_event(&Event::Exited {
+                name: name.clone(),
+                pid: p.pid,
+                exit,
+            });
+            if self.phase != Phase::Running {
+                p.done = true;
+                continue;
+            }
+            if p.cfg.ends_run && exit.success() {
+                p.done = true;
+                self.begin_stop(&format!("{name} finished the run"), libc::SIGTERM, on_event);
+                continue;
+            }
+            if let RestartPolicy::OnFailure {
+                max_restarts,
+                backoff_ms,
+            } = p.cfg.restart
+                && !exit.success()
+                && p.restarts < max_restarts
+            {
+                p.restarts += 1;
+                let backoff =
+                    Duration::from_millis(backoff_ms.saturating_mul(1 << (p.restarts - 1).min(16)));
+                p.restart_at = Some(Instant::now() + backoff);
+                on_event(&Event::Restarting {
+                    name,
+                    attempt: p.restarts,
+                    backoff,
+                });
+                continue;
+            }
+            p.done = true;
+            if p.cfg.critical {
+                self.fail(format!("critical process {name} {exit}"), on_event);
+            } else if !exit.success() {
+                // A non-critical process failed for good: the run goes on without it.
+                on_event(&Event::Stopping {
+                    reason: format!("{name} {exit}; not critical, continuing without it"),
+                });
+            }
+        }
+    }
+
+    fn fail(&mut self, reason: String, on_event: &mut dyn FnMut(&Event)) {
+        if self.failure.is_none() {
+            self.failure = Some(reason.clone());
+        }
+        self.begin_stop(&reason, libc::SIGTERM, on_event);
+    }
+
+    fn begin_stop(&mut self, reason: &str, signal: i32, on_event: &mut dyn FnMut(&Event)) {
+        if self.phase != Phase::Running {
+            return;
+        }
+        self.phase = Phase::Stopping {
+            since: Instant::now(),
+            killed: false,
+        };
+        on_event(&Event::Stopping {
+            reason: reason.to_string(),
+        });
+        // Reverse start order: consumers stop before the producers they depend on.
+        for p in self.procs.iter().rev() {
+            if p.child.is_some() {
+                signal_group(p.pid, signal);
+            }
+        }
+    }
+
+    fn kill_remaining(&mut self, on_event: &mut dyn FnMut(&Event)) {
+        if let Phase::Stopping { since, .. } = self.phase {
+            self.phase = Phase::Stopping {
+                since,
+                killed: true,
+            };
+        }
+        for p in &self.procs {
+            if p.child.is_some() {
+                on_event(&Event::Killing {
+                    name: p.cfg.name.clone(),
+                });
+                signal_group(p.pid, libc::SIGKILL);
+            }
+        }
+    }
+
+    /// Last resort on any exit path: SIGKILL and reap whatever still runs.
+    fn kill_all(&mut self) {
+        for p in &mut self.procs {
+            if let Some(mut child) = p.child.take() {
+                signal_group(p.pid, libc::SIGKILL);
+                if let Ok(status) = child.wait() {
+                    p.last_exit = Some(ExitInfo::from_status(status));
+                }
+            }
+        }
+    }
+}
+
+/// Sends `signal` to the process group led by `pid` (every child leads its own).
+fn signal_group(pid: u32, signal: i32) {
+    // SAFETY: kill(2) with a negative pid signals that process group; no memory is involved.
+    unsafe {
+        libc::kill(-(pid as i32), signal);
+    }
+}
+
+/// One line per event, for the terminal.
+pub fn describe(event: &Event) -> String {
+    match event {
+        Event::Started { name, pid } => format!("[launcher] {name:<10} started    pid {pid}"),
+        Event::Ready { name, pid, after } => format!(
+            "[launcher] {name:<10} ready      pid {pid} (first heartbeat after {} ms)",
+            after.as_millis()
+        ),
+        Event::AllReady => "[launcher] all processes ready".into(),
+        Event::Exited { name, pid, exit } => {
+            format!("[launcher] {name:<10} exited     pid {pid}: {exit}")
+        }
+        Event::Restarting {
+            name,
+            attempt,
+            backoff,
+        } => format!(
+            "[launcher] {name:<10} restarting (attempt {attempt}) in {} ms",
+            backoff.as_millis()
+        ),
+        Event::Stopping { reason } => format!("[launcher] stopping: {reason}"),
+        Event::Killing { name } => format!("[launcher] {name:<10} did not stop in time: SIGKILL"),
+        Event::CleanedUp { nodes } => format!(
+            "[launcher] removed iceoryx2 resources of dead nodes: {}",
+            nodes.join(", ")
+        ),
+    }
+}

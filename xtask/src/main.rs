@@ -1,0 +1,202 @@
+//! `cargo xtask`: see `cargo xtask --help`.
+
+use clap::{Args, Parser, Subcommand};
+use softjig_shared::config::{CellConfig, PartCatalog, Topology};
+use std::path::PathBuf;
+use std::process::{Command, ExitCode};
+use xtask::launch::{self, LaunchOptions, StopHandle};
+use xtask::paths;
+
+/// softjig's automation: run the cell, the tests and the benchmarks.
+#[derive(Debug, Parser)]
+#[command(name = "cargo xtask", bin_name = "cargo xtask")]
+struct Cli {
+    #[command(subcommand)]
+    task: Task,
+}
+
+#[derive(Debug, Subcommand)]
+enum Task {
+    /// Run the sim topology: the five services with the digital twin standing in for the hardware.
+    Sim(RunArgs),
+    /// Run the cell topology: the five services against the real robot, I/O module and camera.
+    Cell(RunArgs),
+    /// The test command: fmt --check, clippy -D warnings, build, and every test.
+    Test,
+    /// Benchmarks; each prints a table and writes JSON under target/bench/.
+    Bench {
+        #[command(subcommand)]
+        which: Bench,
+    },
+    /// Print the topic table (as embedded in ARCHITECTURE.md).
+    Topics,
+}
+
+#[derive(Debug, Subcommand)]
+enum Bench {
+    /// iceoryx2 against a Unix socket: a pose at 1 kHz and full 848x480 clouds at 30 Hz.
+    Ipc {
+        /// Samples per case (at least 1000 for the reported figures).
+        #[arg(long, default_value_t = 1000)]
+        samples: usize,
+    },
+}
+
+#[derive(Debug, Args)]
+struct RunArgs {
+    /// The topology file (default: config/topologies/<sim|cell>.toml).
+    #[arg(long, value_name = "FILE")]
+    topology: Option<PathBuf>,
+    /// Override the topology's iceoryx2 instance (1 to 24 of a-z, 0-9, '_').
+    #[arg(long, value_name = "NAME")]
+    instance: Option<String>,
+    /// Build and run the release binaries.
+    #[arg(long)]
+    release: bool,
+    /// Do not build; run the binaries as they are.
+    #[arg(long)]
+    no_build: bool,
+    /// Write each process's output to DIR/<name>.log instead of the terminal.
+    #[arg(long, value_name = "DIR")]
+    log_dir: Option<PathBuf>,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.task {
+        Task::Sim(args) => run_topology("sim", args),
+        Task::Cell(args) => run_topology("cell", args),
+        Task::Test => test(),
+        Task::Bench { which } => match which {
+            Bench::Ipc { samples } => bench_ipc(samples),
+        },
+        Task::Topics => {
+            print!("{}", softjig_shared::topics::markdown_table());
+            Ok(())
+        }
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn cargo() -> Command {
+    let mut cmd = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()));
+    cmd.current_dir(paths::workspace_root());
+    cmd
+}
+
+fn run_step(what: &str, cmd: &mut Command) -> Result<(), String> {
+    eprintln!("==> {what}");
+    let status = cmd
+        .status()
+        .map_err(|e| format!("{what}: cannot run: {e}"))?;
+    if status.success() {
+        Ok(())
+    } else {
+        Err(format!("{what} failed ({status})"))
+    }
+}
+
+fn build_services(release: bool) -> Result<(), String> {
+    let mut cmd = cargo();
+    cmd.args(["build", "--bins", "--workspace", "--exclude", "xtask"]);
+    if release {
+        cmd.arg("--release");
+    }
+    run_step("building the services", &mut cmd)
+}
+
+fn run_topology(default: &str, args: RunArgs) -> Result<(), String> {
+    let file = args
+        .topology
+        .unwrap_or_else(|| paths::topology_file(default));
+    // Every config is checked before any process starts: a bad file stops the launch here.
+    let topology = Topology::load(&file).map_err(|e| e.to_string())?;
+    CellConfig::load(&topology.cell_config_path()).map_err(|e| e.to_string())?;
+    PartCatalog::load_dir(&topology.parts_dir_path()).map_err(|e| e.to_string())?;
+    if !args.no_build {
+        build_services(args.release)?;
+    }
+    let stop = StopHandle::new();
+    let handler_stop = stop.clone();
+    ctrlc::set_handler(move || handler_stop.stop())
+        .map_err(|e| format!("cannot install the Ctrl-C handler: {e}"))?;
+    let opts = LaunchOptions {
+        bin_dir: paths::bin_dir(args.release),
+        instance: args.instance,
+        log_dir: args.log_dir,
+        env: Vec::new(),
+    };
+    println!(
+        "[launcher] topology {} ({}), {} processes",
+        topology.name,
+        file.display(),
+        topology.processes.len()
+    );
+    let outcome = launch::launch(&topology, &opts, &stop, &mut |e| {
+        println!("{}", launch::describe(e))
+    })
+    .map_err(|e| e.to_string())?;
+    println!("[launcher] exit statuses:");
+    for e in &outcome.exits {
+        println!("[launcher]   {:<10} pid {:>7}: {}", e.name, e.pid, e.exit);
+    }
+    for path in &outcome.leftovers {
+        println!("[launcher] left behind: {}", path.display());
+    }
+    match (&outcome.failure, outcome.success()) {
+        (_, true) => Ok(()),
+        (Some(f), _) => Err(f.clone()),
+        (None, false) if !outcome.leftovers.is_empty() => {
+            Err("iceoryx2 resources were left behind".into())
+        }
+        (None, false) => Err("a process exited with a failure".into()),
+    }
+}
+
+fn test() -> Result<(), String> {
+    run_step(
+        "cargo fmt --check",
+        cargo().args(["fmt", "--all", "--check"]),
+    )?;
+    run_step(
+        "cargo clippy -D warnings",
+        cargo().args([
+            "clippy",
+            "--workspace",
+            "--all-targets",
+            "--",
+            "-D",
+            "warnings",
+        ]),
+    )?;
+    // The end-to-end tests launch the real service binaries.
+    build_services(false)?;
+    run_step("cargo test", cargo().args(["test", "--workspace"]))
+}
+
+fn bench_ipc(samples: usize) -> Result<(), String> {
+    let out = paths::target_dir().join("bench");
+    std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
+    run_step(
+        "IPC benchmark (release)",
+        cargo()
+            .args([
+                "bench",
+                "-p",
+                "softjig-shared",
+                "--bench",
+                "ipc",
+                "--",
+                "--samples",
+                &samples.to_string(),
+                "--json",
+            ])
+            .arg(out.join("ipc.json")),
+    )
+}
