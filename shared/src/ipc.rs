@@ -213,13 +213,14 @@ impl Pub<Clouds> {
         Ok(Self { port, notifier })
     }
 
-    /// Publishes a cloud of `len` points written in place by `fill(index)`, with `header`
-    /// (its `num_points` is set to `len`). More than one full frame is an error, not a crash.
+    /// Publishes a cloud of `len` points written in place by `fill(index)`, then the header
+    /// that `header()` returns once the points are written (its `num_points` is set to `len`).
+    /// More than one full frame is an error, not a crash.
     pub fn publish_with(
         &self,
-        mut header: CloudHeader,
         len: usize,
         fill: impl FnMut(usize) -> CloudPoint,
+        header: impl FnOnce() -> CloudHeader,
     ) -> Result<(), IpcError> {
         if len > MAX_CLOUD_POINTS {
             return Err(IpcError::CloudTooLarge {
@@ -228,20 +229,21 @@ impl Pub<Clouds> {
             });
         }
         let info = &Clouds::INFO;
-        let mut sample = self
+        let sample = self
             .port
             .loan_slice_uninit(len)
             .map_err(|e| port_error(info, "loan a cloud", e))?;
-        header.num_points = len as u32;
-        *sample.user_header_mut() = header;
-        let sample = sample.write_from_fn(fill);
+        let mut sample = sample.write_from_fn(fill);
+        let mut h = header();
+        h.num_points = len as u32;
+        *sample.user_header_mut() = h;
         sample.send().map_err(|e| port_error(info, "send", e))?;
         self.notify()
     }
 
     /// Publishes a copy of `points` (see [`publish_with`](Self::publish_with)).
     pub fn publish(&self, header: CloudHeader, points: &[CloudPoint]) -> Result<(), IpcError> {
-        self.publish_with(header, points.len(), |i| points[i])
+        self.publish_with(points.len(), |i| points[i], || header)
     }
 }
 
