@@ -1,1 +1,177 @@
-//! config
+//! Config: the shipped files load; every rejected case names its file, field and value.
+
+use softjig_shared::config::{CellConfig, ConfigError, PartCatalog, PartConfig, Topology};
+use softjig_tests::{TempDir, workspace_root};
+
+fn cell_error(text: &str) -> ConfigError {
+    let dir = TempDir::new("cfg");
+    let path = dir.write("cell.toml", text);
+    let err = CellConfig::load(&path).expect_err("must be rejected");
+    assert!(
+        err.to_string().contains(&path.display().to_string()),
+        "error must name the file: {err}"
+    );
+    err
+}
+
+fn part_error(text: &str) -> ConfigError {
+    let dir = TempDir::new("part");
+    let path = dir.write("p.toml", text);
+    let err = PartConfig::load(&path).expect_err("must be rejected");
+    assert!(
+        err.to_string().contains(&path.display().to_string()),
+        "{err}"
+    );
+    err
+}
+
+#[test]
+fn shipped_configs_load() {
+    let root = workspace_root();
+    let cell = CellConfig::load(&root.join("config/cell.toml")).expect("cell.toml");
+    assert_eq!(
+        cell,
+        CellConfig::default(),
+        "cell.toml documents the defaults"
+    );
+    let catalog = PartCatalog::load_dir(&root.join("config/parts")).expect("parts");
+    let ids: Vec<_> = catalog.parts.iter().map(|p| p.id.as_str()).collect();
+    assert_eq!(ids, ["a", "b", "c", "d", "e", "f", "g", "h", "i", "j"]);
+    assert!((catalog.get("h").expect("h").mass_kg() - 0.190).abs() < 1e-12);
+    for name in ["sim", "cell"] {
+        let t = Topology::load(&root.join(format!("config/topologies/{name}.toml"))).expect(name);
+        CellConfig::load(&t.cell_config_path()).expect("the topology's cell config");
+        assert_eq!(
+            t.instance, name,
+            "each topology has its own iceoryx2 instance"
+        );
+    }
+}
+
+#[test]
+fn missing_file_is_named() {
+    let err =
+        CellConfig::load(std::path::Path::new("/nonexistent/cell.toml")).expect_err("missing");
+    assert!(matches!(err, ConfigError::Read { .. }));
+    assert!(err.to_string().contains("/nonexistent/cell.toml"), "{err}");
+}
+
+#[test]
+fn unknown_key_is_named() {
+    let err = cell_error("[jig]\ndome_radius_m = 0.06\n");
+    assert_eq!(err.field(), "jig.dome_radius_m", "{err}");
+    assert!(err.to_string().contains("dome_radius_m"), "{err}");
+    assert!(err.to_string().contains(":2"), "line number: {err}");
+}
+
+#[test]
+fn wrong_type_is_named() {
+    let err = cell_error("[camera]\nrate_hz = \"fast\"\n");
+    assert_eq!(err.field(), "camera.rate_hz", "{err}");
+}
+
+#[test]
+fn threshold_above_atmosphere_is_rejected() {
+    let err = cell_error("[jig]\njam_threshold_kpa = 5.0\n");
+    assert_eq!(err.field(), "jig.jam_threshold_kpa");
+    assert!(err.to_string().contains("= 5"), "value: {err}");
+    let err = cell_error("[jig]\njam_threshold_kpa = -120.0\n");
+    assert_eq!(err.field(), "jig.jam_threshold_kpa");
+    assert!(err.to_string().contains("absolute vacuum"), "{err}");
+}
+
+#[test]
+fn overlapping_valve_coils_are_rejected() {
+    let err = cell_error("[io]\nvacuum_valve_coil = 3\nreset_valve_coil = 3\n");
+    assert_eq!(err.field(), "io.reset_valve_coil");
+    assert!(err.to_string().contains("overlaps"), "{err}");
+}
+
+#[test]
+fn inconsistent_values_are_rejected() {
+    for (text, field) in [
+        (
+            "[stamp]\ndepth_min_mm = 20.0\ndepth_max_mm = 10.0\n",
+            "stamp.depth_max_mm",
+        ),
+        ("[stamp]\ndepth_max_mm = 80.0\n", "stamp.depth_max_mm"),
+        ("[jig]\nmembrane_friction = -1.0\n", "jig.membrane_friction"),
+        ("[camera]\nwidth_px = 1280\n", "camera.width_px"),
+        (
+            "[motion]\nworkspace_max_mm = [0.0, 400.0, 600.0]\n",
+            "motion.workspace_max_mm[0]",
+        ),
+        ("[io]\nport = 0\n", "io.port"),
+        (
+            "[timing]\nheartbeat_timeout_ms = 10\n",
+            "timing.heartbeat_timeout_ms",
+        ),
+    ] {
+        let err = cell_error(text);
+        assert_eq!(err.field(), field, "{text}: {err}");
+    }
+}
+
+#[test]
+fn negative_mass_is_rejected() {
+    let err = part_error(
+        "id = \"x\"\nname = \"x\"\nmass_g = -3.0\nsize_mm = [1.0, 1.0, 1.0]\nmodel = { kind = \"shaft\" }\n",
+    );
+    assert_eq!(err.field(), "mass_g");
+    assert!(err.to_string().contains("-3"), "{err}");
+}
+
+#[test]
+fn bad_length_unit_is_named() {
+    let dir = TempDir::new("unit");
+    dir.write("m.stl", "solid x\nendsolid x\n");
+    let path = dir.write(
+        "p.toml",
+        "id = \"u\"\nname = \"u\"\nmass_g = 3.0\nmodel = { kind = \"mesh\", file = \"m.stl\", unit = \"furlong\" }\n",
+    );
+    let err = PartConfig::load(&path).expect_err("bad unit");
+    assert!(err.field().starts_with("model"), "{err}");
+    assert!(err.to_string().contains("furlong"), "{err}");
+}
+
+#[test]
+fn missing_mesh_file_is_named() {
+    let err = part_error(
+        "id = \"u\"\nname = \"u\"\nmass_g = 3.0\nmodel = { kind = \"mesh\", file = \"nope.stl\", unit = \"mm\" }\n",
+    );
+    assert_eq!(err.field(), "model.file");
+    assert!(err.to_string().contains("nope.stl"), "{err}");
+}
+
+#[test]
+fn topology_errors_are_named() {
+    let dir = TempDir::new("topo");
+    let base = "name = \"t\"\ninstance = \"t\"\ncell_config = \"c.toml\"\nparts_dir = \"p\"\n";
+    for (extra, field) in [
+        ("[[process]]\nname = \"robot\"\n", "process[0].name"),
+        (
+            "[[process]]\nname = \"planner\"\n[[process]]\nname = \"planner\"\n",
+            "process[1].name",
+        ),
+        (
+            "[[process]]\nname = \"planner\"\nafter = [\"grader\"]\n",
+            "process[0].after[0]",
+        ),
+        (
+            "[[process]]\nname = \"planner\"\nrestart = { policy = \"on-failure\", max_restarts = 0, backoff_ms = 1 }\n",
+            "process[0].restart.max_restarts",
+        ),
+        (
+            "[[process]]\nname = \"planner\"\nrestart = { policy = \"sometimes\" }\n",
+            "process[0].restart",
+        ),
+    ] {
+        let path = dir.write("t.toml", &format!("{base}{extra}"));
+        let err = Topology::load(&path).expect_err(extra);
+        assert!(err.field().starts_with(field), "{extra}: {err}");
+    }
+    let bad = base.replace("\"t\"\ncell", "\"T-1\"\ncell") + "[[process]]\nname = \"planner\"\n";
+    let path = dir.write("bad.toml", &bad);
+    let err = Topology::load(&path).expect_err("instance");
+    assert_eq!(err.field(), "instance", "{err}");
+}

@@ -1,1 +1,109 @@
-//! launcher
+//! The launcher, through the xtask library, on the real sim topology and the real binaries:
+//! readiness comes from heartbeats (no sleeps), SIGINT stops everything cleanly, a SIGKILLed
+//! service is reported and cleaned up, and no process or iceoryx2 file survives.
+
+use softjig_shared::config::Topology;
+use softjig_shared::ipc;
+use softjig_tests::{TempDir, bin_dir, process_exists, unique_instance, workspace_root};
+use std::collections::BTreeMap;
+use xtask::launch::{self, Event, LaunchOptions, Outcome, StopHandle};
+
+fn sim_topology() -> Topology {
+    Topology::load(&workspace_root().join("config/topologies/sim.toml")).expect("sim.toml")
+}
+
+fn options(instance: &str, logs: &TempDir) -> LaunchOptions {
+    LaunchOptions {
+        bin_dir: bin_dir(),
+        instance: Some(instance.to_string()),
+        log_dir: Some(logs.path().to_path_buf()),
+        env: vec![("SOFTJIG_LOG".into(), "warn".into())],
+    }
+}
+
+/// Runs `topology`, calling `on_ready` once every process has sent its first heartbeat.
+fn run(
+    topology: &Topology,
+    tag: &str,
+    mut on_ready: impl FnMut(&BTreeMap<String, u32>, &StopHandle),
+) -> (Outcome, BTreeMap<String, u32>, Vec<Event>) {
+    let instance = unique_instance(tag);
+    let logs = TempDir::new(tag);
+    let stop = StopHandle::new();
+    let mut pids = BTreeMap::new();
+    let mut events = Vec::new();
+    let outcome = launch::launch(topology, &options(&instance, &logs), &stop, &mut |e| {
+        match e {
+            Event::Started { name, pid } => {
+                pids.insert(name.clone(), *pid);
+            }
+            Event::AllReady => on_ready(&pids, &stop),
+            _ => {}
+        }
+        events.push(e.clone());
+    })
+    .expect("launch");
+    assert!(
+        ipc::leftovers(&instance).expect("scan").is_empty(),
+        "iceoryx2 files left behind"
+    );
+    for (name, pid) in &pids {
+        assert!(
+            !process_exists(*pid),
+            "{name} (pid {pid}) outlived the launcher"
+        );
+    }
+    if !outcome.success() {
+        for entry in std::fs::read_dir(logs.path()).expect("logs").flatten() {
+            let text = std::fs::read_to_string(entry.path()).unwrap_or_default();
+            eprintln!("--- {}\n{text}", entry.path().display());
+        }
+    }
+    (outcome, pids, events)
+}
+
+#[test]
+fn sim_round_trip_ends_the_run_with_every_process_exiting_zero() {
+    let (outcome, _, events) = run(&sim_topology(), "rt", |_, _| {});
+    assert!(outcome.success(), "{outcome:?}");
+    assert_eq!(outcome.exits.len(), 6);
+    assert!(events.iter().any(
+        |e| matches!(e, Event::Stopping { reason } if reason.contains("supervisor finished"))
+    ));
+}
+
+#[test]
+fn sigint_stops_every_process_cleanly() {
+    let mut topology = sim_topology();
+    let supervisor = topology.process_mut("supervisor").expect("supervisor");
+    supervisor.args = vec!["--mode".into(), "serve".into()];
+    let (outcome, _, events) = run(&topology, "int", |_, stop| stop.stop());
+    assert!(outcome.success(), "{outcome:?}");
+    assert_eq!(outcome.exits.len(), 6, "{:?}", outcome.exits);
+    assert!(outcome.exits.iter().all(|e| e.exit.code == 0));
+    assert!(events.iter().any(|e| matches!(e, Event::AllReady)));
+}
+
+#[test]
+fn a_sigkilled_service_is_reported_and_the_rest_is_stopped() {
+    let mut topology = sim_topology();
+    topology.process_mut("supervisor").expect("supervisor").args =
+        vec!["--mode".into(), "serve".into()];
+    let (outcome, _, _) = run(&topology, "kill", |pids, _| {
+        // SAFETY: signalling a child we started and that is alive.
+        unsafe { libc::kill(pids["grader"] as i32, libc::SIGKILL) };
+    });
+    assert!(!outcome.success());
+    let failure = outcome.failure.as_deref().expect("a failure");
+    assert!(
+        failure.contains("grader") && failure.contains("SIGKILL"),
+        "{failure}"
+    );
+    for e in &outcome.exits {
+        if e.name == "grader" {
+            assert_eq!(e.exit.code, 137, "128 + SIGKILL");
+        } else {
+            assert_eq!(e.exit.code, 0, "{} should stop cleanly: {}", e.name, e.exit);
+        }
+    }
+}

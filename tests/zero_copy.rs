@@ -1,1 +1,161 @@
-//! zero_copy
+//! The zero-copy contract: point clouds of every size class from empty to one full 848x480
+//! frame cross from this process to another through iceoryx2 intact, header included; a cloud
+//! larger than a frame is a clear error, not a crash.
+
+use softjig_shared::ipc::{self, IpcError, Pub};
+use softjig_shared::{
+    CameraIntrinsics, CloudHeader, CloudPoint, FrameId, MAX_CLOUD_POINTS, Pose, ServiceId,
+};
+use softjig_tests::{cloud_digest, unique_instance};
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+
+/// Removes the instance's iceoryx2 resources when dropped, also when an assertion fails
+/// (declared first, so it runs after the ports and the node are gone).
+struct Cleanup(String);
+
+impl Drop for Cleanup {
+    fn drop(&mut self) {
+        let _ = ipc::remove_instance(&self.0);
+    }
+}
+
+/// The peer process: killed when dropped, unless it already exited.
+struct Peer(Child);
+
+impl Drop for Peer {
+    fn drop(&mut self) {
+        if self.0.try_wait().ok().flatten().is_none() {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+}
+
+fn header(seq: u64, len: usize) -> CloudHeader {
+    CloudHeader {
+        stamp_ns: 1_000_000_007u64.wrapping_mul(seq.wrapping_add(1)),
+        seq,
+        frame: FrameId::Camera,
+        camera_pose: Pose {
+            frame: FrameId::World,
+            position_m: [0.45, -0.15, 0.4 + (seq % 1000) as f64 * 1e-3],
+            orientation_wxyz: [0.5, -0.5, 0.5, -0.5],
+        },
+        intrinsics: CameraIntrinsics {
+            width: 848,
+            height: 480,
+            fx: 428.5,
+            fy: 427.25,
+            cx: 424.0 + (seq % 1000) as f64,
+            cy: 240.0,
+        },
+        num_points: len as u32,
+    }
+}
+
+fn point(i: usize, seq: u64) -> CloudPoint {
+    let x = (i % 848) as f32 * 1e-3 - 0.424;
+    let y = (i / 848) as f32 * 1e-3 - 0.24;
+    // Mix in a NaN now and then: dropped pixels must cross intact too.
+    let z = if i % 977 == 13 {
+        f32::NAN
+    } else {
+        0.5 + ((i as u64 ^ seq) % 101) as f32 * 1e-4
+    };
+    CloudPoint { xyz_m: [x, y, z] }
+}
+
+#[test]
+fn clouds_from_empty_to_a_full_frame_cross_processes_intact() {
+    let instance = unique_instance("zc");
+    let _cleanup = Cleanup(instance.clone());
+    let node = ipc::node(&instance, ServiceId::Simcell, false).expect("node");
+    let publisher = Pub::open_clouds(&node).expect("cloud publisher");
+
+    let child = Command::new(env!("CARGO_BIN_EXE_softjig-cloud-echo"))
+        .arg(&instance)
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("start the peer");
+    let mut peer = Peer(child);
+    let mut lines = BufReader::new(peer.0.stdout.take().expect("stdout")).lines();
+    assert_eq!(lines.next().expect("ready").expect("read"), "ready");
+    // The peer's subscriber exists now: connect to it before the first cloud.
+    publisher.update_connections().expect("connect");
+
+    // Every size class: empty, tiny, odd, powers of two and their neighbours, one row, one
+    // image, and the last two sizes below the maximum.
+    let mut sizes = vec![
+        0, 1, 2, 3, 7, 848, 849, 4095, 4096, 4097, 65_536, 123_457, 262_144,
+    ];
+    sizes.extend([MAX_CLOUD_POINTS / 2, MAX_CLOUD_POINTS - 1, MAX_CLOUD_POINTS]);
+    for (seq, &len) in sizes.iter().enumerate() {
+        let seq = seq as u64;
+        let expected: Vec<CloudPoint> = (0..len).map(|i| point(i, seq)).collect();
+        let h = header(seq, len);
+        let reached = publisher.publish(h, &expected).expect("publish");
+        assert_eq!(
+            reached, 1,
+            "the cloud of {len} points reached no subscriber"
+        );
+        let line = lines.next().expect("peer answer").expect("read");
+        let got: Vec<&str> = line.split(' ').collect();
+        assert_eq!(got.len(), 3, "peer said {line:?}");
+        assert_eq!(got[0], seq.to_string(), "sequence");
+        assert_eq!(
+            got[1],
+            len.to_string(),
+            "points received for a cloud of {len}"
+        );
+        assert_eq!(
+            got[2],
+            cloud_digest(&h, &expected).to_string(),
+            "cloud of {len} points changed on its way"
+        );
+    }
+
+    let mut end = header(u64::MAX, 0);
+    end.seq = u64::MAX;
+    publisher.publish(end, &[]).expect("publish end");
+    assert!(peer.0.wait().expect("peer exit").success());
+    drop(publisher);
+    drop(node);
+    drop(peer);
+    ipc::remove_instance(&instance).expect("cleanup");
+    assert_eq!(
+        ipc::leftovers(&instance).expect("scan"),
+        Vec::<std::path::PathBuf>::new()
+    );
+}
+
+#[test]
+fn a_cloud_larger_than_a_frame_is_an_error() {
+    let instance = unique_instance("zcbig");
+    let _cleanup = Cleanup(instance.clone());
+    let node = ipc::node(&instance, ServiceId::Simcell, false).expect("node");
+    let publisher = Pub::open_clouds(&node).expect("cloud publisher");
+    let err = publisher
+        .publish_with(
+            MAX_CLOUD_POINTS + 1,
+            |_| CloudPoint::default(),
+            CloudHeader::default,
+        )
+        .expect_err("oversize must be refused");
+    assert!(matches!(
+        err,
+        IpcError::CloudTooLarge { points, max } if points == MAX_CLOUD_POINTS + 1 && max == MAX_CLOUD_POINTS
+    ));
+    assert!(
+        err.to_string().contains("exceeds the maximum of 407040"),
+        "{err}"
+    );
+    // The publisher still works afterwards.
+    publisher
+        .publish(CloudHeader::default(), &[CloudPoint::default(); 3])
+        .expect("a valid cloud after the refused one");
+    drop(publisher);
+    drop(node);
+    ipc::remove_instance(&instance).expect("cleanup");
+    assert!(ipc::leftovers(&instance).expect("scan").is_empty());
+}

@@ -148,6 +148,15 @@ impl<T: Topic> Pub<T> {
         &self.port
     }
 
+    /// Connects to subscribers that appeared since the last send (a send does this too); lets a
+    /// caller that knows a subscriber exists make sure the next sample reaches it.
+    pub fn update_connections(&self) -> Result<(), IpcError> {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        self.port
+            .update_connections()
+            .map_err(|e| port_error(&T::INFO, "connect to subscribers", e))
+    }
+
     /// Wakes every subscriber's `WaitSet`; call after sending a loaned sample.
     pub fn notify(&self) -> Result<(), IpcError> {
         self.notifier
@@ -215,13 +224,13 @@ impl Pub<Clouds> {
 
     /// Publishes a cloud of `len` points written in place by `fill(index)`, then the header
     /// that `header()` returns once the points are written (its `num_points` is set to `len`).
-    /// More than one full frame is an error, not a crash.
+    /// More than one full frame is an error, not a crash. Returns the subscribers reached.
     pub fn publish_with(
         &self,
         len: usize,
         fill: impl FnMut(usize) -> CloudPoint,
         header: impl FnOnce() -> CloudHeader,
-    ) -> Result<(), IpcError> {
+    ) -> Result<usize, IpcError> {
         if len > MAX_CLOUD_POINTS {
             return Err(IpcError::CloudTooLarge {
                 points: len,
@@ -237,12 +246,13 @@ impl Pub<Clouds> {
         let mut h = header();
         h.num_points = len as u32;
         *sample.user_header_mut() = h;
-        sample.send().map_err(|e| port_error(info, "send", e))?;
-        self.notify()
+        let reached = sample.send().map_err(|e| port_error(info, "send", e))?;
+        self.notify()?;
+        Ok(reached)
     }
 
     /// Publishes a copy of `points` (see [`publish_with`](Self::publish_with)).
-    pub fn publish(&self, header: CloudHeader, points: &[CloudPoint]) -> Result<(), IpcError> {
+    pub fn publish(&self, header: CloudHeader, points: &[CloudPoint]) -> Result<usize, IpcError> {
         self.publish_with(points.len(), |i| points[i], || header)
     }
 }

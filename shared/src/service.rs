@@ -76,6 +76,16 @@ impl From<WaitSetRunResult> for Shutdown {
     }
 }
 
+/// Registers iceoryx2's signal handler (first call) and takes a pending SIGINT/SIGTERM.
+fn take_termination_request() -> Option<Shutdown> {
+    use iceoryx2_bb_posix::signal::{NonFatalFetchableSignal, SignalHandler};
+    match SignalHandler::last_signal() {
+        Some(NonFatalFetchableSignal::Interrupt) => Some(Shutdown::Interrupt),
+        Some(NonFatalFetchableSignal::Terminate) => Some(Shutdown::Terminate),
+        _ => None,
+    }
+}
+
 /// Sets up `tracing` on stderr; `SOFTJIG_LOG` filters (default `info`).
 pub fn init_logging() {
     let filter = tracing_subscriber::EnvFilter::try_from_env("SOFTJIG_LOG")
@@ -119,6 +129,7 @@ pub struct Runtime {
     status_requests: Sub<StatusRequests>,
     status_reports: Pub<StatusReports>,
     started: Instant,
+    early_stop: Cell<Option<Shutdown>>,
     seq: Cell<u64>,
     lifecycle: Cell<Lifecycle>,
     detail: Cell<Reason>,
@@ -127,6 +138,9 @@ pub struct Runtime {
 impl Runtime {
     /// Loads the topology and the cell config, and opens the node and the common ports.
     pub fn configure(service: ServiceId, args: &CommonArgs) -> Result<Self, RuntimeError> {
+        // Install iceoryx2's SIGINT/SIGTERM handler before anything else, so a signal that
+        // arrives before the first `WaitSet` wait is remembered, not fatal.
+        let early_stop = take_termination_request();
         let topology = Topology::load(&args.topology)?;
         let cell_path = args
             .config
@@ -148,6 +162,7 @@ impl Runtime {
             cell,
             instance,
             started: Instant::now(),
+            early_stop: Cell::new(early_stop),
             seq: Cell::new(0),
             lifecycle: Cell::new(Lifecycle::Running),
             detail: Cell::new(Text::new("running")),
@@ -159,6 +174,15 @@ impl Runtime {
             std::process::id()
         );
         Ok(rt)
+    }
+
+    /// A SIGINT/SIGTERM that arrived outside a `WaitSet` wait (during `configure` or a long
+    /// step). Loops check it before they wait; the `WaitSet` reports later signals itself.
+    pub fn stop_requested(&self) -> Option<Shutdown> {
+        if self.early_stop.get().is_none() {
+            self.early_stop.set(take_termination_request());
+        }
+        self.early_stop.get()
     }
 
     /// Loads the part catalog of the topology.
@@ -232,6 +256,10 @@ impl Runtime {
         let status = waitset
             .attach_notification(self.status_listener())
             .map_err(|e| IpcError::WaitSet(format!("{e:?}")))?;
+        if let Some(how) = self.stop_requested() {
+            self.set_lifecycle(Lifecycle::ShuttingDown);
+            return Ok(how);
+        }
         self.beat()?;
         let mut failure = None;
         let result = waitset

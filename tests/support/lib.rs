@@ -1,1 +1,125 @@
-//! Helpers for the end-to-end tests.
+//! Helpers for the end-to-end tests: unique iceoryx2 instances, temporary folders that remove
+//! themselves, and where the workspace and the service binaries are.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU32, Ordering};
+
+/// The workspace root.
+pub fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_default()
+}
+
+/// The folder of the service binaries this test binary was built with (`target/<profile>`).
+/// `cargo xtask test` builds them first; a missing one fails the test with that hint.
+pub fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    let dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .map(Path::to_path_buf)
+        .expect("target/<profile>/deps/<test>");
+    for bin in [
+        "planner",
+        "trajgen",
+        "vacuum",
+        "grader",
+        "supervisor",
+        "simcell",
+    ] {
+        assert!(
+            dir.join(bin).is_file(),
+            "{} is missing: run `cargo build --workspace --bins` first (`cargo xtask test` does)",
+            dir.join(bin).display()
+        );
+    }
+    dir
+}
+
+/// An iceoryx2 instance name no other test, run or topology uses.
+pub fn unique_instance(tag: &str) -> String {
+    static N: AtomicU32 = AtomicU32::new(0);
+    let n = N.fetch_add(1, Ordering::SeqCst);
+    format!("t{}_{}_{n}", std::process::id(), tag)
+}
+
+/// A temporary folder, removed (with its contents) on drop.
+#[derive(Debug)]
+pub struct TempDir(PathBuf);
+
+impl TempDir {
+    /// Creates a fresh folder under the system's temp dir.
+    pub fn new(tag: &str) -> Self {
+        let dir = std::env::temp_dir().join(unique_instance(tag));
+        std::fs::create_dir_all(&dir).expect("create temp dir");
+        Self(dir)
+    }
+
+    /// Its path.
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+
+    /// Writes `text` to `name` inside it and returns the file's path.
+    pub fn write(&self, name: &str, text: &str) -> PathBuf {
+        let path = self.0.join(name);
+        if let Some(parent) = path.parent() {
+            std::fs::create_dir_all(parent).expect("create parent");
+        }
+        std::fs::write(&path, text).expect("write file");
+        path
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// True while a process with `pid` exists.
+pub fn process_exists(pid: u32) -> bool {
+    // SAFETY: signal 0 only checks for existence and permission.
+    unsafe { libc::kill(pid as i32, 0) == 0 }
+}
+
+/// A 64-bit FNV-1a digest, to compare data that crossed a process boundary.
+pub fn fnv1a(bytes: impl IntoIterator<Item = u8>) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+/// The digest of a cloud: every header field and every point's bits.
+pub fn cloud_digest(h: &softjig_shared::CloudHeader, points: &[softjig_shared::CloudPoint]) -> u64 {
+    let mut bytes = Vec::with_capacity(128 + points.len() * 12);
+    bytes.extend_from_slice(&h.stamp_ns.to_le_bytes());
+    bytes.extend_from_slice(&h.seq.to_le_bytes());
+    bytes.extend_from_slice(&(h.frame as u32).to_le_bytes());
+    for v in h
+        .camera_pose
+        .position_m
+        .iter()
+        .chain(&h.camera_pose.orientation_wxyz)
+    {
+        bytes.extend_from_slice(&v.to_le_bytes());
+    }
+    let k = &h.intrinsics;
+    bytes.extend_from_slice(&k.width.to_le_bytes());
+    bytes.extend_from_slice(&k.height.to_le_bytes());
+    for v in [k.fx, k.fy, k.cx, k.cy] {
+        bytes.extend_from_slice(&v.to_le_bytes());
+    }
+    bytes.extend_from_slice(&h.num_points.to_le_bytes());
+    for p in points {
+        for c in p.xyz_m {
+            bytes.extend_from_slice(&c.to_bits().to_le_bytes());
+        }
+    }
+    fnv1a(bytes)
+}

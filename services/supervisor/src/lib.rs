@@ -197,6 +197,9 @@ fn round_trip(rt: &Runtime) -> Result<Shutdown, RuntimeError> {
     let status_guard = waitset
         .attach_notification(rt.status_listener())
         .map_err(waitset_err)?;
+    if let Some(how) = rt.stop_requested() {
+        return Ok(how);
+    }
     rt.beat()?;
 
     let mut outcome: Option<Result<(), RuntimeError>> = None;
