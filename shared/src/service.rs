@@ -247,6 +247,16 @@ impl Runtime {
     /// The loop of a service that only has to be alive: heartbeat at its period, answer status
     /// requests, and return on SIGINT/SIGTERM.
     pub fn run_until_stopped(&self) -> Result<Shutdown, RuntimeError> {
+        self.run_while(|| true)
+    }
+
+    /// Like [`run_until_stopped`](Self::run_until_stopped), and also returns
+    /// [`Shutdown::Finished`] when `keep_going` (asked at every heartbeat) says false — for a
+    /// service whose work runs on another thread.
+    pub fn run_while(
+        &self,
+        mut keep_going: impl FnMut() -> bool,
+    ) -> Result<Shutdown, RuntimeError> {
         let waitset = WaitSetBuilder::new()
             .create::<Ipc>()
             .map_err(|e| IpcError::WaitSet(format!("{e:?}")))?;
@@ -265,6 +275,9 @@ impl Runtime {
         let result = waitset
             .wait_and_process(|id| {
                 let step = if id.has_event_from(&tick) {
+                    if !keep_going() {
+                        return CallbackProgression::Stop;
+                    }
                     self.beat()
                 } else if id.has_event_from(&status) {
                     self.answer_status().map(|_| ())

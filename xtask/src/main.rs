@@ -40,6 +40,12 @@ enum Bench {
         #[arg(long, default_value_t = 1000)]
         samples: usize,
     },
+    /// The trajgen control loop: compute per online update, 1 kHz period jitter, allocations.
+    Trajgen {
+        /// Seconds of the 1 kHz loop.
+        #[arg(long, default_value_t = 10)]
+        seconds: u64,
+    },
 }
 
 #[derive(Debug, Args)]
@@ -69,6 +75,7 @@ fn main() -> ExitCode {
         Task::Test => test(),
         Task::Bench { which } => match which {
             Bench::Ipc { samples } => bench_ipc(samples),
+            Bench::Trajgen { seconds } => bench_trajgen(seconds),
         },
         Task::Topics => {
             print!("{}", softjig_shared::topics::markdown_table());
@@ -180,9 +187,34 @@ fn test() -> Result<(), String> {
     run_step("cargo test", cargo().args(["test", "--workspace"]))
 }
 
-fn bench_ipc(samples: usize) -> Result<(), String> {
+fn bench_dir() -> Result<PathBuf, String> {
     let out = paths::target_dir().join("bench");
     std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
+    Ok(out)
+}
+
+fn bench_trajgen(seconds: u64) -> Result<(), String> {
+    let out = bench_dir()?;
+    run_step(
+        "trajgen benchmark (release)",
+        cargo()
+            .args([
+                "bench",
+                "-p",
+                "softjig-trajgen",
+                "--bench",
+                "trajgen",
+                "--",
+                "--seconds",
+            ])
+            .arg(seconds.to_string())
+            .arg("--json")
+            .arg(out.join("trajgen.json")),
+    )
+}
+
+fn bench_ipc(samples: usize) -> Result<(), String> {
+    let out = bench_dir()?;
     run_step(
         "IPC benchmark (release)",
         cargo()

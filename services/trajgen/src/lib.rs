@@ -1,20 +1,26 @@
 //! # trajgen
 //!
-//! The trajectory generator: turns motion commands into a jerk-limited 1 kHz TCP setpoint stream.
+//! The trajectory generator: turns the supervisor's motion commands into a jerk-limited TCP
+//! setpoint stream for the robot (the twin's robot in sim, a robot bridge in the cell).
 //!
-//! Today this process joins its topology like every service (node `trajgen`, heartbeat, status
-//! replies, clean SIGINT/SIGTERM shutdown); its own capability lands with its issue, and until
-//! then its status detail says so, so that nobody mistakes it for a working trajgen.
+//! * [`motion`]: the online generator (Ruckig over position + rotation vector; re-targeting,
+//!   jerk-limited stops, validation) — plain Rust, unit-tested without IPC.
+//! * [`control`]: the fixed-rate loop with absolute deadlines and overrun counting, generic over
+//!   its I/O ([`control::LoopIo`]) so the same loop runs over iceoryx2, in the benchmark and in
+//!   tests.
+//! * [`offline`]: the same model for `trajgen plan` (offline checks).
+//! * [`service`]: the process: iceoryx2 ports, the real-time thread, heartbeats.
+
+pub mod control;
+pub mod limits;
+pub mod motion;
+pub mod offline;
+pub mod service;
 
 use softjig_shared::ServiceId;
-use softjig_shared::service::{CommonArgs, Runtime, RuntimeError, Shutdown};
 
 /// This process.
 pub const SERVICE: ServiceId = ServiceId::Trajgen;
 
-/// configure → run → shutdown.
-pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
-    let rt = Runtime::configure(SERVICE, args)?;
-    rt.set_detail("alive; trajgen capability not implemented yet");
-    rt.run_until_stopped()
-}
+#[cfg(test)]
+mod tests;

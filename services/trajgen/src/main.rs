@@ -1,19 +1,110 @@
-//! `trajgen`: see the library's docs.
+//! `trajgen`: the trajectory-generator service, and `trajgen plan` for offline checks.
 
-use clap::Parser;
+use clap::{Parser, Subcommand};
+use softjig_shared::config::CellConfig;
 use softjig_shared::service::{self, CommonArgs};
+use softjig_trajgen::limits::Limits;
+use softjig_trajgen::offline::{self, State};
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-/// The trajectory generator: turns motion commands into a jerk-limited 1 kHz TCP setpoint stream.
+/// Turns motion commands into a jerk-limited 1 kHz TCP setpoint stream.
 #[derive(Debug, Parser)]
 #[command(name = "trajgen", version)]
 struct Cli {
     #[command(flatten)]
     common: CommonArgs,
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Plan one time-optimal, synchronised 6-DoF motion offline and print it.
+    Plan {
+        /// Start state: '{"position": [x, y, z, rx, ry, rz], "velocity": [...], "acceleration": [...]}'
+        /// in m, rad, s (velocity and acceleration default to 0).
+        #[arg(long, value_name = "JSON")]
+        from: String,
+        /// Target state, same form.
+        #[arg(long, value_name = "JSON")]
+        to: String,
+        /// Limits: '{"max_velocity": [6], "max_acceleration": [6], "max_jerk": [6]}' (SI);
+        /// default: the [motion] section of --cell-config.
+        #[arg(long, value_name = "JSON")]
+        limits: Option<String>,
+        /// The cell config whose motion limits are the default.
+        #[arg(long, value_name = "FILE", default_value = "config/cell.toml")]
+        cell_config: PathBuf,
+        /// Sample period, s.
+        #[arg(long, default_value_t = 0.01)]
+        dt: f64,
+        /// Print JSON (`duration_s`, `samples`: `t`, `position`, `velocity`, `acceleration`).
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn parse<T: serde::de::DeserializeOwned>(what: &str, text: &str) -> Result<T, String> {
+    serde_json::from_str(text).map_err(|e| format!("{what}: {e}"))
+}
+
+fn plan(
+    from: &str,
+    to: &str,
+    limits: Option<&str>,
+    cell: &Path,
+    dt: f64,
+    json: bool,
+) -> Result<(), String> {
+    let from: State = parse("--from", from)?;
+    let to: State = parse("--to", to)?;
+    let limits = match limits {
+        Some(text) => parse::<Limits>("--limits", text)?,
+        None => Limits::from_config(&CellConfig::load(cell).map_err(|e| e.to_string())?.motion),
+    };
+    let profile = offline::plan(&from, &to, &limits, dt)?;
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string(&profile).map_err(|e| e.to_string())?
+        );
+    } else {
+        println!(
+            "duration {:.6} s, {} samples",
+            profile.duration_s,
+            profile.samples.len()
+        );
+        for s in &profile.samples {
+            println!("t {:8.4}  p {:?}", s.t, s.position);
+        }
+    }
+    Ok(())
 }
 
 fn main() -> ExitCode {
-    service::init_logging();
     let cli = Cli::parse();
-    service::exit_code(softjig_trajgen::SERVICE, softjig_trajgen::run(&cli.common))
+    match cli.command {
+        Some(Command::Plan {
+            from,
+            to,
+            limits,
+            cell_config,
+            dt,
+            json,
+        }) => match plan(&from, &to, limits.as_deref(), &cell_config, dt, json) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::from(2)
+            }
+        },
+        None => {
+            service::init_logging();
+            service::exit_code(
+                softjig_trajgen::SERVICE,
+                softjig_trajgen::service::run(&cli.common),
+            )
+        }
+    }
 }

@@ -1,0 +1,230 @@
+//! The trajgen process: the main thread keeps the service alive (heartbeat, status, signals);
+//! a real-time thread runs the control loop over iceoryx2.
+//!
+//! The control thread opens its own iceoryx2 node (ports of the single-threaded `ipc` service
+//! stay on the thread that made them). It waits for the robot's first measured state, so the
+//! first setpoint equals where the robot is, then runs [`control::run`]. SIGINT/SIGTERM reach
+//! the main thread's `WaitSet`; it raises a flag the loop polls, the loop brakes to rest, and
+//! both threads end with exit 0.
+
+use crate::SERVICE;
+use crate::control::{self, LoopConfig, LoopIo, Poll};
+use crate::limits::{Limits, Workspace};
+use crate::motion::Generator;
+use iceoryx2::prelude::*;
+use softjig_shared::convert::pose_to_isometry;
+use softjig_shared::ipc::{self, Ipc, IpcError, Pub, Sub};
+use softjig_shared::service::{CommonArgs, Runtime, RuntimeError, Shutdown};
+use softjig_shared::topics::{
+    EStops, Heartbeats, MotionCommands, MotionStatuses, RobotSetpoints, RobotStates,
+};
+use softjig_shared::{MotionStatus, RobotSetpoint, RobotState, ServiceId};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU64, Ordering};
+use std::time::Duration;
+
+/// What the control thread is doing, for the status detail.
+#[derive(Debug, Default)]
+struct Shared {
+    stop: AtomicBool,
+    phase: AtomicU8,
+    overruns: AtomicU64,
+    failed: AtomicBool,
+}
+
+const WAITING: u8 = 0;
+const RUNNING: u8 = 1;
+const ENDED: u8 = 2;
+
+/// The iceoryx2 side of the loop.
+struct IpcIo<'a> {
+    commands: Sub<MotionCommands>,
+    estops: Sub<EStops>,
+    heartbeats: Sub<Heartbeats>,
+    setpoints: Pub<RobotSetpoints>,
+    statuses: Pub<MotionStatuses>,
+    shared: &'a Shared,
+    heartbeat_timeout_ns: u64,
+    last_supervisor_ns: Option<u64>,
+    supervisor_lost: bool,
+}
+
+impl LoopIo for IpcIo<'_> {
+    fn poll(&mut self, generator: &mut Generator, now_ns: u64) -> Poll {
+        let mut got = false;
+        while let Ok(Some(cmd)) = self.commands.take() {
+            got = true;
+            // A refused command is reported in the status; nothing else to do here.
+            let _ = generator.command(&cmd);
+        }
+        if got {
+            self.commands.clear_events();
+        }
+        got = false;
+        while let Ok(Some(e)) = self.estops.take() {
+            got = true;
+            if e.engaged {
+                generator.stop("E-stop engaged");
+            }
+        }
+        if got {
+            self.estops.clear_events();
+        }
+        got = false;
+        while let Ok(Some(hb)) = self.heartbeats.take() {
+            got = true;
+            if hb.service == ServiceId::Supervisor {
+                self.last_supervisor_ns = Some(hb.stamp_ns);
+                self.supervisor_lost = false;
+            }
+        }
+        if got {
+            self.heartbeats.clear_events();
+        }
+        if let Some(last) = self.last_supervisor_ns
+            && !self.supervisor_lost
+            && now_ns.saturating_sub(last) > self.heartbeat_timeout_ns
+        {
+            self.supervisor_lost = true;
+            if generator.is_moving() {
+                generator.stop("lost the supervisor's heartbeat");
+            }
+        }
+        if self.shared.stop.load(Ordering::Relaxed) {
+            Poll::Shutdown
+        } else {
+            Poll::Continue
+        }
+    }
+
+    fn publish_setpoint(&mut self, setpoint: &RobotSetpoint) {
+        // A failed send (no shared memory left) shows up as a missing setpoint at the robot,
+        // whose own watchdog stops it; the loop must not block or log here.
+        let _ = self.setpoints.send(*setpoint);
+    }
+
+    fn publish_status(&mut self, status: &MotionStatus) {
+        self.shared
+            .overruns
+            .store(status.overruns, Ordering::Relaxed);
+        let _ = self.statuses.send(*status);
+    }
+}
+
+/// Waits for the robot's first measured state; `None` when asked to stop first.
+fn first_robot_state(
+    node: &iceoryx2::node::Node<Ipc>,
+    shared: &Shared,
+) -> Result<Option<RobotState>, IpcError> {
+    let states = Sub::<RobotStates>::open(node)?;
+    if let Some(s) = states.take()? {
+        return Ok(Some(s));
+    }
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Ipc>()
+        .map_err(|e| IpcError::WaitSet(format!("{e:?}")))?;
+    let _guard = waitset
+        .attach_notification(states.listener())
+        .map_err(|e| IpcError::WaitSet(format!("{e:?}")))?;
+    let _tick = waitset
+        .attach_interval(Duration::from_millis(100))
+        .map_err(|e| IpcError::WaitSet(format!("{e:?}")))?;
+    loop {
+        waitset
+            .wait_and_process_once(|_| CallbackProgression::Continue)
+            .map_err(|e| IpcError::WaitSet(format!("{e:?}")))?;
+        states.clear_events();
+        if let Some(s) = states.take()? {
+            return Ok(Some(s));
+        }
+        if shared.stop.load(Ordering::Relaxed) {
+            return Ok(None);
+        }
+    }
+}
+
+fn control_thread(
+    instance: String,
+    cell: softjig_shared::config::CellConfig,
+    shared: Arc<Shared>,
+) -> Result<(), String> {
+    let node = ipc::node(&instance, SERVICE, false).map_err(|e| e.to_string())?;
+    let Some(start) = first_robot_state(&node, &shared).map_err(|e| e.to_string())? else {
+        return Ok(());
+    };
+    let limits = Limits::from_config(&cell.motion);
+    let workspace = Workspace::from_config(&cell.motion);
+    let cfg = LoopConfig::from_rates(cell.motion.rate_hz, cell.motion.status_rate_hz);
+    let mut generator = Generator::new(
+        pose_to_isometry(&start.tcp),
+        limits,
+        workspace,
+        cfg.period_ns as f64 * 1e-9,
+    )?;
+    let open = |e: IpcError| e.to_string();
+    let mut io = IpcIo {
+        commands: Sub::open(&node).map_err(open)?,
+        estops: Sub::open(&node).map_err(open)?,
+        heartbeats: Sub::open(&node).map_err(open)?,
+        setpoints: Pub::open(&node).map_err(open)?,
+        statuses: Pub::open(&node).map_err(open)?,
+        shared: &shared,
+        heartbeat_timeout_ns: cell.timing.heartbeat_timeout_ms * 1_000_000,
+        last_supervisor_ns: None,
+        supervisor_lost: false,
+    };
+    tracing::info!(
+        "trajgen: robot state received; control loop at {} Hz",
+        cell.motion.rate_hz
+    );
+    shared.phase.store(RUNNING, Ordering::Relaxed);
+    let report = control::run(&mut generator, &mut io, &cfg, |_| {});
+    tracing::info!(
+        "trajgen: control loop ended after {} cycles, {} overruns",
+        report.cycles,
+        report.overruns
+    );
+    Ok(())
+}
+
+/// configure → run (main thread: liveness; control thread: the loop) → shutdown.
+pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
+    let rt = Runtime::configure(SERVICE, args)?;
+    let shared = Arc::new(Shared::default());
+    let thread_shared = shared.clone();
+    let (instance, cell) = (rt.instance.clone(), rt.cell.clone());
+    let control = std::thread::Builder::new()
+        .name("trajgen-control".into())
+        .spawn(move || {
+            let result = control_thread(instance, cell, thread_shared.clone());
+            if let Err(e) = &result {
+                tracing::error!("trajgen: control loop failed: {e}");
+                thread_shared.failed.store(true, Ordering::Relaxed);
+            }
+            thread_shared.phase.store(ENDED, Ordering::Relaxed);
+            result
+        })
+        .map_err(|e| RuntimeError::Service(format!("cannot start the control thread: {e}")))?;
+    rt.set_detail("waiting for the robot's first state");
+    let outcome = rt.run_while(|| {
+        match shared.phase.load(Ordering::Relaxed) {
+            WAITING => rt.set_detail("waiting for the robot's first state"),
+            RUNNING => rt.set_detail(&format!(
+                "control loop running, {} overruns",
+                shared.overruns.load(Ordering::Relaxed)
+            )),
+            _ => return false,
+        }
+        true
+    });
+    shared.stop.store(true, Ordering::Relaxed);
+    let joined = control
+        .join()
+        .map_err(|_| RuntimeError::Service("the control thread panicked".into()))?;
+    joined.map_err(RuntimeError::Service)?;
+    if shared.failed.load(Ordering::Relaxed) {
+        return Err(RuntimeError::Service("control loop failed".into()));
+    }
+    outcome
+}
