@@ -6,9 +6,9 @@ use softjig_shared::ipc::{self, IpcError, Pub};
 use softjig_shared::{
     CameraIntrinsics, CloudHeader, CloudPoint, FrameId, MAX_CLOUD_POINTS, Pose, ServiceId,
 };
-use softjig_tests::{cloud_digest, unique_instance};
+use softjig_tests::{ChildGuard, cloud_digest, unique_instance};
 use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 
 /// Removes the instance's iceoryx2 resources when dropped, also when an assertion fails
 /// (declared first, so it runs after the ports and the node are gone).
@@ -17,18 +17,6 @@ struct Cleanup(String);
 impl Drop for Cleanup {
     fn drop(&mut self) {
         let _ = ipc::remove_instance(&self.0);
-    }
-}
-
-/// The peer process: killed when dropped, unless it already exited.
-struct Peer(Child);
-
-impl Drop for Peer {
-    fn drop(&mut self) {
-        if self.0.try_wait().ok().flatten().is_none() {
-            let _ = self.0.kill();
-            let _ = self.0.wait();
-        }
     }
 }
 
@@ -78,7 +66,7 @@ fn clouds_from_empty_to_a_full_frame_cross_processes_intact() {
         .stdout(Stdio::piped())
         .spawn()
         .expect("start the peer");
-    let mut peer = Peer(child);
+    let mut peer = ChildGuard(child);
     let mut lines = BufReader::new(peer.0.stdout.take().expect("stdout")).lines();
     assert_eq!(lines.next().expect("ready").expect("read"), "ready");
     // The peer's subscriber exists now: connect to it before the first cloud.

@@ -241,77 +241,69 @@ fn receive(args: &[String]) {
                 .signal_handling_mode(iceoryx2::prelude::SignalHandlingMode::Disabled)
                 .create::<ipc::Ipc>()
                 .expect("waitset");
-            let mut on_sample = |seq: u64, stamp: u64| -> bool {
-                let now = monotonic_ns();
-                if seq >= WARMUP as u64 {
-                    latencies.push(now - stamp);
-                }
-                seq + 1 >= total
+            let mut ready = || {
+                writeln!(stdout, "ready").expect("stdout");
+                stdout.flush().expect("stdout");
             };
-            let mut last = monotonic_ns();
+            // `take` yields (seq, stamp) of the next sample; the loop records latencies until
+            // the last sequence number or an idle timeout.
+            let mut receive_loop = |take: &mut dyn FnMut() -> Option<(u64, u64)>,
+                                    clear: &dyn Fn()| {
+                let mut last = monotonic_ns();
+                loop {
+                    if wait {
+                        waitset
+                            .wait_and_process_once_with_timeout(
+                                |_| iceoryx2::prelude::CallbackProgression::Continue,
+                                std::time::Duration::from_secs(5),
+                            )
+                            .expect("wait");
+                    }
+                    let mut got = false;
+                    while let Some((seq, stamp)) = take() {
+                        let now = monotonic_ns();
+                        got = true;
+                        last = now;
+                        if seq >= WARMUP as u64 {
+                            latencies.push(now - stamp);
+                        }
+                        if seq + 1 >= total {
+                            return;
+                        }
+                    }
+                    // Only after a sample: a syscall per spin would be measured as latency.
+                    if got || wait {
+                        clear();
+                    }
+                    if monotonic_ns() - last > idle_limit_ns {
+                        return;
+                    }
+                }
+            };
             match case {
                 Case::Pose => {
                     let sub = Sub::<RobotSetpoints>::open(&node).expect("subscriber");
                     let _guard = waitset.attach_notification(sub.listener()).expect("attach");
-                    writeln!(stdout, "ready").expect("stdout");
-                    stdout.flush().expect("stdout");
-                    'outer: loop {
-                        if wait {
-                            waitset
-                                .wait_and_process_once_with_timeout(
-                                    |_| iceoryx2::prelude::CallbackProgression::Continue,
-                                    std::time::Duration::from_secs(5),
-                                )
-                                .expect("wait");
-                        }
-                        let mut got = false;
-                        while let Some(s) = sub.take().expect("receive") {
-                            got = true;
-                            last = monotonic_ns();
-                            if on_sample(s.seq, s.stamp_ns) {
-                                break 'outer;
-                            }
-                        }
-                        // Only after a sample: a syscall per spin would be measured as latency.
-                        if got || wait {
-                            sub.clear_events();
-                        }
-                        if monotonic_ns() - last > idle_limit_ns {
-                            break;
-                        }
-                    }
+                    ready();
+                    receive_loop(
+                        &mut || sub.take().expect("receive").map(|s| (s.seq, s.stamp_ns)),
+                        &|| sub.clear_events(),
+                    );
                 }
                 Case::Cloud => {
                     let sub = Sub::<Clouds>::open(&node).expect("subscriber");
                     let _guard = waitset.attach_notification(sub.listener()).expect("attach");
-                    writeln!(stdout, "ready").expect("stdout");
-                    stdout.flush().expect("stdout");
-                    'outer: loop {
-                        if wait {
-                            waitset
-                                .wait_and_process_once_with_timeout(
-                                    |_| iceoryx2::prelude::CallbackProgression::Continue,
-                                    std::time::Duration::from_secs(5),
-                                )
-                                .expect("wait");
-                        }
-                        let mut got = false;
-                        while let Some(sample) = sub.take_cloud().expect("receive") {
-                            got = true;
-                            last = monotonic_ns();
-                            let h = *sample.user_header();
-                            assert_eq!(sample.payload().len(), MAX_CLOUD_POINTS);
-                            if on_sample(h.seq, h.stamp_ns) {
-                                break 'outer;
-                            }
-                        }
-                        if got || wait {
-                            sub.clear_events();
-                        }
-                        if monotonic_ns() - last > idle_limit_ns {
-                            break;
-                        }
-                    }
+                    ready();
+                    receive_loop(
+                        &mut || {
+                            sub.take_cloud().expect("receive").map(|sample| {
+                                assert_eq!(sample.payload().len(), MAX_CLOUD_POINTS);
+                                let h = sample.user_header();
+                                (h.seq, h.stamp_ns)
+                            })
+                        },
+                        &|| sub.clear_events(),
+                    );
                 }
             }
         }

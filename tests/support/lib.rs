@@ -123,3 +123,17 @@ pub fn cloud_digest(h: &softjig_shared::CloudHeader, points: &[softjig_shared::C
     }
     fnv1a(bytes)
 }
+
+/// A child process that is killed (and reaped) when dropped, unless it already exited, so a
+/// failing assertion leaves no process behind.
+#[derive(Debug)]
+pub struct ChildGuard(pub std::process::Child);
+
+impl Drop for ChildGuard {
+    fn drop(&mut self) {
+        if self.0.try_wait().ok().flatten().is_none() {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+}

@@ -1,0 +1,137 @@
+//! The trajgen process over iceoryx2: it waits for the robot's state, streams setpoints at its
+//! rate, moves to a commanded target and reports `Done`, and stops cleanly on SIGINT.
+
+use iceoryx2::prelude::*;
+use softjig_shared::ipc::{self, Ipc, Pub, Sub};
+use softjig_shared::topics::{
+    Heartbeats, MotionCommands, MotionStatuses, RobotSetpoints, RobotStates,
+};
+use softjig_shared::*;
+use softjig_tests::{ChildGuard, bin_dir, unique_instance, workspace_root};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+/// Waits on `sub`'s listener until `done` accepts a sample, at most `limit`.
+fn wait_for<T: topics::Topic>(
+    sub: &Sub<T>,
+    limit: Duration,
+    mut done: impl FnMut(&T::Payload) -> bool,
+) -> bool
+where
+    T::Payload: Copy + ZeroCopySend + Sized,
+{
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Ipc>()
+        .expect("waitset");
+    let _guard = waitset.attach_notification(sub.listener()).expect("attach");
+    let start = Instant::now();
+    while start.elapsed() < limit {
+        while let Some(s) = sub.take().expect("receive") {
+            if done(&s) {
+                return true;
+            }
+        }
+        waitset
+            .wait_and_process_once_with_timeout(
+                |_| CallbackProgression::Continue,
+                limit.saturating_sub(start.elapsed()),
+            )
+            .expect("wait");
+        sub.clear_events();
+    }
+    false
+}
+
+#[test]
+fn trajgen_streams_setpoints_reaches_the_target_and_stops_on_sigint() {
+    let instance = unique_instance("tg");
+    let node = ipc::node(&instance, ServiceId::Simcell, false).expect("node");
+    let heartbeats = Sub::<Heartbeats>::open(&node).expect("heartbeats");
+    let states = Pub::<RobotStates>::open(&node).expect("robot states");
+    let commands = Pub::<MotionCommands>::open(&node).expect("commands");
+    let setpoints = Sub::<RobotSetpoints>::open(&node).expect("setpoints");
+    let statuses = Sub::<MotionStatuses>::open(&node).expect("statuses");
+
+    let mut trajgen = ChildGuard(
+        Command::new(bin_dir().join("trajgen"))
+            .arg("--topology")
+            .arg(workspace_root().join("config/topologies/sim.toml"))
+            .args(["--instance", &instance])
+            .env("SOFTJIG_LOG", "warn")
+            .spawn()
+            .expect("start trajgen"),
+    );
+    assert!(
+        wait_for(&heartbeats, Duration::from_secs(20), |hb| hb.service
+            == ServiceId::Trajgen),
+        "no heartbeat from trajgen"
+    );
+
+    let start = Pose {
+        frame: FrameId::World,
+        position_m: [0.45, 0.0, 0.25],
+        orientation_wxyz: [0.0, 1.0, 0.0, 0.0],
+    };
+    // The robot publishes its state continuously (a late subscriber gets iceoryx2's history
+    // when the publisher next sends); here every 20 ms until trajgen streams.
+    let mut first = None;
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while first.is_none() && Instant::now() < deadline {
+        states
+            .send(RobotState {
+                stamp_ns: time::monotonic_ns(),
+                tcp: start,
+                gripper_width_m: 0.08,
+                holding: Holding::Nothing,
+            })
+            .expect("robot state");
+        wait_for(&setpoints, Duration::from_millis(20), |s| {
+            first = Some(*s);
+            true
+        });
+    }
+    assert_eq!(
+        first.expect("setpoint").tcp.position_m,
+        start.position_m,
+        "first setpoint is where the robot is"
+    );
+
+    let mut target = start;
+    target.position_m = [0.5, 0.05, 0.2];
+    commands
+        .send(MotionCommand {
+            command_id: 42,
+            kind: MotionKind::MoveTo,
+            segment: Segment::Approach,
+            target,
+            gripper: GripperCommand {
+                action: GripperAction::Open,
+                width_m: 0.06,
+            },
+            velocity_scale: 1.0,
+        })
+        .expect("command");
+    assert!(
+        wait_for(&statuses, Duration::from_secs(10), |s| s.command_id == 42
+            && s.state == MotionState::Done),
+        "no Done status for the command"
+    );
+    let mut last = None;
+    while let Some(s) = setpoints.take().expect("receive") {
+        last = Some(s);
+    }
+    let last = last.expect("setpoints after the motion");
+    for k in 0..3 {
+        assert!((last.tcp.position_m[k] - target.position_m[k]).abs() < 1e-9);
+    }
+    assert_eq!(last.gripper.action, GripperAction::Open);
+
+    // SAFETY: signalling the child we started.
+    unsafe { libc::kill(trajgen.0.id() as i32, libc::SIGINT) };
+    let status = trajgen.0.wait().expect("trajgen exit");
+    assert!(status.success(), "trajgen exited with {status}");
+    drop((heartbeats, states, commands, setpoints, statuses, node));
+    ipc::remove_instance(&instance).expect("cleanup");
+    assert!(ipc::leftovers(&instance).expect("scan").is_empty());
+}
