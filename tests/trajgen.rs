@@ -7,7 +7,7 @@ use softjig_shared::topics::{
     Heartbeats, MotionCommands, MotionStatuses, RobotSetpoints, RobotStates,
 };
 use softjig_shared::*;
-use softjig_tests::{ChildGuard, bin_dir, unique_instance, workspace_root};
+use softjig_tests::{ChildGuard, TempDir, bin_dir, unique_instance, workspace_root};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -46,6 +46,8 @@ where
 #[test]
 fn trajgen_streams_setpoints_reaches_the_target_and_stops_on_sigint() {
     let instance = unique_instance("tg");
+    let dir = TempDir::new("tgrrd");
+    let rrd = dir.path().join("trajgen.rrd");
     let node = ipc::node(&instance, ServiceId::Simcell, false).expect("node");
     let heartbeats = Sub::<Heartbeats>::open(&node).expect("heartbeats");
     let states = Pub::<RobotStates>::open(&node).expect("robot states");
@@ -58,6 +60,8 @@ fn trajgen_streams_setpoints_reaches_the_target_and_stops_on_sigint() {
             .arg("--topology")
             .arg(workspace_root().join("config/topologies/sim.toml"))
             .args(["--instance", &instance])
+            .arg("--rerun")
+            .arg(format!("save:{}", rrd.display()))
             .env("SOFTJIG_LOG", "warn")
             .spawn()
             .expect("start trajgen"),
@@ -131,6 +135,14 @@ fn trajgen_streams_setpoints_reaches_the_target_and_stops_on_sigint() {
     unsafe { libc::kill(trajgen.0.id() as i32, libc::SIGINT) };
     let status = trajgen.0.wait().expect("trajgen exit");
     assert!(status.success(), "trajgen exited with {status}");
+    // The rerun recording was flushed on shutdown (its contents are read back by the monitoring
+    // tests with rerun's own reader).
+    let bytes = std::fs::read(&rrd).expect("trajgen wrote its rerun recording");
+    assert!(
+        bytes.len() > 1000 && bytes.starts_with(b"RRF"),
+        "not an .rrd: {} bytes",
+        bytes.len()
+    );
     drop((heartbeats, states, commands, setpoints, statuses, node));
     ipc::remove_instance(&instance).expect("cleanup");
     assert!(ipc::leftovers(&instance).expect("scan").is_empty());

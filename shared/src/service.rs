@@ -37,6 +37,10 @@ pub struct CommonArgs {
     /// Override the topology's iceoryx2 instance.
     #[arg(long, env = ipc::INSTANCE_ENV, value_name = "NAME")]
     pub instance: Option<String>,
+    /// Live monitoring: off, save:PATH (.rrd), connect[:HOST:PORT] (default 127.0.0.1:9876) or
+    /// spawn (a local viewer).
+    #[arg(long, env = crate::telemetry::RERUN_ENV, value_name = "SINK", default_value = "off")]
+    pub rerun: crate::telemetry::Sink,
 }
 
 /// Why a service could not start or stopped with an error.

@@ -18,9 +18,10 @@ use softjig_shared::service::{CommonArgs, Runtime, RuntimeError, Shutdown};
 use softjig_shared::topics::{
     EStops, Heartbeats, MotionCommands, MotionStatuses, RobotSetpoints, RobotStates,
 };
-use softjig_shared::{MotionStatus, RobotSetpoint, RobotState, ServiceId};
+use softjig_shared::{MotionStatus, RobotSetpoint, RobotState, ServiceId, telemetry, time};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError};
 use std::time::Duration;
 
 /// What the control thread is doing, for the status detail.
@@ -31,6 +32,11 @@ struct Shared {
     overruns: AtomicU64,
     failed: AtomicBool,
 }
+
+/// Every how many cycles a setpoint goes to rerun (100 Hz at 1 kHz).
+const TRACE_EVERY: u64 = 10;
+/// Points of the TCP path kept in the 3-D view (20 s at 100 Hz).
+const PATH_POINTS: usize = 2000;
 
 const WAITING: u8 = 0;
 const RUNNING: u8 = 1;
@@ -44,6 +50,8 @@ struct IpcIo<'a> {
     setpoints: Pub<RobotSetpoints>,
     statuses: Pub<MotionStatuses>,
     shared: &'a Shared,
+    /// Decimated setpoints for the rerun logger thread (`try_send`: never blocks the loop).
+    trace: Option<SyncSender<RobotSetpoint>>,
     heartbeat_timeout_ns: u64,
     last_supervisor_ns: Option<u64>,
     supervisor_lost: bool,
@@ -101,6 +109,12 @@ impl LoopIo for IpcIo<'_> {
         // A failed send (no shared memory left) shows up as a missing setpoint at the robot,
         // whose own watchdog stops it; the loop must not block or log here.
         let _ = self.setpoints.send(*setpoint);
+        if let Some(tx) = &self.trace
+            && setpoint.seq.is_multiple_of(TRACE_EVERY)
+        {
+            // A full channel drops the sample: monitoring must never slow the loop.
+            let _ = tx.try_send(*setpoint);
+        }
     }
 
     fn publish_status(&mut self, status: &MotionStatus) {
@@ -144,10 +158,64 @@ fn first_robot_state(
     }
 }
 
+/// Logs the setpoints the loop hands over: position, velocity and acceleration as time series,
+/// the TCP pose and its path in 3-D. Wakes every 20 ms and drains (it never parks on the channel,
+/// so the loop's `try_send` never has a sleeper to wake).
+fn logger_thread(rec: telemetry::RecordingStream, rx: Receiver<RobotSetpoint>) {
+    use telemetry::paths;
+    let mut path: Vec<[f32; 3]> = Vec::with_capacity(PATH_POINTS);
+    let mut since_path = 0;
+    loop {
+        let next = time::monotonic_ns() + 20_000_000;
+        loop {
+            let sp = match rx.try_recv() {
+                Ok(sp) => sp,
+                Err(TryRecvError::Empty) => break,
+                Err(TryRecvError::Disconnected) => {
+                    let _ = rec.flush_blocking();
+                    return;
+                }
+            };
+            telemetry::set_time(&rec, sp.stamp_ns);
+            let p = sp.tcp.position_m;
+            let [w, x, y, z] = sp.tcp.orientation_wxyz;
+            let lin = |v: &[f64; 6]| [v[0], v[1], v[2]];
+            let _ = rec.log(paths::SETPOINT_POSITION, &rerun::Scalars::new(p));
+            let _ = rec.log(
+                paths::SETPOINT_VELOCITY,
+                &rerun::Scalars::new(lin(&sp.velocity)),
+            );
+            let _ = rec.log(
+                paths::SETPOINT_ACCELERATION,
+                &rerun::Scalars::new(lin(&sp.acceleration)),
+            );
+            let pf = p.map(|v| v as f32);
+            let _ = rec.log(
+                paths::TCP,
+                &rerun::Transform3D::from_translation_rotation(
+                    pf,
+                    rerun::Quaternion::from_xyzw([x as f32, y as f32, z as f32, w as f32]),
+                ),
+            );
+            if path.len() == PATH_POINTS {
+                path.remove(0);
+            }
+            path.push(pf);
+            since_path += 1;
+            if since_path >= 10 {
+                since_path = 0;
+                let _ = rec.log(paths::TCP_PATH, &rerun::LineStrips3D::new([path.clone()]));
+            }
+        }
+        time::sleep_until_ns(next);
+    }
+}
+
 fn control_thread(
     instance: String,
     cell: softjig_shared::config::CellConfig,
     shared: Arc<Shared>,
+    trace: Option<SyncSender<RobotSetpoint>>,
 ) -> Result<(), String> {
     let node = ipc::node(&instance, SERVICE, false).map_err(|e| e.to_string())?;
     let Some(start) = first_robot_state(&node, &shared).map_err(|e| e.to_string())? else {
@@ -170,6 +238,7 @@ fn control_thread(
         setpoints: Pub::open(&node).map_err(open)?,
         statuses: Pub::open(&node).map_err(open)?,
         shared: &shared,
+        trace,
         heartbeat_timeout_ns: cell.timing.heartbeat_timeout_ms * 1_000_000,
         last_supervisor_ns: None,
         supervisor_lost: false,
@@ -194,10 +263,24 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     let shared = Arc::new(Shared::default());
     let thread_shared = shared.clone();
     let (instance, cell) = (rt.instance.clone(), rt.cell.clone());
+    let (trace, logger) =
+        match telemetry::open(SERVICE, &args.rerun).map_err(RuntimeError::Service)? {
+            Some(rec) => {
+                let (tx, rx) = std::sync::mpsc::sync_channel(1024);
+                let logger = std::thread::Builder::new()
+                    .name("trajgen-rerun".into())
+                    .spawn(move || logger_thread(rec, rx))
+                    .map_err(|e| {
+                        RuntimeError::Service(format!("cannot start the rerun logger: {e}"))
+                    })?;
+                (Some(tx), Some(logger))
+            }
+            None => (None, None),
+        };
     let control = std::thread::Builder::new()
         .name("trajgen-control".into())
         .spawn(move || {
-            let result = control_thread(instance, cell, thread_shared.clone());
+            let result = control_thread(instance, cell, thread_shared.clone(), trace);
             if let Err(e) = &result {
                 tracing::error!("trajgen: control loop failed: {e}");
                 thread_shared.failed.store(true, Ordering::Relaxed);
@@ -222,6 +305,10 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     let joined = control
         .join()
         .map_err(|_| RuntimeError::Service("the control thread panicked".into()))?;
+    // The control thread dropped its sender: the logger drains, flushes and ends.
+    if let Some(logger) = logger {
+        let _ = logger.join();
+    }
     joined.map_err(RuntimeError::Service)?;
     if shared.failed.load(Ordering::Relaxed) {
         return Err(RuntimeError::Service("control loop failed".into()));
