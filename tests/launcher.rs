@@ -4,7 +4,10 @@
 
 use softjig_shared::config::Topology;
 use softjig_shared::ipc;
-use softjig_tests::{TempDir, bin_dir, process_exists, unique_instance, workspace_root};
+use softjig_tests::{
+    TempDir, bin_dir, cell_config_with_port, free_port, process_exists, unique_instance,
+    workspace_root,
+};
 use std::collections::BTreeMap;
 use xtask::launch::{self, Event, LaunchOptions, Outcome, StopHandle};
 
@@ -18,6 +21,8 @@ fn options(instance: &str, logs: &TempDir) -> LaunchOptions {
         instance: Some(instance.to_string()),
         log_dir: Some(logs.path().to_path_buf()),
         env: vec![("SOFTJIG_LOG".into(), "warn".into())],
+        // Each run its own Modbus port: the twin's I/O module binds it.
+        cell_config: Some(cell_config_with_port(logs, free_port())),
     }
 }
 

@@ -137,3 +137,23 @@ impl Drop for ChildGuard {
         }
     }
 }
+
+/// A TCP port on loopback that was free a moment ago (the OS picked it).
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free port")
+}
+
+/// `config/cell.toml` with its Modbus port replaced, written into `dir`; returns the path.
+pub fn cell_config_with_port(dir: &TempDir, port: u16) -> PathBuf {
+    let text =
+        std::fs::read_to_string(workspace_root().join("config/cell.toml")).expect("cell.toml");
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("port = "))
+        .expect("cell.toml has an [io] port line")
+        .to_string();
+    dir.write("cell.toml", &text.replace(&line, &format!("port = {port}")))
+}

@@ -42,6 +42,9 @@ pub struct LaunchOptions {
     pub log_dir: Option<PathBuf>,
     /// Extra environment for every child.
     pub env: Vec<(String, String)>,
+    /// Overrides the topology's cell config for every child (`--config`); tests use it to give
+    /// each run its own Modbus port.
+    pub cell_config: Option<PathBuf>,
 }
 
 /// Asks a running launch to stop, as Ctrl-C does: the first request forwards SIGINT, a second
@@ -448,6 +451,11 @@ impl Launch<'_> {
             .arg(&self.topology.file)
             .arg("--instance")
             .arg(&self.instance)
+            .args(
+                opts.cell_config
+                    .iter()
+                    .flat_map(|c| [std::ffi::OsStr::new("--config"), c.as_os_str()]),
+            )
             .args(&p.cfg.args)
             .env(ipc::INSTANCE_ENV, &self.instance)
             .envs(p.cfg.env.iter())

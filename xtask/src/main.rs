@@ -138,6 +138,7 @@ fn run_topology(default: &str, args: RunArgs) -> Result<(), String> {
         instance: args.instance,
         log_dir: args.log_dir,
         env: Vec::new(),
+        cell_config: None,
     };
     println!(
         "[launcher] topology {} ({}), {} processes",
@@ -182,9 +183,39 @@ fn test() -> Result<(), String> {
             "warnings",
         ]),
     )?;
-    // The end-to-end tests launch the real service binaries.
+    // The end-to-end tests launch the real service binaries, and talk to peers from PyPI.
     build_services(false)?;
+    python_venv()?;
     run_step("cargo test", cargo().args(["test", "--workspace"]))
+}
+
+/// Creates `target/venv` with the pinned test peers of `tests/requirements.txt` (pymodbus), once
+/// per change of that file.
+fn python_venv() -> Result<(), String> {
+    let venv = paths::target_dir().join("venv");
+    let requirements = paths::workspace_root().join("tests/requirements.txt");
+    let stamp = venv.join("installed-requirements.txt");
+    let wanted = std::fs::read_to_string(&requirements)
+        .map_err(|e| format!("{}: {e}", requirements.display()))?;
+    if std::fs::read_to_string(&stamp).ok().as_deref() == Some(wanted.as_str()) {
+        return Ok(());
+    }
+    let python = std::env::var("PYTHON").unwrap_or_else(|_| "python3".into());
+    run_step(
+        "creating target/venv",
+        Command::new(&python)
+            .arg("-m")
+            .arg("venv")
+            .arg("--clear")
+            .arg(&venv),
+    )?;
+    run_step(
+        "installing the test peers (tests/requirements.txt)",
+        Command::new(venv.join("bin/pip"))
+            .args(["install", "--quiet", "--disable-pip-version-check", "-r"])
+            .arg(&requirements),
+    )?;
+    std::fs::write(&stamp, wanted).map_err(|e| format!("{}: {e}", stamp.display()))
 }
 
 fn bench_dir() -> Result<PathBuf, String> {

@@ -1,20 +1,23 @@
 //! # vacuum
 //!
-//! The vacuum I/O driver: the jig's reset, jamming and release over Modbus TCP, with leak supervision.
+//! The vacuum I/O driver: the jig's pneumatics over Modbus TCP. The paper's jig has a vacuum
+//! valve to the pump (ON/OFF), a brief positive pressure to reset the membrane before stamping,
+//! and about −90 kPa when jammed.
 //!
-//! Today this process joins its topology like every service (node `vacuum`, heartbeat, status
-//! replies, clean SIGINT/SIGTERM shutdown); its own capability lands with its issue, and until
-//! then its status detail says so, so that nobody mistakes it for a working vacuum.
+//! * [`driver`]: the state machine (reset pulse, jam with hysteresis and settle time, leak,
+//!   sensor range, lost connection) — pure logic, time passed in.
+//! * [`modbus`]: the I/O module behind the [`modbus::IoModule`] seam, over tokio-modbus.
+//! * [`service`]: the process (commands from `softjig/vacuum/command`, state on
+//!   `softjig/vacuum/state` at `io.state_rate_hz`).
+
+pub mod driver;
+pub mod modbus;
+pub mod service;
+
+#[cfg(test)]
+mod tests;
 
 use softjig_shared::ServiceId;
-use softjig_shared::service::{CommonArgs, Runtime, RuntimeError, Shutdown};
 
 /// This process.
 pub const SERVICE: ServiceId = ServiceId::Vacuum;
-
-/// configure → run → shutdown.
-pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
-    let rt = Runtime::configure(SERVICE, args)?;
-    rt.set_detail("alive; vacuum capability not implemented yet");
-    rt.run_until_stopped()
-}

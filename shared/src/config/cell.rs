@@ -266,6 +266,9 @@ pub struct IoConfig {
     pub state_rate_hz: f64,
     /// Vent the jig when the driver exits (SIGINT/SIGTERM).
     pub vent_on_exit: bool,
+    /// Timeout of one Modbus request (and of connecting), ms; keep it below
+    /// `timing.heartbeat_timeout_ms` so a dead module cannot stall the driver's heartbeat.
+    pub request_timeout_ms: u64,
 }
 
 impl Default for IoConfig {
@@ -289,6 +292,7 @@ impl Default for IoConfig {
             leak_rate_kpa_s: 3.0,
             state_rate_hz: 50.0,
             vent_on_exit: true,
+            request_timeout_ms: 100,
         }
     }
 }
@@ -545,6 +549,12 @@ impl CellConfig {
             "timing.status_timeout_ms",
             t.status_timeout_ms,
             "must be above 0",
+        )?;
+        c.that(
+            io.request_timeout_ms > 0 && io.request_timeout_ms < self.timing.heartbeat_timeout_ms,
+            "io.request_timeout_ms",
+            io.request_timeout_ms,
+            "must be above 0 and below timing.heartbeat_timeout_ms",
         )?;
         Ok(())
     }
