@@ -14,12 +14,14 @@
 //! * [`service`]: the lifecycle every service binary shares (`configure`, `run`, `shutdown`):
 //!   common flags, logging, heartbeat, status replies, SIGINT/SIGTERM.
 //! * [`convert`]: the one place where wire types meet nalgebra.
+//! * [`realtime`]: scheduling policy, CPU affinity, memory locking for real-time threads.
 //! * [`telemetry`]: the rerun stream of a process (with the `rerun` feature), entity paths.
 
 pub mod config;
 pub mod convert;
 pub mod ipc;
 pub mod msg;
+pub mod realtime;
 pub mod service;
 pub mod telemetry;
 pub mod time;

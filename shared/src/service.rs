@@ -116,6 +116,15 @@ pub fn exit_code(service: ServiceId, result: Result<Shutdown, RuntimeError>) -> 
     }
 }
 
+/// Which thread a service's real-time settings apply to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RtThread {
+    /// The main thread (applied in `configure`).
+    Main,
+    /// A thread of the service's own (it calls [`crate::realtime::apply_or_fallback`] there).
+    Own,
+}
+
 /// A configured service: its config, its node, and the ports every service has.
 #[derive(Debug)]
 pub struct Runtime {
@@ -137,11 +146,22 @@ pub struct Runtime {
     seq: Cell<u64>,
     lifecycle: Cell<Lifecycle>,
     detail: Cell<Reason>,
+    sched: String,
 }
 
 impl Runtime {
-    /// Loads the topology and the cell config, and opens the node and the common ports.
+    /// Loads the topology and the cell config, applies the process's real-time settings to the
+    /// main thread, and opens the node and the common ports.
     pub fn configure(service: ServiceId, args: &CommonArgs) -> Result<Self, RuntimeError> {
+        Self::configure_with(service, args, RtThread::Main)
+    }
+
+    /// [`configure`](Self::configure), choosing which thread gets the real-time settings.
+    pub fn configure_with(
+        service: ServiceId,
+        args: &CommonArgs,
+        rt_thread: RtThread,
+    ) -> Result<Self, RuntimeError> {
         // Install iceoryx2's SIGINT/SIGTERM handler before anything else, so a signal that
         // arrives before the first `WaitSet` wait is remembered, not fatal.
         let early_stop = take_termination_request();
@@ -155,6 +175,17 @@ impl Runtime {
             .instance
             .clone()
             .unwrap_or_else(|| topology.instance.clone());
+        let sched = match rt_thread {
+            RtThread::Main => {
+                let cfg = topology
+                    .process(service.name())
+                    .map(|p| p.realtime.clone())
+                    .unwrap_or_default();
+                crate::realtime::apply_or_fallback(service.name(), &cfg)
+                    .map_err(|e| RuntimeError::Service(format!("real-time settings: {e}")))?
+            }
+            RtThread::Own => String::new(),
+        };
         let node = ipc::node(&instance, service, true)?;
         let rt = Self {
             service,
@@ -170,6 +201,7 @@ impl Runtime {
             seq: Cell::new(0),
             lifecycle: Cell::new(Lifecycle::Running),
             detail: Cell::new(Text::new("running")),
+            sched,
         };
         tracing::info!(
             "{service}: configured (topology {}, instance {}, pid {})",
@@ -199,9 +231,23 @@ impl Runtime {
         Duration::from_millis(self.cell.timing.heartbeat_period_ms)
     }
 
-    /// Sets the one-line status detail reported to status requests.
+    /// The real-time settings of this process in the topology.
+    pub fn realtime(&self) -> crate::config::RealtimeConfig {
+        self.topology
+            .process(self.service.name())
+            .map(|p| p.realtime.clone())
+            .unwrap_or_default()
+    }
+
+    /// Sets the one-line status detail reported to status requests (the main thread's
+    /// real-time policy is appended when one is set).
     pub fn set_detail(&self, detail: &str) {
-        self.detail.set(Text::new(detail));
+        if self.sched.is_empty() || self.sched == "SCHED_OTHER" {
+            self.detail.set(Text::new(detail));
+        } else {
+            self.detail
+                .set(Text::new(&format!("{detail} [{}]", self.sched)));
+        }
     }
 
     /// Sets the lifecycle state reported in heartbeats and status.

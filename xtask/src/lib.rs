@@ -2,10 +2,12 @@
 //!
 //! * [`launch`]: runs a topology file's processes (start order, readiness by first heartbeat,
 //!   restart policy, critical processes, teardown, iceoryx2 cleanup).
+//! * [`install`]: the topology as systemd units on the cell PC (install, uninstall).
 //! * [`paths`]: where the workspace, the target folder and the binaries are.
 //!
 //! xtask stays light to build: it links the contract crate (for the heartbeat topic and the
 //! iceoryx2 cleanup) but none of the services' heavy dependencies.
 
+pub mod install;
 pub mod launch;
 pub mod paths;

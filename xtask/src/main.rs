@@ -30,6 +30,33 @@ enum Task {
     },
     /// Print the topic table (as embedded in ARCHITECTURE.md).
     Topics,
+    /// Install a topology on this machine as systemd services (release build, config, units).
+    Install(InstallArgs),
+    /// Remove exactly what `install` wrote for a topology.
+    Uninstall {
+        /// The prefix it was installed under.
+        #[arg(long, default_value = "/usr/local")]
+        prefix: PathBuf,
+        /// The topology.
+        #[arg(long, default_value = "cell")]
+        topology: String,
+    },
+}
+
+#[derive(Debug, Args)]
+struct InstallArgs {
+    /// Where to install (bin/, etc/softjig/, lib/systemd/system/, ...).
+    #[arg(long, default_value = "/usr/local")]
+    prefix: PathBuf,
+    /// The topology to install: cell or sim (config/topologies/<name>.toml).
+    #[arg(long, default_value = "cell")]
+    topology: String,
+    /// Print what would be written, write nothing.
+    #[arg(long)]
+    dry_run: bool,
+    /// Install the binaries as they are in target/release (no build).
+    #[arg(long)]
+    no_build: bool,
 }
 
 #[derive(Debug, Subcommand)]
@@ -45,6 +72,10 @@ enum Bench {
         /// Seconds of the 1 kHz loop.
         #[arg(long, default_value_t = 10)]
         seconds: u64,
+        /// Measure the jitter twice, SCHED_OTHER and SCHED_FIFO, under a CPU load on every
+        /// core; writes target/bench/trajgen-rt.json.
+        #[arg(long)]
+        load: bool,
     },
 }
 
@@ -75,12 +106,20 @@ fn main() -> ExitCode {
         Task::Test => test(),
         Task::Bench { which } => match which {
             Bench::Ipc { samples } => bench_ipc(samples),
-            Bench::Trajgen { seconds } => bench_trajgen(seconds),
+            Bench::Trajgen { seconds, load } => bench_trajgen(seconds, load),
         },
         Task::Topics => {
             print!("{}", softjig_shared::topics::markdown_table());
             Ok(())
         }
+        Task::Install(args) => install(args),
+        Task::Uninstall { prefix, topology } => xtask::install::uninstall(&prefix, &topology)
+            .map(|removed| {
+                for p in &removed {
+                    println!("removed {}", p.display());
+                }
+            })
+            .map_err(|e| e.to_string()),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -224,24 +263,63 @@ fn bench_dir() -> Result<PathBuf, String> {
     Ok(out)
 }
 
-fn bench_trajgen(seconds: u64) -> Result<(), String> {
+fn bench_trajgen(seconds: u64, load: bool) -> Result<(), String> {
     let out = bench_dir()?;
-    run_step(
-        "trajgen benchmark (release)",
-        cargo()
-            .args([
-                "bench",
-                "-p",
-                "softjig-trajgen",
-                "--bench",
-                "trajgen",
-                "--",
-                "--seconds",
-            ])
-            .arg(seconds.to_string())
-            .arg("--json")
-            .arg(out.join("trajgen.json")),
+    let mut cmd = cargo();
+    cmd.args([
+        "bench",
+        "-p",
+        "softjig-trajgen",
+        "--bench",
+        "trajgen",
+        "--",
+        "--seconds",
+    ])
+    .arg(seconds.to_string())
+    .arg("--json")
+    .arg(out.join(if load {
+        "trajgen-rt.json"
+    } else {
+        "trajgen.json"
+    }));
+    if load {
+        cmd.arg("--load");
+    }
+    run_step("trajgen benchmark (release)", &mut cmd)
+}
+
+fn install(args: InstallArgs) -> Result<(), String> {
+    let file = paths::topology_file(&args.topology);
+    let topology = Topology::load(&file).map_err(|e| e.to_string())?;
+    CellConfig::load(&topology.cell_config_path()).map_err(|e| e.to_string())?;
+    if !args.no_build && !args.dry_run {
+        build_services(true)?;
+    }
+    let plan = xtask::install::plan(
+        &topology,
+        &args.prefix,
+        &paths::bin_dir(true),
+        &paths::workspace_root().join("config"),
+        !args.dry_run,
     )
+    .map_err(|e| e.to_string())?;
+    if args.dry_run {
+        print!("{}", xtask::install::describe(&plan));
+        return Ok(());
+    }
+    let manifest = xtask::install::apply(&plan).map_err(|e| e.to_string())?;
+    println!(
+        "installed the {} topology under {} ({} files; manifest {})",
+        topology.name,
+        args.prefix.display(),
+        plan.files.len(),
+        manifest.display()
+    );
+    println!(
+        "next: systemd-sysusers; systemctl daemon-reload; systemctl enable --now softjig-{}.target",
+        topology.name
+    );
+    Ok(())
 }
 
 fn bench_ipc(samples: usize) -> Result<(), String> {

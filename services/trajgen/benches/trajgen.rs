@@ -8,6 +8,10 @@
 //!
 //! Writes `target/bench/trajgen.json`: `{"compute_us": {"p50", "p99"}, "jitter_us": {"p50",
 //! "p99", "max"}, "overruns"}`.
+//!
+//! With `--load`: a busy-loop thread on every core, and the loop's jitter measured twice in the
+//! same run, first with SCHED_OTHER, then with SCHED_FIFO priority 80 (memory locked), written to
+//! `target/bench/trajgen-rt.json`: `{"other": {"p99_us", "max_us"}, "fifo": {…}, "ratio_p99"}`.
 
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use softjig_shared::config::MotionConfig;
@@ -92,6 +96,104 @@ impl LoopIo for BenchIo {
     }
 }
 
+/// Runs the real loop for `seconds`; returns the sorted |period − 1 ms| in µs, the report and
+/// the heap allocations made while the loop ran.
+fn measure_jitter(m: &MotionConfig, seconds: u64) -> (Vec<f64>, control::LoopReport, u64) {
+    let mut g = generator(m);
+    let mut io = BenchIo {
+        cycle: 0,
+        targets: targets(),
+    };
+    let cycles = seconds * 1000;
+    let cfg = LoopConfig {
+        max_cycles: cycles,
+        ..LoopConfig::from_rates(1000.0, 50.0)
+    };
+    let mut woke = Vec::with_capacity(cycles as usize);
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let report = control::run(&mut g, &mut io, &cfg, |t| woke.push(t.woke_ns));
+    let allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    let mut jitter: Vec<f64> = woke
+        .windows(2)
+        .map(|w| ((w[1] - w[0]) as f64 - 1e6).abs() / 1e3)
+        .collect();
+    jitter.sort_by(f64::total_cmp);
+    (jitter, report, allocations)
+}
+
+/// `--load`: SCHED_OTHER against SCHED_FIFO, under a busy loop on every core.
+fn realtime_under_load(seconds: u64, json_path: Option<String>) {
+    use softjig_shared::config::{RealtimeConfig, SchedPolicy};
+    use std::sync::atomic::AtomicBool;
+    let m = MotionConfig::default();
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
+    let cores = std::thread::available_parallelism().map_or(2, |n| n.get());
+    let load: Vec<_> = (0..cores)
+        .map(|_| {
+            let stop = stop.clone();
+            std::thread::spawn(move || {
+                let mut x = 0u64;
+                while !stop.load(Ordering::Relaxed) {
+                    x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+                }
+            })
+        })
+        .collect();
+    let (other, other_report, _) = measure_jitter(&m, seconds);
+    let fifo_cfg = RealtimeConfig {
+        policy: SchedPolicy::Fifo,
+        priority: 80,
+        cpus: Vec::new(),
+        lock_memory: true,
+        fallback: false,
+    };
+    let applied = softjig_shared::realtime::apply_to_current_thread(&fifo_cfg);
+    let fifo = applied.as_ref().ok().map(|_| {
+        let (j, r, _) = measure_jitter(&m, seconds);
+        (j, r)
+    });
+    stop.store(true, Ordering::Relaxed);
+    for t in load {
+        let _ = t.join();
+    }
+    let row = |name: &str, j: &[f64], r: &control::LoopReport| {
+        println!(
+            "{name:<12} {:>10.2} {:>10.2} {:>10.2} {:>9}",
+            percentile(j, 0.5),
+            percentile(j, 0.99),
+            j.last().copied().unwrap_or(0.0),
+            r.overruns
+        );
+    };
+    println!("1 kHz loop |period - 1 ms|, µs, {seconds} s each, busy loop on all {cores} cores");
+    println!(
+        "{:<12} {:>10} {:>10} {:>10} {:>9}",
+        "policy", "p50", "p99", "max", "overruns"
+    );
+    row("SCHED_OTHER", &other, &other_report);
+    let Some((fifo, fifo_report)) = fifo else {
+        eprintln!(
+            "error: {}",
+            applied.err().map(|e| e.to_string()).unwrap_or_default()
+        );
+        std::process::exit(1);
+    };
+    row("SCHED_FIFO", &fifo, &fifo_report);
+    let ratio = percentile(&other, 0.99) / percentile(&fifo, 0.99);
+    println!("p99 SCHED_OTHER / SCHED_FIFO = {ratio:.1}x");
+    if let Some(path) = json_path {
+        let body = format!(
+            "{{\"other\": {{\"p99_us\": {:.3}, \"max_us\": {:.3}}}, \"fifo\": {{\"p99_us\": {:.3}, \"max_us\": {:.3}}}, \"ratio_p99\": {ratio:.3}}}\n",
+            percentile(&other, 0.99),
+            other.last().copied().unwrap_or(0.0),
+            percentile(&fifo, 0.99),
+            fifo.last().copied().unwrap_or(0.0),
+        );
+        std::fs::write(&path, body).expect("write json");
+        println!("wrote {path}");
+    }
+}
+
 fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[((sorted.len() as f64 * q).ceil() as usize).clamp(1, sorted.len()) - 1]
 }
@@ -108,6 +210,10 @@ fn main() {
         .and_then(|i| args.get(i + 1))
         .and_then(|v| v.parse().ok())
         .unwrap_or(10);
+    if args.iter().any(|a| a == "--load") {
+        realtime_under_load(seconds, json_path);
+        return;
+    }
     let m = MotionConfig::default();
 
     // Compute time per online update.
@@ -125,26 +231,8 @@ fn main() {
     }
     compute.sort_by(f64::total_cmp);
 
-    // The real loop at 1 kHz.
-    let mut g = generator(&m);
-    let mut io = BenchIo {
-        cycle: 0,
-        targets: cmds,
-    };
-    let cycles = seconds * 1000;
-    let cfg = LoopConfig {
-        max_cycles: cycles,
-        ..LoopConfig::from_rates(1000.0, 50.0)
-    };
-    let mut woke = Vec::with_capacity(cycles as usize);
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
-    let report = control::run(&mut g, &mut io, &cfg, |t| woke.push(t.woke_ns));
-    let allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
-    let mut jitter: Vec<f64> = woke
-        .windows(2)
-        .map(|w| ((w[1] - w[0]) as f64 - 1e6).abs() / 1e3)
-        .collect();
-    jitter.sort_by(f64::total_cmp);
+    // The real loop at 1 kHz, with the allocations it makes.
+    let (jitter, report, allocations) = measure_jitter(&m, seconds);
 
     let (c50, c99) = (percentile(&compute, 0.5), percentile(&compute, 0.99));
     let (j50, j99, jmax) = (

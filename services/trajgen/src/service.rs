@@ -14,7 +14,7 @@ use crate::motion::Generator;
 use iceoryx2::prelude::*;
 use softjig_shared::convert::pose_to_isometry;
 use softjig_shared::ipc::{self, Ipc, IpcError, Pub, Sub};
-use softjig_shared::service::{CommonArgs, Runtime, RuntimeError, Shutdown};
+use softjig_shared::service::{CommonArgs, RtThread, Runtime, RuntimeError, Shutdown};
 use softjig_shared::topics::{
     EStops, Heartbeats, MotionCommands, MotionStatuses, RobotSetpoints, RobotStates,
 };
@@ -31,6 +31,8 @@ struct Shared {
     phase: AtomicU8,
     overruns: AtomicU64,
     failed: AtomicBool,
+    /// The control thread's scheduling, as read back from the OS.
+    sched: std::sync::Mutex<String>,
 }
 
 /// Every how many cycles a setpoint goes to rerun (100 Hz at 1 kHz).
@@ -214,9 +216,17 @@ fn logger_thread(rec: telemetry::RecordingStream, rx: Receiver<RobotSetpoint>) {
 fn control_thread(
     instance: String,
     cell: softjig_shared::config::CellConfig,
+    realtime: softjig_shared::config::RealtimeConfig,
     shared: Arc<Shared>,
     trace: Option<SyncSender<RobotSetpoint>>,
 ) -> Result<(), String> {
+    // Real-time settings first: memory locked and stack pre-faulted before anything else runs.
+    let sched = softjig_shared::realtime::apply_or_fallback("trajgen", &realtime)
+        .map_err(|e| e.to_string())?;
+    tracing::info!("trajgen: control thread {sched}");
+    if let Ok(mut s) = shared.sched.lock() {
+        *s = sched;
+    }
     let node = ipc::node(&instance, SERVICE, false).map_err(|e| e.to_string())?;
     let Some(start) = first_robot_state(&node, &shared).map_err(|e| e.to_string())? else {
         return Ok(());
@@ -259,7 +269,8 @@ fn control_thread(
 
 /// configure → run (main thread: liveness; control thread: the loop) → shutdown.
 pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
-    let rt = Runtime::configure(SERVICE, args)?;
+    let rt = Runtime::configure_with(SERVICE, args, RtThread::Own)?;
+    let realtime = rt.realtime();
     let shared = Arc::new(Shared::default());
     let thread_shared = shared.clone();
     let (instance, cell) = (rt.instance.clone(), rt.cell.clone());
@@ -280,7 +291,7 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     let control = std::thread::Builder::new()
         .name("trajgen-control".into())
         .spawn(move || {
-            let result = control_thread(instance, cell, thread_shared.clone(), trace);
+            let result = control_thread(instance, cell, realtime, thread_shared.clone(), trace);
             if let Err(e) = &result {
                 tracing::error!("trajgen: control loop failed: {e}");
                 thread_shared.failed.store(true, Ordering::Relaxed);
@@ -291,10 +302,13 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
         .map_err(|e| RuntimeError::Service(format!("cannot start the control thread: {e}")))?;
     rt.set_detail("waiting for the robot's first state");
     let outcome = rt.run_while(|| {
+        let sched = shared.sched.lock().map(|s| s.clone()).unwrap_or_default();
         match shared.phase.load(Ordering::Relaxed) {
-            WAITING => rt.set_detail("waiting for the robot's first state"),
+            WAITING => rt.set_detail(&format!(
+                "waiting for the robot's first state; control thread {sched}"
+            )),
             RUNNING => rt.set_detail(&format!(
-                "control loop running, {} overruns",
+                "control loop running ({sched}), {} overruns",
                 shared.overruns.load(Ordering::Relaxed)
             )),
             _ => return false,

@@ -25,6 +25,38 @@ pub enum RestartPolicy {
     },
 }
 
+/// A scheduling policy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SchedPolicy {
+    /// The normal time-sharing scheduler (SCHED_OTHER).
+    #[default]
+    Other,
+    /// Real-time first-in-first-out (SCHED_FIFO): for the 1 kHz loop.
+    Fifo,
+    /// Real-time round-robin (SCHED_RR).
+    Rr,
+}
+
+/// Real-time settings of a process, applied by the service itself at start (to its real-time
+/// thread: trajgen's control loop; the main thread elsewhere), so the foreground launcher and
+/// systemd get the same behaviour.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RealtimeConfig {
+    /// Scheduling policy.
+    pub policy: SchedPolicy,
+    /// Priority: 1..=99 for `fifo` and `rr`, 0 for `other`.
+    pub priority: u8,
+    /// CPUs the real-time thread may run on (empty: any).
+    pub cpus: Vec<usize>,
+    /// Lock all current and future memory (mlockall) and pre-fault the thread's stack.
+    pub lock_memory: bool,
+    /// When the OS refuses (no privilege, rlimit), run on without the setting and say so;
+    /// otherwise the service fails to start.
+    pub fallback: bool,
+}
+
 /// One process of the topology.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -50,6 +82,9 @@ pub struct ProcessConfig {
     /// What to do when it exits on its own.
     #[serde(default)]
     pub restart: RestartPolicy,
+    /// Real-time settings (default: none).
+    #[serde(default)]
+    pub realtime: RealtimeConfig,
 }
 
 fn yes() -> bool {
@@ -90,6 +125,13 @@ fn default_ready_timeout_ms() -> u64 {
 
 fn default_stop_timeout_ms() -> u64 {
     5_000
+}
+
+/// The number of CPUs online on this machine.
+pub fn online_cpus() -> usize {
+    // SAFETY: sysconf has no memory effects.
+    let n = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) };
+    if n > 0 { n as usize } else { 1 }
 }
 
 /// Checks an iceoryx2 instance name (it becomes part of file names in /dev/shm).
@@ -214,6 +256,39 @@ impl Topology {
             }
             if p.ends_run {
                 ends_run += 1;
+            }
+            let rt = &p.realtime;
+            let (lo, hi) = match rt.policy {
+                SchedPolicy::Other => (0, 0),
+                SchedPolicy::Fifo | SchedPolicy::Rr => (1, 99),
+            };
+            c.that(
+                (lo..=hi).contains(&rt.priority),
+                &field("realtime.priority"),
+                rt.priority,
+                if rt.policy == SchedPolicy::Other {
+                    "must be 0 with policy \"other\""
+                } else {
+                    "must be in 1..=99 for a real-time policy"
+                },
+            )?;
+            let online = online_cpus();
+            for (k, cpu) in rt.cpus.iter().enumerate() {
+                c.that(
+                    *cpu < online,
+                    &format!("process[{i}].realtime.cpus[{k}]"),
+                    cpu,
+                    &format!(
+                        "no such CPU: this machine has CPUs 0..={}",
+                        online.saturating_sub(1)
+                    ),
+                )?;
+                c.that(
+                    !rt.cpus[..k].contains(cpu),
+                    &format!("process[{i}].realtime.cpus[{k}]"),
+                    cpu,
+                    "is listed twice",
+                )?;
             }
         }
         c.that(
