@@ -63,6 +63,11 @@ pub enum IpcError {
     WaitSet(String),
 }
 
+/// An [`IpcError::WaitSet`] from any of iceoryx2's WaitSet errors (`.map_err(waitset_error)`).
+pub fn waitset_error(e: impl core::fmt::Debug) -> IpcError {
+    IpcError::WaitSet(format!("{e:?}"))
+}
+
 /// An [`IpcError::Port`] for `topic`, from iceoryx2's error.
 pub(crate) fn port_error(
     topic: &TopicInfo,

@@ -309,13 +309,13 @@ impl Runtime {
     ) -> Result<Shutdown, RuntimeError> {
         let waitset = WaitSetBuilder::new()
             .create::<Ipc>()
-            .map_err(|e| IpcError::WaitSet(format!("{e:?}")))?;
+            .map_err(ipc::waitset_error)?;
         let tick = waitset
             .attach_interval(self.heartbeat_period())
-            .map_err(|e| IpcError::WaitSet(format!("{e:?}")))?;
+            .map_err(ipc::waitset_error)?;
         let status = waitset
             .attach_notification(self.status_listener())
-            .map_err(|e| IpcError::WaitSet(format!("{e:?}")))?;
+            .map_err(ipc::waitset_error)?;
         if let Some(how) = self.stop_requested() {
             self.set_lifecycle(Lifecycle::ShuttingDown);
             return Ok(how);
@@ -342,7 +342,7 @@ impl Runtime {
                     }
                 }
             })
-            .map_err(|e| IpcError::WaitSet(format!("{e:?}")))?;
+            .map_err(ipc::waitset_error)?;
         if let Some(e) = failure {
             return Err(e.into());
         }

@@ -349,13 +349,11 @@ impl Launch<'_> {
         let waitset = WaitSetBuilder::new()
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Ipc>()
-            .map_err(|e| IpcError::WaitSet(format!("{e:?}")))?;
+            .map_err(ipc::waitset_error)?;
         let hb_guard = waitset
             .attach_notification(heartbeats.listener())
-            .map_err(|e| IpcError::WaitSet(format!("{e:?}")))?;
-        let _tick = waitset
-            .attach_interval(TICK)
-            .map_err(|e| IpcError::WaitSet(format!("{e:?}")))?;
+            .map_err(ipc::waitset_error)?;
+        let _tick = waitset.attach_interval(TICK).map_err(ipc::waitset_error)?;
 
         let mut error: Option<LaunchError> = None;
         while !self.finished() {
@@ -365,7 +363,7 @@ impl Launch<'_> {
                     hb_fired |= id.has_event_from(&hb_guard);
                     CallbackProgression::Continue
                 })
-                .map_err(|e| IpcError::WaitSet(format!("{e:?}")))?;
+                .map_err(ipc::waitset_error)?;
             if hb_fired {
                 heartbeats.clear_events();
                 while let Some(hb) = heartbeats.take()? {

@@ -10,7 +10,7 @@
 //! [`run`] only moves messages between it and iceoryx2.
 
 use iceoryx2::prelude::*;
-use softjig_shared::ipc::{Ipc, IpcError, Pub, Sub};
+use softjig_shared::ipc::{self, Ipc, IpcError, Pub, Sub};
 use softjig_shared::service::{CommonArgs, Runtime, RuntimeError, Shutdown};
 use softjig_shared::time::monotonic_ns;
 use softjig_shared::topics::{Heartbeats, StatusReports, StatusRequests, SupervisorStates};
@@ -153,10 +153,6 @@ impl Ports {
     }
 }
 
-fn waitset_err(e: impl core::fmt::Debug) -> RuntimeError {
-    IpcError::WaitSet(format!("{e:?}")).into()
-}
-
 /// configure → run (the mode) → shutdown.
 pub fn run(args: &CommonArgs, mode: Mode) -> Result<Shutdown, RuntimeError> {
     let rt = Runtime::configure(SERVICE, args)?;
@@ -184,19 +180,21 @@ fn round_trip(rt: &Runtime) -> Result<Shutdown, RuntimeError> {
     let mut asked_at: Option<Instant> = None;
     ports.publish_state(CellState::Startup, "waiting for every service's heartbeat")?;
 
-    let waitset = WaitSetBuilder::new().create::<Ipc>().map_err(waitset_err)?;
+    let waitset = WaitSetBuilder::new()
+        .create::<Ipc>()
+        .map_err(ipc::waitset_error)?;
     let tick = waitset
         .attach_interval(rt.heartbeat_period())
-        .map_err(waitset_err)?;
+        .map_err(ipc::waitset_error)?;
     let hb_guard = waitset
         .attach_notification(ports.heartbeats.listener())
-        .map_err(waitset_err)?;
+        .map_err(ipc::waitset_error)?;
     let report_guard = waitset
         .attach_notification(ports.reports.listener())
-        .map_err(waitset_err)?;
+        .map_err(ipc::waitset_error)?;
     let status_guard = waitset
         .attach_notification(rt.status_listener())
-        .map_err(waitset_err)?;
+        .map_err(ipc::waitset_error)?;
     if let Some(how) = rt.stop_requested() {
         return Ok(how);
     }
@@ -265,7 +263,7 @@ fn round_trip(rt: &Runtime) -> Result<Shutdown, RuntimeError> {
                 CallbackProgression::Stop
             }
         })
-        .map_err(waitset_err)?;
+        .map_err(ipc::waitset_error)?;
     match outcome {
         Some(Ok(())) => {
             let ms = asked_at

@@ -139,17 +139,17 @@ fn first_robot_state(
     let waitset = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Ipc>()
-        .map_err(|e| IpcError::WaitSet(format!("{e:?}")))?;
+        .map_err(ipc::waitset_error)?;
     let _guard = waitset
         .attach_notification(states.listener())
-        .map_err(|e| IpcError::WaitSet(format!("{e:?}")))?;
+        .map_err(ipc::waitset_error)?;
     let _tick = waitset
         .attach_interval(Duration::from_millis(100))
-        .map_err(|e| IpcError::WaitSet(format!("{e:?}")))?;
+        .map_err(ipc::waitset_error)?;
     loop {
         waitset
             .wait_and_process_once(|_| CallbackProgression::Continue)
-            .map_err(|e| IpcError::WaitSet(format!("{e:?}")))?;
+            .map_err(ipc::waitset_error)?;
         states.clear_events();
         if let Some(s) = states.take()? {
             return Ok(Some(s));

@@ -9,7 +9,7 @@ use crate::SERVICE;
 use crate::driver::{Driver, DriverConfig, Valves};
 use crate::modbus::{IoError, IoModule, ModbusIo, ModbusTarget};
 use iceoryx2::prelude::*;
-use softjig_shared::ipc::{Ipc, IpcError, Pub, Sub};
+use softjig_shared::ipc::{self, Ipc, Pub, Sub};
 use softjig_shared::service::{CommonArgs, Runtime, RuntimeError, Shutdown};
 use softjig_shared::time::monotonic_ns;
 use softjig_shared::topics::{VacuumCommands, VacuumStates};
@@ -88,10 +88,6 @@ fn exchange(
     io.read_valves()
 }
 
-fn waitset_err(e: impl core::fmt::Debug) -> RuntimeError {
-    IpcError::WaitSet(format!("{e:?}")).into()
-}
-
 /// configure → run → shutdown (vent).
 pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     let rt = Runtime::configure(SERVICE, args)?;
@@ -110,19 +106,21 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     };
     rt.set_detail(&format!("I/O module {}", link.target.addr));
 
-    let waitset = WaitSetBuilder::new().create::<Ipc>().map_err(waitset_err)?;
+    let waitset = WaitSetBuilder::new()
+        .create::<Ipc>()
+        .map_err(ipc::waitset_error)?;
     let beat = waitset
         .attach_interval(rt.heartbeat_period())
-        .map_err(waitset_err)?;
+        .map_err(ipc::waitset_error)?;
     let tick = waitset
         .attach_interval(Duration::from_secs_f64(1.0 / io_cfg.state_rate_hz))
-        .map_err(waitset_err)?;
+        .map_err(ipc::waitset_error)?;
     let cmd_guard = waitset
         .attach_notification(commands.listener())
-        .map_err(waitset_err)?;
+        .map_err(ipc::waitset_error)?;
     let status_guard = waitset
         .attach_notification(rt.status_listener())
-        .map_err(waitset_err)?;
+        .map_err(ipc::waitset_error)?;
     if let Some(how) = rt.stop_requested() {
         return Ok(how);
     }
@@ -170,7 +168,7 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
                 Err(e) => stop_with(&mut failure, e),
             }
         })
-        .map_err(waitset_err)?;
+        .map_err(ipc::waitset_error)?;
 
     if io_cfg.vent_on_exit {
         let now = monotonic_ns();
