@@ -112,3 +112,52 @@ fn a_sigkilled_service_is_reported_and_the_rest_is_stopped() {
         }
     }
 }
+
+#[test]
+fn an_on_failure_process_is_restarted_and_the_run_goes_on() {
+    let mut topology = sim_topology();
+    topology.process_mut("supervisor").expect("supervisor").args =
+        vec!["--mode".into(), "serve".into()];
+    // sim.toml: vacuum restarts on failure (3 times, 500 ms backoff).
+    let mut killed = false;
+    let mut restarted_pid = None;
+    let instance = unique_instance("restart");
+    let logs = TempDir::new("restart");
+    let stop = StopHandle::new();
+    let mut first_vacuum = None;
+    let outcome = launch::launch(
+        &topology,
+        &options(&instance, &logs),
+        &stop,
+        &mut |e| match e {
+            Event::Started { name, pid } if name == "vacuum" => {
+                if first_vacuum.is_none() {
+                    first_vacuum = Some(*pid);
+                } else {
+                    restarted_pid = Some(*pid);
+                }
+            }
+            Event::AllReady if !killed => {
+                killed = true;
+                // SAFETY: signalling a child we started and that is alive.
+                unsafe { libc::kill(first_vacuum.expect("vacuum pid") as i32, libc::SIGKILL) };
+            }
+            Event::Ready { name, pid, .. } if name == "vacuum" && Some(*pid) == restarted_pid => {
+                stop.stop()
+            }
+            _ => {}
+        },
+    )
+    .expect("launch");
+    assert!(
+        restarted_pid.is_some() && restarted_pid != first_vacuum,
+        "vacuum was not restarted"
+    );
+    assert!(outcome.failure.is_none(), "{outcome:?}");
+    assert!(
+        outcome.exits.iter().all(|e| e.exit.success()),
+        "{:?}",
+        outcome.exits
+    );
+    assert!(ipc::leftovers(&instance).expect("scan").is_empty());
+}

@@ -147,3 +147,118 @@ fn trajgen_streams_setpoints_reaches_the_target_and_stops_on_sigint() {
     ipc::remove_instance(&instance).expect("cleanup");
     assert!(ipc::leftovers(&instance).expect("scan").is_empty());
 }
+
+#[test]
+fn trajgen_brakes_when_the_supervisors_heartbeat_is_lost() {
+    let instance = unique_instance("tghb");
+    let node = ipc::node(&instance, ServiceId::Supervisor, false).expect("node");
+    let beats = Pub::<Heartbeats>::open(&node).expect("heartbeats");
+    let states = Pub::<RobotStates>::open(&node).expect("robot states");
+    let commands = Pub::<MotionCommands>::open(&node).expect("commands");
+    let setpoints = Sub::<RobotSetpoints>::open(&node).expect("setpoints");
+    let statuses = Sub::<MotionStatuses>::open(&node).expect("statuses");
+    let mut trajgen = ChildGuard(
+        Command::new(bin_dir().join("trajgen"))
+            .arg("--topology")
+            .arg(workspace_root().join("config/topologies/sim.toml"))
+            .args(["--instance", &instance])
+            .env("SOFTJIG_LOG", "warn")
+            .spawn()
+            .expect("start trajgen"),
+    );
+    let start = Pose {
+        frame: FrameId::World,
+        position_m: [0.3, -0.3, 0.3],
+        orientation_wxyz: [0.0, 1.0, 0.0, 0.0],
+    };
+    let mut seq = 0;
+    // Play the robot and the supervisor every 20 ms until `done`.
+    let mut play = |beating: bool, limit: Duration, done: &mut dyn FnMut() -> bool| {
+        let deadline = Instant::now() + limit;
+        while Instant::now() < deadline {
+            seq += 1;
+            states
+                .send(RobotState {
+                    stamp_ns: time::monotonic_ns(),
+                    tcp: start,
+                    gripper_width_m: 0.08,
+                    holding: Holding::Nothing,
+                })
+                .expect("robot state");
+            if beating {
+                beats
+                    .send(Heartbeat {
+                        service: ServiceId::Supervisor,
+                        pid: std::process::id(),
+                        seq,
+                        stamp_ns: time::monotonic_ns(),
+                        lifecycle: Lifecycle::Running,
+                    })
+                    .expect("heartbeat");
+            }
+            if done() {
+                return true;
+            }
+            wait_for(&statuses, Duration::from_millis(20), |_| false);
+        }
+        false
+    };
+    assert!(
+        play(true, Duration::from_secs(10), &mut || setpoints
+            .take()
+            .expect("receive")
+            .is_some()),
+        "trajgen never streamed"
+    );
+    let mut far = start;
+    far.position_m = [0.7, 0.3, 0.5];
+    commands
+        .send(MotionCommand {
+            command_id: 9,
+            kind: MotionKind::MoveTo,
+            segment: Segment::Transfer,
+            target: far,
+            gripper: GripperCommand {
+                action: GripperAction::Keep,
+                width_m: 0.0,
+            },
+            velocity_scale: 0.2,
+        })
+        .expect("command");
+    let mut moving = || {
+        let mut m = false;
+        while let Some(s) = statuses.take().expect("receive") {
+            m |= s.command_id == 9 && s.state == MotionState::Moving && s.progress > 0.05;
+        }
+        m
+    };
+    assert!(
+        play(true, Duration::from_secs(10), &mut moving),
+        "the move did not start"
+    );
+    // The supervisor falls silent: within its heartbeat timeout (300 ms) plus the braking
+    // time, the motion fails with the reason.
+    let mut failed = None;
+    let mut lost = || {
+        while let Some(s) = statuses.take().expect("receive") {
+            if s.command_id == 9 && s.state == MotionState::Failed {
+                failed = Some(s);
+            }
+        }
+        failed.is_some()
+    };
+    assert!(
+        play(false, Duration::from_secs(5), &mut lost),
+        "no Failed status after the heartbeat stopped"
+    );
+    let status = failed.expect("status");
+    assert_eq!(status.reason.as_str(), "lost the supervisor's heartbeat");
+    assert!(status.progress < 1.0, "braked before the target");
+
+    // SAFETY: signalling the child we started.
+    unsafe { libc::kill(trajgen.0.id() as i32, libc::SIGINT) };
+    assert!(trajgen.0.wait().expect("exit").success());
+    drop((beats, states, commands, setpoints, statuses, node));
+    ipc::remove_instance(&instance).expect("cleanup");
+    assert!(ipc::leftovers(&instance).expect("scan").is_empty());
+}

@@ -8,12 +8,15 @@
 //! * [`control`]: the fixed-rate loop with absolute deadlines and overrun counting, generic over
 //!   its I/O ([`control::LoopIo`]) so the same loop runs over iceoryx2, in the benchmark and in
 //!   tests.
+//! * [`moves`]: the regrasp moves as waypoint sequences (approach, press, hold, retract;
+//!   transfer, pre-drop, release).
 //! * [`offline`]: the same model for `trajgen plan` (offline checks).
 //! * [`service`]: the process: iceoryx2 ports, the real-time thread, heartbeats.
 
 pub mod control;
 pub mod limits;
 pub mod motion;
+pub mod moves;
 pub mod offline;
 pub mod service;
 
