@@ -67,6 +67,8 @@ enum Bench {
         #[arg(long, default_value_t = 1000)]
         samples: usize,
     },
+    /// The grader: cavity grade on a 50k-point crop and on a full 848x480 frame.
+    Grader,
     /// The trajgen control loop: compute per online update, 1 kHz period jitter, allocations.
     Trajgen {
         /// Seconds of the 1 kHz loop.
@@ -107,6 +109,22 @@ fn main() -> ExitCode {
         Task::Bench { which } => match which {
             Bench::Ipc { samples } => bench_ipc(samples),
             Bench::Trajgen { seconds, load } => bench_trajgen(seconds, load),
+            Bench::Grader => bench_dir().and_then(|out| {
+                run_step(
+                    "grader benchmark (release)",
+                    cargo()
+                        .args([
+                            "bench",
+                            "-p",
+                            "softjig-grader",
+                            "--bench",
+                            "grader",
+                            "--",
+                            "--json",
+                        ])
+                        .arg(out.join("grader.json")),
+                )
+            }),
         },
         Task::Topics => {
             print!("{}", softjig_shared::topics::markdown_table());

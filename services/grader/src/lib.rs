@@ -1,20 +1,26 @@
 //! # grader
 //!
-//! The camera grader: the cavity's shape (RANSAC + ICP residual) and the part's placement, from depth clouds.
+//! The camera grader: the paper's two measurements (its Section V), online.
 //!
-//! Today this process joins its topology like every service (node `grader`, heartbeat, status
-//! replies, clean SIGINT/SIGTERM shutdown); its own capability lands with its issue, and until
-//! then its status detail says so, so that nobody mistakes it for a working grader.
+//! * [`cloud`]: point clouds and their filters (crop, voxel downsampling, statistical outlier
+//!   removal, normals), a KD-tree (kiddo).
+//! * [`registration`]: Open3D-style evaluation and point-to-plane ICP, and the pipeline behind
+//!   `grader register` (`fitness`, `inlier_rmse`, `transformation` as Open3D defines them).
+//! * [`cavity`]: the planned cavity's surface and the cavity grade (three-plane RANSAC global
+//!   step, then ICP).
+//! * [`ply`]: PLY in and out.
+//! * [`service`]: the process: grade requests, clouds zero-copy from the camera topic, grades.
+
+pub mod cavity;
+pub mod cloud;
+pub mod ply;
+pub mod registration;
+pub mod service;
+
+#[cfg(test)]
+mod tests;
 
 use softjig_shared::ServiceId;
-use softjig_shared::service::{CommonArgs, Runtime, RuntimeError, Shutdown};
 
 /// This process.
 pub const SERVICE: ServiceId = ServiceId::Grader;
-
-/// configure → run → shutdown.
-pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
-    let rt = Runtime::configure(SERVICE, args)?;
-    rt.set_detail("alive; grader capability not implemented yet");
-    rt.run_until_stopped()
-}

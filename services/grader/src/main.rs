@@ -1,19 +1,176 @@
-//! `grader`: see the library's docs.
+//! `grader`: the camera-grader service, and `grader register` / `grader sample-cavity` for
+//! offline checks.
 
-use clap::Parser;
+use clap::{Parser, Subcommand, ValueEnum};
+use nalgebra::Isometry3;
+use softjig_grader::cavity::CavityModel;
+use softjig_grader::cloud::Cloud;
+use softjig_grader::ply;
+use softjig_grader::registration::{self, RegisterParams};
 use softjig_shared::service::{self, CommonArgs};
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-/// The camera grader: the cavity's shape (RANSAC + ICP residual) and the part's placement, from depth clouds.
+/// Grades the cavity and the placement from depth-camera clouds.
 #[derive(Debug, Parser)]
 #[command(name = "grader", version)]
 struct Cli {
     #[command(flatten)]
     common: CommonArgs,
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Unit {
+    /// Metres (REP-103).
+    M,
+    /// Millimetres.
+    Mm,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Register SOURCE onto TARGET (global step + point-to-plane ICP) and print the result.
+    Register {
+        /// The cloud to move (PLY, ASCII or binary little-endian).
+        #[arg(long)]
+        source: PathBuf,
+        /// The cloud to align to.
+        #[arg(long)]
+        target: PathBuf,
+        /// Voxel edge for downsampling, mm.
+        #[arg(long, default_value_t = 2.0)]
+        voxel_mm: f64,
+        /// Correspondence distance, mm.
+        #[arg(long, default_value_t = 5.0)]
+        max_distance_mm: f64,
+        /// The PLY files' length unit.
+        #[arg(long, value_enum, default_value = "m")]
+        unit: Unit,
+        /// Print JSON: {"transform": 4x4 row-major (m), "fitness", "inlier_rmse_mm", "correspondences"}.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Write points sampled on a planned cavity (C_f frame, metres) as PLY.
+    SampleCavity {
+        /// Stamping depth, mm.
+        #[arg(long)]
+        depth_mm: f64,
+        /// Angle between the pyramid's edges at the apex, deg.
+        #[arg(long, default_value_t = 90.0)]
+        corner_angle_deg: f64,
+        /// Sample spacing, mm.
+        #[arg(long, default_value_t = 1.0)]
+        spacing_mm: f64,
+        /// Output PLY.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+fn register(
+    source: &Path,
+    target: &Path,
+    voxel_mm: f64,
+    max_distance_mm: f64,
+    unit: Unit,
+    json: bool,
+) -> Result<(), String> {
+    for (name, v) in [
+        ("--voxel-mm", voxel_mm),
+        ("--max-distance-mm", max_distance_mm),
+    ] {
+        if !(v.is_finite() && v >= 0.0) || (name == "--max-distance-mm" && v == 0.0) {
+            return Err(format!("{name} {v}: must be a positive number"));
+        }
+    }
+    let scale = if unit == Unit::Mm { 1e-3 } else { 1.0 };
+    let src = Cloud::new(ply::read(source, scale).map_err(|e| e.to_string())?);
+    let tgt = Cloud::new(ply::read(target, scale).map_err(|e| e.to_string())?);
+    let params = RegisterParams {
+        voxel: voxel_mm * 1e-3,
+        max_distance: max_distance_mm * 1e-3,
+        global: true,
+    };
+    let r = registration::register(&src, &tgt, &Isometry3::identity(), &params)
+        .ok_or("registration needs at least 3 points in each cloud")?;
+    let m = r.transformation.to_homogeneous();
+    let rows: Vec<Vec<f64>> = (0..4)
+        .map(|i| (0..4).map(|j| m[(i, j)]).collect())
+        .collect();
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "transform": rows,
+                "fitness": r.fitness,
+                "inlier_rmse_mm": r.inlier_rmse * 1e3,
+                "correspondences": r.correspondences,
+            })
+        );
+    } else {
+        println!(
+            "fitness {:.4}, inlier_rmse {:.3} mm, {} correspondences\ntransform (source → target, m):",
+            r.fitness,
+            r.inlier_rmse * 1e3,
+            r.correspondences
+        );
+        for row in rows {
+            println!("  {row:?}");
+        }
+    }
+    Ok(())
 }
 
 fn main() -> ExitCode {
-    service::init_logging();
     let cli = Cli::parse();
-    service::exit_code(softjig_grader::SERVICE, softjig_grader::run(&cli.common))
+    let result = match cli.command {
+        Some(Command::Register {
+            source,
+            target,
+            voxel_mm,
+            max_distance_mm,
+            unit,
+            json,
+        }) => register(&source, &target, voxel_mm, max_distance_mm, unit, json),
+        Some(Command::SampleCavity {
+            depth_mm,
+            corner_angle_deg,
+            spacing_mm,
+            out,
+        }) => {
+            if !(depth_mm > 0.0
+                && spacing_mm > 0.0
+                && corner_angle_deg > 20.0
+                && corner_angle_deg < 119.0)
+            {
+                Err(
+                    "--depth-mm and --spacing-mm must be above 0, --corner-angle-deg in (20, 119)"
+                        .into(),
+                )
+            } else {
+                let model = CavityModel {
+                    corner_angle: corner_angle_deg.to_radians(),
+                    depth: depth_mm * 1e-3,
+                };
+                ply::write(&out, &model.sample(spacing_mm * 1e-3).points)
+                    .map_err(|e| format!("{}: {e}", out.display()))
+            }
+        }
+        None => {
+            service::init_logging();
+            return service::exit_code(
+                softjig_grader::SERVICE,
+                softjig_grader::service::run(&cli.common),
+            );
+        }
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+    }
 }
