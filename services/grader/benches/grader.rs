@@ -3,7 +3,7 @@
 //! cleaned first, as the service does). Writes `target/bench/grader.json`: `{"crop_ms", "frame_ms"}`.
 
 use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
-use softjig_grader::cavity::{CavityModel, Rng, grade_cavity};
+use softjig_grader::cavity::{CavityModel, Rng, crop_to_cavity, grade_cavity};
 use softjig_grader::cloud::Cloud;
 use softjig_shared::config::CellConfig;
 use softjig_shared::*;
@@ -39,7 +39,7 @@ fn main() {
     let crop = Cloud::new(crop.points.into_iter().take(50_000).collect());
     let t0 = Instant::now();
     let downsampled = crop.voxel_down_sample(0.002);
-    let r = grade_cavity(&downsampled, &model, &planned, 0.002, 0.005).expect("graded");
+    let r = grade_cavity(&downsampled, &model, &planned, 0.0005, 0.005).expect("graded");
     let crop_ms = t0.elapsed().as_secs_f64() * 1e3;
 
     // A full frame: the cavity plus the surrounding jig surface and table, 848x480 points.
@@ -47,7 +47,7 @@ fn main() {
     for v in 0..DEPTH_HEIGHT {
         for u in 0..DEPTH_WIDTH {
             let (x, y) = ((u as f64 - 424.0) * 0.0005, (v as f64 - 240.0) * 0.0005);
-            frame.push(Point3::new(x, y, 0.03 + noise()));
+            frame.push(Point3::new(x, y, model.depth + noise()));
         }
     }
     let cavity_points = model.sample(0.0005).transformed(&actual).points;
@@ -57,13 +57,11 @@ fn main() {
     let frame = Cloud::new(frame);
     let cell = CellConfig::default();
     let t0 = Instant::now();
-    let radius = model.rim_radius() * 1.3;
-    let cropped =
-        frame.filtered(|p| p.z <= model.depth + 0.01 && (p.x * p.x + p.y * p.y).sqrt() <= radius);
+    let cropped = crop_to_cavity(&frame, &model, &planned);
     let cleaned = cropped
         .voxel_down_sample(cell.grader.voxel_mm * 1e-3)
         .remove_statistical_outlier(16, 2.0);
-    let rf = grade_cavity(&cleaned, &model, &planned, 0.002, 0.005).expect("graded");
+    let rf = grade_cavity(&cleaned, &model, &planned, 0.0005, 0.005).expect("graded");
     let frame_ms = t0.elapsed().as_secs_f64() * 1e3;
 
     println!("cavity grade (three-plane RANSAC + point-to-plane ICP)");

@@ -79,6 +79,19 @@ impl CavityModel {
     }
 }
 
+/// The observed points that can belong to the cavity planned at `cf` (same frame as the cloud):
+/// inside a cylinder around C_f's axis of 1.2 × the rim radius, from 5 mm below the apex up to
+/// 1 mm below the rim, so the membrane around the cavity (at the rim's height) stays out.
+pub fn crop_to_cavity(cloud: &Cloud, model: &CavityModel, cf: &Isometry3<f64>) -> Cloud {
+    let axis = cf.rotation * Vector3::z();
+    let radius = model.rim_radius() * 1.2;
+    cloud.filtered(|p| {
+        let d = p.coords - cf.translation.vector;
+        let along = d.dot(&axis);
+        (-0.005..=model.depth - 0.001).contains(&along) && (d - axis * along).norm() <= radius
+    })
+}
+
 /// A small deterministic random generator (xorshift64*), so grades are repeatable.
 #[derive(Debug, Clone)]
 pub struct Rng(u64);

@@ -1,6 +1,6 @@
 //! The grader process. A grade request names the plan to compare with; the next camera cloud
 //! that arrives after it is graded: moved from the camera frame (header pose) into the jig
-//! frame, cropped to the planned cavity (a cylinder around C_f's axis, 1.3 × the rim radius),
+//! frame, cropped to the planned cavity ([`crop_to_cavity`]),
 //! downsampled, cleaned of statistical outliers, and registered to the planned surface. An empty
 //! or degenerate crop, or a missing plan, is an `Invalid` grade with its reason, never a number.
 //!
@@ -8,7 +8,7 @@
 //! planner, and until then a placement request is answered `Invalid` with that reason.
 
 use crate::SERVICE;
-use crate::cavity::{CavityModel, grade_cavity};
+use crate::cavity::{CavityModel, crop_to_cavity, grade_cavity};
 use crate::cloud::Cloud;
 use iceoryx2::prelude::*;
 use nalgebra::{Isometry3, Translation3};
@@ -65,13 +65,9 @@ pub fn cavity_grade(
             crop.len()
         ));
     }
-    let Some(r) = grade_cavity(
-        &crop,
-        &model,
-        &cf,
-        voxel.max(0.001),
-        g.max_distance_mm * 1e-3,
-    ) else {
+    // The planned surface is sampled finely (0.5 mm), so the point-to-point residual measures
+    // the shape, not the sampling.
+    let Some(r) = grade_cavity(&crop, &model, &cf, 0.0005, g.max_distance_mm * 1e-3) else {
         return invalid("registration failed (degenerate crop)".into());
     };
     let pass = r.inlier_rmse <= limit_m && r.fitness >= g.cavity_min_fitness;
