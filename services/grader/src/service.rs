@@ -46,15 +46,7 @@ pub fn cavity_grade(
         depth: plan.d_star_m,
     };
     let cf = pose_to_isometry(&plan.cavity_frame);
-    let (axis, radius) = (
-        cf.rotation * nalgebra::Vector3::z(),
-        model.rim_radius() * 1.3,
-    );
-    let crop = observed_jig.filtered(|p| {
-        let d = p.coords - cf.translation.vector;
-        let along = d.dot(&axis);
-        (-0.005..=plan.d_star_m + 0.01).contains(&along) && (d - axis * along).norm() <= radius
-    });
+    let crop = crop_to_cavity(observed_jig, &model, &cf);
     let voxel = g.voxel_mm * 1e-3;
     let crop = crop
         .voxel_down_sample(voxel)
