@@ -7,7 +7,7 @@ use softjig_shared::config::Topology;
 use softjig_shared::ipc::{self, Ipc, Pub, Sub};
 use softjig_shared::topics::{StatusReports, StatusRequests};
 use softjig_shared::*;
-use softjig_tests::{ChildGuard, TempDir, bin_dir, unique_instance, workspace_root};
+use softjig_tests::{ChildGuard, InstanceGuard, TempDir, bin_dir, unique_instance, workspace_root};
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -244,6 +244,7 @@ fn a_service_started_with_sched_fifo_reports_the_policy_read_back_from_the_os() 
     let topo = dir.write("sim.toml", &text);
     Topology::load(&topo).expect("valid topology");
     let instance = unique_instance("rt");
+    let _cleanup = InstanceGuard(instance.clone());
     let node = ipc::node(&instance, ServiceId::Launcher, false).expect("node");
     let mut trajgen = ChildGuard(
         Command::new(bin_dir().join("trajgen"))

@@ -10,7 +10,7 @@ use softjig_grader::ply;
 use softjig_shared::ipc::{self, Ipc, Pub, Sub};
 use softjig_shared::topics::{CavityGrades, GradeRequests, Plans};
 use softjig_shared::*;
-use softjig_tests::{ChildGuard, TempDir, bin_dir, unique_instance, workspace_root};
+use softjig_tests::{ChildGuard, InstanceGuard, TempDir, bin_dir, unique_instance, workspace_root};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -123,6 +123,7 @@ fn plan(request_id: u64, depth: f64) -> CavityPlan {
 #[test]
 fn the_grader_process_grades_a_cavity_cloud_from_the_camera_topic() {
     let instance = unique_instance("gr");
+    let _cleanup = InstanceGuard(instance.clone());
     let node = ipc::node(&instance, ServiceId::Simcell, false).expect("node");
     let plans = Pub::<Plans>::open(&node).expect("plans");
     let requests = Pub::<GradeRequests>::open(&node).expect("requests");

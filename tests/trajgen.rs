@@ -7,7 +7,7 @@ use softjig_shared::topics::{
     Heartbeats, MotionCommands, MotionStatuses, RobotSetpoints, RobotStates,
 };
 use softjig_shared::*;
-use softjig_tests::{ChildGuard, TempDir, bin_dir, unique_instance, workspace_root};
+use softjig_tests::{ChildGuard, InstanceGuard, TempDir, bin_dir, unique_instance, workspace_root};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -46,6 +46,7 @@ where
 #[test]
 fn trajgen_streams_setpoints_reaches_the_target_and_stops_on_sigint() {
     let instance = unique_instance("tg");
+    let _cleanup = InstanceGuard(instance.clone());
     let dir = TempDir::new("tgrrd");
     let rrd = dir.path().join("trajgen.rrd");
     let node = ipc::node(&instance, ServiceId::Simcell, false).expect("node");
@@ -151,6 +152,7 @@ fn trajgen_streams_setpoints_reaches_the_target_and_stops_on_sigint() {
 #[test]
 fn trajgen_brakes_when_the_supervisors_heartbeat_is_lost() {
     let instance = unique_instance("tghb");
+    let _cleanup = InstanceGuard(instance.clone());
     let node = ipc::node(&instance, ServiceId::Supervisor, false).expect("node");
     let beats = Pub::<Heartbeats>::open(&node).expect("heartbeats");
     let states = Pub::<RobotStates>::open(&node).expect("robot states");

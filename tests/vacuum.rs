@@ -13,7 +13,8 @@ use softjig_shared::*;
 use softjig_simcell::io_module::{IoModuleServer, RegisterMap};
 use softjig_simcell::pneumatics::PneumaticParams;
 use softjig_tests::{
-    ChildGuard, TempDir, bin_dir, cell_config_with_port, free_port, unique_instance, workspace_root,
+    ChildGuard, InstanceGuard, TempDir, bin_dir, cell_config_with_port, free_port, unique_instance,
+    workspace_root,
 };
 use softjig_vacuum::driver::{Driver, DriverConfig};
 use softjig_vacuum::modbus::{IoModule, ModbusIo, ModbusTarget};
@@ -67,6 +68,7 @@ fn the_vacuum_process_drives_the_twins_io_module() {
     .expect("I/O module");
     let config = cell_config_with_port(&dir, server.addr().port());
     let instance = unique_instance("vac");
+    let _cleanup = InstanceGuard(instance.clone());
     let node = ipc::node(&instance, ServiceId::Supervisor, false).expect("node");
     let commands = Pub::<VacuumCommands>::open(&node).expect("commands");
     let states = Sub::<VacuumStates>::open(&node).expect("states");

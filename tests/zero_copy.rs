@@ -6,19 +6,9 @@ use softjig_shared::ipc::{self, IpcError, Pub};
 use softjig_shared::{
     CameraIntrinsics, CloudHeader, CloudPoint, FrameId, MAX_CLOUD_POINTS, Pose, ServiceId,
 };
-use softjig_tests::{ChildGuard, cloud_digest, unique_instance};
+use softjig_tests::{ChildGuard, InstanceGuard, cloud_digest, unique_instance};
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
-
-/// Removes the instance's iceoryx2 resources when dropped, also when an assertion fails
-/// (declared first, so it runs after the ports and the node are gone).
-struct Cleanup(String);
-
-impl Drop for Cleanup {
-    fn drop(&mut self) {
-        let _ = ipc::remove_instance(&self.0);
-    }
-}
 
 fn header(seq: u64, len: usize) -> CloudHeader {
     CloudHeader {
@@ -57,7 +47,7 @@ fn point(i: usize, seq: u64) -> CloudPoint {
 #[test]
 fn clouds_from_empty_to_a_full_frame_cross_processes_intact() {
     let instance = unique_instance("zc");
-    let _cleanup = Cleanup(instance.clone());
+    let _cleanup = InstanceGuard(instance.clone());
     let node = ipc::node(&instance, ServiceId::Simcell, false).expect("node");
     let publisher = Pub::open_clouds(&node).expect("cloud publisher");
 
@@ -120,7 +110,7 @@ fn clouds_from_empty_to_a_full_frame_cross_processes_intact() {
 #[test]
 fn a_cloud_larger_than_a_frame_is_an_error() {
     let instance = unique_instance("zcbig");
-    let _cleanup = Cleanup(instance.clone());
+    let _cleanup = InstanceGuard(instance.clone());
     let node = ipc::node(&instance, ServiceId::Simcell, false).expect("node");
     let publisher = Pub::open_clouds(&node).expect("cloud publisher");
     let err = publisher

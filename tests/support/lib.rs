@@ -157,3 +157,14 @@ pub fn cell_config_with_port(dir: &TempDir, port: u16) -> PathBuf {
         .to_string();
     dir.write("cell.toml", &text.replace(&line, &format!("port = {port}")))
 }
+
+/// Removes an iceoryx2 instance's resources when dropped, also when an assertion fails; declare
+/// it before the node and the ports, so it runs after they are gone.
+#[derive(Debug)]
+pub struct InstanceGuard(pub String);
+
+impl Drop for InstanceGuard {
+    fn drop(&mut self) {
+        let _ = softjig_shared::ipc::remove_instance(&self.0);
+    }
+}
