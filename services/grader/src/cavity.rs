@@ -15,7 +15,7 @@
 //! one seeds point-to-plane ICP.
 
 use crate::cloud::{Cloud, Tree};
-use crate::registration::{self, IcpCriteria, RegistrationResult};
+use crate::registration::{self, RegistrationResult};
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
 /// The planned cavity in its own frame C_f (apex at the origin, z out of the cavity).
@@ -166,16 +166,7 @@ pub fn ransac_plane(
         let d = p.coords - m;
         a + d * d.transpose()
     });
-    let eig = nalgebra::SymmetricEigen::new(cov);
-    let (imin, _) = eig
-        .eigenvalues
-        .iter()
-        .enumerate()
-        .fold(
-            (0, f64::INFINITY),
-            |b, (i, v)| if *v < b.1 { (i, *v) } else { b },
-        );
-    let n: Vector3<f64> = eig.eigenvectors.column(imin).into_owned();
+    let n = crate::cloud::smallest_eigenvector(cov);
     plane.normal = n;
     plane.d = -n.dot(&m);
     Some(plane)
@@ -289,31 +280,11 @@ pub fn grade_cavity(
     for h in three_plane_hypotheses(observed, model, max_distance * 0.5, 7) {
         inits.push(planned_cf * h.inverse());
     }
-    let criteria = IcpCriteria::default();
-    inits
-        .iter()
-        .map(|init| {
-            let mut r = registration::icp_point_to_plane(
-                observed,
-                &target,
-                &tree,
-                max_distance * 4.0,
-                init,
-                &criteria,
-            );
-            r = registration::icp_point_to_plane(
-                observed,
-                &target,
-                &tree,
-                max_distance,
-                &r.transformation,
-                &criteria,
-            );
-            r
-        })
-        .max_by(|a, b| {
-            a.fitness
-                .total_cmp(&b.fitness)
-                .then(b.inlier_rmse.total_cmp(&a.inlier_rmse))
-        })
+    registration::best_refined(
+        observed,
+        &target,
+        &tree,
+        &inits,
+        &[max_distance * 4.0, max_distance],
+    )
 }

@@ -9,6 +9,15 @@ use softjig_shared::CloudPoint;
 use std::collections::HashMap;
 use std::num::NonZero;
 
+/// The unit eigenvector of a covariance's smallest eigenvalue: a fitted plane's normal.
+pub fn smallest_eigenvector(cov: Matrix3<f64>) -> Vector3<f64> {
+    let eig = SymmetricEigen::new(cov);
+    let imin = (0..3)
+        .min_by(|&i, &j| eig.eigenvalues[i].total_cmp(&eig.eigenvalues[j]))
+        .unwrap_or(0);
+    eig.eigenvectors.column(imin).into_owned()
+}
+
 /// A point cloud, metres.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Cloud {
@@ -178,16 +187,7 @@ impl Cloud {
                     let d = self.points[*i].coords - mean;
                     a + d * d.transpose()
                 });
-                let eig = SymmetricEigen::new(cov);
-                let (imin, _) =
-                    eig.eigenvalues
-                        .iter()
-                        .enumerate()
-                        .fold(
-                            (0, f64::INFINITY),
-                            |b, (i, v)| if *v < b.1 { (i, *v) } else { b },
-                        );
-                let n: Vector3<f64> = eig.eigenvectors.column(imin).into_owned();
+                let n = smallest_eigenvector(cov);
                 if n.dot(&(viewpoint - p)) < 0.0 { -n } else { n }
             })
             .collect();

@@ -180,6 +180,35 @@ pub fn principal_axes_hypotheses(source: &Cloud, target: &Cloud) -> Vec<Isometry
     .collect()
 }
 
+/// Refines every hypothesis by point-to-plane ICP through the `schedule` of correspondence
+/// distances (coarse to fine) and returns the best result: highest fitness, then lowest RMSE.
+pub fn best_refined(
+    source: &Cloud,
+    target: &Cloud,
+    tree: &Tree,
+    hypotheses: &[Isometry3<f64>],
+    schedule: &[f64],
+) -> Option<RegistrationResult> {
+    let criteria = IcpCriteria::default();
+    hypotheses
+        .iter()
+        .filter_map(|h| {
+            schedule
+                .iter()
+                .fold(None, |r: Option<RegistrationResult>, &d| {
+                    let init = r.map_or(*h, |r| r.transformation);
+                    Some(icp_point_to_plane(
+                        source, target, tree, d, &init, &criteria,
+                    ))
+                })
+        })
+        .max_by(|a, b| {
+            a.fitness
+                .total_cmp(&b.fitness)
+                .then(b.inlier_rmse.total_cmp(&a.inlier_rmse))
+        })
+}
+
 /// How [`register`] runs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RegisterParams {
@@ -215,29 +244,8 @@ pub fn register(
     if params.global {
         hypotheses.extend(principal_axes_hypotheses(&src, &tgt));
     }
-    let criteria = IcpCriteria::default();
-    let best = hypotheses
-        .iter()
-        .map(|h| {
-            let mut r =
-                icp_point_to_plane(&src, &tgt, &tree, params.max_distance * 5.0, h, &criteria);
-            for scale in [2.0, 1.0] {
-                r = icp_point_to_plane(
-                    &src,
-                    &tgt,
-                    &tree,
-                    params.max_distance * scale,
-                    &r.transformation,
-                    &criteria,
-                );
-            }
-            r
-        })
-        .max_by(|a, b| {
-            a.fitness
-                .total_cmp(&b.fitness)
-                .then(b.inlier_rmse.total_cmp(&a.inlier_rmse))
-        })?;
+    let d = params.max_distance;
+    let best = best_refined(&src, &tgt, &tree, &hypotheses, &[d * 5.0, d * 2.0, d])?;
     let full = Tree::new(&target.points)?;
     Some(evaluate(
         source,
