@@ -8,11 +8,13 @@
 //!   `grader register` (`fitness`, `inlier_rmse`, `transformation` as Open3D defines them).
 //! * [`cavity`]: the planned cavity's surface and the cavity grade (three-plane RANSAC global
 //!   step, then ICP).
+//! * [`placement`]: the placement grade (the part model registered to the scene near the SPP).
 //! * [`ply`]: PLY in and out.
 //! * [`service`]: the process: grade requests, clouds zero-copy from the camera topic, grades.
 
 pub mod cavity;
 pub mod cloud;
+pub mod placement;
 pub mod ply;
 pub mod registration;
 pub mod service;

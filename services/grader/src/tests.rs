@@ -253,3 +253,55 @@ fn ply_round_trips_binary_and_reads_ascii_with_extra_properties() {
     assert!((mm[0] - Point3::new(0.01, 0.02, 0.03)).norm() < 1e-12);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_placement_is_graded_by_registering_the_part_model_near_the_spp() {
+    use crate::placement::grade_placement;
+    // The part model (part frame, centred) and a scene: the part lying on a plane.
+    let part = object(0.0015);
+    let centred = part.transformed(&Isometry3::translation(-0.04, -0.025, -0.015));
+    let planned = Isometry3::translation(0.0, 0.0, 0.02);
+    let floor: Vec<Point3<f64>> = (0..120)
+        .flat_map(|i| {
+            (0..120).map(move |j| {
+                Point3::new(-0.09 + i as f64 * 0.0015, -0.09 + j as f64 * 0.0015, 0.0)
+            })
+        })
+        .collect();
+    let scene_with = |actual: &Isometry3<f64>| {
+        let mut pts = noisy(&centred.transformed(actual), 0.0003, 21).points;
+        pts.extend(floor.iter().copied());
+        Cloud::new(pts)
+    };
+    // Settled 3 mm and 3° off the plan: a success, with both errors reported.
+    let actual = planned
+        * Isometry3::from_parts(
+            Vector3::new(0.003, 0.0, 0.0).into(),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 3f64.to_radians()),
+        );
+    let p =
+        grade_placement(&centred, &scene_with(&actual), &planned, 0.002, 0.004).expect("graded");
+    assert!((p.position_error - 0.003).abs() < 0.0005, "{p:?}");
+    assert!((p.angle_error.to_degrees() - 3.0).abs() < 0.5, "{p:?}");
+    // Settled 8 mm off: measured as such (a failure against the 5 mm criterion).
+    let actual = planned * Isometry3::translation(0.0, 0.008, 0.0);
+    let p =
+        grade_placement(&centred, &scene_with(&actual), &planned, 0.002, 0.004).expect("graded");
+    assert!((p.position_error - 0.008).abs() < 0.001, "{p:?}");
+    // Nothing near the SPP: no grade.
+    assert!(
+        grade_placement(
+            &centred,
+            &Cloud::new(
+                floor
+                    .iter()
+                    .map(|p| p + Vector3::new(1.0, 0.0, 0.0))
+                    .collect()
+            ),
+            &planned,
+            0.002,
+            0.004
+        )
+        .is_none()
+    );
+}
