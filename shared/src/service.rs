@@ -15,6 +15,7 @@ use crate::time::monotonic_ns;
 use crate::topics::{Heartbeats, StatusReports, StatusRequests};
 use iceoryx2::node::Node;
 use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetGuard;
 use iceoryx2::waitset::WaitSetRunResult;
 use std::cell::Cell;
 use std::path::PathBuf;
@@ -294,6 +295,21 @@ impl Runtime {
         Ok(answered)
     }
 
+    /// Attaches what every service waits on — its heartbeat interval and the status-request
+    /// listener — to `waitset`; the service attaches its own listeners next to them and calls
+    /// [`Liveness::handle`] first in its callback.
+    pub fn attach<'w>(&'w self, waitset: &'w WaitSet<Ipc>) -> Result<Liveness<'w>, IpcError> {
+        Ok(Liveness {
+            rt: self,
+            beat: waitset
+                .attach_interval(self.heartbeat_period())
+                .map_err(ipc::waitset_error)?,
+            status: waitset
+                .attach_notification(self.status_listener())
+                .map_err(ipc::waitset_error)?,
+        })
+    }
+
     /// The loop of a service that only has to be alive: heartbeat at its period, answer status
     /// requests, and return on SIGINT/SIGTERM.
     pub fn run_until_stopped(&self) -> Result<Shutdown, RuntimeError> {
@@ -310,31 +326,18 @@ impl Runtime {
         let waitset = WaitSetBuilder::new()
             .create::<Ipc>()
             .map_err(ipc::waitset_error)?;
-        let tick = waitset
-            .attach_interval(self.heartbeat_period())
-            .map_err(ipc::waitset_error)?;
-        let status = waitset
-            .attach_notification(self.status_listener())
-            .map_err(ipc::waitset_error)?;
-        if let Some(how) = self.stop_requested() {
+        let live = self.attach(&waitset)?;
+        if let Some(how) = live.start()? {
             self.set_lifecycle(Lifecycle::ShuttingDown);
             return Ok(how);
         }
-        self.beat()?;
         let mut failure = None;
         let result = waitset
             .wait_and_process(|id| {
-                let step = if id.has_event_from(&tick) {
-                    if !keep_going() {
-                        return CallbackProgression::Stop;
-                    }
-                    self.beat()
-                } else if id.has_event_from(&status) {
-                    self.answer_status().map(|_| ())
-                } else {
-                    Ok(())
-                };
-                match step {
+                if live.is_beat(&id) && !keep_going() {
+                    return CallbackProgression::Stop;
+                }
+                match live.handle(&id) {
                     Ok(()) => CallbackProgression::Continue,
                     Err(e) => {
                         failure = Some(e);
@@ -348,5 +351,48 @@ impl Runtime {
         }
         self.set_lifecycle(Lifecycle::ShuttingDown);
         Ok(result.into())
+    }
+}
+
+/// A service's liveness on its `WaitSet`: the heartbeat interval and the status listener.
+pub struct Liveness<'w> {
+    rt: &'w Runtime,
+    beat: WaitSetGuard<'w, 'static, Ipc>,
+    status: WaitSetGuard<'w, 'w, Ipc>,
+}
+
+impl core::fmt::Debug for Liveness<'_> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Liveness")
+            .field("service", &self.rt.service)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Liveness<'_> {
+    /// Before the loop: a signal that arrived earlier ends it (returned), else the first beat.
+    pub fn start(&self) -> Result<Option<Shutdown>, IpcError> {
+        if let Some(how) = self.rt.stop_requested() {
+            return Ok(Some(how));
+        }
+        self.rt.beat()?;
+        Ok(None)
+    }
+
+    /// True when `id` is the heartbeat tick.
+    pub fn is_beat(&self, id: &WaitSetAttachmentId<Ipc>) -> bool {
+        id.has_event_from(&self.beat)
+    }
+
+    /// Beats on the heartbeat tick and answers status requests; other attachments are the
+    /// caller's.
+    pub fn handle(&self, id: &WaitSetAttachmentId<Ipc>) -> Result<(), IpcError> {
+        if id.has_event_from(&self.beat) {
+            self.rt.beat()?;
+        }
+        if id.has_event_from(&self.status) {
+            self.rt.answer_status()?;
+        }
+        Ok(())
     }
 }

@@ -103,32 +103,21 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     let waitset = WaitSetBuilder::new()
         .create::<Ipc>()
         .map_err(ipc::waitset_error)?;
-    let beat = waitset
-        .attach_interval(rt.heartbeat_period())
-        .map_err(ipc::waitset_error)?;
-    let status = waitset
-        .attach_notification(rt.status_listener())
-        .map_err(ipc::waitset_error)?;
+    let live = rt.attach(&waitset)?;
     let req_guard = waitset
         .attach_notification(requests.listener())
         .map_err(ipc::waitset_error)?;
     let cloud_guard = waitset
         .attach_notification(clouds.listener())
         .map_err(ipc::waitset_error)?;
-    if let Some(how) = rt.stop_requested() {
+    if let Some(how) = live.start()? {
         return Ok(how);
     }
-    rt.beat()?;
     let mut latest_plans: Vec<CavityPlan> = Vec::new();
     let mut pending: Vec<GradeRequest> = Vec::new();
     let mut failure: Option<RuntimeError> = None;
     let mut handle = |id: WaitSetAttachmentId<Ipc>| -> Result<(), RuntimeError> {
-        if id.has_event_from(&beat) {
-            rt.beat()?;
-        }
-        if id.has_event_from(&status) {
-            rt.answer_status()?;
-        }
+        live.handle(&id)?;
         while let Some(p) = plans.take()? {
             latest_plans.retain(|q| q.request_id != p.request_id);
             latest_plans.push(p);

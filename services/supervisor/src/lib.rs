@@ -183,28 +183,22 @@ fn round_trip(rt: &Runtime) -> Result<Shutdown, RuntimeError> {
     let waitset = WaitSetBuilder::new()
         .create::<Ipc>()
         .map_err(ipc::waitset_error)?;
-    let tick = waitset
-        .attach_interval(rt.heartbeat_period())
-        .map_err(ipc::waitset_error)?;
+    let live = rt.attach(&waitset)?;
     let hb_guard = waitset
         .attach_notification(ports.heartbeats.listener())
         .map_err(ipc::waitset_error)?;
     let report_guard = waitset
         .attach_notification(ports.reports.listener())
         .map_err(ipc::waitset_error)?;
-    let status_guard = waitset
-        .attach_notification(rt.status_listener())
-        .map_err(ipc::waitset_error)?;
-    if let Some(how) = rt.stop_requested() {
+    if let Some(how) = live.start()? {
         return Ok(how);
     }
-    rt.beat()?;
 
     let mut outcome: Option<Result<(), RuntimeError>> = None;
     let mut step = |id: WaitSetAttachmentId<Ipc>| -> Result<bool, RuntimeError> {
         let mut next = Next::Wait;
-        if id.has_event_from(&tick) {
-            rt.beat()?;
+        live.handle(&id)?;
+        if live.is_beat(&id) {
             let (phase, limit, since) = match asked_at {
                 None => ("heartbeat", wait_alive, started),
                 Some(t) => ("status report", wait_answers, t),
@@ -217,9 +211,6 @@ fn round_trip(rt: &Runtime) -> Result<Shutdown, RuntimeError> {
                     missing.join(", ")
                 )));
             }
-        }
-        if id.has_event_from(&status_guard) {
-            rt.answer_status()?;
         }
         if id.has_event_from(&hb_guard) {
             ports.heartbeats.clear_events();

@@ -109,22 +109,16 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     let waitset = WaitSetBuilder::new()
         .create::<Ipc>()
         .map_err(ipc::waitset_error)?;
-    let beat = waitset
-        .attach_interval(rt.heartbeat_period())
-        .map_err(ipc::waitset_error)?;
+    let live = rt.attach(&waitset)?;
     let tick = waitset
         .attach_interval(Duration::from_secs_f64(1.0 / io_cfg.state_rate_hz))
         .map_err(ipc::waitset_error)?;
     let cmd_guard = waitset
         .attach_notification(commands.listener())
         .map_err(ipc::waitset_error)?;
-    let status_guard = waitset
-        .attach_notification(rt.status_listener())
-        .map_err(ipc::waitset_error)?;
-    if let Some(how) = rt.stop_requested() {
+    if let Some(how) = live.start()? {
         return Ok(how);
     }
-    rt.beat()?;
 
     let mut failure: Option<RuntimeError> = None;
     let step = |now: u64, driver: &mut Driver, link: &mut Link| -> Result<(), RuntimeError> {
@@ -135,11 +129,10 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     let result = waitset
         .wait_and_process(|id| {
             let now = monotonic_ns();
-            let r = if id.has_event_from(&beat) {
-                rt.beat().map_err(RuntimeError::from)
-            } else if id.has_event_from(&status_guard) {
-                rt.answer_status().map(|_| ()).map_err(RuntimeError::from)
-            } else if id.has_event_from(&cmd_guard) {
+            if let Err(e) = live.handle(&id) {
+                return stop_with(&mut failure, e.into());
+            }
+            let r = if id.has_event_from(&cmd_guard) {
                 commands.clear_events();
                 let mut got = false;
                 loop {
