@@ -23,6 +23,7 @@ fn options(instance: &str, logs: &TempDir) -> LaunchOptions {
         env: vec![("SOFTJIG_LOG".into(), "warn".into())],
         // Each run its own Modbus port: the twin's I/O module binds it.
         cell_config: Some(cell_config_with_port(logs, free_port())),
+        rerun: softjig_shared::telemetry::Sink::Off,
     }
 }
 
@@ -160,4 +161,28 @@ fn an_on_failure_process_is_restarted_and_the_run_goes_on() {
         outcome.exits
     );
     assert!(ipc::leftovers(&instance).expect("scan").is_empty());
+}
+
+#[test]
+fn a_run_with_rerun_saves_one_recording_file_per_logging_process() {
+    let instance = unique_instance("rr");
+    let logs = TempDir::new("rr");
+    let rrd = logs.path().join("rrd");
+    let opts = LaunchOptions {
+        rerun: softjig_shared::telemetry::Sink::Save(rrd.clone()),
+        ..options(&instance, &logs)
+    };
+    let outcome =
+        launch::launch(&sim_topology(), &opts, &StopHandle::new(), &mut |_| {}).expect("launch");
+    assert!(outcome.success(), "{outcome:?}");
+    for process in ["supervisor", "vacuum", "trajgen"] {
+        let path = rrd.join(format!("{process}.rrd"));
+        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        assert!(
+            bytes.starts_with(b"RRF") && bytes.len() > 500,
+            "{}: {} bytes",
+            path.display(),
+            bytes.len()
+        );
+    }
 }

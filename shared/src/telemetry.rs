@@ -46,6 +46,8 @@ pub mod paths {
     pub const SETPOINT_ACCELERATION: &str = "plots/trajgen/acceleration";
     /// The jig's gauge pressure (Pa).
     pub const VACUUM_PRESSURE: &str = "plots/vacuum/pressure";
+    /// The vacuum and reset valves (1 = open).
+    pub const VACUUM_VALVES: &str = "plots/vacuum/valves";
     /// The supervisor's state.
     pub const SUPERVISOR_STATE: &str = "supervisor/state";
     /// Text logs of a process: `logs/<service>`.

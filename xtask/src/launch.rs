@@ -18,6 +18,7 @@ use iceoryx2::prelude::*;
 use softjig_shared::ServiceId;
 use softjig_shared::config::{ProcessConfig, RestartPolicy, Topology};
 use softjig_shared::ipc::{self, Ipc, IpcError, Sub};
+use softjig_shared::telemetry::{self, Sink};
 use softjig_shared::topics::Heartbeats;
 use std::fs::File;
 use std::os::unix::process::{CommandExt, ExitStatusExt};
@@ -45,6 +46,10 @@ pub struct LaunchOptions {
     /// Overrides the topology's cell config for every child (`--config`); tests use it to give
     /// each run its own Modbus port.
     pub cell_config: Option<PathBuf>,
+    /// Live monitoring for every child, all in one rerun recording (one recording id per
+    /// launch). `save:DIR` gives each process its own `DIR/<name>.rrd`; `connect[:ADDR]` streams
+    /// all of them to one viewer or recorder.
+    pub rerun: Sink,
 }
 
 /// Asks a running launch to stop, as Ctrl-C does: the first request forwards SIGINT, a second
@@ -260,6 +265,7 @@ struct Launch<'a> {
     failure: Option<String>,
     all_ready_sent: bool,
     interrupts_forwarded: u32,
+    recording_id: String,
 }
 
 /// Runs `topology` until it ends (its `ends_run` process exits 0), fails, or `stop` is
@@ -274,7 +280,10 @@ pub fn launch(
         .instance
         .clone()
         .unwrap_or_else(|| topology.instance.clone());
-    if let Some(dir) = &opts.log_dir {
+    for dir in opts.log_dir.iter().chain(match &opts.rerun {
+        Sink::Save(dir) => Some(dir),
+        _ => None,
+    }) {
         std::fs::create_dir_all(dir).map_err(|source| LaunchError::Log {
             path: dir.clone(),
             source,
@@ -309,6 +318,10 @@ pub fn launch(
         failure: None,
         all_ready_sent: false,
         interrupts_forwarded: 0,
+        recording_id: format!(
+            "softjig-{instance}-{}",
+            softjig_shared::time::monotonic_ns()
+        ),
     };
     let result = run.supervise(stop, on_event);
     // Whatever happened, no child outlives the launcher.
@@ -458,6 +471,8 @@ impl Launch<'_> {
             .env(ipc::INSTANCE_ENV, &self.instance)
             .envs(p.cfg.env.iter())
             .envs(opts.env.iter().map(|(k, v)| (k, v)))
+            .env(telemetry::RERUN_ENV, rerun_for(&opts.rerun, &p.cfg.name))
+            .env(telemetry::RECORDING_ID_ENV, &self.recording_id)
             .stdin(Stdio::null())
             // Own process group: the terminal's Ctrl-C reaches only the launcher.
             .process_group(0);
@@ -640,6 +655,16 @@ impl Launch<'_> {
                 }
             }
         }
+    }
+}
+
+/// The `--rerun` value of one child: `save:DIR` becomes that process's own file in DIR.
+fn rerun_for(sink: &Sink, process: &str) -> String {
+    match sink {
+        Sink::Off => "off".into(),
+        Sink::Save(dir) => format!("save:{}", dir.join(format!("{process}.rrd")).display()),
+        Sink::Connect(addr) => format!("connect:{addr}"),
+        Sink::Spawn => "spawn".into(),
     }
 }
 

@@ -98,6 +98,10 @@ struct RunArgs {
     /// Write each process's output to DIR/<name>.log instead of the terminal.
     #[arg(long, value_name = "DIR")]
     log_dir: Option<PathBuf>,
+    /// Live monitoring, one rerun recording for the run: off, save:DIR (DIR/<process>.rrd) or
+    /// connect[:HOST:PORT] (a running viewer, default 127.0.0.1:9876).
+    #[arg(long, value_name = "SINK", default_value = "off")]
+    rerun: softjig_shared::telemetry::Sink,
 }
 
 fn main() -> ExitCode {
@@ -196,7 +200,11 @@ fn run_topology(default: &str, args: RunArgs) -> Result<(), String> {
         log_dir: args.log_dir,
         env: Vec::new(),
         cell_config: None,
+        rerun: args.rerun,
     };
+    if opts.rerun == softjig_shared::telemetry::Sink::Spawn {
+        return Err("--rerun spawn would start one viewer per process: start `rerun` and use --rerun connect".into());
+    }
     println!(
         "[launcher] topology {} ({}), {} processes",
         topology.name,

@@ -12,6 +12,7 @@
 use iceoryx2::prelude::*;
 use softjig_shared::ipc::{self, Ipc, IpcError, Pub, Sub};
 use softjig_shared::service::{CommonArgs, Runtime, RuntimeError, Shutdown};
+use softjig_shared::telemetry;
 use softjig_shared::time::monotonic_ns;
 use softjig_shared::topics::{Heartbeats, StatusReports, StatusRequests, SupervisorStates};
 use softjig_shared::{
@@ -136,10 +137,24 @@ struct Ports {
     requests: Pub<StatusRequests>,
     reports: Sub<StatusReports>,
     states: Pub<SupervisorStates>,
+    rec: Option<telemetry::RecordingStream>,
 }
 
 impl Ports {
     fn publish_state(&self, state: CellState, reason: &str) -> Result<(), IpcError> {
+        if let Some(rec) = &self.rec {
+            // The state as a timeline entry, its reason as a text log.
+            telemetry::set_time(rec, monotonic_ns());
+            let level = if state == CellState::Safe {
+                "ERROR"
+            } else {
+                "INFO"
+            };
+            let _ = rec.log(
+                telemetry::paths::SUPERVISOR_STATE,
+                &rerun::TextLog::new(format!("{state:?}: {reason}")).with_level(level),
+            );
+        }
         self.states
             .send(SupervisorState {
                 stamp_ns: monotonic_ns(),
@@ -161,17 +176,18 @@ pub fn run(args: &CommonArgs, mode: Mode) -> Result<Shutdown, RuntimeError> {
             rt.set_detail("serving: regrasp cycle not implemented yet");
             rt.run_until_stopped()
         }
-        Mode::RoundTrip => round_trip(&rt),
+        Mode::RoundTrip => round_trip(&rt, &args.rerun),
     }
 }
 
-fn round_trip(rt: &Runtime) -> Result<Shutdown, RuntimeError> {
+fn round_trip(rt: &Runtime, rerun: &telemetry::Sink) -> Result<Shutdown, RuntimeError> {
     rt.set_detail("status round trip");
     let ports = Ports {
         heartbeats: Sub::open(&rt.node)?,
         requests: Pub::open(&rt.node)?,
         reports: Sub::open(&rt.node)?,
         states: Pub::open(&rt.node)?,
+        rec: telemetry::open(SERVICE, rerun).map_err(RuntimeError::Service)?,
     };
     let mut trip = RoundTrip::new(rt.topology.services());
     let started = Instant::now();

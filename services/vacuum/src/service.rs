@@ -11,6 +11,7 @@ use crate::modbus::{IoError, IoModule, ModbusIo, ModbusTarget};
 use iceoryx2::prelude::*;
 use softjig_shared::ipc::{self, Ipc, Pub, Sub};
 use softjig_shared::service::{CommonArgs, Runtime, RuntimeError, Shutdown};
+use softjig_shared::telemetry;
 use softjig_shared::time::monotonic_ns;
 use softjig_shared::topics::{VacuumCommands, VacuumStates};
 use std::time::Duration;
@@ -121,9 +122,26 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     }
 
     let mut failure: Option<RuntimeError> = None;
+    let rec = telemetry::open(SERVICE, &args.rerun).map_err(RuntimeError::Service)?;
     let step = |now: u64, driver: &mut Driver, link: &mut Link| -> Result<(), RuntimeError> {
         let measured = link.tick(driver, now);
-        states.send(driver.state(now, measured))?;
+        let state = driver.state(now, measured);
+        states.send(state)?;
+        if let Some(rec) = &rec {
+            // At the state rate, off any real-time path: the pressure and the valves as plots.
+            telemetry::set_time(rec, now);
+            let _ = rec.log(
+                telemetry::paths::VACUUM_PRESSURE,
+                &rerun::Scalars::single(state.pressure_pa),
+            );
+            let _ = rec.log(
+                telemetry::paths::VACUUM_VALVES,
+                &rerun::Scalars::new([
+                    state.vacuum_valve as u8 as f64,
+                    state.reset_valve as u8 as f64,
+                ]),
+            );
+        }
         Ok(())
     };
     let result = waitset
