@@ -7,7 +7,9 @@ use softjig_shared::config::Topology;
 use softjig_shared::ipc::{self, Ipc, Pub, Sub};
 use softjig_shared::topics::{StatusReports, StatusRequests};
 use softjig_shared::*;
-use softjig_tests::{ChildGuard, InstanceGuard, TempDir, bin_dir, unique_instance, workspace_root};
+use softjig_tests::{
+    InstanceGuard, TempDir, bin_dir, spawn_service, unique_instance, workspace_root,
+};
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -246,15 +248,7 @@ fn a_service_started_with_sched_fifo_reports_the_policy_read_back_from_the_os() 
     let instance = unique_instance("rt");
     let _cleanup = InstanceGuard(instance.clone());
     let node = ipc::node(&instance, ServiceId::Launcher, false).expect("node");
-    let mut trajgen = ChildGuard(
-        Command::new(bin_dir().join("trajgen"))
-            .arg("--topology")
-            .arg(&topo)
-            .args(["--instance", &instance])
-            .env("SOFTJIG_LOG", "warn")
-            .spawn()
-            .expect("start trajgen"),
-    );
+    let mut trajgen = spawn_service("trajgen", &topo, &instance, &[]);
     // SAFETY: geteuid has no preconditions.
     let privileged = unsafe { libc::geteuid() } == 0;
     if privileged {

@@ -10,7 +10,9 @@ use softjig_grader::ply;
 use softjig_shared::ipc::{self, Ipc, Pub, Sub};
 use softjig_shared::topics::{CavityGrades, GradeRequests, Plans};
 use softjig_shared::*;
-use softjig_tests::{ChildGuard, InstanceGuard, TempDir, bin_dir, unique_instance, workspace_root};
+use softjig_tests::{
+    InstanceGuard, TempDir, bin_dir, sim_topology_file, spawn_service, unique_instance,
+};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -129,15 +131,7 @@ fn the_grader_process_grades_a_cavity_cloud_from_the_camera_topic() {
     let requests = Pub::<GradeRequests>::open(&node).expect("requests");
     let clouds = Pub::open_clouds(&node).expect("clouds");
     let grades = Sub::<CavityGrades>::open(&node).expect("grades");
-    let mut grader = ChildGuard(
-        Command::new(bin_dir().join("grader"))
-            .arg("--topology")
-            .arg(workspace_root().join("config/topologies/sim.toml"))
-            .args(["--instance", &instance])
-            .env("SOFTJIG_LOG", "warn")
-            .spawn()
-            .expect("start grader"),
-    );
+    let mut grader = spawn_service("grader", &sim_topology_file(), &instance, &[]);
     let depth = 0.02;
     // The imprint as the camera sees it: the jig frame is at (0.45, 0, 0) in the world; the
     // camera pose in the header is the identity, so points are world coordinates. 1 mm off.

@@ -7,8 +7,7 @@ use softjig_shared::topics::{
     Heartbeats, MotionCommands, MotionStatuses, RobotSetpoints, RobotStates,
 };
 use softjig_shared::*;
-use softjig_tests::{ChildGuard, InstanceGuard, TempDir, bin_dir, unique_instance, workspace_root};
-use std::process::Command;
+use softjig_tests::{InstanceGuard, TempDir, sim_topology_file, spawn_service, unique_instance};
 use std::time::{Duration, Instant};
 
 /// Waits on `sub`'s listener until `done` accepts a sample, at most `limit`.
@@ -56,16 +55,12 @@ fn trajgen_streams_setpoints_reaches_the_target_and_stops_on_sigint() {
     let setpoints = Sub::<RobotSetpoints>::open(&node).expect("setpoints");
     let statuses = Sub::<MotionStatuses>::open(&node).expect("statuses");
 
-    let mut trajgen = ChildGuard(
-        Command::new(bin_dir().join("trajgen"))
-            .arg("--topology")
-            .arg(workspace_root().join("config/topologies/sim.toml"))
-            .args(["--instance", &instance])
-            .arg("--rerun")
-            .arg(format!("save:{}", rrd.display()))
-            .env("SOFTJIG_LOG", "warn")
-            .spawn()
-            .expect("start trajgen"),
+    let sink = format!("save:{}", rrd.display());
+    let mut trajgen = spawn_service(
+        "trajgen",
+        &sim_topology_file(),
+        &instance,
+        &["--rerun".as_ref(), sink.as_ref()],
     );
     assert!(
         wait_for(&heartbeats, Duration::from_secs(20), |hb| hb.service
@@ -159,15 +154,7 @@ fn trajgen_brakes_when_the_supervisors_heartbeat_is_lost() {
     let commands = Pub::<MotionCommands>::open(&node).expect("commands");
     let setpoints = Sub::<RobotSetpoints>::open(&node).expect("setpoints");
     let statuses = Sub::<MotionStatuses>::open(&node).expect("statuses");
-    let mut trajgen = ChildGuard(
-        Command::new(bin_dir().join("trajgen"))
-            .arg("--topology")
-            .arg(workspace_root().join("config/topologies/sim.toml"))
-            .args(["--instance", &instance])
-            .env("SOFTJIG_LOG", "warn")
-            .spawn()
-            .expect("start trajgen"),
-    );
+    let mut trajgen = spawn_service("trajgen", &sim_topology_file(), &instance, &[]);
     let start = Pose {
         frame: FrameId::World,
         position_m: [0.3, -0.3, 0.3],

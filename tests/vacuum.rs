@@ -13,8 +13,8 @@ use softjig_shared::*;
 use softjig_simcell::io_module::{IoModuleServer, RegisterMap};
 use softjig_simcell::pneumatics::PneumaticParams;
 use softjig_tests::{
-    ChildGuard, InstanceGuard, TempDir, bin_dir, cell_config_with_port, free_port, unique_instance,
-    workspace_root,
+    ChildGuard, InstanceGuard, TempDir, bin_dir, cell_config_with_port, free_port,
+    sim_topology_file, spawn_service, unique_instance, workspace_root,
 };
 use softjig_vacuum::driver::{Driver, DriverConfig};
 use softjig_vacuum::modbus::{IoModule, ModbusIo, ModbusTarget};
@@ -72,16 +72,11 @@ fn the_vacuum_process_drives_the_twins_io_module() {
     let node = ipc::node(&instance, ServiceId::Supervisor, false).expect("node");
     let commands = Pub::<VacuumCommands>::open(&node).expect("commands");
     let states = Sub::<VacuumStates>::open(&node).expect("states");
-    let mut vacuum = ChildGuard(
-        Command::new(bin_dir().join("vacuum"))
-            .arg("--topology")
-            .arg(workspace_root().join("config/topologies/sim.toml"))
-            .arg("--config")
-            .arg(&config)
-            .args(["--instance", &instance])
-            .env("SOFTJIG_LOG", "warn")
-            .spawn()
-            .expect("start vacuum"),
+    let mut vacuum = spawn_service(
+        "vacuum",
+        &sim_topology_file(),
+        &instance,
+        &["--config".as_ref(), config.as_os_str()],
     );
     let send = |id: u64, action: VacuumAction| {
         commands

@@ -168,3 +168,27 @@ impl Drop for InstanceGuard {
         let _ = softjig_shared::ipc::remove_instance(&self.0);
     }
 }
+
+/// The sim topology file.
+pub fn sim_topology_file() -> PathBuf {
+    workspace_root().join("config/topologies/sim.toml")
+}
+
+/// Starts the service binary `name` in `instance` with `topology`, quiet logs, and `extra`
+/// arguments; killed when the guard drops.
+pub fn spawn_service(
+    name: &str,
+    topology: &Path,
+    instance: &str,
+    extra: &[&std::ffi::OsStr],
+) -> ChildGuard {
+    let child = std::process::Command::new(bin_dir().join(name))
+        .arg("--topology")
+        .arg(topology)
+        .args(["--instance", instance])
+        .args(extra)
+        .env("SOFTJIG_LOG", "warn")
+        .spawn()
+        .unwrap_or_else(|e| panic!("start {name}: {e}"));
+    ChildGuard(child)
+}
