@@ -22,6 +22,7 @@ pub mod convert;
 pub mod ipc;
 pub mod msg;
 pub mod realtime;
+pub mod rng;
 pub mod service;
 pub mod telemetry;
 pub mod time;

@@ -92,24 +92,7 @@ pub fn crop_to_cavity(cloud: &Cloud, model: &CavityModel, cf: &Isometry3<f64>) -
     })
 }
 
-/// A small deterministic random generator (xorshift64*), so grades are repeatable.
-#[derive(Debug, Clone)]
-pub struct Rng(u64);
-
-impl Rng {
-    /// Seeded.
-    pub fn new(seed: u64) -> Self {
-        Self(seed.max(1))
-    }
-
-    /// Uniform in 0..n.
-    pub fn below(&mut self, n: usize) -> usize {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        (self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 33) as usize % n.max(1)
-    }
-}
+pub use softjig_shared::rng::Rng;
 
 /// A plane n·x + d = 0 with its inliers.
 #[derive(Debug, Clone, PartialEq)]

@@ -6,6 +6,11 @@
 //! replies, clean SIGINT/SIGTERM shutdown); its own capability lands with its issue, and until
 //! then its status detail says so, so that nobody mistakes it for a working planner.
 
+pub mod jig;
+pub mod mesh;
+pub mod part;
+pub mod stability;
+
 use softjig_shared::ServiceId;
 use softjig_shared::service::{CommonArgs, Runtime, RuntimeError, Shutdown};
 

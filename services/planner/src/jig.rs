@@ -1,0 +1,315 @@
+//! The jig and the stamp: the membrane's free surface and the cavity a stamp leaves in it.
+//!
+//! **Frames.** The jig frame J has its origin at the centre of the rigid ring's top plane, z up.
+//! The undisturbed membrane is a spherical cap of curvature radius R (`jig.dome_radius_mm`)
+//! inside the ring of radius a, rising to `dome_top` = R − √(R² − a²) above the ring at its
+//! centre. The stamp is pressed vertically at the centre to depth D, measured from the dome's
+//! top down to the lowest point of the stamp's (rounded) apex. The cavity frame C_f sits at
+//! that point: origin at (0, 0, dome_top − D) in J, z along the pyramid's axis (up), x toward
+//! the first edge.
+//!
+//! **Our reading of the paper's C_f.** The paper says all three axes of C_f form 45° with the
+//! horizontal; three orthogonal axes cannot (equal angles give 35.26°, the cube corner with its
+//! space diagonal vertical). The stamp here is a regular triangular pyramid with a configurable
+//! corner angle α between its edges (`stamp.corner_angle_deg`, default 90° = the cube corner):
+//! each edge rises at φ above the horizontal with cos²φ = ⅔(1 − cos α), so 35.26° for 90°,
+//! and each face is inclined at atan(2 tan φ) (54.74° for the cube corner).
+//!
+//! **Fillets.** The stamp's edges and apex are rounded with radius r_f: the stamp is the sharp
+//! pyramid K′ grown by a ball of r_f (K′ ⊕ B), so its faces are those of K′ moved out by r_f and
+//! its valleys are cylinders. Its lower surface is tabulated on a grid once (bisection on the
+//! exact distance to K′) and read back by bilinear interpolation.
+
+use nalgebra::{Point3, Vector3};
+use softjig_shared::config::CellConfig;
+
+/// A regular triangular pyramid with rounded edges, apex down, in C_f.
+#[derive(Debug, Clone)]
+pub struct Stamp {
+    /// Unit edge directions from the apex, rising.
+    pub edges: [Vector3<f64>; 3],
+    /// Unit face normals, pointing into the stamp (up and inward).
+    pub normals: [Vector3<f64>; 3],
+    /// Fillet radius, m.
+    pub fillet: f64,
+    /// Height of the stamp's body above its apex, m.
+    pub height: f64,
+}
+
+impl Stamp {
+    /// From the corner angle α (rad, in (0, 120°)), fillet and height (m).
+    pub fn new(corner_angle: f64, fillet: f64, height: f64) -> Self {
+        let cos2phi = (2.0 / 3.0) * (1.0 - corner_angle.cos());
+        let (cphi, sphi) = (cos2phi.sqrt(), (1.0 - cos2phi).max(0.0).sqrt());
+        let edges = [0, 1, 2].map(|k| {
+            let th = std::f64::consts::TAU * k as f64 / 3.0;
+            Vector3::new(cphi * th.cos(), cphi * th.sin(), sphi)
+        });
+        let normals = [0, 1, 2].map(|k| {
+            let n = edges[k].cross(&edges[(k + 1) % 3]).normalize();
+            if n.z < 0.0 { -n } else { n }
+        });
+        Self {
+            edges,
+            normals,
+            fillet,
+            height,
+        }
+    }
+
+    /// The face inclination from the horizontal, rad.
+    pub fn face_inclination(&self) -> f64 {
+        self.normals[0].z.acos()
+    }
+
+    /// Distance from `p` (C_f) to the sharp pyramid K′ whose apex sits r_f above the origin.
+    pub fn distance_to_core(&self, p: &Point3<f64>) -> f64 {
+        let y = p.coords - Vector3::new(0.0, 0.0, self.fillet);
+        if self.normals.iter().all(|n| n.dot(&y) >= 0.0) {
+            return 0.0;
+        }
+        let mut best = y.norm(); // the apex
+        for k in 0..3 {
+            let e = self.edges[k];
+            let t = y.dot(&e);
+            if t > 0.0 {
+                best = best.min((y - e * t).norm());
+            }
+            // The face spanned by edges k and k+1: its plane's projection, if inside the face.
+            let (e1, e2, n) = (e, self.edges[(k + 1) % 3], self.normals[k]);
+            let yp = y - n * n.dot(&y);
+            let (g11, g12, g22) = (e1.dot(&e1), e1.dot(&e2), e2.dot(&e2));
+            let (b1, b2) = (e1.dot(&yp), e2.dot(&yp));
+            let det = g11 * g22 - g12 * g12;
+            let a1 = (b1 * g22 - b2 * g12) / det;
+            let a2 = (b2 * g11 - b1 * g12) / det;
+            if a1 >= 0.0 && a2 >= 0.0 {
+                best = best.min(n.dot(&y).abs());
+            }
+        }
+        best
+    }
+
+    /// Height of the stamp's lower surface above the apex at (x, y) in C_f, m (capped at the
+    /// stamp's height).
+    pub fn lower_surface(&self, x: f64, y: f64) -> f64 {
+        let (mut lo, mut hi) = (-self.fillet, self.height);
+        if self.distance_to_core(&Point3::new(x, y, hi)) > self.fillet {
+            return self.height;
+        }
+        for _ in 0..40 {
+            let mid = 0.5 * (lo + hi);
+            if self.distance_to_core(&Point3::new(x, y, mid)) > self.fillet {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        hi
+    }
+}
+
+/// A square grid of heights over [−half, half]², bilinear in between, clamped outside.
+#[derive(Debug, Clone)]
+pub struct Grid {
+    /// Half the side, m.
+    pub half: f64,
+    /// Spacing, m.
+    pub step: f64,
+    /// Nodes per side.
+    pub n: usize,
+    /// Heights, row-major (row = y index, column = x index), m.
+    pub z: Vec<f64>,
+}
+
+impl Grid {
+    /// Tabulates `f(x, y)`.
+    pub fn tabulate(half: f64, step: f64, f: impl Fn(f64, f64) -> f64) -> Self {
+        let n = (2.0 * half / step).round() as usize + 1;
+        let step = 2.0 * half / (n - 1) as f64;
+        let mut z = Vec::with_capacity(n * n);
+        for i in 0..n {
+            for j in 0..n {
+                z.push(f(-half + j as f64 * step, -half + i as f64 * step));
+            }
+        }
+        Self { half, step, n, z }
+    }
+
+    /// The x (or y) of node `j`.
+    pub fn coord(&self, j: usize) -> f64 {
+        -self.half + j as f64 * self.step
+    }
+
+    /// Bilinear interpolation.
+    pub fn at(&self, x: f64, y: f64) -> f64 {
+        let last = (self.n - 1) as f64;
+        let fx = ((x + self.half) / self.step).clamp(0.0, last);
+        let fy = ((y + self.half) / self.step).clamp(0.0, last);
+        let (j, i) = ((fx as usize).min(self.n - 2), (fy as usize).min(self.n - 2));
+        let (u, v) = (fx - j as f64, fy - i as f64);
+        let z = |i: usize, j: usize| self.z[i * self.n + j];
+        (1.0 - v) * ((1.0 - u) * z(i, j) + u * z(i, j + 1))
+            + v * ((1.0 - u) * z(i + 1, j) + u * z(i + 1, j + 1))
+    }
+}
+
+/// Which surface a point of the jammed jig belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SurfaceKind {
+    /// The stamped cavity.
+    Cavity,
+    /// The membrane around it (or the ring).
+    Membrane,
+}
+
+/// The jig with its stamp: the jammed surface for any depth.
+#[derive(Debug, Clone)]
+pub struct Jig {
+    /// Curvature radius of the membrane, m.
+    pub dome_radius: f64,
+    /// Inner radius of the ring, m.
+    pub ring_radius: f64,
+    /// Height of the dome's top above the ring plane, m.
+    pub dome_top: f64,
+    /// Friction coefficient of the membrane.
+    pub friction: f64,
+    /// The stamp.
+    pub stamp: Stamp,
+    /// The stamp's lower surface in C_f, tabulated.
+    pub stamp_grid: Grid,
+}
+
+impl Jig {
+    /// From the cell's `[jig]` and `[stamp]` and the grid spacing (m).
+    pub fn from_config(cell: &CellConfig, grid_step: f64) -> Self {
+        let (j, s) = (&cell.jig, &cell.stamp);
+        let (rd, ra) = (j.dome_radius_mm * 1e-3, j.ring_radius_mm * 1e-3);
+        let stamp = Stamp::new(
+            s.corner_angle_deg.to_radians(),
+            s.fillet_radius_mm * 1e-3,
+            s.height_mm * 1e-3,
+        );
+        let half = ra + 5e-3;
+        let stamp_grid = Grid::tabulate(half, grid_step, |x, y| stamp.lower_surface(x, y));
+        Self {
+            dome_radius: rd,
+            ring_radius: ra,
+            dome_top: rd - (rd * rd - ra * ra).max(0.0).sqrt(),
+            friction: j.membrane_friction,
+            stamp,
+            stamp_grid,
+        }
+    }
+
+    /// The undisturbed membrane (or the ring plane outside it), jig frame, m.
+    pub fn dome(&self, x: f64, y: f64) -> f64 {
+        let r2 = x * x + y * y;
+        if r2 >= self.ring_radius * self.ring_radius {
+            return 0.0;
+        }
+        (self.dome_radius * self.dome_radius - r2).sqrt() - (self.dome_radius - self.dome_top)
+    }
+
+    /// C_f's origin in the jig frame for depth `d` (m).
+    pub fn apex(&self, d: f64) -> Vector3<f64> {
+        Vector3::new(0.0, 0.0, self.dome_top - d)
+    }
+
+    /// The jammed surface after stamping to depth `d`, in C_f coordinates, and which surface
+    /// it is. `d = ∞` gives the stamp's own lower surface.
+    pub fn surface_cf(&self, d: f64, x: f64, y: f64) -> (f64, SurfaceKind) {
+        let cavity = self.stamp_grid.at(x, y);
+        let membrane = self.dome(x, y) - self.dome_top + d;
+        if cavity <= membrane {
+            (cavity, SurfaceKind::Cavity)
+        } else {
+            (membrane, SurfaceKind::Membrane)
+        }
+    }
+
+    /// The surface's upward unit normal at (x, y) in C_f (central differences).
+    pub fn normal_cf(&self, d: f64, x: f64, y: f64) -> Vector3<f64> {
+        let e = 0.25e-3;
+        let dx = (self.surface_cf(d, x + e, y).0 - self.surface_cf(d, x - e, y).0) / (2.0 * e);
+        let dy = (self.surface_cf(d, x, y + e).0 - self.surface_cf(d, x, y - e).0) / (2.0 * e);
+        Vector3::new(-dx, -dy, 1.0).normalize()
+    }
+
+    /// The cavity's opening: how far the cavity reaches from the axis at depth `d`, m.
+    pub fn cavity_reach(&self, d: f64) -> f64 {
+        let mut r = 0.0;
+        for k in 0..72 {
+            let th = std::f64::consts::TAU * k as f64 / 72.0;
+            let mut lo = 0.0;
+            let mut hi = self.ring_radius;
+            for _ in 0..30 {
+                let mid = 0.5 * (lo + hi);
+                let (_, kind) = self.surface_cf(d, mid * th.cos(), mid * th.sin());
+                if kind == SurfaceKind::Cavity {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            r = f64::max(r, lo);
+        }
+        r
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cube_corner_geometry() {
+        let s = Stamp::new(90f64.to_radians(), 0.0, 0.05);
+        for k in 0..3 {
+            let (a, b) = (s.edges[k], s.edges[(k + 1) % 3]);
+            assert!(a.dot(&b).abs() < 1e-12, "edges orthogonal");
+            assert!((a.z.asin().to_degrees() - 35.264).abs() < 1e-3);
+            assert!(s.normals[k].dot(&a).abs() < 1e-12);
+        }
+        assert!((s.face_inclination().to_degrees() - 54.7356).abs() < 1e-3);
+        // Sharp: on the axis the surface is the apex; on a face it is the plane.
+        assert!(s.lower_surface(0.0, 0.0).abs() < 1e-9);
+        let n = s.normals[0];
+        let (x, y) = (-0.01 * n.x, -0.01 * n.y); // under face 0 (its inward normal points to the axis)
+        let z = s.lower_surface(x, y);
+        assert!((n.x * x + n.y * y + n.z * z).abs() < 1e-9);
+    }
+
+    #[test]
+    fn fillet_rounds_the_apex_and_offsets_the_faces() {
+        let r = 0.003;
+        let s = Stamp::new(90f64.to_radians(), r, 0.05);
+        assert!(
+            s.lower_surface(0.0, 0.0).abs() < 1e-9,
+            "C_f at the rounded apex"
+        );
+        // Far out on a face, the surface is the sharp face moved out by r.
+        let n = s.normals[0];
+        let (x, y) = (-0.02 * n.x / n.xy().norm(), -0.02 * n.y / n.xy().norm());
+        let z = s.lower_surface(x, y);
+        let offset = n.dot(&(Vector3::new(x, y, z) - Vector3::new(0.0, 0.0, r)));
+        assert!((offset + r).abs() < 1e-9, "{offset}");
+    }
+
+    #[test]
+    fn jig_surface_is_the_dome_outside_the_cavity() {
+        let cell = CellConfig::default();
+        let jig = Jig::from_config(&cell, 1e-3);
+        assert!((jig.dome(0.0, 0.0) - jig.dome_top).abs() < 1e-12);
+        assert!(jig.dome(jig.ring_radius, 0.0).abs() < 1e-9);
+        let d = 0.015;
+        let (z, kind) = jig.surface_cf(d, 0.0, 0.0);
+        assert_eq!(kind, SurfaceKind::Cavity);
+        assert!(z.abs() < 1e-4);
+        let (z, kind) = jig.surface_cf(d, 0.045, 0.0);
+        assert_eq!(kind, SurfaceKind::Membrane);
+        assert!((z - (jig.dome(0.045, 0.0) - jig.dome_top + d)).abs() < 1e-12);
+        assert!(jig.cavity_reach(0.025) > jig.cavity_reach(0.01));
+    }
+}
