@@ -44,6 +44,19 @@ pub struct CommonArgs {
     pub rerun: crate::telemetry::Sink,
 }
 
+impl CommonArgs {
+    /// The topology and its cell config (or the `--config` override), validated.
+    pub fn load_configs(&self) -> Result<(Topology, CellConfig), ConfigError> {
+        let topology = Topology::load(&self.topology)?;
+        let cell_path = self
+            .config
+            .clone()
+            .unwrap_or_else(|| topology.cell_config_path());
+        let cell = CellConfig::load(&cell_path)?;
+        Ok((topology, cell))
+    }
+}
+
 /// Why a service could not start or stopped with an error.
 #[derive(Debug, thiserror::Error)]
 pub enum RuntimeError {
@@ -166,12 +179,7 @@ impl Runtime {
         // Install iceoryx2's SIGINT/SIGTERM handler before anything else, so a signal that
         // arrives before the first `WaitSet` wait is remembered, not fatal.
         let early_stop = take_termination_request();
-        let topology = Topology::load(&args.topology)?;
-        let cell_path = args
-            .config
-            .clone()
-            .unwrap_or_else(|| topology.cell_config_path());
-        let cell = CellConfig::load(&cell_path)?;
+        let (topology, cell) = args.load_configs()?;
         let instance = args
             .instance
             .clone()

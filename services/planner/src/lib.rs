@@ -1,25 +1,28 @@
 //! # planner
 //!
-//! The placement planner: picks the stamping depth D*, the stable placement pose (SPP), the deterministic dropping pose (DDP) and the regrasp (the paper's Section III).
+//! The placement planner (the paper's Section III): for a part, the stamping depth D*, the
+//! cavity frame C_f, the stable placement pose (SPP), the deterministic dropping pose (DDP) and
+//! the regrasp.
 //!
-//! Today this process joins its topology like every service (node `planner`, heartbeat, status
-//! replies, clean SIGINT/SIGTERM shutdown); its own capability lands with its issue, and until
-//! then its status detail says so, so that nobody mistakes it for a working planner.
+//! The pipeline, one module per step: [`part`] builds the part (the ten parametric models of
+//! the paper's Table I, or a user mesh repaired by [`mesh`]); [`jig`] models the membrane and
+//! the filleted stamp (and documents our reading of the paper's C_f); [`seat`] finds candidate
+//! poses seated at their lowest COM and their contacts; [`stability`] is the two-stage test
+//! (wrench space by a conic program, margin, support-polygon fallback); [`grasp`] samples
+//! antipodal grasps and checks them with parry3d; [`plan`] scans the depths and picks D*.
+//! [`service`] answers plan requests over iceoryx2; [`cli`] is `planner plan|stability`.
 
+pub mod cli;
+pub mod grasp;
 pub mod jig;
 pub mod mesh;
 pub mod part;
+pub mod plan;
+pub mod seat;
+pub mod service;
 pub mod stability;
 
 use softjig_shared::ServiceId;
-use softjig_shared::service::{CommonArgs, Runtime, RuntimeError, Shutdown};
 
 /// This process.
 pub const SERVICE: ServiceId = ServiceId::Planner;
-
-/// configure → run → shutdown.
-pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
-    let rt = Runtime::configure(SERVICE, args)?;
-    rt.set_detail("alive; planner capability not implemented yet");
-    rt.run_until_stopped()
-}

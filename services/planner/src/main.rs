@@ -1,19 +1,111 @@
-//! `planner`: see the library's docs.
+//! `planner`: the placement-planner service, and `planner plan` / `planner stability` offline.
 
-use clap::Parser;
+use clap::{Parser, Subcommand, ValueEnum};
+use softjig_planner::cli;
+use softjig_shared::config::LengthUnit;
 use softjig_shared::service::{self, CommonArgs};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
-/// The placement planner: picks the stamping depth D*, the stable placement pose (SPP), the deterministic dropping pose (DDP) and the regrasp (the paper's Section III).
+/// The placement planner: picks the stamping depth D*, the stable placement pose (SPP), the
+/// deterministic dropping pose (DDP) and the regrasp (the paper's Section III).
 #[derive(Debug, Parser)]
 #[command(name = "planner", version)]
 struct Cli {
     #[command(flatten)]
     common: CommonArgs,
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Unit {
+    M,
+    Cm,
+    Mm,
+    In,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Plan one part: a catalog id or a part TOML, or a bare mesh with its mass.
+    Plan {
+        /// Catalog id (a–j) or a part's TOML file.
+        #[arg(long, conflicts_with = "mesh")]
+        part: Option<String>,
+        /// A mesh file (STL binary/ASCII or OBJ) instead of a catalog part.
+        #[arg(long, requires = "mass_g")]
+        mesh: Option<PathBuf>,
+        /// The mesh's mass, g.
+        #[arg(long, allow_negative_numbers = true)]
+        mass_g: Option<f64>,
+        /// The mesh's length unit.
+        #[arg(long, value_enum, default_value = "mm")]
+        unit: Unit,
+        /// λ ∈ [0, 1]; default: the cell config's planner.lambda.
+        #[arg(long, allow_negative_numbers = true)]
+        lambda: Option<f64>,
+        /// Print the plan as JSON (schema in the README).
+        #[arg(long)]
+        json: bool,
+    },
+    /// Evaluate a given contact set (JSON, metres): {"contacts": [{"point", "normal"}], "com",
+    /// "mass_kg", "mu", "torque_scale_m"}; normals point into the part, gravity is −z.
+    Stability {
+        /// The contact-set file.
+        #[arg(long)]
+        contacts: PathBuf,
+        /// Print {"inside", "margin", "method"} as JSON.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 fn main() -> ExitCode {
     service::init_logging();
     let cli = Cli::parse();
-    service::exit_code(softjig_planner::SERVICE, softjig_planner::run(&cli.common))
+    let result = match cli.command {
+        None => {
+            return service::exit_code(
+                softjig_planner::SERVICE,
+                softjig_planner::service::run(&cli.common),
+            );
+        }
+        Some(Command::Plan {
+            part,
+            mesh,
+            mass_g,
+            unit,
+            lambda,
+            json,
+        }) => {
+            let unit = match unit {
+                Unit::M => LengthUnit::Metre,
+                Unit::Cm => LengthUnit::Centimetre,
+                Unit::Mm => LengthUnit::Millimetre,
+                Unit::In => LengthUnit::Inch,
+            };
+            let what = match (part, mesh) {
+                (Some(p), None) => cli::What::Part(p),
+                (None, Some(m)) => cli::What::Mesh {
+                    file: m,
+                    mass_g: mass_g.unwrap_or(f64::NAN),
+                    unit,
+                },
+                _ => {
+                    eprintln!("planner plan: give --part ID|FILE.toml or --mesh FILE --mass-g M");
+                    return ExitCode::from(2);
+                }
+            };
+            cli::plan(&cli.common, what, lambda, json)
+        }
+        Some(Command::Stability { contacts, json }) => cli::stability(&contacts, json),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("planner: {e}");
+            ExitCode::from(2)
+        }
+    }
 }

@@ -502,11 +502,11 @@ pub fn convex_hull(points: &[Point3<f64>]) -> Mesh {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests_support {
     use super::*;
 
     /// A unit cube (side `s`, corner at the origin), optionally with one face reversed.
-    pub(crate) fn cube(s: f64) -> Mesh {
+    pub fn cube(s: f64) -> Mesh {
         let v = (0..8)
             .map(|i| {
                 Point3::new(
@@ -534,6 +534,12 @@ mod tests {
             triangles,
         }
     }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::tests_support::cube;
+    use super::*;
 
     #[test]
     fn cube_mass_properties_are_analytic() {

@@ -9,7 +9,6 @@ use crate::mesh::{self, Mesh, MeshError, VolumeMoments};
 use nalgebra::{Matrix3, Point3};
 use softjig_shared::config::{PartConfig, PartModel};
 use std::f64::consts::{PI, TAU};
-use std::path::Path;
 
 /// A part ready for planning: its surface, mass and mass properties in its own frame.
 #[derive(Debug, Clone)]
@@ -35,7 +34,8 @@ pub struct Part {
 
 impl Part {
     /// Builds the part from its catalog entry; `jig_diameter_m` bounds its size.
-    pub fn build(cfg: &PartConfig, source: &Path, jig_diameter_m: f64) -> Result<Self, MeshError> {
+    pub fn build(cfg: &PartConfig, jig_diameter_m: f64) -> Result<Self, MeshError> {
+        let source = cfg.source.as_path();
         let invalid = |reason: String| MeshError::Invalid {
             path: source.to_path_buf(),
             reason,
@@ -470,37 +470,24 @@ fn parametric(model: &PartModel, size: [f64; 3]) -> Result<Mesh, String> {
     Ok(mesh)
 }
 
-/// The ten catalog parts of the paper's Table I, from `dir` (config/parts/).
-pub fn catalog(dir: &Path) -> Result<Vec<(PartConfig, std::path::PathBuf)>, String> {
-    let mut out = Vec::new();
-    let entries = std::fs::read_dir(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    let mut files: Vec<_> = entries
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
-        .collect();
-    files.sort();
-    for f in files {
-        let cfg = PartConfig::load(&f).map_err(|e| e.to_string())?;
-        out.push((cfg, f));
-    }
-    Ok(out)
-}
-
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
-    use std::path::PathBuf;
+    use std::path::Path;
 
-    fn parts_dir() -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/parts")
+    pub(crate) fn catalog() -> Vec<PartConfig> {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/parts");
+        softjig_shared::config::PartCatalog::load_dir(&dir)
+            .unwrap()
+            .parts
     }
 
     #[test]
     fn the_ten_catalog_parts_are_closed_and_match_table_one() {
-        let cat = catalog(&parts_dir()).unwrap();
+        let cat = catalog();
         assert_eq!(cat.len(), 10);
-        for (cfg, path) in cat {
-            let part = Part::build(&cfg, &path, 0.11).unwrap();
+        for cfg in cat {
+            let part = Part::build(&cfg, 0.11).unwrap();
             assert!(
                 part.warnings.is_empty(),
                 "{}: a generated part needs no repair: {:?}",
@@ -528,9 +515,9 @@ mod tests {
 
     #[test]
     fn shaft_mass_properties_match_the_cylinder() {
-        let cat = catalog(&parts_dir()).unwrap();
-        let (cfg, path) = cat.iter().find(|(c, _)| c.id == "g").unwrap();
-        let part = Part::build(cfg, path, 0.11).unwrap();
+        let cat = catalog();
+        let cfg = cat.iter().find(|c| c.id == "g").unwrap();
+        let part = Part::build(cfg, 0.11).unwrap();
         // 48-gon inscribed in r = 5 mm: area = 24 r² sin(2π/48).
         let area = 24.0 * 0.005f64.powi(2) * (TAU / 48.0).sin();
         assert!((part.volume_m3 - area * 0.075).abs() < 1e-12);

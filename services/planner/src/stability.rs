@@ -102,19 +102,15 @@ impl WrenchModel {
 
     /// The support function h_W(u) with exact friction cones.
     pub fn support(&self, u: &Vector6<f64>) -> f64 {
-        let (uf, ut) = (
-            u.fixed_rows::<3>(0).into_owned(),
-            u.fixed_rows::<3>(3).into_owned(),
-        );
+        support_of(&self.arms(), self.mu, u)
+    }
+
+    /// (normal, arm) per contact, for repeated support evaluations.
+    fn arms(&self) -> Vec<(Vector3<f64>, Vector3<f64>)> {
         self.contacts
             .iter()
-            .map(|c| {
-                let v = uf + ut.cross(&self.arm(c));
-                let a = v.dot(&c.normal);
-                let beta = (v - c.normal * a).norm();
-                (a + self.mu * beta).max(0.0)
-            })
-            .sum()
+            .map(|c| (c.normal, self.arm(c)))
+            .collect()
     }
 
     /// Pyramid generators (normal component 1) of each contact's cone with `sides` edges;
@@ -228,7 +224,11 @@ impl WrenchModel {
 
     /// M: the distance from q to the boundary of W (0 when q is not inside).
     pub fn margin(&self) -> f64 {
-        min_gap(|u| self.support(u), self.contacts.len() as u64)
+        let arms = self.arms();
+        min_gap(
+            |u| support_of(&arms, self.mu, u),
+            self.contacts.len() as u64,
+        )
     }
 
     /// The two-stage verdict.
@@ -257,6 +257,20 @@ impl WrenchModel {
             },
         }
     }
+}
+
+/// Σᵢ max(0, aᵢ + μ βᵢ) with vᵢ = u_f + u_τ × armᵢ (see the module docs).
+fn support_of(arms: &[(Vector3<f64>, Vector3<f64>)], mu: f64, u: &Vector6<f64>) -> f64 {
+    let uf = Vector3::new(u[0], u[1], u[2]);
+    let ut = Vector3::new(u[3], u[4], u[5]);
+    arms.iter()
+        .map(|(n, arm)| {
+            let v = uf + ut.cross(arm);
+            let a = v.dot(n);
+            let beta = (v.norm_squared() - a * a).max(0.0).sqrt();
+            (a + mu * beta).max(0.0)
+        })
+        .sum()
 }
 
 fn solve_feasibility(
@@ -305,39 +319,52 @@ pub fn min_gap(support: impl Fn(&Vector6<f64>) -> f64, seed: u64) -> f64 {
         starts.push((gap(&u), u));
     }
     starts.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let mut best = starts[0].0;
-    for &(f0, u0) in starts.iter().take(6) {
-        // Nelder–Mead in a 5-D chart of the sphere around the current point, re-centred
-        // until it stops improving.
-        let (mut u, mut f) = (u0, f0);
-        let mut scale = 0.2;
-        for _ in 0..40 {
-            let basis = tangent_basis(&u);
-            let chart = |z: &[f64; 5]| {
-                let mut v = u;
-                for (k, b) in basis.iter().enumerate() {
-                    v += b * z[k];
-                }
-                gap(&v)
-            };
-            let (z, fz) = nelder_mead(&chart, scale, 400);
-            if fz < f - 1e-15 {
-                let mut v = u;
-                for (k, b) in basis.iter().enumerate() {
-                    v += b * z[k];
-                }
-                u = v.normalize();
-                f = fz;
-            } else {
-                scale *= 0.25;
-                if scale < 1e-9 {
-                    break;
-                }
+    // One short Nelder–Mead from each of the six best starts, then polish the two best.
+    let mut refined: Vec<(f64, Vector6<f64>)> = starts
+        .iter()
+        .take(6)
+        .map(|&(f0, u0)| descend(&gap, u0, f0, 0.2, 1))
+        .collect();
+    refined.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let best = refined
+        .iter()
+        .take(2)
+        .map(|&(f, u)| descend(&gap, u, f, 0.05, 40).0)
+        .fold(starts[0].0, f64::min);
+    if best < MARGIN_FLOOR { 0.0 } else { best }
+}
+
+/// Nelder–Mead in a 5-D chart of the sphere around `u`, re-centred after each improvement
+/// and shrunk after each failure, for at most `rounds` rounds.
+fn descend(
+    gap: &impl Fn(&Vector6<f64>) -> f64,
+    u0: Vector6<f64>,
+    f0: f64,
+    scale0: f64,
+    rounds: usize,
+) -> (f64, Vector6<f64>) {
+    let (mut u, mut f, mut scale) = (u0, f0, scale0);
+    for _ in 0..rounds {
+        let basis = tangent_basis(&u);
+        let point = |z: &[f64; 5]| {
+            let mut v = u;
+            for (k, b) in basis.iter().enumerate() {
+                v += b * z[k];
+            }
+            v
+        };
+        let (z, fz) = nelder_mead(&|z: &[f64; 5]| gap(&point(z)), scale, 250);
+        if fz < f - 1e-15 {
+            u = point(&z).normalize();
+            f = fz;
+        } else {
+            scale *= 0.1;
+            if scale < 1e-7 {
+                break;
             }
         }
-        best = best.min(f);
     }
-    if best < MARGIN_FLOOR { 0.0 } else { best }
+    (f, u)
 }
 
 /// An orthonormal basis of the tangent space of the unit 6-vector `u`.
@@ -371,7 +398,7 @@ fn nelder_mead(f: &impl Fn(&[f64; 5]) -> f64, scale: f64, iters: usize) -> ([f64
         .collect();
     for _ in 0..iters {
         simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
-        if (simplex[5].1 - simplex[0].1).abs() < 1e-15 {
+        if (simplex[5].1 - simplex[0].1).abs() < 1e-12 {
             break;
         }
         let mut c = [0.0; 5];

@@ -121,6 +121,9 @@ pub struct PartConfig {
     pub com_override_mm: Option<[f64; 3]>,
     /// The geometry.
     pub model: PartModel,
+    /// The file this entry was loaded from (named in errors about the part).
+    #[serde(skip)]
+    pub source: PathBuf,
 }
 
 impl PartConfig {
@@ -128,6 +131,7 @@ impl PartConfig {
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let mut part: PartConfig = load_toml(path)?;
         part.validate(path)?;
+        part.source = path.to_path_buf();
         if let PartModel::Mesh { file, .. } = &mut part.model
             && file.is_relative()
         {

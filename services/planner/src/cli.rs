@@ -1,0 +1,232 @@
+//! The offline commands: `planner plan` and `planner stability`.
+
+use crate::part::Part;
+use crate::plan::{Plan, Planner};
+use crate::stability::{Contact, WrenchModel};
+use nalgebra::{Point3, Vector3};
+use serde::Deserialize;
+use softjig_shared::config::{LengthUnit, PartCatalog, PartConfig, PartModel};
+use softjig_shared::service::CommonArgs;
+use std::path::{Path, PathBuf};
+
+/// What to plan.
+#[derive(Debug, Clone)]
+pub enum What {
+    /// A catalog id or a part TOML.
+    Part(String),
+    /// A bare mesh with its mass and unit.
+    Mesh {
+        /// The file.
+        file: PathBuf,
+        /// Mass, g.
+        mass_g: f64,
+        /// Length unit.
+        unit: LengthUnit,
+    },
+}
+
+/// Resolves `what` to a validated part entry, against the topology's catalog.
+pub fn part_config(args: &CommonArgs, what: &What) -> Result<PartConfig, String> {
+    match what {
+        What::Part(p) if p.ends_with(".toml") => {
+            PartConfig::load(Path::new(p)).map_err(|e| e.to_string())
+        }
+        What::Part(id) => {
+            let (topology, _) = args.load_configs().map_err(|e| e.to_string())?;
+            let dir = topology.parts_dir_path();
+            let cat = PartCatalog::load_dir(&dir).map_err(|e| e.to_string())?;
+            cat.get(id).cloned().ok_or_else(|| {
+                let ids: Vec<&str> = cat.parts.iter().map(|p| p.id.as_str()).collect();
+                format!(
+                    "no part {id:?} in {} (have: {})",
+                    dir.display(),
+                    ids.join(", ")
+                )
+            })
+        }
+        What::Mesh { file, mass_g, unit } => {
+            let cfg = PartConfig {
+                id: file
+                    .file_stem()
+                    .and_then(|s| s.to_str())
+                    .map(|s| {
+                        s.chars()
+                            .map(|c| {
+                                if c.is_ascii_alphanumeric() || c == '-' {
+                                    c
+                                } else {
+                                    '_'
+                                }
+                            })
+                            .take(32)
+                            .collect()
+                    })
+                    .unwrap_or_else(|| "mesh".into()),
+                name: file.display().to_string(),
+                mass_g: *mass_g,
+                size_mm: None,
+                com_override_mm: None,
+                model: PartModel::Mesh {
+                    file: file.clone(),
+                    unit: *unit,
+                },
+                source: file.clone(),
+            };
+            cfg.validate(Path::new("--mass-g"))
+                .map_err(|e| e.to_string())?;
+            Ok(cfg)
+        }
+    }
+}
+
+/// Builds and plans one part.
+pub fn plan_part(planner: &Planner, cfg: &PartConfig, lambda: f64) -> Result<Plan, String> {
+    let part = Part::build(cfg, 2.0 * planner.jig.ring_radius).map_err(|e| e.to_string())?;
+    planner.plan(&part, lambda).map_err(|e| e.to_string())
+}
+
+/// `planner plan`.
+pub fn plan(args: &CommonArgs, what: What, lambda: Option<f64>, json: bool) -> Result<(), String> {
+    let (_, cell) = args.load_configs().map_err(|e| e.to_string())?;
+    let lambda = lambda.unwrap_or(cell.planner.lambda);
+    if !(0.0..=1.0).contains(&lambda) {
+        return Err(format!("--lambda {lambda}: must be in [0, 1]"));
+    }
+    let cfg = part_config(args, &what)?;
+    let planner = Planner::new(&cell);
+    let plan = plan_part(&planner, &cfg, lambda)?;
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&plan).map_err(|e| e.to_string())?
+        );
+        return Ok(());
+    }
+    for w in &plan.warnings {
+        println!("warning: {w}");
+    }
+    println!(
+        "part {}: D* = {:.1} mm (λ = {}), accepted by {:?}, margin {:.4}, N_g = {} of {}, drop {:.1} mm",
+        plan.part,
+        plan.d_star_mm,
+        plan.lambda,
+        plan.accepted_by,
+        plan.margin,
+        plan.n_grasps,
+        plan.grasp_candidates,
+        plan.drop_height_mm
+    );
+    println!("  SPP {:?}", plan.spp);
+    println!("  DDP {:?}", plan.ddp);
+    println!("  depth_mm  accepted_by  margin     n_grasps  score");
+    for r in &plan.scan {
+        println!(
+            "  {:8.1}  {:11}  {:9.4}  {:8}  {}",
+            r.depth_mm,
+            format!("{:?}", r.accepted_by).to_lowercase(),
+            r.margin,
+            r.n_grasps,
+            r.score.map_or("-".into(), |s| format!("{s:.3}"))
+        );
+    }
+    Ok(())
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ContactIn {
+    point: [f64; 3],
+    normal: [f64; 3],
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ContactSetIn {
+    contacts: Vec<ContactIn>,
+    com: [f64; 3],
+    mass_kg: f64,
+    mu: f64,
+    torque_scale_m: f64,
+}
+
+/// Parses and checks a contact-set file.
+pub fn load_contact_set(path: &Path) -> Result<WrenchModel, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let de = &mut serde_json::Deserializer::from_str(&text);
+    let set: ContactSetIn = serde_path_to_error::deserialize(de)
+        .map_err(|e| format!("{}: field {}: {}", path.display(), e.path(), e.inner()))?;
+    let bad = |field: String, value: String, why: &str| {
+        Err(format!(
+            "{}: field {field} = {value}: {why}",
+            path.display()
+        ))
+    };
+    if !(set.mass_kg.is_finite() && set.mass_kg > 0.0) {
+        return bad("mass_kg".into(), set.mass_kg.to_string(), "must be above 0");
+    }
+    if !(set.mu.is_finite() && set.mu >= 0.0) {
+        return bad("mu".into(), set.mu.to_string(), "must be ≥ 0");
+    }
+    if !(set.torque_scale_m.is_finite() && set.torque_scale_m > 0.0) {
+        return bad(
+            "torque_scale_m".into(),
+            set.torque_scale_m.to_string(),
+            "must be above 0",
+        );
+    }
+    if !set.com.iter().all(|v| v.is_finite()) {
+        return bad("com".into(), format!("{:?}", set.com), "must be finite");
+    }
+    let mut contacts = Vec::with_capacity(set.contacts.len());
+    for (i, c) in set.contacts.iter().enumerate() {
+        if !c.point.iter().all(|v| v.is_finite()) {
+            return bad(
+                format!("contacts[{i}].point"),
+                format!("{:?}", c.point),
+                "must be finite",
+            );
+        }
+        let n = Vector3::from(c.normal);
+        if !(n.iter().all(|v| v.is_finite()) && n.norm() > 1e-9) {
+            return bad(
+                format!("contacts[{i}].normal"),
+                format!("{:?}", c.normal),
+                "must be a finite, non-zero vector",
+            );
+        }
+        contacts.push(Contact {
+            point: Point3::from(c.point),
+            normal: n.normalize(),
+        });
+    }
+    Ok(WrenchModel {
+        contacts,
+        com: Point3::from(set.com),
+        mu: set.mu,
+        rho: set.torque_scale_m,
+    })
+}
+
+/// `planner stability`.
+pub fn stability(path: &Path, json: bool) -> Result<(), String> {
+    let model = load_contact_set(path)?;
+    let v = model.evaluate();
+    let method = format!("{:?}", v.method).to_lowercase();
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({"inside": v.inside, "margin": v.margin, "method": method})
+        );
+    } else {
+        println!(
+            "inside: {}, accepted by: {method}, margin: {:.6} ({})",
+            v.inside,
+            v.margin,
+            match v.method {
+                crate::stability::Method::Polygon => "m",
+                _ => "weight units",
+            }
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,393 @@
+//! Antipodal two-finger grasps on the part and their collision checks (parry3d).
+//!
+//! Sampling follows WRS-style antipodal planning: a surface point p with outward normal n, and
+//! the opposite contact q where a finger closing along +n from outside first meets the part
+//! (a ray from beyond the stroke back toward p), accepted when q's outward normal is
+//! within `antipodal_tolerance_deg` of −n and the width fits the stroke; then approach
+//! directions evenly about the grasp axis.
+//!
+//! **Gripper model** (grasp frame: y along the grasp axis, z the approach direction of travel):
+//! two finger boxes (`finger_thickness_mm` along y, `finger_width_mm` along x,
+//! `finger_length_mm` along z) standing `finger_clearance_mm` off the contacts, their tips
+//! [`TIP_PAST_CONTACT`] past them (the TCP is placed so); behind them a palm box
+//! (`palm_width_mm` along y, `palm_depth_mm` along x and z). A grasp-approach pair is free when
+//! none of the three boxes meets the part (a parry TriMesh) nor the jammed jig (a parry
+//! TriMesh of the surface at depth D on a 2 mm grid, plus a check that no box corner lies under it, which
+//! catches a box buried whole).
+
+use crate::jig::Jig;
+use crate::mesh::Mesh;
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use parry3d::math::{Pose, Vector};
+use parry3d::query;
+use parry3d::shape::{CompositeShapeRef, Cuboid, TriMesh};
+use softjig_shared::config::{GripperConfig, PlannerConfig};
+use softjig_shared::rng::Rng;
+
+/// An antipodal grasp in the part frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GraspCandidate {
+    /// First contact, m.
+    pub a: Point3<f64>,
+    /// Opposite contact, m.
+    pub b: Point3<f64>,
+    /// Unit approach directions of travel, perpendicular to the axis.
+    pub approaches: Vec<Vector3<f64>>,
+    /// Whether each approach is free of the part itself.
+    pub free_of_part: Vec<bool>,
+}
+
+impl GraspCandidate {
+    /// The grasp centre.
+    pub fn centre(&self) -> Point3<f64> {
+        Point3::from((self.a.coords + self.b.coords) / 2.0)
+    }
+
+    /// The distance between the contacts, m.
+    pub fn width(&self) -> f64 {
+        (self.b - self.a).norm()
+    }
+
+    /// The grasp frame (part frame) for approach `k`: y along a→b, z the approach.
+    pub fn frame(&self, k: usize) -> Isometry3<f64> {
+        let y = (self.b - self.a).normalize();
+        let z = self.approaches[k];
+        let x = y.cross(&z);
+        let r = nalgebra::Rotation3::from_basis_unchecked(&[x, y, z]);
+        Isometry3::from_parts(
+            Translation3::from(self.centre().coords),
+            UnitQuaternion::from_rotation_matrix(&r),
+        )
+    }
+}
+
+/// How far the fingertips reach past the contacts along the approach, m.
+pub const TIP_PAST_CONTACT: f64 = 3e-3;
+
+/// The gripper's boxes in the grasp frame: (centre, half extents), m.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gripper {
+    /// Finger half extents (x, y, z).
+    pub finger: Vector3<f64>,
+    /// Palm half extents.
+    pub palm: Vector3<f64>,
+    /// Finger length, m.
+    pub finger_length: f64,
+    /// Stand-off from the part, m.
+    pub clearance: f64,
+    /// Largest opening, m.
+    pub stroke: f64,
+}
+
+impl Gripper {
+    /// From the cell's `[gripper]` and the planner's clearance.
+    pub fn from_config(g: &GripperConfig, p: &PlannerConfig) -> Self {
+        let mm = 1e-3;
+        Self {
+            finger: Vector3::new(g.finger_width_mm, g.finger_thickness_mm, g.finger_length_mm)
+                * (0.5 * mm),
+            palm: Vector3::new(g.palm_depth_mm, g.palm_width_mm, g.palm_depth_mm) * (0.5 * mm),
+            finger_length: g.finger_length_mm * mm,
+            clearance: p.finger_clearance_mm * mm,
+            stroke: g.stroke_mm * mm,
+        }
+    }
+
+    /// The three boxes for a grasp of `width`, grasp frame: (centre, half extents).
+    pub fn boxes(&self, width: f64) -> [(Vector3<f64>, Vector3<f64>); 3] {
+        let tip = TIP_PAST_CONTACT;
+        let zc = tip - self.finger.z;
+        let off = width / 2.0 + self.clearance + self.finger.y;
+        let palm_z = tip - self.finger_length - self.palm.z;
+        [
+            (Vector3::new(0.0, -off, zc), self.finger),
+            (Vector3::new(0.0, off, zc), self.finger),
+            (Vector3::new(0.0, 0.0, palm_z), self.palm),
+        ]
+    }
+}
+
+fn pose(iso: &Isometry3<f64>) -> Pose {
+    let t = iso.translation.vector;
+    let q = iso.rotation.quaternion();
+    Pose::from_parts(
+        Vector::new(t.x as f32, t.y as f32, t.z as f32),
+        parry3d::math::Rot3::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32),
+    )
+}
+
+fn cuboid(half: &Vector3<f64>) -> Cuboid {
+    Cuboid::new(Vector::new(half.x as f32, half.y as f32, half.z as f32))
+}
+
+/// The part as parry sees it.
+pub fn part_shape(mesh: &Mesh) -> Option<TriMesh> {
+    let v = mesh
+        .vertices
+        .iter()
+        .map(|p| Vector::new(p.x as f32, p.y as f32, p.z as f32))
+        .collect();
+    TriMesh::new(v, mesh.triangles.clone()).ok()
+}
+
+/// Samples up to `cfg.grasp_candidates` antipodal grasps (part frame), and checks each approach
+/// against the part.
+pub fn sample(
+    mesh: &Mesh,
+    shape: &TriMesh,
+    gripper: &Gripper,
+    cfg: &PlannerConfig,
+) -> Vec<GraspCandidate> {
+    let mut rng = Rng::new(cfg.seed ^ 0x6AA5);
+    let areas: Vec<f64> = (0..mesh.triangles.len())
+        .map(|t| mesh.scaled_normal(t).norm() / 2.0)
+        .collect();
+    let total: f64 = areas.iter().sum();
+    let cos_tol = cfg.antipodal_tolerance_deg.to_radians().cos();
+    let want = cfg.grasp_candidates as usize;
+    let mut out: Vec<GraspCandidate> = Vec::new();
+    for _ in 0..want * 40 {
+        if out.len() >= want {
+            break;
+        }
+        // Area-weighted triangle, uniform point in it.
+        let mut x = rng.uniform() * total;
+        let t = areas
+            .iter()
+            .position(|a| {
+                x -= a;
+                x <= 0.0
+            })
+            .unwrap_or(areas.len() - 1);
+        let [p0, p1, p2] = mesh.corners(t);
+        let (mut u, mut v) = (rng.uniform(), rng.uniform());
+        if u + v > 1.0 {
+            (u, v) = (1.0 - u, 1.0 - v);
+        }
+        let a = p0 + (p1 - p0) * u + (p2 - p0) * v;
+        let n = mesh.scaled_normal(t).normalize();
+        // The opposite finger closes from outside: the outermost surface along −n, found by a
+        // ray from beyond the stroke back toward p.
+        let origin = a - n * gripper.stroke;
+        let ray = query::Ray::new(
+            Vector::new(origin.x as f32, origin.y as f32, origin.z as f32),
+            Vector::new(n.x as f32, n.y as f32, n.z as f32),
+        );
+        let Some((tri, hit)) = CompositeShapeRef(shape).cast_local_ray_and_get_normal(
+            &ray,
+            gripper.stroke as f32,
+            false,
+        ) else {
+            continue;
+        };
+        let nb = mesh.scaled_normal(tri as usize).normalize();
+        if nb.dot(&-n) < cos_tol {
+            continue;
+        }
+        let b = origin + n * hit.time_of_impact as f64;
+        let width = (b - a).norm();
+        if width < 1e-3 || width + 2.0 * gripper.clearance > gripper.stroke {
+            continue;
+        }
+        if out
+            .iter()
+            .any(|g| (g.centre() - Point3::from((a.coords + b.coords) / 2.0)).norm() < 1e-3)
+        {
+            continue;
+        }
+        let axis = (b - a) / width;
+        let base = perpendicular(&axis);
+        let k = cfg.approach_directions as usize;
+        let approaches: Vec<Vector3<f64>> = (0..k)
+            .map(|j| {
+                let r = UnitQuaternion::from_axis_angle(
+                    &nalgebra::Unit::new_normalize(axis),
+                    std::f64::consts::TAU * j as f64 / k as f64,
+                );
+                r * base
+            })
+            .collect();
+        let mut g = GraspCandidate {
+            a,
+            b,
+            approaches,
+            free_of_part: Vec::new(),
+        };
+        g.free_of_part = (0..k)
+            .map(|j| {
+                let frame = g.frame(j);
+                gripper.boxes(width).iter().all(|(c, half)| {
+                    let iso = frame * Translation3::from(*c);
+                    !intersects(&pose(&iso), &cuboid(half), &Pose::IDENTITY, shape)
+                })
+            })
+            .collect();
+        out.push(g);
+    }
+    out
+}
+
+fn intersects(p1: &Pose, s1: &Cuboid, p2: &Pose, s2: &dyn parry3d::shape::Shape) -> bool {
+    // Cuboid against TriMesh / HeightField is supported by parry's default dispatcher; an
+    // unsupported pair would be a programming error, so count it as a collision (safe side).
+    query::intersection_test(p1, s1, p2, s2)
+        .map(|r| r.intersecting)
+        .unwrap_or(true)
+}
+
+fn perpendicular(n: &Vector3<f64>) -> Vector3<f64> {
+    let a = if n.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    n.cross(&a).normalize()
+}
+
+/// Grid spacing of the jig's collision mesh, m (coarser than the surface model: collision
+/// checks dominate the planner's time, and a finger is 8 mm thick).
+pub const COLLISION_GRID: f64 = 2e-3;
+
+/// The jammed jig at one depth as a collision shape, in C_f.
+#[derive(Debug)]
+pub struct JigShape<'a> {
+    jig: &'a Jig,
+    depth: f64,
+    mesh: TriMesh,
+}
+
+impl<'a> JigShape<'a> {
+    /// Triangulates the surface at depth `d` (m) on a grid of [`COLLISION_GRID`].
+    pub fn new(jig: &'a Jig, d: f64) -> Self {
+        let half = jig.stamp_grid.half;
+        let n = (2.0 * half / COLLISION_GRID).round() as usize + 1;
+        let step = 2.0 * half / (n - 1) as f64;
+        let mut vertices = Vec::with_capacity(n * n);
+        for i in 0..n {
+            for j in 0..n {
+                let (x, y) = (-half + j as f64 * step, -half + i as f64 * step);
+                let z = jig.surface_cf(d, x, y).0;
+                vertices.push(Vector::new(x as f32, y as f32, z as f32));
+            }
+        }
+        let mut triangles = Vec::with_capacity(2 * (n - 1) * (n - 1));
+        for i in 0..n - 1 {
+            for j in 0..n - 1 {
+                let (a, b) = ((i * n + j) as u32, (i * n + j + 1) as u32);
+                let (c, e) = (((i + 1) * n + j + 1) as u32, ((i + 1) * n + j) as u32);
+                triangles.push([a, b, c]);
+                triangles.push([a, c, e]);
+            }
+        }
+        let mesh = TriMesh::new(vertices, triangles).expect("a grid of at least 2 x 2 nodes");
+        Self {
+            jig,
+            depth: d,
+            mesh,
+        }
+    }
+
+    /// Whether a box (pose in C_f, half extents) meets the jig.
+    pub fn hits(&self, iso: &Isometry3<f64>, half: &Vector3<f64>) -> bool {
+        for k in 0..8 {
+            let c = Vector3::new(
+                if k & 1 == 0 { -half.x } else { half.x },
+                if k & 2 == 0 { -half.y } else { half.y },
+                if k & 4 == 0 { -half.z } else { half.z },
+            );
+            let p = iso * Point3::from(c);
+            if p.z < self.jig.surface_cf(self.depth, p.x, p.y).0 {
+                return true;
+            }
+        }
+        intersects(&pose(iso), &cuboid(half), &Pose::IDENTITY, &self.mesh)
+    }
+}
+
+/// For each grasp, the first approach free of the part and of the jig, with the part placed
+/// by `part_to_cf`.
+pub fn feasible(
+    grasps: &[GraspCandidate],
+    gripper: &Gripper,
+    jig: &JigShape<'_>,
+    part_to_cf: &Isometry3<f64>,
+) -> Vec<Option<usize>> {
+    grasps
+        .iter()
+        .map(|g| {
+            (0..g.approaches.len()).find(|&k| {
+                g.free_of_part[k] && {
+                    let frame = part_to_cf * g.frame(k);
+                    gripper
+                        .boxes(g.width())
+                        .iter()
+                        .all(|(c, half)| !jig.hits(&(frame * Translation3::from(*c)), half))
+                }
+            })
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::part::Part;
+    use softjig_shared::config::CellConfig;
+
+    fn pulley() -> Part {
+        let cfg = crate::part::tests::catalog()
+            .into_iter()
+            .find(|c| c.id == "f")
+            .unwrap();
+        Part::build(&cfg, 0.11).unwrap()
+    }
+
+    #[test]
+    fn sampled_grasps_are_antipodal_and_fit_the_stroke() {
+        let cell = CellConfig::default();
+        let part = pulley();
+        let shape = part_shape(&part.mesh).unwrap();
+        let gripper = Gripper::from_config(&cell.gripper, &cell.planner);
+        let grasps = sample(&part.mesh, &shape, &gripper, &cell.planner);
+        assert!(grasps.len() >= 20, "{}", grasps.len());
+        for g in &grasps {
+            assert!(g.width() + 2.0 * gripper.clearance <= gripper.stroke);
+            assert_eq!(
+                g.approaches.len(),
+                cell.planner.approach_directions as usize
+            );
+            for a in &g.approaches {
+                assert!(a.dot(&(g.b - g.a)).abs() < 1e-9);
+            }
+        }
+        assert!(grasps.iter().any(|g| g.free_of_part.iter().any(|f| *f)));
+    }
+
+    #[test]
+    fn grasps_never_grow_with_depth_for_a_fixed_seat() {
+        let cell = CellConfig::default();
+        let jig = Jig::from_config(&cell, 1e-3);
+        let part = pulley();
+        let shape = part_shape(&part.mesh).unwrap();
+        let gripper = Gripper::from_config(&cell.gripper, &cell.planner);
+        let grasps = sample(&part.mesh, &shape, &gripper, &cell.planner);
+        // The pulley lying flat, its lowest point 2 mm above the apex.
+        let (lo, _) = part.mesh.bounds();
+        let place = Isometry3::translation(0.0, 0.0, 0.002 - lo.z);
+        let mut last = usize::MAX;
+        let mut counts = Vec::new();
+        for d in [0.0, 0.004, 0.008, 0.012, 0.02, 0.03] {
+            let n = feasible(&grasps, &gripper, &JigShape::new(&jig, d), &place)
+                .iter()
+                .filter(|f| f.is_some())
+                .count();
+            assert!(n <= last, "N_g grew with depth: {counts:?} then {n}");
+            counts.push(n);
+            last = n;
+        }
+        assert!(
+            counts[0] > counts[counts.len() - 1],
+            "depth matters: {counts:?}"
+        );
+    }
+}

@@ -1,0 +1,452 @@
+//! The depth scan and the plan: D* = argmax λ·N̂_g(D) + (1 − λ)·M̂(D) (the paper's Eq. 3).
+//!
+//! For every depth D of the scan (`stamp.depth_min_mm` to `stamp.depth_max_mm` by
+//! `stamp.depth_step_mm`) the planner takes, among the candidate seats valid at D, the most
+//! stable one (a wrench-accepted seat before a polygon-accepted one, then the larger margin),
+//! and counts N_g(D) for it.
+//!
+//! **Normalisation** (both terms to [0, 1] over the scan): N̂_g = N_g / max N_g. The two tests'
+//! margins have different units (weight units, metres), so M̂ keeps their order: a
+//! wrench-accepted depth scores 0.5 + 0.5·M / max M_wrench, a polygon-accepted one
+//! 0.5·M / max M_polygon; every wrench-stable depth outranks every polygon-only one on the
+//! stability term. A depth where no test accepts any seat is not eligible. Ties go to the
+//! shallower depth (less stamping travel, more access).
+
+use crate::grasp::{self, GraspCandidate, Gripper, JigShape};
+use crate::jig::{Jig, SurfaceKind};
+use crate::part::Part;
+use crate::seat::{self, Seat, Seatable};
+use crate::stability::{Contact, Method, Verdict, WrenchModel};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use serde::Serialize;
+use softjig_shared::config::CellConfig;
+
+/// Orientations whose cavity-only seat is most stable get a seat searched at every depth where
+/// the part does not fit inside the cavity.
+const SHALLOW_CANDIDATES: usize = 6;
+
+/// A pose as the plan's JSON gives it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PoseMm {
+    /// Position, mm.
+    pub position_mm: [f64; 3],
+    /// Orientation quaternion (w, x, y, z).
+    pub quat_wxyz: [f64; 4],
+}
+
+impl PoseMm {
+    /// From an isometry in metres.
+    pub fn from_iso(iso: &Isometry3<f64>) -> Self {
+        let t = iso.translation.vector * 1e3;
+        let q = iso.rotation.quaternion();
+        Self {
+            position_mm: [t.x, t.y, t.z],
+            quat_wxyz: [q.w, q.i, q.j, q.k],
+        }
+    }
+}
+
+/// One row of the depth scan.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ScanRow {
+    /// D, mm.
+    pub depth_mm: f64,
+    /// The test that accepted the chosen seat at D.
+    pub accepted_by: Method,
+    /// Its margin (weight units for `wrench`, mm for `polygon`).
+    pub margin: f64,
+    /// N_g(D).
+    pub n_grasps: usize,
+    /// λ·N̂_g + (1 − λ)·M̂; null where no seat is stable.
+    pub score: Option<f64>,
+}
+
+/// The regrasp: the TCP pose at closing, jig frame, and the opening before closing.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct RegraspMm {
+    /// TCP at closing (z = approach direction), jig frame.
+    pub tcp: PoseMm,
+    /// Opening, mm.
+    pub width_mm: f64,
+}
+
+/// A contact of the chosen seat, jig frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ContactMm {
+    /// Point, mm.
+    pub point_mm: [f64; 3],
+    /// Unit normal into the part.
+    pub normal: [f64; 3],
+    /// Cavity or membrane.
+    pub surface: SurfaceKind,
+}
+
+/// The plan (its JSON is the CLI's output; the schema is in the README).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Plan {
+    /// The part's catalog id.
+    pub part: String,
+    /// D*, mm.
+    pub d_star_mm: f64,
+    /// λ.
+    pub lambda: f64,
+    /// The test that accepted the SPP.
+    pub accepted_by: Method,
+    /// M(D*).
+    pub margin: f64,
+    /// N_g(D*).
+    pub n_grasps: usize,
+    /// Drop height (2 × D*), mm.
+    pub drop_height_mm: f64,
+    /// C_f in the jig frame.
+    pub cavity_frame: PoseMm,
+    /// The stable placement pose of the part frame, jig frame.
+    pub spp: PoseMm,
+    /// The deterministic dropping pose: the SPP raised by the drop height.
+    pub ddp: PoseMm,
+    /// The regrasp at D*, if any grasp is free.
+    pub regrasp: Option<RegraspMm>,
+    /// The SPP's contacts.
+    pub contacts: Vec<ContactMm>,
+    /// The COM at the SPP, jig frame, mm.
+    pub com_mm: [f64; 3],
+    /// Mass, g.
+    pub mass_g: f64,
+    /// The torque scale ρ used, mm.
+    pub torque_scale_mm: f64,
+    /// Grasp candidates sampled on the part.
+    pub grasp_candidates: usize,
+    /// The whole scan.
+    pub scan: Vec<ScanRow>,
+    /// What was repaired or approximated.
+    pub warnings: Vec<String>,
+}
+
+/// Why no plan came out.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum PlanError {
+    /// No depth of the scan gave a stable seat.
+    #[error("part {part}: no stable placement at any depth from {from_mm} to {to_mm} mm")]
+    NoStablePose {
+        /// The part.
+        part: String,
+        /// Scan start, mm.
+        from_mm: f64,
+        /// Scan end, mm.
+        to_mm: f64,
+    },
+    /// The part's mesh cannot be used for collision checks.
+    #[error("part {0}: its mesh cannot be turned into a collision shape")]
+    BadMesh(String),
+}
+
+/// The planner with its cell.
+#[derive(Debug)]
+pub struct Planner {
+    /// The cell.
+    pub cell: CellConfig,
+    /// The jig model.
+    pub jig: Jig,
+    /// The gripper model.
+    pub gripper: Gripper,
+}
+
+/// A candidate seat with its verdict.
+#[derive(Debug, Clone)]
+struct Candidate {
+    seat: Seat,
+    verdict: Verdict,
+}
+
+fn rank(v: &Verdict) -> (u8, f64) {
+    let r = match v.method {
+        Method::Wrench => 2,
+        Method::Polygon => 1,
+        Method::None => 0,
+    };
+    (r, v.margin)
+}
+
+fn better(a: &Verdict, b: &Verdict) -> bool {
+    let (ra, rb) = (rank(a), rank(b));
+    ra.0 > rb.0 || (ra.0 == rb.0 && ra.1 > rb.1)
+}
+
+impl Planner {
+    /// The planner for `cell`.
+    pub fn new(cell: &CellConfig) -> Self {
+        Self {
+            jig: Jig::from_config(cell, cell.planner.grid_mm * 1e-3),
+            gripper: Gripper::from_config(&cell.gripper, &cell.planner),
+            cell: cell.clone(),
+        }
+    }
+
+    /// The scanned depths, m.
+    pub fn depths(&self) -> Vec<f64> {
+        let s = &self.cell.stamp;
+        let n = ((s.depth_max_mm - s.depth_min_mm) / s.depth_step_mm + 1e-9).floor() as usize;
+        (0..=n)
+            .map(|k| (s.depth_min_mm + k as f64 * s.depth_step_mm) * 1e-3)
+            .collect()
+    }
+
+    fn rho(&self, part: &Part) -> f64 {
+        match self.cell.planner.torque_scale_mm {
+            r if r > 0.0 => r * 1e-3,
+            _ => part.radius_about_com(),
+        }
+    }
+
+    fn judge(&self, seat: &Seat, rho: f64) -> Verdict {
+        WrenchModel {
+            contacts: seat
+                .contacts
+                .iter()
+                .map(|c| Contact {
+                    point: c.point,
+                    normal: c.normal,
+                })
+                .collect(),
+            com: seat.com,
+            mu: self.jig.friction,
+            rho,
+        }
+        .evaluate()
+    }
+
+    /// Plans `part` with weight `lambda`.
+    pub fn plan(&self, part: &Part, lambda: f64) -> Result<Plan, PlanError> {
+        let pc = &self.cell.planner;
+        let rho = self.rho(part);
+        let seatable = Seatable::new(
+            &part.mesh,
+            part.com,
+            pc.surface_spacing_mm * 1e-3,
+            pc.contact_tolerance_mm * 1e-3,
+        );
+        let rotations = seat::orientations(
+            &part.mesh,
+            &self.jig,
+            pc.hull_faces as usize,
+            pc.spins as usize,
+            pc.random_orientations as usize,
+            pc.seed,
+        );
+        let deep: Vec<Candidate> = par_map(&rotations, |r| {
+            let seat = seat::seat(&self.jig, None, r, &seatable, None);
+            let verdict = self.judge(&seat, rho);
+            Candidate { seat, verdict }
+        });
+        let mut order: Vec<usize> = (0..deep.len()).collect();
+        order.sort_by(|&a, &b| {
+            let (ra, rb) = (rank(&deep[a].verdict), rank(&deep[b].verdict));
+            rb.0.cmp(&ra.0).then(rb.1.total_cmp(&ra.1))
+        });
+        let shallow_pool: Vec<usize> = order.iter().copied().take(SHALLOW_CANDIDATES).collect();
+
+        let shape =
+            grasp::part_shape(&part.mesh).ok_or_else(|| PlanError::BadMesh(part.id.clone()))?;
+        let grasps = grasp::sample(&part.mesh, &shape, &self.gripper, pc);
+
+        let depths = self.depths();
+        // Each shallow candidate sweeps the depths deepest first, so that each seat
+        // warm-starts from its deeper neighbour; the candidates run in parallel.
+        let sweeps: Vec<Vec<Option<Candidate>>> = par_map(&shallow_pool, |&i| {
+            let mut warm = deep[i].seat.translation;
+            let mut out = vec![None; depths.len()];
+            for (k, &d) in depths.iter().enumerate().rev() {
+                if deep[i].seat.valid_from_depth <= d {
+                    continue;
+                }
+                let seat = seat::seat(&self.jig, Some(d), &rotations[i], &seatable, Some(warm));
+                warm = seat.translation;
+                let verdict = self.judge(&seat, rho);
+                out[k] = Some(Candidate { seat, verdict });
+            }
+            out
+        });
+        let mut chosen: Vec<Option<Candidate>> = vec![None; depths.len()];
+        for (k, &d) in depths.iter().enumerate() {
+            let valid = deep.iter().filter(|c| c.seat.valid_from_depth <= d);
+            let shallow = sweeps.iter().filter_map(|s| s[k].as_ref());
+            for c in valid.chain(shallow) {
+                if chosen[k]
+                    .as_ref()
+                    .is_none_or(|b| better(&c.verdict, &b.verdict))
+                {
+                    chosen[k] = Some(c.clone());
+                }
+            }
+        }
+
+        // N_g per depth for the chosen seat.
+        let mut feasible: Vec<Vec<Option<usize>>> = Vec::with_capacity(depths.len());
+        for (k, &d) in depths.iter().enumerate() {
+            let f = match &chosen[k] {
+                Some(c) if c.verdict.method != Method::None => {
+                    let place = part_to_cf(&c.seat);
+                    grasp::feasible(&grasps, &self.gripper, &JigShape::new(&self.jig, d), &place)
+                }
+                _ => vec![None; grasps.len()],
+            };
+            feasible.push(f);
+        }
+        let n_g: Vec<usize> = feasible
+            .iter()
+            .map(|f| f.iter().filter(|x| x.is_some()).count())
+            .collect();
+
+        let max_n = n_g.iter().copied().max().unwrap_or(0) as f64;
+        let max_m = |m: Method| {
+            chosen
+                .iter()
+                .flatten()
+                .filter(|c| c.verdict.method == m)
+                .map(|c| c.verdict.margin)
+                .fold(0.0, f64::max)
+        };
+        let (mw, mp) = (max_m(Method::Wrench), max_m(Method::Polygon));
+        let mut scan = Vec::with_capacity(depths.len());
+        for (k, &d) in depths.iter().enumerate() {
+            let v = chosen[k].as_ref().map(|c| c.verdict);
+            let (method, margin) = v.map_or((Method::None, 0.0), |v| (v.method, v.margin));
+            let m_hat = match method {
+                Method::Wrench => Some(0.5 + 0.5 * margin / mw),
+                Method::Polygon => Some(0.5 * margin / mp),
+                Method::None => None,
+            };
+            let n_hat = if max_n > 0.0 {
+                n_g[k] as f64 / max_n
+            } else {
+                0.0
+            };
+            scan.push(ScanRow {
+                depth_mm: d * 1e3,
+                accepted_by: method,
+                margin: if method == Method::Polygon {
+                    margin * 1e3
+                } else {
+                    margin
+                },
+                n_grasps: n_g[k],
+                score: m_hat.map(|m| lambda * n_hat + (1.0 - lambda) * m),
+            });
+        }
+        let best = scan
+            .iter()
+            .enumerate()
+            .filter_map(|(k, r)| r.score.map(|s| (k, s)))
+            .fold(None::<(usize, f64)>, |acc, (k, s)| match acc {
+                Some((_, b)) if b >= s => acc,
+                _ => Some((k, s)),
+            });
+        let Some((k, _)) = best else {
+            return Err(PlanError::NoStablePose {
+                part: part.id.clone(),
+                from_mm: self.cell.stamp.depth_min_mm,
+                to_mm: self.cell.stamp.depth_max_mm,
+            });
+        };
+        let d = depths[k];
+        let c = chosen[k].as_ref().expect("an eligible depth has a seat");
+        let cf = Isometry3::from_parts(
+            Translation3::from(self.jig.apex(d)),
+            UnitQuaternion::identity(),
+        );
+        let spp = cf * part_to_cf(&c.seat);
+        let drop = 2.0 * d;
+        let ddp = Translation3::new(0.0, 0.0, drop) * spp;
+        let regrasp = pick_regrasp(&grasps, &feasible[k], &spp);
+        Ok(Plan {
+            part: part.id.clone(),
+            d_star_mm: d * 1e3,
+            lambda,
+            accepted_by: c.verdict.method,
+            margin: scan[k].margin,
+            n_grasps: n_g[k],
+            drop_height_mm: drop * 1e3,
+            cavity_frame: PoseMm::from_iso(&cf),
+            spp: PoseMm::from_iso(&spp),
+            ddp: PoseMm::from_iso(&ddp),
+            regrasp,
+            contacts: c
+                .seat
+                .contacts
+                .iter()
+                .map(|s| {
+                    let p = cf * s.point;
+                    ContactMm {
+                        point_mm: [p.x * 1e3, p.y * 1e3, p.z * 1e3],
+                        normal: [s.normal.x, s.normal.y, s.normal.z],
+                        surface: s.kind,
+                    }
+                })
+                .collect(),
+            com_mm: {
+                let p = cf * c.seat.com;
+                [p.x * 1e3, p.y * 1e3, p.z * 1e3]
+            },
+            mass_g: part.mass_kg * 1e3,
+            torque_scale_mm: rho * 1e3,
+            grasp_candidates: grasps.len(),
+            scan,
+            warnings: part.warnings.clone(),
+        })
+    }
+}
+
+/// `f` over `items` on up to two threads (the cell PC's budget for planning), in order.
+fn par_map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get().min(2));
+    if threads < 2 || items.len() < 2 {
+        return items.iter().map(f).collect();
+    }
+    let half = items.len().div_ceil(2);
+    let (a, b) = items.split_at(half);
+    std::thread::scope(|s| {
+        let first = s.spawn(|| a.iter().map(&f).collect::<Vec<R>>());
+        let mut second: Vec<R> = b.iter().map(&f).collect();
+        let mut out = first.join().expect("planner worker panicked");
+        out.append(&mut second);
+        out
+    })
+}
+
+/// The seat as a part-frame → C_f isometry.
+pub fn part_to_cf(seat: &Seat) -> Isometry3<f64> {
+    Isometry3::from_parts(Translation3::from(seat.translation), seat.rotation)
+}
+
+/// Among the free grasps, the one whose approach is most nearly straight down.
+fn pick_regrasp(
+    grasps: &[GraspCandidate],
+    free: &[Option<usize>],
+    spp: &Isometry3<f64>,
+) -> Option<RegraspMm> {
+    grasps
+        .iter()
+        .zip(free)
+        .filter_map(|(g, f)| f.map(|k| (g, k)))
+        .map(|(g, k)| {
+            let tcp = spp * g.frame(k);
+            let down = -(tcp.rotation * Vector3::z()).z;
+            (down, tcp, g.width())
+        })
+        .max_by(|a, b| a.0.total_cmp(&b.0))
+        .map(|(_, tcp, w)| RegraspMm {
+            tcp: PoseMm::from_iso(&tcp),
+            width_mm: w * 1e3,
+        })
+}
+
+/// The contact points' support polygon and the COM for display, jig frame (m).
+pub fn support_polygon(plan: &Plan) -> (Vec<[f64; 2]>, Point3<f64>) {
+    let pts = plan
+        .contacts
+        .iter()
+        .map(|c| [c.point_mm[0] * 1e-3, c.point_mm[1] * 1e-3])
+        .collect();
+    let com = Point3::from(plan.com_mm) * 1e-3;
+    (crate::stability::convex_hull_2d(pts), com)
+}

@@ -1,0 +1,390 @@
+//! Candidate placement poses: orientations, the seat at the lowest COM without penetration,
+//! and the contacts of that seat.
+//!
+//! **Orientations** come from the part's convex hull (its largest faces laid flat on a cavity
+//! face, or facing straight down, each turned about that normal in `spins` steps) plus seeded
+//! random rotations.
+//!
+//! **Seat.** For a rotation R the part may only translate. Its lowest-COM seat is found in two
+//! steps: (1) against the stamp's faces alone (moved out by the fillet) the lowest position is
+//! a 3×3 linear solve (each face touches the part's extreme point along its normal); (2) a
+//! compass search over the horizontal position minimises the height at which every surface
+//! sample clears the real jammed surface (filleted cavity and membrane) — the part is lowered
+//! until it touches. A seat made only of cavity contacts does not depend on D as long as D is
+//! deep enough for every contact to lie inside the cavity ([`Seat::valid_from_depth`]); below
+//! that, the seat is searched for each depth, and the part may rest on the rim.
+
+use crate::jig::{Jig, SurfaceKind};
+use crate::mesh::Mesh;
+use nalgebra::{Matrix3, Point3, Unit, UnitQuaternion, Vector3};
+use softjig_shared::rng::Rng;
+use std::collections::HashSet;
+
+/// Points on the part's surface, part frame: vertices and samples inside large triangles.
+pub fn surface_samples(mesh: &Mesh, spacing: f64) -> Vec<Point3<f64>> {
+    let mut pts: Vec<Point3<f64>> = mesh.vertices.clone();
+    for t in 0..mesh.triangles.len() {
+        let [a, b, c] = mesh.corners(t);
+        let longest = (b - a).norm().max((c - b).norm()).max((a - c).norm());
+        let m = (longest / spacing).ceil() as usize;
+        if m < 2 {
+            continue;
+        }
+        for i in 0..m {
+            for j in 0..m - i {
+                let (u, v) = (
+                    (i as f64 + 1.0 / 3.0) / m as f64,
+                    (j as f64 + 1.0 / 3.0) / m as f64,
+                );
+                pts.push(a + (b - a) * u + (c - a) * v);
+            }
+        }
+    }
+    thin(&pts, spacing)
+}
+
+/// One point per cell of edge `cell`.
+pub fn thin(pts: &[Point3<f64>], cell: f64) -> Vec<Point3<f64>> {
+    let mut seen = HashSet::new();
+    pts.iter()
+        .filter(|p| seen.insert([0, 1, 2].map(|i| (p[i] / cell).floor() as i64)))
+        .copied()
+        .collect()
+}
+
+/// The orientation candidates of a part (rotations from the part frame to C_f).
+pub fn orientations(
+    mesh: &Mesh,
+    jig: &Jig,
+    hull_faces: usize,
+    spins: usize,
+    random: usize,
+    seed: u64,
+) -> Vec<UnitQuaternion<f64>> {
+    let hull = crate::mesh::convex_hull(&mesh.vertices);
+    // Hull facets grouped by normal (within 2°), by area.
+    let mut faces: Vec<(Vector3<f64>, f64)> = Vec::new();
+    for t in 0..hull.triangles.len() {
+        let n2 = hull.scaled_normal(t);
+        let area = n2.norm() / 2.0;
+        if area <= 0.0 {
+            continue;
+        }
+        let n = n2.normalize();
+        match faces
+            .iter_mut()
+            .find(|(m, _)| m.dot(&n) > 2f64.to_radians().cos())
+        {
+            Some(f) => f.1 += area,
+            None => faces.push((n, area)),
+        }
+    }
+    faces.sort_by(|a, b| b.1.total_cmp(&a.1));
+    let targets = [-jig.stamp.normals[0], -Vector3::z()];
+    let mut out = Vec::new();
+    for (n, _) in faces.iter().take(hull_faces) {
+        for target in targets {
+            let align = UnitQuaternion::rotation_between(n, &target).unwrap_or_else(|| {
+                UnitQuaternion::from_axis_angle(&perpendicular(n), std::f64::consts::PI)
+            });
+            for k in 0..spins {
+                let spin = UnitQuaternion::from_axis_angle(
+                    &Unit::new_normalize(target),
+                    std::f64::consts::TAU * k as f64 / spins as f64,
+                );
+                out.push(spin * align);
+            }
+        }
+    }
+    let mut rng = Rng::new(seed);
+    for _ in 0..random {
+        let q = nalgebra::Quaternion::new(rng.normal(), rng.normal(), rng.normal(), rng.normal());
+        out.push(UnitQuaternion::from_quaternion(q));
+    }
+    out
+}
+
+fn perpendicular(n: &Vector3<f64>) -> Unit<Vector3<f64>> {
+    let a = if n.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    Unit::new_normalize(n.cross(&a))
+}
+
+/// A contact of a seat, C_f.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SeatContact {
+    /// Where, m.
+    pub point: Point3<f64>,
+    /// The jig's surface normal, pointing up into the part.
+    pub normal: Vector3<f64>,
+    /// The cavity or the membrane.
+    pub kind: SurfaceKind,
+}
+
+/// A part seated in the jammed jig.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Seat {
+    /// Part frame → C_f rotation.
+    pub rotation: UnitQuaternion<f64>,
+    /// The part frame's origin in C_f, m.
+    pub translation: Vector3<f64>,
+    /// The COM in C_f, m.
+    pub com: Point3<f64>,
+    /// The contacts (at most [`MAX_CONTACTS`]).
+    pub contacts: Vec<SeatContact>,
+    /// The depth from which this seat holds (every contact inside the cavity), m; for a seat
+    /// found at a given depth, that depth.
+    pub valid_from_depth: f64,
+}
+
+/// Contacts kept per seat, spread over the contact patches.
+pub const MAX_CONTACTS: usize = 12;
+
+/// What seating needs to know of a part, part frame.
+#[derive(Debug, Clone)]
+pub struct Seatable {
+    /// Surface samples at the planner's spacing.
+    pub fine: Vec<Point3<f64>>,
+    /// A thinner set for the search's first stage.
+    pub coarse: Vec<Point3<f64>>,
+    /// The COM.
+    pub com: Point3<f64>,
+    /// Contact tolerance, m.
+    pub tolerance: f64,
+}
+
+impl Seatable {
+    /// Samples `mesh` at `spacing` (m).
+    pub fn new(mesh: &Mesh, com: Point3<f64>, spacing: f64, tolerance: f64) -> Self {
+        let fine = surface_samples(mesh, spacing);
+        let coarse = thin(&fine, spacing * 3.0);
+        Self {
+            fine,
+            coarse,
+            com,
+            tolerance,
+        }
+    }
+}
+
+/// Seats a part with rotation `r`; `depth` = None seats it against the cavity alone.
+/// `start` warm-starts the horizontal search (e.g. from the seat at a neighbouring depth).
+pub fn seat(
+    jig: &Jig,
+    depth: Option<f64>,
+    r: &UnitQuaternion<f64>,
+    part: &Seatable,
+    start: Option<Vector3<f64>>,
+) -> Seat {
+    let (fine, coarse, com, tolerance) = (&part.fine, &part.coarse, &part.com, part.tolerance);
+    let d = depth.unwrap_or(f64::INFINITY);
+    let rc: Vec<Vector3<f64>> = coarse.iter().map(|p| r * p.coords).collect();
+    let rf: Vec<Vector3<f64>> = fine.iter().map(|p| r * p.coords).collect();
+    let lift = |pts: &[Vector3<f64>], tx: f64, ty: f64| {
+        pts.iter()
+            .map(|p| jig.surface_cf(d, p.x + tx, p.y + ty).0 - p.z)
+            .fold(f64::NEG_INFINITY, f64::max)
+    };
+    let (mut tx, mut ty, step) = match start {
+        Some(t) => (t.x, t.y, 0.5e-3),
+        None => {
+            let t = face_seat(jig, &rc);
+            (t.x, t.y, 2e-3)
+        }
+    };
+    // Compass search: coarse samples first; then the fine samples near the surface (a move of
+    // a fraction of a millimetre cannot bring a point 2 mm above it into contact).
+    let compass =
+        |pts: &[Vector3<f64>], (mut tx, mut ty): (f64, f64), mut step: f64, floor: f64| {
+            let mut best = lift(pts, tx, ty);
+            while step > floor {
+                let mut moved = false;
+                for (dx, dy) in [(step, 0.0), (-step, 0.0), (0.0, step), (0.0, -step)] {
+                    let f = lift(pts, tx + dx, ty + dy);
+                    if f < best - 1e-12 {
+                        (best, tx, ty, moved) = (f, tx + dx, ty + dy, true);
+                        break;
+                    }
+                }
+                if !moved {
+                    step *= 0.5;
+                }
+            }
+            (tx, ty)
+        };
+    (tx, ty) = compass(&rc, (tx, ty), step, 0.05e-3);
+    let tz0 = lift(&rc, tx, ty).max(lift(&rf, tx, ty));
+    let near: Vec<Vector3<f64>> = rf
+        .iter()
+        .filter(|p| p.z + tz0 - jig.surface_cf(d, p.x + tx, p.y + ty).0 < 2e-3)
+        .copied()
+        .collect();
+    (tx, ty) = compass(&near, (tx, ty), 0.1e-3, 0.002e-3);
+    let tz = lift(&rf, tx, ty);
+    let t = Vector3::new(tx, ty, tz);
+    let mut touching: Vec<SeatContact> = rf
+        .iter()
+        .filter_map(|p| {
+            let q = p + t;
+            let (h, kind) = jig.surface_cf(d, q.x, q.y);
+            // The gap along the surface normal, not the vertical (faces are steep).
+            if q.z - h > tolerance * 3.0 {
+                return None;
+            }
+            let normal = jig.normal_cf(d, q.x, q.y);
+            ((q.z - h) * normal.z < tolerance).then_some(SeatContact {
+                point: Point3::new(q.x, q.y, h),
+                normal,
+                kind,
+            })
+        })
+        .collect();
+    let contacts = spread(&mut touching);
+    let valid_from_depth = match depth {
+        Some(d) => d,
+        None => contacts
+            .iter()
+            .map(|c| c.point.z - jig.dome(c.point.x, c.point.y) + jig.dome_top)
+            .fold(0.0, f64::max),
+    };
+    Seat {
+        rotation: *r,
+        translation: t,
+        com: Point3::from(r * com.coords + t),
+        contacts,
+        valid_from_depth,
+    }
+}
+
+/// The lowest position against the three stamp faces (moved out by the fillet).
+fn face_seat(jig: &Jig, pts: &[Vector3<f64>]) -> Vector3<f64> {
+    let s = &jig.stamp;
+    let n = Matrix3::from_rows(&[
+        s.normals[0].transpose(),
+        s.normals[1].transpose(),
+        s.normals[2].transpose(),
+    ]);
+    let b = Vector3::from_fn(|k, _| {
+        let nk = s.normals[k];
+        let lowest = pts.iter().map(|p| nk.dot(p)).fold(f64::INFINITY, f64::min);
+        s.fillet * (nk.z - 1.0) - lowest
+    });
+    n.try_inverse().map(|inv| inv * b).unwrap_or_default()
+}
+
+/// Groups contacts by normal (15°) and keeps the farthest-spread points of each group.
+fn spread(all: &mut [SeatContact]) -> Vec<SeatContact> {
+    let mut groups: Vec<Vec<SeatContact>> = Vec::new();
+    for c in all.iter() {
+        match groups
+            .iter_mut()
+            .find(|g| g[0].normal.dot(&c.normal) > 15f64.to_radians().cos())
+        {
+            Some(g) => g.push(*c),
+            None => groups.push(vec![*c]),
+        }
+    }
+    // The largest patches first, up to four points each.
+    groups.sort_by_key(|g| std::cmp::Reverse(g.len()));
+    let per = 4;
+    let mut out = Vec::new();
+    for g in &groups {
+        // Farthest-point sampling from the group's centroid outward.
+        let centroid = g.iter().map(|c| c.point.coords).sum::<Vector3<f64>>() / g.len() as f64;
+        let mut picked: Vec<SeatContact> = Vec::new();
+        while picked.len() < per.min(g.len()) {
+            let next = g
+                .iter()
+                .max_by(|a, b| {
+                    let da = far(a, &picked, &centroid);
+                    let db = far(b, &picked, &centroid);
+                    da.total_cmp(&db)
+                })
+                .copied();
+            match next {
+                Some(c) if far(&c, &picked, &centroid) > 1e-4 || picked.is_empty() => {
+                    picked.push(c)
+                }
+                _ => break,
+            }
+        }
+        out.extend(picked);
+    }
+    out.truncate(MAX_CONTACTS);
+    out
+}
+
+fn far(c: &SeatContact, picked: &[SeatContact], centroid: &Vector3<f64>) -> f64 {
+    if picked.is_empty() {
+        (c.point.coords - centroid).norm()
+    } else {
+        picked
+            .iter()
+            .map(|p| (p.point - c.point).norm())
+            .fold(f64::INFINITY, f64::min)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use softjig_shared::config::CellConfig;
+
+    fn cube_part(s: f64) -> Seatable {
+        let mut m = crate::mesh::tests_support::cube(s);
+        m.translate(Vector3::new(-s / 2.0, -s / 2.0, -s / 2.0));
+        Seatable::new(&m, Point3::origin(), 1e-3, 0.3e-3)
+    }
+
+    #[test]
+    fn cube_seats_in_the_cube_corner_with_three_face_contacts() {
+        let mut cell = CellConfig::default();
+        cell.stamp.fillet_radius_mm = 0.5;
+        let jig = Jig::from_config(&cell, 0.5e-3);
+        let s = 0.02;
+        let part = cube_part(s);
+        // The cube's axes onto the stamp's face normals: its three lower faces lie on the
+        // cavity's faces (its outward normals −eᵢ against the faces' nᵢ).
+        let n = jig.stamp.normals;
+        let mut m = nalgebra::Matrix3::from_columns(&[n[0], n[1], n[2]]);
+        if m.determinant() < 0.0 {
+            m = nalgebra::Matrix3::from_columns(&[n[0], n[2], n[1]]);
+        }
+        let best = UnitQuaternion::from_matrix(&m);
+        let seat = seat(&jig, None, &best, &part, None);
+        // The COM sits on the axis, half a diagonal above the (sharp) corner.
+        assert!(seat.com.x.hypot(seat.com.y) < 0.3e-3, "{:?}", seat.com);
+        let kinds: Vec<_> = seat.contacts.iter().map(|c| c.kind).collect();
+        assert!(kinds.iter().all(|k| *k == SurfaceKind::Cavity));
+        let normals: Vec<Vector3<f64>> = jig.stamp.normals.to_vec();
+        for n in normals {
+            assert!(
+                seat.contacts.iter().any(|c| c.normal.dot(&n) > 0.99),
+                "a contact on every face"
+            );
+        }
+        assert!(seat.valid_from_depth > 0.0 && seat.valid_from_depth < 0.04);
+    }
+
+    #[test]
+    fn flat_plate_on_a_shallow_cavity_rests_on_the_membrane() {
+        let cell = CellConfig::default();
+        let jig = Jig::from_config(&cell, 1e-3);
+        let mut plate = crate::mesh::tests_support::cube(1.0);
+        for v in &mut plate.vertices {
+            *v = Point3::new(v.x * 0.06 - 0.03, v.y * 0.06 - 0.03, v.z * 0.004 - 0.002);
+        }
+        let part = Seatable::new(&plate, Point3::origin(), 2e-3, 0.5e-3);
+        let pts = part.fine.clone();
+        let s = seat(&jig, Some(0.005), &UnitQuaternion::identity(), &part, None);
+        assert!(s.contacts.iter().any(|c| c.kind == SurfaceKind::Membrane));
+        // It rests on the dome's top, 5 mm above the apex: no penetration anywhere.
+        for p in &pts {
+            let q = p.coords + s.translation;
+            assert!(q.z >= jig.surface_cf(0.005, q.x, q.y).0 - 1e-9);
+        }
+    }
+}

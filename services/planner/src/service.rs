@@ -1,0 +1,224 @@
+//! The planner process: answers `softjig/plan/request` with `softjig/plan`.
+//!
+//! Planning takes a fraction of a second, longer than a heartbeat period, so it runs on a
+//! worker thread; the main thread keeps the heartbeat and the status replies going and
+//! publishes each finished plan at its next wake-up (within one heartbeat period). Parts are
+//! built once per process and kept.
+
+use crate::SERVICE;
+use crate::part::Part;
+use crate::plan::{Plan, Planner, PoseMm};
+use crate::stability::Method;
+use iceoryx2::prelude::*;
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+use softjig_shared::config::{CellConfig, PartCatalog};
+use softjig_shared::convert;
+use softjig_shared::ipc::{self, Ipc, Pub, Sub};
+use softjig_shared::msg::{CavityPlan, FrameId, Grasp, PlanRequest, Pose, StabilityTest, Text};
+use softjig_shared::service::{CommonArgs, Runtime, RuntimeError, Shutdown};
+use softjig_shared::topics::{PlanRequests, Plans};
+use std::collections::HashMap;
+use std::sync::mpsc;
+
+/// The pose of a plan as an isometry (m).
+pub fn iso(p: &PoseMm) -> Isometry3<f64> {
+    let [w, x, y, z] = p.quat_wxyz;
+    Isometry3::from_parts(
+        Translation3::new(
+            p.position_mm[0] * 1e-3,
+            p.position_mm[1] * 1e-3,
+            p.position_mm[2] * 1e-3,
+        ),
+        UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z)),
+    )
+}
+
+/// The wire form of a plan (or of a failure).
+pub fn to_wire(request: &PlanRequest, result: &Result<Plan, String>) -> CavityPlan {
+    let jig = |p: &PoseMm| convert::isometry_to_pose(&iso(p), FrameId::Jig);
+    match result {
+        Ok(plan) => CavityPlan {
+            request_id: request.request_id,
+            part: request.part,
+            ok: true,
+            reason: Text::new(""),
+            d_star_m: plan.d_star_mm * 1e-3,
+            lambda: plan.lambda,
+            accepted_by: match plan.accepted_by {
+                Method::Wrench => StabilityTest::Wrench,
+                Method::Polygon => StabilityTest::Polygon,
+                Method::None => StabilityTest::None,
+            },
+            margin: plan.margin,
+            n_grasps: plan.n_grasps as u32,
+            drop_height_m: plan.drop_height_mm * 1e-3,
+            cavity_frame: jig(&plan.cavity_frame),
+            spp: jig(&plan.spp),
+            ddp: jig(&plan.ddp),
+            regrasp: plan.regrasp.map_or(
+                Grasp {
+                    tcp: Pose::identity(FrameId::Jig),
+                    width_m: 0.0,
+                },
+                |g| Grasp {
+                    tcp: jig(&g.tcp),
+                    width_m: g.width_mm * 1e-3,
+                },
+            ),
+        },
+        Err(reason) => CavityPlan {
+            request_id: request.request_id,
+            part: request.part,
+            ok: false,
+            reason: Text::new(reason),
+            d_star_m: 0.0,
+            lambda: request.lambda,
+            accepted_by: StabilityTest::None,
+            margin: 0.0,
+            n_grasps: 0,
+            drop_height_m: 0.0,
+            cavity_frame: Pose::identity(FrameId::Jig),
+            spp: Pose::identity(FrameId::Jig),
+            ddp: Pose::identity(FrameId::Jig),
+            regrasp: Grasp {
+                tcp: Pose::identity(FrameId::Jig),
+                width_m: 0.0,
+            },
+        },
+    }
+}
+
+/// Plans requests as they come, caching built parts.
+#[derive(Debug)]
+pub struct Worker {
+    planner: Planner,
+    catalog: PartCatalog,
+    parts: HashMap<String, Result<Part, String>>,
+}
+
+impl Worker {
+    /// A worker for `cell` and its catalog.
+    pub fn new(cell: &CellConfig, catalog: PartCatalog) -> Self {
+        Self {
+            planner: Planner::new(cell),
+            catalog,
+            parts: HashMap::new(),
+        }
+    }
+
+    /// Answers one request.
+    pub fn answer(&mut self, r: &PlanRequest) -> Result<Plan, String> {
+        let id = r.part.as_str().to_string();
+        let lambda = if r.lambda.is_nan() {
+            self.planner.cell.planner.lambda
+        } else {
+            r.lambda
+        };
+        if !(0.0..=1.0).contains(&lambda) {
+            return Err(format!("lambda {lambda} outside [0, 1]"));
+        }
+        let diameter = 2.0 * self.planner.jig.ring_radius;
+        let catalog = &self.catalog;
+        let part = self.parts.entry(id.clone()).or_insert_with(|| {
+            let cfg = catalog
+                .get(&id)
+                .ok_or_else(|| format!("no part {id:?} in the catalog"))?;
+            Part::build(cfg, diameter).map_err(|e| e.to_string())
+        });
+        let part = part.as_ref().map_err(|e| e.clone())?;
+        self.planner.plan(part, lambda).map_err(|e| e.to_string())
+    }
+}
+
+/// configure → run → shutdown.
+pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
+    let rt = Runtime::configure(SERVICE, args)?;
+    let catalog = rt.parts()?;
+    let requests = Sub::<PlanRequests>::open(&rt.node)?;
+    let plans = Pub::<Plans>::open(&rt.node)?;
+    rt.set_detail(&format!(
+        "ready; {} parts in the catalog",
+        catalog.parts.len()
+    ));
+
+    let (to_worker, jobs) = mpsc::channel::<PlanRequest>();
+    let (done, results) = mpsc::channel::<(PlanRequest, Result<Plan, String>)>();
+    let mut worker = Worker::new(&rt.cell, catalog);
+    let thread = std::thread::Builder::new()
+        .name("planner-worker".into())
+        .spawn(move || {
+            for r in jobs {
+                let started = std::time::Instant::now();
+                let result = worker.answer(&r);
+                match &result {
+                    Ok(p) => tracing::info!(
+                        "planner: part {} D* {:.1} mm ({:?}, margin {:.4}, N_g {}) in {} ms",
+                        p.part,
+                        p.d_star_mm,
+                        p.accepted_by,
+                        p.margin,
+                        p.n_grasps,
+                        started.elapsed().as_millis()
+                    ),
+                    Err(e) => tracing::warn!("planner: request {}: {e}", r.request_id),
+                }
+                if done.send((r, result)).is_err() {
+                    break;
+                }
+            }
+        })
+        .map_err(|e| RuntimeError::Service(format!("worker thread: {e}")))?;
+
+    let waitset = WaitSetBuilder::new()
+        .create::<Ipc>()
+        .map_err(ipc::waitset_error)?;
+    let live = rt.attach(&waitset)?;
+    let req_guard = waitset
+        .attach_notification(requests.listener())
+        .map_err(ipc::waitset_error)?;
+    if let Some(how) = live.start()? {
+        drop(to_worker);
+        let _ = thread.join();
+        return Ok(how);
+    }
+    let mut failure: Option<RuntimeError> = None;
+    let mut seen: std::collections::VecDeque<u64> = std::collections::VecDeque::new();
+    let mut handle = |id: WaitSetAttachmentId<Ipc>| -> Result<(), RuntimeError> {
+        live.handle(&id)?;
+        if id.has_event_from(&req_guard) {
+            requests.clear_events();
+        }
+        while let Some(r) = requests.take()? {
+            // Each request id is planned once (a requester may re-send until answered).
+            if seen.contains(&r.request_id) {
+                continue;
+            }
+            if seen.len() == 64 {
+                seen.pop_front();
+            }
+            seen.push_back(r.request_id);
+            to_worker
+                .send(r)
+                .map_err(|_| RuntimeError::Service("the planning thread stopped".into()))?;
+        }
+        while let Ok((r, result)) = results.try_recv() {
+            plans.send(to_wire(&r, &result))?;
+        }
+        Ok(())
+    };
+    let result = waitset
+        .wait_and_process(|id| match handle(id) {
+            Ok(()) => CallbackProgression::Continue,
+            Err(e) => {
+                failure = Some(e);
+                CallbackProgression::Stop
+            }
+        })
+        .map_err(ipc::waitset_error)?;
+    drop(to_worker);
+    let _ = thread.join();
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    Ok(result.into())
+}

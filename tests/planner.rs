@@ -1,0 +1,335 @@
+//! The planner through its CLI and as a process: every catalog part and every real CAD mesh
+//! plans without failure (the paper: "applied without failure to all ten objects"), a
+//! degenerate mesh and a malformed contact file are rejected with the file named, and the
+//! `planner` process answers a plan request over iceoryx2.
+
+use iceoryx2::prelude::*;
+use serde_json::Value;
+use softjig_shared::ipc::{self, Ipc, Pub, Sub};
+use softjig_shared::msg::{PlanRequest, StabilityTest, Text};
+use softjig_shared::topics::{PlanRequests, Plans};
+use softjig_tests::{
+    InstanceGuard, TempDir, bin_dir, sim_topology_file, spawn_service, unique_instance,
+};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn planner(args: &[&str]) -> Output {
+    Command::new(bin_dir().join("planner"))
+        .current_dir(repo())
+        .args(args)
+        .output()
+        .expect("run planner")
+}
+
+fn plan_json(args: &[&str]) -> Value {
+    let out = planner(args);
+    assert!(
+        out.status.success(),
+        "planner {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("plan JSON")
+}
+
+/// The plan's documented keys, and values that make sense.
+fn check_plan(p: &Value, stroke_mm: f64) {
+    for key in [
+        "part",
+        "d_star_mm",
+        "lambda",
+        "accepted_by",
+        "margin",
+        "n_grasps",
+        "drop_height_mm",
+        "spp",
+        "ddp",
+        "scan",
+    ] {
+        assert!(p.get(key).is_some(), "plan lacks {key}: {p}");
+    }
+    let d = p["d_star_mm"].as_f64().unwrap();
+    assert!((8.0..=30.0).contains(&d), "D* {d} outside the scan");
+    assert!((p["drop_height_mm"].as_f64().unwrap() - 2.0 * d).abs() < 1e-9);
+    let accepted = p["accepted_by"].as_str().unwrap();
+    assert!(accepted == "wrench" || accepted == "polygon", "{accepted}");
+    assert!(p["margin"].as_f64().unwrap() > 0.0);
+    let (spp, ddp) = (&p["spp"]["position_mm"], &p["ddp"]["position_mm"]);
+    assert!((ddp[2].as_f64().unwrap() - spp[2].as_f64().unwrap() - 2.0 * d).abs() < 1e-6);
+    let q: Vec<f64> = p["spp"]["quat_wxyz"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert!((q.iter().map(|v| v * v).sum::<f64>() - 1.0).abs() < 1e-9);
+    let scan = p["scan"].as_array().unwrap();
+    assert_eq!(scan.len(), 23, "8..=30 mm by 1 mm");
+    for row in scan {
+        for key in ["depth_mm", "accepted_by", "margin", "n_grasps", "score"] {
+            assert!(row.get(key).is_some(), "scan row lacks {key}");
+        }
+    }
+    // D* is the argmax of the scan's score.
+    let best = scan
+        .iter()
+        .filter_map(|r| r["score"].as_f64())
+        .fold(f64::NEG_INFINITY, f64::max);
+    let at = scan
+        .iter()
+        .find(|r| r["depth_mm"].as_f64() == Some(d))
+        .unwrap();
+    assert_eq!(at["score"].as_f64(), Some(best));
+    if let Some(g) = p["regrasp"].as_object() {
+        assert!(g["width_mm"].as_f64().unwrap() <= stroke_mm);
+    }
+    assert!(p["n_grasps"].as_u64().unwrap() > 0, "a regrasp exists: {p}");
+}
+
+#[test]
+fn every_catalog_part_plans_without_failure() {
+    for id in ["a", "b", "c", "d", "e", "f", "g", "h", "i", "j"] {
+        let p = plan_json(&["plan", "--part", id, "--json"]);
+        assert_eq!(p["part"], id);
+        check_plan(&p, 85.0);
+        assert!(p["warnings"].as_array().unwrap().is_empty());
+    }
+}
+
+#[test]
+fn every_real_cad_mesh_plans_with_its_repairs_named() {
+    let dir = repo().join("tests/data/o2ac-meshes");
+    let cases = [
+        (
+            "04_37D-GEARMOTOR-50-70.stl",
+            "190",
+            Some("reversed the winding"),
+        ),
+        ("05_MBRFA30-2-P6.stl", "19", None),
+        ("07_SBARB6200ZZ_30.stl", "119", Some("5 bodies")),
+        ("08_KZAF1075NA4WA55GA20AA0.stl", "45", None),
+        ("11_MBRAC60-2-10.stl", "84", Some("not watertight")),
+        ("13_MBGA30-2.stl", "32", Some("3 bodies")),
+    ];
+    for (file, mass, warning) in cases {
+        let path = dir.join(file);
+        let p = plan_json(&[
+            "plan",
+            "--mesh",
+            path.to_str().unwrap(),
+            "--mass-g",
+            mass,
+            "--unit",
+            "mm",
+            "--json",
+        ]);
+        check_plan(&p, 85.0);
+        let warnings: Vec<&str> = p["warnings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|w| w.as_str().unwrap())
+            .collect();
+        if let Some(w) = warning {
+            assert!(
+                warnings.iter().any(|x| x.contains(w)),
+                "{file}: expected a warning with {w:?}, got {warnings:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn degenerate_and_oversized_meshes_are_rejected_with_the_file_named() {
+    let dir = TempDir::new("planner-bad");
+    // A flat square: two triangles, zero volume.
+    let flat = dir.path().join("flat.stl");
+    std::fs::write(
+        &flat,
+        "solid f\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 10 0 0\nvertex 10 10 0\nendloop\nendfacet\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 10 10 0\nvertex 0 10 0\nendloop\nendfacet\nendsolid f\n",
+    )
+    .unwrap();
+    let out = planner(&[
+        "plan",
+        "--mesh",
+        flat.to_str().unwrap(),
+        "--mass-g",
+        "10",
+        "--json",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("flat.stl") && err.contains("volume"), "{err}");
+    // A NaN vertex.
+    let nan = dir.path().join("nan.obj");
+    std::fs::write(
+        &nan,
+        "v 0 0 0\nv 1 0 0\nv nan 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n",
+    )
+    .unwrap();
+    let out = planner(&["plan", "--mesh", nan.to_str().unwrap(), "--mass-g", "10"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("non-finite"));
+    // The shaft in metres read as millimetres is 75 m long: larger than the jig. And the other
+    // way round, a 75 mm shaft read as metres.
+    let shaft = repo().join("tests/data/o2ac-meshes/08_KZAF1075NA4WA55GA20AA0.stl");
+    let out = planner(&[
+        "plan",
+        "--mesh",
+        shaft.to_str().unwrap(),
+        "--mass-g",
+        "45",
+        "--unit",
+        "m",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("larger than the jig"));
+    // A bad mass.
+    let out = planner(&["plan", "--mesh", shaft.to_str().unwrap(), "--mass-g", "-3"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("mass_g"));
+}
+
+#[test]
+fn stability_cli_evaluates_a_contact_set_and_names_bad_fields() {
+    let dir = TempDir::new("planner-stab");
+    // A 20 mm cube in a cube corner (its diagonal vertical), friction 1.97: the four corners of
+    // each lower face, normals along the cube's axes, rotated so that (1,1,1) is up.
+    let s = 0.02;
+    let r = nalgebra::Rotation3::rotation_between(
+        &nalgebra::Vector3::new(1.0, 1.0, 1.0),
+        &nalgebra::Vector3::z(),
+    )
+    .unwrap();
+    let mut contacts = Vec::new();
+    for axis in 0..3 {
+        for (a, b) in [(0.0, 0.0), (s, 0.0), (0.0, s), (s, s)] {
+            let mut p = nalgebra::Vector3::zeros();
+            p[(axis + 1) % 3] = a;
+            p[(axis + 2) % 3] = b;
+            let (p, n) = (r * p, r * nalgebra::Vector3::ith(axis, 1.0));
+            contacts.push(serde_json::json!({"point": [p.x, p.y, p.z], "normal": [n.x, n.y, n.z]}));
+        }
+    }
+    let com = r * nalgebra::Vector3::new(s, s, s) / 2.0;
+    let file = dir.path().join("cube.json");
+    let set = serde_json::json!({"contacts": contacts, "com": [com.x, com.y, com.z],
+        "mass_kg": 0.06, "mu": 1.97, "torque_scale_m": s});
+    std::fs::write(&file, set.to_string()).unwrap();
+    let out = planner(&["stability", "--contacts", file.to_str().unwrap(), "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["inside"], true);
+    assert_eq!(v["method"], "wrench");
+    assert!(v["margin"].as_f64().unwrap() > 0.0);
+    // A tall part on a tiny tripod, COM off its support: not stable by either test.
+    let tip = serde_json::json!({"contacts": [
+            {"point": [0.001, 0.0, 0.0], "normal": [0, 0, 1]},
+            {"point": [-0.0005, 0.00087, 0.0], "normal": [0, 0, 1]},
+            {"point": [-0.0005, -0.00087, 0.0], "normal": [0, 0, 1]}],
+        "com": [0.003, 0.0, 0.05], "mass_kg": 0.05, "mu": 1.97, "torque_scale_m": 0.05});
+    std::fs::write(&file, tip.to_string()).unwrap();
+    let out = planner(&["stability", "--contacts", file.to_str().unwrap(), "--json"]);
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["inside"], false);
+    assert_eq!(v["method"], "none");
+    // Malformed: a missing field, a zero normal.
+    std::fs::write(
+        &file,
+        r#"{"contacts": [], "com": [0,0,0], "mass_kg": 1, "mu": 1}"#,
+    )
+    .unwrap();
+    let out = planner(&["stability", "--contacts", file.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("cube.json") && err.contains("torque_scale_m"),
+        "{err}"
+    );
+    std::fs::write(
+        &file,
+        r#"{"contacts": [{"point": [0,0,0], "normal": [0,0,0]}], "com": [0,0,0], "mass_kg": 1, "mu": 1, "torque_scale_m": 0.1}"#,
+    )
+    .unwrap();
+    let out = planner(&["stability", "--contacts", file.to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("contacts[0].normal"));
+}
+
+#[test]
+fn planner_process_answers_a_plan_request_over_iceoryx2() {
+    let instance = unique_instance("plan");
+    let _guard = InstanceGuard(instance.clone());
+    let topology = sim_topology_file();
+    let mut child = spawn_service("planner", &topology, &instance, &[]);
+    let node = ipc::node(&instance, softjig_shared::ServiceId::Supervisor, false).expect("node");
+    let requests = Pub::<PlanRequests>::open(&node).expect("pub");
+    let plans = Sub::<Plans>::open(&node).expect("sub");
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Ipc>()
+        .expect("ws");
+    let _g = waitset
+        .attach_notification(plans.listener())
+        .expect("attach");
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let mut got: Vec<softjig_shared::msg::CavityPlan> = Vec::new();
+    while got.len() < 2 && Instant::now() < deadline {
+        // Re-sent until answered: a request sent before the planner subscribed is not seen;
+        // the planner answers each request id once.
+        for (id, part) in [(1u64, "g"), (2, "nope")] {
+            if !got.iter().any(|p| p.request_id == id) {
+                requests
+                    .send(PlanRequest {
+                        request_id: id,
+                        part: Text::new(part),
+                        lambda: f64::NAN,
+                    })
+                    .expect("send");
+            }
+        }
+        waitset
+            .wait_and_process_once_with_timeout(
+                |_| CallbackProgression::Continue,
+                Duration::from_millis(200),
+            )
+            .expect("wait");
+        plans.clear_events();
+        while let Some(p) = plans.take().expect("take") {
+            if !got.iter().any(|q| q.request_id == p.request_id) {
+                got.push(p);
+            }
+        }
+    }
+    // SAFETY: signalling our own child.
+    unsafe { libc::kill(child.0.id() as i32, libc::SIGINT) };
+    assert!(
+        child.0.wait().expect("exit").success(),
+        "planner exits 0 on SIGINT"
+    );
+    let ok = got
+        .iter()
+        .find(|p| p.request_id == 1)
+        .expect("plan for part g");
+    assert!(ok.ok, "{}", ok.reason.as_str());
+    assert!((0.008..=0.030).contains(&ok.d_star_m));
+    assert_ne!(ok.accepted_by, StabilityTest::None);
+    assert!((ok.drop_height_m - 2.0 * ok.d_star_m).abs() < 1e-9);
+    let bad = got
+        .iter()
+        .find(|p| p.request_id == 2)
+        .expect("answer for the unknown part");
+    assert!(
+        !bad.ok && bad.reason.as_str().contains("no part"),
+        "{}",
+        bad.reason.as_str()
+    );
+}
