@@ -69,6 +69,8 @@ enum Bench {
     },
     /// The grader: cavity grade on a 50k-point crop and on a full 848x480 frame.
     Grader,
+    /// The planner: a whole plan (seats, stability, grasps, depth scan) per catalog part.
+    Planner,
     /// The trajgen control loop: compute per online update, 1 kHz period jitter, allocations.
     Trajgen {
         /// Seconds of the 1 kHz loop.
@@ -113,22 +115,8 @@ fn main() -> ExitCode {
         Task::Bench { which } => match which {
             Bench::Ipc { samples } => bench_ipc(samples),
             Bench::Trajgen { seconds, load } => bench_trajgen(seconds, load),
-            Bench::Grader => bench_dir().and_then(|out| {
-                run_step(
-                    "grader benchmark (release)",
-                    cargo()
-                        .args([
-                            "bench",
-                            "-p",
-                            "softjig-grader",
-                            "--bench",
-                            "grader",
-                            "--",
-                            "--json",
-                        ])
-                        .arg(out.join("grader.json")),
-                )
-            }),
+            Bench::Grader => bench_harness("softjig-grader", "grader"),
+            Bench::Planner => bench_harness("softjig-planner", "planner"),
         },
         Task::Topics => {
             print!("{}", softjig_shared::topics::markdown_table());
@@ -281,6 +269,17 @@ fn python_venv() -> Result<(), String> {
             .arg(&requirements),
     )?;
     std::fs::write(&stamp, wanted).map_err(|e| format!("{}: {e}", stamp.display()))
+}
+
+/// Runs `package`'s harness-less bench `name` in release; it writes target/bench/<name>.json.
+fn bench_harness(package: &str, name: &str) -> Result<(), String> {
+    let out = bench_dir()?;
+    run_step(
+        &format!("{name} benchmark (release)"),
+        cargo()
+            .args(["bench", "-p", package, "--bench", name, "--", "--json"])
+            .arg(out.join(format!("{name}.json"))),
+    )
 }
 
 fn bench_dir() -> Result<PathBuf, String> {

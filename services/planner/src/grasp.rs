@@ -250,15 +250,14 @@ pub const COLLISION_GRID: f64 = 2e-3;
 
 /// The jammed jig at one depth as a collision shape, in C_f.
 #[derive(Debug)]
-pub struct JigShape<'a> {
-    jig: &'a Jig,
+pub struct JigShape {
     depth: f64,
     mesh: TriMesh,
 }
 
-impl<'a> JigShape<'a> {
+impl JigShape {
     /// Triangulates the surface at depth `d` (m) on a grid of [`COLLISION_GRID`].
-    pub fn new(jig: &'a Jig, d: f64) -> Self {
+    pub fn new(jig: &Jig, d: f64) -> Self {
         let half = jig.stamp_grid.half;
         let n = (2.0 * half / COLLISION_GRID).round() as usize + 1;
         let step = 2.0 * half / (n - 1) as f64;
@@ -280,15 +279,17 @@ impl<'a> JigShape<'a> {
             }
         }
         let mesh = TriMesh::new(vertices, triangles).expect("a grid of at least 2 x 2 nodes");
-        Self {
-            jig,
-            depth: d,
-            mesh,
-        }
+        Self { depth: d, mesh }
     }
 
-    /// Whether a box (pose in C_f, half extents) meets the jig.
-    pub fn hits(&self, iso: &Isometry3<f64>, half: &Vector3<f64>) -> bool {
+    /// The depth this shape is for, m.
+    pub fn depth(&self) -> f64 {
+        self.depth
+    }
+
+    /// Whether a box (pose in C_f, half extents) meets the jig (`jig` is the model this
+    /// shape was made from).
+    pub fn hits(&self, jig: &Jig, iso: &Isometry3<f64>, half: &Vector3<f64>) -> bool {
         for k in 0..8 {
             let c = Vector3::new(
                 if k & 1 == 0 { -half.x } else { half.x },
@@ -296,7 +297,7 @@ impl<'a> JigShape<'a> {
                 if k & 4 == 0 { -half.z } else { half.z },
             );
             let p = iso * Point3::from(c);
-            if p.z < self.jig.surface_cf(self.depth, p.x, p.y).0 {
+            if p.z < jig.surface_cf(self.depth, p.x, p.y).0 {
                 return true;
             }
         }
@@ -309,7 +310,8 @@ impl<'a> JigShape<'a> {
 pub fn feasible(
     grasps: &[GraspCandidate],
     gripper: &Gripper,
-    jig: &JigShape<'_>,
+    jig: &Jig,
+    shape: &JigShape,
     part_to_cf: &Isometry3<f64>,
 ) -> Vec<Option<usize>> {
     grasps
@@ -321,7 +323,7 @@ pub fn feasible(
                     gripper
                         .boxes(g.width())
                         .iter()
-                        .all(|(c, half)| !jig.hits(&(frame * Translation3::from(*c)), half))
+                        .all(|(c, half)| !shape.hits(jig, &(frame * Translation3::from(*c)), half))
                 }
             })
         })
@@ -377,7 +379,7 @@ mod tests {
         let mut last = usize::MAX;
         let mut counts = Vec::new();
         for d in [0.0, 0.004, 0.008, 0.012, 0.02, 0.03] {
-            let n = feasible(&grasps, &gripper, &JigShape::new(&jig, d), &place)
+            let n = feasible(&grasps, &gripper, &jig, &JigShape::new(&jig, d), &place)
                 .iter()
                 .filter(|f| f.is_some())
                 .count();

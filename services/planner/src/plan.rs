@@ -16,14 +16,14 @@ use crate::grasp::{self, GraspCandidate, Gripper, JigShape};
 use crate::jig::{Jig, SurfaceKind};
 use crate::part::Part;
 use crate::seat::{self, Seat, Seatable};
-use crate::stability::{Contact, Method, Verdict, WrenchModel};
+use crate::stability::{Contact, MARGIN_FLOOR, Method, Verdict, WrenchModel, polygon_margin};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use serde::Serialize;
 use softjig_shared::config::CellConfig;
 
 /// Orientations whose cavity-only seat is most stable get a seat searched at every depth where
 /// the part does not fit inside the cavity.
-const SHALLOW_CANDIDATES: usize = 6;
+const SHALLOW_CANDIDATES: usize = 4;
 
 /// A pose as the plan's JSON gives it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -149,27 +149,112 @@ pub struct Planner {
     pub jig: Jig,
     /// The gripper model.
     pub gripper: Gripper,
+    /// The jig's collision shape at each scanned depth, built on first use.
+    shapes: std::sync::OnceLock<Vec<JigShape>>,
 }
 
-/// A candidate seat with its verdict.
-#[derive(Debug, Clone)]
+/// A candidate seat: its contact model, the conic program's answer, a cheap upper bound on
+/// its wrench margin and, computed only when it could win, the exact margin.
+#[derive(Debug)]
 struct Candidate {
     seat: Seat,
-    verdict: Verdict,
+    model: WrenchModel,
+    inside: bool,
+    bound: f64,
+    exact: std::sync::OnceLock<f64>,
+    polygon: f64,
 }
 
-fn rank(v: &Verdict) -> (u8, f64) {
-    let r = match v.method {
-        Method::Wrench => 2,
-        Method::Polygon => 1,
-        Method::None => 0,
-    };
-    (r, v.margin)
+impl Candidate {
+    fn new(seat: Seat, model: WrenchModel) -> Self {
+        let inside = model.contains_hold();
+        let bound = if inside {
+            model.margin_upper_bound()
+        } else {
+            0.0
+        };
+        let polygon = polygon_margin(&model.contacts, &model.com).unwrap_or(0.0);
+        Self {
+            seat,
+            model,
+            inside,
+            bound,
+            exact: std::sync::OnceLock::new(),
+            polygon,
+        }
+    }
+
+    fn wrench_margin(&self) -> f64 {
+        *self.exact.get_or_init(|| self.model.margin())
+    }
+
+    /// For ordering the shallow pool: wrench-capable first, then by bound or polygon margin.
+    fn promise(&self) -> (u8, f64) {
+        if self.inside && self.bound > MARGIN_FLOOR {
+            (2, self.bound)
+        } else if self.polygon > 0.0 {
+            (1, self.polygon)
+        } else {
+            (0, 0.0)
+        }
+    }
 }
 
-fn better(a: &Verdict, b: &Verdict) -> bool {
-    let (ra, rb) = (rank(a), rank(b));
-    ra.0 > rb.0 || (ra.0 == rb.0 && ra.1 > rb.1)
+/// The most stable of `cands` (the paper's two-stage criterion), computing exact margins only
+/// for seats whose upper bound beats the best exact margin so far.
+fn choose<'a>(cands: impl Iterator<Item = &'a Candidate>) -> Option<(&'a Candidate, Verdict)> {
+    let all: Vec<&Candidate> = cands.collect();
+    let mut wrench: Vec<&Candidate> = all
+        .iter()
+        .copied()
+        .filter(|c| c.inside && c.bound > MARGIN_FLOOR)
+        .collect();
+    wrench.sort_by(|a, b| b.bound.total_cmp(&a.bound));
+    let mut best: Option<(&Candidate, f64)> = None;
+    for c in wrench {
+        if best.is_some_and(|(_, m)| c.bound <= m) {
+            break;
+        }
+        let m = c.wrench_margin();
+        if m > MARGIN_FLOOR && best.is_none_or(|(_, b)| m > b) {
+            best = Some((c, m));
+        }
+    }
+    if let Some((c, margin)) = best {
+        return Some((
+            c,
+            Verdict {
+                inside: true,
+                method: Method::Wrench,
+                margin,
+            },
+        ));
+    }
+    let by_polygon = all
+        .iter()
+        .copied()
+        .filter(|c| c.polygon > 0.0)
+        .max_by(|a, b| a.polygon.total_cmp(&b.polygon));
+    if let Some(c) = by_polygon {
+        return Some((
+            c,
+            Verdict {
+                inside: c.inside,
+                method: Method::Polygon,
+                margin: c.polygon,
+            },
+        ));
+    }
+    all.first().map(|c| {
+        (
+            *c,
+            Verdict {
+                inside: c.inside,
+                method: Method::None,
+                margin: 0.0,
+            },
+        )
+    })
 }
 
 impl Planner {
@@ -179,6 +264,7 @@ impl Planner {
             jig: Jig::from_config(cell, cell.planner.grid_mm * 1e-3),
             gripper: Gripper::from_config(&cell.gripper, &cell.planner),
             cell: cell.clone(),
+            shapes: std::sync::OnceLock::new(),
         }
     }
 
@@ -191,6 +277,14 @@ impl Planner {
             .collect()
     }
 
+    /// The jig's collision shapes, one per scanned depth.
+    pub fn shapes(&self) -> &[JigShape] {
+        self.shapes.get_or_init(|| {
+            let depths = self.depths();
+            par_map(&depths, |&d| JigShape::new(&self.jig, d))
+        })
+    }
+
     fn rho(&self, part: &Part) -> f64 {
         match self.cell.planner.torque_scale_mm {
             r if r > 0.0 => r * 1e-3,
@@ -198,8 +292,8 @@ impl Planner {
         }
     }
 
-    fn judge(&self, seat: &Seat, rho: f64) -> Verdict {
-        WrenchModel {
+    fn candidate(&self, seat: Seat, rho: f64) -> Candidate {
+        let model = WrenchModel {
             contacts: seat
                 .contacts
                 .iter()
@@ -211,8 +305,8 @@ impl Planner {
             com: seat.com,
             mu: self.jig.friction,
             rho,
-        }
-        .evaluate()
+        };
+        Candidate::new(seat, model)
     }
 
     /// Plans `part` with weight `lambda`.
@@ -234,13 +328,11 @@ impl Planner {
             pc.seed,
         );
         let deep: Vec<Candidate> = par_map(&rotations, |r| {
-            let seat = seat::seat(&self.jig, None, r, &seatable, None);
-            let verdict = self.judge(&seat, rho);
-            Candidate { seat, verdict }
+            self.candidate(seat::seat(&self.jig, None, r, &seatable, None), rho)
         });
         let mut order: Vec<usize> = (0..deep.len()).collect();
         order.sort_by(|&a, &b| {
-            let (ra, rb) = (rank(&deep[a].verdict), rank(&deep[b].verdict));
+            let (ra, rb) = (deep[a].promise(), deep[b].promise());
             rb.0.cmp(&ra.0).then(rb.1.total_cmp(&ra.1))
         });
         let shallow_pool: Vec<usize> = order.iter().copied().take(SHALLOW_CANDIDATES).collect();
@@ -254,39 +346,43 @@ impl Planner {
         // warm-starts from its deeper neighbour; the candidates run in parallel.
         let sweeps: Vec<Vec<Option<Candidate>>> = par_map(&shallow_pool, |&i| {
             let mut warm = deep[i].seat.translation;
-            let mut out = vec![None; depths.len()];
+            let mut out: Vec<Option<Candidate>> = (0..depths.len()).map(|_| None).collect();
             for (k, &d) in depths.iter().enumerate().rev() {
                 if deep[i].seat.valid_from_depth <= d {
                     continue;
                 }
                 let seat = seat::seat(&self.jig, Some(d), &rotations[i], &seatable, Some(warm));
                 warm = seat.translation;
-                let verdict = self.judge(&seat, rho);
-                out[k] = Some(Candidate { seat, verdict });
+                out[k] = Some(self.candidate(seat, rho));
             }
             out
         });
-        let mut chosen: Vec<Option<Candidate>> = vec![None; depths.len()];
-        for (k, &d) in depths.iter().enumerate() {
-            let valid = deep.iter().filter(|c| c.seat.valid_from_depth <= d);
-            let shallow = sweeps.iter().filter_map(|s| s[k].as_ref());
-            for c in valid.chain(shallow) {
-                if chosen[k]
-                    .as_ref()
-                    .is_none_or(|b| better(&c.verdict, &b.verdict))
-                {
-                    chosen[k] = Some(c.clone());
-                }
-            }
-        }
+        // Exact margins of every wrench-capable seat, on both cores (choose() reads them).
+        let capable: Vec<&Candidate> = deep
+            .iter()
+            .chain(sweeps.iter().flatten().flatten())
+            .filter(|c| c.inside && c.bound > MARGIN_FLOOR)
+            .collect();
+        par_map(&capable, |c| c.wrench_margin());
+        let chosen: Vec<Option<(&Candidate, Verdict)>> = depths
+            .iter()
+            .enumerate()
+            .map(|(k, &d)| {
+                let valid = deep.iter().filter(|c| c.seat.valid_from_depth <= d);
+                let shallow = sweeps.iter().filter_map(|s| s[k].as_ref());
+                choose(valid.chain(shallow))
+            })
+            .collect();
 
         // N_g per depth for the chosen seat.
         let mut feasible: Vec<Vec<Option<usize>>> = Vec::with_capacity(depths.len());
         for (k, &d) in depths.iter().enumerate() {
             let f = match &chosen[k] {
-                Some(c) if c.verdict.method != Method::None => {
+                Some((c, v)) if v.method != Method::None => {
                     let place = part_to_cf(&c.seat);
-                    grasp::feasible(&grasps, &self.gripper, &JigShape::new(&self.jig, d), &place)
+                    let shape = &self.shapes()[k];
+                    debug_assert_eq!(shape.depth(), d);
+                    grasp::feasible(&grasps, &self.gripper, &self.jig, shape, &place)
                 }
                 _ => vec![None; grasps.len()],
             };
@@ -302,14 +398,14 @@ impl Planner {
             chosen
                 .iter()
                 .flatten()
-                .filter(|c| c.verdict.method == m)
-                .map(|c| c.verdict.margin)
+                .filter(|(_, v)| v.method == m)
+                .map(|(_, v)| v.margin)
                 .fold(0.0, f64::max)
         };
         let (mw, mp) = (max_m(Method::Wrench), max_m(Method::Polygon));
         let mut scan = Vec::with_capacity(depths.len());
         for (k, &d) in depths.iter().enumerate() {
-            let v = chosen[k].as_ref().map(|c| c.verdict);
+            let v = chosen[k].as_ref().map(|(_, v)| *v);
             let (method, margin) = v.map_or((Method::None, 0.0), |v| (v.method, v.margin));
             let m_hat = match method {
                 Method::Wrench => Some(0.5 + 0.5 * margin / mw),
@@ -349,7 +445,7 @@ impl Planner {
             });
         };
         let d = depths[k];
-        let c = chosen[k].as_ref().expect("an eligible depth has a seat");
+        let (c, verdict) = chosen[k].expect("an eligible depth has a seat");
         let cf = Isometry3::from_parts(
             Translation3::from(self.jig.apex(d)),
             UnitQuaternion::identity(),
@@ -362,7 +458,7 @@ impl Planner {
             part: part.id.clone(),
             d_star_mm: d * 1e3,
             lambda,
-            accepted_by: c.verdict.method,
+            accepted_by: verdict.method,
             margin: scan[k].margin,
             n_grasps: n_g[k],
             drop_height_mm: drop * 1e3,

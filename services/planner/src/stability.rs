@@ -231,6 +231,15 @@ impl WrenchModel {
         )
     }
 
+    /// An upper bound on [`margin`](Self::margin), from the search's start directions alone
+    /// (a hundredth of its cost): a seat whose bound is below another's margin cannot win.
+    pub fn margin_upper_bound(&self) -> f64 {
+        let arms = self.arms();
+        let q = Vector6::from_row_slice(&HOLD);
+        let gap = |u: &Vector6<f64>| support_of(&arms, self.mu, u) - u.dot(&q);
+        starts(&gap, self.contacts.len() as u64)[0].0.max(0.0)
+    }
+
     /// The two-stage verdict.
     pub fn evaluate(&self) -> Verdict {
         let inside = self.contains_hold();
@@ -296,6 +305,25 @@ fn solve_feasibility(
     )
 }
 
+/// The search's start directions (the ±axes and 52 seeded random ones) with their gaps, best
+/// first. The best of them bounds the margin from above.
+fn starts(gap: &impl Fn(&Vector6<f64>) -> f64, seed: u64) -> Vec<(f64, Vector6<f64>)> {
+    let mut rng = Rng::new(0x5EED ^ seed);
+    let mut starts: Vec<(f64, Vector6<f64>)> = Vec::new();
+    for k in 0..6 {
+        for s in [1.0, -1.0] {
+            let u = Vector6::ith(k, s);
+            starts.push((gap(&u), u));
+        }
+    }
+    for _ in 0..52 {
+        let u = Vector6::from_fn(|_, _| rng.normal()).normalize();
+        starts.push((gap(&u), u));
+    }
+    starts.sort_by(|a, b| a.0.total_cmp(&b.0));
+    starts
+}
+
 /// Margins below this (weight units) are numerically zero.
 pub const MARGIN_FLOOR: f64 = 1e-9;
 
@@ -306,19 +334,7 @@ pub fn min_gap(support: impl Fn(&Vector6<f64>) -> f64, seed: u64) -> f64 {
         let u = u.normalize();
         support(&u) - u.dot(&q)
     };
-    let mut rng = Rng::new(0x5EED ^ seed);
-    let mut starts: Vec<(f64, Vector6<f64>)> = Vec::new();
-    for k in 0..6 {
-        for s in [1.0, -1.0] {
-            let u = Vector6::ith(k, s);
-            starts.push((gap(&u), u));
-        }
-    }
-    for _ in 0..96 {
-        let u = Vector6::from_fn(|_, _| rng.normal()).normalize();
-        starts.push((gap(&u), u));
-    }
-    starts.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let starts = starts(&gap, seed);
     // One short Nelder–Mead from each of the six best starts, then polish the two best.
     let mut refined: Vec<(f64, Vector6<f64>)> = starts
         .iter()
@@ -353,7 +369,7 @@ fn descend(
             }
             v
         };
-        let (z, fz) = nelder_mead(&|z: &[f64; 5]| gap(&point(z)), scale, 250);
+        let (z, fz) = nelder_mead(&|z: &[f64; 5]| gap(&point(z)), scale, 150);
         if fz < f - 1e-15 {
             u = point(&z).normalize();
             f = fz;

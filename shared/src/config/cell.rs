@@ -76,7 +76,7 @@ impl Default for PlannerConfig {
             surface_spacing_mm: 2.0,
             grid_mm: 1.0,
             hull_faces: 6,
-            spins: 6,
+            spins: 4,
             random_orientations: 12,
             grasp_candidates: 48,
             approach_directions: 8,
