@@ -269,7 +269,15 @@ fn planner_process_answers_a_plan_request_over_iceoryx2() {
     let instance = unique_instance("plan");
     let _guard = InstanceGuard(instance.clone());
     let topology = sim_topology_file();
-    let mut child = spawn_service("planner", &topology, &instance, &[]);
+    let dir = TempDir::new("planner-rrd");
+    let rrd = dir.path().join("planner.rrd");
+    let sink = format!("save:{}", rrd.display());
+    let mut child = spawn_service(
+        "planner",
+        &topology,
+        &instance,
+        &["--rerun".as_ref(), sink.as_ref()],
+    );
     let node = ipc::node(&instance, softjig_shared::ServiceId::Supervisor, false).expect("node");
     let requests = Pub::<PlanRequests>::open(&node).expect("pub");
     let plans = Sub::<Plans>::open(&node).expect("sub");

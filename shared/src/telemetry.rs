@@ -36,6 +36,10 @@ pub mod paths {
     pub const TCP_PATH: &str = "world/robot/tcp_path";
     /// The part.
     pub const PART: &str = "world/part";
+    /// The jammed jig's surface as the planner models it (jig frame).
+    pub const JIG_SURFACE: &str = "world/jig/surface";
+    /// The plan (jig frame): `part`, `contacts`, `com`, `support_polygon`, `grasps` below it.
+    pub const PLAN: &str = "world/jig/plan";
     /// The camera's point cloud.
     pub const CLOUD: &str = "camera/cloud";
     /// Setpoint position x, y, z (m).

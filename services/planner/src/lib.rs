@@ -21,6 +21,7 @@ pub mod plan;
 pub mod seat;
 pub mod service;
 pub mod stability;
+pub mod telemetry;
 
 use softjig_shared::ServiceId;
 

@@ -118,6 +118,8 @@ pub struct Plan {
     pub grasp_candidates: usize,
     /// The whole scan.
     pub scan: Vec<ScanRow>,
+    /// The grasps free at D*, as their two contacts (jig frame, mm).
+    pub free_grasps_mm: Vec<[[f64; 3]; 2]>,
     /// What was repaired or approximated.
     pub warnings: Vec<String>,
 }
@@ -487,6 +489,18 @@ impl Planner {
             torque_scale_mm: rho * 1e3,
             grasp_candidates: grasps.len(),
             scan,
+            free_grasps_mm: grasps
+                .iter()
+                .zip(&feasible[k])
+                .filter(|(_, f)| f.is_some())
+                .map(|(g, _)| {
+                    let (a, b) = (spp * g.a, spp * g.b);
+                    [
+                        [a.x * 1e3, a.y * 1e3, a.z * 1e3],
+                        [b.x * 1e3, b.y * 1e3, b.z * 1e3],
+                    ]
+                })
+                .collect(),
             warnings: part.warnings.clone(),
         })
     }

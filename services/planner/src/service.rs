@@ -106,8 +106,12 @@ impl Worker {
         }
     }
 
-    /// Answers one request.
-    pub fn answer(&mut self, r: &PlanRequest) -> Result<Plan, String> {
+    /// Answers one request, logging the plan to `rec` when given.
+    pub fn answer(
+        &mut self,
+        r: &PlanRequest,
+        rec: Option<&softjig_shared::telemetry::RecordingStream>,
+    ) -> Result<Plan, String> {
         let id = r.part.as_str().to_string();
         let lambda = if r.lambda.is_nan() {
             self.planner.cell.planner.lambda
@@ -126,7 +130,14 @@ impl Worker {
             Part::build(cfg, diameter).map_err(|e| e.to_string())
         });
         let part = part.as_ref().map_err(|e| e.clone())?;
-        self.planner.plan(part, lambda).map_err(|e| e.to_string())
+        let plan = self.planner.plan(part, lambda).map_err(|e| e.to_string())?;
+        if let Some(rec) = rec
+            && let Err(e) =
+                crate::telemetry::log_plan(rec, &self.planner.cell, &self.planner.jig, part, &plan)
+        {
+            tracing::warn!("planner: rerun: {e}");
+        }
+        Ok(plan)
     }
 }
 
@@ -144,12 +155,17 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     let (to_worker, jobs) = mpsc::channel::<PlanRequest>();
     let (done, results) = mpsc::channel::<(PlanRequest, Result<Plan, String>)>();
     let mut worker = Worker::new(&rt.cell, catalog);
+    let rec =
+        softjig_shared::telemetry::open(SERVICE, &args.rerun).map_err(RuntimeError::Service)?;
     let thread = std::thread::Builder::new()
         .name("planner-worker".into())
         .spawn(move || {
             for r in jobs {
                 let started = std::time::Instant::now();
-                let result = worker.answer(&r);
+                if let Some(rec) = &rec {
+                    softjig_shared::telemetry::set_time(rec, softjig_shared::time::monotonic_ns());
+                }
+                let result = worker.answer(&r, rec.as_ref());
                 match &result {
                     Ok(p) => tracing::info!(
                         "planner: part {} D* {:.1} mm ({:?}, margin {:.4}, N_g {}) in {} ms",
