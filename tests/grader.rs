@@ -228,3 +228,132 @@ fn the_grader_process_grades_a_cavity_cloud_from_the_camera_topic() {
     ipc::remove_instance(&instance).expect("cleanup");
     assert!(ipc::leftovers(&instance).expect("scan").is_empty());
 }
+
+#[test]
+fn the_grader_process_grades_a_placement_by_registering_the_part_model() {
+    use softjig_shared::topics::PlacementGrades;
+    let instance = unique_instance("grp");
+    let _cleanup = InstanceGuard(instance.clone());
+    let node = ipc::node(&instance, ServiceId::Simcell, false).expect("node");
+    let plans = Pub::<Plans>::open(&node).expect("plans");
+    let requests = Pub::<GradeRequests>::open(&node).expect("requests");
+    let clouds = Pub::open_clouds(&node).expect("clouds");
+    let grades = Sub::<PlacementGrades>::open(&node).expect("grades");
+    let dir = TempDir::new("grader-rrd");
+    let rrd = dir.path().join("grader.rrd");
+    let sink = format!("save:{}", rrd.display());
+    let mut grader = spawn_service(
+        "grader",
+        &sim_topology_file(),
+        &instance,
+        &["--rerun".as_ref(), sink.as_ref()],
+    );
+    // The idler pulley (f) planned flat 30 mm above the jig's origin; it settled 2 mm and 2°
+    // off. The camera sees its visible surface and the jig's flat top around it.
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let catalog =
+        softjig_shared::config::PartCatalog::load_dir(&root.join("config/parts")).expect("parts");
+    let part = softjig_planner::part::Part::build(catalog.get("f").unwrap(), 0.11).expect("part");
+    let spp = Isometry3::from_parts(
+        Vector3::new(0.0, 0.0, 0.03).into(),
+        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.4),
+    );
+    let truth = Isometry3::from_parts(
+        Vector3::new(0.0015, -0.0013, 0.0).into(),
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 2f64.to_radians()),
+    ) * spp;
+    let cell = softjig_shared::config::CellConfig::load(&root.join("config/cell.toml")).unwrap();
+    let camera_jig = Point3::new(0.0, -0.15, 0.4);
+    let seen = softjig_grader::placement::visible_model(&part.mesh, &truth, &camera_jig, 0.7e-3);
+    let jig = Vector3::new(0.45, 0.0, 0.0);
+    let mut points: Vec<CloudPoint> = seen
+        .points
+        .iter()
+        .map(|p| {
+            let q = truth * p + jig;
+            CloudPoint {
+                xyz_m: [q.x as f32, q.y as f32, q.z as f32],
+            }
+        })
+        .collect();
+    for i in 0..80 {
+        for j in 0..80 {
+            let (x, y) = (-0.04 + i as f64 * 0.001, -0.04 + j as f64 * 0.001);
+            points.push(CloudPoint {
+                xyz_m: [(x + jig.x) as f32, y as f32, 0.0],
+            });
+        }
+    }
+    assert!(cell.camera.position_mm[1] < 0.0);
+    let mut p = plan(11, 0.02);
+    p.part = Text::new("f");
+    p.spp = softjig_shared::convert::isometry_to_pose(&spp, FrameId::Jig);
+    let header = CloudHeader {
+        camera_pose: Pose::identity(FrameId::World),
+        frame: FrameId::World,
+        ..CloudHeader::default()
+    };
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Ipc>()
+        .expect("ws");
+    let _g = waitset
+        .attach_notification(grades.listener())
+        .expect("attach");
+    let start = Instant::now();
+    let grade = loop {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "no placement grade"
+        );
+        plans.send(p).expect("plan");
+        requests
+            .send(GradeRequest {
+                request_id: 21,
+                plan_request_id: 11,
+                kind: GradeKind::Placement,
+            })
+            .expect("request");
+        clouds.publish(header, &points).expect("cloud");
+        waitset
+            .wait_and_process_once_with_timeout(
+                |_| CallbackProgression::Continue,
+                Duration::from_millis(300),
+            )
+            .expect("wait");
+        grades.clear_events();
+        if let Some(g) =
+            std::iter::from_fn(|| grades.take().expect("take")).find(|g| g.request_id == 21)
+        {
+            break g;
+        }
+    };
+    assert_eq!(grade.outcome, GradeOutcome::Pass, "{}", grade.reason);
+    let true_offset = (truth.translation.vector - spp.translation.vector).norm();
+    assert!(
+        (grade.position_error_m - true_offset).abs() < 0.5e-3,
+        "{} vs {true_offset}",
+        grade.position_error_m
+    );
+    // The pulley is axisymmetric: the angle error is that of its axis, which the 2° turn about
+    // the vertical tilts by 2°·sin(0.4 rad).
+    let axis = softjig_grader::placement::symmetry_axis(&part.inertia).expect("axisymmetric");
+    let true_angle = (spp.rotation * axis).angle(&(truth.rotation * axis));
+    assert!(
+        (grade.angle_error_rad - true_angle).abs() < 0.3f64.to_radians(),
+        "{} vs {}",
+        grade.angle_error_rad.to_degrees(),
+        true_angle.to_degrees()
+    );
+    // SAFETY: signalling the child we started.
+    unsafe { libc::kill(grader.0.id() as i32, libc::SIGINT) };
+    assert!(grader.0.wait().expect("exit").success());
+    // The observed cloud, the estimate's mesh and the grade went to rerun.
+    let size = std::fs::metadata(&rrd).expect("grader.rrd").len();
+    assert!(size > 20_000, "grader.rrd: {size} bytes");
+    drop(_g);
+    drop(waitset);
+    drop((plans, requests, clouds, grades, node));
+    ipc::remove_instance(&instance).expect("cleanup");
+    assert!(ipc::leftovers(&instance).expect("scan").is_empty());
+}

@@ -38,6 +38,10 @@ pub mod paths {
     pub const PART: &str = "world/part";
     /// The jammed jig's surface as the planner models it (jig frame).
     pub const JIG_SURFACE: &str = "world/jig/surface";
+    /// What the grader saw and estimated (jig frame): `observed`, `estimate`.
+    pub const GRADER: &str = "world/jig/grader";
+    /// The grader's grades as text.
+    pub const GRADER_LOG: &str = "grader/grades";
     /// The plan (jig frame): `part`, `contacts`, `com`, `support_polygon`, `grasps` below it.
     pub const PLAN: &str = "world/jig/plan";
     /// The camera's point cloud.

@@ -23,6 +23,44 @@ pub struct Placement {
     pub angle_error: f64,
 }
 
+/// The model the camera can see: points every `spacing` (m) on the part's surface (part
+/// frame), keeping those whose face looks toward `camera` (jig frame) when the part sits at
+/// `planned`. The underside rests on the jig and would otherwise pull the fit onto it; self-
+/// occlusion is not modelled.
+pub fn visible_model(
+    mesh: &softjig_planner::mesh::Mesh,
+    planned: &Isometry3<f64>,
+    camera: &Point3<f64>,
+    spacing: f64,
+) -> Cloud {
+    let mut points = Vec::new();
+    for t in 0..mesh.triangles.len() {
+        let [a, b, c] = mesh.corners(t);
+        let n2 = mesh.scaled_normal(t);
+        let area = n2.norm() / 2.0;
+        if area <= 0.0 {
+            continue;
+        }
+        let n = n2 / (2.0 * area);
+        let centre = Point3::from((a.coords + b.coords + c.coords) / 3.0);
+        let world_n = planned.rotation * n;
+        if world_n.dot(&(camera - planned * centre)) <= 0.0 {
+            continue;
+        }
+        let m = ((area / (spacing * spacing)).sqrt().ceil() as usize).max(1);
+        for i in 0..m {
+            for j in 0..m - i {
+                let (u, v) = (
+                    (i as f64 + 1.0 / 3.0) / m as f64,
+                    (j as f64 + 1.0 / 3.0) / m as f64,
+                );
+                points.push(a + (b - a) * u + (c - a) * v);
+            }
+        }
+    }
+    Cloud::new(points)
+}
+
 /// Estimates the part's pose in `scene` near `planned` and compares. `None` when the crop
 /// around the SPP is too small to register.
 pub fn grade_placement(
@@ -31,6 +69,7 @@ pub fn grade_placement(
     planned: &Isometry3<f64>,
     voxel: f64,
     max_distance: f64,
+    symmetry_axis: Option<Vector3<f64>>,
 ) -> Option<Placement> {
     let radius = model
         .points
@@ -67,6 +106,27 @@ pub fn grade_placement(
         registration: best,
         position_error: (best.transformation.translation.vector - planned.translation.vector)
             .norm(),
-        angle_error: delta.rotation.angle(),
+        angle_error: match symmetry_axis {
+            // A turn about the part's own symmetry axis changes nothing and cannot be seen.
+            Some(a) => (planned.rotation * a).angle(&(best.transformation.rotation * a)),
+            None => delta.rotation.angle(),
+        },
     })
+}
+
+/// The axis of an axisymmetric part (two principal moments of inertia within 2 %), part
+/// frame; `None` for a part without one.
+pub fn symmetry_axis(inertia: &nalgebra::Matrix3<f64>) -> Option<Vector3<f64>> {
+    let eig = inertia.symmetric_eigen();
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
+    let m = order.map(|k| eig.eigenvalues[k]);
+    let close = |a: f64, b: f64| (a - b).abs() <= 0.02 * a.abs().max(b.abs());
+    if close(m[0], m[1]) && !close(m[1], m[2]) {
+        Some(eig.eigenvectors.column(order[2]).into_owned())
+    } else if close(m[1], m[2]) && !close(m[0], m[1]) {
+        Some(eig.eigenvectors.column(order[0]).into_owned())
+    } else {
+        None
+    }
 }

@@ -4,18 +4,20 @@
 //! downsampled, cleaned of statistical outliers, and registered to the planned surface. An empty
 //! or degenerate crop, or a missing plan, is an `Invalid` grade with its reason, never a number.
 //!
-//! Placement grading registers the part's model to the scene; the part models come with the
-//! planner, and until then a placement request is answered `Invalid` with that reason.
+//! Placement grading registers the part's visible model (built from the catalog like the
+//! planner builds it, and kept) to the scene around the plan's SPP.
 
 use crate::SERVICE;
 use crate::cavity::{CavityModel, crop_to_cavity, grade_cavity};
 use crate::cloud::Cloud;
 use iceoryx2::prelude::*;
+use nalgebra::Point3;
 use nalgebra::{Isometry3, Translation3};
 use softjig_shared::config::CellConfig;
 use softjig_shared::convert::{isometry_to_pose, pose_to_isometry};
 use softjig_shared::ipc::{self, Ipc, Pub, Sub};
 use softjig_shared::service::{CommonArgs, Runtime, RuntimeError, Shutdown};
+use softjig_shared::telemetry::{self, paths};
 use softjig_shared::topics::{CavityGrades, Clouds, GradeRequests, PlacementGrades, Plans};
 use softjig_shared::*;
 
@@ -89,6 +91,116 @@ pub fn cavity_grade(
     }
 }
 
+/// Grades a placement: the part's visible model registered to the scene (jig frame) near the
+/// plan's SPP; pure, for the service and the tests.
+pub fn placement_grade(
+    cell: &CellConfig,
+    plan: &CavityPlan,
+    part: &softjig_planner::part::Part,
+    observed_jig: &Cloud,
+    request_id: u64,
+) -> (PlacementGrade, Option<crate::placement::Placement>) {
+    let g = &cell.grader;
+    let planned = pose_to_isometry(&plan.spp);
+    let invalid = |reason: String| PlacementGrade {
+        request_id,
+        outcome: GradeOutcome::Invalid,
+        estimated: Pose::identity(FrameId::Jig),
+        planned: plan.spp,
+        position_error_m: 0.0,
+        angle_error_rad: 0.0,
+        fitness: 0.0,
+        inlier_rmse_m: 0.0,
+        reason: Text::new(&reason),
+    };
+    if !plan.ok {
+        return (
+            invalid(format!("plan {} failed: {}", plan.request_id, plan.reason)),
+            None,
+        );
+    }
+    let camera = Point3::from(
+        convert::vec3(convert::mm_to_m(cell.camera.position_mm))
+            - convert::vec3(convert::mm_to_m(cell.jig.position_mm)),
+    );
+    let model = crate::placement::visible_model(&part.mesh, &planned, &camera, 1e-3);
+    let voxel = (g.voxel_mm * 1e-3).max(1e-3);
+    let Some(p) = crate::placement::grade_placement(
+        &model,
+        observed_jig,
+        &planned,
+        voxel,
+        g.max_distance_mm * 1e-3,
+        crate::placement::symmetry_axis(&part.inertia),
+    ) else {
+        return (
+            invalid("empty or degenerate crop around the SPP".into()),
+            None,
+        );
+    };
+    let pass = p.position_error <= g.placement_position_mm * 1e-3
+        && p.angle_error <= g.placement_angle_deg.to_radians();
+    let grade = PlacementGrade {
+        request_id,
+        outcome: if pass {
+            GradeOutcome::Pass
+        } else {
+            GradeOutcome::Fail
+        },
+        estimated: isometry_to_pose(&p.registration.transformation, FrameId::Jig),
+        planned: plan.spp,
+        position_error_m: p.position_error,
+        angle_error_rad: p.angle_error,
+        fitness: p.registration.fitness,
+        inlier_rmse_m: p.registration.inlier_rmse,
+        reason: Text::new(&format!(
+            "{:.2} mm, {:.2} deg from the SPP (limits {} mm, {} deg)",
+            p.position_error * 1e3,
+            p.angle_error.to_degrees(),
+            g.placement_position_mm,
+            g.placement_angle_deg
+        )),
+    };
+    (grade, Some(p))
+}
+
+/// The observed cloud (jig frame), every 4th point of a full frame at most.
+fn log_observed(rec: &telemetry::RecordingStream, observed: &Cloud) {
+    let step = (observed.points.len() / 100_000).max(1);
+    let pts: Vec<[f32; 3]> = observed
+        .points
+        .iter()
+        .step_by(step)
+        .map(|p| [p.x as f32, p.y as f32, p.z as f32])
+        .collect();
+    let _ = rec.log(
+        format!("{}/observed", paths::GRADER),
+        &rerun::Points3D::new(pts).with_radii([0.0004]),
+    );
+}
+
+/// The part's mesh at the estimated pose, with the fit's numbers.
+fn log_placement(
+    rec: &telemetry::RecordingStream,
+    part: &softjig_planner::part::Part,
+    p: &crate::placement::Placement,
+) {
+    let t = p.registration.transformation;
+    let v: Vec<[f32; 3]> = part
+        .mesh
+        .vertices
+        .iter()
+        .map(|v| {
+            let q = t * v;
+            [q.x as f32, q.y as f32, q.z as f32]
+        })
+        .collect();
+    let _ = rec.log(
+        format!("{}/estimate", paths::GRADER),
+        &rerun::Mesh3D::new(v).with_triangle_indices(part.mesh.triangles.clone()),
+    );
+}
+
 /// configure → run → shutdown.
 pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     let rt = Runtime::configure(SERVICE, args)?;
@@ -98,7 +210,11 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     let cavity_out = Pub::<CavityGrades>::open(&rt.node)?;
     let placement_out = Pub::<PlacementGrades>::open(&rt.node)?;
     let jig_in_world = Translation3::from(convert::vec3(convert::mm_to_m(rt.cell.jig.position_mm)));
-    rt.set_detail("cavity grading ready; placement grading waits for the planner's part models");
+    let catalog = rt.parts()?;
+    let mut parts: std::collections::HashMap<String, Result<softjig_planner::part::Part, String>> =
+        std::collections::HashMap::new();
+    let rec = telemetry::open(SERVICE, &args.rerun).map_err(RuntimeError::Service)?;
+    rt.set_detail("ready: cavity and placement grading");
 
     let waitset = WaitSetBuilder::new()
         .create::<Ipc>()
@@ -143,6 +259,10 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
                     Isometry3::from(jig_in_world).inverse() * camera_in_world;
                 let observed = Cloud::from_wire(sample.payload()).transformed(&to_jig);
                 drop(sample);
+                if let Some(rec) = &rec {
+                    telemetry::set_time(rec, softjig_shared::time::monotonic_ns());
+                    log_observed(rec, &observed);
+                }
                 for r in pending.drain(..) {
                     let plan = latest_plans
                         .iter()
@@ -165,20 +285,87 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
                                     )),
                                 },
                             };
+                            if let Some(rec) = &rec {
+                                let _ = rec.log(
+                                    paths::GRADER_LOG,
+                                    &rerun::TextLog::new(format!(
+                                        "cavity {}: {:?}, {}",
+                                        grade.request_id,
+                                        grade.outcome,
+                                        grade.reason.as_str()
+                                    )),
+                                );
+                            }
                             cavity_out.send(grade)?;
                         }
                         GradeKind::Placement => {
-                            placement_out.send(PlacementGrade {
-                                request_id: r.request_id,
-                                outcome: GradeOutcome::Invalid,
-                                estimated: Pose::identity(FrameId::Jig),
-                                planned: plan.map(|p| p.spp).unwrap_or(Pose::identity(FrameId::Jig)),
-                                position_error_m: 0.0,
-                                angle_error_rad: 0.0,
-                                fitness: 0.0,
-                                inlier_rmse_m: 0.0,
-                                reason: Text::new("placement grading needs the part model, which the planner does not build yet"),
-                            })?;
+                            let grade = match plan {
+                                Some(plan) => {
+                                    let id = plan.part.as_str().to_string();
+                                    let part = parts.entry(id.clone()).or_insert_with(|| {
+                                        let cfg = catalog.get(&id).ok_or_else(|| {
+                                            format!("no part {id:?} in the catalog")
+                                        })?;
+                                        softjig_planner::part::Part::build(
+                                            cfg,
+                                            2.0 * rt.cell.jig.ring_radius_mm * 1e-3,
+                                        )
+                                        .map_err(|e| e.to_string())
+                                    });
+                                    match part {
+                                        Ok(part) => {
+                                            let (grade, placement) = placement_grade(
+                                                &rt.cell,
+                                                plan,
+                                                part,
+                                                &observed,
+                                                r.request_id,
+                                            );
+                                            if let (Some(rec), Some(p)) = (&rec, placement) {
+                                                log_placement(rec, part, &p);
+                                            }
+                                            grade
+                                        }
+                                        Err(e) => PlacementGrade {
+                                            request_id: r.request_id,
+                                            outcome: GradeOutcome::Invalid,
+                                            estimated: Pose::identity(FrameId::Jig),
+                                            planned: plan.spp,
+                                            position_error_m: 0.0,
+                                            angle_error_rad: 0.0,
+                                            fitness: 0.0,
+                                            inlier_rmse_m: 0.0,
+                                            reason: Text::new(e),
+                                        },
+                                    }
+                                }
+                                None => PlacementGrade {
+                                    request_id: r.request_id,
+                                    outcome: GradeOutcome::Invalid,
+                                    estimated: Pose::identity(FrameId::Jig),
+                                    planned: Pose::identity(FrameId::Jig),
+                                    position_error_m: 0.0,
+                                    angle_error_rad: 0.0,
+                                    fitness: 0.0,
+                                    inlier_rmse_m: 0.0,
+                                    reason: Text::new(&format!(
+                                        "no plan {} received",
+                                        r.plan_request_id
+                                    )),
+                                },
+                            };
+                            if let Some(rec) = &rec {
+                                let _ = rec.log(
+                                    paths::GRADER_LOG,
+                                    &rerun::TextLog::new(format!(
+                                        "placement {}: {:?}, {}",
+                                        grade.request_id,
+                                        grade.outcome,
+                                        grade.reason.as_str()
+                                    )),
+                                );
+                            }
+                            placement_out.send(grade)?;
                         }
                     }
                 }

@@ -279,14 +279,14 @@ fn a_placement_is_graded_by_registering_the_part_model_near_the_spp() {
             Vector3::new(0.003, 0.0, 0.0).into(),
             UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 3f64.to_radians()),
         );
-    let p =
-        grade_placement(&centred, &scene_with(&actual), &planned, 0.002, 0.004).expect("graded");
+    let p = grade_placement(&centred, &scene_with(&actual), &planned, 0.002, 0.004, None)
+        .expect("graded");
     assert!((p.position_error - 0.003).abs() < 0.0005, "{p:?}");
     assert!((p.angle_error.to_degrees() - 3.0).abs() < 0.5, "{p:?}");
     // Settled 8 mm off: measured as such (a failure against the 5 mm criterion).
     let actual = planned * Isometry3::translation(0.0, 0.008, 0.0);
-    let p =
-        grade_placement(&centred, &scene_with(&actual), &planned, 0.002, 0.004).expect("graded");
+    let p = grade_placement(&centred, &scene_with(&actual), &planned, 0.002, 0.004, None)
+        .expect("graded");
     assert!((p.position_error - 0.008).abs() < 0.001, "{p:?}");
     // Nothing near the SPP: no grade.
     assert!(
@@ -300,7 +300,8 @@ fn a_placement_is_graded_by_registering_the_part_model_near_the_spp() {
             ),
             &planned,
             0.002,
-            0.004
+            0.004,
+            None
         )
         .is_none()
     );
