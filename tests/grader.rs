@@ -263,7 +263,7 @@ fn the_grader_process_grades_a_placement_by_registering_the_part_model() {
         UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 2f64.to_radians()),
     ) * spp;
     let cell = softjig_shared::config::CellConfig::load(&root.join("config/cell.toml")).unwrap();
-    let camera_jig = Point3::new(0.0, -0.15, 0.4);
+    let camera_jig = Point3::new(0.0, -0.2, 0.5);
     let seen = softjig_grader::placement::visible_model(&part.mesh, &truth, &camera_jig, 0.7e-3);
     let jig = Vector3::new(0.45, 0.0, 0.0);
     let mut points: Vec<CloudPoint> = seen
@@ -337,7 +337,7 @@ fn the_grader_process_grades_a_placement_by_registering_the_part_model() {
     );
     // The pulley is axisymmetric: the angle error is that of its axis, which the 2° turn about
     // the vertical tilts by 2°·sin(0.4 rad).
-    let axis = softjig_grader::placement::symmetry_axis(&part.inertia).expect("axisymmetric");
+    let axis = part.symmetry_axis().expect("axisymmetric");
     let true_angle = (spp.rotation * axis).angle(&(truth.rotation * axis));
     assert!(
         (grade.angle_error_rad - true_angle).abs() < 0.3f64.to_radians(),

@@ -113,20 +113,3 @@ pub fn grade_placement(
         },
     })
 }
-
-/// The axis of an axisymmetric part (two principal moments of inertia within 2 %), part
-/// frame; `None` for a part without one.
-pub fn symmetry_axis(inertia: &nalgebra::Matrix3<f64>) -> Option<Vector3<f64>> {
-    let eig = inertia.symmetric_eigen();
-    let mut order = [0usize, 1, 2];
-    order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
-    let m = order.map(|k| eig.eigenvalues[k]);
-    let close = |a: f64, b: f64| (a - b).abs() <= 0.02 * a.abs().max(b.abs());
-    if close(m[0], m[1]) && !close(m[1], m[2]) {
-        Some(eig.eigenvectors.column(order[2]).into_owned())
-    } else if close(m[1], m[2]) && !close(m[0], m[1]) {
-        Some(eig.eigenvectors.column(order[0]).into_owned())
-    } else {
-        None
-    }
-}

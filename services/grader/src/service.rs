@@ -131,7 +131,7 @@ pub fn placement_grade(
         &planned,
         voxel,
         g.max_distance_mm * 1e-3,
-        crate::placement::symmetry_axis(&part.inertia),
+        part.symmetry_axis(),
     ) else {
         return (
             invalid("empty or degenerate crop around the SPP".into()),

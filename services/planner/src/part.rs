@@ -131,6 +131,39 @@ impl Part {
         self.mass_kg / self.volume_m3
     }
 
+    /// The axis of an axisymmetric part (two principal moments of inertia within 2 %), part
+    /// frame; `None` for a part without one. A turn about it is neither visible nor a
+    /// misplacement, so placement errors compare this axis.
+    pub fn symmetry_axis(&self) -> Option<nalgebra::Vector3<f64>> {
+        let eig = self.inertia.symmetric_eigen();
+        let mut order = [0usize, 1, 2];
+        order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
+        let m = order.map(|k| eig.eigenvalues[k]);
+        let close = |a: f64, b: f64| (a - b).abs() <= 0.02 * a.abs().max(b.abs());
+        if close(m[0], m[1]) && !close(m[1], m[2]) {
+            Some(eig.eigenvectors.column(order[2]).into_owned())
+        } else if close(m[1], m[2]) && !close(m[0], m[1]) {
+            Some(eig.eigenvectors.column(order[0]).into_owned())
+        } else {
+            None
+        }
+    }
+
+    /// Position and angle error of `actual` against `planned` (part frame → jig frame), with
+    /// the angle taken between symmetry axes for an axisymmetric part.
+    pub fn pose_error(
+        &self,
+        planned: &nalgebra::Isometry3<f64>,
+        actual: &nalgebra::Isometry3<f64>,
+    ) -> (f64, f64) {
+        let position = (actual * self.com - planned * self.com).norm();
+        let angle = match self.symmetry_axis() {
+            Some(a) => (planned.rotation * a).angle(&(actual.rotation * a)),
+            None => (planned.rotation.inverse() * actual.rotation).angle(),
+        };
+        (position, angle)
+    }
+
     /// The largest distance of a vertex from the COM, m (the default torque scale).
     pub fn radius_about_com(&self) -> f64 {
         self.mesh

@@ -10,7 +10,10 @@
 //! SIGINT/SIGTERM shutdown); the models still missing are named in its status detail, so that
 //! nobody mistakes it for the whole twin.
 
+pub mod camera;
+pub mod drop;
 pub mod io_module;
+pub mod jig;
 pub mod pneumatics;
 pub mod robot;
 

@@ -33,6 +33,54 @@ pub struct CellConfig {
     pub robot: RobotConfig,
     /// The placement planner (the paper's Section III).
     pub planner: PlannerConfig,
+    /// The digital twin's models (sim only).
+    pub twin: TwinConfig,
+}
+
+/// The digital twin's physical parameters (sim only; the cell ignores them).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TwinConfig {
+    /// Fraction of the imprint's local depth that springs back when the jig jams.
+    pub springback_fraction: f64,
+    /// Standard deviation of the jammed surface's noise, mm.
+    pub surface_noise_mm: f64,
+    /// Time constant with which an unjammed membrane recovers its dome after the stamp, ms.
+    pub recover_time_ms: f64,
+    /// Gauge pressure above which the membrane is being reset to its dome, kPa.
+    pub reset_pressure_kpa: f64,
+    /// Restitution of the membrane in a drop (its elasticity).
+    pub restitution: f64,
+    /// Grasp uncertainty at release: σ of the position, mm ...
+    pub release_sigma_mm: f64,
+    /// ... and of the orientation, deg.
+    pub release_sigma_deg: f64,
+    /// Depth noise σ = k·z² of the camera, k in mm per m² (D455-like: about 2 mm at 1 m).
+    pub depth_noise_mm_per_m2: f64,
+    /// Fraction of the camera's pixels dropped at random.
+    pub dropout_fraction: f64,
+    /// Physics time step of the drop, ms.
+    pub physics_step_ms: f64,
+    /// Seed of every random draw of the twin.
+    pub seed: u64,
+}
+
+impl Default for TwinConfig {
+    fn default() -> Self {
+        Self {
+            springback_fraction: 0.03,
+            surface_noise_mm: 0.2,
+            recover_time_ms: 300.0,
+            reset_pressure_kpa: 10.0,
+            restitution: 0.3,
+            release_sigma_mm: 1.0,
+            release_sigma_deg: 2.0,
+            depth_noise_mm_per_m2: 2.0,
+            dropout_fraction: 0.01,
+            physics_step_ms: 0.5,
+            seed: 7,
+        }
+    }
 }
 
 /// The placement planner's search: weights, sampling and tolerances.
@@ -282,7 +330,7 @@ impl Default for CameraConfig {
             cx_px: 424.0,
             cy_px: 240.0,
             rate_hz: 30.0,
-            position_mm: [450.0, -150.0, 400.0],
+            position_mm: [450.0, -200.0, 500.0],
             look_at_mm: [450.0, 0.0, 0.0],
             min_depth_mm: 400.0,
             max_depth_mm: 6000.0,
@@ -712,6 +760,47 @@ impl CellConfig {
             "planner.finger_clearance_mm",
             p.finger_clearance_mm,
             "must be a finite number ≥ 0",
+        )?;
+
+        let tw = &self.twin;
+        c.that(
+            (0.0..0.5).contains(&tw.springback_fraction),
+            "twin.springback_fraction",
+            tw.springback_fraction,
+            "must be in [0, 0.5)",
+        )?;
+        for (field, v) in [
+            ("twin.surface_noise_mm", tw.surface_noise_mm),
+            ("twin.release_sigma_mm", tw.release_sigma_mm),
+            ("twin.release_sigma_deg", tw.release_sigma_deg),
+            ("twin.depth_noise_mm_per_m2", tw.depth_noise_mm_per_m2),
+        ] {
+            c.that(
+                v.is_finite() && v >= 0.0,
+                field,
+                v,
+                "must be a finite number ≥ 0",
+            )?;
+        }
+        c.positive("twin.recover_time_ms", tw.recover_time_ms)?;
+        c.positive("twin.reset_pressure_kpa", tw.reset_pressure_kpa)?;
+        c.that(
+            (0.0..=1.0).contains(&tw.restitution),
+            "twin.restitution",
+            tw.restitution,
+            "must be in [0, 1]",
+        )?;
+        c.that(
+            (0.0..0.9).contains(&tw.dropout_fraction),
+            "twin.dropout_fraction",
+            tw.dropout_fraction,
+            "must be in [0, 0.9)",
+        )?;
+        c.that(
+            tw.physics_step_ms.is_finite() && (0.1..=10.0).contains(&tw.physics_step_ms),
+            "twin.physics_step_ms",
+            tw.physics_step_ms,
+            "must be in [0.1, 10] ms",
         )?;
 
         let r = &self.robot;
