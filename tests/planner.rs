@@ -341,3 +341,50 @@ fn planner_process_answers_a_plan_request_over_iceoryx2() {
         bad.reason.as_str()
     );
 }
+
+#[test]
+fn campaign_cli_writes_its_json_table_and_plot() {
+    let dir = TempDir::new("campaign");
+    let out = Command::new(bin_dir().join("simcell"))
+        .current_dir(repo())
+        .args([
+            "campaign",
+            "--trials",
+            "2",
+            "--parts",
+            "g",
+            "--seed",
+            "5",
+            "--run-dir",
+        ])
+        .arg(dir.path())
+        .output()
+        .expect("run simcell campaign");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let doc: Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("campaign.json")).unwrap()).unwrap();
+    let p = &doc["parts"][0];
+    assert_eq!(p["part"], "g");
+    assert_eq!(p["trials"], 2);
+    let (s, rate) = (
+        p["successes"].as_u64().unwrap(),
+        p["rate"].as_f64().unwrap(),
+    );
+    assert!((rate - s as f64 / 2.0).abs() < 1e-12);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("successes"));
+    let svg = std::fs::read_to_string(dir.path().join("campaign.svg")).unwrap();
+    assert!(svg.starts_with("<svg") && svg.contains("(g)"));
+    // A bad part id is refused before any drop.
+    let out = Command::new(bin_dir().join("simcell"))
+        .current_dir(repo())
+        .args(["campaign", "--parts", "zz", "--run-dir"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("zz"));
+}

@@ -28,6 +28,24 @@ enum Task {
         #[command(subcommand)]
         which: Bench,
     },
+    /// Drop trials of catalog parts into cavities stamped at their planned D*, in the twin.
+    Campaign {
+        /// Trials per part.
+        #[arg(long, default_value_t = 20)]
+        trials: usize,
+        /// `all` or a comma-separated list of catalog ids.
+        #[arg(long, default_value = "all")]
+        parts: String,
+        /// Seed of the trials.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Where campaign.json and campaign.svg go (default target/runs/campaign-<unix time>).
+        #[arg(long)]
+        run_dir: Option<PathBuf>,
+        /// The paper's remedies: none, lubricated or vibration.
+        #[arg(long, default_value = "none")]
+        what_if: String,
+    },
     /// Print the topic table (as embedded in ARCHITECTURE.md).
     Topics,
     /// Install a topology on this machine as systemd services (release build, config, units).
@@ -118,6 +136,48 @@ fn main() -> ExitCode {
             Bench::Grader => bench_harness("softjig-grader", "grader"),
             Bench::Planner => bench_harness("softjig-planner", "planner"),
         },
+        Task::Campaign {
+            trials,
+            parts,
+            seed,
+            run_dir,
+            what_if,
+        } => {
+            let run_dir = run_dir.unwrap_or_else(|| {
+                let secs = std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map_or(0, |d| d.as_secs());
+                paths::workspace_root().join(format!("target/runs/campaign-{secs}"))
+            });
+            run_step(
+                "campaign (simcell campaign)",
+                cargo()
+                    .args([
+                        "run",
+                        "--quiet",
+                        "-p",
+                        "softjig-simcell",
+                        "--bin",
+                        "simcell",
+                        "--",
+                    ])
+                    .args([
+                        "campaign",
+                        "--trials",
+                        &trials.to_string(),
+                        "--parts",
+                        &parts,
+                    ])
+                    .args([
+                        "--seed",
+                        &seed.to_string(),
+                        "--what-if",
+                        &what_if,
+                        "--run-dir",
+                    ])
+                    .arg(&run_dir),
+            )
+        }
         Task::Topics => {
             print!("{}", softjig_shared::topics::markdown_table());
             Ok(())

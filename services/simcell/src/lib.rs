@@ -11,6 +11,7 @@
 //! nobody mistakes it for the whole twin.
 
 pub mod camera;
+pub mod campaign;
 pub mod drop;
 pub mod io_module;
 pub mod jig;

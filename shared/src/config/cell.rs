@@ -72,7 +72,7 @@ impl Default for TwinConfig {
             surface_noise_mm: 0.2,
             recover_time_ms: 300.0,
             reset_pressure_kpa: 10.0,
-            restitution: 0.3,
+            restitution: 0.1,
             release_sigma_mm: 1.0,
             release_sigma_deg: 2.0,
             depth_noise_mm_per_m2: 2.0,

@@ -1,0 +1,306 @@
+//! The drop campaign (`simcell campaign`, `cargo xtask campaign`): for each catalog part, plan
+//! it, stamp and jam the twin's jig at its D*, and drop it `trials` times from its DDP with the
+//! release perturbed by the grasp uncertainty (`twin.release_sigma_mm`, `twin.release_sigma_deg`).
+//! A trial succeeds when the part settled within the grader's limits of its SPP (5 mm and 5° by
+//! default; an axisymmetric part's angle is that of its axis). The paper's placement figure is
+//! the model; nothing is tuned per part.
+//!
+//! Every trial draws from its own generator seeded by (seed, part, trial), so the result does not
+//! depend on how trials are spread over threads: same seed, same campaign.
+
+use crate::drop::{DropParams, WhatIf, drop_part};
+use crate::jig::JigModel;
+use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
+use serde::Serialize;
+use softjig_planner::part::Part;
+use softjig_planner::plan::Planner;
+use softjig_planner::service::iso;
+use softjig_shared::config::{CellConfig, PartCatalog};
+use softjig_shared::rng::Rng;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// One part's result.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PartResult {
+    /// Catalog id.
+    pub part: String,
+    /// Trials run.
+    pub trials: usize,
+    /// Trials within the limits.
+    pub successes: usize,
+    /// successes / trials.
+    pub rate: f64,
+    /// The planned depth, mm.
+    pub d_star_mm: f64,
+    /// Mean position error of all trials, mm.
+    pub mean_position_error_mm: f64,
+    /// Mean angle error of all trials, deg.
+    pub mean_angle_error_deg: f64,
+    /// Trials that had not settled after the time limit.
+    pub unsettled: usize,
+}
+
+/// The campaign's result (campaign.json).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Campaign {
+    /// Per part.
+    pub parts: Vec<PartResult>,
+    /// Trials per part.
+    pub trials: usize,
+    /// The seed.
+    pub seed: u64,
+    /// The remedy tried.
+    pub what_if: String,
+}
+
+/// (success, position error m, angle error rad, settled) of one trial.
+type Outcome = (bool, f64, f64, bool);
+
+struct Prepared {
+    part: Part,
+    spp: Isometry3<f64>,
+    ddp: Isometry3<f64>,
+    d_star_mm: f64,
+    surface: (Vec<[f64; 3]>, Vec<[u32; 3]>),
+}
+
+/// A stable per-part number for seeding.
+fn part_key(id: &str) -> u64 {
+    id.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ b as u64).wrapping_mul(0x100_0000_01b3)
+    })
+}
+
+/// Runs the campaign on `threads` threads; `progress(done, total)` after each trial.
+#[allow(clippy::too_many_arguments)] // one call site per front end; a struct would only rename them
+pub fn run(
+    cell: &CellConfig,
+    catalog: &PartCatalog,
+    ids: &[String],
+    trials: usize,
+    seed: u64,
+    what_if: WhatIf,
+    threads: usize,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Campaign, String> {
+    let planner = Planner::new(cell);
+    let mut prepared = Vec::with_capacity(ids.len());
+    for id in ids {
+        let cfg = catalog
+            .get(id)
+            .ok_or_else(|| format!("no part {id:?} in the catalog"))?;
+        let part = Part::build(cfg, 2.0 * planner.jig.ring_radius).map_err(|e| e.to_string())?;
+        let plan = planner
+            .plan(&part, cell.planner.lambda)
+            .map_err(|e| e.to_string())?;
+        let mut tw = cell.clone();
+        tw.twin.seed = seed ^ part_key(id);
+        let mut jig = JigModel::new(&tw);
+        let apex = jig.jig.apex(plan.d_star_mm * 1e-3);
+        jig.step(0.01, 0.0, Some([apex.x, apex.y, apex.z]));
+        jig.step(0.01, cell.jig.jam_threshold_kpa - 5.0, None);
+        prepared.push(Prepared {
+            spp: iso(&plan.spp),
+            ddp: iso(&plan.ddp),
+            d_star_mm: plan.d_star_mm,
+            surface: jig.mesh(1),
+            part,
+        });
+    }
+    let jobs: Vec<(usize, usize)> = (0..prepared.len())
+        .flat_map(|p| (0..trials).map(move |t| (p, t)))
+        .collect();
+    let total = jobs.len();
+    let next = AtomicUsize::new(0);
+    let done = AtomicUsize::new(0);
+    let params = DropParams {
+        friction: cell.jig.membrane_friction,
+        restitution: cell.twin.restitution,
+        dt: cell.twin.physics_step_ms * 1e-3,
+        what_if,
+    };
+    let (sigma_m, sigma_rad) = (
+        cell.twin.release_sigma_mm * 1e-3,
+        cell.twin.release_sigma_deg.to_radians(),
+    );
+    let (lim_m, lim_rad) = (
+        cell.grader.placement_position_mm * 1e-3,
+        cell.grader.placement_angle_deg.to_radians(),
+    );
+    let outcomes: Vec<Vec<(usize, Result<Outcome, String>)>> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..threads.max(1))
+            .map(|_| {
+                s.spawn(|| {
+                    let mut mine = Vec::new();
+                    loop {
+                        let k = next.fetch_add(1, Ordering::Relaxed);
+                        let Some(&(p, t)) = jobs.get(k) else { break };
+                        let pr = &prepared[p];
+                        let mut rng = Rng::new(
+                            seed ^ part_key(&pr.part.id)
+                                ^ (t as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+                        );
+                        let dp = Vector3::new(rng.normal(), rng.normal(), rng.normal()) * sigma_m;
+                        let axis = Vector3::new(rng.normal(), rng.normal(), rng.normal());
+                        let turn = UnitQuaternion::from_axis_angle(
+                            &Unit::new_normalize(axis),
+                            sigma_rad * rng.normal(),
+                        );
+                        let release = Isometry3::from_parts(
+                            Translation3::from(pr.ddp.translation.vector + dp),
+                            turn * pr.ddp.rotation,
+                        );
+                        let r = drop_part(
+                            (&pr.surface.0, &pr.surface.1),
+                            &pr.part,
+                            &release,
+                            &params,
+                            &mut rng,
+                        )
+                        .map(|out| {
+                            let (pe, ae) = pr.part.pose_error(&pr.spp, &out.pose);
+                            (
+                                out.settled && pe <= lim_m && ae <= lim_rad,
+                                pe,
+                                ae,
+                                out.settled,
+                            )
+                        });
+                        mine.push((p, r));
+                        progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
+                    }
+                    mine
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().expect("campaign worker panicked"))
+            .collect()
+    });
+    let mut parts = Vec::with_capacity(prepared.len());
+    for (p, pr) in prepared.iter().enumerate() {
+        let mine: Vec<Outcome> = outcomes
+            .iter()
+            .flatten()
+            .filter(|(q, _)| *q == p)
+            .map(|(_, r)| r.clone())
+            .collect::<Result<_, _>>()?;
+        let n = mine.len().max(1) as f64;
+        let successes = mine.iter().filter(|r| r.0).count();
+        parts.push(PartResult {
+            part: pr.part.id.clone(),
+            trials: mine.len(),
+            successes,
+            rate: successes as f64 / n,
+            d_star_mm: pr.d_star_mm,
+            mean_position_error_mm: mine.iter().map(|r| r.1).sum::<f64>() / n * 1e3,
+            mean_angle_error_deg: mine.iter().map(|r| r.2.to_degrees()).sum::<f64>() / n,
+            unsettled: mine.iter().filter(|r| !r.3).count(),
+        });
+    }
+    Ok(Campaign {
+        parts,
+        trials,
+        seed,
+        what_if: format!("{what_if:?}").to_lowercase(),
+    })
+}
+
+/// The table printed on stdout.
+pub fn table(c: &Campaign) -> String {
+    let mut s = format!(
+        "{:<6} {:>7} {:>10} {:>6} {:>8} {:>12} {:>12} {:>10}\n",
+        "part", "trials", "successes", "rate", "D*_mm", "pos_err_mm", "ang_err_deg", "unsettled"
+    );
+    for p in &c.parts {
+        s += &format!(
+            "{:<6} {:>7} {:>10} {:>5.0}% {:>8.1} {:>12.2} {:>12.2} {:>10}\n",
+            p.part,
+            p.trials,
+            p.successes,
+            p.rate * 100.0,
+            p.d_star_mm,
+            p.mean_position_error_mm,
+            p.mean_angle_error_deg,
+            p.unsettled
+        );
+    }
+    s
+}
+
+/// A bar plot of the success rates (SVG), like the paper's placement-performance figure.
+pub fn svg(c: &Campaign) -> String {
+    let (w, h, left, bottom, top) = (60.0 * c.parts.len() as f64 + 80.0, 320.0, 50.0, 40.0, 30.0);
+    let plot_h = h - bottom - top;
+    let mut s = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"12\">\n\
+         <text x=\"{}\" y=\"18\" text-anchor=\"middle\">placement success in the twin ({} trials per part, seed {}, what-if {})</text>\n",
+        w / 2.0,
+        c.trials,
+        c.seed,
+        c.what_if
+    );
+    for k in 0..=5 {
+        let y = top + plot_h * (1.0 - k as f64 / 5.0);
+        s += &format!(
+            "<line x1=\"{left}\" y1=\"{y}\" x2=\"{}\" y2=\"{y}\" stroke=\"#ddd\"/><text x=\"{}\" y=\"{}\" text-anchor=\"end\">{}%</text>\n",
+            w - 20.0,
+            left - 6.0,
+            y + 4.0,
+            k * 20
+        );
+    }
+    for (i, p) in c.parts.iter().enumerate() {
+        let x = left + 10.0 + 60.0 * i as f64;
+        let bh = plot_h * p.rate;
+        s += &format!(
+            "<rect x=\"{x}\" y=\"{}\" width=\"40\" height=\"{bh}\" fill=\"#4a7ab5\"/>\
+             <text x=\"{}\" y=\"{}\" text-anchor=\"middle\">({})</text>\
+             <text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{:.0}%</text>\n",
+            top + plot_h - bh,
+            x + 20.0,
+            h - bottom + 16.0,
+            p.part,
+            x + 20.0,
+            top + plot_h - bh - 4.0,
+            p.rate * 100.0
+        );
+    }
+    s + "</svg>\n"
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn same_seed_same_campaign() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let cell = CellConfig::load(&root.join("config/cell.toml")).unwrap();
+        let catalog = PartCatalog::load_dir(&root.join("config/parts")).unwrap();
+        let ids = vec!["g".to_string()];
+        let run_once = |threads| {
+            run(
+                &cell,
+                &catalog,
+                &ids,
+                3,
+                11,
+                WhatIf::None,
+                threads,
+                &|_, _| {},
+            )
+            .unwrap()
+        };
+        let (a, b) = (run_once(2), run_once(1));
+        assert_eq!(a, b, "same seed, same result on 1 or 2 threads");
+        assert_eq!(a.parts[0].trials, 3);
+        let other = run(&cell, &catalog, &ids, 3, 12, WhatIf::None, 2, &|_, _| {}).unwrap();
+        assert_ne!(
+            a.parts[0].mean_position_error_mm,
+            other.parts[0].mean_position_error_mm
+        );
+        assert!(svg(&a).contains("<rect") && table(&a).contains("g "));
+    }
+}
