@@ -5,14 +5,14 @@
 //! dynamic body with the convex hull of its mesh as collider and its own mass, COM and inertia
 //! (from the planner's part). Friction μ = `jig.membrane_friction` on both sides (1.97) and
 //! restitution `twin.restitution` (the membrane's elasticity) on both sides, averaged; gravity
-//! −z; time step `twin.physics_step_ms`; contact stiffness [`CONTACT_HZ`]; from the first
-//! touch, damping for the membrane's rolling resistance ([`CONTACT_ANGULAR_DAMPING`]); a table
-//! at the ring plane around the jig. The part has settled when its speed stays below
+//! −z; time step `twin.physics_step_ms`; contact stiffness [`CONTACT_HZ`]; a table at the
+//! ring plane around the jig. The part has settled when its speed stays below
 //! 2 mm/s and 0.02 rad/s for 0.2 s (or after 4 s). **What-if remedies** (the paper's
 //! Discussion): `lubricated` lowers μ to 0.4; `vibration` shakes the jig (a pseudo-force of
 //! ±3 m/s² at 40 Hz in a random direction) for the first 1.5 s after impact.
 //!
-//! **Limits.** A concave part collides as its convex hull (an L-bracket cannot hook the rim
+//! **Limits.** No rolling resistance (rapier has none; a soft membrane has some), so a disc that
+//! lands on its rim can roll away. A concave part collides as its convex hull (an L-bracket cannot hook the rim
 //! with its inner corner); the membrane is rigid once jammed (its elasticity is only the
 //! restitution); f32 physics (rapier's default), so positions are good to ~1 µm.
 
@@ -60,12 +60,6 @@ pub struct DropResult {
 /// Natural frequency of the contact constraints, Hz.
 pub const CONTACT_HZ: f32 = 300.0;
 
-/// The soft membrane's rolling resistance, as damping of the part once it has touched, 1/s
-/// (rapier has no rolling friction; without it a disc rolls off the dome like a coin on glass).
-pub const CONTACT_ANGULAR_DAMPING: f32 = 5.0;
-
-/// See [`CONTACT_ANGULAR_DAMPING`].
-pub const CONTACT_LINEAR_DAMPING: f32 = 2.0;
 
 fn v(x: f64, y: f64, z: f64) -> Vector {
     Vector::new(x as f32, y as f32, z as f32)
@@ -182,10 +176,6 @@ pub fn drop_part(
                 .any(|p| p.has_any_active_contact())
         {
             impact = Some(time);
-            // From the first touch on, the membrane's rolling resistance.
-            let b = &mut world.bodies[handle];
-            b.set_linear_damping(CONTACT_LINEAR_DAMPING);
-            b.set_angular_damping(CONTACT_ANGULAR_DAMPING);
         }
         let b = &world.bodies[handle];
         let (lin, ang) = (b.linvel().length() as f64, b.angvel().length() as f64);

@@ -62,6 +62,17 @@ struct State {
 #[derive(Debug, Clone)]
 struct Shared(Arc<Mutex<State>>);
 
+/// Reads the pneumatic model's pressure from any thread.
+#[derive(Debug, Clone)]
+pub struct PressureProbe(Shared);
+
+impl PressureProbe {
+    /// The bag's gauge pressure now, Pa.
+    pub fn pressure_pa(&self) -> f64 {
+        self.0.advanced().model.pressure_pa
+    }
+}
+
 impl Shared {
     fn lock(&self) -> MutexGuard<'_, State> {
         // A panic while holding the lock leaves a consistent model; keep serving.
@@ -229,6 +240,11 @@ impl IoModuleServer {
     /// The model's gauge pressure now, Pa.
     pub fn pressure_pa(&self) -> f64 {
         self.state.advanced().model.pressure_pa
+    }
+
+    /// A handle that reads the pressure from another thread (the jig model's).
+    pub fn probe(&self) -> PressureProbe {
+        PressureProbe(self.state.clone())
     }
 
     /// The valves now (vacuum, reset).

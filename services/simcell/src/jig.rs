@@ -99,6 +99,9 @@ impl JigModel {
         let Some([ax, ay, az]) = stamp else {
             return;
         };
+        if ax.abs() > self.surface.half || ay.abs() > self.surface.half {
+            return; // not over the jig
+        }
         let n = self.surface.n;
         for i in 0..n {
             for j in 0..n {

@@ -2,13 +2,16 @@
 //!
 //! The digital twin of the cell's hardware: robot, jig, I/O module, depth camera and drop physics.
 //!
-//! Models built so far: [`pneumatics`] (the bag's pressure), [`io_module`] (the Modbus TCP
-//! I/O module serving the cell's register map) and [`robot`] (tracks the setpoint stream with a
-//! lag and publishes the robot state).
+//! Models: [`pneumatics`] (the bag's pressure), [`io_module`] (the Modbus TCP I/O module
+//! serving the cell's register map), [`robot`] (tracks the setpoint stream with a lag, carries
+//! the stamp), [`jig`] (the membrane's height field: stamped, jammed, reset), [`camera`] (the
+//! depth camera's ray cast), [`drop`] (rigid-body drops with rapier3d) and [`campaign`] (drop
+//! trials per part).
 //!
-//! It joins its topology like every service (node `simcell`, heartbeat, status replies, clean
-//! SIGINT/SIGTERM shutdown); the models still missing are named in its status detail, so that
-//! nobody mistakes it for the whole twin.
+//! As a process (node `simcell`) it serves the I/O module, runs the robot thread (500 Hz) and
+//! the world thread: at `camera.rate_hz` the jig model advances with the pneumatic pressure and
+//! the held stamp, and the camera publishes its cloud zero-copy on `softjig/camera/cloud`.
+//! Parts are not placed in the running twin yet (the campaign drops them offline).
 
 pub mod camera;
 pub mod campaign;
@@ -43,33 +46,132 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     .map_err(|e| RuntimeError::Service(format!("cannot serve the I/O module on {addr}: {e}")))?;
     tracing::info!("simcell: I/O module (Modbus TCP) on {}", server.addr());
     rt.set_detail(&format!(
-        "I/O module on {} (pneumatics), robot (lag model); jig, camera, drop not implemented yet",
+        "I/O module on {} (pneumatics), robot, jig and camera; parts not placed yet",
         server.addr()
     ));
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let apex = std::sync::Arc::new(std::sync::Mutex::new(None::<[f64; 3]>));
     let robot = {
-        let (instance, cfg, stop) = (rt.instance.clone(), rt.cell.robot.clone(), stop.clone());
+        let (instance, cell, stop, apex) = (
+            rt.instance.clone(),
+            rt.cell.clone(),
+            stop.clone(),
+            apex.clone(),
+        );
         std::thread::Builder::new()
             .name("simcell-robot".into())
-            .spawn(move || robot_thread(&instance, &cfg, &stop))
+            .spawn(move || robot_thread(&instance, &cell, &stop, &apex))
             .map_err(|e| RuntimeError::Service(format!("cannot start the robot model: {e}")))?
     };
-    let result = rt.run_while(|| !robot.is_finished());
+    let world = {
+        let (instance, cell, stop, apex) = (
+            rt.instance.clone(),
+            rt.cell.clone(),
+            stop.clone(),
+            apex.clone(),
+        );
+        let probe = server.probe();
+        std::thread::Builder::new()
+            .name("simcell-world".into())
+            .spawn(move || world_thread(&instance, &cell, &stop, &apex, &probe))
+            .map_err(|e| RuntimeError::Service(format!("cannot start the world model: {e}")))?
+    };
+    let result = rt.run_while(|| !robot.is_finished() && !world.is_finished());
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
     let robot_result = robot
         .join()
         .map_err(|_| RuntimeError::Service("the robot model panicked".into()))?;
+    let world_result = world
+        .join()
+        .map_err(|_| RuntimeError::Service("the world model panicked".into()))?;
     drop(server);
     robot_result?;
+    world_result?;
     result
+}
+
+/// The world's loop at the camera's rate: the jig follows the pressure and the held stamp,
+/// the camera renders and publishes.
+fn world_thread(
+    instance: &str,
+    cell: &softjig_shared::config::CellConfig,
+    stop: &std::sync::atomic::AtomicBool,
+    apex: &std::sync::Mutex<Option<[f64; 3]>>,
+    probe: &io_module::PressureProbe,
+) -> Result<(), RuntimeError> {
+    use iceoryx2::prelude::*;
+    use softjig_shared::ipc::{self, Ipc, Pub};
+    use softjig_shared::{CameraIntrinsics, CloudHeader, FrameId};
+    let node = ipc::node(instance, SERVICE, false)?;
+    let clouds = Pub::open_clouds(&node)?;
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Ipc>()
+        .map_err(ipc::waitset_error)?;
+    let period = std::time::Duration::from_secs_f64(1.0 / cell.camera.rate_hz);
+    let _tick = waitset
+        .attach_interval(period)
+        .map_err(ipc::waitset_error)?;
+    let mut jig = jig::JigModel::new(cell);
+    let cam = camera::Camera::new(cell);
+    let jig_origin =
+        softjig_shared::convert::vec3(softjig_shared::convert::mm_to_m(cell.jig.position_mm));
+    let mut rng = softjig_shared::rng::Rng::new(cell.twin.seed ^ 0xCA3E);
+    let mut frame = Vec::with_capacity(softjig_shared::MAX_CLOUD_POINTS);
+    let (mut last, mut seq) = (softjig_shared::time::monotonic_ns(), 0u64);
+    let c = &cell.camera;
+    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+        waitset
+            .wait_and_process_once(|_| CallbackProgression::Continue)
+            .map_err(ipc::waitset_error)?;
+        let now = softjig_shared::time::monotonic_ns();
+        let held = *apex.lock().unwrap_or_else(|e| e.into_inner());
+        let in_jig = held.map(|a| {
+            [
+                a[0] - jig_origin.x,
+                a[1] - jig_origin.y,
+                a[2] - jig_origin.z,
+            ]
+        });
+        jig.step(
+            (now - last) as f64 * 1e-9,
+            probe.pressure_pa() * 1e-3,
+            in_jig,
+        );
+        last = now;
+        cam.render(&jig, None, &mut rng, &mut frame);
+        seq += 1;
+        clouds.publish_with(
+            frame.len(),
+            |i| frame[i],
+            || CloudHeader {
+                stamp_ns: now,
+                seq,
+                frame: FrameId::Camera,
+                camera_pose: softjig_shared::convert::isometry_to_pose(&cam.pose, FrameId::World),
+                intrinsics: CameraIntrinsics {
+                    width: c.width_px,
+                    height: c.height_px,
+                    fx: c.fx_px,
+                    fy: c.fy_px,
+                    cx: c.cx_px,
+                    cy: c.cy_px,
+                },
+                num_points: 0,
+            },
+        )?;
+    }
+    Ok(())
 }
 
 /// The robot model's loop: every `1 / state_rate_hz` take the latest setpoint, advance, publish.
 fn robot_thread(
     instance: &str,
-    cfg: &softjig_shared::config::RobotConfig,
+    cell: &softjig_shared::config::CellConfig,
     stop: &std::sync::atomic::AtomicBool,
+    apex: &std::sync::Mutex<Option<[f64; 3]>>,
 ) -> Result<(), RuntimeError> {
+    let cfg = &cell.robot;
     use iceoryx2::prelude::*;
     use softjig_shared::ipc::{self, Ipc, Pub, Sub};
     use softjig_shared::topics::{RobotSetpoints, RobotStates};
@@ -84,7 +186,8 @@ fn robot_thread(
     let _tick = waitset
         .attach_interval(period)
         .map_err(ipc::waitset_error)?;
-    let mut model = robot::Robot::new(cfg);
+    let mut model =
+        robot::Robot::with_stamp(cfg, cell.stamp.holder_position_mm, cell.stamp.height_mm);
     let mut last = softjig_shared::time::monotonic_ns();
     while !stop.load(std::sync::atomic::Ordering::Relaxed) {
         waitset
@@ -98,6 +201,8 @@ fn robot_thread(
         model.step((now - last) as f64 * 1e-9);
         last = now;
         states.send(model.state(now))?;
+        *apex.lock().unwrap_or_else(|e| e.into_inner()) =
+            model.stamp_apex().map(|a| [a.x, a.y, a.z]);
     }
     Ok(())
 }

@@ -3,18 +3,34 @@
 //!
 //! Position and orientation follow the latest setpoint as `x ← x + (x_sp − x)·(1 − e^(−dt/τ))`
 //! (slerp for the orientation), τ = `robot.tracking_lag_ms`; the fingers move at
-//! `robot.gripper_speed_mm_s` towards the commanded opening (0 when closing). Limits: no joint
-//! space, no dynamics beyond the lag, no collisions; what it holds is not modelled yet (the jig,
-//! stamp and part models come with the rest of the twin), so it always reports `Nothing`.
+//! `robot.gripper_speed_mm_s` towards the commanded opening (0 when closing).
+//!
+//! **The stamp.** It waits at `stamp.holder_position_mm`. Closing the gripper with the TCP
+//! within [`GRAB_RADIUS`] of it picks it up (the fingers stop on its handle,
+//! [`STAMP_HANDLE`] wide); opening releases it where it is (back in the holder when within the
+//! radius). Held, its apex lies `stamp.height_mm` along the TCP's z axis. Parts are not picked
+//! by this model yet. Limits: no joint space, no dynamics beyond the lag, no collisions.
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use softjig_shared::config::RobotConfig;
 use softjig_shared::convert::{isometry_to_pose, pose_to_isometry};
 use softjig_shared::{FrameId, GripperAction, Holding, RobotSetpoint, RobotState};
 
+/// How close the TCP must be to the stamp to pick it up, m.
+pub const GRAB_RADIUS: f64 = 0.005;
+
+/// The width of the stamp's handle between the fingers, m.
+pub const STAMP_HANDLE: f64 = 0.02;
+
 /// The robot model.
 #[derive(Debug, Clone)]
 pub struct Robot {
+    /// Where the stamp is when not held (its grasp point, world frame, m).
+    pub stamp_rest: Vector3<f64>,
+    /// The stamp's apex along the TCP's z axis when held, m.
+    pub stamp_length: f64,
+    /// What the fingers hold.
+    pub holding: Holding,
     tcp: Isometry3<f64>,
     target: Isometry3<f64>,
     width_m: f64,
@@ -24,6 +40,21 @@ pub struct Robot {
 }
 
 impl Robot {
+    /// At its home pose, gripper open, the stamp in its holder.
+    pub fn with_stamp(cfg: &RobotConfig, holder_mm: [f64; 3], stamp_height_mm: f64) -> Self {
+        let mut r = Self::new(cfg);
+        r.stamp_rest = Vector3::from(holder_mm.map(|v| v * 1e-3));
+        r.stamp_length = stamp_height_mm * 1e-3;
+        r
+    }
+
+    /// The stamp's apex (world frame, m) while it is held.
+    pub fn stamp_apex(&self) -> Option<Vector3<f64>> {
+        (self.holding == Holding::Stamp).then(|| {
+            self.tcp.translation.vector + self.tcp.rotation * Vector3::z() * self.stamp_length
+        })
+    }
+
     /// At its home pose, gripper open.
     pub fn new(cfg: &RobotConfig) -> Self {
         let [r, p, y] = cfg.home_rpy_deg.map(f64::to_radians);
@@ -32,6 +63,9 @@ impl Robot {
             UnitQuaternion::from_euler_angles(r, p, y),
         );
         Self {
+            stamp_rest: Vector3::new(f64::NAN, f64::NAN, f64::NAN),
+            stamp_length: 0.0,
+            holding: Holding::Nothing,
             tcp: home,
             target: home,
             width_m: 0.08,
@@ -60,7 +94,29 @@ impl Robot {
             + (self.target.translation.vector - self.tcp.translation.vector) * a;
         let r = self.tcp.rotation.slerp(&self.target.rotation, a);
         self.tcp = Isometry3::from_parts(Translation3::from(t), r);
-        let dw = self.target_width_m - self.width_m;
+        let closing = self.target_width_m < self.width_m;
+        let near_stamp = (self.tcp.translation.vector - self.stamp_rest).norm() <= GRAB_RADIUS;
+        match self.holding {
+            Holding::Nothing
+                if closing
+                    && near_stamp
+                    && self.width_m > STAMP_HANDLE
+                    && self.width_m - self.finger_speed_m_s * dt_s <= STAMP_HANDLE =>
+            {
+                self.holding = Holding::Stamp;
+            }
+            Holding::Stamp if self.target_width_m > STAMP_HANDLE => {
+                self.holding = Holding::Nothing;
+                self.stamp_rest = self.tcp.translation.vector;
+            }
+            _ => {}
+        }
+        let floor = if self.holding == Holding::Stamp {
+            STAMP_HANDLE
+        } else {
+            0.0
+        };
+        let dw = self.target_width_m.max(floor) - self.width_m;
         let max = self.finger_speed_m_s * dt_s;
         self.width_m += dw.clamp(-max, max);
     }
@@ -71,7 +127,7 @@ impl Robot {
             stamp_ns,
             tcp: isometry_to_pose(&self.tcp, FrameId::World),
             gripper_width_m: self.width_m,
-            holding: Holding::Nothing,
+            holding: self.holding,
         }
     }
 }
@@ -123,5 +179,52 @@ mod tests {
             robot.step(0.001);
         }
         assert!((robot.state(0).tcp.position_m[0] - start.position_m[0] - 0.01).abs() < 1e-9);
+    }
+
+    #[test]
+    fn closing_on_the_stamp_picks_it_up_and_opening_puts_it_down() {
+        let cfg = RobotConfig::default();
+        let holder = [300.0, -200.0, 60.0];
+        let mut robot = Robot::with_stamp(&cfg, holder, 45.0);
+        let home = robot.state(0).tcp;
+        let go = |robot: &mut Robot, pos: [f64; 3], action: GripperAction, width: f64| {
+            robot.command(&RobotSetpoint {
+                seq: 0,
+                stamp_ns: 0,
+                tcp: Pose {
+                    position_m: pos,
+                    ..home
+                },
+                velocity: [0.0; 6],
+                acceleration: [0.0; 6],
+                gripper: GripperCommand {
+                    action,
+                    width_m: width,
+                },
+            });
+            for _ in 0..1000 {
+                robot.step(0.001);
+            }
+        };
+        // Closing away from the stamp grasps nothing.
+        go(&mut robot, [0.4, 0.0, 0.2], GripperAction::Close, 0.0);
+        assert_eq!(robot.holding, Holding::Nothing);
+        go(&mut robot, [0.4, 0.0, 0.2], GripperAction::Open, 0.08);
+        // At the holder: picked up, the fingers stop on the handle.
+        go(&mut robot, [0.3, -0.2, 0.06], GripperAction::Close, 0.0);
+        assert_eq!(robot.state(0).holding, Holding::Stamp);
+        assert!((robot.state(0).gripper_width_m - STAMP_HANDLE).abs() < 1e-9);
+        // Carried: its apex 45 mm along the TCP's z (pointing down at home: 180° roll).
+        go(&mut robot, [0.45, 0.0, 0.1], GripperAction::Keep, 0.0);
+        let apex = robot.stamp_apex().unwrap();
+        assert!(
+            (apex - Vector3::new(0.45, 0.0, 0.055)).norm() < 1e-6,
+            "{apex:?}"
+        );
+        // Opened above the jig: put down there.
+        go(&mut robot, [0.45, 0.0, 0.1], GripperAction::Open, 0.08);
+        assert_eq!(robot.holding, Holding::Nothing);
+        assert!(robot.stamp_apex().is_none());
+        assert!((robot.stamp_rest - Vector3::new(0.45, 0.0, 0.1)).norm() < 1e-6);
     }
 }

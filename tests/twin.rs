@@ -1,0 +1,81 @@
+//! The twin as a process: `simcell` renders the jig with its depth camera and publishes the
+//! cloud zero-copy on `softjig/camera/cloud`; the undisturbed dome is where the camera says.
+
+use iceoryx2::prelude::*;
+use nalgebra::Point3;
+use softjig_shared::ipc::{self, Ipc, Sub};
+use softjig_shared::topics::Clouds;
+use softjig_shared::{FrameId, ServiceId};
+use softjig_tests::{
+    InstanceGuard, TempDir, cell_config_with_port, free_port, sim_topology_file, spawn_service,
+    unique_instance,
+};
+use std::time::{Duration, Instant};
+
+#[test]
+fn simcell_publishes_camera_clouds_of_the_dome() {
+    let instance = unique_instance("twin");
+    let _cleanup = InstanceGuard(instance.clone());
+    let dir = TempDir::new("twin");
+    let config = cell_config_with_port(&dir, free_port());
+    let node = ipc::node(&instance, ServiceId::Grader, false).expect("node");
+    let clouds = Sub::<Clouds>::open(&node).expect("clouds");
+    let mut sim = spawn_service(
+        "simcell",
+        &sim_topology_file(),
+        &instance,
+        &["--config".as_ref(), config.as_os_str()],
+    );
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Ipc>()
+        .expect("ws");
+    let _g = waitset
+        .attach_notification(clouds.listener())
+        .expect("attach");
+    let start = Instant::now();
+    let (header, points) = loop {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "no cloud from simcell"
+        );
+        waitset
+            .wait_and_process_once_with_timeout(
+                |_| CallbackProgression::Continue,
+                Duration::from_millis(200),
+            )
+            .expect("wait");
+        clouds.clear_events();
+        if let Some(s) = clouds.take_cloud().expect("take") {
+            let pts: Vec<[f32; 3]> = s.payload().iter().map(|p| p.xyz_m).collect();
+            break (*s.user_header(), pts);
+        }
+    };
+    assert_eq!(header.frame, FrameId::Camera);
+    assert_eq!(
+        (header.intrinsics.width, header.intrinsics.height),
+        (848, 480)
+    );
+    assert_eq!(header.num_points as usize, points.len());
+    assert!(points.len() > 100_000, "{} points", points.len());
+    // Into the jig frame (jig at (0.45, 0, 0) in the world): near the centre, the dome's top
+    // (36 mm above the ring plane) within the camera's noise (~0.6 mm at 0.5 m).
+    let cam = softjig_shared::convert::pose_to_isometry(&header.camera_pose);
+    let near: Vec<f64> = points
+        .iter()
+        .map(|p| cam * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+        .filter(|w| (w.x - 0.45).hypot(w.y) < 0.004)
+        .map(|w| w.z)
+        .collect();
+    assert!(near.len() > 20, "{} points near the centre", near.len());
+    let mean = near.iter().sum::<f64>() / near.len() as f64;
+    assert!((mean - 0.036).abs() < 0.5e-3, "dome top at {mean} m");
+    // SAFETY: signalling our own child.
+    unsafe { libc::kill(sim.0.id() as i32, libc::SIGINT) };
+    assert!(sim.0.wait().expect("exit").success());
+    drop(_g);
+    drop(waitset);
+    drop((clouds, node));
+    ipc::remove_instance(&instance).expect("cleanup");
+    assert!(ipc::leftovers(&instance).expect("scan").is_empty());
+}
