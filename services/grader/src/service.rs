@@ -91,6 +91,21 @@ pub fn cavity_grade(
     }
 }
 
+/// A placement grade that is not a number: `Invalid` with its reason.
+fn invalid_placement(request_id: u64, planned: Pose, reason: &str) -> PlacementGrade {
+    PlacementGrade {
+        request_id,
+        outcome: GradeOutcome::Invalid,
+        estimated: Pose::identity(FrameId::Jig),
+        planned,
+        position_error_m: 0.0,
+        angle_error_rad: 0.0,
+        fitness: 0.0,
+        inlier_rmse_m: 0.0,
+        reason: Text::new(reason),
+    }
+}
+
 /// Grades a placement: the part's visible model registered to the scene (jig frame) near the
 /// plan's SPP; pure, for the service and the tests.
 pub fn placement_grade(
@@ -102,17 +117,7 @@ pub fn placement_grade(
 ) -> (PlacementGrade, Option<crate::placement::Placement>) {
     let g = &cell.grader;
     let planned = pose_to_isometry(&plan.spp);
-    let invalid = |reason: String| PlacementGrade {
-        request_id,
-        outcome: GradeOutcome::Invalid,
-        estimated: Pose::identity(FrameId::Jig),
-        planned: plan.spp,
-        position_error_m: 0.0,
-        angle_error_rad: 0.0,
-        fitness: 0.0,
-        inlier_rmse_m: 0.0,
-        reason: Text::new(&reason),
-    };
+    let invalid = |reason: String| invalid_placement(request_id, plan.spp, &reason);
     if !plan.ok {
         return (
             invalid(format!("plan {} failed: {}", plan.request_id, plan.reason)),
@@ -326,33 +331,14 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
                                             }
                                             grade
                                         }
-                                        Err(e) => PlacementGrade {
-                                            request_id: r.request_id,
-                                            outcome: GradeOutcome::Invalid,
-                                            estimated: Pose::identity(FrameId::Jig),
-                                            planned: plan.spp,
-                                            position_error_m: 0.0,
-                                            angle_error_rad: 0.0,
-                                            fitness: 0.0,
-                                            inlier_rmse_m: 0.0,
-                                            reason: Text::new(e),
-                                        },
+                                        Err(e) => invalid_placement(r.request_id, plan.spp, e),
                                     }
                                 }
-                                None => PlacementGrade {
-                                    request_id: r.request_id,
-                                    outcome: GradeOutcome::Invalid,
-                                    estimated: Pose::identity(FrameId::Jig),
-                                    planned: Pose::identity(FrameId::Jig),
-                                    position_error_m: 0.0,
-                                    angle_error_rad: 0.0,
-                                    fitness: 0.0,
-                                    inlier_rmse_m: 0.0,
-                                    reason: Text::new(&format!(
-                                        "no plan {} received",
-                                        r.plan_request_id
-                                    )),
-                                },
+                                None => invalid_placement(
+                                    r.request_id,
+                                    Pose::identity(FrameId::Jig),
+                                    &format!("no plan {} received", r.plan_request_id),
+                                ),
                             };
                             if let Some(rec) = &rec {
                                 let _ = rec.log(

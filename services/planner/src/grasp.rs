@@ -269,15 +269,7 @@ impl JigShape {
                 vertices.push(Vector::new(x as f32, y as f32, z as f32));
             }
         }
-        let mut triangles = Vec::with_capacity(2 * (n - 1) * (n - 1));
-        for i in 0..n - 1 {
-            for j in 0..n - 1 {
-                let (a, b) = ((i * n + j) as u32, (i * n + j + 1) as u32);
-                let (c, e) = (((i + 1) * n + j + 1) as u32, ((i + 1) * n + j) as u32);
-                triangles.push([a, b, c]);
-                triangles.push([a, c, e]);
-            }
-        }
+        let triangles = crate::jig::grid_triangles(n);
         let mesh = TriMesh::new(vertices, triangles).expect("a grid of at least 2 x 2 nodes");
         Self { depth: d, mesh }
     }

@@ -154,6 +154,20 @@ impl Grid {
     }
 }
 
+/// The triangles (wound up, +z) of an `n` × `n` grid of vertices stored row by row.
+pub fn grid_triangles(n: usize) -> Vec<[u32; 3]> {
+    let mut t = Vec::with_capacity(2 * n.saturating_sub(1).pow(2));
+    for i in 0..n.saturating_sub(1) {
+        for j in 0..n - 1 {
+            let (a, b) = ((i * n + j) as u32, (i * n + j + 1) as u32);
+            let (c, e) = (((i + 1) * n + j + 1) as u32, ((i + 1) * n + j) as u32);
+            t.push([a, b, c]);
+            t.push([a, c, e]);
+        }
+    }
+    t
+}
+
 /// Which surface a point of the jammed jig belongs to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]

@@ -88,6 +88,35 @@ impl Mesh {
         }
     }
 
+    /// A box of `size` (m) centred on the origin, wound outward.
+    pub fn cuboid(size: [f64; 3]) -> Self {
+        let vertices = (0..8)
+            .map(|i| {
+                Point3::new(
+                    ((i & 1) as f64 - 0.5) * size[0],
+                    (((i >> 1) & 1) as f64 - 0.5) * size[1],
+                    (((i >> 2) & 1) as f64 - 0.5) * size[2],
+                )
+            })
+            .collect();
+        let quads = [
+            [0, 2, 3, 1],
+            [4, 5, 7, 6],
+            [0, 1, 5, 4],
+            [2, 6, 7, 3],
+            [0, 4, 6, 2],
+            [1, 3, 7, 5],
+        ];
+        let triangles = quads
+            .iter()
+            .flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]])
+            .collect();
+        Self {
+            vertices,
+            triangles,
+        }
+    }
+
     /// Reverses the winding of triangle `t`.
     fn flip(&mut self, t: usize) {
         self.triangles[t].swap(1, 2);
@@ -505,34 +534,11 @@ pub fn convex_hull(points: &[Point3<f64>]) -> Mesh {
 pub(crate) mod tests_support {
     use super::*;
 
-    /// A unit cube (side `s`, corner at the origin), optionally with one face reversed.
+    /// A cube of side `s` with a corner at the origin.
     pub fn cube(s: f64) -> Mesh {
-        let v = (0..8)
-            .map(|i| {
-                Point3::new(
-                    (i & 1) as f64 * s,
-                    ((i >> 1) & 1) as f64 * s,
-                    ((i >> 2) & 1) as f64 * s,
-                )
-            })
-            .collect();
-        let quads = [
-            [0, 2, 3, 1],
-            [4, 5, 7, 6],
-            [0, 1, 5, 4],
-            [2, 6, 7, 3],
-            [0, 4, 6, 2],
-            [1, 3, 7, 5],
-        ];
-        let mut triangles = Vec::new();
-        for q in quads {
-            triangles.push([q[0], q[1], q[2]]);
-            triangles.push([q[0], q[2], q[3]]);
-        }
-        Mesh {
-            vertices: v,
-            triangles,
-        }
+        let mut m = Mesh::cuboid([s, s, s]);
+        m.translate(Vector3::new(s / 2.0, s / 2.0, s / 2.0));
+        m
     }
 }
 

@@ -37,19 +37,7 @@ pub fn log_plan(
             vertices.push([x as f32, y as f32, z as f32]);
         }
     }
-    let mut triangles = Vec::with_capacity(2 * (n - 1) * (n - 1));
-    for i in 0..n - 1 {
-        for k in 0..n - 1 {
-            let (a, b, c, e) = (
-                i * n + k,
-                i * n + k + 1,
-                (i + 1) * n + k + 1,
-                (i + 1) * n + k,
-            );
-            triangles.push([a as u32, b as u32, c as u32]);
-            triangles.push([a as u32, c as u32, e as u32]);
-        }
-    }
+    let triangles = crate::jig::grid_triangles(n);
     rec.log(
         paths::JIG_SURFACE,
         &rerun::Mesh3D::new(vertices)

@@ -60,7 +60,6 @@ pub struct DropResult {
 /// Natural frequency of the contact constraints, Hz.
 pub const CONTACT_HZ: f32 = 300.0;
 
-
 fn v(x: f64, y: f64, z: f64) -> Vector {
     Vector::new(x as f32, y as f32, z as f32)
 }
@@ -224,27 +223,6 @@ mod tests {
     use softjig_shared::config::CellConfig;
 
     fn box_part(sx: f64, sy: f64, sz: f64, mass: f64) -> Part {
-        let vertices: Vec<Point3<f64>> = (0..8)
-            .map(|i| {
-                Point3::new(
-                    ((i & 1) as f64 - 0.5) * sx,
-                    (((i >> 1) & 1) as f64 - 0.5) * sy,
-                    (((i >> 2) & 1) as f64 - 0.5) * sz,
-                )
-            })
-            .collect();
-        let quads = [
-            [0, 2, 3, 1],
-            [4, 5, 7, 6],
-            [0, 1, 5, 4],
-            [2, 6, 7, 3],
-            [0, 4, 6, 2],
-            [1, 3, 7, 5],
-        ];
-        let triangles = quads
-            .iter()
-            .flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]])
-            .collect();
         let inertia = Matrix3::from_diagonal(&Vector3::new(
             mass * (sy * sy + sz * sz) / 12.0,
             mass * (sx * sx + sz * sz) / 12.0,
@@ -253,10 +231,7 @@ mod tests {
         Part {
             id: "box".into(),
             name: "box".into(),
-            mesh: Mesh {
-                vertices,
-                triangles,
-            },
+            mesh: Mesh::cuboid([sx, sy, sz]),
             mass_kg: mass,
             volume_m3: sx * sy * sz,
             com: Point3::origin(),

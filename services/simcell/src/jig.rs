@@ -138,15 +138,7 @@ impl JigModel {
                 ]);
             }
         }
-        let mut t = Vec::with_capacity(2 * m * m);
-        for i in 0..m - 1 {
-            for j in 0..m - 1 {
-                let (a, b) = ((i * m + j) as u32, (i * m + j + 1) as u32);
-                let (c, e) = (((i + 1) * m + j + 1) as u32, ((i + 1) * m + j) as u32);
-                t.push([a, b, c]);
-                t.push([a, c, e]);
-            }
-        }
+        let t = softjig_planner::jig::grid_triangles(m);
         (v, t)
     }
 }
