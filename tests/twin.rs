@@ -1,5 +1,6 @@
 //! The twin as a process: `simcell` renders the jig with its depth camera and publishes the
-//! cloud zero-copy on `softjig/camera/cloud`; the undisturbed dome is where the camera says.
+//! cloud zero-copy on `softjig/camera/cloud`; the undisturbed dome is where the camera says;
+//! with `--rerun` the cloud and the ground truth are recorded.
 
 use iceoryx2::prelude::*;
 use nalgebra::Point3;
@@ -20,11 +21,18 @@ fn simcell_publishes_camera_clouds_of_the_dome() {
     let config = cell_config_with_port(&dir, free_port());
     let node = ipc::node(&instance, ServiceId::Grader, false).expect("node");
     let clouds = Sub::<Clouds>::open(&node).expect("clouds");
+    let rrd = dir.path().join("simcell.rrd");
+    let sink = format!("save:{}", rrd.display());
     let mut sim = spawn_service(
         "simcell",
         &sim_topology_file(),
         &instance,
-        &["--config".as_ref(), config.as_os_str()],
+        &[
+            "--config".as_ref(),
+            config.as_os_str(),
+            "--rerun".as_ref(),
+            sink.as_ref(),
+        ],
     );
     let waitset = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -73,6 +81,9 @@ fn simcell_publishes_camera_clouds_of_the_dome() {
     // SAFETY: signalling our own child.
     unsafe { libc::kill(sim.0.id() as i32, libc::SIGINT) };
     assert!(sim.0.wait().expect("exit").success());
+    // The first frame's cloud (up to 50k points) and the true surface went to rerun.
+    let size = std::fs::metadata(&rrd).expect("simcell.rrd").len();
+    assert!(size > 300_000, "simcell.rrd: {size} bytes");
     drop(_g);
     drop(waitset);
     drop((clouds, node));

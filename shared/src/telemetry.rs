@@ -38,6 +38,9 @@ pub mod paths {
     pub const PART: &str = "world/part";
     /// The jammed jig's surface as the planner models it (jig frame).
     pub const JIG_SURFACE: &str = "world/jig/surface";
+    /// The twin's ground truth (jig frame): the real jammed surface (`surface`), never sent to
+    /// the services.
+    pub const TRUTH: &str = "world/jig/truth";
     /// What the grader saw and estimated (jig frame): `observed`, `estimate`.
     pub const GRADER: &str = "world/jig/grader";
     /// The grader's grades as text.

@@ -63,6 +63,8 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
             .spawn(move || robot_thread(&instance, &cell, &stop, &apex))
             .map_err(|e| RuntimeError::Service(format!("cannot start the robot model: {e}")))?
     };
+    let rec =
+        softjig_shared::telemetry::open(SERVICE, &args.rerun).map_err(RuntimeError::Service)?;
     let world = {
         let (instance, cell, stop, apex) = (
             rt.instance.clone(),
@@ -73,7 +75,7 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
         let probe = server.probe();
         std::thread::Builder::new()
             .name("simcell-world".into())
-            .spawn(move || world_thread(&instance, &cell, &stop, &apex, &probe))
+            .spawn(move || world_thread(&instance, &cell, &stop, &apex, &probe, rec.as_ref()))
             .map_err(|e| RuntimeError::Service(format!("cannot start the world model: {e}")))?
     };
     let result = rt.run_while(|| !robot.is_finished() && !world.is_finished());
@@ -98,6 +100,7 @@ fn world_thread(
     stop: &std::sync::atomic::AtomicBool,
     apex: &std::sync::Mutex<Option<[f64; 3]>>,
     probe: &io_module::PressureProbe,
+    rec: Option<&softjig_shared::telemetry::RecordingStream>,
 ) -> Result<(), RuntimeError> {
     use iceoryx2::prelude::*;
     use softjig_shared::ipc::{self, Ipc, Pub};
@@ -141,6 +144,12 @@ fn world_thread(
         last = now;
         cam.render(&jig, None, &mut rng, &mut frame);
         seq += 1;
+        // Once a second: the cloud and the ground truth to rerun (not a real-time thread).
+        if let Some(rec) = rec
+            && seq % (cell.camera.rate_hz.round() as u64).max(1) == 1
+        {
+            log_world(rec, now, &jig, &cam, &frame);
+        }
         clouds.publish_with(
             frame.len(),
             |i| frame[i],
@@ -162,6 +171,44 @@ fn world_thread(
         )?;
     }
     Ok(())
+}
+
+/// The camera's cloud (world frame, at most 50k points) and the true jammed surface.
+fn log_world(
+    rec: &softjig_shared::telemetry::RecordingStream,
+    now: u64,
+    jig: &jig::JigModel,
+    cam: &camera::Camera,
+    frame: &[softjig_shared::CloudPoint],
+) {
+    use softjig_shared::telemetry::{self, paths};
+    telemetry::set_time(rec, now);
+    let step = (frame.len() / 50_000).max(1);
+    let pts: Vec<[f32; 3]> = frame
+        .iter()
+        .step_by(step)
+        .map(|p| {
+            let w = cam.pose
+                * nalgebra::Point3::new(p.xyz_m[0] as f64, p.xyz_m[1] as f64, p.xyz_m[2] as f64);
+            [w.x as f32, w.y as f32, w.z as f32]
+        })
+        .collect();
+    let _ = rec.log(
+        paths::CLOUD,
+        &rerun::Points3D::new(pts).with_radii([0.0005]),
+    );
+    let (v, t) = jig.mesh(2);
+    let v: Vec<[f32; 3]> = v.iter().map(|p| p.map(|c| c as f32)).collect();
+    let _ = rec.log(
+        format!("{}/surface", paths::TRUTH),
+        &rerun::Mesh3D::new(v)
+            .with_triangle_indices(t)
+            .with_albedo_factor(rerun::Rgba32::from_rgb(90, 180, 120)),
+    );
+    let _ = rec.log(
+        format!("{}/phase", paths::TRUTH),
+        &rerun::TextLog::new(format!("{:?}", jig.phase)),
+    );
 }
 
 /// The robot model's loop: every `1 / state_rate_hz` take the latest setpoint, advance, publish.
