@@ -106,6 +106,15 @@ fn inconsistent_values_are_rejected() {
             "[timing]\nheartbeat_timeout_ms = 10\n",
             "timing.heartbeat_timeout_ms",
         ),
+        ("[planner]\nlambda = 1.5\n", "planner.lambda"),
+        ("[planner]\nspins = 0\n", "planner.spins"),
+        (
+            "[planner]\nantipodal_tolerance_deg = 95.0\n",
+            "planner.antipodal_tolerance_deg",
+        ),
+        ("[twin]\nrestitution = 1.5\n", "twin.restitution"),
+        ("[twin]\nphysics_step_ms = 50.0\n", "twin.physics_step_ms"),
+        ("[twin]\nsurface_noise_mm = -0.1\n", "twin.surface_noise_mm"),
     ] {
         let err = cell_error(text);
         assert_eq!(err.field(), field, "{text}: {err}");
