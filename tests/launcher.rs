@@ -186,3 +186,30 @@ fn a_run_with_rerun_saves_one_recording_file_per_logging_process() {
         );
     }
 }
+
+#[test]
+fn a_service_run_on_its_own_leaves_no_shared_memory_after_ctrl_c() {
+    // No launcher and no other node of the instance: the service itself removes what iceoryx2
+    // created for the instance when it exits.
+    let instance = softjig_tests::unique_instance("solo");
+    let _guard = softjig_tests::InstanceGuard(instance.clone());
+    let mut child = softjig_tests::spawn_service(
+        "planner",
+        &softjig_tests::sim_topology_file(),
+        &instance,
+        &[],
+    );
+    let start = std::time::Instant::now();
+    while ipc::leftovers(&instance).expect("scan").is_empty() {
+        assert!(
+            start.elapsed() < std::time::Duration::from_secs(20),
+            "the planner never created its node"
+        );
+        std::thread::yield_now();
+    }
+    // SAFETY: signalling our own child.
+    unsafe { libc::kill(child.0.id() as i32, libc::SIGINT) };
+    assert!(child.0.wait().expect("exit").success());
+    let left = ipc::leftovers(&instance).expect("scan");
+    assert!(left.is_empty(), "left behind: {left:?}");
+}

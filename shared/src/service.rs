@@ -118,6 +118,14 @@ pub fn init_logging() {
 /// Turns a service's result into its exit status: 0 on a clean shutdown, 1 with the error
 /// logged otherwise.
 pub fn exit_code(service: ServiceId, result: Result<Shutdown, RuntimeError>) -> ExitCode {
+    // The last process of an instance removes its management segment, so a service run on its
+    // own (not under the launcher, which does this itself) leaves nothing in /dev/shm. With any
+    // node of the instance still alive (the launcher's, a sibling's) nothing is removed.
+    if let Some(instance) = INSTANCE.get()
+        && let Err(e) = crate::ipc::remove_instance(instance)
+    {
+        tracing::debug!("{service}: instance cleanup: {e}");
+    }
     match result {
         Ok(how) => {
             tracing::info!("{service}: shut down ({how:?})");
@@ -129,6 +137,9 @@ pub fn exit_code(service: ServiceId, result: Result<Shutdown, RuntimeError>) -> 
         }
     }
 }
+
+/// The instance this process joined (set once by [`Runtime::configure_with`]).
+static INSTANCE: std::sync::OnceLock<String> = std::sync::OnceLock::new();
 
 /// Which thread a service's real-time settings apply to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -184,6 +195,7 @@ impl Runtime {
             .instance
             .clone()
             .unwrap_or_else(|| topology.instance.clone());
+        let _ = INSTANCE.set(instance.clone());
         let sched = match rt_thread {
             RtThread::Main => {
                 let cfg = topology
