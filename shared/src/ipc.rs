@@ -68,6 +68,30 @@ pub fn waitset_error(e: impl core::fmt::Debug) -> IpcError {
     IpcError::WaitSet(format!("{e:?}"))
 }
 
+/// Waits on `waitset` and hands every wake-up to `handle` until a signal arrives, `handle`
+/// returns `Ok(false)` (done), or it fails; its error is returned as it is. The capture of the
+/// callback's error, which iceoryx2's callback cannot return, lives here once.
+pub fn process<E: From<IpcError>>(
+    waitset: &WaitSet<Ipc>,
+    mut handle: impl FnMut(WaitSetAttachmentId<Ipc>) -> Result<bool, E>,
+) -> Result<iceoryx2::waitset::WaitSetRunResult, E> {
+    let mut failure = None;
+    let result = waitset
+        .wait_and_process(|id| match handle(id) {
+            Ok(true) => CallbackProgression::Continue,
+            Ok(false) => CallbackProgression::Stop,
+            Err(e) => {
+                failure = Some(e);
+                CallbackProgression::Stop
+            }
+        })
+        .map_err(|e| E::from(waitset_error(e)))?;
+    match failure {
+        Some(e) => Err(e),
+        None => Ok(result),
+    }
+}
+
 /// An [`IpcError::Port`] for `topic`, from iceoryx2's error.
 pub(crate) fn port_error(
     topic: &TopicInfo,

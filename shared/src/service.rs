@@ -351,24 +351,13 @@ impl Runtime {
             self.set_lifecycle(Lifecycle::ShuttingDown);
             return Ok(how);
         }
-        let mut failure = None;
-        let result = waitset
-            .wait_and_process(|id| {
-                if live.is_beat(&id) && !keep_going() {
-                    return CallbackProgression::Stop;
-                }
-                match live.handle(&id) {
-                    Ok(()) => CallbackProgression::Continue,
-                    Err(e) => {
-                        failure = Some(e);
-                        CallbackProgression::Stop
-                    }
-                }
-            })
-            .map_err(ipc::waitset_error)?;
-        if let Some(e) = failure {
-            return Err(e.into());
-        }
+        let result = crate::ipc::process(&waitset, |id| {
+            if live.is_beat(&id) && !keep_going() {
+                return Ok(false);
+            }
+            live.handle(&id)?;
+            Ok::<_, RuntimeError>(true)
+        })?;
         self.set_lifecycle(Lifecycle::ShuttingDown);
         Ok(result.into())
     }

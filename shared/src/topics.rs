@@ -173,7 +173,7 @@ topics! {
         history 0, buffer 16, publishers 2, subscribers 4, DropOldest;
     /// The robot's measured TCP and gripper state.
     RobotStates: "softjig/robot/state" => RobotState, header (),
-        from [Simcell] to [Trajgen, Supervisor],
+        from [Simcell] to [Trajgen, Supervisor, Simcell],
         history 1, buffer 16, publishers 2, subscribers 6, DropOldest;
     /// Commands for the jig's pneumatics.
     VacuumCommands: "softjig/vacuum/command" => VacuumCommand, header (),

@@ -28,23 +28,14 @@ enum Task {
         #[command(subcommand)]
         which: Bench,
     },
-    /// Drop trials of catalog parts into cavities stamped at their planned D*, in the twin.
+    /// Drop trials of catalog parts into cavities stamped at their planned D*, in the twin:
+    /// `simcell campaign` with these arguments (`--trials`, `--parts`, `--seed`, `--run-dir`,
+    /// `--what-if`; see `cargo run -p softjig-simcell -- campaign --help`). The run directory
+    /// defaults to target/runs/campaign-<unix time>.
     Campaign {
-        /// Trials per part.
-        #[arg(long, default_value_t = 20)]
-        trials: usize,
-        /// `all` or a comma-separated list of catalog ids.
-        #[arg(long, default_value = "all")]
-        parts: String,
-        /// Seed of the trials.
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        /// Where campaign.json and campaign.svg go (default target/runs/campaign-<unix time>).
-        #[arg(long)]
-        run_dir: Option<PathBuf>,
-        /// The paper's remedies: none, lubricated or vibration.
-        #[arg(long, default_value = "none")]
-        what_if: String,
+        /// Passed to `simcell campaign`.
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
     },
     /// Print the topic table (as embedded in ARCHITECTURE.md).
     Topics,
@@ -136,19 +127,17 @@ fn main() -> ExitCode {
             Bench::Grader => bench_harness("softjig-grader", "grader"),
             Bench::Planner => bench_harness("softjig-planner", "planner"),
         },
-        Task::Campaign {
-            trials,
-            parts,
-            seed,
-            run_dir,
-            what_if,
-        } => {
-            let run_dir = run_dir.unwrap_or_else(|| {
+        Task::Campaign { mut args } => {
+            if !args
+                .iter()
+                .any(|a| a == "--run-dir" || a.starts_with("--run-dir="))
+            {
                 let secs = std::time::SystemTime::now()
                     .duration_since(std::time::UNIX_EPOCH)
                     .map_or(0, |d| d.as_secs());
-                paths::workspace_root().join(format!("target/runs/campaign-{secs}"))
-            });
+                let dir = paths::workspace_root().join(format!("target/runs/campaign-{secs}"));
+                args.extend(["--run-dir".to_string(), dir.display().to_string()]);
+            }
             run_step(
                 "campaign (simcell campaign)",
                 cargo()
@@ -161,21 +150,8 @@ fn main() -> ExitCode {
                         "simcell",
                         "--",
                     ])
-                    .args([
-                        "campaign",
-                        "--trials",
-                        &trials.to_string(),
-                        "--parts",
-                        &parts,
-                    ])
-                    .args([
-                        "--seed",
-                        &seed.to_string(),
-                        "--what-if",
-                        &what_if,
-                        "--run-dir",
-                    ])
-                    .arg(&run_dir),
+                    .arg("campaign")
+                    .args(&args),
             )
         }
         Task::Topics => {

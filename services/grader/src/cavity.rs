@@ -30,24 +30,19 @@ pub struct CavityModel {
 impl CavityModel {
     /// The three edge directions, unit vectors, from the apex.
     pub fn edges(&self) -> [Vector3<f64>; 3] {
-        let s2 = (2.0 / 3.0) * (1.0 - self.corner_angle.cos());
-        let (sb, cb) = (s2.sqrt(), (1.0 - s2).max(0.0).sqrt());
-        [0.0f64, 120.0, 240.0].map(|deg| {
-            let phi = deg.to_radians();
-            Vector3::new(sb * phi.cos(), sb * phi.sin(), cb)
-        })
+        self.stamp().edges
     }
 
     /// The faces' unit normals, pointing out of the cavity (+z side).
     pub fn normals(&self) -> [Vector3<f64>; 3] {
-        let e = self.edges();
-        [0, 1, 2].map(|k| {
-            let n = e[k].cross(&e[(k + 1) % 3]).normalize();
-            if n.z < 0.0 { -n } else { n }
-        })
+        self.stamp().normals
     }
 
-    /// Points on the three faces up to the depth, about `spacing` apart (C_f frame).
+    /// The planner's (sharp) stamp of this corner angle: one definition of the pyramid.
+    fn stamp(&self) -> softjig_planner::jig::Stamp {
+        softjig_planner::jig::Stamp::new(self.corner_angle, 0.0, 0.0)
+    }
+
     pub fn sample(&self, spacing: f64) -> Cloud {
         let e = self.edges();
         let normals = self.normals();

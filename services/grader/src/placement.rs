@@ -48,15 +48,7 @@ pub fn visible_model(
             continue;
         }
         let m = ((area / (spacing * spacing)).sqrt().ceil() as usize).max(1);
-        for i in 0..m {
-            for j in 0..m - i {
-                let (u, v) = (
-                    (i as f64 + 1.0 / 3.0) / m as f64,
-                    (j as f64 + 1.0 / 3.0) / m as f64,
-                );
-                points.push(a + (b - a) * u + (c - a) * v);
-            }
-        }
+        points.extend(mesh.triangle_grid(t, m));
     }
     Cloud::new(points)
 }

@@ -190,19 +190,9 @@ fn log_placement(
     part: &softjig_planner::part::Part,
     p: &crate::placement::Placement,
 ) {
-    let t = p.registration.transformation;
-    let v: Vec<[f32; 3]> = part
-        .mesh
-        .vertices
-        .iter()
-        .map(|v| {
-            let q = t * v;
-            [q.x as f32, q.y as f32, q.z as f32]
-        })
-        .collect();
     let _ = rec.log(
         format!("{}/estimate", paths::GRADER),
-        &rerun::Mesh3D::new(v).with_triangle_indices(part.mesh.triangles.clone()),
+        &softjig_planner::telemetry::part_mesh(part, &p.registration.transformation),
     );
 }
 
@@ -236,7 +226,6 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     }
     let mut latest_plans: Vec<CavityPlan> = Vec::new();
     let mut pending: Vec<GradeRequest> = Vec::new();
-    let mut failure: Option<RuntimeError> = None;
     let mut handle = |id: WaitSetAttachmentId<Ipc>| -> Result<(), RuntimeError> {
         live.handle(&id)?;
         while let Some(p) = plans.take()? {
@@ -359,17 +348,6 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
         }
         Ok(())
     };
-    let result = waitset
-        .wait_and_process(|id| match handle(id) {
-            Ok(()) => CallbackProgression::Continue,
-            Err(e) => {
-                failure = Some(e);
-                CallbackProgression::Stop
-            }
-        })
-        .map_err(ipc::waitset_error)?;
-    if let Some(e) = failure {
-        return Err(e);
-    }
-    Ok(result.into())
+    let result = ipc::process(&waitset, |id| handle(id).map(|()| true));
+    Ok(result?.into())
 }

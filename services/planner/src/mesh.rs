@@ -68,6 +68,21 @@ impl Mesh {
         (b - a).cross(&(c - a))
     }
 
+    /// Points spread over triangle `t` on an `m`-step barycentric grid (the centres of its
+    /// m² sub-triangles' lower-left corners, offset by a third): m(m+1)/2 points.
+    pub fn triangle_grid(&self, t: usize, m: usize) -> impl Iterator<Item = Point3<f64>> + '_ {
+        let [a, b, c] = self.corners(t);
+        (0..m).flat_map(move |i| {
+            (0..m - i).map(move |j| {
+                let (u, v) = (
+                    (i as f64 + 1.0 / 3.0) / m as f64,
+                    (j as f64 + 1.0 / 3.0) / m as f64,
+                );
+                a + (b - a) * u + (c - a) * v
+            })
+        })
+    }
+
     /// Axis-aligned bounds (min, max).
     pub fn bounds(&self) -> (Point3<f64>, Point3<f64>) {
         let mut lo = Point3::new(f64::INFINITY, f64::INFINITY, f64::INFINITY);

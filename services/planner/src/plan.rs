@@ -44,6 +44,15 @@ impl PoseMm {
             quat_wxyz: [q.w, q.i, q.j, q.k],
         }
     }
+
+    /// As an isometry in metres.
+    pub fn to_iso(&self) -> Isometry3<f64> {
+        let [w, x, y, z] = self.quat_wxyz;
+        Isometry3::from_parts(
+            Translation3::from(Vector3::from(self.position_mm) * 1e-3),
+            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z)),
+        )
+    }
 }
 
 /// One row of the depth scan.
@@ -202,8 +211,8 @@ impl Candidate {
     }
 }
 
-/// The most stable of `cands` (the paper's two-stage criterion), computing exact margins only
-/// for seats whose upper bound beats the best exact margin so far.
+/// The most stable of `cands` (the paper's two-stage criterion): the largest exact wrench
+/// margin (computed beforehand for every wrench-capable seat), else the largest polygon margin.
 fn choose<'a>(cands: impl Iterator<Item = &'a Candidate>) -> Option<(&'a Candidate, Verdict)> {
     let all: Vec<&Candidate> = cands.collect();
     let mut wrench: Vec<&Candidate> = all
@@ -214,9 +223,6 @@ fn choose<'a>(cands: impl Iterator<Item = &'a Candidate>) -> Option<(&'a Candida
     wrench.sort_by(|a, b| b.bound.total_cmp(&a.bound));
     let mut best: Option<(&Candidate, f64)> = None;
     for c in wrench {
-        if best.is_some_and(|(_, m)| c.bound <= m) {
-            break;
-        }
         let m = c.wrench_margin();
         if m > MARGIN_FLOOR && best.is_none_or(|(_, b)| m > b) {
             best = Some((c, m));

@@ -30,15 +30,7 @@ pub fn surface_samples(mesh: &Mesh, spacing: f64) -> Vec<Point3<f64>> {
         if m < 2 {
             continue;
         }
-        for i in 0..m {
-            for j in 0..m - i {
-                let (u, v) = (
-                    (i as f64 + 1.0 / 3.0) / m as f64,
-                    (j as f64 + 1.0 / 3.0) / m as f64,
-                );
-                pts.push(a + (b - a) * u + (c - a) * v);
-            }
-        }
+        pts.extend(mesh.triangle_grid(t, m));
     }
     thin(&pts, spacing)
 }

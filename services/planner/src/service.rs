@@ -10,7 +10,6 @@ use crate::part::Part;
 use crate::plan::{Plan, Planner, PoseMm};
 use crate::stability::Method;
 use iceoryx2::prelude::*;
-use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use softjig_shared::config::{CellConfig, PartCatalog};
 use softjig_shared::convert;
 use softjig_shared::ipc::{self, Ipc, Pub, Sub};
@@ -20,22 +19,9 @@ use softjig_shared::topics::{PlanRequests, Plans};
 use std::collections::HashMap;
 use std::sync::mpsc;
 
-/// The pose of a plan as an isometry (m).
-pub fn iso(p: &PoseMm) -> Isometry3<f64> {
-    let [w, x, y, z] = p.quat_wxyz;
-    Isometry3::from_parts(
-        Translation3::new(
-            p.position_mm[0] * 1e-3,
-            p.position_mm[1] * 1e-3,
-            p.position_mm[2] * 1e-3,
-        ),
-        UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z)),
-    )
-}
-
 /// The wire form of a plan (or of a failure).
 pub fn to_wire(request: &PlanRequest, result: &Result<Plan, String>) -> CavityPlan {
-    let jig = |p: &PoseMm| convert::isometry_to_pose(&iso(p), FrameId::Jig);
+    let jig = |p: &PoseMm| convert::isometry_to_pose(&p.to_iso(), FrameId::Jig);
     match result {
         Ok(plan) => CavityPlan {
             request_id: request.request_id,
@@ -197,7 +183,6 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
         let _ = thread.join();
         return Ok(how);
     }
-    let mut failure: Option<RuntimeError> = None;
     let mut seen: std::collections::VecDeque<u64> = std::collections::VecDeque::new();
     let mut handle = |id: WaitSetAttachmentId<Ipc>| -> Result<(), RuntimeError> {
         live.handle(&id)?;
@@ -222,19 +207,8 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
         }
         Ok(())
     };
-    let result = waitset
-        .wait_and_process(|id| match handle(id) {
-            Ok(()) => CallbackProgression::Continue,
-            Err(e) => {
-                failure = Some(e);
-                CallbackProgression::Stop
-            }
-        })
-        .map_err(ipc::waitset_error)?;
+    let result = ipc::process(&waitset, |id| handle(id).map(|()| true));
     drop(to_worker);
     let _ = thread.join();
-    if let Some(e) = failure {
-        return Err(e);
-    }
-    Ok(result.into())
+    Ok(result?.into())
 }

@@ -5,12 +5,25 @@
 use crate::jig::Jig;
 use crate::part::Part;
 use crate::plan::Plan;
-use crate::service::iso;
 use softjig_shared::config::CellConfig;
 use softjig_shared::telemetry::{RecordingStream, paths};
 
 fn p32(p: [f64; 3]) -> [f32; 3] {
     p.map(|v| (v * 1e-3) as f32)
+}
+
+/// The part's surface at `pose` (part frame → the entity's frame), for rerun.
+pub fn part_mesh(part: &Part, pose: &nalgebra::Isometry3<f64>) -> rerun::Mesh3D {
+    let vertices: Vec<[f32; 3]> = part
+        .mesh
+        .vertices
+        .iter()
+        .map(|v| {
+            let p = pose * v;
+            [p.x as f32, p.y as f32, p.z as f32]
+        })
+        .collect();
+    rerun::Mesh3D::new(vertices).with_triangle_indices(part.mesh.triangles.clone())
 }
 
 /// Logs one plan; errors are returned for the caller to report once.
@@ -45,21 +58,10 @@ pub fn log_plan(
             .with_albedo_factor(rerun::Rgba32::from_rgb(120, 160, 200)),
     )?;
     // The part at its SPP.
-    let spp = iso(&plan.spp);
-    let part_vertices: Vec<[f32; 3]> = part
-        .mesh
-        .vertices
-        .iter()
-        .map(|v| {
-            let p = spp * v;
-            [p.x as f32, p.y as f32, p.z as f32]
-        })
-        .collect();
+    let spp = plan.spp.to_iso();
     rec.log(
         format!("{}/part", paths::PLAN),
-        &rerun::Mesh3D::new(part_vertices)
-            .with_triangle_indices(part.mesh.triangles.clone())
-            .with_albedo_factor(rerun::Rgba32::from_rgb(200, 170, 90)),
+        &part_mesh(part, &spp).with_albedo_factor(rerun::Rgba32::from_rgb(200, 170, 90)),
     )?;
     let contacts: Vec<[f32; 3]> = plan.contacts.iter().map(|c| p32(c.point_mm)).collect();
     rec.log(

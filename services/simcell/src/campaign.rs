@@ -14,7 +14,6 @@ use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 use serde::Serialize;
 use softjig_planner::part::Part;
 use softjig_planner::plan::Planner;
-use softjig_planner::service::iso;
 use softjig_shared::config::{CellConfig, PartCatalog};
 use softjig_shared::rng::Rng;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -100,8 +99,8 @@ pub fn run(
         jig.step(0.01, 0.0, Some([apex.x, apex.y, apex.z]));
         jig.step(0.01, cell.jig.jam_threshold_kpa - 5.0, None);
         prepared.push(Prepared {
-            spp: iso(&plan.spp),
-            ddp: iso(&plan.ddp),
+            spp: plan.spp.to_iso(),
+            ddp: plan.ddp.to_iso(),
             d_star_mm: plan.d_star_mm,
             surface: jig.mesh(1),
             part,

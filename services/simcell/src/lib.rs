@@ -50,32 +50,21 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
         server.addr()
     ));
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let apex = std::sync::Arc::new(std::sync::Mutex::new(None::<[f64; 3]>));
     let robot = {
-        let (instance, cell, stop, apex) = (
-            rt.instance.clone(),
-            rt.cell.clone(),
-            stop.clone(),
-            apex.clone(),
-        );
+        let (instance, cell, stop) = (rt.instance.clone(), rt.cell.clone(), stop.clone());
         std::thread::Builder::new()
             .name("simcell-robot".into())
-            .spawn(move || robot_thread(&instance, &cell, &stop, &apex))
+            .spawn(move || robot_thread(&instance, &cell, &stop))
             .map_err(|e| RuntimeError::Service(format!("cannot start the robot model: {e}")))?
     };
     let rec =
         softjig_shared::telemetry::open(SERVICE, &args.rerun).map_err(RuntimeError::Service)?;
     let world = {
-        let (instance, cell, stop, apex) = (
-            rt.instance.clone(),
-            rt.cell.clone(),
-            stop.clone(),
-            apex.clone(),
-        );
+        let (instance, cell, stop) = (rt.instance.clone(), rt.cell.clone(), stop.clone());
         let probe = server.probe();
         std::thread::Builder::new()
             .name("simcell-world".into())
-            .spawn(move || world_thread(&instance, &cell, &stop, &apex, &probe, rec.as_ref()))
+            .spawn(move || world_thread(&instance, &cell, &stop, &probe, rec.as_ref()))
             .map_err(|e| RuntimeError::Service(format!("cannot start the world model: {e}")))?
     };
     let result = rt.run_while(|| !robot.is_finished() && !world.is_finished());
@@ -98,15 +87,17 @@ fn world_thread(
     instance: &str,
     cell: &softjig_shared::config::CellConfig,
     stop: &std::sync::atomic::AtomicBool,
-    apex: &std::sync::Mutex<Option<[f64; 3]>>,
     probe: &io_module::PressureProbe,
     rec: Option<&softjig_shared::telemetry::RecordingStream>,
 ) -> Result<(), RuntimeError> {
     use iceoryx2::prelude::*;
-    use softjig_shared::ipc::{self, Ipc, Pub};
-    use softjig_shared::{CameraIntrinsics, CloudHeader, FrameId};
+    use softjig_shared::ipc::{self, Ipc, Pub, Sub};
+    use softjig_shared::topics::RobotStates;
+    use softjig_shared::{CameraIntrinsics, CloudHeader, FrameId, Holding};
     let node = ipc::node(instance, SERVICE, false)?;
     let clouds = Pub::open_clouds(&node)?;
+    let robot_states = Sub::<RobotStates>::open(&node)?;
+    let mut held: Option<nalgebra::Vector3<f64>> = None;
     let waitset = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Ipc>()
@@ -128,14 +119,13 @@ fn world_thread(
             .wait_and_process_once(|_| CallbackProgression::Continue)
             .map_err(ipc::waitset_error)?;
         let now = softjig_shared::time::monotonic_ns();
-        let held = *apex.lock().unwrap_or_else(|e| e.into_inner());
-        let in_jig = held.map(|a| {
-            [
-                a[0] - jig_origin.x,
-                a[1] - jig_origin.y,
-                a[2] - jig_origin.z,
-            ]
-        });
+        while let Some(state) = robot_states.take()? {
+            held = (state.holding == Holding::Stamp).then(|| {
+                let tcp = softjig_shared::convert::pose_to_isometry(&state.tcp);
+                robot::stamp_apex(&tcp, cell.stamp.height_mm * 1e-3)
+            });
+        }
+        let in_jig = held.map(|a| [a.x - jig_origin.x, a.y - jig_origin.y, a.z - jig_origin.z]);
         jig.step(
             (now - last) as f64 * 1e-9,
             probe.pressure_pa() * 1e-3,
@@ -216,7 +206,6 @@ fn robot_thread(
     instance: &str,
     cell: &softjig_shared::config::CellConfig,
     stop: &std::sync::atomic::AtomicBool,
-    apex: &std::sync::Mutex<Option<[f64; 3]>>,
 ) -> Result<(), RuntimeError> {
     let cfg = &cell.robot;
     use iceoryx2::prelude::*;
@@ -248,8 +237,6 @@ fn robot_thread(
         model.step((now - last) as f64 * 1e-9);
         last = now;
         states.send(model.state(now))?;
-        *apex.lock().unwrap_or_else(|e| e.into_inner()) =
-            model.stamp_apex().map(|a| [a.x, a.y, a.z]);
     }
     Ok(())
 }

@@ -22,6 +22,11 @@ pub const GRAB_RADIUS: f64 = 0.005;
 /// The width of the stamp's handle between the fingers, m.
 pub const STAMP_HANDLE: f64 = 0.02;
 
+/// Where a held stamp's apex is for a TCP pose: `length` along the TCP's z axis.
+pub fn stamp_apex(tcp: &Isometry3<f64>, length: f64) -> Vector3<f64> {
+    tcp.translation.vector + tcp.rotation * Vector3::z() * length
+}
+
 /// The robot model.
 #[derive(Debug, Clone)]
 pub struct Robot {
@@ -50,9 +55,7 @@ impl Robot {
 
     /// The stamp's apex (world frame, m) while it is held.
     pub fn stamp_apex(&self) -> Option<Vector3<f64>> {
-        (self.holding == Holding::Stamp).then(|| {
-            self.tcp.translation.vector + self.tcp.rotation * Vector3::z() * self.stamp_length
-        })
+        (self.holding == Holding::Stamp).then(|| stamp_apex(&self.tcp, self.stamp_length))
     }
 
     /// At its home pose, gripper open.
