@@ -11,8 +11,13 @@ use softjig_tests::{
 use std::collections::BTreeMap;
 use xtask::launch::{self, Event, LaunchOptions, Outcome, StopHandle};
 
+/// The sim topology with the supervisor in its status round trip (the cycle has tests/cycle.rs).
 fn sim_topology() -> Topology {
-    Topology::load(&workspace_root().join("config/topologies/sim.toml")).expect("sim.toml")
+    let mut t =
+        Topology::load(&workspace_root().join("config/topologies/sim.toml")).expect("sim.toml");
+    t.process_mut("supervisor").expect("supervisor").args =
+        vec!["--mode".into(), "round-trip".into()];
+    t
 }
 
 fn options(instance: &str, logs: &TempDir) -> LaunchOptions {

@@ -90,3 +90,47 @@ fn simcell_publishes_camera_clouds_of_the_dome() {
     ipc::remove_instance(&instance).expect("cleanup");
     assert!(ipc::leftovers(&instance).expect("scan").is_empty());
 }
+
+/// The twin's stamped and jammed cavity, seen by the twin's camera, passes the grader's cavity
+/// grade against the plan that stamped it (the twin and the grader agree on the geometry).
+#[test]
+fn the_twins_stamped_cavity_passes_the_grader() {
+    use softjig_planner::part::Part;
+    use softjig_planner::plan::Planner;
+    let cell = softjig_shared::config::CellConfig::load(
+        &softjig_tests::workspace_root().join("config/cell.toml"),
+    )
+    .expect("cell.toml");
+    let catalog = softjig_shared::config::PartCatalog::load_dir(
+        &softjig_tests::workspace_root().join("config/parts"),
+    )
+    .expect("parts");
+    let planner = Planner::new(&cell);
+    let part = Part::build(catalog.get("f").expect("f"), 2.0 * planner.jig.ring_radius).unwrap();
+    let plan = planner.plan(&part, 0.5).expect("plan");
+    let wire = softjig_planner::service::to_wire(
+        &softjig_shared::PlanRequest {
+            request_id: 1,
+            part: softjig_shared::Text::new("f"),
+            lambda: 0.5,
+        },
+        &Ok(plan.clone()),
+    );
+    let mut jig = softjig_simcell::jig::JigModel::new(&cell);
+    let cf = softjig_shared::convert::pose_to_isometry(&wire.cavity_frame);
+    let apex = cf.translation.vector;
+    jig.step(0.01, 0.0, Some([apex.x, apex.y, apex.z]));
+    jig.step(0.01, cell.jig.jam_threshold_kpa - 5.0, None);
+    let cam = softjig_simcell::camera::Camera::new(&cell);
+    let mut frame = Vec::new();
+    cam.render(
+        &jig,
+        None,
+        &mut softjig_shared::rng::Rng::new(3),
+        &mut frame,
+    );
+    let to_jig = nalgebra::Isometry3::translation(-0.45, 0.0, 0.0) * cam.pose;
+    let observed = softjig_grader::cloud::Cloud::from_wire(&frame).transformed(&to_jig);
+    let g = softjig_grader::service::cavity_grade(&cell, &wire, &observed, 1);
+    assert_eq!(g.outcome, softjig_shared::GradeOutcome::Pass, "{g:?}");
+}

@@ -23,6 +23,7 @@ pub mod ipc;
 pub mod msg;
 pub mod realtime;
 pub mod rng;
+pub mod runlog;
 pub mod service;
 pub mod telemetry;
 pub mod time;

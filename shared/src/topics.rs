@@ -157,7 +157,7 @@ topics! {
         history 0, buffer 8, publishers 2, subscribers 4, Block;
     /// The planner's answers; a late subscriber gets the last one.
     Plans: "softjig/plan" => CavityPlan, header (),
-        from [Planner] to [Supervisor, Grader],
+        from [Planner] to [Supervisor, Grader, Simcell],
         history 1, buffer 8, publishers 2, subscribers 6, DropOldest;
     /// Motion commands for the trajectory generator.
     MotionCommands: "softjig/motion/command" => MotionCommand, header (),
@@ -201,7 +201,7 @@ topics! {
         history 1, buffer 8, publishers 2, subscribers 6, DropOldest;
     /// The supervisor's state on every transition.
     SupervisorStates: "softjig/supervisor/state" => SupervisorState, header (),
-        from [Supervisor] to [Launcher],
+        from [Supervisor] to [Launcher, Simcell],
         history 1, buffer 32, publishers 2, subscribers 6, DropOldest;
     /// Emergency stops, from the twin's panel in sim or an E-stop bridge in the cell.
     EStops: "softjig/safety/estop" => EStop, header (),

@@ -37,6 +37,15 @@ enum Task {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<String>,
     },
+    /// Print the per-part table of a run (trials, successes, rate, mean cavity RMSE, mean
+    /// placement errors) from RUN_DIR/run.jsonl.
+    Report {
+        /// The run directory.
+        run_dir: PathBuf,
+        /// Also write the report as JSON to this file.
+        #[arg(long, value_name = "FILE")]
+        json: Option<PathBuf>,
+    },
     /// Print the topic table (as embedded in ARCHITECTURE.md).
     Topics,
     /// Install a topology on this machine as systemd services (release build, config, units).
@@ -113,6 +122,18 @@ struct RunArgs {
     /// connect[:HOST:PORT] (a running viewer, default 127.0.0.1:9876).
     #[arg(long, value_name = "SINK", default_value = "off")]
     rerun: softjig_shared::telemetry::Sink,
+    /// The parts to cycle: `all` or a comma-separated list of catalog ids.
+    #[arg(long, default_value = "all")]
+    parts: String,
+    /// Cycles of each part (the parts take turns).
+    #[arg(long, default_value_t = 1)]
+    cycles: u32,
+    /// The run's seed (the twin's random draws).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// The run directory (run.jsonl, report.json); default target/runs/<topology>-<unix time>.
+    #[arg(long, value_name = "DIR")]
+    run_dir: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -154,6 +175,7 @@ fn main() -> ExitCode {
                     .args(&args),
             )
         }
+        Task::Report { run_dir, json } => report(&run_dir, json.as_deref()).map(|_| ()),
         Task::Topics => {
             print!("{}", softjig_shared::topics::markdown_table());
             Ok(())
@@ -210,7 +232,19 @@ fn run_topology(default: &str, args: RunArgs) -> Result<(), String> {
     // Every config is checked before any process starts: a bad file stops the launch here.
     let topology = Topology::load(&file).map_err(|e| e.to_string())?;
     CellConfig::load(&topology.cell_config_path()).map_err(|e| e.to_string())?;
-    PartCatalog::load_dir(&topology.parts_dir_path()).map_err(|e| e.to_string())?;
+    let catalog = PartCatalog::load_dir(&topology.parts_dir_path()).map_err(|e| e.to_string())?;
+    catalog.select(&args.parts)?;
+    if args.cycles == 0 {
+        return Err("--cycles 0: at least one cycle".into());
+    }
+    let run_dir = args.run_dir.clone().unwrap_or_else(|| {
+        let secs = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_secs());
+        paths::target_dir().join(format!("runs/{}-{secs}", topology.name))
+    });
+    let run_dir =
+        std::path::absolute(&run_dir).map_err(|e| format!("{}: {e}", run_dir.display()))?;
     if !args.no_build {
         build_services(args.release)?;
     }
@@ -222,7 +256,12 @@ fn run_topology(default: &str, args: RunArgs) -> Result<(), String> {
         bin_dir: paths::bin_dir(args.release),
         instance: args.instance,
         log_dir: args.log_dir,
-        env: Vec::new(),
+        env: vec![
+            ("SOFTJIG_PARTS".into(), args.parts.clone()),
+            ("SOFTJIG_CYCLES".into(), args.cycles.to_string()),
+            ("SOFTJIG_SEED".into(), args.seed.to_string()),
+            ("SOFTJIG_RUN_DIR".into(), run_dir.display().to_string()),
+        ],
         cell_config: None,
         rerun: args.rerun,
     };
@@ -246,6 +285,16 @@ fn run_topology(default: &str, args: RunArgs) -> Result<(), String> {
     for path in &outcome.leftovers {
         println!("[launcher] left behind: {}", path.display());
     }
+    let safe = if run_dir.join(softjig_shared::runlog::FILE).exists() {
+        let r = report(&run_dir, Some(&run_dir.join("report.json")))?;
+        println!("[launcher] run directory: {}", run_dir.display());
+        r.end_state == "Safe"
+    } else {
+        false
+    };
+    if safe {
+        return Err("the run ended in the safe state".into());
+    }
     match (&outcome.failure, outcome.success()) {
         (_, true) => Ok(()),
         (Some(f), _) => Err(f.clone()),
@@ -254,6 +303,23 @@ fn run_topology(default: &str, args: RunArgs) -> Result<(), String> {
         }
         (None, false) => Err("a process exited with a failure".into()),
     }
+}
+
+/// Prints the run's report and writes it as JSON when asked.
+fn report(
+    run_dir: &std::path::Path,
+    json: Option<&std::path::Path>,
+) -> Result<softjig_shared::runlog::Report, String> {
+    use softjig_shared::runlog;
+    let (records, cut) = runlog::read(&run_dir.join(runlog::FILE))?;
+    let r = runlog::report(&records, cut);
+    print!("{}", runlog::table(&r));
+    if let Some(path) = json {
+        let text = serde_json::to_string_pretty(&r).map_err(|e| e.to_string())?;
+        std::fs::write(path, text).map_err(|e| format!("{}: {e}", path.display()))?;
+        println!("wrote {}", path.display());
+    }
+    Ok(r)
 }
 
 fn test() -> Result<(), String> {

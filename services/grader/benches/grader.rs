@@ -57,7 +57,7 @@ fn main() {
     let frame = Cloud::new(frame);
     let cell = CellConfig::default();
     let t0 = Instant::now();
-    let cropped = crop_to_cavity(&frame, &model, &planned);
+    let cropped = crop_to_cavity(&frame, &model, &planned, None);
     let cleaned = cropped
         .voxel_down_sample(cell.grader.voxel_mm * 1e-3)
         .remove_statistical_outlier(16, 2.0);

@@ -76,14 +76,24 @@ impl CavityModel {
 
 /// The observed points that can belong to the cavity planned at `cf` (same frame as the cloud):
 /// inside a cylinder around C_f's axis of 1.2 × the rim radius, from 5 mm below the apex up to
-/// 1 mm below the rim, so the membrane around the cavity (at the rim's height) stays out.
-pub fn crop_to_cavity(cloud: &Cloud, model: &CavityModel, cf: &Isometry3<f64>) -> Cloud {
+/// 1 mm below the rim, so a flat membrane around the cavity (at the rim's height) stays out.
+/// With `membrane` (the undisturbed surface's height at (x, y), cloud frame) only points at
+/// least 1 mm below it are kept: on a dome the membrane around the cavity falls away below the
+/// rim's height and would otherwise be taken for cavity.
+pub fn crop_to_cavity(
+    cloud: &Cloud,
+    model: &CavityModel,
+    cf: &Isometry3<f64>,
+    membrane: Option<&dyn Fn(f64, f64) -> f64>,
+) -> Cloud {
     let axis = cf.rotation * Vector3::z();
     let radius = model.rim_radius() * 1.2;
     cloud.filtered(|p| {
         let d = p.coords - cf.translation.vector;
         let along = d.dot(&axis);
-        (-0.005..=model.depth - 0.001).contains(&along) && (d - axis * along).norm() <= radius
+        (-0.005..=model.depth - 0.001).contains(&along)
+            && (d - axis * along).norm() <= radius
+            && membrane.is_none_or(|m| p.z < m(p.x, p.y) - 0.001)
     })
 }
 

@@ -13,7 +13,7 @@ use crate::cloud::Cloud;
 use iceoryx2::prelude::*;
 use nalgebra::Point3;
 use nalgebra::{Isometry3, Translation3};
-use softjig_shared::config::CellConfig;
+use softjig_shared::config::{CellConfig, PartCatalog};
 use softjig_shared::convert::{isometry_to_pose, pose_to_isometry};
 use softjig_shared::ipc::{self, Ipc, Pub, Sub};
 use softjig_shared::service::{CommonArgs, Runtime, RuntimeError, Shutdown};
@@ -48,7 +48,16 @@ pub fn cavity_grade(
         depth: plan.d_star_m,
     };
     let cf = pose_to_isometry(&plan.cavity_frame);
-    let crop = crop_to_cavity(observed_jig, &model, &cf);
+    // The undisturbed dome (jig frame): what lies on it is membrane, not cavity.
+    let (rd, ra) = (
+        cell.jig.dome_radius_mm * 1e-3,
+        cell.jig.ring_radius_mm * 1e-3,
+    );
+    let dome = move |x: f64, y: f64| {
+        let r2 = (x * x + y * y).min(ra * ra);
+        (rd * rd - r2).sqrt() - (rd * rd - ra * ra).sqrt()
+    };
+    let crop = crop_to_cavity(observed_jig, &model, &cf, Some(&dome));
     let voxel = g.voxel_mm * 1e-3;
     let crop = crop
         .voxel_down_sample(voxel)
@@ -196,6 +205,85 @@ fn log_placement(
     );
 }
 
+/// A finished grade, for the main thread to publish.
+#[derive(Debug, Clone, Copy)]
+pub enum Graded {
+    /// A cavity grade.
+    Cavity(CavityGrade),
+    /// A placement grade.
+    Placement(PlacementGrade),
+}
+
+/// Grades off the main thread (a full frame takes longer than a heartbeat period), keeping the
+/// parts it has built.
+struct GradeWorker {
+    cell: CellConfig,
+    catalog: PartCatalog,
+    parts: std::collections::HashMap<String, Result<softjig_planner::part::Part, String>>,
+    rec: Option<telemetry::RecordingStream>,
+}
+
+impl GradeWorker {
+    fn grade(&mut self, r: &GradeRequest, plan: Option<&CavityPlan>, observed: &Cloud) -> Graded {
+        if let Some(rec) = &self.rec {
+            telemetry::set_time(rec, softjig_shared::time::monotonic_ns());
+            log_observed(rec, observed);
+        }
+        let no_plan = format!("no plan {} received", r.plan_request_id);
+        let graded = match r.kind {
+            GradeKind::Cavity => Graded::Cavity(match plan {
+                Some(plan) => cavity_grade(&self.cell, plan, observed, r.request_id),
+                None => CavityGrade {
+                    request_id: r.request_id,
+                    outcome: GradeOutcome::Invalid,
+                    transformation: Pose::identity(FrameId::Jig),
+                    fitness: 0.0,
+                    inlier_rmse_m: 0.0,
+                    correspondences: 0,
+                    limit_m: self.cell.grader.cavity_rmse_limit_mm * 1e-3,
+                    reason: Text::new(&no_plan),
+                },
+            }),
+            GradeKind::Placement => Graded::Placement(match plan {
+                Some(plan) => {
+                    let id = plan.part.as_str().to_string();
+                    let (catalog, diameter) =
+                        (&self.catalog, 2.0 * self.cell.jig.ring_radius_mm * 1e-3);
+                    let part = self.parts.entry(id.clone()).or_insert_with(|| {
+                        let cfg = catalog
+                            .get(&id)
+                            .ok_or_else(|| format!("no part {id:?} in the catalog"))?;
+                        softjig_planner::part::Part::build(cfg, diameter).map_err(|e| e.to_string())
+                    });
+                    match part {
+                        Ok(part) => {
+                            let (grade, placement) =
+                                placement_grade(&self.cell, plan, part, observed, r.request_id);
+                            if let (Some(rec), Some(p)) = (&self.rec, placement) {
+                                log_placement(rec, part, &p);
+                            }
+                            grade
+                        }
+                        Err(e) => invalid_placement(r.request_id, plan.spp, e),
+                    }
+                }
+                None => invalid_placement(r.request_id, Pose::identity(FrameId::Jig), &no_plan),
+            }),
+        };
+        if let Some(rec) = &self.rec {
+            let (what, id, outcome, reason) = match &graded {
+                Graded::Cavity(g) => ("cavity", g.request_id, g.outcome, g.reason),
+                Graded::Placement(g) => ("placement", g.request_id, g.outcome, g.reason),
+            };
+            let _ = rec.log(
+                paths::GRADER_LOG,
+                &rerun::TextLog::new(format!("{what} {id}: {outcome:?}, {reason}")),
+            );
+        }
+        graded
+    }
+}
+
 /// configure → run → shutdown.
 pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     let rt = Runtime::configure(SERVICE, args)?;
@@ -205,10 +293,28 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     let cavity_out = Pub::<CavityGrades>::open(&rt.node)?;
     let placement_out = Pub::<PlacementGrades>::open(&rt.node)?;
     let jig_in_world = Translation3::from(convert::vec3(convert::mm_to_m(rt.cell.jig.position_mm)));
-    let catalog = rt.parts()?;
-    let mut parts: std::collections::HashMap<String, Result<softjig_planner::part::Part, String>> =
-        std::collections::HashMap::new();
-    let rec = telemetry::open(SERVICE, &args.rerun).map_err(RuntimeError::Service)?;
+    let mut worker = GradeWorker {
+        cell: rt.cell.clone(),
+        catalog: rt.parts()?,
+        parts: std::collections::HashMap::new(),
+        rec: telemetry::open(SERVICE, &args.rerun).map_err(RuntimeError::Service)?,
+    };
+    type Job = (GradeRequest, Option<CavityPlan>, std::sync::Arc<Cloud>);
+    let (to_worker, jobs) = std::sync::mpsc::channel::<Job>();
+    let (done, results) = std::sync::mpsc::channel::<Graded>();
+    let thread = std::thread::Builder::new()
+        .name("grader-worker".into())
+        .spawn(move || {
+            for (r, plan, observed) in jobs {
+                if done
+                    .send(worker.grade(&r, plan.as_ref(), &observed))
+                    .is_err()
+                {
+                    break;
+                }
+            }
+        })
+        .map_err(|e| RuntimeError::Service(format!("worker thread: {e}")))?;
     rt.set_detail("ready: cavity and placement grading");
 
     let waitset = WaitSetBuilder::new()
@@ -222,6 +328,8 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
         .attach_notification(clouds.listener())
         .map_err(ipc::waitset_error)?;
     if let Some(how) = live.start()? {
+        drop(to_worker);
+        let _ = thread.join();
         return Ok(how);
     }
     let mut latest_plans: Vec<CavityPlan> = Vec::new();
@@ -251,103 +359,30 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
                 let camera_in_world = convert::pose_to_isometry(&header.camera_pose);
                 let to_jig: Isometry3<f64> =
                     Isometry3::from(jig_in_world).inverse() * camera_in_world;
-                let observed = Cloud::from_wire(sample.payload()).transformed(&to_jig);
+                let observed =
+                    std::sync::Arc::new(Cloud::from_wire(sample.payload()).transformed(&to_jig));
                 drop(sample);
-                if let Some(rec) = &rec {
-                    telemetry::set_time(rec, softjig_shared::time::monotonic_ns());
-                    log_observed(rec, &observed);
-                }
                 for r in pending.drain(..) {
                     let plan = latest_plans
                         .iter()
-                        .find(|p| p.request_id == r.plan_request_id);
-                    match r.kind {
-                        GradeKind::Cavity => {
-                            let grade = match plan {
-                                Some(plan) => cavity_grade(&rt.cell, plan, &observed, r.request_id),
-                                None => CavityGrade {
-                                    request_id: r.request_id,
-                                    outcome: GradeOutcome::Invalid,
-                                    transformation: Pose::identity(FrameId::Jig),
-                                    fitness: 0.0,
-                                    inlier_rmse_m: 0.0,
-                                    correspondences: 0,
-                                    limit_m: rt.cell.grader.cavity_rmse_limit_mm * 1e-3,
-                                    reason: Text::new(&format!(
-                                        "no plan {} received",
-                                        r.plan_request_id
-                                    )),
-                                },
-                            };
-                            if let Some(rec) = &rec {
-                                let _ = rec.log(
-                                    paths::GRADER_LOG,
-                                    &rerun::TextLog::new(format!(
-                                        "cavity {}: {:?}, {}",
-                                        grade.request_id,
-                                        grade.outcome,
-                                        grade.reason.as_str()
-                                    )),
-                                );
-                            }
-                            cavity_out.send(grade)?;
-                        }
-                        GradeKind::Placement => {
-                            let grade = match plan {
-                                Some(plan) => {
-                                    let id = plan.part.as_str().to_string();
-                                    let part = parts.entry(id.clone()).or_insert_with(|| {
-                                        let cfg = catalog.get(&id).ok_or_else(|| {
-                                            format!("no part {id:?} in the catalog")
-                                        })?;
-                                        softjig_planner::part::Part::build(
-                                            cfg,
-                                            2.0 * rt.cell.jig.ring_radius_mm * 1e-3,
-                                        )
-                                        .map_err(|e| e.to_string())
-                                    });
-                                    match part {
-                                        Ok(part) => {
-                                            let (grade, placement) = placement_grade(
-                                                &rt.cell,
-                                                plan,
-                                                part,
-                                                &observed,
-                                                r.request_id,
-                                            );
-                                            if let (Some(rec), Some(p)) = (&rec, placement) {
-                                                log_placement(rec, part, &p);
-                                            }
-                                            grade
-                                        }
-                                        Err(e) => invalid_placement(r.request_id, plan.spp, e),
-                                    }
-                                }
-                                None => invalid_placement(
-                                    r.request_id,
-                                    Pose::identity(FrameId::Jig),
-                                    &format!("no plan {} received", r.plan_request_id),
-                                ),
-                            };
-                            if let Some(rec) = &rec {
-                                let _ = rec.log(
-                                    paths::GRADER_LOG,
-                                    &rerun::TextLog::new(format!(
-                                        "placement {}: {:?}, {}",
-                                        grade.request_id,
-                                        grade.outcome,
-                                        grade.reason.as_str()
-                                    )),
-                                );
-                            }
-                            placement_out.send(grade)?;
-                        }
-                    }
+                        .find(|p| p.request_id == r.plan_request_id)
+                        .copied();
+                    to_worker
+                        .send((r, plan, observed.clone()))
+                        .map_err(|_| RuntimeError::Service("the grading thread stopped".into()))?;
                 }
             }
+        }
+        while let Ok(g) = results.try_recv() {
+            match g {
+                Graded::Cavity(g) => cavity_out.send(g)?,
+                Graded::Placement(g) => placement_out.send(g)?,
+            };
         }
         Ok(())
     };
     let result = ipc::process(&waitset, |id| handle(id).map(|()| true));
+    drop(to_worker);
+    let _ = thread.join();
     Ok(result?.into())
 }

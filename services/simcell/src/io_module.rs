@@ -71,6 +71,11 @@ impl PressureProbe {
     pub fn pressure_pa(&self) -> f64 {
         self.0.advanced().model.pressure_pa
     }
+
+    /// Injects a leak, Pa/s (0 to stop it): the twin's fault injection.
+    pub fn set_leak(&self, leak_pa_s: f64) {
+        self.0.advanced().model.leak_pa_s = leak_pa_s;
+    }
 }
 
 impl Shared {

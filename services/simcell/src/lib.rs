@@ -9,9 +9,11 @@
 //! trials per part).
 //!
 //! As a process (node `simcell`) it serves the I/O module, runs the robot thread (500 Hz) and
-//! the world thread: at `camera.rate_hz` the jig model advances with the pneumatic pressure and
-//! the held stamp, and the camera publishes its cloud zero-copy on `softjig/camera/cloud`.
-//! Parts are not placed in the running twin yet (the campaign drops them offline).
+//! the world thread: at `camera.rate_hz` the [`scene`] advances (the jig with the pneumatic
+//! pressure and the held stamp; the part presented, carried, dropped and handed off as the robot
+//! and the supervisor's cycle go), and the camera publishes its cloud zero-copy on
+//! `softjig/camera/cloud`. Ground truth (the surface, the part's pose) goes to rerun and to the
+//! twin's own log, never to the services.
 
 pub mod camera;
 pub mod campaign;
@@ -20,6 +22,7 @@ pub mod io_module;
 pub mod jig;
 pub mod pneumatics;
 pub mod robot;
+pub mod scene;
 
 use softjig_shared::ServiceId;
 use softjig_shared::service::{CommonArgs, Runtime, RuntimeError, Shutdown};
@@ -29,8 +32,11 @@ pub const SERVICE: ServiceId = ServiceId::Simcell;
 
 /// configure → run → shutdown. Serves the I/O module (Modbus TCP on `[io] host:port`) while
 /// alive; the robot, jig, camera and drop models land with the twin's issue.
-pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
-    let rt = Runtime::configure(SERVICE, args)?;
+pub fn run(args: &CommonArgs, seed: Option<u64>) -> Result<Shutdown, RuntimeError> {
+    let mut rt = Runtime::configure(SERVICE, args)?;
+    if let Some(seed) = seed {
+        rt.cell.twin.seed = seed;
+    }
     let io = &rt.cell.io;
     let addr = std::net::ToSocketAddrs::to_socket_addrs(&(io.host.as_str(), io.port))
         .ok()
@@ -46,15 +52,19 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     .map_err(|e| RuntimeError::Service(format!("cannot serve the I/O module on {addr}: {e}")))?;
     tracing::info!("simcell: I/O module (Modbus TCP) on {}", server.addr());
     rt.set_detail(&format!(
-        "I/O module on {} (pneumatics), robot, jig and camera; parts not placed yet",
+        "I/O module on {} (pneumatics), robot, jig, part and camera",
         server.addr()
     ));
+    let catalog = softjig_shared::config::PartCatalog::load_dir(&rt.topology.parts_dir_path())
+        .map_err(|e| RuntimeError::Service(e.to_string()))?;
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let slot = std::sync::Arc::new(robot::PartSlot::default());
     let robot = {
         let (instance, cell, stop) = (rt.instance.clone(), rt.cell.clone(), stop.clone());
+        let slot = slot.clone();
         std::thread::Builder::new()
             .name("simcell-robot".into())
-            .spawn(move || robot_thread(&instance, &cell, &stop))
+            .spawn(move || robot_thread(&instance, &cell, &stop, &slot))
             .map_err(|e| RuntimeError::Service(format!("cannot start the robot model: {e}")))?
     };
     let rec =
@@ -64,7 +74,10 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
         let probe = server.probe();
         std::thread::Builder::new()
             .name("simcell-world".into())
-            .spawn(move || world_thread(&instance, &cell, &stop, &probe, rec.as_ref()))
+            .spawn(move || {
+                let scene = scene::Scene::new(&cell, catalog);
+                world_thread(&instance, &cell, scene, &stop, &probe, &slot, rec.as_ref())
+            })
             .map_err(|e| RuntimeError::Service(format!("cannot start the world model: {e}")))?
     };
     let result = rt.run_while(|| !robot.is_finished() && !world.is_finished());
@@ -86,18 +99,35 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
 fn world_thread(
     instance: &str,
     cell: &softjig_shared::config::CellConfig,
+    mut scene: scene::Scene,
     stop: &std::sync::atomic::AtomicBool,
     probe: &io_module::PressureProbe,
+    slot: &robot::PartSlot,
     rec: Option<&softjig_shared::telemetry::RecordingStream>,
 ) -> Result<(), RuntimeError> {
     use iceoryx2::prelude::*;
     use softjig_shared::ipc::{self, Ipc, Pub, Sub};
-    use softjig_shared::topics::RobotStates;
+    use softjig_shared::topics::{Plans, RobotStates, SupervisorStates};
     use softjig_shared::{CameraIntrinsics, CloudHeader, FrameId, Holding};
     let node = ipc::node(instance, SERVICE, false)?;
     let clouds = Pub::open_clouds(&node)?;
     let robot_states = Sub::<RobotStates>::open(&node)?;
+    let plans = Sub::<Plans>::open(&node)?;
+    let supervisor = Sub::<SupervisorStates>::open(&node)?;
     let mut held: Option<nalgebra::Vector3<f64>> = None;
+    let happened = |h: Result<Option<scene::Happening>, String>| -> Result<(), RuntimeError> {
+        // The twin's own log of ground truth.
+        if let Some(h) = h.map_err(RuntimeError::Service)? {
+            tracing::info!("simcell: {h:?}");
+            if let Some(rec) = rec {
+                let _ = rec.log(
+                    format!("{}/events", softjig_shared::telemetry::paths::TRUTH),
+                    &rerun::TextLog::new(format!("{h:?}")),
+                );
+            }
+        }
+        Ok(())
+    };
     let waitset = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Ipc>()
@@ -106,10 +136,7 @@ fn world_thread(
     let _tick = waitset
         .attach_interval(period)
         .map_err(ipc::waitset_error)?;
-    let mut jig = jig::JigModel::new(cell);
     let cam = camera::Camera::new(cell);
-    let jig_origin =
-        softjig_shared::convert::vec3(softjig_shared::convert::mm_to_m(cell.jig.position_mm));
     let mut rng = softjig_shared::rng::Rng::new(cell.twin.seed ^ 0xCA3E);
     let mut frame = Vec::with_capacity(softjig_shared::MAX_CLOUD_POINTS);
     let (mut last, mut seq) = (softjig_shared::time::monotonic_ns(), 0u64);
@@ -118,27 +145,55 @@ fn world_thread(
         waitset
             .wait_and_process_once(|_| CallbackProgression::Continue)
             .map_err(ipc::waitset_error)?;
-        let now = softjig_shared::time::monotonic_ns();
+        while let Some(plan) = plans.take()? {
+            scene.on_plan(&plan);
+        }
+        while let Some(s) = supervisor.take()? {
+            happened(scene.on_supervisor(&s))?;
+        }
         while let Some(state) = robot_states.take()? {
             held = (state.holding == Holding::Stamp).then(|| {
                 let tcp = softjig_shared::convert::pose_to_isometry(&state.tcp);
                 robot::stamp_apex(&tcp, cell.stamp.height_mm * 1e-3)
             });
+            happened(scene.on_robot(&state))?;
         }
-        let in_jig = held.map(|a| [a.x - jig_origin.x, a.y - jig_origin.y, a.z - jig_origin.z]);
-        jig.step(
+        slot.set(scene.graspable());
+        let now = softjig_shared::time::monotonic_ns();
+        let stamp = scene.stamp_in_jig(held);
+        if let Some(leak) = scene.step(
             (now - last) as f64 * 1e-9,
             probe.pressure_pa() * 1e-3,
-            in_jig,
-        );
+            stamp,
+        ) {
+            probe.set_leak(leak);
+            happened(Ok(Some(scene::Happening::Fault(if leak > 0.0 {
+                "leak opened"
+            } else {
+                "leak closed"
+            }))))?;
+        }
         last = now;
-        cam.render(&jig, None, &mut rng, &mut frame);
+        let pose = scene.part_pose();
+        let part = scene
+            .part
+            .as_ref()
+            .zip(pose.as_ref())
+            .map(|(p, pose)| (&p.mesh, pose));
+        cam.render(&scene.jig, part, &mut rng, &mut frame);
         seq += 1;
         // Once a second: the cloud and the ground truth to rerun (not a real-time thread).
         if let Some(rec) = rec
             && seq % (cell.camera.rate_hz.round() as u64).max(1) == 1
         {
-            log_world(rec, now, &jig, &cam, &frame);
+            log_world(
+                rec,
+                now,
+                &scene,
+                softjig_shared::convert::mm_to_m(cell.jig.position_mm),
+                &cam,
+                &frame,
+            );
         }
         clouds.publish_with(
             frame.len(),
@@ -167,7 +222,8 @@ fn world_thread(
 fn log_world(
     rec: &softjig_shared::telemetry::RecordingStream,
     now: u64,
-    jig: &jig::JigModel,
+    scene: &scene::Scene,
+    cell_jig_m: [f64; 3],
     cam: &camera::Camera,
     frame: &[softjig_shared::CloudPoint],
 ) {
@@ -187,6 +243,20 @@ fn log_world(
         paths::CLOUD,
         &rerun::Points3D::new(pts).with_radii([0.0005]),
     );
+    let jig = &scene.jig;
+    let _ = rec.log_static(
+        paths::JIG,
+        &rerun::Transform3D::from_translation(cell_jig_m.map(|c| c as f32)),
+    );
+    if let (Some(p), Some(pose)) = (&scene.part, scene.part_pose()) {
+        let _ = rec.log(
+            format!("{}/part", paths::TRUTH),
+            &softjig_planner::telemetry::part_mesh(&p.part, &pose)
+                .with_albedo_factor(rerun::Rgba32::from_rgb(200, 120, 60)),
+        );
+    } else {
+        let _ = rec.log(format!("{}/part", paths::TRUTH), &rerun::Clear::flat());
+    }
     let (v, t) = jig.mesh(2);
     let v: Vec<[f32; 3]> = v.iter().map(|p| p.map(|c| c as f32)).collect();
     let _ = rec.log(
@@ -206,6 +276,7 @@ fn robot_thread(
     instance: &str,
     cell: &softjig_shared::config::CellConfig,
     stop: &std::sync::atomic::AtomicBool,
+    slot: &robot::PartSlot,
 ) -> Result<(), RuntimeError> {
     let cfg = &cell.robot;
     use iceoryx2::prelude::*;
@@ -234,6 +305,7 @@ fn robot_thread(
         }
         setpoints.clear_events();
         let now = softjig_shared::time::monotonic_ns();
+        model.part = slot.get();
         model.step((now - last) as f64 * 1e-9);
         last = now;
         states.send(model.state(now))?;

@@ -13,6 +13,9 @@ use std::process::ExitCode;
 struct Cli {
     #[command(flatten)]
     common: CommonArgs,
+    /// The seed of the twin's random draws in a cell run (overrides `twin.seed`).
+    #[arg(long, env = "SOFTJIG_SEED")]
+    seed: Option<u64>,
     #[command(subcommand)]
     command: Option<Command>,
 }
@@ -61,7 +64,10 @@ fn main() -> ExitCode {
         threads,
     }) = cli.command
     else {
-        return service::exit_code(softjig_simcell::SERVICE, softjig_simcell::run(&cli.common));
+        return service::exit_code(
+            softjig_simcell::SERVICE,
+            softjig_simcell::run(&cli.common, cli.seed),
+        );
     };
     let what_if = match what_if {
         Remedy::None => WhatIf::None,
@@ -100,16 +106,7 @@ fn run_campaign(
     let (topology, cell) = common.load_configs().map_err(|e| e.to_string())?;
     let catalog = softjig_shared::config::PartCatalog::load_dir(&topology.parts_dir_path())
         .map_err(|e| e.to_string())?;
-    let ids: Vec<String> = if parts == "all" {
-        catalog.parts.iter().map(|p| p.id.clone()).collect()
-    } else {
-        parts.split(',').map(|s| s.trim().to_string()).collect()
-    };
-    for id in &ids {
-        if catalog.get(id).is_none() {
-            return Err(format!("--parts: no part {id:?} in the catalog"));
-        }
-    }
+    let ids = catalog.select(parts)?;
     std::fs::create_dir_all(run_dir).map_err(|e| format!("{}: {e}", run_dir.display()))?;
     let progress = |done: usize, total: usize| {
         let width = 40;

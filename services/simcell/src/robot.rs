@@ -8,13 +8,20 @@
 //! **The stamp.** It waits at `stamp.holder_position_mm`. Closing the gripper with the TCP
 //! within [`GRAB_RADIUS`] of it picks it up (the fingers stop on its handle,
 //! [`STAMP_HANDLE`] wide); opening releases it where it is (back in the holder when within the
-//! radius). Held, its apex lies `stamp.height_mm` along the TCP's z axis. Parts are not picked
-//! by this model yet. Limits: no joint space, no dynamics beyond the lag, no collisions.
+//! radius). Held, its apex lies `stamp.height_mm` along the TCP's z axis.
+//!
+//! **The part.** The world thread says where a graspable part is ([`Graspable`]: its COM, its
+//! radius about the COM and its width between the fingers, through a [`PartSlot`]). Closing with
+//! the TCP inside that radius grasps it: the fingers stop at its width and the state says
+//! `Holding::Part`; opening wider releases it (the world thread then drops it). Limits: no
+//! joint space, no dynamics beyond the lag, no collisions, no finger contact mechanics (a grasp
+//! is a rigid attachment where the fingers closed).
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use softjig_shared::config::RobotConfig;
 use softjig_shared::convert::{isometry_to_pose, pose_to_isometry};
 use softjig_shared::{FrameId, GripperAction, Holding, RobotSetpoint, RobotState};
+use std::sync::atomic::{AtomicU64, Ordering};
 
 /// How close the TCP must be to the stamp to pick it up, m.
 pub const GRAB_RADIUS: f64 = 0.005;
@@ -27,6 +34,56 @@ pub fn stamp_apex(tcp: &Isometry3<f64>, length: f64) -> Vector3<f64> {
     tcp.translation.vector + tcp.rotation * Vector3::z() * length
 }
 
+/// A part the fingers can close on, world frame, m.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Graspable {
+    /// Its COM.
+    pub com: Vector3<f64>,
+    /// The TCP must be this close to the COM (the part's radius about it).
+    pub radius: f64,
+    /// The fingers stop at this opening.
+    pub width: f64,
+}
+
+/// The world thread's [`Graspable`] for the robot thread, without a lock: a seqlock of five
+/// words (the robot's 500 Hz loop never waits on the world thread).
+#[derive(Debug, Default)]
+pub struct PartSlot {
+    seq: AtomicU64,
+    words: [AtomicU64; 5],
+}
+
+impl PartSlot {
+    /// Publishes `g` (`None`: nothing to grasp). One writer only.
+    pub fn set(&self, g: Option<Graspable>) {
+        let w = g.map_or([f64::NAN; 5], |g| {
+            [g.com.x, g.com.y, g.com.z, g.radius, g.width]
+        });
+        self.seq.fetch_add(1, Ordering::AcqRel); // odd: writing
+        for (slot, v) in self.words.iter().zip(w) {
+            slot.store(v.to_bits(), Ordering::Release);
+        }
+        self.seq.fetch_add(1, Ordering::AcqRel); // even: done
+    }
+
+    /// The latest value; retries while a write is in progress.
+    pub fn get(&self) -> Option<Graspable> {
+        loop {
+            let before = self.seq.load(Ordering::Acquire);
+            let w: [f64; 5] =
+                std::array::from_fn(|i| f64::from_bits(self.words[i].load(Ordering::Acquire)));
+            if before.is_multiple_of(2) && self.seq.load(Ordering::Acquire) == before {
+                return (!w[3].is_nan()).then(|| Graspable {
+                    com: Vector3::new(w[0], w[1], w[2]),
+                    radius: w[3],
+                    width: w[4],
+                });
+            }
+            std::hint::spin_loop();
+        }
+    }
+}
+
 /// The robot model.
 #[derive(Debug, Clone)]
 pub struct Robot {
@@ -36,6 +93,10 @@ pub struct Robot {
     pub stamp_length: f64,
     /// What the fingers hold.
     pub holding: Holding,
+    /// The part the fingers could close on, if any (set by the world before each step).
+    pub part: Option<Graspable>,
+    /// The part's width while held, m.
+    held_width: f64,
     tcp: Isometry3<f64>,
     target: Isometry3<f64>,
     width_m: f64,
@@ -69,6 +130,8 @@ impl Robot {
             stamp_rest: Vector3::new(f64::NAN, f64::NAN, f64::NAN),
             stamp_length: 0.0,
             holding: Holding::Nothing,
+            part: None,
+            held_width: 0.0,
             tcp: home,
             target: home,
             width_m: 0.08,
@@ -108,16 +171,29 @@ impl Robot {
             {
                 self.holding = Holding::Stamp;
             }
+            Holding::Nothing
+                if closing
+                    && let Some(p) = self.part
+                    && (self.tcp.translation.vector - p.com).norm() <= p.radius
+                    && self.width_m > p.width
+                    && self.width_m - self.finger_speed_m_s * dt_s <= p.width =>
+            {
+                self.holding = Holding::Part;
+                self.held_width = p.width;
+            }
             Holding::Stamp if self.target_width_m > STAMP_HANDLE => {
                 self.holding = Holding::Nothing;
                 self.stamp_rest = self.tcp.translation.vector;
             }
+            Holding::Part if self.target_width_m > self.held_width => {
+                self.holding = Holding::Nothing;
+            }
             _ => {}
         }
-        let floor = if self.holding == Holding::Stamp {
-            STAMP_HANDLE
-        } else {
-            0.0
+        let floor = match self.holding {
+            Holding::Stamp => STAMP_HANDLE,
+            Holding::Part => self.held_width,
+            Holding::Nothing => 0.0,
         };
         let dw = self.target_width_m.max(floor) - self.width_m;
         let max = self.finger_speed_m_s * dt_s;

@@ -1,13 +1,17 @@
 //! # supervisor
 //!
-//! The cell's conductor. Today it runs the foundation's **status round trip**: wait for the
-//! first heartbeat of every service of the topology, ask them all for their status over
-//! iceoryx2 ([`StatusRequests`] → [`StatusReports`]), print the answers, and exit 0 (the
-//! topology marks it `ends_run`, so the launcher then stops the rest). The regrasp cycle's
-//! state machine lands with its own issue.
+//! The cell's conductor. Every mode first runs the **status round trip**: wait for the first
+//! heartbeat of every service of the topology, ask them all for their status over iceoryx2
+//! ([`StatusRequests`] → [`StatusReports`]) and print the answers. `--mode round-trip` then
+//! exits 0 (the topology marks the supervisor `ends_run`, so the launcher stops the rest);
+//! `--mode cycle` runs the regrasp cycle ([`cycle`], over iceoryx2 in [`driver`]) for the parts
+//! asked and exits 0 when every cycle ran, non-zero in the safe state.
 //!
-//! The logic ([`RoundTrip`]) is plain data in, decisions out, and is unit-tested without IPC;
-//! [`run`] only moves messages between it and iceoryx2.
+//! The logic ([`RoundTrip`], [`cycle::Cycle`]) is plain data in, decisions out, and is
+//! unit-tested without IPC; [`run`] only moves messages between it and iceoryx2.
+
+pub mod cycle;
+pub mod driver;
 
 use iceoryx2::prelude::*;
 use softjig_shared::ipc::{self, Ipc, IpcError, Pub, Sub};
@@ -29,6 +33,8 @@ pub const SERVICE: ServiceId = ServiceId::Supervisor;
 pub enum Mode {
     /// Ask every service for its status, print the answers, exit 0.
     RoundTrip,
+    /// The round trip, then the regrasp cycles.
+    Cycle,
     /// Stay alive (heartbeat, status) until SIGINT/SIGTERM.
     Serve,
 }
@@ -132,62 +138,107 @@ impl RoundTrip {
     }
 }
 
-struct Ports {
-    heartbeats: Sub<Heartbeats>,
-    requests: Pub<StatusRequests>,
-    reports: Sub<StatusReports>,
+/// Publishes the supervisor's state and logs it to rerun (a timeline of states, the reasons as
+/// text logs).
+pub struct StatePublisher {
     states: Pub<SupervisorStates>,
     rec: Option<telemetry::RecordingStream>,
 }
 
-impl Ports {
-    fn publish_state(&self, state: CellState, reason: &str) -> Result<(), IpcError> {
+impl core::fmt::Debug for StatePublisher {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("StatePublisher")
+            .field("rerun", &self.rec.is_some())
+            .finish_non_exhaustive()
+    }
+}
+
+impl StatePublisher {
+    /// Publishes `s`, stamped now.
+    pub fn publish(&self, mut s: SupervisorState) -> Result<(), IpcError> {
+        s.stamp_ns = monotonic_ns();
         if let Some(rec) = &self.rec {
-            // The state as a timeline entry, its reason as a text log.
-            telemetry::set_time(rec, monotonic_ns());
-            let level = if state == CellState::Safe {
+            telemetry::set_time(rec, s.stamp_ns);
+            let level = if s.state == CellState::Safe {
                 "ERROR"
             } else {
                 "INFO"
             };
             let _ = rec.log(
                 telemetry::paths::SUPERVISOR_STATE,
-                &rerun::TextLog::new(format!("{state:?}: {reason}")).with_level(level),
+                &rerun::TextLog::new(format!(
+                    "cycle {} {} {:?}: {}",
+                    s.cycle, s.part, s.state, s.reason
+                ))
+                .with_level(level),
+            );
+            let _ = rec.log(
+                format!("{}/index", telemetry::paths::SUPERVISOR_STATE),
+                &rerun::Scalars::new([s.state as u8 as f64]),
             );
         }
-        self.states
-            .send(SupervisorState {
-                stamp_ns: monotonic_ns(),
-                state,
-                cycle: 0,
-                part: Text::empty(),
-                attempt: 0,
-                reason: Text::new(reason),
-            })
-            .map(|_| ())
+        self.states.send(s).map(|_| ())
+    }
+
+    fn simple(&self, state: CellState, reason: &str) -> Result<(), IpcError> {
+        self.publish(SupervisorState {
+            stamp_ns: 0,
+            state,
+            cycle: 0,
+            part: Text::empty(),
+            attempt: 0,
+            reason: Text::new(reason),
+        })
+    }
+}
+
+struct Ports<'a> {
+    heartbeats: Sub<Heartbeats>,
+    requests: Pub<StatusRequests>,
+    reports: Sub<StatusReports>,
+    states: &'a StatePublisher,
+}
+
+impl Ports<'_> {
+    fn publish_state(&self, state: CellState, reason: &str) -> Result<(), IpcError> {
+        self.states.simple(state, reason)
     }
 }
 
 /// configure → run (the mode) → shutdown.
-pub fn run(args: &CommonArgs, mode: Mode) -> Result<Shutdown, RuntimeError> {
+pub fn run(
+    args: &CommonArgs,
+    mode: Mode,
+    cycles: &driver::CycleOptions,
+) -> Result<Shutdown, RuntimeError> {
     let rt = Runtime::configure(SERVICE, args)?;
-    match mode {
-        Mode::Serve => {
-            rt.set_detail("serving: regrasp cycle not implemented yet");
-            rt.run_until_stopped()
-        }
-        Mode::RoundTrip => round_trip(&rt, &args.rerun),
+    if mode == Mode::Serve {
+        rt.set_detail("serving (no cycle)");
+        return rt.run_until_stopped();
     }
+    let states = StatePublisher {
+        states: Pub::open(&rt.node)?,
+        rec: telemetry::open(SERVICE, &args.rerun).map_err(RuntimeError::Service)?,
+    };
+    let trip = round_trip(&rt, &states, mode == Mode::RoundTrip)?;
+    if mode == Mode::RoundTrip || trip != Shutdown::Finished {
+        return Ok(trip);
+    }
+    rt.set_detail(&format!("regrasp cycle over {} parts", cycles.parts.len()));
+    let out = driver::run_cycles(&rt, &states, cycles);
+    if let Some(rec) = &states.rec {
+        let _ = rec.flush_blocking();
+    }
+    out
 }
 
-fn round_trip(rt: &Runtime, rerun: &telemetry::Sink) -> Result<Shutdown, RuntimeError> {
+fn round_trip(rt: &Runtime, states: &StatePublisher, last: bool) -> Result<Shutdown, RuntimeError> {
     rt.set_detail("status round trip");
     let ports = Ports {
         heartbeats: Sub::open(&rt.node)?,
         requests: Pub::open(&rt.node)?,
         reports: Sub::open(&rt.node)?,
-        states: Pub::open(&rt.node)?,
-        rec: telemetry::open(SERVICE, rerun).map_err(RuntimeError::Service)?,
+        states,
     };
     let mut trip = RoundTrip::new(rt.topology.services());
     let started = Instant::now();
@@ -282,7 +333,9 @@ fn round_trip(rt: &Runtime, rerun: &telemetry::Sink) -> Result<Shutdown, Runtime
                 trip.expected.len(),
                 trip.table()
             );
-            ports.publish_state(CellState::Done, "status round trip complete")?;
+            if last {
+                ports.publish_state(CellState::Done, "status round trip complete")?;
+            }
             Ok(Shutdown::Finished)
         }
         Some(Err(e)) => {

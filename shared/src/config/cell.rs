@@ -35,6 +35,75 @@ pub struct CellConfig {
     pub planner: PlannerConfig,
     /// The digital twin's models (sim only).
     pub twin: TwinConfig,
+    /// The regrasp cycle: stations, speeds, dwell, timeouts and retries.
+    pub supervisor: SupervisorConfig,
+}
+
+/// What the cell does when a cycle fails after its retries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OnCycleFailure {
+    /// Log the failure and start the next part.
+    Continue,
+    /// Log the failure and end the run (exit non-zero).
+    Stop,
+}
+
+/// The supervisor's regrasp cycle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SupervisorConfig {
+    /// Where the feeder presents a part: the origin of its frame, world frame, mm. It holds the
+    /// part in its planned SPP's orientation (in sim the twin places it so, with the grasp
+    /// uncertainty of `twin.release_sigma_*`).
+    pub pick_station_mm: [f64; 3],
+    /// Where the regrasped part is handed off: the TCP, world frame, mm.
+    pub handoff_position_mm: [f64; 3],
+    /// Free moves approach and leave every station this far above it, mm.
+    pub clearance_mm: f64,
+    /// Speed of free moves, as a fraction of the motion limits, (0, 1].
+    pub free_speed: f64,
+    /// Speed of the press, the descents and the release, (0, 1].
+    pub contact_speed: f64,
+    /// Time the dropped part is given to come to rest before it is graded, ms.
+    pub settle_ms: u64,
+    /// Longest wait for the planner's answer, ms.
+    pub plan_timeout_ms: u64,
+    /// Longest wait for one motion, ms.
+    pub motion_timeout_ms: u64,
+    /// Longest wait for a vacuum action (reset, jam), ms.
+    pub vacuum_timeout_ms: u64,
+    /// Longest wait for a grade, ms.
+    pub grade_timeout_ms: u64,
+    /// A cavity that fails its grade is reset and stamped again at most this often.
+    pub max_restamps: u32,
+    /// A placement that fails its grade is picked and dropped again at most this often.
+    pub max_redrops: u32,
+    /// What a cycle that failed after its retries does to the run.
+    pub on_cycle_failure: OnCycleFailure,
+    /// More than this many new deadline overruns of the 1 kHz loop in one motion → safe state.
+    pub max_overruns_per_motion: u64,
+}
+
+impl Default for SupervisorConfig {
+    fn default() -> Self {
+        Self {
+            pick_station_mm: [450.0, 200.0, 20.0],
+            handoff_position_mm: [300.0, 200.0, 150.0],
+            clearance_mm: 40.0,
+            free_speed: 1.0,
+            contact_speed: 0.25,
+            settle_ms: 700,
+            plan_timeout_ms: 60_000,
+            motion_timeout_ms: 15_000,
+            vacuum_timeout_ms: 10_000,
+            grade_timeout_ms: 10_000,
+            max_restamps: 1,
+            max_redrops: 2,
+            on_cycle_failure: OnCycleFailure::Continue,
+            max_overruns_per_motion: 100,
+        }
+    }
 }
 
 /// The digital twin's physical parameters (sim only; the cell ignores them).
@@ -63,6 +132,15 @@ pub struct TwinConfig {
     pub physics_step_ms: f64,
     /// Seed of every random draw of the twin.
     pub seed: u64,
+    /// Fault injection: in these cycles (from 0) the first stamping is spoiled (the jig
+    /// jams before the stamp is down: a cavity of a third of the depth).
+    pub fault_bad_cavity_cycles: Vec<u32>,
+    /// Fault injection: in these cycles the first release slips 30 mm sideways.
+    pub fault_failed_drop_cycles: Vec<u32>,
+    /// Fault injection: in these cycles a leak of `fault_leak_kpa_s` opens once the jig jams.
+    pub fault_leak_cycles: Vec<u32>,
+    /// The injected leak, kPa/s.
+    pub fault_leak_kpa_s: f64,
 }
 
 impl Default for TwinConfig {
@@ -79,6 +157,10 @@ impl Default for TwinConfig {
             dropout_fraction: 0.01,
             physics_step_ms: 0.5,
             seed: 7,
+            fault_bad_cavity_cycles: Vec::new(),
+            fault_failed_drop_cycles: Vec::new(),
+            fault_leak_cycles: Vec::new(),
+            fault_leak_kpa_s: 20.0,
         }
     }
 }
@@ -802,6 +884,43 @@ impl CellConfig {
             tw.physics_step_ms,
             "must be in [0.1, 10] ms",
         )?;
+        c.positive("twin.fault_leak_kpa_s", tw.fault_leak_kpa_s)?;
+
+        let sv = &self.supervisor;
+        for (field, v) in [
+            ("supervisor.pick_station_mm", &sv.pick_station_mm),
+            ("supervisor.handoff_position_mm", &sv.handoff_position_mm),
+        ] {
+            c.finite_all(field, v)?;
+            for (i, x) in v.iter().enumerate() {
+                c.that(
+                    (m.workspace_min_mm[i]..=m.workspace_max_mm[i]).contains(x),
+                    &format!("{field}[{i}]"),
+                    *x,
+                    "must lie inside the motion workspace",
+                )?;
+            }
+        }
+        c.positive("supervisor.clearance_mm", sv.clearance_mm)?;
+        for (field, v) in [
+            ("supervisor.free_speed", sv.free_speed),
+            ("supervisor.contact_speed", sv.contact_speed),
+        ] {
+            c.that(
+                v.is_finite() && v > 0.0 && v <= 1.0,
+                field,
+                v,
+                "must be a fraction of the motion limits in (0, 1]",
+            )?;
+        }
+        for (field, v) in [
+            ("supervisor.plan_timeout_ms", sv.plan_timeout_ms),
+            ("supervisor.motion_timeout_ms", sv.motion_timeout_ms),
+            ("supervisor.vacuum_timeout_ms", sv.vacuum_timeout_ms),
+            ("supervisor.grade_timeout_ms", sv.grade_timeout_ms),
+        ] {
+            c.that(v > 0, field, v, "must be above 0")?;
+        }
 
         let r = &self.robot;
         c.finite_all("robot.home_position_mm", &r.home_position_mm)?;

@@ -262,4 +262,25 @@ impl PartCatalog {
     pub fn get(&self, id: &str) -> Option<&PartConfig> {
         self.parts.iter().find(|p| p.id == id)
     }
+
+    /// The ids a `--parts` option names: `all` (the catalog's order) or a comma-separated list;
+    /// an unknown id is an error listing the known ones.
+    pub fn select(&self, spec: &str) -> Result<Vec<String>, String> {
+        let ids: Vec<String> = if spec == "all" {
+            self.parts.iter().map(|p| p.id.clone()).collect()
+        } else {
+            spec.split(',').map(|s| s.trim().to_string()).collect()
+        };
+        if let Some(bad) = ids.iter().find(|id| self.get(id).is_none()) {
+            let known: Vec<&str> = self.parts.iter().map(|p| p.id.as_str()).collect();
+            return Err(format!(
+                "--parts: no part {bad:?} in the catalog (known: {})",
+                known.join(", ")
+            ));
+        }
+        if ids.is_empty() {
+            return Err("--parts: no part named".into());
+        }
+        Ok(ids)
+    }
 }

@@ -1,0 +1,432 @@
+//! The twin's world in the running cell: the jig, the part on its way through the cycle, and
+//! the injected faults. The world thread feeds it the robot's state, the supervisor's state,
+//! the plans and the pneumatic pressure; it decides what the camera sees.
+//!
+//! **The part's path.** A *feeder* presents the part of the current cycle at
+//! `supervisor.pick_station_mm` (its frame's origin) when the supervisor enters `PickPart` and no part is in
+//! the world: in the orientation of the part's planned SPP (a fixture holding it as it will be
+//! dropped), perturbed by the grasp uncertainty `twin.release_sigma_mm` / `release_sigma_deg`, so
+//! the robot's grasp carries that error to the DDP — the uncertainty the jig is there to remove.
+//! The robot's fingers grasp it ([`crate::robot`]); while held it moves rigidly with the TCP;
+//! released over the jig it falls under [`crate::drop`] onto the jammed surface and rests where
+//! the physics leaves it (the drop runs to rest in the world thread, ~0.5 s of CPU, while the
+//! camera waits); released anywhere else it is handed off and leaves the world.
+//!
+//! **Faults** (`twin.fault_*_cycles`, for the supervisor's tests): a *bad cavity* makes the
+//! first press of that cycle stall 10 mm short of its depth; a *failed drop* makes the first
+//! release of that cycle slip 30 mm sideways; a *leak* opens `twin.fault_leak_kpa_s` once the
+//! jig has jammed in that cycle (closed again by the next reset).
+
+use crate::drop::{self, DropParams, WhatIf};
+use crate::jig::{JigModel, Phase};
+use crate::robot::Graspable;
+use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
+use parry3d::shape::TriMesh;
+use softjig_planner::part::Part;
+use softjig_shared::config::{CellConfig, PartCatalog};
+use softjig_shared::convert::{mm_to_m, pose_to_isometry, vec3};
+use softjig_shared::rng::Rng;
+use softjig_shared::{CavityPlan, CellState, Holding, RobotState, SupervisorState};
+use std::collections::{BTreeMap, BTreeSet};
+
+/// How far a faulted press stops short of its depth, m.
+pub const STALL_M: f64 = 0.010;
+/// How far a faulted release slips sideways (+x), m.
+pub const SLIP_M: f64 = 0.030;
+
+/// Where the part is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PartState {
+    /// In the fingers: its pose in the TCP frame.
+    Held(Isometry3<f64>),
+    /// At rest (on the feeder or the jig): its pose in the jig frame.
+    Resting(Isometry3<f64>),
+}
+
+/// The part in the world.
+#[derive(Debug, Clone)]
+pub struct PartInWorld {
+    /// The part (mesh, mass properties).
+    pub part: Part,
+    /// Its mesh for the camera's ray cast.
+    pub mesh: TriMesh,
+    /// Where it is.
+    pub state: PartState,
+}
+
+/// Something the world did, for the twin's log.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Happening {
+    /// The feeder presented a part (jig frame).
+    Presented(String, Isometry3<f64>),
+    /// The fingers closed on it.
+    Grasped(String),
+    /// It fell and came to rest (jig frame); `settled` false when it still moved at the limit.
+    Dropped(String, Isometry3<f64>, bool),
+    /// Released away from the jig: handed off.
+    HandedOff(String),
+    /// A fault was injected.
+    Fault(&'static str),
+}
+
+/// The world model.
+#[derive(Debug)]
+pub struct Scene {
+    /// The jig's membrane.
+    pub jig: JigModel,
+    /// The part, if one is in the world.
+    pub part: Option<PartInWorld>,
+    cell: CellConfig,
+    catalog: PartCatalog,
+    origin: Vector3<f64>,
+    spp: BTreeMap<String, UnitQuaternion<f64>>,
+    built: BTreeMap<String, (Part, TriMesh)>,
+    state: Option<SupervisorState>,
+    stamped: BTreeSet<u32>,
+    released: BTreeSet<u32>,
+    leaked: BTreeSet<u32>,
+    leak_on: bool,
+    tcp: Isometry3<f64>,
+    holding: Holding,
+    rng: Rng,
+}
+
+impl Scene {
+    /// An empty world: the dome at rest, no part.
+    pub fn new(cell: &CellConfig, catalog: PartCatalog) -> Self {
+        Self {
+            jig: JigModel::new(cell),
+            part: None,
+            cell: cell.clone(),
+            catalog,
+            origin: vec3(mm_to_m(cell.jig.position_mm)),
+            spp: BTreeMap::new(),
+            built: BTreeMap::new(),
+            state: None,
+            stamped: BTreeSet::new(),
+            released: BTreeSet::new(),
+            leaked: BTreeSet::new(),
+            leak_on: false,
+            tcp: Isometry3::identity(),
+            holding: Holding::Nothing,
+            rng: Rng::new(cell.twin.seed ^ 0xFEED),
+        }
+    }
+
+    /// A plan: the feeder presents that part in its SPP's orientation.
+    pub fn on_plan(&mut self, plan: &CavityPlan) {
+        if plan.ok {
+            let spp = pose_to_isometry(&plan.spp);
+            self.spp
+                .insert(plan.part.as_str().to_string(), spp.rotation);
+        }
+    }
+
+    /// The supervisor's state: the feeder and the faults follow the cycle.
+    pub fn on_supervisor(&mut self, s: &SupervisorState) -> Result<Option<Happening>, String> {
+        let prev = self.state.replace(*s);
+        if prev.is_some_and(|p| p.state == s.state && p.cycle == s.cycle) {
+            return Ok(None);
+        }
+        if s.state == CellState::RetractStamp {
+            self.stamped.insert(s.cycle);
+        }
+        if s.state == CellState::PickPart && self.part.is_none() {
+            return self.present(s.part.as_str()).map(Some);
+        }
+        Ok(None)
+    }
+
+    fn in_fault(&self, cycles: &[u32], done: &BTreeSet<u32>) -> Option<u32> {
+        let s = self.state?;
+        (cycles.contains(&s.cycle) && !done.contains(&s.cycle)).then_some(s.cycle)
+    }
+
+    fn build(&mut self, id: &str) -> Result<(Part, TriMesh), String> {
+        if let Some(b) = self.built.get(id) {
+            return Ok(b.clone());
+        }
+        let cfg = self
+            .catalog
+            .get(id)
+            .ok_or_else(|| format!("feeder: no part {id:?} in the catalog"))?;
+        let part = Part::build(cfg, 2.0 * self.cell.jig.ring_radius_mm * 1e-3)
+            .map_err(|e| format!("feeder: part {id}: {e}"))?;
+        let mesh = softjig_planner::grasp::part_shape(&part.mesh)
+            .ok_or_else(|| format!("feeder: part {id}: no triangle mesh"))?;
+        self.built
+            .insert(id.to_string(), (part.clone(), mesh.clone()));
+        Ok((part, mesh))
+    }
+
+    /// The feeder puts part `id` at the pick station.
+    pub fn present(&mut self, id: &str) -> Result<Happening, String> {
+        let (part, mesh) = self.build(id)?;
+        let rot = self
+            .spp
+            .get(id)
+            .copied()
+            .unwrap_or_else(UnitQuaternion::identity);
+        let t = &self.cell.twin;
+        let (sm, sr) = (t.release_sigma_mm * 1e-3, t.release_sigma_deg.to_radians());
+        let r = &mut self.rng;
+        let dp = Vector3::new(r.normal(), r.normal(), r.normal()) * sm;
+        let axis = Unit::new_normalize(Vector3::new(r.normal(), r.normal(), r.normal()));
+        let rot = UnitQuaternion::from_axis_angle(&axis, sr * r.normal()) * rot;
+        let at = vec3(mm_to_m(self.cell.supervisor.pick_station_mm)) - self.origin + dp;
+        let pose = Isometry3::from_parts(Translation3::from(at), rot);
+        self.part = Some(PartInWorld {
+            part,
+            mesh,
+            state: PartState::Resting(pose),
+        });
+        Ok(Happening::Presented(id.to_string(), pose))
+    }
+
+    /// The part's pose in the jig frame, wherever it is.
+    pub fn part_pose(&self) -> Option<Isometry3<f64>> {
+        self.part.as_ref().map(|p| match p.state {
+            PartState::Held(rel) => Translation3::from(-self.origin) * self.tcp * rel,
+            PartState::Resting(pose) => pose,
+        })
+    }
+
+    /// What the fingers can close on: the resting part, its width across the TCP's y axis.
+    pub fn graspable(&self) -> Option<Graspable> {
+        let p = self.part.as_ref()?;
+        let PartState::Resting(pose) = p.state else {
+            return None;
+        };
+        let axis = self.tcp.rotation * Vector3::y();
+        let (lo, hi) = p
+            .part
+            .mesh
+            .vertices
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(lo, hi), v| {
+                let s = (pose * v).coords.dot(&axis);
+                (lo.min(s), hi.max(s))
+            });
+        Some(Graspable {
+            com: (pose * p.part.com).coords + self.origin,
+            radius: p.part.radius_about_com(),
+            width: hi - lo,
+        })
+    }
+
+    /// The robot's state: grasps and releases (a release over the jig runs the drop).
+    pub fn on_robot(&mut self, r: &RobotState) -> Result<Option<Happening>, String> {
+        self.tcp = pose_to_isometry(&r.tcp);
+        let was = std::mem::replace(&mut self.holding, r.holding);
+        match (was, r.holding) {
+            (Holding::Nothing, Holding::Part) => {
+                let tcp_jig = Translation3::from(-self.origin) * self.tcp;
+                let Some(p) = self.part.as_mut() else {
+                    return Ok(None);
+                };
+                if let PartState::Resting(pose) = p.state {
+                    p.state = PartState::Held(tcp_jig.inverse() * pose);
+                }
+                Ok(Some(Happening::Grasped(p.part.id.clone())))
+            }
+            (Holding::Part, Holding::Nothing) => self.release(),
+            _ => Ok(None),
+        }
+    }
+
+    fn release(&mut self) -> Result<Option<Happening>, String> {
+        let Some(mut pose) = self.part_pose() else {
+            return Ok(None);
+        };
+        let r = self.cell.jig.ring_radius_mm * 1e-3;
+        let over_jig = pose.translation.vector.xy().norm() < r;
+        let mut fault = None;
+        if over_jig
+            && let Some(c) = self.in_fault(&self.cell.twin.fault_failed_drop_cycles, &self.released)
+        {
+            pose.translation.vector.x += SLIP_M;
+            fault = Some(c);
+        }
+        if let Some(s) = self.state {
+            self.released.insert(s.cycle);
+        }
+        let Some(p) = self.part.as_mut() else {
+            return Ok(None);
+        };
+        if !over_jig {
+            let id = p.part.id.clone();
+            self.part = None;
+            return Ok(Some(Happening::HandedOff(id)));
+        }
+        let surface = self.jig.mesh(1);
+        let params = DropParams {
+            friction: self.cell.jig.membrane_friction,
+            restitution: self.cell.twin.restitution,
+            dt: self.cell.twin.physics_step_ms * 1e-3,
+            what_if: WhatIf::None,
+        };
+        let out = drop::drop_part(
+            (&surface.0, &surface.1),
+            &p.part,
+            &pose,
+            &params,
+            &mut self.rng,
+        )?;
+        p.state = PartState::Resting(out.pose);
+        if fault.is_some() {
+            return Ok(Some(Happening::Fault(
+                "failed drop: the release slipped 30 mm",
+            )));
+        }
+        Ok(Some(Happening::Dropped(
+            p.part.id.clone(),
+            out.pose,
+            out.settled,
+        )))
+    }
+
+    /// Where the held stamp presses (its apex, jig frame), with the bad-cavity fault applied.
+    pub fn stamp_in_jig(&mut self, apex_world: Option<Vector3<f64>>) -> Option<[f64; 3]> {
+        let a = apex_world? - self.origin;
+        let pressing = self
+            .state
+            .is_some_and(|s| matches!(s.state, CellState::Press | CellState::Jam));
+        let stall = pressing
+            && self
+                .in_fault(&self.cell.twin.fault_bad_cavity_cycles, &self.stamped)
+                .is_some();
+        Some([a.x, a.y, a.z + if stall { STALL_M } else { 0.0 }])
+    }
+
+    /// Advances the jig by `dt_s` at `pressure_kpa`; returns the leak to inject when it changes
+    /// (Pa/s).
+    pub fn step(&mut self, dt_s: f64, pressure_kpa: f64, stamp: Option<[f64; 3]>) -> Option<f64> {
+        self.jig.step(dt_s, pressure_kpa, stamp);
+        if self.leak_on && pressure_kpa >= self.cell.twin.reset_pressure_kpa {
+            self.leak_on = false;
+            return Some(0.0);
+        }
+        if !self.leak_on
+            && self.jig.phase == Phase::Jammed
+            && let Some(c) = self.in_fault(&self.cell.twin.fault_leak_cycles, &self.leaked)
+        {
+            self.leaked.insert(c);
+            self.leak_on = true;
+            return Some(self.cell.twin.fault_leak_kpa_s * 1e3);
+        }
+        None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use softjig_shared::{FrameId, Text};
+
+    fn catalog() -> PartCatalog {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/parts");
+        PartCatalog::load_dir(&dir).expect("catalog")
+    }
+
+    fn sv(state: CellState, cycle: u32) -> SupervisorState {
+        SupervisorState {
+            stamp_ns: 0,
+            state,
+            cycle,
+            part: Text::new("f"),
+            attempt: 0,
+            reason: Text::empty(),
+        }
+    }
+
+    fn robot(tcp: Isometry3<f64>, holding: Holding) -> RobotState {
+        RobotState {
+            stamp_ns: 0,
+            tcp: softjig_shared::convert::isometry_to_pose(&tcp, FrameId::World),
+            gripper_width_m: 0.02,
+            holding,
+        }
+    }
+
+    #[test]
+    fn the_part_is_presented_carried_dropped_onto_the_jig_and_handed_off() {
+        let cell = CellConfig::default();
+        let mut scene = Scene::new(&cell, catalog());
+        assert!(
+            scene
+                .on_supervisor(&sv(CellState::Press, 0))
+                .unwrap()
+                .is_none()
+        );
+        let Some(Happening::Presented(id, at)) =
+            scene.on_supervisor(&sv(CellState::PickPart, 0)).unwrap()
+        else {
+            panic!("the feeder should present the part");
+        };
+        assert_eq!(id, "f");
+        let station = vec3(mm_to_m(cell.supervisor.pick_station_mm));
+        let error = at.translation.vector + scene.origin - station;
+        assert!(error.norm() < 6.0 * cell.twin.release_sigma_mm * 1e-3);
+        let com = (at * scene.part.as_ref().unwrap().part.com).coords + scene.origin;
+        let g = scene.graspable().expect("graspable on the feeder");
+        assert!((g.com - com).norm() < 1e-9 && g.width > 0.0 && g.radius > 0.0);
+        // Grasped with the TCP at the COM, carried 0.2 m along -y: the part moves with it.
+        let tcp = Isometry3::translation(com.x, com.y, com.z);
+        scene.on_robot(&robot(tcp, Holding::Nothing)).unwrap();
+        assert_eq!(
+            scene.on_robot(&robot(tcp, Holding::Part)).unwrap(),
+            Some(Happening::Grasped("f".into()))
+        );
+        assert!(scene.graspable().is_none());
+        let over = Isometry3::translation(scene.origin.x, scene.origin.y, 0.08);
+        scene.on_robot(&robot(over, Holding::Part)).unwrap();
+        let held = scene.part_pose().unwrap();
+        let held_com = (held * scene.part.as_ref().unwrap().part.com).coords;
+        assert!((held_com - Vector3::new(0.0, 0.0, 0.08 - scene.origin.z)).norm() < 1e-9);
+        // Released 80 mm over the (unstamped) dome: it falls and rests on it, below the release.
+        let Some(Happening::Dropped(_, rest, _)) =
+            scene.on_robot(&robot(over, Holding::Nothing)).unwrap()
+        else {
+            panic!("a release over the jig drops the part");
+        };
+        assert!(rest.translation.z < held.translation.z - 0.02, "{rest:?}");
+        // Picked again and released away from the jig: handed off.
+        let at = scene.graspable().unwrap().com;
+        let tcp = Isometry3::translation(at.x, at.y, at.z);
+        scene.on_robot(&robot(tcp, Holding::Part)).unwrap();
+        let away = Isometry3::translation(0.3, 0.2, 0.15);
+        scene.on_robot(&robot(away, Holding::Part)).unwrap();
+        assert_eq!(
+            scene.on_robot(&robot(away, Holding::Nothing)).unwrap(),
+            Some(Happening::HandedOff("f".into()))
+        );
+        assert!(scene.part.is_none());
+    }
+
+    #[test]
+    fn faults_fire_only_in_their_cycles_and_only_once() {
+        let mut cell = CellConfig::default();
+        cell.twin.fault_bad_cavity_cycles = vec![1];
+        cell.twin.fault_leak_cycles = vec![1];
+        let mut scene = Scene::new(&cell, catalog());
+        let apex = Some(scene.origin + Vector3::new(0.0, 0.0, -0.01));
+        scene.on_supervisor(&sv(CellState::Press, 0)).unwrap();
+        assert_eq!(scene.stamp_in_jig(apex).unwrap()[2], -0.01);
+        scene.on_supervisor(&sv(CellState::Press, 1)).unwrap();
+        assert!((scene.stamp_in_jig(apex).unwrap()[2] - (-0.01 + STALL_M)).abs() < 1e-12);
+        // Jammed in cycle 1: the leak opens once; a reset closes it.
+        assert_eq!(scene.step(0.01, -95.0, None), Some(20_000.0));
+        assert_eq!(scene.step(0.01, -95.0, None), None);
+        assert_eq!(scene.step(0.01, 20.0, None), Some(0.0));
+        scene
+            .on_supervisor(&sv(CellState::RetractStamp, 1))
+            .unwrap();
+        scene.on_supervisor(&sv(CellState::Press, 1)).unwrap();
+        assert_eq!(
+            scene.stamp_in_jig(apex).unwrap()[2],
+            -0.01,
+            "re-stamp is clean"
+        );
+        assert_eq!(scene.step(0.01, -95.0, None), None, "one leak per cycle");
+    }
+}

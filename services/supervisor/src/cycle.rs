@@ -1,0 +1,787 @@
+//! The regrasp cycle as one explicit state machine, without IPC: events in, commands and
+//! records out. [`Cycle::next_state`] is the one transition function (drawn in ARCHITECTURE.md);
+//! every state runs a short script of [`Step`]s built by [`Cycle::script`], each with a timeout.
+//!
+//! Per part: `RequestPlan → ResetMembrane → PickStamp → Press → Jam → RetractStamp → GradeCavity
+//! → PickPart → MoveToDdp → Release → GradePlacement → Regrasp → HandOff → (next part)`.
+//! Retries: a failed cavity grade resets and re-stamps (`max_restamps`); a failed placement
+//! picks the part where the grader saw it and drops it again (`max_redrops`). A failed plan,
+//! grade or pick ends the cycle with its reason (the run goes on or stops per
+//! `on_cycle_failure`). A motion failure, a vacuum fault, a timeout of a motion or a vacuum
+//! action, a lost heartbeat, an E-stop or an overrun flood is a **safe-state** condition:
+//! motion stopped, the jig left as it is, the reason reported, the run ended.
+//!
+//! Geometry: the plan is in the jig frame (`jig.position_mm` in the world). The part is held
+//! as the planned regrasp holds it, so TCP→part is `G = regrasp⁻¹·SPP` everywhere: at the pick
+//! station (the part's frame at `pick_station_mm`, oriented as at its SPP), at the DDP and at
+//! the regrasp.
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use softjig_shared::config::{CellConfig, OnCycleFailure};
+use softjig_shared::convert::{isometry_to_pose, mm_to_m, pose_to_isometry, vec3};
+use softjig_shared::runlog::Record;
+use softjig_shared::{
+    CavityGrade, CavityPlan, CellState, FrameId, GradeKind, GradeOutcome, GradeRequest,
+    GripperAction, GripperCommand, Holding, MotionCommand, MotionKind, MotionState, MotionStatus,
+    PlacementGrade, PlanRequest, RobotState, Segment, SupervisorState, Text, VacuumAction,
+    VacuumCommand, VacuumFault, VacuumPhase, VacuumState,
+};
+use softjig_trajgen::moves::{self, MoveSpeeds, Waypoint};
+use std::collections::VecDeque;
+
+/// One step of a state's script.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Step {
+    /// Ask the planner.
+    Plan,
+    /// Move the TCP.
+    Move(Waypoint),
+    /// Wait until the gripper holds this (the robot's state).
+    Hold(Holding),
+    /// A vacuum action, done when the jig reaches its phase.
+    Vacuum(VacuumAction),
+    /// Grade the next camera frame.
+    Grade(GradeKind),
+    /// Let the dropped part come to rest, ms.
+    Dwell(u64),
+}
+
+/// What the supervisor sends.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Command {
+    /// To the planner.
+    Plan(PlanRequest),
+    /// To the trajectory generator.
+    Motion(MotionCommand),
+    /// To the vacuum driver.
+    Vacuum(VacuumCommand),
+    /// To the grader.
+    Grade(GradeRequest),
+    /// The state entered, for `softjig/supervisor/state` (the driver stamps the time).
+    State(SupervisorState),
+}
+
+/// A jerk-limited stop of whatever motion runs.
+pub fn stop_command(command_id: u64) -> MotionCommand {
+    MotionCommand {
+        command_id,
+        kind: MotionKind::Stop,
+        segment: Segment::Transfer,
+        target: isometry_to_pose(&Isometry3::identity(), FrameId::World),
+        gripper: GripperCommand {
+            action: GripperAction::Keep,
+            width_m: 0.0,
+        },
+        velocity_scale: 1.0,
+    }
+}
+
+/// An input of the machine.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Event {
+    /// Time passes (timeouts and dwells), ms since the run started.
+    Tick,
+    /// The planner answered.
+    Plan(CavityPlan),
+    /// The trajectory generator's status.
+    Motion(MotionStatus),
+    /// The robot's measured state.
+    Robot(RobotState),
+    /// The vacuum driver's state.
+    Vacuum(VacuumState),
+    /// A cavity grade.
+    Cavity(CavityGrade),
+    /// A placement grade.
+    Placement(PlacementGrade),
+}
+
+/// What a state's script ended with.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Outcome {
+    /// Every step done (a grade passed).
+    Done,
+    /// A grade failed (measured out of limits, or not measurable).
+    GradeFailed(String),
+    /// The cycle cannot go on; the next part may.
+    CycleFailed(String),
+    /// Safe state.
+    Unsafe(String),
+}
+
+/// What the waiting step expects.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Wait {
+    Nothing,
+    Plan(u64),
+    Motion(u64),
+    Hold(Holding),
+    Vacuum(u64, VacuumAction),
+    Grade(u64, GradeKind),
+    Until(u64),
+}
+
+/// The supervisor's cycle over a list of parts.
+#[derive(Debug)]
+pub struct Cycle {
+    cell: CellConfig,
+    parts: Vec<String>,
+    index: usize,
+    /// The state now.
+    pub state: CellState,
+    script: VecDeque<Step>,
+    wait: Wait,
+    deadline_ms: u64,
+    now_ms: u64,
+    next_id: u64,
+    plan: Option<CavityPlan>,
+    /// The part's pose (jig frame) where the grader last saw it, for a re-pick.
+    seen: Option<Isometry3<f64>>,
+    restamps: u32,
+    redrops: u32,
+    cycle_start_ms: u64,
+    cavity_rmse_mm: Option<f64>,
+    placement: Option<(f64, f64)>,
+    overruns_at_start: Option<u64>,
+    robot: Option<RobotState>,
+    /// Cycles that succeeded.
+    pub successes: u32,
+    /// Cycles that ended, successful or not.
+    pub cycles_done: u32,
+    ended: Option<(bool, String)>,
+}
+
+fn ms(v: u64) -> f64 {
+    v as f64 * 1e-3
+}
+
+impl Cycle {
+    /// A run over `parts` (cycle `i` is `parts[i]`), starting in `Idle`.
+    pub fn new(cell: &CellConfig, parts: Vec<String>) -> Self {
+        Self {
+            cell: cell.clone(),
+            parts,
+            index: 0,
+            state: CellState::Idle,
+            script: VecDeque::new(),
+            wait: Wait::Nothing,
+            deadline_ms: u64::MAX,
+            now_ms: 0,
+            next_id: 1,
+            plan: None,
+            seen: None,
+            restamps: 0,
+            redrops: 0,
+            cycle_start_ms: 0,
+            cavity_rmse_mm: None,
+            placement: None,
+            overruns_at_start: None,
+            robot: None,
+            successes: 0,
+            cycles_done: 0,
+            ended: None,
+        }
+    }
+
+    /// The cycle number (from 0).
+    pub fn cycle(&self) -> u32 {
+        self.index as u32
+    }
+
+    /// The current part.
+    pub fn part(&self) -> &str {
+        self.parts.get(self.index).map_or("", String::as_str)
+    }
+
+    /// Retries in this cycle.
+    pub fn attempt(&self) -> u32 {
+        self.restamps + self.redrops
+    }
+
+    /// `Some((ok, reason))` once the run is over (`Done` or `Safe`).
+    pub fn ended(&self) -> Option<&(bool, String)> {
+        self.ended.as_ref()
+    }
+
+    fn id(&mut self) -> u64 {
+        self.next_id += 1;
+        self.next_id
+    }
+
+    fn record_transition(&self, reason: &str) -> Record {
+        Record::Transition {
+            t_s: ms(self.now_ms),
+            cycle: self.cycle(),
+            part: self.part().to_string(),
+            state: format!("{:?}", self.state),
+            attempt: self.attempt(),
+            reason: reason.to_string(),
+        }
+    }
+
+    /// Starts the run: the first cycle's first state.
+    pub fn start(&mut self, now_ms: u64, cmds: &mut Vec<Command>, recs: &mut Vec<Record>) {
+        self.now_ms = now_ms;
+        if self.parts.is_empty() {
+            self.enter(CellState::Done, "no parts to run", cmds, recs);
+        } else {
+            self.begin_cycle(cmds, recs);
+        }
+    }
+
+    fn begin_cycle(&mut self, cmds: &mut Vec<Command>, recs: &mut Vec<Record>) {
+        self.plan = None;
+        self.seen = None;
+        self.restamps = 0;
+        self.redrops = 0;
+        self.cavity_rmse_mm = None;
+        self.placement = None;
+        self.cycle_start_ms = self.now_ms;
+        let why = format!(
+            "cycle {} of {}: part {}",
+            self.index + 1,
+            self.parts.len(),
+            self.part()
+        );
+        self.enter(CellState::RequestPlan, &why, cmds, recs);
+    }
+
+    /// The one transition function: where `outcome` in `state` leads.
+    pub fn next_state(&self, state: CellState, outcome: &Outcome) -> CellState {
+        use CellState::*;
+        let sv = &self.cell.supervisor;
+        match (state, outcome) {
+            (_, Outcome::Unsafe(_)) => Safe,
+            (_, Outcome::CycleFailed(_)) => Idle,
+            (GradeCavity, Outcome::GradeFailed(_)) if self.restamps < sv.max_restamps => {
+                ResetMembrane
+            }
+            (GradePlacement, Outcome::GradeFailed(_))
+                if self.redrops < sv.max_redrops && self.seen.is_some() =>
+            {
+                PickPart
+            }
+            (_, Outcome::GradeFailed(_)) => Idle,
+            (RequestPlan, Outcome::Done) => ResetMembrane,
+            (ResetMembrane, Outcome::Done) => PickStamp,
+            (PickStamp, Outcome::Done) => Press,
+            (Press, Outcome::Done) => Jam,
+            (Jam, Outcome::Done) => RetractStamp,
+            (RetractStamp, Outcome::Done) => GradeCavity,
+            (GradeCavity, Outcome::Done) => PickPart,
+            (PickPart, Outcome::Done) => MoveToDdp,
+            (MoveToDdp, Outcome::Done) => Release,
+            (Release, Outcome::Done) => GradePlacement,
+            (GradePlacement, Outcome::Done) => Regrasp,
+            (Regrasp, Outcome::Done) => HandOff,
+            (HandOff, Outcome::Done) => Idle,
+            (Startup | StatusRoundTrip | Idle | Done | Safe, Outcome::Done) => state,
+        }
+    }
+
+    /// Feeds one event; commands to send and records to log are appended.
+    pub fn on(&mut self, ev: &Event, now_ms: u64, cmds: &mut Vec<Command>, recs: &mut Vec<Record>) {
+        self.now_ms = now_ms;
+        if self.ended.is_some() {
+            return;
+        }
+        if let Event::Robot(r) = ev {
+            self.robot = Some(*r);
+        }
+        let outcome = match (self.wait, ev) {
+            (Wait::Plan(id), Event::Plan(p)) if p.request_id == id => {
+                recs.push(Record::Plan {
+                    t_s: ms(now_ms),
+                    cycle: self.cycle(),
+                    part: self.part().to_string(),
+                    ok: p.ok,
+                    d_star_mm: p.d_star_m * 1e3,
+                    drop_height_mm: p.drop_height_m * 1e3,
+                    margin: p.margin,
+                    n_grasps: p.n_grasps,
+                    reason: p.reason.to_string(),
+                });
+                if !p.ok {
+                    Some(Outcome::CycleFailed(format!("no plan: {}", p.reason)))
+                } else if p.regrasp.width_m <= 0.0 {
+                    Some(Outcome::CycleFailed("the plan has no free regrasp".into()))
+                } else {
+                    self.plan = Some(*p);
+                    None
+                }
+            }
+            (Wait::Motion(id), Event::Motion(s)) if s.command_id == id => {
+                let base = *self.overruns_at_start.get_or_insert(s.overruns);
+                if s.overruns.saturating_sub(base) > self.cell.supervisor.max_overruns_per_motion {
+                    Some(Outcome::Unsafe(format!(
+                        "{} deadline overruns of the control loop in one motion",
+                        s.overruns - base
+                    )))
+                } else {
+                    match s.state {
+                        MotionState::Failed => {
+                            Some(Outcome::Unsafe(format!("motion failed: {}", s.reason)))
+                        }
+                        MotionState::Done => None,
+                        _ => return,
+                    }
+                }
+            }
+            (Wait::Hold(want), Event::Robot(r)) => {
+                if r.holding == want {
+                    None
+                } else if want == Holding::Part && r.gripper_width_m < 1e-3 {
+                    Some(Outcome::CycleFailed("the gripper closed on nothing".into()))
+                } else if want == Holding::Stamp && r.gripper_width_m < 1e-3 {
+                    Some(Outcome::Unsafe(
+                        "the gripper closed on nothing at the stamp holder".into(),
+                    ))
+                } else {
+                    return;
+                }
+            }
+            (Wait::Vacuum(id, action), Event::Vacuum(v)) => {
+                if v.phase == VacuumPhase::Fault {
+                    Some(Outcome::Unsafe(format!(
+                        "vacuum fault {:?}: {}",
+                        v.fault, v.reason
+                    )))
+                } else if v.command_id != id {
+                    return;
+                } else {
+                    match (action, v.phase) {
+                        (VacuumAction::Jam, VacuumPhase::Jammed) if v.jammed => None,
+                        (VacuumAction::Reset, VacuumPhase::Vented)
+                        | (VacuumAction::Release, VacuumPhase::Vented) => None,
+                        _ => return,
+                    }
+                }
+            }
+            (_, Event::Vacuum(v)) if v.fault != VacuumFault::None => {
+                // Outside a vacuum step a fault (a leak while jammed) is just as unsafe.
+                Some(Outcome::Unsafe(format!(
+                    "vacuum fault {:?}: {}",
+                    v.fault, v.reason
+                )))
+            }
+            (Wait::Grade(id, GradeKind::Cavity), Event::Cavity(g)) if g.request_id == id => {
+                recs.push(Record::Grade {
+                    t_s: ms(now_ms),
+                    cycle: self.cycle(),
+                    part: self.part().to_string(),
+                    what: "cavity".into(),
+                    outcome: format!("{:?}", g.outcome),
+                    inlier_rmse_mm: g.inlier_rmse_m * 1e3,
+                    fitness: g.fitness,
+                    position_error_mm: None,
+                    angle_error_deg: None,
+                    reason: g.reason.to_string(),
+                });
+                if g.outcome != GradeOutcome::Invalid {
+                    self.cavity_rmse_mm = Some(g.inlier_rmse_m * 1e3);
+                }
+                match g.outcome {
+                    GradeOutcome::Pass => None,
+                    _ => Some(Outcome::GradeFailed(format!(
+                        "cavity {:?}: {}",
+                        g.outcome, g.reason
+                    ))),
+                }
+            }
+            (Wait::Grade(id, GradeKind::Placement), Event::Placement(g)) if g.request_id == id => {
+                let measured = g.outcome != GradeOutcome::Invalid;
+                recs.push(Record::Grade {
+                    t_s: ms(now_ms),
+                    cycle: self.cycle(),
+                    part: self.part().to_string(),
+                    what: "placement".into(),
+                    outcome: format!("{:?}", g.outcome),
+                    inlier_rmse_mm: g.inlier_rmse_m * 1e3,
+                    fitness: g.fitness,
+                    position_error_mm: measured.then_some(g.position_error_m * 1e3),
+                    angle_error_deg: measured.then_some(g.angle_error_rad.to_degrees()),
+                    reason: g.reason.to_string(),
+                });
+                self.seen = measured.then(|| pose_to_isometry(&g.estimated));
+                if measured {
+                    self.placement =
+                        Some((g.position_error_m * 1e3, g.angle_error_rad.to_degrees()));
+                }
+                match g.outcome {
+                    GradeOutcome::Pass => None,
+                    _ => Some(Outcome::GradeFailed(format!(
+                        "placement {:?}: {}",
+                        g.outcome, g.reason
+                    ))),
+                }
+            }
+            (_, Event::Tick) => {
+                if let Wait::Until(t) = self.wait
+                    && now_ms >= t
+                {
+                    None
+                } else if now_ms > self.deadline_ms {
+                    let what = format!("{:?} timed out waiting for {:?}", self.state, self.wait);
+                    Some(match self.wait {
+                        Wait::Motion(_) | Wait::Vacuum(..) | Wait::Hold(_) => Outcome::Unsafe(what),
+                        _ => Outcome::CycleFailed(what),
+                    })
+                } else {
+                    return;
+                }
+            }
+            _ => return,
+        };
+        match outcome {
+            None => self.advance(cmds, recs),
+            Some(o) => self.finish_state(o, cmds, recs),
+        }
+    }
+
+    /// An external safe-state condition (a lost heartbeat, an E-stop).
+    pub fn fault(
+        &mut self,
+        reason: &str,
+        now_ms: u64,
+        cmds: &mut Vec<Command>,
+        recs: &mut Vec<Record>,
+    ) {
+        self.now_ms = now_ms;
+        if self.ended.is_none() {
+            self.finish_state(Outcome::Unsafe(reason.to_string()), cmds, recs);
+        }
+    }
+
+    /// Runs the next step of the script, or ends the state when none is left.
+    fn advance(&mut self, cmds: &mut Vec<Command>, recs: &mut Vec<Record>) {
+        let sv = self.cell.supervisor.clone();
+        let Some(step) = self.script.pop_front() else {
+            self.wait = Wait::Nothing;
+            return self.finish_state(Outcome::Done, cmds, recs);
+        };
+        let (wait, timeout) = match step {
+            Step::Plan => {
+                let id = self.id();
+                cmds.push(Command::Plan(PlanRequest {
+                    request_id: id,
+                    part: Text::new(self.part()),
+                    lambda: f64::NAN,
+                }));
+                (Wait::Plan(id), sv.plan_timeout_ms)
+            }
+            Step::Move(w) => {
+                let id = self.id();
+                self.overruns_at_start = None;
+                cmds.push(Command::Motion(MotionCommand {
+                    command_id: id,
+                    kind: MotionKind::MoveTo,
+                    segment: w.segment,
+                    target: isometry_to_pose(&w.tcp, FrameId::World),
+                    gripper: w.gripper,
+                    velocity_scale: w.velocity_scale,
+                }));
+                (Wait::Motion(id), sv.motion_timeout_ms)
+            }
+            Step::Hold(h) => {
+                if self.robot.is_some_and(|r| r.holding == h) {
+                    return self.advance(cmds, recs);
+                }
+                (Wait::Hold(h), sv.motion_timeout_ms)
+            }
+            Step::Vacuum(action) => {
+                let id = self.id();
+                cmds.push(Command::Vacuum(VacuumCommand {
+                    command_id: id,
+                    action,
+                }));
+                (Wait::Vacuum(id, action), sv.vacuum_timeout_ms)
+            }
+            Step::Grade(kind) => {
+                let id = self.id();
+                let plan = self.plan.map_or(0, |p| p.request_id);
+                cmds.push(Command::Grade(GradeRequest {
+                    request_id: id,
+                    plan_request_id: plan,
+                    kind,
+                }));
+                (Wait::Grade(id, kind), sv.grade_timeout_ms)
+            }
+            Step::Dwell(d) => (Wait::Until(self.now_ms + d), d + sv.motion_timeout_ms),
+        };
+        self.wait = wait;
+        self.deadline_ms = self.now_ms + timeout;
+    }
+
+    fn finish_state(&mut self, outcome: Outcome, cmds: &mut Vec<Command>, recs: &mut Vec<Record>) {
+        let next = self.next_state(self.state, &outcome);
+        match (&outcome, self.state, next) {
+            (Outcome::GradeFailed(why), CellState::GradeCavity, CellState::ResetMembrane) => {
+                self.restamps += 1;
+                let why = format!(
+                    "re-stamp {} of {}: {why}",
+                    self.restamps, self.cell.supervisor.max_restamps
+                );
+                self.enter(next, &why, cmds, recs);
+            }
+            (Outcome::GradeFailed(why), CellState::GradePlacement, CellState::PickPart) => {
+                self.redrops += 1;
+                let why = format!(
+                    "re-drop {} of {}: {why}",
+                    self.redrops, self.cell.supervisor.max_redrops
+                );
+                self.enter(next, &why, cmds, recs);
+            }
+            (Outcome::Unsafe(why), _, _) => {
+                let why = why.clone();
+                self.end_cycle(false, &why, recs);
+                self.enter(CellState::Safe, &why, cmds, recs);
+            }
+            (Outcome::CycleFailed(why) | Outcome::GradeFailed(why), _, _) => {
+                let why = why.clone();
+                self.end_cycle(false, &why, recs);
+                self.next_cycle(&why, cmds, recs);
+            }
+            (Outcome::Done, CellState::HandOff, _) => {
+                self.end_cycle(true, "", recs);
+                self.next_cycle("handed off", cmds, recs);
+            }
+            (Outcome::Done, _, next) => self.enter(next, "", cmds, recs),
+        }
+    }
+
+    fn end_cycle(&mut self, success: bool, reason: &str, recs: &mut Vec<Record>) {
+        if self.index >= self.parts.len() {
+            return;
+        }
+        self.cycles_done += 1;
+        self.successes += u32::from(success);
+        recs.push(Record::Cycle {
+            t_s: ms(self.now_ms),
+            cycle: self.cycle(),
+            part: self.part().to_string(),
+            success,
+            restamps: self.restamps,
+            redrops: self.redrops,
+            cavity_rmse_mm: self.cavity_rmse_mm,
+            position_error_mm: self.placement.map(|p| p.0),
+            angle_error_deg: self.placement.map(|p| p.1),
+            duration_s: ms(self.now_ms - self.cycle_start_ms),
+            reason: reason.to_string(),
+        });
+    }
+
+    fn next_cycle(&mut self, why: &str, cmds: &mut Vec<Command>, recs: &mut Vec<Record>) {
+        let failed = self.cycles_done > self.successes;
+        self.enter(CellState::Idle, why, cmds, recs);
+        self.index += 1;
+        if failed && self.cell.supervisor.on_cycle_failure == OnCycleFailure::Stop {
+            self.index = self.parts.len();
+            return self.enter(
+                CellState::Done,
+                &format!("stopped after a failed cycle: {why}"),
+                cmds,
+                recs,
+            );
+        }
+        if self.index >= self.parts.len() {
+            self.enter(CellState::Done, "every cycle ran", cmds, recs);
+        } else {
+            self.begin_cycle(cmds, recs);
+        }
+    }
+
+    fn enter(
+        &mut self,
+        state: CellState,
+        reason: &str,
+        cmds: &mut Vec<Command>,
+        recs: &mut Vec<Record>,
+    ) {
+        self.state = state;
+        recs.push(self.record_transition(reason));
+        cmds.push(Command::State(SupervisorState {
+            stamp_ns: 0,
+            state,
+            cycle: self.cycle(),
+            part: Text::new(self.part()),
+            attempt: self.attempt(),
+            reason: Text::new(reason),
+        }));
+        match state {
+            CellState::Safe => {
+                self.script.clear();
+                self.wait = Wait::Nothing;
+                self.deadline_ms = u64::MAX;
+                let id = self.id();
+                cmds.push(Command::Motion(stop_command(id)));
+                self.ended = Some((false, reason.to_string()));
+            }
+            CellState::Done => {
+                let ok = self.successes == self.cycles_done
+                    || self.cell.supervisor.on_cycle_failure == OnCycleFailure::Continue;
+                self.ended = Some((ok, reason.to_string()));
+            }
+            // Between cycles: the caller moves on.
+            CellState::Idle => {}
+            _ => match self.script(state) {
+                Ok(script) => {
+                    self.script = script.into();
+                    self.advance(cmds, recs);
+                }
+                Err(why) => self.finish_state(Outcome::CycleFailed(why), cmds, recs),
+            },
+        }
+    }
+
+    /// The world pose of a jig-frame pose.
+    fn world(&self, jig: &Isometry3<f64>) -> Isometry3<f64> {
+        Translation3::from(vec3(mm_to_m(self.cell.jig.position_mm))) * jig
+    }
+
+    /// A state's steps.
+    pub fn script(&self, state: CellState) -> Result<Vec<Step>, String> {
+        use CellState::*;
+        let sv = &self.cell.supervisor;
+        let speeds = MoveSpeeds {
+            free: sv.free_speed,
+            contact: sv.contact_speed,
+        };
+        let up = |tcp: &Isometry3<f64>| Translation3::new(0.0, 0.0, sv.clearance_mm * 1e-3) * tcp;
+        let mv = |segment, tcp, action, width_m, velocity_scale| {
+            Step::Move(Waypoint {
+                segment,
+                tcp,
+                gripper: GripperCommand { action, width_m },
+                velocity_scale,
+            })
+        };
+        let keep = GripperAction::Keep;
+        let stroke = self.cell.gripper.stroke_mm * 1e-3;
+        let [r, p, y] = self.cell.robot.home_rpy_deg.map(f64::to_radians);
+        let down = UnitQuaternion::from_euler_angles(r, p, y);
+        let holder = Isometry3::from_parts(
+            Translation3::from(vec3(mm_to_m(self.cell.stamp.holder_position_mm))),
+            down,
+        );
+        // Descend open, close, wait for the grip, leave.
+        let grasp = |at: Isometry3<f64>, width: f64, what: Holding| {
+            vec![
+                mv(
+                    Segment::Approach,
+                    up(&at),
+                    GripperAction::Open,
+                    width,
+                    speeds.free,
+                ),
+                mv(Segment::Approach, at, keep, 0.0, speeds.contact),
+                mv(
+                    Segment::Approach,
+                    at,
+                    GripperAction::Close,
+                    0.0,
+                    speeds.contact,
+                ),
+                Step::Hold(what),
+                mv(Segment::Retract, up(&at), keep, 0.0, speeds.contact),
+            ]
+        };
+        if matches!(
+            state,
+            Idle | Done | Safe | Startup | StatusRoundTrip | RequestPlan
+        ) {
+            return Ok(if state == RequestPlan {
+                vec![Step::Plan]
+            } else {
+                vec![]
+            });
+        }
+        let plan = self.plan.as_ref().ok_or("no plan")?;
+        let regrasp = pose_to_isometry(&plan.regrasp.tcp);
+        let spp = pose_to_isometry(&plan.spp);
+        // The part in the TCP frame, as the planned regrasp holds it.
+        let tcp_to_part = regrasp.inverse() * spp;
+        let open = (plan.regrasp.width_m + 0.02).min(stroke);
+        let cf = self.world(&pose_to_isometry(&plan.cavity_frame));
+        // The stamp's apex `height` along the TCP's z, its axis out of the cavity (TCP z down).
+        let tcp_to_apex = Isometry3::from_parts(
+            Translation3::new(0.0, 0.0, self.cell.stamp.height_mm * 1e-3),
+            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI),
+        );
+        let stamp = moves::stamp_sequence(
+            &cf,
+            &tcp_to_apex,
+            plan.d_star_m,
+            sv.clearance_mm * 1e-3,
+            speeds,
+        );
+        Ok(match state {
+            ResetMembrane => vec![Step::Vacuum(VacuumAction::Reset)],
+            PickStamp => grasp(holder, stroke, Holding::Stamp),
+            Press => vec![Step::Move(stamp[0]), Step::Move(stamp[1])],
+            Jam => vec![Step::Vacuum(VacuumAction::Jam)],
+            RetractStamp => vec![
+                Step::Move(stamp[3]),
+                mv(Segment::Transfer, up(&holder), keep, 0.0, speeds.free),
+                mv(Segment::Approach, holder, keep, 0.0, speeds.contact),
+                mv(
+                    Segment::Approach,
+                    holder,
+                    GripperAction::Open,
+                    stroke,
+                    speeds.contact,
+                ),
+                Step::Hold(Holding::Nothing),
+                mv(Segment::Retract, up(&holder), keep, 0.0, speeds.free),
+            ],
+            GradeCavity => vec![Step::Grade(GradeKind::Cavity)],
+            PickPart => {
+                // Fresh: the feeder holds the part's frame at the pick station, SPP-oriented;
+                // a re-pick: where the grader saw it.
+                let part = match self.seen {
+                    Some(seen) => self.world(&seen),
+                    None => Isometry3::from_parts(
+                        Translation3::from(vec3(mm_to_m(sv.pick_station_mm))),
+                        spp.rotation,
+                    ),
+                };
+                grasp(part * tcp_to_part.inverse(), open, Holding::Part)
+            }
+            MoveToDdp => {
+                let ddp = self.world(&pose_to_isometry(&plan.ddp));
+                let d =
+                    moves::drop_sequence(&ddp, &tcp_to_part, sv.clearance_mm * 1e-3, open, speeds);
+                vec![Step::Move(d[0]), Step::Move(d[1])]
+            }
+            Release => {
+                let ddp = self.world(&pose_to_isometry(&plan.ddp));
+                let d =
+                    moves::drop_sequence(&ddp, &tcp_to_part, sv.clearance_mm * 1e-3, open, speeds);
+                vec![
+                    Step::Move(d[2]),
+                    Step::Hold(Holding::Nothing),
+                    mv(Segment::Retract, d[0].tcp, keep, 0.0, speeds.free),
+                    Step::Dwell(sv.settle_ms),
+                ]
+            }
+            GradePlacement => vec![Step::Grade(GradeKind::Placement)],
+            Regrasp => grasp(self.world(&regrasp), open, Holding::Part),
+            HandOff => {
+                let at = Isometry3::from_parts(
+                    Translation3::from(vec3(mm_to_m(sv.handoff_position_mm))),
+                    self.world(&regrasp).rotation,
+                );
+                vec![
+                    mv(Segment::Transfer, at, keep, 0.0, speeds.free),
+                    mv(
+                        Segment::Transfer,
+                        at,
+                        GripperAction::Open,
+                        open,
+                        speeds.free,
+                    ),
+                    Step::Hold(Holding::Nothing),
+                ]
+            }
+            _ => vec![],
+        })
+    }
+}

@@ -1,0 +1,302 @@
+//! The cycle over iceoryx2: moves messages between the services and [`Cycle`], watches the
+//! critical services' heartbeats and the E-stop, writes the run log, and logs the states to
+//! rerun. One `WaitSet` wakes it on every input and on a 20 ms tick (timeouts, heartbeat
+//! deadlines).
+
+use crate::cycle::{Command, Cycle, Event};
+use crate::{SERVICE, StatePublisher};
+use iceoryx2::prelude::*;
+use softjig_shared::ipc::{self, Ipc, Pub, Sub};
+use softjig_shared::runlog::{Record, RunLog};
+use softjig_shared::service::{Runtime, RuntimeError, Shutdown};
+use softjig_shared::time::monotonic_ns;
+use softjig_shared::topics::{
+    CavityGrades, EStops, GradeRequests, Heartbeats, MotionCommands, MotionStatuses,
+    PlacementGrades, PlanRequests, Plans, RobotStates, VacuumCommands, VacuumStates,
+};
+use softjig_shared::{CellState, ServiceId};
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::Duration;
+
+/// What the cycle run needs besides the runtime.
+#[derive(Debug, Clone)]
+pub struct CycleOptions {
+    /// The parts, in cycle order.
+    pub parts: Vec<String>,
+    /// The run's seed (recorded).
+    pub seed: u64,
+    /// The run directory (`run.jsonl` goes there).
+    pub run_dir: std::path::PathBuf,
+}
+
+struct Ports {
+    heartbeats: Sub<Heartbeats>,
+    estops: Sub<EStops>,
+    plan_requests: Pub<PlanRequests>,
+    plans: Sub<Plans>,
+    motion: Pub<MotionCommands>,
+    motion_status: Sub<MotionStatuses>,
+    robot: Sub<RobotStates>,
+    vacuum: Pub<VacuumCommands>,
+    vacuum_state: Sub<VacuumStates>,
+    grade_requests: Pub<GradeRequests>,
+    cavity: Sub<CavityGrades>,
+    placement: Sub<PlacementGrades>,
+}
+
+impl Ports {
+    fn open(node: &iceoryx2::node::Node<Ipc>) -> Result<Self, ipc::IpcError> {
+        Ok(Self {
+            heartbeats: Sub::open(node)?,
+            estops: Sub::open(node)?,
+            plan_requests: Pub::open(node)?,
+            plans: Sub::open(node)?,
+            motion: Pub::open(node)?,
+            motion_status: Sub::open(node)?,
+            robot: Sub::open(node)?,
+            vacuum: Pub::open(node)?,
+            vacuum_state: Sub::open(node)?,
+            grade_requests: Pub::open(node)?,
+            cavity: Sub::open(node)?,
+            placement: Sub::open(node)?,
+        })
+    }
+
+    fn send(&self, c: &Command) -> Result<(), ipc::IpcError> {
+        match c {
+            Command::Plan(r) => self.plan_requests.send(*r),
+            Command::Motion(m) => self.motion.send(*m),
+            Command::Vacuum(v) => self.vacuum.send(*v),
+            Command::Grade(g) => self.grade_requests.send(*g),
+            Command::State(_) => Ok(0),
+        }
+        .map(|_| ())
+    }
+}
+
+/// The log, the state topic and the terminal, fed the records of one step.
+struct Sinks<'a> {
+    log: RunLog,
+    states: &'a StatePublisher,
+    total: usize,
+}
+
+impl Sinks<'_> {
+    fn write(&mut self, recs: &mut Vec<Record>) -> Result<(), RuntimeError> {
+        for r in recs.drain(..) {
+            self.log.append(&r).map_err(RuntimeError::Service)?;
+            match &r {
+                Record::Transition {
+                    state,
+                    reason,
+                    cycle: n,
+                    part,
+                    ..
+                } => println!(
+                    "[supervisor] cycle {}/{} {part:<4} {state:<14} {reason}",
+                    (*n as usize + 1).min(self.total),
+                    self.total,
+                ),
+                Record::Cycle {
+                    part,
+                    success,
+                    reason,
+                    position_error_mm,
+                    angle_error_deg,
+                    duration_s,
+                    ..
+                } => println!(
+                    "[supervisor] cycle of {part}: {} in {duration_s:.1} s (placement {} mm, {} deg){}{reason}",
+                    if *success { "success" } else { "FAILED" },
+                    position_error_mm.map_or("-".into(), |v| format!("{v:.1}")),
+                    angle_error_deg.map_or("-".into(), |v| format!("{v:.1}")),
+                    if reason.is_empty() { "" } else { ": " },
+                ),
+                _ => {}
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Runs the cycles; returns when they are done, on the safe state, or on SIGINT/SIGTERM.
+pub fn run_cycles(
+    rt: &Runtime,
+    states: &StatePublisher,
+    opts: &CycleOptions,
+) -> Result<Shutdown, RuntimeError> {
+    let ports = Ports::open(&rt.node)?;
+    let log = RunLog::create(&opts.run_dir).map_err(RuntimeError::Service)?;
+    println!("[supervisor] run log: {}", log.path().display());
+    let mut sinks = Sinks {
+        log,
+        states,
+        total: opts.parts.len(),
+    };
+    let mut cycle = Cycle::new(&rt.cell, opts.parts.clone());
+    let t0 = monotonic_ns();
+    let now_ms = || (monotonic_ns() - t0) / 1_000_000;
+    let (mut cmds, mut recs) = (Vec::new(), Vec::new());
+    recs.push(Record::Start {
+        t_s: 0.0,
+        parts: opts.parts.clone(),
+        seed: opts.seed,
+    });
+
+    // The critical services' heartbeats: a deadline each (the topology's `critical` list).
+    let timeout_ns = rt.cell.timing.heartbeat_timeout_ms * 1_000_000;
+    let critical: Vec<ServiceId> = rt
+        .topology
+        .processes
+        .iter()
+        .filter(|p| p.critical)
+        .filter_map(|p| ServiceId::ALL.into_iter().find(|s| s.name() == p.name))
+        .filter(|s| *s != SERVICE)
+        .collect();
+    let mut last_beat: BTreeMap<ServiceId, u64> =
+        critical.iter().map(|s| (*s, monotonic_ns())).collect();
+
+    let waitset = WaitSetBuilder::new()
+        .create::<Ipc>()
+        .map_err(ipc::waitset_error)?;
+    let live = rt.attach(&waitset)?;
+    let tick = waitset
+        .attach_interval(Duration::from_millis(20))
+        .map_err(ipc::waitset_error)?;
+    let listeners = [
+        ports.heartbeats.listener(),
+        ports.estops.listener(),
+        ports.plans.listener(),
+        ports.motion_status.listener(),
+        ports.robot.listener(),
+        ports.vacuum_state.listener(),
+        ports.cavity.listener(),
+        ports.placement.listener(),
+    ];
+    let mut guards = Vec::new();
+    for l in listeners {
+        guards.push(waitset.attach_notification(l).map_err(ipc::waitset_error)?);
+    }
+    if let Some(how) = live.start()? {
+        return Ok(how);
+    }
+    cycle.start(now_ms(), &mut cmds, &mut recs);
+    flush(&ports, &mut sinks, &mut cmds, &mut recs)?;
+
+    let result = ipc::process(&waitset, |id| {
+        live.handle(&id)?;
+        let now = now_ms();
+        // Drain every input; each is an event of the machine.
+        let mut feed = |ev: Event, cycle: &mut Cycle| cycle.on(&ev, now, &mut cmds, &mut recs);
+        macro_rules! drain {
+            ($sub:expr, $ev:expr) => {{
+                $sub.clear_events();
+                while let Some(m) = $sub.take()? {
+                    feed($ev(m), &mut cycle);
+                }
+            }};
+        }
+        drain!(ports.plans, Event::Plan);
+        drain!(ports.motion_status, Event::Motion);
+        drain!(ports.robot, Event::Robot);
+        drain!(ports.vacuum_state, Event::Vacuum);
+        drain!(ports.cavity, Event::Cavity);
+        drain!(ports.placement, Event::Placement);
+        ports.heartbeats.clear_events();
+        let recv = monotonic_ns();
+        while let Some(hb) = ports.heartbeats.take()? {
+            if let Some(t) = last_beat.get_mut(&hb.service) {
+                *t = recv;
+            }
+        }
+        ports.estops.clear_events();
+        while let Some(e) = ports.estops.take()? {
+            if e.engaged {
+                cycle.fault(
+                    &format!("E-stop engaged by {}", e.source),
+                    now,
+                    &mut cmds,
+                    &mut recs,
+                );
+            }
+        }
+        if id.has_event_from(&tick) {
+            let recv = monotonic_ns();
+            if let Some((s, t)) = last_beat.iter().find(|(_, t)| recv - **t > timeout_ns) {
+                let why = format!(
+                    "lost the heartbeat of {} ({} ms without one)",
+                    s.name(),
+                    (recv - t) / 1_000_000
+                );
+                cycle.fault(&why, now, &mut cmds, &mut recs);
+            }
+            cycle.on(&Event::Tick, now, &mut cmds, &mut recs);
+        }
+        flush(&ports, &mut sinks, &mut cmds, &mut recs)?;
+        Ok::<_, RuntimeError>(cycle.ended().is_none())
+    })?;
+
+    let how: Shutdown = result.into();
+    let (ok, state, reason) = match cycle.ended() {
+        Some((ok, reason)) => (*ok, format!("{:?}", cycle.state), reason.clone()),
+        None => {
+            // SIGINT/SIGTERM: end the current step cleanly (a jerk-limited stop), exit 0.
+            let _ = ports.motion.send(crate::cycle::stop_command(u64::MAX));
+            (
+                true,
+                format!("{:?}", cycle.state),
+                format!("{how:?}: stopped in {:?}", cycle.state),
+            )
+        }
+    };
+    sinks
+        .log
+        .append(&Record::End {
+            t_s: now_ms() as f64 * 1e-3,
+            ok,
+            state: state.clone(),
+            reason: reason.clone(),
+        })
+        .map_err(RuntimeError::Service)?;
+    println!(
+        "[supervisor] {} of {} cycles succeeded; ended {state}: {reason}",
+        cycle.successes, cycle.cycles_done
+    );
+    print_report(&opts.run_dir);
+    match (cycle.ended(), ok) {
+        (None, _) => Ok(how),
+        (Some(_), true) => Ok(Shutdown::Finished),
+        (Some(_), false) if cycle.state == CellState::Safe => {
+            Err(RuntimeError::Service(format!("safe state: {reason}")))
+        }
+        (Some(_), false) => Err(RuntimeError::Service(reason)),
+    }
+}
+
+fn flush(
+    ports: &Ports,
+    sinks: &mut Sinks<'_>,
+    cmds: &mut Vec<Command>,
+    recs: &mut Vec<Record>,
+) -> Result<(), RuntimeError> {
+    // Records first: a crash while sending still leaves the transition on disk.
+    sinks.write(recs)?;
+    for c in cmds.drain(..) {
+        match c {
+            Command::State(s) => sinks.states.publish(s)?,
+            c => ports.send(&c)?,
+        }
+    }
+    Ok(())
+}
+
+fn print_report(run_dir: &Path) {
+    match softjig_shared::runlog::read(&run_dir.join(softjig_shared::runlog::FILE)) {
+        Ok((recs, cut)) => print!(
+            "{}",
+            softjig_shared::runlog::table(&softjig_shared::runlog::report(&recs, cut))
+        ),
+        Err(e) => eprintln!("[supervisor] cannot read back the run log: {e}"),
+    }
+}

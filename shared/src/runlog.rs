@@ -1,0 +1,373 @@
+//! The run log: one JSON object per line in `RUN_DIR/run.jsonl`, appended by the supervisor on
+//! every state transition, plan, grade and cycle end, and flushed (`fsync`) per record, so a
+//! crash loses no completed record. [`report`] turns a log into the per-part table that
+//! `cargo xtask report RUN_DIR` and `cargo xtask sim` print.
+//!
+//! Units are in the field names (`_s`, `_mm`, `_deg`); times are seconds since the run started.
+
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// The log's file name inside a run directory.
+pub const FILE: &str = "run.jsonl";
+
+/// One line of the log.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Record {
+    /// The run began.
+    Start {
+        /// Seconds since the run started (0).
+        t_s: f64,
+        /// The parts, in cycle order.
+        parts: Vec<String>,
+        /// The seed of the run.
+        seed: u64,
+    },
+    /// The supervisor entered `state`.
+    Transition {
+        /// Seconds since the run started.
+        t_s: f64,
+        /// Cycle number, from 0.
+        cycle: u32,
+        /// The cycle's part.
+        part: String,
+        /// The state entered (`CellState` name).
+        state: String,
+        /// Retries so far in this cycle (re-stamps + re-drops).
+        attempt: u32,
+        /// Why.
+        reason: String,
+    },
+    /// The planner's answer.
+    Plan {
+        /// Seconds since the run started.
+        t_s: f64,
+        /// Cycle number.
+        cycle: u32,
+        /// The part.
+        part: String,
+        /// False when the planner found no plan.
+        ok: bool,
+        /// D*, mm.
+        d_star_mm: f64,
+        /// The drop height, mm.
+        drop_height_mm: f64,
+        /// The stability margin.
+        margin: f64,
+        /// N_g(D*).
+        n_grasps: u32,
+        /// Why it failed; empty otherwise.
+        reason: String,
+    },
+    /// A grade of the cavity or the placement.
+    Grade {
+        /// Seconds since the run started.
+        t_s: f64,
+        /// Cycle number.
+        cycle: u32,
+        /// The part.
+        part: String,
+        /// `cavity` or `placement`.
+        what: String,
+        /// `Pass`, `Fail` or `Invalid`.
+        outcome: String,
+        /// Cavity: the inlier RMSE, mm; placement: the registration's inlier RMSE, mm.
+        inlier_rmse_mm: f64,
+        /// The registration's fitness.
+        fitness: f64,
+        /// Placement only: position error, mm (NaN is written as null).
+        position_error_mm: Option<f64>,
+        /// Placement only: angle error, deg.
+        angle_error_deg: Option<f64>,
+        /// Why it failed; empty on pass.
+        reason: String,
+    },
+    /// A cycle ended.
+    Cycle {
+        /// Seconds since the run started.
+        t_s: f64,
+        /// Cycle number.
+        cycle: u32,
+        /// The part.
+        part: String,
+        /// The part was placed within the limits, regrasped and handed off.
+        success: bool,
+        /// Cavities stamped again after a failed grade.
+        restamps: u32,
+        /// Drops repeated after a failed placement.
+        redrops: u32,
+        /// The last cavity grade's inlier RMSE, mm.
+        cavity_rmse_mm: Option<f64>,
+        /// The last placement's position error, mm.
+        position_error_mm: Option<f64>,
+        /// The last placement's angle error, deg.
+        angle_error_deg: Option<f64>,
+        /// The cycle's duration, s.
+        duration_s: f64,
+        /// Why it failed; empty on success.
+        reason: String,
+    },
+    /// The run ended.
+    End {
+        /// Seconds since the run started.
+        t_s: f64,
+        /// False when the run ended in the safe state or was stopped by a failed cycle.
+        ok: bool,
+        /// The final state (`Done` or `Safe`).
+        state: String,
+        /// Why.
+        reason: String,
+    },
+}
+
+/// Appends records to `RUN_DIR/run.jsonl`.
+#[derive(Debug)]
+pub struct RunLog {
+    file: std::fs::File,
+    path: PathBuf,
+}
+
+impl RunLog {
+    /// Creates the run directory if needed and opens its log for appending.
+    pub fn create(dir: &Path) -> Result<Self, String> {
+        std::fs::create_dir_all(dir).map_err(|e| format!("run dir {}: {e}", dir.display()))?;
+        let path = dir.join(FILE);
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        Ok(Self { file, path })
+    }
+
+    /// Appends one record as one line and syncs it to disk before returning.
+    pub fn append(&mut self, record: &Record) -> Result<(), String> {
+        let mut line = serde_json::to_string(record).map_err(|e| e.to_string())?;
+        line.push('\n');
+        self.file
+            .write_all(line.as_bytes())
+            .and_then(|_| self.file.sync_data())
+            .map_err(|e| format!("{}: {e}", self.path.display()))
+    }
+
+    /// The log's path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+/// Reads a log. A last line cut short by a crash is skipped (`truncated` says so); any other bad
+/// line is an error naming the file and the line.
+pub fn read(path: &Path) -> Result<(Vec<Record>, bool), String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut out = Vec::new();
+    let complete = text.ends_with('\n');
+    let lines: Vec<&str> = text.lines().collect();
+    for (i, line) in lines.iter().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        match serde_json::from_str(line) {
+            Ok(r) => out.push(r),
+            Err(_) if i + 1 == lines.len() && !complete => return Ok((out, true)),
+            Err(e) => return Err(format!("{}: line {}: {e}", path.display(), i + 1)),
+        }
+    }
+    Ok((out, false))
+}
+
+/// One part's row of the report.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PartRow {
+    /// The part.
+    pub part: String,
+    /// Cycles run.
+    pub trials: u32,
+    /// Cycles that succeeded.
+    pub successes: u32,
+    /// successes / trials.
+    pub rate: f64,
+    /// Mean of the cycles' last cavity RMSE, mm (null when none was graded).
+    pub mean_cavity_rmse_mm: Option<f64>,
+    /// Mean of the cycles' last placement position error, mm.
+    pub mean_position_error_mm: Option<f64>,
+    /// Mean of the cycles' last placement angle error, deg.
+    pub mean_angle_error_deg: Option<f64>,
+}
+
+/// The run's report.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Report {
+    /// Per part, in the order the parts first ran.
+    pub parts: Vec<PartRow>,
+    /// Cycles in the log.
+    pub cycles: u32,
+    /// Cycles that succeeded.
+    pub successes: u32,
+    /// How the run ended (`Done`, `Safe`, or `running` when the log has no end yet).
+    pub end_state: String,
+    /// The end's reason.
+    pub end_reason: String,
+    /// The log's last line was cut short.
+    pub truncated: bool,
+}
+
+fn mean(v: &[f64]) -> Option<f64> {
+    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}
+
+/// The per-part table of a log's cycles.
+pub fn report(records: &[Record], truncated: bool) -> Report {
+    let mut order: Vec<String> = Vec::new();
+    let mut by: BTreeMap<String, Vec<&Record>> = BTreeMap::new();
+    let (mut end_state, mut end_reason) = ("running".to_string(), String::new());
+    for r in records {
+        match r {
+            Record::Cycle { part, .. } => {
+                if !by.contains_key(part) {
+                    order.push(part.clone());
+                }
+                by.entry(part.clone()).or_default().push(r);
+            }
+            Record::End { state, reason, .. } => {
+                end_state = state.clone();
+                end_reason = reason.clone();
+            }
+            _ => {}
+        }
+    }
+    let parts: Vec<PartRow> = order
+        .iter()
+        .map(|p| {
+            let (mut ok, mut rmse, mut pe, mut ae) = (0, Vec::new(), Vec::new(), Vec::new());
+            for r in &by[p] {
+                if let Record::Cycle {
+                    success,
+                    cavity_rmse_mm,
+                    position_error_mm,
+                    angle_error_deg,
+                    ..
+                } = r
+                {
+                    ok += u32::from(*success);
+                    rmse.extend(*cavity_rmse_mm);
+                    pe.extend(*position_error_mm);
+                    ae.extend(*angle_error_deg);
+                }
+            }
+            let trials = by[p].len() as u32;
+            PartRow {
+                part: p.clone(),
+                trials,
+                successes: ok,
+                rate: f64::from(ok) / f64::from(trials),
+                mean_cavity_rmse_mm: mean(&rmse),
+                mean_position_error_mm: mean(&pe),
+                mean_angle_error_deg: mean(&ae),
+            }
+        })
+        .collect();
+    Report {
+        cycles: parts.iter().map(|p| p.trials).sum(),
+        successes: parts.iter().map(|p| p.successes).sum(),
+        parts,
+        end_state,
+        end_reason,
+        truncated,
+    }
+}
+
+/// The report as a table for the terminal.
+pub fn table(r: &Report) -> String {
+    let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
+    let mut out = format!(
+        "{:<10} {:>6} {:>9} {:>6} {:>15} {:>12} {:>13}\n",
+        "part", "trials", "successes", "rate", "cavity_rmse_mm", "pos_err_mm", "ang_err_deg"
+    );
+    for p in &r.parts {
+        out.push_str(&format!(
+            "{:<10} {:>6} {:>9} {:>5.0}% {:>15} {:>12} {:>13}\n",
+            p.part,
+            p.trials,
+            p.successes,
+            p.rate * 100.0,
+            f(p.mean_cavity_rmse_mm),
+            f(p.mean_position_error_mm),
+            f(p.mean_angle_error_deg)
+        ));
+    }
+    out.push_str(&format!(
+        "{} of {} cycles succeeded; the run ended {}{}{}\n",
+        r.successes,
+        r.cycles,
+        r.end_state,
+        if r.end_reason.is_empty() { "" } else { ": " },
+        r.end_reason
+    ));
+    if r.truncated {
+        out.push_str("(the log's last line was cut short and is not counted)\n");
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cycle(part: &str, success: bool, pe: Option<f64>) -> Record {
+        Record::Cycle {
+            t_s: 1.0,
+            cycle: 0,
+            part: part.into(),
+            success,
+            restamps: 0,
+            redrops: 0,
+            cavity_rmse_mm: Some(1.0),
+            position_error_mm: pe,
+            angle_error_deg: None,
+            duration_s: 10.0,
+            reason: String::new(),
+        }
+    }
+
+    #[test]
+    fn records_round_trip_and_a_cut_last_line_is_skipped_not_fatal() {
+        let dir = std::env::temp_dir().join(format!("softjig-runlog-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut log = RunLog::create(&dir).unwrap();
+        let recs = [
+            cycle("a", true, Some(2.0)),
+            cycle("a", false, Some(4.0)),
+            cycle("b", false, None),
+        ];
+        for r in &recs {
+            log.append(r).unwrap();
+        }
+        let (back, cut) = read(log.path()).unwrap();
+        assert_eq!((back.as_slice(), cut), (&recs[..], false));
+        // A crash mid-write: the complete records survive.
+        std::fs::OpenOptions::new()
+            .append(true)
+            .open(log.path())
+            .unwrap()
+            .write_all(b"{\"kind\":\"cyc")
+            .unwrap();
+        let (back, cut) = read(log.path()).unwrap();
+        assert_eq!((back.len(), cut), (3, true));
+        let r = report(&back, cut);
+        assert_eq!((r.cycles, r.successes), (3, 1));
+        assert_eq!(r.parts[0].part, "a");
+        assert_eq!(r.parts[0].rate, 0.5);
+        assert_eq!(r.parts[0].mean_position_error_mm, Some(3.0));
+        assert_eq!(r.parts[1].mean_position_error_mm, None);
+        assert!(table(&r).contains("cut short"));
+        // A bad line in the middle is an error with its line number.
+        std::fs::write(log.path(), "{\"kind\":\"nope\"}\n{}\n").unwrap();
+        let e = read(log.path()).unwrap_err();
+        assert!(e.contains("line 1"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
