@@ -61,6 +61,7 @@ struct Prepared {
     ddp: Isometry3<f64>,
     d_star_mm: f64,
     surface: (Vec<[f64; 3]>, Vec<[u32; 3]>),
+    shape: rapier3d::prelude::SharedShape,
 }
 
 /// A stable per-part number for seeding.
@@ -103,6 +104,7 @@ pub fn run(
             ddp: plan.ddp.to_iso(),
             d_star_mm: plan.d_star_mm,
             surface: jig.mesh(1),
+            shape: crate::drop::part_shape(&part)?,
             part,
         });
     }
@@ -152,6 +154,7 @@ pub fn run(
                         let r = drop_part(
                             (&pr.surface.0, &pr.surface.1),
                             &pr.part,
+                            &pr.shape,
                             &release,
                             &params,
                             &mut rng,

@@ -2,7 +2,8 @@
 //! physics (rapier3d), and settles.
 //!
 //! **Model.** The jig is a static triangle mesh of the jammed height field; the part is a
-//! dynamic body with the convex hull of its mesh as collider and its own mass, COM and inertia
+//! dynamic body with the convex decomposition of its mesh as collider ([`part_shape`]) and its
+//! own mass, COM and inertia
 //! (from the planner's part). Friction μ = `jig.membrane_friction` on both sides (1.97) and
 //! restitution `twin.restitution` (the membrane's elasticity) on both sides, averaged; gravity
 //! −z; time step `twin.physics_step_ms`; contact stiffness [`CONTACT_HZ`]; a table at the
@@ -12,9 +13,10 @@
 //! ±3 m/s² at 40 Hz in a random direction) for the first 1.5 s after impact.
 //!
 //! **Limits.** No rolling resistance (rapier has none; a soft membrane has some), so a disc that
-//! lands on its rim can roll away. A concave part collides as its convex hull (an L-bracket cannot hook the rim
-//! with its inner corner); the membrane is rigid once jammed (its elasticity is only the
-//! restitution); f32 physics (rapier's default), so positions are good to ~1 µm.
+//! lands on its rim can roll away. The decomposition approximates a concave part by convex
+//! pieces (V-HACD at resolution 64: features under ~1/64 of its size are filled); the membrane
+//! is rigid once jammed (its elasticity is only the restitution, no local compliance or
+//! damping absorbs an impact); f32 physics (rapier's default), so positions are good to ~1 µm.
 
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use rapier3d::prelude::*;
@@ -64,10 +66,32 @@ fn v(x: f64, y: f64, z: f64) -> Vector {
     Vector::new(x as f32, y as f32, z as f32)
 }
 
-/// Drops `part` from `release` (part frame → jig frame) onto the surface mesh (jig frame, m).
+/// The part's collider: the convex decomposition (V-HACD, parry's defaults) of its mesh, so a
+/// concave part (an L-bracket, a grooved pulley, a toothed sprocket) touches the jig where its
+/// real surface does, as the planner seated it. Its convex hull would bridge the grooves and
+/// rest elsewhere. Costs ~0.05–0.4 s per part: build it once per part.
+pub fn part_shape(part: &Part) -> Result<SharedShape, String> {
+    let points: Vec<Vector> = part
+        .mesh
+        .vertices
+        .iter()
+        .map(|p| v(p.x, p.y, p.z))
+        .collect();
+    if part.mesh.triangles.is_empty() {
+        return Err(format!("part {}: no triangles", part.id));
+    }
+    Ok(SharedShape::convex_decomposition(
+        &points,
+        &part.mesh.triangles,
+    ))
+}
+
+/// Drops `part` (collider `shape`, from [`part_shape`]) from `release` (part frame → jig
+/// frame) onto the surface mesh (jig frame, m).
 pub fn drop_part(
     surface: (&[[f64; 3]], &[[u32; 3]]),
     part: &Part,
+    shape: &SharedShape,
     release: &Isometry3<f64>,
     params: &DropParams,
     rng: &mut Rng,
@@ -108,14 +132,7 @@ pub fn drop_part(
         Some(ground),
     );
 
-    let hull_points: Vec<Vector> = part
-        .mesh
-        .vertices
-        .iter()
-        .map(|p| v(p.x, p.y, p.z))
-        .collect();
-    let hull = ColliderBuilder::convex_hull(&hull_points)
-        .ok_or_else(|| format!("part {}: no convex hull", part.id))?
+    let hull = ColliderBuilder::new(shape.clone())
         .density(0.0)
         .friction(friction as f32)
         .restitution(params.restitution as f32);
@@ -280,7 +297,16 @@ mod tests {
             Translation3::new(0.0, 0.0, 0.032),
             UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 3f64.to_radians()),
         );
-        let r = drop_part((&v, &t), &plate, &release, &params(), &mut Rng::new(1)).unwrap();
+        let shape = part_shape(&plate).unwrap();
+        let r = drop_part(
+            (&v, &t),
+            &plate,
+            &shape,
+            &release,
+            &params(),
+            &mut Rng::new(1),
+        )
+        .unwrap();
         assert!(r.settled, "{r:?}");
         let up = r.pose.rotation * Vector3::z();
         assert!(
@@ -308,6 +334,7 @@ mod tests {
         let (v, t) = jig.mesh(1);
         let s = 0.02;
         let cube = box_part(s, s, s, 0.06);
+        let shape = part_shape(&cube).unwrap();
         // The cube's axes onto the stamp's face normals (its diagonal vertical), released 2·D
         // above its seat.
         let n = jig.jig.stamp.normals;
@@ -329,7 +356,7 @@ mod tests {
                 Isometry3::from_parts(Translation3::new(offset.0, offset.1, seat_z + lift), r);
             let mut p = params();
             p.friction = mu;
-            let out = drop_part((&v, &t), &cube, &release, &p, &mut Rng::new(2)).unwrap();
+            let out = drop_part((&v, &t), &cube, &shape, &release, &p, &mut Rng::new(2)).unwrap();
             assert!(out.settled, "{out:?}");
             let c = out.pose.translation.vector;
             assert!(c.x.hypot(c.y) < tol_m, "mu {mu}: off the axis: {c:?}");

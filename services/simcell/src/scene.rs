@@ -50,6 +50,8 @@ pub struct PartInWorld {
     pub part: Part,
     /// Its mesh for the camera's ray cast.
     pub mesh: TriMesh,
+    /// Its collider for the drop.
+    pub shape: rapier3d::prelude::SharedShape,
     /// Where it is.
     pub state: PartState,
 }
@@ -69,6 +71,9 @@ pub enum Happening {
     Fault(&'static str),
 }
 
+/// A part as built once: the part, its ray-cast mesh, its collider.
+type Built = (Part, TriMesh, rapier3d::prelude::SharedShape);
+
 /// The world model.
 #[derive(Debug)]
 pub struct Scene {
@@ -80,7 +85,7 @@ pub struct Scene {
     catalog: PartCatalog,
     origin: Vector3<f64>,
     spp: BTreeMap<String, UnitQuaternion<f64>>,
-    built: BTreeMap<String, (Part, TriMesh)>,
+    built: BTreeMap<String, Built>,
     state: Option<SupervisorState>,
     stamped: BTreeSet<u32>,
     released: BTreeSet<u32>,
@@ -142,7 +147,7 @@ impl Scene {
         (cycles.contains(&s.cycle) && !done.contains(&s.cycle)).then_some(s.cycle)
     }
 
-    fn build(&mut self, id: &str) -> Result<(Part, TriMesh), String> {
+    fn build(&mut self, id: &str) -> Result<Built, String> {
         if let Some(b) = self.built.get(id) {
             return Ok(b.clone());
         }
@@ -154,14 +159,15 @@ impl Scene {
             .map_err(|e| format!("feeder: part {id}: {e}"))?;
         let mesh = softjig_planner::grasp::part_shape(&part.mesh)
             .ok_or_else(|| format!("feeder: part {id}: no triangle mesh"))?;
-        self.built
-            .insert(id.to_string(), (part.clone(), mesh.clone()));
-        Ok((part, mesh))
+        let shape = drop::part_shape(&part)?;
+        let built = (part, mesh, shape);
+        self.built.insert(id.to_string(), built.clone());
+        Ok(built)
     }
 
     /// The feeder puts part `id` at the pick station.
     pub fn present(&mut self, id: &str) -> Result<Happening, String> {
-        let (part, mesh) = self.build(id)?;
+        let (part, mesh, shape) = self.build(id)?;
         let rot = self
             .spp
             .get(id)
@@ -178,6 +184,7 @@ impl Scene {
         self.part = Some(PartInWorld {
             part,
             mesh,
+            shape,
             state: PartState::Resting(pose),
         });
         Ok(Happening::Presented(id.to_string(), pose))
@@ -268,6 +275,7 @@ impl Scene {
         let out = drop::drop_part(
             (&surface.0, &surface.1),
             &p.part,
+            &p.shape,
             &pose,
             &params,
             &mut self.rng,
