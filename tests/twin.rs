@@ -106,31 +106,38 @@ fn the_twins_stamped_cavity_passes_the_grader() {
     )
     .expect("parts");
     let planner = Planner::new(&cell);
-    let part = Part::build(catalog.get("f").expect("f"), 2.0 * planner.jig.ring_radius).unwrap();
-    let plan = planner.plan(&part, 0.5).expect("plan");
-    let wire = softjig_planner::service::to_wire(
-        &softjig_shared::PlanRequest {
-            request_id: 1,
-            part: softjig_shared::Text::new("f"),
-            lambda: 0.5,
-        },
-        &Ok(plan.clone()),
-    );
-    let mut jig = softjig_simcell::jig::JigModel::new(&cell);
-    let cf = softjig_shared::convert::pose_to_isometry(&wire.cavity_frame);
-    let apex = cf.translation.vector;
-    jig.step(0.01, 0.0, Some([apex.x, apex.y, apex.z]));
-    jig.step(0.01, cell.jig.jam_threshold_kpa - 5.0, None);
-    let cam = softjig_simcell::camera::Camera::new(&cell);
-    let mut frame = Vec::new();
-    cam.render(
-        &jig,
-        None,
-        &mut softjig_shared::rng::Rng::new(3),
-        &mut frame,
-    );
-    let to_jig = nalgebra::Isometry3::translation(-0.45, 0.0, 0.0) * cam.pose;
-    let observed = softjig_grader::cloud::Cloud::from_wire(&frame).transformed(&to_jig);
-    let g = softjig_grader::service::cavity_grade(&cell, &wire, &observed, 1);
-    assert_eq!(g.outcome, softjig_shared::GradeOutcome::Pass, "{g:?}");
+    // A deep cavity (f, D* 23 mm) and a shallow one (g, D* 8 mm).
+    for id in ["f", "g"] {
+        let part = Part::build(
+            catalog.get(id).expect("part"),
+            2.0 * planner.jig.ring_radius,
+        )
+        .unwrap();
+        let plan = planner.plan(&part, 0.5).expect("plan");
+        let wire = softjig_planner::service::to_wire(
+            &softjig_shared::PlanRequest {
+                request_id: 1,
+                part: softjig_shared::Text::new(id),
+                lambda: 0.5,
+            },
+            &Ok(plan.clone()),
+        );
+        let mut jig = softjig_simcell::jig::JigModel::new(&cell);
+        let cf = softjig_shared::convert::pose_to_isometry(&wire.cavity_frame);
+        let apex = cf.translation.vector;
+        jig.step(0.01, 0.0, Some([apex.x, apex.y, apex.z]));
+        jig.step(0.01, cell.jig.jam_threshold_kpa - 5.0, None);
+        let cam = softjig_simcell::camera::Camera::new(&cell);
+        let mut frame = Vec::new();
+        cam.render(
+            &jig,
+            None,
+            &mut softjig_shared::rng::Rng::new(3),
+            &mut frame,
+        );
+        let to_jig = nalgebra::Isometry3::translation(-0.45, 0.0, 0.0) * cam.pose;
+        let observed = softjig_grader::cloud::Cloud::from_wire(&frame).transformed(&to_jig);
+        let g = softjig_grader::service::cavity_grade(&cell, &wire, &observed, 1);
+        assert_eq!(g.outcome, softjig_shared::GradeOutcome::Pass, "{id}: {g:?}");
+    }
 }

@@ -293,8 +293,7 @@ fn robot_thread(
     let _tick = waitset
         .attach_interval(period)
         .map_err(ipc::waitset_error)?;
-    let mut model =
-        robot::Robot::with_stamp(cfg, cell.stamp.holder_position_mm, cell.stamp.height_mm);
+    let mut model = robot::Robot::with_stamp(cfg, &cell.stamp);
     let mut last = softjig_shared::time::monotonic_ns();
     while !stop.load(std::sync::atomic::Ordering::Relaxed) {
         waitset

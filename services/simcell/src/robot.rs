@@ -7,7 +7,7 @@
 //!
 //! **The stamp.** It waits at `stamp.holder_position_mm`. Closing the gripper with the TCP
 //! within [`GRAB_RADIUS`] of it picks it up (the fingers stop on its handle,
-//! [`STAMP_HANDLE`] wide); opening releases it where it is (back in the holder when within the
+//! `stamp.handle_width_mm` wide); opening releases it where it is (back in the holder when within the
 //! radius). Held, its apex lies `stamp.height_mm` along the TCP's z axis.
 //!
 //! **The part.** The world thread says where a graspable part is ([`Graspable`]: its COM, its
@@ -18,16 +18,13 @@
 //! is a rigid attachment where the fingers closed).
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use softjig_shared::config::RobotConfig;
+use softjig_shared::config::{RobotConfig, StampConfig};
 use softjig_shared::convert::{isometry_to_pose, pose_to_isometry};
 use softjig_shared::{FrameId, GripperAction, Holding, RobotSetpoint, RobotState};
 use std::sync::atomic::{AtomicU64, Ordering};
 
 /// How close the TCP must be to the stamp to pick it up, m.
 pub const GRAB_RADIUS: f64 = 0.005;
-
-/// The width of the stamp's handle between the fingers, m.
-pub const STAMP_HANDLE: f64 = 0.02;
 
 /// Where a held stamp's apex is for a TCP pose: `length` along the TCP's z axis.
 pub fn stamp_apex(tcp: &Isometry3<f64>, length: f64) -> Vector3<f64> {
@@ -91,6 +88,8 @@ pub struct Robot {
     pub stamp_rest: Vector3<f64>,
     /// The stamp's apex along the TCP's z axis when held, m.
     pub stamp_length: f64,
+    /// The stamp's handle width between the fingers, m.
+    pub stamp_handle: f64,
     /// What the fingers hold.
     pub holding: Holding,
     /// The part the fingers could close on, if any (set by the world before each step).
@@ -107,10 +106,11 @@ pub struct Robot {
 
 impl Robot {
     /// At its home pose, gripper open, the stamp in its holder.
-    pub fn with_stamp(cfg: &RobotConfig, holder_mm: [f64; 3], stamp_height_mm: f64) -> Self {
+    pub fn with_stamp(cfg: &RobotConfig, stamp: &StampConfig) -> Self {
         let mut r = Self::new(cfg);
-        r.stamp_rest = Vector3::from(holder_mm.map(|v| v * 1e-3));
-        r.stamp_length = stamp_height_mm * 1e-3;
+        r.stamp_rest = Vector3::from(stamp.holder_position_mm.map(|v| v * 1e-3));
+        r.stamp_length = stamp.height_mm * 1e-3;
+        r.stamp_handle = stamp.handle_width_mm * 1e-3;
         r
     }
 
@@ -129,6 +129,7 @@ impl Robot {
         Self {
             stamp_rest: Vector3::new(f64::NAN, f64::NAN, f64::NAN),
             stamp_length: 0.0,
+            stamp_handle: 0.02,
             holding: Holding::Nothing,
             part: None,
             held_width: 0.0,
@@ -166,8 +167,8 @@ impl Robot {
             Holding::Nothing
                 if closing
                     && near_stamp
-                    && self.width_m > STAMP_HANDLE
-                    && self.width_m - self.finger_speed_m_s * dt_s <= STAMP_HANDLE =>
+                    && self.width_m > self.stamp_handle
+                    && self.width_m - self.finger_speed_m_s * dt_s <= self.stamp_handle =>
             {
                 self.holding = Holding::Stamp;
             }
@@ -181,7 +182,7 @@ impl Robot {
                 self.holding = Holding::Part;
                 self.held_width = p.width;
             }
-            Holding::Stamp if self.target_width_m > STAMP_HANDLE => {
+            Holding::Stamp if self.target_width_m > self.stamp_handle => {
                 self.holding = Holding::Nothing;
                 self.stamp_rest = self.tcp.translation.vector;
             }
@@ -191,7 +192,7 @@ impl Robot {
             _ => {}
         }
         let floor = match self.holding {
-            Holding::Stamp => STAMP_HANDLE,
+            Holding::Stamp => self.stamp_handle,
             Holding::Part => self.held_width,
             Holding::Nothing => 0.0,
         };
@@ -263,8 +264,8 @@ mod tests {
     #[test]
     fn closing_on_the_stamp_picks_it_up_and_opening_puts_it_down() {
         let cfg = RobotConfig::default();
-        let holder = [300.0, -200.0, 60.0];
-        let mut robot = Robot::with_stamp(&cfg, holder, 45.0);
+        let stamp = StampConfig::default();
+        let mut robot = Robot::with_stamp(&cfg, &stamp);
         let home = robot.state(0).tcp;
         let go = |robot: &mut Robot, pos: [f64; 3], action: GripperAction, width: f64| {
             robot.command(&RobotSetpoint {
@@ -292,7 +293,7 @@ mod tests {
         // At the holder: picked up, the fingers stop on the handle.
         go(&mut robot, [0.3, -0.2, 0.06], GripperAction::Close, 0.0);
         assert_eq!(robot.state(0).holding, Holding::Stamp);
-        assert!((robot.state(0).gripper_width_m - STAMP_HANDLE).abs() < 1e-9);
+        assert!((robot.state(0).gripper_width_m - robot.stamp_handle).abs() < 1e-9);
         // Carried: its apex 45 mm along the TCP's z (pointing down at home: 180° roll).
         go(&mut robot, [0.45, 0.0, 0.1], GripperAction::Keep, 0.0);
         let apex = robot.stamp_apex().unwrap();

@@ -10,7 +10,8 @@
 //! The robot's fingers grasp it ([`crate::robot`]); while held it moves rigidly with the TCP;
 //! released over the jig it falls under [`crate::drop`] onto the jammed surface and rests where
 //! the physics leaves it (the drop runs to rest in the world thread, ~0.5 s of CPU, while the
-//! camera waits); released anywhere else it is handed off and leaves the world.
+//! camera waits); released anywhere else it is handed off and leaves the world. A part a failed
+//! cycle leaves lying is cleared when the next cycle begins (in the cell, an operator's job).
 //!
 //! **Faults** (`twin.fault_*_cycles`, for the supervisor's tests): a *bad cavity* makes the
 //! first press of that cycle stall 10 mm short of its depth; a *failed drop* makes the first
@@ -20,7 +21,8 @@
 use crate::drop::{self, DropParams, WhatIf};
 use crate::jig::{JigModel, Phase};
 use crate::robot::Graspable;
-use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
+use parry3d::query::{Ray, RayCast};
 use parry3d::shape::TriMesh;
 use softjig_planner::part::Part;
 use softjig_shared::config::{CellConfig, PartCatalog};
@@ -67,6 +69,8 @@ pub enum Happening {
     Dropped(String, Isometry3<f64>, bool),
     /// Released away from the jig: handed off.
     HandedOff(String),
+    /// Left behind by a failed cycle and cleared when the next one began.
+    Cleared(String),
     /// A fault was injected.
     Fault(&'static str),
 }
@@ -139,6 +143,15 @@ impl Scene {
         if s.state == CellState::PickPart && self.part.is_none() {
             return self.present(s.part.as_str()).map(Some);
         }
+        // A new cycle: a part a failed cycle left behind is cleared (the operator's job).
+        if s.state == CellState::RequestPlan
+            && let Some(p) = &self.part
+            && matches!(p.state, PartState::Resting(_))
+        {
+            let id = p.part.id.clone();
+            self.part = None;
+            return Ok(Some(Happening::Cleared(id)));
+        }
         Ok(None)
     }
 
@@ -198,26 +211,52 @@ impl Scene {
         })
     }
 
-    /// What the fingers can close on: the resting part, its width across the TCP's y axis.
+    /// What the fingers can close on: the resting part, and its width between the fingers:
+    /// each finger closes along the TCP's y axis until it meets the part's surface (a ray cast
+    /// on the part's mesh along lines through the fingers' footprint: x within half a finger
+    /// width, z over a finger length behind the tips); the widest of those lines is where the
+    /// fingers stop. `None` when no line crosses the part (the fingers would close on nothing).
     pub fn graspable(&self) -> Option<Graspable> {
         let p = self.part.as_ref()?;
         let PartState::Resting(pose) = p.state else {
             return None;
         };
-        let axis = self.tcp.rotation * Vector3::y();
-        let (lo, hi) = p
-            .part
-            .mesh
-            .vertices
-            .iter()
-            .fold((f64::MAX, f64::MIN), |(lo, hi), v| {
-                let s = (pose * v).coords.dot(&axis);
-                (lo.min(s), hi.max(s))
-            });
-        Some(Graspable {
+        let g = &self.cell.gripper;
+        let (half, len, reach) = (
+            g.finger_width_mm * 0.5e-3,
+            g.finger_length_mm * 1e-3,
+            g.stroke_mm * 1e-3,
+        );
+        let tcp_in_part = pose.inverse() * Translation3::from(-self.origin) * self.tcp;
+        let dir = tcp_in_part.rotation * Vector3::y();
+        let ray = |from: Point3<f64>, d: Vector3<f64>| {
+            let r = Ray::new(
+                parry3d::math::Vector::new(from.x as f32, from.y as f32, from.z as f32),
+                parry3d::math::Vector::new(d.x as f32, d.y as f32, d.z as f32),
+            );
+            p.mesh
+                .cast_local_ray(&r, 2.0 * reach as f32, true)
+                .map(f64::from)
+        };
+        let mut width: Option<f64> = None;
+        for i in 0..5 {
+            for k in 0..5 {
+                let (dx, dz) = (half * (i as f64 / 2.0 - 1.0), -len * k as f64 / 4.0);
+                let c = tcp_in_part * Point3::new(dx, 0.0, dz);
+                if let (Some(t1), Some(t2)) =
+                    (ray(c + dir * reach, -dir), ray(c - dir * reach, dir))
+                {
+                    let w = 2.0 * reach - t1 - t2;
+                    if w > 0.0 && width.is_none_or(|m| w > m) {
+                        width = Some(w);
+                    }
+                }
+            }
+        }
+        width.map(|width| Graspable {
             com: (pose * p.part.com).coords + self.origin,
             radius: p.part.radius_about_com(),
-            width: hi - lo,
+            width,
         })
     }
 
@@ -376,11 +415,13 @@ mod tests {
         let error = at.translation.vector + scene.origin - station;
         assert!(error.norm() < 6.0 * cell.twin.release_sigma_mm * 1e-3);
         let com = (at * scene.part.as_ref().unwrap().part.com).coords + scene.origin;
-        let g = scene.graspable().expect("graspable on the feeder");
-        assert!((g.com - com).norm() < 1e-9 && g.width > 0.0 && g.radius > 0.0);
-        // Grasped with the TCP at the COM, carried 0.2 m along -y: the part moves with it.
+        // The TCP at the COM: graspable, narrower than its diameter.
         let tcp = Isometry3::translation(com.x, com.y, com.z);
         scene.on_robot(&robot(tcp, Holding::Nothing)).unwrap();
+        let g = scene.graspable().expect("graspable on the feeder");
+        assert!((g.com - com).norm() < 1e-9 && g.radius > 0.0);
+        assert!(g.width > 0.0 && g.width <= 2.0 * g.radius + 1e-9, "{g:?}");
+        // Grasped there and carried over the jig: the part moves with it.
         assert_eq!(
             scene.on_robot(&robot(tcp, Holding::Part)).unwrap(),
             Some(Happening::Grasped("f".into()))
@@ -401,12 +442,21 @@ mod tests {
         // Picked again and released away from the jig: handed off.
         let at = scene.graspable().unwrap().com;
         let tcp = Isometry3::translation(at.x, at.y, at.z);
+        scene.on_robot(&robot(tcp, Holding::Nothing)).unwrap();
+        assert!(scene.graspable().is_some());
         scene.on_robot(&robot(tcp, Holding::Part)).unwrap();
         let away = Isometry3::translation(0.3, 0.2, 0.15);
         scene.on_robot(&robot(away, Holding::Part)).unwrap();
         assert_eq!(
             scene.on_robot(&robot(away, Holding::Nothing)).unwrap(),
             Some(Happening::HandedOff("f".into()))
+        );
+        assert!(scene.part.is_none());
+        // A part left on the jig by a failed cycle is cleared when the next cycle begins.
+        scene.on_supervisor(&sv(CellState::PickPart, 1)).unwrap();
+        assert_eq!(
+            scene.on_supervisor(&sv(CellState::RequestPlan, 2)).unwrap(),
+            Some(Happening::Cleared("f".into()))
         );
         assert!(scene.part.is_none());
     }

@@ -90,10 +90,10 @@ impl Default for SupervisorConfig {
         Self {
             pick_station_mm: [450.0, 200.0, 20.0],
             handoff_position_mm: [300.0, 200.0, 150.0],
-            clearance_mm: 40.0,
+            clearance_mm: 30.0,
             free_speed: 1.0,
-            contact_speed: 0.25,
-            settle_ms: 700,
+            contact_speed: 0.5,
+            settle_ms: 500,
             plan_timeout_ms: 60_000,
             motion_timeout_ms: 15_000,
             vacuum_timeout_ms: 10_000,
@@ -325,8 +325,10 @@ pub struct StampConfig {
     pub depth_max_mm: f64,
     /// The planner's depth step, mm.
     pub depth_step_mm: f64,
-    /// Where the stamp waits between uses: its apex in the world frame, mm.
+    /// Where the stamp waits between uses: the TCP grasps its handle there, world frame, mm.
     pub holder_position_mm: [f64; 3],
+    /// Width of the stamp's handle between the gripper's fingers, mm.
+    pub handle_width_mm: f64,
 }
 
 impl Default for StampConfig {
@@ -339,6 +341,7 @@ impl Default for StampConfig {
             depth_max_mm: 30.0,
             depth_step_mm: 1.0,
             holder_position_mm: [300.0, -200.0, 60.0],
+            handle_width_mm: 20.0,
         }
     }
 }
@@ -633,6 +636,13 @@ impl CellConfig {
             "must not exceed the stamp's height nor the jig's bed thickness",
         )?;
         c.finite_all("stamp.holder_position_mm", &s.holder_position_mm)?;
+        c.positive("stamp.handle_width_mm", s.handle_width_mm)?;
+        c.that(
+            s.handle_width_mm < self.gripper.stroke_mm,
+            "stamp.handle_width_mm",
+            s.handle_width_mm,
+            "must be narrower than gripper.stroke_mm",
+        )?;
 
         let g = &self.gripper;
         c.positive("gripper.stroke_mm", g.stroke_mm)?;
