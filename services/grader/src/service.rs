@@ -115,13 +115,21 @@ fn invalid_placement(request_id: u64, planned: Pose, reason: &str) -> PlacementG
     }
 }
 
+/// How far above the planned jammed surface a point must lie to be taken for the part, m
+/// (springback, surface noise and the camera's noise stay below it).
+pub const ABOVE_SURFACE_M: f64 = 0.002;
+
 /// Grades a placement: the part's visible model registered to the scene (jig frame) near the
-/// plan's SPP; pure, for the service and the tests.
+/// plan's SPP; pure, for the service and the tests. With `jig` (the planner's model of the
+/// jig) the scene's points on the planned jammed surface are background and left out first, so
+/// only the part is registered and a part that is not there is `Invalid`, not a fit to the
+/// membrane.
 pub fn placement_grade(
     cell: &CellConfig,
     plan: &CavityPlan,
     part: &softjig_planner::part::Part,
     observed_jig: &Cloud,
+    jig: Option<&softjig_planner::jig::Jig>,
     request_id: u64,
 ) -> (PlacementGrade, Option<crate::placement::Placement>) {
     let g = &cell.grader;
@@ -138,6 +146,18 @@ pub fn placement_grade(
             - convert::vec3(convert::mm_to_m(cell.jig.position_mm)),
     );
     let model = crate::placement::visible_model(&part.mesh, &planned, &camera, 1e-3);
+    let foreground;
+    let observed_jig = match jig {
+        Some(jig) => {
+            let (d, cf) = (plan.d_star_m, pose_to_isometry(&plan.cavity_frame));
+            foreground = observed_jig.filtered(|p| {
+                let q = cf.inverse() * p;
+                q.z > jig.surface_cf(d, q.x, q.y).0 + ABOVE_SURFACE_M
+            });
+            &foreground
+        }
+        None => observed_jig,
+    };
     let voxel = (g.voxel_mm * 1e-3).max(1e-3);
     let Some(p) = crate::placement::grade_placement(
         &model,
@@ -220,6 +240,7 @@ struct GradeWorker {
     cell: CellConfig,
     catalog: PartCatalog,
     parts: std::collections::HashMap<String, Result<softjig_planner::part::Part, String>>,
+    jig: softjig_planner::jig::Jig,
     rec: Option<telemetry::RecordingStream>,
 }
 
@@ -257,8 +278,14 @@ impl GradeWorker {
                     });
                     match part {
                         Ok(part) => {
-                            let (grade, placement) =
-                                placement_grade(&self.cell, plan, part, observed, r.request_id);
+                            let (grade, placement) = placement_grade(
+                                &self.cell,
+                                plan,
+                                part,
+                                observed,
+                                Some(&self.jig),
+                                r.request_id,
+                            );
                             if let (Some(rec), Some(p)) = (&self.rec, placement) {
                                 log_placement(rec, part, &p);
                             }
@@ -297,6 +324,7 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
         cell: rt.cell.clone(),
         catalog: rt.parts()?,
         parts: std::collections::HashMap::new(),
+        jig: softjig_planner::jig::Jig::from_config(&rt.cell, rt.cell.planner.grid_mm * 1e-3),
         rec: telemetry::open(SERVICE, &args.rerun).map_err(RuntimeError::Service)?,
     };
     type Job = (GradeRequest, Option<CavityPlan>, std::sync::Arc<Cloud>);

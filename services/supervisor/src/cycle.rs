@@ -131,6 +131,7 @@ pub struct Cycle {
     script: VecDeque<Step>,
     wait: Wait,
     deadline_ms: u64,
+    step_start_ms: u64,
     now_ms: u64,
     next_id: u64,
     plan: Option<CavityPlan>,
@@ -141,7 +142,8 @@ pub struct Cycle {
     cycle_start_ms: u64,
     cavity_rmse_mm: Option<f64>,
     placement: Option<(f64, f64)>,
-    overruns_at_start: Option<u64>,
+    overruns_at_start: u64,
+    last_overruns: u64,
     robot: Option<RobotState>,
     /// Cycles that succeeded.
     pub successes: u32,
@@ -165,6 +167,7 @@ impl Cycle {
             script: VecDeque::new(),
             wait: Wait::Nothing,
             deadline_ms: u64::MAX,
+            step_start_ms: 0,
             now_ms: 0,
             next_id: 1,
             plan: None,
@@ -174,7 +177,8 @@ impl Cycle {
             cycle_start_ms: 0,
             cavity_rmse_mm: None,
             placement: None,
-            overruns_at_start: None,
+            overruns_at_start: 0,
+            last_overruns: 0,
             robot: None,
             successes: 0,
             cycles_done: 0,
@@ -287,6 +291,9 @@ impl Cycle {
         if let Event::Robot(r) = ev {
             self.robot = Some(*r);
         }
+        if let Event::Motion(m) = ev {
+            self.last_overruns = self.last_overruns.max(m.overruns);
+        }
         let outcome = match (self.wait, ev) {
             (Wait::Plan(id), Event::Plan(p)) if p.request_id == id => {
                 recs.push(Record::Plan {
@@ -310,11 +317,13 @@ impl Cycle {
                 }
             }
             (Wait::Motion(id), Event::Motion(s)) if s.command_id == id => {
-                let base = *self.overruns_at_start.get_or_insert(s.overruns);
-                if s.overruns.saturating_sub(base) > self.cell.supervisor.max_overruns_per_motion {
+                let late = s.overruns.saturating_sub(self.overruns_at_start);
+                let cycles = (now_ms.saturating_sub(self.step_start_ms)) as f64
+                    * self.cell.motion.rate_hz
+                    * 1e-3;
+                if late > 250 && late as f64 > self.cell.supervisor.max_overrun_fraction * cycles {
                     Some(Outcome::Unsafe(format!(
-                        "{} deadline overruns of the control loop in one motion",
-                        s.overruns - base
+                        "overrun flood: {late} of {cycles:.0} control cycles missed their deadline in one motion"
                     )))
                 } else {
                     match s.state {
@@ -470,7 +479,7 @@ impl Cycle {
             }
             Step::Move(w) => {
                 let id = self.id();
-                self.overruns_at_start = None;
+                self.overruns_at_start = self.last_overruns;
                 cmds.push(Command::Motion(MotionCommand {
                     command_id: id,
                     kind: MotionKind::MoveTo,
@@ -508,6 +517,7 @@ impl Cycle {
             Step::Dwell(d) => (Wait::Until(self.now_ms + d), d + sv.motion_timeout_ms),
         };
         self.wait = wait;
+        self.step_start_ms = self.now_ms;
         self.deadline_ms = self.now_ms + timeout;
     }
 
@@ -805,6 +815,9 @@ mod tests {
         motion_silent: Option<usize>,
         /// A leak fault while the cavity is graded.
         leak: bool,
+        /// Deadline overruns the control loop reports, added at every motion.
+        overruns_per_motion: u64,
+        overruns: u64,
         motions: usize,
         stops: usize,
         holding: Holding,
@@ -820,6 +833,8 @@ mod tests {
                 motion_fails: None,
                 motion_silent: None,
                 leak: false,
+                overruns_per_motion: 0,
+                overruns: 0,
                 motions: 0,
                 stops: 0,
                 holding: Holding::Nothing,
@@ -896,6 +911,7 @@ mod tests {
                                 continue;
                             }
                             let failed = self.motion_fails == Some(n);
+                            self.overruns += self.overruns_per_motion;
                             events.push(Event::Motion(MotionStatus {
                                 command_id: m.command_id,
                                 state: if failed {
@@ -905,7 +921,7 @@ mod tests {
                                 },
                                 progress: 1.0,
                                 time_left_s: 0.0,
-                                overruns: 0,
+                                overruns: self.overruns,
                                 reason: Text::new(if failed { "workspace" } else { "" }),
                                 stamp_ns: 0,
                             }));
@@ -1095,6 +1111,18 @@ mod tests {
         assert_eq!(c.state, Safe);
         assert!(c.ended().unwrap().1.contains("timed out"));
         assert!(f.now >= CellConfig::default().supervisor.motion_timeout_ms);
+        // A stall of 100 cycles per motion is tolerated; a flood is not.
+        let mut c = machine(&["a"]);
+        let mut f = Fake::new();
+        f.overruns_per_motion = 100;
+        f.run(&mut c);
+        assert_eq!(c.successes, 1);
+        let mut c = machine(&["a"]);
+        let mut f = Fake::new();
+        f.overruns_per_motion = 300;
+        f.run(&mut c);
+        assert_eq!(c.state, Safe);
+        assert!(c.ended().unwrap().1.contains("overrun flood"));
         // A leak while jammed.
         let mut c = machine(&["a"]);
         let mut f = Fake::new();

@@ -81,8 +81,9 @@ pub struct SupervisorConfig {
     pub max_redrops: u32,
     /// What a cycle that failed after its retries does to the run.
     pub on_cycle_failure: OnCycleFailure,
-    /// More than this many new deadline overruns of the 1 kHz loop in one motion → safe state.
-    pub max_overruns_per_motion: u64,
+    /// A motion in which more than this fraction of the 1 kHz loop's cycles missed their
+    /// deadline (counted once 250 cycles have passed) is an overrun flood → safe state.
+    pub max_overrun_fraction: f64,
 }
 
 impl Default for SupervisorConfig {
@@ -101,7 +102,7 @@ impl Default for SupervisorConfig {
             max_restamps: 1,
             max_redrops: 2,
             on_cycle_failure: OnCycleFailure::Continue,
-            max_overruns_per_motion: 100,
+            max_overrun_fraction: 0.25,
         }
     }
 }
@@ -912,6 +913,12 @@ impl CellConfig {
             }
         }
         c.positive("supervisor.clearance_mm", sv.clearance_mm)?;
+        c.that(
+            sv.max_overrun_fraction > 0.0 && sv.max_overrun_fraction <= 1.0,
+            "supervisor.max_overrun_fraction",
+            sv.max_overrun_fraction,
+            "must be a fraction in (0, 1]",
+        )?;
         for (field, v) in [
             ("supervisor.free_speed", sv.free_speed),
             ("supervisor.contact_speed", sv.contact_speed),
