@@ -139,5 +139,19 @@ fn the_twins_stamped_cavity_passes_the_grader() {
         let observed = softjig_grader::cloud::Cloud::from_wire(&frame).transformed(&to_jig);
         let g = softjig_grader::service::cavity_grade(&cell, &wire, &observed, 1);
         assert_eq!(g.outcome, softjig_shared::GradeOutcome::Pass, "{id}: {g:?}");
+        // A press that stalled 10 mm short (the twin's bad-cavity fault): a shallower pyramid
+        // that fits the planned shape but not its place — not the planned cavity.
+        let mut jig = softjig_simcell::jig::JigModel::new(&cell);
+        jig.step(0.01, 0.0, Some([apex.x, apex.y, apex.z + 0.010]));
+        jig.step(0.01, cell.jig.jam_threshold_kpa - 5.0, None);
+        cam.render(
+            &jig,
+            None,
+            &mut softjig_shared::rng::Rng::new(3),
+            &mut frame,
+        );
+        let observed = softjig_grader::cloud::Cloud::from_wire(&frame).transformed(&to_jig);
+        let g = softjig_grader::service::cavity_grade(&cell, &wire, &observed, 2);
+        assert_ne!(g.outcome, softjig_shared::GradeOutcome::Pass, "{id}: {g:?}");
     }
 }

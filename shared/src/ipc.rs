@@ -374,6 +374,30 @@ pub fn cleanup_dead_nodes(instance: &str) -> Result<Vec<String>, IpcError> {
     Ok(dead)
 }
 
+/// The dead nodes of an instance (their process died without removing them, e.g. SIGKILL):
+/// `(node id, node name)`, nothing removed. iceoryx2 sees a node dead as soon as the OS has
+/// released its process's lock, so this is how a watcher learns of a death at once.
+pub fn dead_nodes(instance: &str) -> Result<Vec<(String, String)>, IpcError> {
+    let config = instance_config(instance)?;
+    let mut dead = Vec::new();
+    Node::<Ipc>::list(&config, |state| {
+        if let NodeState::Dead(view) = state {
+            let name = view
+                .details()
+                .as_ref()
+                .map(|d| d.name().to_string())
+                .unwrap_or_default();
+            dead.push((format!("{:?}", view.id()), name));
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| IpcError::Node {
+        node: "(list)".into(),
+        detail: format!("{e:?}"),
+    })?;
+    Ok(dead)
+}
+
 /// Counts the live nodes of an instance.
 pub fn alive_nodes(instance: &str) -> Result<usize, IpcError> {
     let config = instance_config(instance)?;

@@ -30,6 +30,8 @@ pub enum Record {
     Transition {
         /// Seconds since the run started.
         t_s: f64,
+        /// `CLOCK_MONOTONIC` at the transition, ns (to line it up with other processes' logs).
+        mono_ns: u64,
         /// Cycle number, from 0.
         cycle: u32,
         /// The cycle's part.

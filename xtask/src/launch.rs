@@ -16,7 +16,7 @@
 
 use iceoryx2::prelude::*;
 use softjig_shared::ServiceId;
-use softjig_shared::config::{ProcessConfig, RestartPolicy, Topology};
+use softjig_shared::config::{CellConfig, PartCatalog, ProcessConfig, RestartPolicy, Topology};
 use softjig_shared::ipc::{self, Ipc, IpcError, Sub};
 use softjig_shared::telemetry::{self, Sink};
 use softjig_shared::topics::Heartbeats;
@@ -266,6 +266,20 @@ struct Launch<'a> {
     all_ready_sent: bool,
     interrupts_forwarded: u32,
     recording_id: String,
+}
+
+/// Loads and checks every file a launch of `topology_file` reads — the topology, the cell config
+/// (`cell_override` or the topology's) and the part catalog — before any process starts, so a
+/// bad value stops the launch with its file and field named and nothing moves.
+pub fn preflight(
+    topology_file: &std::path::Path,
+    cell_override: Option<&std::path::Path>,
+) -> Result<(Topology, CellConfig, PartCatalog), String> {
+    let topology = Topology::load(topology_file).map_err(|e| e.to_string())?;
+    let cell_path = cell_override.map_or_else(|| topology.cell_config_path(), PathBuf::from);
+    let cell = CellConfig::load(&cell_path).map_err(|e| e.to_string())?;
+    let catalog = PartCatalog::load_dir(&topology.parts_dir_path()).map_err(|e| e.to_string())?;
+    Ok((topology, cell, catalog))
 }
 
 /// Runs `topology` until it ends (its `ends_run` process exits 0), fails, or `stop` is

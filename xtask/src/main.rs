@@ -1,7 +1,7 @@
 //! `cargo xtask`: see `cargo xtask --help`.
 
 use clap::{Args, Parser, Subcommand};
-use softjig_shared::config::{CellConfig, PartCatalog, Topology};
+use softjig_shared::config::{CellConfig, Topology};
 use std::path::PathBuf;
 use std::process::{Command, ExitCode};
 use xtask::launch::{self, LaunchOptions, StopHandle};
@@ -230,9 +230,7 @@ fn run_topology(default: &str, args: RunArgs) -> Result<(), String> {
         .topology
         .unwrap_or_else(|| paths::topology_file(default));
     // Every config is checked before any process starts: a bad file stops the launch here.
-    let topology = Topology::load(&file).map_err(|e| e.to_string())?;
-    CellConfig::load(&topology.cell_config_path()).map_err(|e| e.to_string())?;
-    let catalog = PartCatalog::load_dir(&topology.parts_dir_path()).map_err(|e| e.to_string())?;
+    let (topology, _, catalog) = launch::preflight(&file, None)?;
     catalog.select(&args.parts)?;
     if args.cycles == 0 {
         return Err("--cycles 0: at least one cycle".into());

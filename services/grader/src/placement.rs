@@ -81,18 +81,32 @@ pub fn grade_placement(
     crop.estimate_normals(16, &viewpoint);
     let tree = Tree::new(&crop.points)?;
     let source = model.voxel_down_sample(voxel);
+    // Four turns about the vertical, each at the SPP and centred on what the crop holds (a part
+    // that landed off its seat is found there).
+    let centroid = |pts: &[Point3<f64>]| {
+        pts.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / pts.len().max(1) as f64
+    };
+    let (scene_c, model_c) = (centroid(&crop.points), centroid(&source.points));
     let hypotheses: Vec<Isometry3<f64>> = (0..4)
-        .map(|k| {
+        .flat_map(|k| {
             let turn = UnitQuaternion::from_axis_angle(
                 &Vector3::z_axis(),
                 k as f64 * std::f64::consts::FRAC_PI_2,
             );
-            Isometry3::from_parts(planned.translation, turn * planned.rotation)
+            let r = turn * planned.rotation;
+            [
+                Isometry3::from_parts(planned.translation, r),
+                Isometry3::from_parts((scene_c - r * model_c).into(), r),
+            ]
         })
         .collect();
     let d = max_distance;
     let best =
         registration::best_refined(&source, &crop, &tree, &hypotheses, &[d * 4.0, d * 2.0, d])?;
+    // A fit that wandered out of the crop found no part there.
+    if (best.transformation.translation.vector - planned.translation.vector).norm() > radius {
+        return None;
+    }
     let delta = planned.inverse() * best.transformation;
     Some(Placement {
         registration: best,

@@ -73,7 +73,13 @@ pub fn cavity_grade(
     let Some(r) = grade_cavity(&crop, &model, &cf, 0.0005, g.max_distance_mm * 1e-3) else {
         return invalid("registration failed (degenerate crop)".into());
     };
-    let pass = r.inlier_rmse <= limit_m && r.fitness >= g.cavity_min_fitness;
+    // How far the observed cavity had to be moved onto the plan: a shape that fits but sits
+    // elsewhere (a stalled press leaves a shallower, i.e. higher, pyramid) is not the planned
+    // cavity.
+    let apex = Point3::from(cf.translation.vector);
+    let offset = (r.transformation.inverse() * apex - apex).norm();
+    let offset_ok = offset <= g.cavity_offset_limit_mm * 1e-3;
+    let pass = r.inlier_rmse <= limit_m && r.fitness >= g.cavity_min_fitness && offset_ok;
     CavityGrade {
         request_id,
         outcome: if pass {
@@ -90,11 +96,13 @@ pub fn cavity_grade(
             String::new()
         } else {
             format!(
-                "inlier_rmse {:.2} mm (limit {:.2} mm), fitness {:.2} (min {:.2})",
+                "inlier_rmse {:.2} mm (limit {:.2} mm), fitness {:.2} (min {:.2}), offset {:.1} mm (limit {:.1} mm)",
                 r.inlier_rmse * 1e3,
                 g.cavity_rmse_limit_mm,
                 r.fitness,
-                g.cavity_min_fitness
+                g.cavity_min_fitness,
+                offset * 1e3,
+                g.cavity_offset_limit_mm
             )
         }),
     }
@@ -172,6 +180,15 @@ pub fn placement_grade(
             None,
         );
     };
+    if p.registration.fitness < g.placement_min_fitness {
+        return (
+            invalid(format!(
+                "no part near the SPP: registration fitness {:.2} (min {:.2})",
+                p.registration.fitness, g.placement_min_fitness
+            )),
+            None,
+        );
+    }
     let pass = p.position_error <= g.placement_position_mm * 1e-3
         && p.angle_error <= g.placement_angle_deg.to_radians();
     let grade = PlacementGrade {

@@ -167,11 +167,12 @@ fn world_thread(
             stamp,
         ) {
             probe.set_leak(leak);
-            happened(Ok(Some(scene::Happening::Fault(if leak > 0.0 {
+            let what = if leak > 0.0 {
                 "leak opened"
             } else {
                 "leak closed"
-            }))))?;
+            };
+            happened(Ok(Some(scene::Happening::Fault(what.into()))))?;
         }
         last = now;
         let pose = scene.part_pose();

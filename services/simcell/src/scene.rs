@@ -15,7 +15,7 @@
 //!
 //! **Faults** (`twin.fault_*_cycles`, for the supervisor's tests): a *bad cavity* makes the
 //! first press of that cycle stall 10 mm short of its depth; a *failed drop* makes the first
-//! release of that cycle slip 30 mm sideways; a *leak* opens `twin.fault_leak_kpa_s` once the
+//! release of that cycle slip 15 mm sideways; a *leak* opens `twin.fault_leak_kpa_s` once the
 //! jig has jammed in that cycle (closed again by the next reset).
 
 use crate::drop::{self, DropParams, WhatIf};
@@ -34,7 +34,7 @@ use std::collections::{BTreeMap, BTreeSet};
 /// How far a faulted press stops short of its depth, m.
 pub const STALL_M: f64 = 0.010;
 /// How far a faulted release slips sideways (+x), m.
-pub const SLIP_M: f64 = 0.030;
+pub const SLIP_M: f64 = 0.015;
 
 /// Where the part is.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -72,7 +72,7 @@ pub enum Happening {
     /// Left behind by a failed cycle and cleared when the next one began.
     Cleared(String),
     /// A fault was injected.
-    Fault(&'static str),
+    Fault(String),
 }
 
 /// A part as built once: the part, its ray-cast mesh, its collider.
@@ -321,9 +321,10 @@ impl Scene {
         )?;
         p.state = PartState::Resting(out.pose);
         if fault.is_some() {
-            return Ok(Some(Happening::Fault(
-                "failed drop: the release slipped 30 mm",
-            )));
+            return Ok(Some(Happening::Fault(format!(
+                "failed drop: the release slipped 15 mm; {} came to rest at {:?} (jig frame)",
+                p.part.id, out.pose
+            ))));
         }
         Ok(Some(Happening::Dropped(
             p.part.id.clone(),

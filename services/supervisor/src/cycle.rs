@@ -214,6 +214,7 @@ impl Cycle {
     fn record_transition(&self, reason: &str) -> Record {
         Record::Transition {
             t_s: ms(self.now_ms),
+            mono_ns: 0, // stamped by the driver when written
             cycle: self.cycle(),
             part: self.part().to_string(),
             state: format!("{:?}", self.state),
@@ -410,7 +411,10 @@ impl Cycle {
                     angle_error_deg: measured.then_some(g.angle_error_rad.to_degrees()),
                     reason: g.reason.to_string(),
                 });
-                self.seen = measured.then(|| pose_to_isometry(&g.estimated));
+                // Picked again only where the robot can reach it: on the jig.
+                let ring = self.cell.jig.ring_radius_mm * 1e-3;
+                self.seen = Some(pose_to_isometry(&g.estimated))
+                    .filter(|p| measured && p.translation.vector.xy().norm() <= ring);
                 if measured {
                     self.placement =
                         Some((g.position_error_m * 1e3, g.angle_error_rad.to_degrees()));

@@ -84,7 +84,10 @@ struct Sinks<'a> {
 
 impl Sinks<'_> {
     fn write(&mut self, recs: &mut Vec<Record>) -> Result<(), RuntimeError> {
-        for r in recs.drain(..) {
+        for mut r in recs.drain(..) {
+            if let Record::Transition { mono_ns, .. } = &mut r {
+                *mono_ns = monotonic_ns();
+            }
             self.log.append(&r).map_err(RuntimeError::Service)?;
             match &r {
                 Record::Transition {
@@ -156,6 +159,21 @@ pub fn run_cycles(
         .collect();
     let mut last_beat: BTreeMap<ServiceId, u64> =
         critical.iter().map(|s| (*s, monotonic_ns())).collect();
+    // iceoryx2's dead-node detection: a critical service whose node turns dead (SIGKILL, a
+    // crash) is noticed within a tick, before its heartbeat deadline; nodes already dead at the
+    // start (an earlier run's) do not count.
+    let stale: Vec<String> = ipc::dead_nodes(&rt.instance)?
+        .into_iter()
+        .map(|(id, _)| id)
+        .collect();
+    let died = || -> Result<Option<String>, ipc::IpcError> {
+        Ok(ipc::dead_nodes(&rt.instance)?
+            .into_iter()
+            .filter(|(id, _)| !stale.contains(id))
+            .find(|(_, name)| critical.iter().any(|s| s.name() == name))
+            .map(|(_, name)| format!("{name} died (its iceoryx2 node is dead)")))
+    };
+    let mut ticks = 0u64;
 
     let waitset = WaitSetBuilder::new()
         .create::<Ipc>()
@@ -222,6 +240,12 @@ pub fn run_cycles(
             }
         }
         if id.has_event_from(&tick) {
+            ticks += 1;
+            if ticks.is_multiple_of(2)
+                && let Some(why) = died()?
+            {
+                cycle.fault(&why, now, &mut cmds, &mut recs);
+            }
             let recv = monotonic_ns();
             if let Some((s, t)) = last_beat.iter().find(|(_, t)| recv - **t > timeout_ns) {
                 let why = format!(
@@ -240,6 +264,13 @@ pub fn run_cycles(
     let how: Shutdown = result.into();
     let (ok, state, reason) = match cycle.ended() {
         Some((ok, reason)) => (*ok, format!("{:?}", cycle.state), reason.clone()),
+        None if let Some(why) = died()? => {
+            // Stopped because a critical service died (the launcher tears down after a death):
+            // that is the safe state, not a clean stop.
+            cycle.fault(&why, now_ms(), &mut cmds, &mut recs);
+            flush(&ports, &mut sinks, &mut cmds, &mut recs)?;
+            (false, format!("{:?}", cycle.state), why)
+        }
         None => {
             // SIGINT/SIGTERM: end the current step cleanly (a jerk-limited stop), exit 0.
             let _ = ports.motion.send(crate::cycle::stop_command(u64::MAX));

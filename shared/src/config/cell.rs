@@ -136,7 +136,7 @@ pub struct TwinConfig {
     /// Fault injection: in these cycles (from 0) the first stamping is spoiled (the jig
     /// jams before the stamp is down: a cavity of a third of the depth).
     pub fault_bad_cavity_cycles: Vec<u32>,
-    /// Fault injection: in these cycles the first release slips 30 mm sideways.
+    /// Fault injection: in these cycles the first release slips 15 mm sideways.
     pub fault_failed_drop_cycles: Vec<u32>,
     /// Fault injection: in these cycles a leak of `fault_leak_kpa_s` opens once the jig jams.
     pub fault_leak_cycles: Vec<u32>,
@@ -258,10 +258,14 @@ pub struct GraderConfig {
     pub cavity_rmse_limit_mm: f64,
     /// ... and at least this fraction of the observed points has a correspondence.
     pub cavity_min_fitness: f64,
+    /// ... and the registration moved the observed cavity at most this far onto the plan, mm.
+    pub cavity_offset_limit_mm: f64,
     /// A placement passes within this position error, mm (paper: 5 mm).
     pub placement_position_mm: f64,
     /// ... and this angle error, deg (paper: 5°).
     pub placement_angle_deg: f64,
+    /// A placement fit matching less than this fraction of the model's points found no part.
+    pub placement_min_fitness: f64,
 }
 
 impl Default for GraderConfig {
@@ -271,8 +275,10 @@ impl Default for GraderConfig {
             max_distance_mm: 5.0,
             cavity_rmse_limit_mm: 4.4,
             cavity_min_fitness: 0.5,
+            cavity_offset_limit_mm: 3.0,
             placement_position_mm: 5.0,
             placement_angle_deg: 5.0,
+            placement_min_fitness: 0.3,
         }
     }
 }
@@ -804,6 +810,13 @@ impl CellConfig {
             gr.cavity_min_fitness,
             "must be in [0, 1]",
         )?;
+        c.that(
+            (0.0..=1.0).contains(&gr.placement_min_fitness),
+            "grader.placement_min_fitness",
+            gr.placement_min_fitness,
+            "must be in [0, 1]",
+        )?;
+        c.positive("grader.cavity_offset_limit_mm", gr.cavity_offset_limit_mm)?;
         c.positive("grader.placement_position_mm", gr.placement_position_mm)?;
         c.positive("grader.placement_angle_deg", gr.placement_angle_deg)?;
 

@@ -1,0 +1,351 @@
+//! The regrasp cycle end to end: `cargo xtask sim`'s launch of the real processes (the five
+//! services and the twin), the supervisor's run log read back. The runs here take turns (one
+//! at a time): the sim topology is six processes, and the machine has two cores.
+
+use softjig_shared::runlog::{self, Record};
+use softjig_tests::{TempDir, bin_dir, cell_config_with_port, free_port, unique_instance};
+use softjig_tests::{process_exists, workspace_root};
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::Mutex;
+use xtask::launch::{self, Event, LaunchOptions, Outcome, StopHandle};
+
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+struct Run {
+    outcome: Outcome,
+    records: Vec<Record>,
+    dir: TempDir,
+}
+
+impl Run {
+    fn transitions(&self) -> Vec<(u32, String, String)> {
+        self.records
+            .iter()
+            .filter_map(|r| match r {
+                Record::Transition {
+                    cycle,
+                    state,
+                    reason,
+                    ..
+                } => Some((*cycle, state.clone(), reason.clone())),
+                _ => None,
+            })
+            .collect()
+    }
+
+    fn dump_logs(&self) {
+        for entry in std::fs::read_dir(self.dir.path()).expect("logs").flatten() {
+            if entry.path().extension().is_some_and(|e| e == "log") {
+                let text = std::fs::read_to_string(entry.path()).unwrap_or_default();
+                let tail: Vec<&str> = text.lines().rev().take(30).collect();
+                eprintln!("--- {}", entry.path().display());
+                for l in tail.iter().rev() {
+                    eprintln!("{l}");
+                }
+            }
+        }
+    }
+}
+
+/// Launches the sim topology for `parts` with `[twin]` lines replaced by `twin` (`key = value`),
+/// calling `on_ready(pids, run_dir)` once every process is up.
+fn run_sim(
+    tag: &str,
+    parts: &str,
+    twin: &[(&str, &str)],
+    mut on_ready: impl FnMut(&BTreeMap<String, u32>, &Path),
+) -> Run {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let instance = unique_instance(tag);
+    let dir = TempDir::new(tag);
+    let cell = cell_config_with_port(&dir, free_port());
+    let mut text = std::fs::read_to_string(&cell).expect("cell copy");
+    for (key, value) in twin {
+        let line = text
+            .lines()
+            .find(|l| l.starts_with(&format!("{key} =")))
+            .unwrap_or_else(|| panic!("cell.toml has no {key}"))
+            .to_string();
+        text = text.replace(&line, &format!("{key} = {value}"));
+    }
+    std::fs::write(&cell, text).expect("write cell");
+    let run_dir = dir.path().join("run");
+    let topology = softjig_shared::config::Topology::load(
+        &workspace_root().join("config/topologies/sim.toml"),
+    )
+    .expect("sim.toml");
+    let opts = LaunchOptions {
+        bin_dir: bin_dir(),
+        instance: Some(instance.clone()),
+        log_dir: Some(dir.path().to_path_buf()),
+        env: vec![
+            ("SOFTJIG_LOG".into(), "info".into()),
+            ("SOFTJIG_PARTS".into(), parts.into()),
+            ("SOFTJIG_CYCLES".into(), "1".into()),
+            ("SOFTJIG_SEED".into(), "1".into()),
+            ("SOFTJIG_RUN_DIR".into(), run_dir.display().to_string()),
+        ],
+        cell_config: Some(cell),
+        rerun: softjig_shared::telemetry::Sink::Off,
+    };
+    let mut pids = BTreeMap::new();
+    let outcome = launch::launch(&topology, &opts, &StopHandle::new(), &mut |e| match e {
+        Event::Started { name, pid } => {
+            pids.insert(name.clone(), *pid);
+        }
+        Event::AllReady => on_ready(&pids, &run_dir),
+        _ => {}
+    })
+    .expect("launch");
+    // The launcher cleans up, also after a SIGKILL.
+    assert!(
+        softjig_shared::ipc::leftovers(&instance)
+            .expect("scan")
+            .is_empty(),
+        "iceoryx2 files left behind"
+    );
+    for (name, pid) in &pids {
+        assert!(
+            !process_exists(*pid),
+            "{name} (pid {pid}) outlived the launcher"
+        );
+    }
+    let mut run = Run {
+        outcome,
+        records: Vec::new(),
+        dir,
+    };
+    if !run.outcome.success() {
+        run.dump_logs();
+    }
+    let (records, cut) = runlog::read(&run_dir.join(runlog::FILE)).unwrap_or_else(|e| {
+        panic!(
+            "no valid run log ({e}); the launch: {:?}",
+            run.outcome.failure
+        )
+    });
+    assert!(!cut, "every record of the log is complete");
+    run.records = records;
+    run
+}
+
+#[test]
+fn every_catalog_part_runs_a_full_cycle_through_the_real_processes() {
+    let run = run_sim("all", "all", &[], |_, _| {});
+    let report = runlog::report(&run.records, false);
+    println!("{}", runlog::table(&report));
+    assert!(run.outcome.success(), "{:?}", run.outcome.failure);
+    assert_eq!(report.end_state, "Done", "{}", report.end_reason);
+    assert_eq!(report.cycles, 10);
+    let ids: Vec<&str> = report.parts.iter().map(|p| p.part.as_str()).collect();
+    assert_eq!(ids, ["a", "b", "c", "d", "e", "f", "g", "h", "i", "j"]);
+    // Each part: planned, stamped, its cavity passed, dropped and its placement graded (a part
+    // the drop throws off the jig is graded Invalid: nothing to measure).
+    for part in &ids {
+        let grades: Vec<(&str, &str, Option<f64>)> = run
+            .records
+            .iter()
+            .filter_map(|r| match r {
+                Record::Grade {
+                    part: p,
+                    what,
+                    outcome,
+                    position_error_mm,
+                    ..
+                } if p == part => Some((what.as_str(), outcome.as_str(), *position_error_mm)),
+                _ => None,
+            })
+            .collect();
+        assert!(
+            grades.contains(&("cavity", "Pass", None)),
+            "{part}: {grades:?}"
+        );
+        assert!(
+            grades
+                .iter()
+                .any(|g| g.0 == "placement" && (g.1 == "Invalid") == g.2.is_none()),
+            "{part}: {grades:?}"
+        );
+    }
+    // Cycles that succeeded went through the regrasp and the hand-off.
+    assert!(
+        report.successes >= 1,
+        "no cycle succeeded:\n{}",
+        runlog::table(&report)
+    );
+    let t = run.transitions();
+    for r in &run.records {
+        if let Record::Cycle {
+            cycle,
+            success: true,
+            ..
+        } = r
+        {
+            let states: Vec<&str> = t
+                .iter()
+                .filter(|x| x.0 == *cycle)
+                .map(|x| x.1.as_str())
+                .collect();
+            assert!(
+                states.ends_with(&["GradePlacement", "Regrasp", "HandOff", "Idle"]),
+                "{states:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn an_injected_bad_cavity_is_stamped_again_and_a_failed_drop_dropped_again() {
+    // The bearing holder: a slipped release leaves it on the jig (a shaft would roll off).
+    let run = run_sim(
+        "faults",
+        "b",
+        &[
+            ("fault_bad_cavity_cycles", "[0]"),
+            ("fault_failed_drop_cycles", "[0]"),
+        ],
+        |_, _| {},
+    );
+    assert!(run.outcome.success(), "{:?}", run.outcome.failure);
+    let t = run.transitions();
+    let grades: Vec<String> = run
+        .records
+        .iter()
+        .filter_map(|r| match r {
+            Record::Grade { what, outcome, .. } => Some(format!("{what} {outcome}")),
+            _ => None,
+        })
+        .collect();
+    assert_ne!(grades[0], "cavity Pass", "{grades:?}");
+    assert!(
+        t.iter()
+            .any(|x| x.1 == "ResetMembrane" && x.2.starts_with("re-stamp 1")),
+        "{t:?}"
+    );
+    assert!(grades.contains(&"cavity Pass".to_string()), "{grades:?}");
+    assert!(
+        t.iter()
+            .any(|x| x.1 == "PickPart" && x.2.starts_with("re-drop 1")),
+        "{t:?}"
+    );
+}
+
+#[test]
+fn killing_the_grader_mid_cycle_puts_the_cell_in_the_safe_state_within_500_ms() {
+    let mut killed_at = 0;
+    let run = run_sim("kill", "g", &[], |pids, run_dir| {
+        // Mid-cycle: once the stamp is being pressed.
+        let log = run_dir.join(runlog::FILE);
+        let start = std::time::Instant::now();
+        loop {
+            let text = std::fs::read_to_string(&log).unwrap_or_default();
+            if text.contains("\"state\":\"Press\"") {
+                break;
+            }
+            assert!(
+                start.elapsed().as_secs() < 60,
+                "the cycle never reached Press"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+        killed_at = softjig_shared::time::monotonic_ns();
+        // SAFETY: killing a child of this test's launcher.
+        unsafe { libc::kill(pids["grader"] as i32, libc::SIGKILL) };
+    });
+    assert!(!run.outcome.success());
+    let safe = run
+        .records
+        .iter()
+        .find_map(|r| match r {
+            Record::Transition {
+                state,
+                reason,
+                mono_ns,
+                ..
+            } if state == "Safe" => Some((reason.clone(), *mono_ns)),
+            _ => None,
+        })
+        .expect("a Safe transition");
+    assert!(safe.0.contains("grader"), "{}", safe.0);
+    let ms = (safe.1 - killed_at) as f64 * 1e-6;
+    assert!(ms < 500.0, "safe state {ms:.0} ms after the kill");
+    assert!(matches!(
+        run.records.last(),
+        Some(Record::End { ok: false, .. })
+    ));
+}
+
+#[test]
+fn a_vacuum_leak_while_jammed_is_caught_and_reported() {
+    let run = run_sim("leak", "g", &[("fault_leak_cycles", "[0]")], |_, _| {});
+    assert!(!run.outcome.success());
+    let Some(Record::End { state, reason, .. }) = run.records.last() else {
+        panic!("no end record");
+    };
+    assert_eq!(state, "Safe");
+    assert!(reason.contains("Leak"), "{reason}");
+}
+
+#[test]
+fn a_bad_config_stops_the_launch_before_any_process_starts() {
+    let dir = TempDir::new("badcfg");
+    let text =
+        std::fs::read_to_string(workspace_root().join("config/cell.toml")).expect("cell.toml");
+    let bad = dir.write(
+        "cell.toml",
+        &text.replace("max_redrops = 2", "max_redrops = -1"),
+    );
+    let e = launch::preflight(
+        &workspace_root().join("config/topologies/sim.toml"),
+        Some(&bad),
+    )
+    .expect_err("a negative retry count");
+    assert!(e.contains("cell.toml") && e.contains("max_redrops"), "{e}");
+    let bad = dir.write(
+        "cell.toml",
+        &text.replace("contact_speed = 0.5", "contact_speed = 1.5"),
+    );
+    let e = launch::preflight(
+        &workspace_root().join("config/topologies/sim.toml"),
+        Some(&bad),
+    )
+    .expect_err("a speed above the limits");
+    assert!(
+        e.contains("supervisor.contact_speed") && e.contains("1.5"),
+        "{e}"
+    );
+    // Through the command line: `cargo xtask sim` stops there, with nothing started.
+    let xtask = bin_dir().join("xtask");
+    assert!(
+        xtask.exists(),
+        "{} (run the tests with cargo xtask test)",
+        xtask.display()
+    );
+    let topo = dir.write(
+        "sim.toml",
+        &std::fs::read_to_string(workspace_root().join("config/topologies/sim.toml"))
+            .expect("sim.toml")
+            .replace(
+                "cell_config = \"../cell.toml\"",
+                "cell_config = \"cell.toml\"",
+            )
+            .replace(
+                "parts_dir = \"../parts\"",
+                &format!(
+                    "parts_dir = \"{}\"",
+                    workspace_root().join("config/parts").display()
+                ),
+            ),
+    );
+    let out = std::process::Command::new(&xtask)
+        .args(["sim", "--no-build", "--topology"])
+        .arg(&topo)
+        .output()
+        .expect("run xtask");
+    let err = String::from_utf8_lossy(&out.stderr);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(!out.status.success());
+    assert!(err.contains("supervisor.contact_speed"), "{err}");
+    assert!(!stdout.contains("started"), "{stdout}");
+}
