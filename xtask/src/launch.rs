@@ -68,7 +68,8 @@ impl StopHandle {
         self.0.fetch_add(1, Ordering::SeqCst);
     }
 
-    fn requests(&self) -> u32 {
+    /// How many stops were requested.
+    pub fn requests(&self) -> u32 {
         self.0.load(Ordering::SeqCst)
     }
 }

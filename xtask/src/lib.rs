@@ -11,3 +11,4 @@
 pub mod install;
 pub mod launch;
 pub mod paths;
+pub mod rerun_peer;

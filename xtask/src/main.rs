@@ -134,6 +134,14 @@ struct RunArgs {
     /// The run directory (run.jsonl, report.json); default target/runs/<topology>-<unix time>.
     #[arg(long, value_name = "DIR")]
     run_dir: Option<PathBuf>,
+    /// Start a rerun viewer (the `rerun` CLI, see README) and stream every process to it; the
+    /// launcher waits for the viewer to be closed after the run.
+    #[arg(long, conflicts_with_all = ["record", "rerun"])]
+    viewer: bool,
+    /// Record the whole run headless into one .rrd file (a `rerun --save` recorder on loopback
+    /// that every process streams to).
+    #[arg(long, value_name = "PATH.rrd", conflicts_with = "rerun")]
+    record: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -250,6 +258,26 @@ fn run_topology(default: &str, args: RunArgs) -> Result<(), String> {
     let handler_stop = stop.clone();
     ctrlc::set_handler(move || handler_stop.stop())
         .map_err(|e| format!("cannot install the Ctrl-C handler: {e}"))?;
+    let record = args
+        .record
+        .as_deref()
+        .map(|p| std::path::absolute(p).map_err(|e| format!("{}: {e}", p.display())))
+        .transpose()?;
+    let peer = if args.viewer || record.is_some() {
+        let peer = xtask::rerun_peer::RerunPeer::start(record.as_deref())?;
+        println!(
+            "[launcher] rerun {} on {}",
+            if args.viewer { "viewer" } else { "recorder" },
+            peer.addr
+        );
+        Some(peer)
+    } else {
+        None
+    };
+    let rerun = match &peer {
+        Some(p) => softjig_shared::telemetry::Sink::Connect(p.addr.clone()),
+        None => args.rerun.clone(),
+    };
     let opts = LaunchOptions {
         bin_dir: paths::bin_dir(args.release),
         instance: args.instance,
@@ -261,7 +289,7 @@ fn run_topology(default: &str, args: RunArgs) -> Result<(), String> {
             ("SOFTJIG_RUN_DIR".into(), run_dir.display().to_string()),
         ],
         cell_config: None,
-        rerun: args.rerun,
+        rerun,
     };
     if opts.rerun == softjig_shared::telemetry::Sink::Spawn {
         return Err("--rerun spawn would start one viewer per process: start `rerun` and use --rerun connect".into());
@@ -274,8 +302,22 @@ fn run_topology(default: &str, args: RunArgs) -> Result<(), String> {
     );
     let outcome = launch::launch(&topology, &opts, &stop, &mut |e| {
         println!("{}", launch::describe(e))
-    })
-    .map_err(|e| e.to_string())?;
+    });
+    match peer {
+        Some(p) if args.viewer && outcome.is_ok() => {
+            println!("[launcher] the run is over; close the viewer (or Ctrl-C) to exit");
+            let before = stop.requests();
+            p.wait(|| stop.requests() > before)?;
+        }
+        Some(p) => {
+            p.stop()?;
+            if let Some(path) = &record {
+                println!("[launcher] recording: {}", path.display());
+            }
+        }
+        None => {}
+    }
+    let outcome = outcome.map_err(|e| e.to_string())?;
     println!("[launcher] exit statuses:");
     for e in &outcome.exits {
         println!("[launcher]   {:<10} pid {:>7}: {}", e.name, e.pid, e.exit);
