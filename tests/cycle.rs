@@ -322,22 +322,7 @@ fn a_bad_config_stops_the_launch_before_any_process_starts() {
         "{} (run the tests with cargo xtask test)",
         xtask.display()
     );
-    let topo = dir.write(
-        "sim.toml",
-        &std::fs::read_to_string(workspace_root().join("config/topologies/sim.toml"))
-            .expect("sim.toml")
-            .replace(
-                "cell_config = \"../cell.toml\"",
-                "cell_config = \"cell.toml\"",
-            )
-            .replace(
-                "parts_dir = \"../parts\"",
-                &format!(
-                    "parts_dir = \"{}\"",
-                    workspace_root().join("config/parts").display()
-                ),
-            ),
-    );
+    let topo = softjig_tests::sim_topology_with_cell(&dir, &bad);
     let out = std::process::Command::new(&xtask)
         .args(["sim", "--no-build", "--topology"])
         .arg(&topo)

@@ -35,22 +35,7 @@ fn a_recorded_sim_run_holds_every_process_the_state_sequence_and_a_cloud() {
     let dir = TempDir::new("record");
     // The sim topology with its own Modbus port, so it can run beside other tests.
     let cell = softjig_tests::cell_config_with_port(&dir, free_port());
-    let topology = dir.write(
-        "sim.toml",
-        &std::fs::read_to_string(workspace_root().join("config/topologies/sim.toml"))
-            .expect("sim.toml")
-            .replace(
-                "cell_config = \"../cell.toml\"",
-                &format!("cell_config = \"{}\"", cell.display()),
-            )
-            .replace(
-                "parts_dir = \"../parts\"",
-                &format!(
-                    "parts_dir = \"{}\"",
-                    workspace_root().join("config/parts").display()
-                ),
-            ),
-    );
+    let topology = softjig_tests::sim_topology_with_cell(&dir, &cell);
     let rrd = dir.path().join("run.rrd");
     let run_dir = dir.path().join("run");
     let xtask = bin_dir().join("xtask");

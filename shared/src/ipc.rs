@@ -349,27 +349,41 @@ impl Sub<Clouds> {
     }
 }
 
-/// Removes the resources of every dead node of the instance (e.g. a process killed with
-/// SIGKILL). Returns the names of the nodes cleaned up.
-pub fn cleanup_dead_nodes(instance: &str) -> Result<Vec<String>, IpcError> {
+/// Calls `f` with the state of every node of the instance (iceoryx2's `Node::list`).
+fn for_each_node(instance: &str, mut f: impl FnMut(NodeState<Ipc>)) -> Result<(), IpcError> {
     let config = instance_config(instance)?;
-    let mut dead = Vec::new();
     Node::<Ipc>::list(&config, |state| {
-        if let NodeState::Dead(view) = state {
-            let name = view
-                .details()
-                .as_ref()
-                .map(|d| d.name().to_string())
-                .unwrap_or_else(|| "(unnamed)".into());
-            if view.try_remove_stale_resources().is_ok() {
-                dead.push(name);
-            }
-        }
+        f(state);
         CallbackProgression::Continue
     })
     .map_err(|e| IpcError::Node {
         node: "(list)".into(),
         detail: format!("{e:?}"),
+    })
+}
+
+fn node_name(view: &impl NodeView) -> String {
+    view.details()
+        .as_ref()
+        .map(|d| d.name().to_string())
+        .unwrap_or_default()
+}
+
+/// Removes the resources of every dead node of the instance (e.g. a process killed with
+/// SIGKILL). Returns the names of the nodes cleaned up.
+pub fn cleanup_dead_nodes(instance: &str) -> Result<Vec<String>, IpcError> {
+    let mut dead = Vec::new();
+    for_each_node(instance, |state| {
+        if let NodeState::Dead(view) = state {
+            let name = node_name(&view);
+            if view.try_remove_stale_resources().is_ok() {
+                dead.push(if name.is_empty() {
+                    "(unnamed)".into()
+                } else {
+                    name
+                });
+            }
+        }
     })?;
     Ok(dead)
 }
@@ -378,39 +392,22 @@ pub fn cleanup_dead_nodes(instance: &str) -> Result<Vec<String>, IpcError> {
 /// `(node id, node name)`, nothing removed. iceoryx2 sees a node dead as soon as the OS has
 /// released its process's lock, so this is how a watcher learns of a death at once.
 pub fn dead_nodes(instance: &str) -> Result<Vec<(String, String)>, IpcError> {
-    let config = instance_config(instance)?;
     let mut dead = Vec::new();
-    Node::<Ipc>::list(&config, |state| {
+    for_each_node(instance, |state| {
         if let NodeState::Dead(view) = state {
-            let name = view
-                .details()
-                .as_ref()
-                .map(|d| d.name().to_string())
-                .unwrap_or_default();
-            dead.push((format!("{:?}", view.id()), name));
+            dead.push((format!("{:?}", view.id()), node_name(&view)));
         }
-        CallbackProgression::Continue
-    })
-    .map_err(|e| IpcError::Node {
-        node: "(list)".into(),
-        detail: format!("{e:?}"),
     })?;
     Ok(dead)
 }
 
 /// Counts the live nodes of an instance.
 pub fn alive_nodes(instance: &str) -> Result<usize, IpcError> {
-    let config = instance_config(instance)?;
     let mut alive = 0;
-    Node::<Ipc>::list(&config, |state| {
+    for_each_node(instance, |state| {
         if matches!(state, NodeState::Alive(_)) {
             alive += 1;
         }
-        CallbackProgression::Continue
-    })
-    .map_err(|e| IpcError::Node {
-        node: "(list)".into(),
-        detail: format!("{e:?}"),
     })?;
     Ok(alive)
 }

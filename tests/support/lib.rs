@@ -169,6 +169,25 @@ impl Drop for InstanceGuard {
     }
 }
 
+/// The sim topology rewritten into `dir` with `cell` as its cell config (the parts stay the
+/// repository's); returns its path.
+pub fn sim_topology_with_cell(dir: &TempDir, cell: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(sim_topology_file()).expect("sim.toml");
+    let parts = workspace_root().join("config/parts");
+    dir.write(
+        "sim.toml",
+        &text
+            .replace(
+                "cell_config = \"../cell.toml\"",
+                &format!("cell_config = \"{}\"", cell.display()),
+            )
+            .replace(
+                "parts_dir = \"../parts\"",
+                &format!("parts_dir = \"{}\"", parts.display()),
+            ),
+    )
+}
+
 /// The sim topology file.
 pub fn sim_topology_file() -> PathBuf {
     workspace_root().join("config/topologies/sim.toml")
