@@ -137,7 +137,7 @@ fn the_twins_stamped_cavity_passes_the_grader() {
         );
         let to_jig = nalgebra::Isometry3::translation(-0.45, 0.0, 0.0) * cam.pose;
         let observed = softjig_grader::cloud::Cloud::from_wire(&frame).transformed(&to_jig);
-        let g = softjig_grader::service::cavity_grade(&cell, &wire, &observed, 1);
+        let g = softjig_grader::service::cavity_grade(&cell, &planner.jig, &wire, &observed, 1);
         assert_eq!(g.outcome, softjig_shared::GradeOutcome::Pass, "{id}: {g:?}");
         // A press that stalled 10 mm short (the twin's bad-cavity fault): a shallower pyramid
         // that fits the planned shape but not its place — not the planned cavity.
@@ -151,7 +151,7 @@ fn the_twins_stamped_cavity_passes_the_grader() {
             &mut frame,
         );
         let observed = softjig_grader::cloud::Cloud::from_wire(&frame).transformed(&to_jig);
-        let g = softjig_grader::service::cavity_grade(&cell, &wire, &observed, 2);
+        let g = softjig_grader::service::cavity_grade(&cell, &planner.jig, &wire, &observed, 2);
         assert_ne!(g.outcome, softjig_shared::GradeOutcome::Pass, "{id}: {g:?}");
     }
 }

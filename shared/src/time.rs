@@ -37,6 +37,13 @@ pub fn sleep_until_ns(deadline_ns: u64) {
     }
 }
 
+/// Seconds since the Unix epoch (wall clock), for naming run directories; 0 before 1970.
+pub fn unix_secs() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -161,9 +161,7 @@ fn main() -> ExitCode {
                 .iter()
                 .any(|a| a == "--run-dir" || a.starts_with("--run-dir="))
             {
-                let secs = std::time::SystemTime::now()
-                    .duration_since(std::time::UNIX_EPOCH)
-                    .map_or(0, |d| d.as_secs());
+                let secs = softjig_shared::time::unix_secs();
                 let dir = paths::workspace_root().join(format!("target/runs/campaign-{secs}"));
                 args.extend(["--run-dir".to_string(), dir.display().to_string()]);
             }
@@ -244,9 +242,7 @@ fn run_topology(default: &str, args: RunArgs) -> Result<(), String> {
         return Err("--cycles 0: at least one cycle".into());
     }
     let run_dir = args.run_dir.clone().unwrap_or_else(|| {
-        let secs = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_secs());
+        let secs = softjig_shared::time::unix_secs();
         paths::target_dir().join(format!("runs/{}-{secs}", topology.name))
     });
     let run_dir =

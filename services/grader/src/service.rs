@@ -22,8 +22,10 @@ use softjig_shared::topics::{CavityGrades, Clouds, GradeRequests, PlacementGrade
 use softjig_shared::*;
 
 /// Grades one observed cloud (jig frame) against a plan; pure, for the service and the tests.
+/// `jig` (the planner's model of the jig) says where the undisturbed membrane is.
 pub fn cavity_grade(
     cell: &CellConfig,
+    jig: &softjig_planner::jig::Jig,
     plan: &CavityPlan,
     observed_jig: &Cloud,
     request_id: u64,
@@ -49,14 +51,7 @@ pub fn cavity_grade(
     };
     let cf = pose_to_isometry(&plan.cavity_frame);
     // The undisturbed dome (jig frame): what lies on it is membrane, not cavity.
-    let (rd, ra) = (
-        cell.jig.dome_radius_mm * 1e-3,
-        cell.jig.ring_radius_mm * 1e-3,
-    );
-    let dome = move |x: f64, y: f64| {
-        let r2 = (x * x + y * y).min(ra * ra);
-        (rd * rd - r2).sqrt() - (rd * rd - ra * ra).sqrt()
-    };
+    let dome = |x: f64, y: f64| jig.dome(x, y);
     let crop = crop_to_cavity(observed_jig, &model, &cf, Some(&dome));
     let voxel = g.voxel_mm * 1e-3;
     let crop = crop
@@ -128,8 +123,8 @@ fn invalid_placement(request_id: u64, planned: Pose, reason: &str) -> PlacementG
 pub const ABOVE_SURFACE_M: f64 = 0.002;
 
 /// Grades a placement: the part's visible model registered to the scene (jig frame) near the
-/// plan's SPP; pure, for the service and the tests. With `jig` (the planner's model of the
-/// jig) the scene's points on the planned jammed surface are background and left out first, so
+/// plan's SPP; pure, for the service and the tests. The scene's points on the planned jammed
+/// surface (`jig`, the planner's model of the jig) are background and left out first, so
 /// only the part is registered and a part that is not there is `Invalid`, not a fit to the
 /// membrane.
 pub fn placement_grade(
@@ -137,7 +132,7 @@ pub fn placement_grade(
     plan: &CavityPlan,
     part: &softjig_planner::part::Part,
     observed_jig: &Cloud,
-    jig: Option<&softjig_planner::jig::Jig>,
+    jig: &softjig_planner::jig::Jig,
     request_id: u64,
 ) -> (PlacementGrade, Option<crate::placement::Placement>) {
     let g = &cell.grader;
@@ -154,18 +149,12 @@ pub fn placement_grade(
             - convert::vec3(convert::mm_to_m(cell.jig.position_mm)),
     );
     let model = crate::placement::visible_model(&part.mesh, &planned, &camera, 1e-3);
-    let foreground;
-    let observed_jig = match jig {
-        Some(jig) => {
-            let (d, cf) = (plan.d_star_m, pose_to_isometry(&plan.cavity_frame));
-            foreground = observed_jig.filtered(|p| {
-                let q = cf.inverse() * p;
-                q.z > jig.surface_cf(d, q.x, q.y).0 + ABOVE_SURFACE_M
-            });
-            &foreground
-        }
-        None => observed_jig,
-    };
+    let (d, cf) = (plan.d_star_m, pose_to_isometry(&plan.cavity_frame));
+    let foreground = observed_jig.filtered(|p| {
+        let q = cf.inverse() * p;
+        q.z > jig.surface_cf(d, q.x, q.y).0 + ABOVE_SURFACE_M
+    });
+    let observed_jig = &foreground;
     let voxel = (g.voxel_mm * 1e-3).max(1e-3);
     let Some(p) = crate::placement::grade_placement(
         &model,
@@ -270,7 +259,7 @@ impl GradeWorker {
         let no_plan = format!("no plan {} received", r.plan_request_id);
         let graded = match r.kind {
             GradeKind::Cavity => Graded::Cavity(match plan {
-                Some(plan) => cavity_grade(&self.cell, plan, observed, r.request_id),
+                Some(plan) => cavity_grade(&self.cell, &self.jig, plan, observed, r.request_id),
                 None => CavityGrade {
                     request_id: r.request_id,
                     outcome: GradeOutcome::Invalid,
@@ -300,7 +289,7 @@ impl GradeWorker {
                                 plan,
                                 part,
                                 observed,
-                                Some(&self.jig),
+                                &self.jig,
                                 r.request_id,
                             );
                             if let (Some(rec), Some(p)) = (&self.rec, placement) {

@@ -211,6 +211,30 @@ impl Cycle {
         self.next_id
     }
 
+    /// A grade's record; `errors` (position mm, angle deg) for a measured placement.
+    fn grade_record(
+        &self,
+        what: &str,
+        outcome: GradeOutcome,
+        inlier_rmse_m: f64,
+        fitness: f64,
+        errors: Option<(f64, f64)>,
+        reason: &Text<120>,
+    ) -> Record {
+        Record::Grade {
+            t_s: ms(self.now_ms),
+            cycle: self.cycle(),
+            part: self.part().to_string(),
+            what: what.into(),
+            outcome: format!("{outcome:?}"),
+            inlier_rmse_mm: inlier_rmse_m * 1e3,
+            fitness,
+            position_error_mm: errors.map(|e| e.0),
+            angle_error_deg: errors.map(|e| e.1),
+            reason: reason.to_string(),
+        }
+    }
+
     fn record_transition(&self, reason: &str) -> Record {
         Record::Transition {
             t_s: ms(self.now_ms),
@@ -336,56 +360,40 @@ impl Cycle {
                     }
                 }
             }
-            (Wait::Hold(want), Event::Robot(r)) => {
-                if r.holding == want {
-                    None
-                } else if want == Holding::Part && r.gripper_width_m < 1e-3 {
-                    Some(Outcome::CycleFailed("the gripper closed on nothing".into()))
-                } else if want == Holding::Stamp && r.gripper_width_m < 1e-3 {
-                    Some(Outcome::Unsafe(
-                        "the gripper closed on nothing at the stamp holder".into(),
-                    ))
-                } else {
-                    return;
-                }
-            }
-            (Wait::Vacuum(id, action), Event::Vacuum(v)) => {
-                if v.phase == VacuumPhase::Fault {
-                    Some(Outcome::Unsafe(format!(
-                        "vacuum fault {:?}: {}",
-                        v.fault, v.reason
-                    )))
-                } else if v.command_id != id {
-                    return;
-                } else {
-                    match (action, v.phase) {
-                        (VacuumAction::Jam, VacuumPhase::Jammed) if v.jammed => None,
-                        (VacuumAction::Reset, VacuumPhase::Vented)
-                        | (VacuumAction::Release, VacuumPhase::Vented) => None,
-                        _ => return,
-                    }
-                }
-            }
-            (_, Event::Vacuum(v)) if v.fault != VacuumFault::None => {
-                // Outside a vacuum step a fault (a leak while jammed) is just as unsafe.
+            (Wait::Hold(want), Event::Robot(r)) => match want {
+                _ if r.holding == want => None,
+                // Closed all the way without holding anything.
+                _ if r.gripper_width_m >= 1e-3 => return,
+                Holding::Part => Some(Outcome::CycleFailed("the gripper closed on nothing".into())),
+                _ => Some(Outcome::Unsafe(format!(
+                    "the gripper closed on nothing, expecting {want:?}"
+                ))),
+            },
+            // A fault in any state (a failed jam, a leak while jammed) is unsafe.
+            (_, Event::Vacuum(v))
+                if v.phase == VacuumPhase::Fault || v.fault != VacuumFault::None =>
+            {
                 Some(Outcome::Unsafe(format!(
                     "vacuum fault {:?}: {}",
                     v.fault, v.reason
                 )))
             }
+            (Wait::Vacuum(id, action), Event::Vacuum(v)) if v.command_id == id => {
+                match (action, v.phase) {
+                    (VacuumAction::Jam, VacuumPhase::Jammed) if v.jammed => None,
+                    (VacuumAction::Reset | VacuumAction::Release, VacuumPhase::Vented) => None,
+                    _ => return,
+                }
+            }
             (Wait::Grade(id, GradeKind::Cavity), Event::Cavity(g)) if g.request_id == id => {
-                recs.push(Record::Grade {
-                    t_s: ms(now_ms),
-                    cycle: self.cycle(),
-                    part: self.part().to_string(),
-                    what: "cavity".into(),
-                    outcome: format!("{:?}", g.outcome),
-                    inlier_rmse_mm: g.inlier_rmse_m * 1e3,
-                    fitness: g.fitness,
-                    position_error_mm: None,
-                    angle_error_deg: None,
-                    reason: g.reason.to_string(),
-                });
+                recs.push(self.grade_record(
+                    "cavity",
+                    g.outcome,
+                    g.inlier_rmse_m,
+                    g.fitness,
+                    None,
+                    &g.reason,
+                ));
                 if g.outcome != GradeOutcome::Invalid {
                     self.cavity_rmse_mm = Some(g.inlier_rmse_m * 1e3);
                 }
@@ -399,25 +407,22 @@ impl Cycle {
             }
             (Wait::Grade(id, GradeKind::Placement), Event::Placement(g)) if g.request_id == id => {
                 let measured = g.outcome != GradeOutcome::Invalid;
-                recs.push(Record::Grade {
-                    t_s: ms(now_ms),
-                    cycle: self.cycle(),
-                    part: self.part().to_string(),
-                    what: "placement".into(),
-                    outcome: format!("{:?}", g.outcome),
-                    inlier_rmse_mm: g.inlier_rmse_m * 1e3,
-                    fitness: g.fitness,
-                    position_error_mm: measured.then_some(g.position_error_m * 1e3),
-                    angle_error_deg: measured.then_some(g.angle_error_rad.to_degrees()),
-                    reason: g.reason.to_string(),
-                });
+                let errors =
+                    measured.then_some((g.position_error_m * 1e3, g.angle_error_rad.to_degrees()));
+                recs.push(self.grade_record(
+                    "placement",
+                    g.outcome,
+                    g.inlier_rmse_m,
+                    g.fitness,
+                    errors,
+                    &g.reason,
+                ));
                 // Picked again only where the robot can reach it: on the jig.
                 let ring = self.cell.jig.ring_radius_mm * 1e-3;
                 self.seen = Some(pose_to_isometry(&g.estimated))
                     .filter(|p| measured && p.translation.vector.xy().norm() <= ring);
                 if measured {
-                    self.placement =
-                        Some((g.position_error_m * 1e3, g.angle_error_rad.to_degrees()));
+                    self.placement = errors;
                 }
                 match g.outcome {
                     GradeOutcome::Pass => None,
@@ -729,6 +734,8 @@ impl Cycle {
             sv.clearance_mm * 1e-3,
             speeds,
         );
+        let ddp = self.world(&pose_to_isometry(&plan.ddp));
+        let drop = moves::drop_sequence(&ddp, &tcp_to_part, sv.clearance_mm * 1e-3, open, speeds);
         Ok(match state {
             ResetMembrane => vec![Step::Vacuum(VacuumAction::Reset)],
             PickStamp => grasp(holder, stamp_open, Holding::Stamp),
@@ -761,23 +768,13 @@ impl Cycle {
                 };
                 grasp(part * tcp_to_part.inverse(), open, Holding::Part)
             }
-            MoveToDdp => {
-                let ddp = self.world(&pose_to_isometry(&plan.ddp));
-                let d =
-                    moves::drop_sequence(&ddp, &tcp_to_part, sv.clearance_mm * 1e-3, open, speeds);
-                vec![Step::Move(d[0]), Step::Move(d[1])]
-            }
-            Release => {
-                let ddp = self.world(&pose_to_isometry(&plan.ddp));
-                let d =
-                    moves::drop_sequence(&ddp, &tcp_to_part, sv.clearance_mm * 1e-3, open, speeds);
-                vec![
-                    Step::Move(d[2]),
-                    Step::Hold(Holding::Nothing),
-                    mv(Segment::Retract, d[0].tcp, keep, 0.0, speeds.free),
-                    Step::Dwell(sv.settle_ms),
-                ]
-            }
+            MoveToDdp => vec![Step::Move(drop[0]), Step::Move(drop[1])],
+            Release => vec![
+                Step::Move(drop[2]),
+                Step::Hold(Holding::Nothing),
+                mv(Segment::Retract, drop[0].tcp, keep, 0.0, speeds.free),
+                Step::Dwell(sv.settle_ms),
+            ],
             GradePlacement => vec![Step::Grade(GradeKind::Placement)],
             Regrasp => grasp(self.world(&regrasp), open, Holding::Part),
             HandOff => {

@@ -16,7 +16,6 @@ use softjig_shared::topics::{
 };
 use softjig_shared::{CellState, ServiceId};
 use std::collections::BTreeMap;
-use std::path::Path;
 use std::time::Duration;
 
 /// What the cycle run needs besides the runtime.
@@ -291,10 +290,11 @@ pub fn run_cycles(
         })
         .map_err(RuntimeError::Service)?;
     println!(
-        "[supervisor] {} of {} cycles succeeded; ended {state}: {reason}",
-        cycle.successes, cycle.cycles_done
+        "[supervisor] {} of {} cycles succeeded; ended {state}: {reason} (the table: cargo xtask report {})",
+        cycle.successes,
+        cycle.cycles_done,
+        opts.run_dir.display()
     );
-    print_report(&opts.run_dir);
     match (cycle.ended(), ok) {
         (None, _) => Ok(how),
         (Some(_), true) => Ok(Shutdown::Finished),
@@ -320,14 +320,4 @@ fn flush(
         }
     }
     Ok(())
-}
-
-fn print_report(run_dir: &Path) {
-    match softjig_shared::runlog::read(&run_dir.join(softjig_shared::runlog::FILE)) {
-        Ok((recs, cut)) => print!(
-            "{}",
-            softjig_shared::runlog::table(&softjig_shared::runlog::report(&recs, cut))
-        ),
-        Err(e) => eprintln!("[supervisor] cannot read back the run log: {e}"),
-    }
 }

@@ -40,9 +40,7 @@ fn cycle_options(cli: &Cli) -> Result<CycleOptions, String> {
     }
     let parts = (0..cli.cycles).flat_map(|_| ids.iter().cloned()).collect();
     let run_dir = cli.run_dir.clone().unwrap_or_else(|| {
-        let secs = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_secs());
+        let secs = softjig_shared::time::unix_secs();
         PathBuf::from(format!("runs/run-{secs}"))
     });
     Ok(CycleOptions {
