@@ -1,7 +1,8 @@
 //! The launcher: runs the processes of a topology file and leaves nothing behind.
 //!
 //! * Each child runs in its own process group, so a terminal's Ctrl-C reaches only the launcher,
-//!   which forwards it (SIGINT) to every group; teardown sends SIGTERM, and SIGKILL after the
+//!   which forwards it (SIGINT) to every group; teardown sends SIGTERM (both in waves: the
+//!   processes no running one depends on first, e.g. the supervisor), and SIGKILL after the
 //!   topology's `stop_timeout_ms`.
 //! * A process counts as **ready** at its first heartbeat (the `Heartbeats` topic, waited on
 //!   with a `WaitSet`); a process listed with `after` starts once those are ready.
@@ -249,6 +250,8 @@ struct Proc {
     restart_at: Option<Instant>,
     last_exit: Option<ExitInfo>,
     done: bool,
+    /// Sent the stop signal in this teardown.
+    signalled: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -266,6 +269,8 @@ struct Launch<'a> {
     failure: Option<String>,
     all_ready_sent: bool,
     interrupts_forwarded: u32,
+    /// The signal of the current teardown (SIGINT for Ctrl-C, SIGTERM otherwise).
+    stop_signal: i32,
     recording_id: String,
 }
 
@@ -327,12 +332,14 @@ pub fn launch(
                 restart_at: None,
                 last_exit: None,
                 done: false,
+                signalled: false,
             })
             .collect(),
         phase: Phase::Running,
         failure: None,
         all_ready_sent: false,
         interrupts_forwarded: 0,
+        stop_signal: libc::SIGTERM,
         recording_id: format!(
             "softjig-{instance}-{}",
             softjig_shared::time::monotonic_ns()
@@ -453,6 +460,9 @@ impl Launch<'_> {
             }
         }
         self.reap(on_event);
+        if matches!(self.phase, Phase::Stopping { killed: false, .. }) {
+            self.signal_next_wave();
+        }
         if self.phase == Phase::Running {
             self.start_due(on_event)?;
             self.check_readiness(on_event);
@@ -635,11 +645,25 @@ impl Launch<'_> {
         on_event(&Event::Stopping {
             reason: reason.to_string(),
         });
-        // Reverse start order: consumers stop before the producers they depend on.
-        for p in self.procs.iter().rev() {
-            if p.child.is_some() {
-                signal_group(p.pid, signal);
-            }
+        self.stop_signal = signal;
+        self.signal_next_wave();
+    }
+
+    /// Teardown in waves: a running process that no other running process names in its `after`
+    /// gets the stop signal now, the ones it depends on once it is gone. So the supervisor
+    /// (which waits for everyone) stops first, while the services it commands still run: it can
+    /// brake the robot, and a service that died is still seen dead (not yet cleaned up by the
+    /// others' exits) when it decides between a clean stop and the safe state.
+    fn signal_next_wave(&mut self) {
+        let running: Vec<&Proc> = self.procs.iter().filter(|p| p.child.is_some()).collect();
+        let wave: Vec<u32> = running
+            .iter()
+            .filter(|p| !p.signalled && !running.iter().any(|q| q.cfg.after.contains(&p.cfg.name)))
+            .map(|p| p.pid)
+            .collect();
+        for p in self.procs.iter_mut().filter(|p| wave.contains(&p.pid)) {
+            p.signalled = true;
+            signal_group(p.pid, self.stop_signal);
         }
     }
 
