@@ -8,7 +8,7 @@
 //! Every trial draws from its own generator seeded by (seed, part, trial), so the result does not
 //! depend on how trials are spread over threads: same seed, same campaign.
 
-use crate::drop::{DropParams, WhatIf, drop_part};
+use crate::drop::{DropParams, PartSurface, WhatIf, drop_part};
 use crate::jig::JigModel;
 use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 use serde::Serialize;
@@ -60,8 +60,8 @@ struct Prepared {
     spp: Isometry3<f64>,
     ddp: Isometry3<f64>,
     d_star_mm: f64,
-    surface: (Vec<[f64; 3]>, Vec<[u32; 3]>),
-    shape: rapier3d::prelude::SharedShape,
+    surface: softjig_planner::jig::Grid,
+    patches: PartSurface,
 }
 
 /// A stable per-part number for seeding.
@@ -103,8 +103,8 @@ pub fn run(
             spp: plan.spp.to_iso(),
             ddp: plan.ddp.to_iso(),
             d_star_mm: plan.d_star_mm,
-            surface: jig.mesh(1),
-            shape: crate::drop::part_shape(&part)?,
+            surface: jig.surface.clone(),
+            patches: PartSurface::new(&part)?,
             part,
         });
     }
@@ -114,12 +114,7 @@ pub fn run(
     let total = jobs.len();
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
-    let params = DropParams {
-        friction: cell.jig.membrane_friction,
-        restitution: cell.twin.restitution,
-        dt: cell.twin.physics_step_ms * 1e-3,
-        what_if,
-    };
+    let params = DropParams::from_config(cell, what_if);
     let (sigma_m, sigma_rad) = (
         cell.twin.release_sigma_mm * 1e-3,
         cell.twin.release_sigma_deg.to_radians(),
@@ -152,9 +147,9 @@ pub fn run(
                             turn * pr.ddp.rotation,
                         );
                         let r = drop_part(
-                            (&pr.surface.0, &pr.surface.1),
+                            &pr.surface,
                             &pr.part,
-                            &pr.shape,
+                            &pr.patches,
                             &release,
                             &params,
                             &mut rng,

@@ -1,27 +1,39 @@
-//! The drop: the part falls from its release pose onto the jammed surface under rigid-body
-//! physics (rapier3d), and settles.
+//! The drop: the part falls from its release pose onto the jammed membrane and settles.
 //!
-//! **Model.** The jig is a static triangle mesh of the jammed height field; the part is a
-//! dynamic body with the convex decomposition of its mesh as collider ([`part_shape`]) and its
-//! own mass, COM and inertia
-//! (from the planner's part). Friction μ = `jig.membrane_friction` on both sides (1.97) and
-//! restitution `twin.restitution` (the membrane's elasticity) on both sides, averaged; gravity
-//! −z; time step `twin.physics_step_ms`; contact stiffness [`CONTACT_HZ`]; a table at the
-//! ring plane around the jig. The part has settled when its speed stays below
-//! 2 mm/s and 0.02 rad/s for 0.2 s (or after 4 s). **What-if remedies** (the paper's
-//! Discussion): `lubricated` lowers μ to 0.4; `vibration` shakes the jig (a pseudo-force of
-//! ±3 m/s² at 40 Hz in a random direction) for the first 1.5 s after impact.
+//! **Model.** The part is a rigid body (the planner's mass, COM and inertia about the COM); its
+//! surface is sampled into patches of about [`SAMPLE_SPACING_M`] ([`PartSurface`]). The jig is
+//! the jammed height field. The 1 mm silicone membrane over the jammed 1 mm beads is a Winkler
+//! layer: a patch of area `a` pushed `δ` into it along the surface normal feels
+//! `a·k·δ·(1 + c·δ̇)` (Hunt–Crossley: damping grows with the indentation, so the force is
+//! continuous at touch-down and never pulls). `k` = `twin.membrane_stiffness_kpa_per_mm`, E/t of
+//! the membrane (Dragon Skin FX-Pro, Shore 2A: about 60 kPa per mm of a 1 mm sheet); `c` =
+//! 8(1 − e)/(5e·v) (Flores et al. 2011) from the restitution `e` = `twin.restitution` at v = 1 m/s,
+//! the speed of a drop from 2·D. Friction is Coulomb with μ = `jig.membrane_friction` (1.97),
+//! through a tangential spring per patch (Cundall–Strack: it sticks up to μ·F_n, then slides),
+//! so a part held by friction on a face stays put instead of creeping. Gravity −z; semi-implicit
+//! Euler on the momentum and the angular momentum, step `twin.physics_step_ms`. The part has
+//! settled when its speed stays below 2 mm/s and 0.02 rad/s for 0.2 s (or after 4 s).
+//! **What-if remedies** (the paper's Discussion): `lubricated` lowers μ to 0.4; `vibration`
+//! shakes the jig (±3 m/s² at 40 Hz in a random direction) for the first 1.5 s after impact.
 //!
-//! **Limits.** No rolling resistance (rapier has none; a soft membrane has some), so a disc that
-//! lands on its rim can roll away. The decomposition approximates a concave part by convex
-//! pieces (V-HACD at resolution 64: features under ~1/64 of its size are filled); the membrane
-//! is rigid once jammed (its elasticity is only the restitution, no local compliance or
-//! damping absorbs an impact); f32 physics (rapier's default), so positions are good to ~1 µm.
+//! Why not an impulse-based engine: a part landing on its seat touches two or three faces at
+//! once; an impulse solver stops all those contacts in one step and its answer to that
+//! ill-posed rigid impact was a spin of 10–15 rad/s, which threw 7 of the 10 parts out of their
+//! cavity even when dropped from 1 mm (rapier3d, with every tolerance and iteration count tried).
+//! The membrane's compliance spreads the impact over a few milliseconds, as it does in the cell;
+//! the results converge with the step (0.05–0.5 ms give the same outcome).
+//!
+//! **Limits.** The layer does not bottom out (indentations beyond its 1 mm thickness are as soft
+//! as within; they reach ~1 mm only at the impact's peak); no bead flow, no permanent nest; the
+//! damping is viscous, so a slowly rocking disc sees little rolling resistance (a real membrane's
+//! hysteresis gives more); the normal is the height field's, so undercuts cannot be touched;
+//! patches are merged samples, so a convex edge is rounded by up to half the spacing.
 
-use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
-use rapier3d::prelude::*;
+use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
+use softjig_planner::jig::Grid;
 use softjig_planner::part::Part;
 use softjig_shared::rng::Rng;
+use std::collections::HashMap;
 
 /// The paper's remedies, as what-if options of the twin.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -40,12 +52,33 @@ pub enum WhatIf {
 pub struct DropParams {
     /// Friction coefficient.
     pub friction: f64,
-    /// Restitution.
+    /// Restitution at a 1 m/s impact.
     pub restitution: f64,
+    /// Winkler stiffness of the membrane, Pa per m of indentation.
+    pub stiffness_pa_per_m: f64,
     /// Time step, s.
     pub dt: f64,
     /// The remedy tried.
     pub what_if: WhatIf,
+}
+
+impl DropParams {
+    /// The twin's drop, from the cell's `[jig]` and `[twin]`.
+    pub fn from_config(cell: &softjig_shared::config::CellConfig, what_if: WhatIf) -> Self {
+        Self {
+            friction: cell.jig.membrane_friction,
+            restitution: cell.twin.restitution,
+            stiffness_pa_per_m: cell.twin.membrane_stiffness_kpa_per_mm * 1e6,
+            dt: cell.twin.physics_step_ms * 1e-3,
+            what_if,
+        }
+    }
+
+    /// Hunt–Crossley damping for the restitution (Flores et al.), s/m at a 1 m/s impact.
+    fn damping(&self) -> f64 {
+        let e = self.restitution.clamp(0.01, 1.0);
+        8.0 * (1.0 - e) / (5.0 * e)
+    }
 }
 
 /// Where and how the part came to rest.
@@ -59,39 +92,122 @@ pub struct DropResult {
     pub settled: bool,
 }
 
-/// Natural frequency of the contact constraints, Hz.
-pub const CONTACT_HZ: f32 = 300.0;
+/// Largest spacing of the surface patches, m.
+pub const SAMPLE_SPACING_M: f64 = 1.5e-3;
 
-fn v(x: f64, y: f64, z: f64) -> Vector {
-    Vector::new(x as f32, y as f32, z as f32)
+/// One patch of the part's surface.
+#[derive(Debug, Clone, Copy)]
+struct Patch {
+    /// Position relative to the COM, part frame, m.
+    p: Vector3<f64>,
+    /// Area, m².
+    area: f64,
 }
 
-/// The part's collider: the convex decomposition (V-HACD, parry's defaults) of its mesh, so a
-/// concave part (an L-bracket, a grooved pulley, a toothed sprocket) touches the jig where its
-/// real surface does, as the planner seated it. Its convex hull would bridge the grooves and
-/// rest elsewhere. Costs ~0.05–0.4 s per part: build it once per part.
-pub fn part_shape(part: &Part) -> Result<SharedShape, String> {
-    let points: Vec<Vector> = part
-        .mesh
-        .vertices
-        .iter()
-        .map(|p| v(p.x, p.y, p.z))
-        .collect();
-    if part.mesh.triangles.is_empty() {
-        return Err(format!("part {}: no triangles", part.id));
+/// The part's surface as contact patches, built once per part (~10 ms).
+#[derive(Debug, Clone)]
+pub struct PartSurface {
+    patches: Vec<Patch>,
+    /// Largest distance of a patch from the COM, m.
+    radius: f64,
+}
+
+impl PartSurface {
+    /// Samples `part`'s surface: area-weighted random points (seeded, so the same part gets the
+    /// same patches), merged per cube of side [`SAMPLE_SPACING_M`]; a patch is the mean of a
+    /// cube's points and carries their share of the area. Independent of how the mesh is
+    /// triangulated (a fan of slivers is covered like one face).
+    pub fn new(part: &Part) -> Result<Self, String> {
+        let tris: Vec<[Vector3<f64>; 3]> = part
+            .mesh
+            .triangles
+            .iter()
+            .map(|t| t.map(|i| part.mesh.vertices[i as usize].coords))
+            .collect();
+        let areas: Vec<f64> = tris
+            .iter()
+            .map(|[a, b, c]| 0.5 * (b - a).cross(&(c - a)).norm())
+            .collect();
+        let total: f64 = areas.iter().sum();
+        if !total.is_finite() || total <= 0.0 {
+            return Err(format!("part {}: no surface area", part.id));
+        }
+        let s = SAMPLE_SPACING_M;
+        let n_raw = ((8.0 * total / (s * s)).ceil() as usize).max(64);
+        let mut cells: HashMap<[i64; 3], (Vector3<f64>, usize)> = HashMap::new();
+        let mut rng = Rng::new(0x5047_4348);
+        let mut cum = Vec::with_capacity(areas.len());
+        let mut acc = 0.0;
+        for a in &areas {
+            acc += a;
+            cum.push(acc);
+        }
+        for _ in 0..n_raw {
+            let pick = rng.uniform() * total;
+            let t = cum.partition_point(|&c| c < pick).min(tris.len() - 1);
+            let [a, b, c] = tris[t];
+            let (mut u, mut v) = (rng.uniform(), rng.uniform());
+            if u + v > 1.0 {
+                (u, v) = (1.0 - u, 1.0 - v);
+            }
+            let p = a + (b - a) * u + (c - a) * v;
+            let key = [0, 1, 2].map(|i| (p[i] / s).floor() as i64);
+            let e = cells.entry(key).or_insert((Vector3::zeros(), 0));
+            e.0 += p;
+            e.1 += 1;
+        }
+        let per_point = total / n_raw as f64;
+        let mut keys: Vec<_> = cells.keys().copied().collect();
+        keys.sort_unstable(); // a stable order: same part, same simulation
+        let patches: Vec<Patch> = keys
+            .iter()
+            .map(|k| {
+                let (sum, n) = cells[k];
+                Patch {
+                    p: sum / n as f64 - part.com.coords,
+                    area: per_point * n as f64,
+                }
+            })
+            .collect();
+        let radius = patches.iter().map(|q| q.p.norm()).fold(0.0, f64::max);
+        Ok(Self { patches, radius })
     }
-    Ok(SharedShape::convex_decomposition(
-        &points,
-        &part.mesh.triangles,
-    ))
+
+    /// Number of surface patches.
+    pub fn len(&self) -> usize {
+        self.patches.len()
+    }
+
+    /// True when there is no patch (never, for a built part).
+    pub fn is_empty(&self) -> bool {
+        self.patches.is_empty()
+    }
 }
 
-/// Drops `part` (collider `shape`, from [`part_shape`]) from `release` (part frame → jig
-/// frame) onto the surface mesh (jig frame, m).
+/// The rigid part's state: COM position, orientation, momentum, angular momentum.
+#[derive(Debug, Clone, Copy)]
+struct Body {
+    x: Vector3<f64>,
+    q: UnitQuaternion<f64>,
+    p: Vector3<f64>,
+    l: Vector3<f64>,
+}
+
+/// The height field's height and upward unit normal at (x, y).
+fn surface_at(grid: &Grid, x: f64, y: f64) -> (f64, Vector3<f64>) {
+    let h = grid.at(x, y);
+    let e = 0.5 * grid.step;
+    let hx = (grid.at(x + e, y) - grid.at(x - e, y)) / (2.0 * e);
+    let hy = (grid.at(x, y + e) - grid.at(x, y - e)) / (2.0 * e);
+    (h, Vector3::new(-hx, -hy, 1.0).normalize())
+}
+
+/// Drops `part` (its patches `surface`, from [`PartSurface::new`]) at rest from `release` (part
+/// frame → jig frame) onto the jammed height field `grid` (jig frame, m).
 pub fn drop_part(
-    surface: (&[[f64; 3]], &[[u32; 3]]),
+    grid: &Grid,
     part: &Part,
-    shape: &SharedShape,
+    surface: &PartSurface,
     release: &Isometry3<f64>,
     params: &DropParams,
     rng: &mut Rng,
@@ -100,105 +216,88 @@ pub fn drop_part(
         WhatIf::Lubricated => 0.4,
         _ => params.friction,
     };
-    let mut world = PhysicsWorld::new();
-    world.gravity = v(0.0, 0.0, -9.81);
-    world.integration_parameters.dt = params.dt as f32;
-    // Stiffer contacts than rapier's 30 Hz default: at that softness a 1 m/s impact of a
-    // 20-200 g part sinks millimetres into the surface and wedges there.
-    world
-        .integration_parameters
-        .contact_softness
-        .natural_frequency = CONTACT_HZ;
-    world
-        .integration_parameters
-        .static_contact_softness
-        .natural_frequency = CONTACT_HZ;
-    let ground = world.insert_body(RigidBodyBuilder::fixed());
-    let verts: Vec<Vector> = surface.0.iter().map(|p| v(p[0], p[1], p[2])).collect();
-    let jig = ColliderBuilder::trimesh_with_flags(
-        verts,
-        surface.1.to_vec(),
-        TriMeshFlags::FIX_INTERNAL_EDGES | TriMeshFlags::ORIENTED,
-    )
-    .map_err(|e| format!("jig mesh: {e:?}"))?
-    .friction(friction as f32)
-    .restitution(params.restitution as f32);
-    world.insert_collider(jig, Some(ground));
-    // The table around the jig, its top at the ring plane.
-    world.insert_collider(
-        ColliderBuilder::cuboid(1.0, 1.0, 0.01)
-            .translation(v(0.0, 0.0, -0.0101))
-            .friction(0.5),
-        Some(ground),
-    );
-
-    let hull = ColliderBuilder::new(shape.clone())
-        .density(0.0)
-        .friction(friction as f32)
-        .restitution(params.restitution as f32);
-    let i = part.inertia;
-    let inertia = parry3d::math::Matrix::from_cols_array(&[
-        i[(0, 0)] as f32,
-        i[(1, 0)] as f32,
-        i[(2, 0)] as f32,
-        i[(0, 1)] as f32,
-        i[(1, 1)] as f32,
-        i[(2, 1)] as f32,
-        i[(0, 2)] as f32,
-        i[(1, 2)] as f32,
-        i[(2, 2)] as f32,
-    ]);
-    let mass = MassProperties::with_inertia_matrix(
-        v(part.com.x, part.com.y, part.com.z),
-        part.mass_kg as f32,
-        inertia,
-    );
-    let q = release.rotation.quaternion();
-    let t = release.translation.vector;
-    let body = RigidBodyBuilder::dynamic()
-        .pose(Pose::from_parts(
-            v(t.x, t.y, t.z),
-            Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32),
-        ))
-        .additional_mass_properties(mass)
-        .ccd_enabled(true)
-        .can_sleep(false);
-    let handle = world.insert_body(body);
-    world.insert_collider(hull, Some(handle));
-
+    let m = part.mass_kg;
+    let i_inv_body = part
+        .inertia
+        .try_inverse()
+        .ok_or_else(|| format!("part {}: singular inertia", part.id))?;
+    if !m.is_finite() || m <= 0.0 {
+        return Err(format!("part {}: mass {m} kg", part.id));
+    }
+    let (k, c, dt) = (params.stiffness_pa_per_m, params.damping(), params.dt);
     let shake_dir = Vector3::new(rng.normal(), rng.normal(), 0.5 * rng.normal()).normalize();
     let phase = rng.uniform() * std::f64::consts::TAU;
-    let (mut time, mut calm, mut impact) = (0.0, 0.0, None::<f64>);
+    let shake = |since: f64| -> Option<Vector3<f64>> {
+        (params.what_if == WhatIf::Vibration && since < 1.5)
+            .then(|| shake_dir * (3.0 * (std::f64::consts::TAU * 40.0 * since + phase).sin()))
+    };
+    let mut b = Body {
+        x: (release * part.com).coords,
+        q: release.rotation,
+        p: Vector3::zeros(),
+        l: Vector3::zeros(),
+    };
+    // The tangential spring of each patch (its stick displacement), reset when it lifts off.
+    let mut stick = vec![Vector3::<f64>::zeros(); surface.patches.len()];
+    let weight = Vector3::new(0.0, 0.0, -9.81 * m);
+    let top = grid.z.iter().copied().fold(f64::MIN, f64::max);
     let max_time = 4.0;
+    let (mut t, mut calm, mut impact) = (0.0, 0.0, None::<f64>);
     let mut settled = false;
-    while time < max_time {
-        if let (WhatIf::Vibration, Some(t0)) = (params.what_if, impact)
-            && time - t0 < 1.5
-        {
-            let a = 3.0 * (std::f64::consts::TAU * 40.0 * (time - t0) + phase).sin();
-            let f = shake_dir * (-a * part.mass_kg);
-            let b = &mut world.bodies[handle];
-            b.reset_forces(true);
-            b.add_force(v(f.x, f.y, f.z), true);
-        } else {
-            world.bodies[handle].reset_forces(false);
+    while t < max_time {
+        let r = b.q.to_rotation_matrix();
+        let i_inv: Matrix3<f64> = r * i_inv_body * r.transpose();
+        let v = b.p / m;
+        let w = i_inv * b.l;
+        let mut f = weight;
+        if let Some(a) = impact.and_then(|t0| shake(t - t0)) {
+            f -= a * m; // the jig's acceleration, as a pseudo-force in its frame
         }
-        world.step();
-        time += params.dt;
-        if impact.is_none()
-            && world
-                .narrow_phase
-                .contact_pairs()
-                .any(|p| p.has_any_active_contact())
-        {
-            impact = Some(time);
+        let mut tau = Vector3::zeros();
+        let mut touching = false;
+        if b.x.z - surface.radius < top {
+            for (patch, s) in surface.patches.iter().zip(stick.iter_mut()) {
+                let rp = r * patch.p;
+                let pw = b.x + rp;
+                let (h, n) = surface_at(grid, pw.x, pw.y);
+                let depth = (h - pw.z) * n.z;
+                if depth <= 0.0 {
+                    *s = Vector3::zeros();
+                    continue;
+                }
+                touching = true;
+                let vp = v + w.cross(&rp);
+                let vn = vp.dot(&n);
+                let ka = patch.area * k;
+                let normal = (ka * depth * (1.0 - c * vn)).max(0.0);
+                let vt = vp - n * vn;
+                let mut spring = *s + vt * dt;
+                spring -= n * spring.dot(&n);
+                let mut ft = -(spring + vt * (c * depth)) * ka;
+                let limit = friction * normal;
+                let ft_norm = ft.norm();
+                if ft_norm > limit {
+                    ft *= limit / ft_norm;
+                    spring = -ft / ka; // slides: the spring keeps what friction holds
+                }
+                *s = spring;
+                let fp = n * normal + ft;
+                f += fp;
+                tau += rp.cross(&fp);
+            }
         }
-        let b = &world.bodies[handle];
-        let (lin, ang) = (b.linvel().length() as f64, b.angvel().length() as f64);
-        let shaking =
-            params.what_if == WhatIf::Vibration && impact.is_none_or(|t0| time - t0 < 1.5);
-        if impact.is_some() && !shaking && lin < 2e-3 && ang < 0.02 {
-            calm += params.dt;
+        if touching && impact.is_none() {
+            impact = Some(t);
+        }
+        b.p += f * dt;
+        b.l += tau * dt;
+        let (v, w) = (b.p / m, i_inv * b.l);
+        b.x += v * dt;
+        b.q = UnitQuaternion::from_scaled_axis(w * dt) * b.q;
+        t += dt;
+        let restless = impact.is_none_or(|t0| shake(t - t0).is_some()); // falling or shaken
+        if !restless && v.norm() < 2e-3 && w.norm() < 0.02 {
+            calm += dt;
             if calm >= 0.2 {
                 settled = true;
                 break;
@@ -206,27 +305,14 @@ pub fn drop_part(
         } else {
             calm = 0.0;
         }
-        if b.translation().z < -0.5 {
-            break; // fell off the table: reported as not settled
+        if !b.x.iter().all(|x| x.is_finite()) || b.x.z < -0.5 {
+            break; // fell off the table (or blew up): reported as not settled
         }
     }
-    let p = world.bodies[handle].position();
-    let pose = Isometry3::from_parts(
-        Translation3::new(
-            p.translation.x as f64,
-            p.translation.y as f64,
-            p.translation.z as f64,
-        ),
-        UnitQuaternion::from_quaternion(Quaternion::new(
-            p.rotation.w as f64,
-            p.rotation.x as f64,
-            p.rotation.y as f64,
-            p.rotation.z as f64,
-        )),
-    );
+    let origin = Point3::from(b.x) - b.q * part.com.coords;
     Ok(DropResult {
-        pose,
-        time_s: time,
+        pose: Isometry3::from_parts(Translation3::from(origin.coords), b.q),
+        time_s: t,
         settled,
     })
 }
@@ -260,48 +346,27 @@ mod tests {
     fn params() -> DropParams {
         DropParams {
             friction: 1.97,
-            restitution: 0.3,
-            dt: 0.0005,
+            restitution: 0.1,
+            stiffness_pa_per_m: 60e6,
+            dt: 0.0002,
             what_if: WhatIf::None,
         }
     }
 
     #[test]
     fn flat_plate_dropped_on_a_flat_surface_rests_flat() {
-        let n = 21;
-        let v: Vec<[f64; 3]> = (0..n * n)
-            .map(|k| {
-                [
-                    ((k % n) as f64 - 10.0) * 0.01,
-                    ((k / n) as f64 - 10.0) * 0.01,
-                    0.0,
-                ]
-            })
-            .collect();
-        let mut t = Vec::new();
-        for i in 0..n - 1 {
-            for j in 0..n - 1 {
-                let (a, b, c, e) = (
-                    i * n + j,
-                    i * n + j + 1,
-                    (i + 1) * n + j + 1,
-                    (i + 1) * n + j,
-                );
-                t.push([a as u32, b as u32, c as u32]);
-                t.push([a as u32, c as u32, e as u32]);
-            }
-        }
+        let flat = Grid::tabulate(0.1, 0.002, |_, _| 0.0);
         let plate = box_part(0.04, 0.04, 0.004, 0.05);
         // Released 30 mm up, tilted 3°.
         let release = Isometry3::from_parts(
             Translation3::new(0.0, 0.0, 0.032),
             UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 3f64.to_radians()),
         );
-        let shape = part_shape(&plate).unwrap();
+        let patches = PartSurface::new(&plate).unwrap();
         let r = drop_part(
-            (&v, &t),
+            &flat,
             &plate,
-            &shape,
+            &patches,
             &release,
             &params(),
             &mut Rng::new(1),
@@ -331,10 +396,9 @@ mod tests {
         let apex = jig.jig.apex(d);
         jig.step(0.01, 0.0, Some([apex.x, apex.y, apex.z]));
         jig.step(0.01, -95.0, None);
-        let (v, t) = jig.mesh(1);
         let s = 0.02;
         let cube = box_part(s, s, s, 0.06);
-        let shape = part_shape(&cube).unwrap();
+        let patches = PartSurface::new(&cube).unwrap();
         // The cube's axes onto the stamp's face normals (its diagonal vertical), released 2·D
         // above its seat.
         let n = jig.jig.stamp.normals;
@@ -356,7 +420,15 @@ mod tests {
                 Isometry3::from_parts(Translation3::new(offset.0, offset.1, seat_z + lift), r);
             let mut p = params();
             p.friction = mu;
-            let out = drop_part((&v, &t), &cube, &shape, &release, &p, &mut Rng::new(2)).unwrap();
+            let out = drop_part(
+                &jig.surface,
+                &cube,
+                &patches,
+                &release,
+                &p,
+                &mut Rng::new(2),
+            )
+            .unwrap();
             assert!(out.settled, "{out:?}");
             let c = out.pose.translation.vector;
             assert!(c.x.hypot(c.y) < tol_m, "mu {mu}: off the axis: {c:?}");

@@ -5,7 +5,9 @@
 //! nothing presses, the surface recovers toward the dome with time constant
 //! `twin.recover_time_ms`. When the pressure falls to the jam threshold the surface freezes;
 //! at that moment a fraction `twin.springback_fraction` of the local imprint depth springs back
-//! and Gaussian surface noise of σ = `twin.surface_noise_mm` is added (seeded). A gauge pressure
+//! and Gaussian surface noise of σ = `twin.surface_noise_mm` is added (seeded), correlated over
+//! `twin.surface_noise_correlation_mm` (white noise smoothed by a Gaussian of that σ and rescaled
+//! to σ: the 1 mm membrane over 1 mm beads cannot wrinkle node by node). A gauge pressure
 //! above `twin.reset_pressure_kpa` (the positive-pressure reset) restores the dome.
 //!
 //! **Limits.** Beads displaced by the stamp vanish (no bulge around the imprint); the bed
@@ -36,6 +38,7 @@ pub struct JigModel {
     pub phase: Phase,
     springback: f64,
     noise: f64,
+    noise_corr_nodes: f64,
     recover_s: f64,
     reset_kpa: f64,
     jam_kpa: f64,
@@ -49,6 +52,7 @@ impl JigModel {
         let g = &jig.stamp_grid;
         let surface = Grid::tabulate(g.half, g.step, |x, y| jig.dome(x, y));
         let t = &cell.twin;
+        let noise_corr_nodes = t.surface_noise_correlation_mm * 1e-3 / g.step;
         Self {
             dome: surface.z.clone(),
             surface,
@@ -56,6 +60,7 @@ impl JigModel {
             phase: Phase::Soft,
             springback: t.springback_fraction,
             noise: t.surface_noise_mm * 1e-3,
+            noise_corr_nodes,
             recover_s: t.recover_time_ms * 1e-3,
             reset_kpa: t.reset_pressure_kpa,
             jam_kpa: cell.jig.jam_threshold_kpa,
@@ -117,10 +122,49 @@ impl JigModel {
 
     /// Freezes the surface: springback and noise.
     fn jam(&mut self) {
-        for (z, d) in self.surface.z.iter_mut().zip(&self.dome) {
-            *z += self.springback * (d - *z) + self.noise * self.rng.normal();
+        let noise = self.noise_field();
+        for ((z, d), e) in self.surface.z.iter_mut().zip(&self.dome).zip(noise) {
+            *z += self.springback * (d - *z) + self.noise * e;
         }
         self.phase = Phase::Jammed;
+    }
+
+    /// Unit-variance noise over the grid, correlated over `noise_corr_nodes` (a separable
+    /// Gaussian blur of white noise, rescaled to unit RMS).
+    fn noise_field(&mut self) -> Vec<f64> {
+        let n = self.surface.n;
+        let mut e: Vec<f64> = (0..n * n).map(|_| self.rng.normal()).collect();
+        let sigma = self.noise_corr_nodes;
+        if sigma < 0.3 {
+            return e; // below a third of a node: independent per node
+        }
+        let reach = (3.0 * sigma).ceil() as isize;
+        let kernel: Vec<f64> = (-reach..=reach)
+            .map(|k| (-0.5 * (k as f64 / sigma).powi(2)).exp())
+            .collect();
+        let mut tmp = vec![0.0; n * n];
+        let blur = |src: &[f64], dst: &mut [f64], stride: usize, step: usize| {
+            for line in 0..n {
+                for i in 0..n {
+                    let (mut acc, mut wsum) = (0.0, 0.0);
+                    for (k, w) in kernel.iter().enumerate() {
+                        let j = i as isize + k as isize - reach;
+                        if (0..n as isize).contains(&j) {
+                            acc += w * src[line * stride + j as usize * step];
+                            wsum += w;
+                        }
+                    }
+                    dst[line * stride + i * step] = acc / wsum;
+                }
+            }
+        };
+        blur(&e, &mut tmp, n, 1); // along x (rows)
+        blur(&tmp, &mut e, 1, n); // along y (columns)
+        let rms = (e.iter().map(|v| v * v).sum::<f64>() / (n * n) as f64).sqrt();
+        if rms > 0.0 {
+            e.iter_mut().for_each(|v| *v /= rms);
+        }
+        e
     }
 
     /// The surface as a triangle mesh (jig frame, m), every `stride` grid nodes.

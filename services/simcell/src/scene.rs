@@ -52,8 +52,8 @@ pub struct PartInWorld {
     pub part: Part,
     /// Its mesh for the camera's ray cast.
     pub mesh: TriMesh,
-    /// Its collider for the drop.
-    pub shape: rapier3d::prelude::SharedShape,
+    /// Its surface patches for the drop.
+    pub patches: drop::PartSurface,
     /// Where it is.
     pub state: PartState,
 }
@@ -76,7 +76,7 @@ pub enum Happening {
 }
 
 /// A part as built once: the part, its ray-cast mesh, its collider.
-type Built = (Part, TriMesh, rapier3d::prelude::SharedShape);
+type Built = (Part, TriMesh, drop::PartSurface);
 
 /// The world model.
 #[derive(Debug)]
@@ -172,15 +172,15 @@ impl Scene {
             .map_err(|e| format!("feeder: part {id}: {e}"))?;
         let mesh = softjig_planner::grasp::part_shape(&part.mesh)
             .ok_or_else(|| format!("feeder: part {id}: no triangle mesh"))?;
-        let shape = drop::part_shape(&part)?;
-        let built = (part, mesh, shape);
+        let patches = drop::PartSurface::new(&part)?;
+        let built = (part, mesh, patches);
         self.built.insert(id.to_string(), built.clone());
         Ok(built)
     }
 
     /// The feeder puts part `id` at the pick station.
     pub fn present(&mut self, id: &str) -> Result<Happening, String> {
-        let (part, mesh, shape) = self.build(id)?;
+        let (part, mesh, patches) = self.build(id)?;
         let rot = self
             .spp
             .get(id)
@@ -197,7 +197,7 @@ impl Scene {
         self.part = Some(PartInWorld {
             part,
             mesh,
-            shape,
+            patches,
             state: PartState::Resting(pose),
         });
         Ok(Happening::Presented(id.to_string(), pose))
@@ -304,17 +304,11 @@ impl Scene {
             self.part = None;
             return Ok(Some(Happening::HandedOff(id)));
         }
-        let surface = self.jig.mesh(1);
-        let params = DropParams {
-            friction: self.cell.jig.membrane_friction,
-            restitution: self.cell.twin.restitution,
-            dt: self.cell.twin.physics_step_ms * 1e-3,
-            what_if: WhatIf::None,
-        };
+        let params = DropParams::from_config(&self.cell, WhatIf::None);
         let out = drop::drop_part(
-            (&surface.0, &surface.1),
+            &self.jig.surface,
             &p.part,
-            &p.shape,
+            &p.patches,
             &pose,
             &params,
             &mut self.rng,
@@ -433,7 +427,11 @@ mod tests {
         let held = scene.part_pose().unwrap();
         let held_com = (held * scene.part.as_ref().unwrap().part.com).coords;
         assert!((held_com - Vector3::new(0.0, 0.0, 0.08 - scene.origin.z)).norm() < 1e-9);
-        // Released 80 mm over the (unstamped) dome: it falls and rests on it, below the release.
+        // Released 80 mm over a 25 mm cavity (a disc on the bare dome rolls off it): it falls
+        // and rests in it, below the release.
+        let apex = scene.jig.jig.apex(0.025);
+        scene.jig.step(0.01, 0.0, Some([apex.x, apex.y, apex.z]));
+        scene.jig.step(0.01, cell.jig.jam_threshold_kpa - 5.0, None);
         let Some(Happening::Dropped(_, rest, _)) =
             scene.on_robot(&robot(over, Holding::Nothing)).unwrap()
         else {

@@ -115,12 +115,18 @@ pub struct TwinConfig {
     pub springback_fraction: f64,
     /// Standard deviation of the jammed surface's noise, mm.
     pub surface_noise_mm: f64,
+    /// Correlation length (Gaussian σ) of that noise, mm: the membrane bridges a few beads, so
+    /// the surface cannot wrinkle on the scale of one grid node. 0 = independent per node.
+    pub surface_noise_correlation_mm: f64,
     /// Time constant with which an unjammed membrane recovers its dome after the stamp, ms.
     pub recover_time_ms: f64,
     /// Gauge pressure above which the membrane is being reset to its dome, kPa.
     pub reset_pressure_kpa: f64,
-    /// Restitution of the membrane in a drop (its elasticity).
+    /// Restitution of the membrane in a drop at 1 m/s (its elasticity).
     pub restitution: f64,
+    /// Winkler stiffness of the membrane over the jammed beads, kPa per mm of indentation
+    /// (E/t of the 1 mm Shore-2A silicone sheet: about 60).
+    pub membrane_stiffness_kpa_per_mm: f64,
     /// Grasp uncertainty at release: σ of the position, mm ...
     pub release_sigma_mm: f64,
     /// ... and of the orientation, deg.
@@ -149,14 +155,16 @@ impl Default for TwinConfig {
         Self {
             springback_fraction: 0.03,
             surface_noise_mm: 0.2,
+            surface_noise_correlation_mm: 3.0,
             recover_time_ms: 300.0,
             reset_pressure_kpa: 10.0,
             restitution: 0.1,
+            membrane_stiffness_kpa_per_mm: 60.0,
             release_sigma_mm: 1.0,
             release_sigma_deg: 2.0,
             depth_noise_mm_per_m2: 2.0,
             dropout_fraction: 0.01,
-            physics_step_ms: 0.5,
+            physics_step_ms: 0.2,
             seed: 7,
             fault_bad_cavity_cycles: Vec::new(),
             fault_failed_drop_cycles: Vec::new(),
@@ -877,6 +885,10 @@ impl CellConfig {
         )?;
         for (field, v) in [
             ("twin.surface_noise_mm", tw.surface_noise_mm),
+            (
+                "twin.surface_noise_correlation_mm",
+                tw.surface_noise_correlation_mm,
+            ),
             ("twin.release_sigma_mm", tw.release_sigma_mm),
             ("twin.release_sigma_deg", tw.release_sigma_deg),
             ("twin.depth_noise_mm_per_m2", tw.depth_noise_mm_per_m2),
@@ -889,6 +901,10 @@ impl CellConfig {
             )?;
         }
         c.positive("twin.recover_time_ms", tw.recover_time_ms)?;
+        c.positive(
+            "twin.membrane_stiffness_kpa_per_mm",
+            tw.membrane_stiffness_kpa_per_mm,
+        )?;
         c.positive("twin.reset_pressure_kpa", tw.reset_pressure_kpa)?;
         c.that(
             (0.0..=1.0).contains(&tw.restitution),
@@ -903,10 +919,10 @@ impl CellConfig {
             "must be in [0, 0.9)",
         )?;
         c.that(
-            tw.physics_step_ms.is_finite() && (0.1..=10.0).contains(&tw.physics_step_ms),
+            tw.physics_step_ms.is_finite() && (0.01..=0.5).contains(&tw.physics_step_ms),
             "twin.physics_step_ms",
             tw.physics_step_ms,
-            "must be in [0.1, 10] ms",
+            "must be in [0.01, 0.5] ms (the membrane contact is stiff)",
         )?;
         c.positive("twin.fault_leak_kpa_s", tw.fault_leak_kpa_s)?;
 

@@ -1,0 +1,115 @@
+//! Deterministic drops, one per catalog part: each part released exactly at its DDP (no grasp
+//! uncertainty) into its cavity stamped at D*, with its position and angle error at rest, the
+//! planner's margin and the wall time. Separates what the impact does from what the grasp
+//! uncertainty does (`cargo xtask campaign` has both).
+//!
+//! `cargo run --release -p softjig-simcell --example drop_probe`; environment: `ONLY=abc` (parts),
+//! `HFAC=0.005` (release at that fraction of the drop height: ~set down), `CLEAN=1` (no surface
+//! noise or springback), `DT`, `K`, `REST`, `CORR`, `MU` (override `twin.physics_step_ms`,
+//! `membrane_stiffness_kpa_per_mm`, `restitution`, `surface_noise_correlation_mm`,
+//! `jig.membrane_friction`), `PEN=1` (instead of dropping, how deep the SPP's mesh cuts into the
+//! jammed surface).
+
+use nalgebra::{Isometry3, Translation3};
+use softjig_planner::part::Part;
+use softjig_planner::plan::Planner;
+use softjig_shared::config::{CellConfig, PartCatalog};
+use softjig_shared::rng::Rng;
+use softjig_simcell::drop::{DropParams, PartSurface, WhatIf, drop_part};
+use softjig_simcell::jig::JigModel;
+
+fn env(k: &str) -> Option<f64> {
+    let v = std::env::var(k).ok()?;
+    Some(
+        v.parse()
+            .unwrap_or_else(|_| panic!("{k}={v}: not a number")),
+    )
+}
+
+fn main() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let mut cell = CellConfig::load(&root.join("config/cell.toml")).unwrap();
+    if std::env::var("CLEAN").is_ok() {
+        cell.twin.surface_noise_mm = 0.0;
+        cell.twin.springback_fraction = 0.0;
+    }
+    if let Some(v) = env("CORR") {
+        cell.twin.surface_noise_correlation_mm = v;
+    }
+    if let Some(v) = env("DT") {
+        cell.twin.physics_step_ms = v;
+    }
+    if let Some(v) = env("K") {
+        cell.twin.membrane_stiffness_kpa_per_mm = v;
+    }
+    if let Some(v) = env("REST") {
+        cell.twin.restitution = v;
+    }
+    if let Some(v) = env("MU") {
+        cell.jig.membrane_friction = v;
+    }
+    let catalog = PartCatalog::load_dir(&root.join("config/parts")).unwrap();
+    let planner = Planner::new(&cell);
+    let hfac = env("HFAC").unwrap_or(1.0);
+    let only = std::env::var("ONLY").unwrap_or("abcdefghij".into());
+    for id in only.chars().map(|c| c.to_string()) {
+        let part = Part::build(catalog.get(&id).unwrap(), 2.0 * planner.jig.ring_radius).unwrap();
+        let plan = planner.plan(&part, cell.planner.lambda).unwrap();
+        let mut jig = JigModel::new(&cell);
+        let apex = jig.jig.apex(plan.d_star_mm * 1e-3);
+        jig.step(0.01, 0.0, Some([apex.x, apex.y, apex.z]));
+        jig.step(0.01, cell.jig.jam_threshold_kpa - 5.0, None);
+        let spp = plan.spp.to_iso();
+        let ddp = plan.ddp.to_iso();
+        let dz = ddp.translation.vector - spp.translation.vector;
+        let release = Isometry3::from_parts(
+            Translation3::from(spp.translation.vector + dz * hfac),
+            ddp.rotation,
+        );
+        if std::env::var("PEN").is_ok() {
+            let (mut worst, mut below) = (f64::MIN, 0usize);
+            for t in &part.mesh.triangles {
+                let [a, b, c] = t.map(|i| spp * part.mesh.vertices[i as usize]);
+                for i in 0..=10 {
+                    for j in 0..=(10 - i) {
+                        let (u, v) = (i as f64 / 10.0, j as f64 / 10.0);
+                        let p = a + (b - a) * u + (c - a) * v;
+                        let d = jig.height(p.x, p.y) - p.z;
+                        worst = worst.max(d);
+                        if d > 0.0 {
+                            below += 1;
+                        }
+                    }
+                }
+            }
+            println!(
+                "{id}: deepest point of the mesh below the surface at the SPP {:.2} mm ({below} samples below)",
+                worst * 1e3
+            );
+            continue;
+        }
+        let params = DropParams::from_config(&cell, WhatIf::None);
+        let sp = PartSurface::new(&part).unwrap();
+        let t0 = std::time::Instant::now();
+        let out = drop_part(
+            &jig.surface,
+            &part,
+            &sp,
+            &release,
+            &params,
+            &mut Rng::new(1),
+        )
+        .unwrap();
+        let (pe, ae) = part.pose_error(&spp, &out.pose);
+        println!(
+            "{id}: {:.2} mm {:.2} deg settled {} t {:.2} wall {:.2}s margin {:.2} patches {}",
+            pe * 1e3,
+            ae.to_degrees(),
+            out.settled,
+            out.time_s,
+            t0.elapsed().as_secs_f64(),
+            plan.margin,
+            sp.len()
+        );
+    }
+}
