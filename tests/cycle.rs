@@ -292,30 +292,29 @@ fn a_bad_config_stops_the_launch_before_any_process_starts() {
     let dir = TempDir::new("badcfg");
     let text =
         std::fs::read_to_string(workspace_root().join("config/cell.toml")).expect("cell.toml");
-    let bad = dir.write(
-        "cell.toml",
-        &text.replace("max_redrops = 2", "max_redrops = -1"),
-    );
-    let e = launch::preflight(
-        &workspace_root().join("config/topologies/sim.toml"),
-        Some(&bad),
-    )
-    .expect_err("a negative retry count");
-    assert!(e.contains("cell.toml") && e.contains("max_redrops"), "{e}");
-    let bad = dir.write(
-        "cell.toml",
-        &text.replace("contact_speed = 0.5", "contact_speed = 1.5"),
-    );
-    let e = launch::preflight(
-        &workspace_root().join("config/topologies/sim.toml"),
-        Some(&bad),
-    )
-    .expect_err("a speed above the limits");
-    assert!(
-        e.contains("supervisor.contact_speed") && e.contains("1.5"),
-        "{e}"
-    );
-    // Through the command line: `cargo xtask sim` stops there, with nothing started.
+    for (from, to, named) in [
+        (
+            "max_redrops = 2",
+            "max_redrops = -1",
+            ["cell.toml", "max_redrops"],
+        ),
+        (
+            "contact_speed = 0.5",
+            "contact_speed = 1.5",
+            ["supervisor.contact_speed", "1.5"],
+        ),
+    ] {
+        let bad = dir.write("cell.toml", &text.replace(from, to));
+        let e = launch::preflight(
+            &workspace_root().join("config/topologies/sim.toml"),
+            Some(&bad),
+        )
+        .expect_err(to);
+        assert!(named.iter().all(|n| e.contains(n)), "{to}: {e}");
+    }
+    // Through the command line (the last bad file, the speed): `cargo xtask sim` stops there,
+    // with nothing started.
+    let bad = dir.path().join("cell.toml");
     let xtask = bin_dir().join("xtask");
     assert!(
         xtask.exists(),

@@ -125,8 +125,7 @@ fn the_twins_stamped_cavity_passes_the_grader() {
         let mut jig = softjig_simcell::jig::JigModel::new(&cell);
         let cf = softjig_shared::convert::pose_to_isometry(&wire.cavity_frame);
         let apex = cf.translation.vector;
-        jig.step(0.01, 0.0, Some([apex.x, apex.y, apex.z]));
-        jig.step(0.01, cell.jig.jam_threshold_kpa - 5.0, None);
+        jig.press_and_jam([apex.x, apex.y, apex.z]);
         let cam = softjig_simcell::camera::Camera::new(&cell);
         let mut frame = Vec::new();
         cam.render(
@@ -142,8 +141,7 @@ fn the_twins_stamped_cavity_passes_the_grader() {
         // A press that stalled 10 mm short (the twin's bad-cavity fault): a shallower pyramid
         // that fits the planned shape but not its place — not the planned cavity.
         let mut jig = softjig_simcell::jig::JigModel::new(&cell);
-        jig.step(0.01, 0.0, Some([apex.x, apex.y, apex.z + 0.010]));
-        jig.step(0.01, cell.jig.jam_threshold_kpa - 5.0, None);
+        jig.press_and_jam([apex.x, apex.y, apex.z + 0.010]);
         cam.render(
             &jig,
             None,

@@ -60,8 +60,7 @@ fn main() {
         let plan = planner.plan(&part, cell.planner.lambda).unwrap();
         let mut jig = JigModel::new(&cell);
         let apex = jig.jig.apex(plan.d_star_mm * 1e-3);
-        jig.step(0.01, 0.0, Some([apex.x, apex.y, apex.z]));
-        jig.step(0.01, cell.jig.jam_threshold_kpa - 5.0, None);
+        jig.press_and_jam([apex.x, apex.y, apex.z]);
         let spp = plan.spp.to_iso();
         let ddp = plan.ddp.to_iso();
         let dz = ddp.translation.vector - spp.translation.vector;

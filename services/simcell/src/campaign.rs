@@ -97,8 +97,7 @@ pub fn run(
         tw.twin.seed = seed ^ part_key(id);
         let mut jig = JigModel::new(&tw);
         let apex = jig.jig.apex(plan.d_star_mm * 1e-3);
-        jig.step(0.01, 0.0, Some([apex.x, apex.y, apex.z]));
-        jig.step(0.01, cell.jig.jam_threshold_kpa - 5.0, None);
+        jig.press_and_jam([apex.x, apex.y, apex.z]);
         prepared.push(Prepared {
             spp: plan.spp.to_iso(),
             ddp: plan.ddp.to_iso(),

@@ -217,13 +217,13 @@ pub fn drop_part(
         _ => params.friction,
     };
     let m = part.mass_kg;
+    if !m.is_finite() || m <= 0.0 {
+        return Err(format!("part {}: mass {m} kg", part.id));
+    }
     let i_inv_body = part
         .inertia
         .try_inverse()
         .ok_or_else(|| format!("part {}: singular inertia", part.id))?;
-    if !m.is_finite() || m <= 0.0 {
-        return Err(format!("part {}: mass {m} kg", part.id));
-    }
     let (k, c, dt) = (params.stiffness_pa_per_m, params.damping(), params.dt);
     let shake_dir = Vector3::new(rng.normal(), rng.normal(), 0.5 * rng.normal()).normalize();
     let phase = rng.uniform() * std::f64::consts::TAU;
@@ -394,8 +394,7 @@ mod tests {
         let mut jig = JigModel::new(&cell);
         let d = 0.025;
         let apex = jig.jig.apex(d);
-        jig.step(0.01, 0.0, Some([apex.x, apex.y, apex.z]));
-        jig.step(0.01, -95.0, None);
+        jig.press_and_jam([apex.x, apex.y, apex.z]);
         let s = 0.02;
         let cube = box_part(s, s, s, 0.06);
         let patches = PartSurface::new(&cube).unwrap();

@@ -99,6 +99,13 @@ impl JigModel {
         self.press(stamp);
     }
 
+    /// Presses the stamp with its apex at `apex` (jig frame) into the soft bed and jams it
+    /// there: a stamped cavity in one call, for the campaign, the probes and the tests.
+    pub fn press_and_jam(&mut self, apex: [f64; 3]) {
+        self.step(0.01, 0.0, Some(apex));
+        self.step(0.01, self.jam_kpa - 5.0, None);
+    }
+
     /// Pushes the surface down to the stamp's lower surface.
     fn press(&mut self, stamp: Option<[f64; 3]>) {
         let Some([ax, ay, az]) = stamp else {

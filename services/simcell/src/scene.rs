@@ -75,7 +75,7 @@ pub enum Happening {
     Fault(String),
 }
 
-/// A part as built once: the part, its ray-cast mesh, its collider.
+/// A part as built once: the part, its ray-cast mesh, its drop patches.
 type Built = (Part, TriMesh, drop::PartSurface);
 
 /// The world model.
@@ -430,8 +430,7 @@ mod tests {
         // Released 80 mm over a 25 mm cavity (a disc on the bare dome rolls off it): it falls
         // and rests in it, below the release.
         let apex = scene.jig.jig.apex(0.025);
-        scene.jig.step(0.01, 0.0, Some([apex.x, apex.y, apex.z]));
-        scene.jig.step(0.01, cell.jig.jam_threshold_kpa - 5.0, None);
+        scene.jig.press_and_jam([apex.x, apex.y, apex.z]);
         let Some(Happening::Dropped(_, rest, _)) =
             scene.on_robot(&robot(over, Holding::Nothing)).unwrap()
         else {
