@@ -316,11 +316,6 @@ fn a_bad_config_stops_the_launch_before_any_process_starts() {
     // with nothing started.
     let bad = dir.path().join("cell.toml");
     let xtask = bin_dir().join("xtask");
-    assert!(
-        xtask.exists(),
-        "{} (run the tests with cargo xtask test)",
-        xtask.display()
-    );
     let topo = softjig_tests::sim_topology_with_cell(&dir, &bad);
     let out = std::process::Command::new(&xtask)
         .args(["sim", "--no-build", "--topology"])

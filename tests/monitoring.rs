@@ -39,11 +39,6 @@ fn a_recorded_sim_run_holds_every_process_the_state_sequence_and_a_cloud() {
     let rrd = dir.path().join("run.rrd");
     let run_dir = dir.path().join("run");
     let xtask = bin_dir().join("xtask");
-    assert!(
-        xtask.exists(),
-        "{} (run the tests with cargo xtask test)",
-        xtask.display()
-    );
     let out = Command::new(&xtask)
         .args(["sim", "--no-build", "--parts", "g", "--topology"])
         .arg(&topology)

@@ -28,6 +28,7 @@ pub fn bin_dir() -> PathBuf {
         "grader",
         "supervisor",
         "simcell",
+        "xtask",
     ] {
         assert!(
             dir.join(bin).is_file(),
