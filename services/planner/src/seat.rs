@@ -142,6 +142,8 @@ pub struct Seatable {
     pub fine: Vec<Point3<f64>>,
     /// A thinner set for the search's first stage.
     pub coarse: Vec<Point3<f64>>,
+    /// A denser set (a quarter of the spacing) for the final settling near the contacts.
+    pub dense: Vec<Point3<f64>>,
     /// The COM.
     pub com: Point3<f64>,
     /// Contact tolerance, m.
@@ -154,6 +156,7 @@ impl Seatable {
         let fine = surface_samples(mesh, spacing);
         let coarse = thin(&fine, spacing * 3.0);
         Self {
+            dense: surface_samples(mesh, spacing / 4.0),
             fine,
             coarse,
             com,
@@ -216,7 +219,22 @@ pub fn seat(
         .collect();
     (tx, ty) = compass(&near, (tx, ty), 0.1e-3, 0.002e-3);
     let tz = lift(&rf, tx, ty);
-    let t = Vector3::new(tx, ty, tz);
+    // The part settles from there: it may roll or tilt into a lower pose. Then again on the
+    // dense samples near the surface (sharp edges cut in between the fine ones), and it is
+    // lifted clear of them.
+    let (r, t) = settle(jig, d, fine, com, r, &Vector3::new(tx, ty, tz));
+    let near: Vec<Point3<f64>> = part
+        .dense
+        .iter()
+        .filter(|p| {
+            let q = r * p.coords + t;
+            q.z - jig.surface_cf(d, q.x, q.y).0 < 1.5e-3
+        })
+        .copied()
+        .collect();
+    let (r, t) = settle(jig, d, &near, com, &r, &t);
+    let rf: Vec<Vector3<f64>> = fine.iter().chain(&near).map(|p| r * p.coords).collect();
+    let t = Vector3::new(t.x, t.y, lift(&rf, t.x, t.y));
     let mut touching: Vec<SeatContact> = rf
         .iter()
         .filter_map(|p| {
@@ -243,12 +261,96 @@ pub fn seat(
             .fold(0.0, f64::max),
     };
     Seat {
-        rotation: *r,
+        rotation: r,
         translation: t,
         com: Point3::from(r * com.coords + t),
         contacts,
         valid_from_depth,
     }
+}
+
+/// Stiffness of the settling penalty: one sample carrying the part's whole weight sinks this
+/// far into the surface, m.
+const SETTLE_SINK: f64 = 0.02e-3;
+
+/// Quasi-static settling from pose (`r`, `t`): the nearest pose at a local minimum of the
+/// part's potential energy on the jammed surface, without friction.
+///
+/// Why: the seat of a fixed rotation only touches the surface; it need not be at rest. A part
+/// balanced on one point, or a roller on a slope, passes a friction-cone test yet tips or rolls
+/// away once dropped. A local minimum of the energy is stable for any friction, rolling
+/// included. The surface is a penalty on the samples' penetration along the normal, U = z_com
+/// + Σ pᵢ² / (2 s) (in units of the weight, s = [`SETTLE_SINK`]), minimised by
+/// Levenberg–Marquardt over the six rigid-body motions about the COM, each step at most 1 mm.
+pub fn settle(
+    jig: &Jig,
+    d: f64,
+    pts: &[Point3<f64>],
+    com: &Point3<f64>,
+    r: &UnitQuaternion<f64>,
+    t: &Vector3<f64>,
+) -> (UnitQuaternion<f64>, Vector3<f64>) {
+    let kappa = 1.0 / SETTLE_SINK;
+    // Rotations are scaled by the part's radius so that all six coordinates are in metres.
+    let rho = pts.iter().map(|p| (p - com).norm()).fold(1e-3, f64::max);
+    // Energy, gradient and Gauss–Newton Hessian at a pose.
+    let eval = |r: &UnitQuaternion<f64>, t: &Vector3<f64>, full: bool| {
+        let c = r * com.coords + t;
+        let mut u = c.z;
+        let mut g = nalgebra::Vector6::new(0.0, 0.0, 1.0, 0.0, 0.0, 0.0);
+        let mut h = nalgebra::Matrix6::<f64>::zeros();
+        for p in pts {
+            let q = r * p.coords + t;
+            let gap = q.z - jig.surface_cf(d, q.x, q.y).0;
+            if gap >= 0.0 {
+                continue;
+            }
+            let n = jig.normal_cf(d, q.x, q.y);
+            let pen = -gap * n.z;
+            u += 0.5 * kappa * pen * pen;
+            if full {
+                let arm = (q - c).cross(&n) / rho;
+                let j = nalgebra::Vector6::new(n.x, n.y, n.z, arm.x, arm.y, arm.z);
+                g -= j * (kappa * pen);
+                h += j * j.transpose() * kappa;
+            }
+        }
+        (u, g, h)
+    };
+    let (mut r, mut t) = (*r, *t);
+    let mut damping = 1.0;
+    for _ in 0..400 {
+        let (u0, g, h) = eval(&r, &t, true);
+        let mut accepted = false;
+        while damping < 1e12 {
+            let a = h + nalgebra::Matrix6::identity() * damping;
+            let Some(mut step) = a.cholesky().map(|c| -c.solve(&g)) else {
+                damping *= 10.0;
+                continue;
+            };
+            let len = step.norm();
+            if len > 1e-3 {
+                step *= 1e-3 / len;
+            }
+            let c = r * com.coords + t;
+            let w = Vector3::new(step[3], step[4], step[5]) / rho;
+            let r1 = UnitQuaternion::from_scaled_axis(w) * r;
+            let t1 = c + Vector3::new(step[0], step[1], step[2]) - r1 * com.coords;
+            if eval(&r1, &t1, false).0 < u0 {
+                (r, t, accepted) = (r1, t1, true);
+                damping = (damping * 0.3).max(1e-6);
+                if step.norm() < 1e-8 {
+                    return (r, t);
+                }
+                break;
+            }
+            damping *= 10.0;
+        }
+        if !accepted {
+            break;
+        }
+    }
+    (r, t)
 }
 
 /// The lowest position against the three stamp faces (moved out by the fillet).
@@ -359,6 +461,51 @@ mod tests {
             );
         }
         assert!(seat.valid_from_depth > 0.0 && seat.valid_from_depth < 0.04);
+    }
+
+    #[test]
+    fn a_tilted_cube_settles_into_the_corner() {
+        let mut cell = CellConfig::default();
+        cell.stamp.fillet_radius_mm = 0.5;
+        let jig = Jig::from_config(&cell, 0.5e-3);
+        let s = 0.02;
+        let part = cube_part(s);
+        let n = jig.stamp.normals;
+        let mut m = nalgebra::Matrix3::from_columns(&[n[0], n[1], n[2]]);
+        if m.determinant() < 0.0 {
+            m = nalgebra::Matrix3::from_columns(&[n[0], n[2], n[1]]);
+        }
+        let best = UnitQuaternion::from_matrix(&m);
+        // Tilted 15° about a horizontal axis: lowered without turning, it would rest on an
+        // edge and a corner, above the corner seat.
+        let tilt = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 15f64.to_radians());
+        let start = tilt * best;
+        let rf: Vec<Vector3<f64>> = part.fine.iter().map(|p| start * p.coords).collect();
+        let t0 = face_seat(&jig, &rf);
+        let lowered = rf
+            .iter()
+            .map(|p| jig.surface_cf(f64::INFINITY, p.x + t0.x, p.y + t0.y).0 - p.z - t0.z)
+            .fold(f64::NEG_INFINITY, f64::max);
+        let settled = seat(&jig, None, &start, &part, None);
+        let upright = seat(&jig, None, &best, &part, None);
+        assert!(
+            settled.com.z < t0.z + lowered - 1e-3,
+            "it turned and sank: {} vs {}",
+            settled.com.z,
+            t0.z + lowered
+        );
+        assert!(
+            (settled.com - upright.com).norm() < 0.3e-3,
+            "{:?}",
+            settled.com
+        );
+        for n in jig.stamp.normals {
+            assert!(
+                settled.contacts.iter().any(|c| c.normal.dot(&n) > 0.99),
+                "a contact on every face"
+            );
+        }
+        assert!(settled.rotation.angle_to(&best) < 1f64.to_radians());
     }
 
     #[test]

@@ -8,9 +8,9 @@
 //! noise or springback), `DT`, `K`, `REST`, `CORR`, `MU` (override `twin.physics_step_ms`,
 //! `membrane_stiffness_kpa_per_mm`, `restitution`, `surface_noise_correlation_mm`,
 //! `jig.membrane_friction`), `SPACING` (`planner.surface_spacing_mm`), `PEN=1` (instead of dropping, how deep the SPP's mesh cuts into the
-//! jammed surface).
+//! jammed surface), `TRIALS=n` (after the exact release, n − 1 more with the grasp uncertainty).
 
-use nalgebra::{Isometry3, Translation3};
+use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 use softjig_planner::part::Part;
 use softjig_planner::plan::Planner;
 use softjig_shared::config::{CellConfig, PartCatalog};
@@ -54,6 +54,7 @@ fn main() {
     let catalog = PartCatalog::load_dir(&root.join("config/parts")).unwrap();
     let planner = Planner::new(&cell);
     let hfac = env("HFAC").unwrap_or(1.0);
+    let trials = env("TRIALS").unwrap_or(1.0) as usize;
     let only = std::env::var("ONLY").unwrap_or("abcdefghij".into());
     for id in only.chars().map(|c| c.to_string()) {
         let part = Part::build(catalog.get(&id).unwrap(), 2.0 * planner.jig.ring_radius).unwrap();
@@ -92,26 +93,37 @@ fn main() {
         }
         let params = DropParams::from_config(&cell, WhatIf::None);
         let sp = PartSurface::new(&part).unwrap();
-        let t0 = std::time::Instant::now();
-        let out = drop_part(
-            &jig.surface,
-            &part,
-            &sp,
-            &release,
-            &params,
-            &mut Rng::new(1),
-        )
-        .unwrap();
-        let (pe, ae) = part.pose_error(&spp, &out.pose);
-        println!(
-            "{id}: {:.2} mm {:.2} deg settled {} t {:.2} wall {:.2}s margin {:.2} patches {}",
-            pe * 1e3,
-            ae.to_degrees(),
-            out.settled,
-            out.time_s,
-            t0.elapsed().as_secs_f64(),
-            plan.margin,
-            sp.len()
-        );
+        let mut rng = Rng::new(1);
+        for trial in 0..trials {
+            // Trial 0 is the exact release; the others add the grasp uncertainty.
+            let release = if trial == 0 {
+                release
+            } else {
+                let dp = Vector3::new(rng.normal(), rng.normal(), rng.normal())
+                    * (cell.twin.release_sigma_mm * 1e-3);
+                let axis = Vector3::new(rng.normal(), rng.normal(), rng.normal());
+                let turn = UnitQuaternion::from_axis_angle(
+                    &Unit::new_normalize(axis),
+                    cell.twin.release_sigma_deg.to_radians() * rng.normal(),
+                );
+                Isometry3::from_parts(
+                    Translation3::from(release.translation.vector + dp),
+                    turn * release.rotation,
+                )
+            };
+            let t0 = std::time::Instant::now();
+            let out = drop_part(&jig.surface, &part, &sp, &release, &params, &mut rng).unwrap();
+            let (pe, ae) = part.pose_error(&spp, &out.pose);
+            println!(
+                "{id}#{trial}: {:.2} mm {:.2} deg settled {} t {:.2} wall {:.2}s margin {:.2} patches {}",
+                pe * 1e3,
+                ae.to_degrees(),
+                out.settled,
+                out.time_s,
+                t0.elapsed().as_secs_f64(),
+                plan.margin,
+                sp.len()
+            );
+        }
     }
 }
