@@ -46,6 +46,8 @@ fn check_plan(p: &Value, stroke_mm: f64) {
         "accepted_by",
         "margin",
         "n_grasps",
+        "settled",
+        "returns_after_tilt",
         "drop_height_mm",
         "spp",
         "ddp",
@@ -71,13 +73,34 @@ fn check_plan(p: &Value, stroke_mm: f64) {
     let scan = p["scan"].as_array().unwrap();
     assert_eq!(scan.len(), 23, "8..=30 mm by 1 mm");
     for row in scan {
-        for key in ["depth_mm", "accepted_by", "margin", "n_grasps", "score"] {
+        for key in [
+            "depth_mm",
+            "accepted_by",
+            "margin",
+            "n_grasps",
+            "settled",
+            "returns_after_tilt",
+            "score",
+        ] {
             assert!(row.get(key).is_some(), "scan row lacks {key}");
         }
     }
-    // D* is the argmax of the scan's score.
+    // D* is the argmax of the score over the depths of the best tier: a free grasp first,
+    // then a seat that settled and passed the tilt check, then one that settled.
+    let tier = |r: &Value| {
+        let settled = r["settled"].as_bool().unwrap();
+        let returns = r["returns_after_tilt"].as_bool().unwrap();
+        (r["n_grasps"].as_u64() == Some(0), !settled, !returns)
+    };
+    let top = scan
+        .iter()
+        .filter(|r| r["score"].as_f64().is_some())
+        .map(tier)
+        .min()
+        .unwrap();
     let best = scan
         .iter()
+        .filter(|r| tier(r) == top)
         .filter_map(|r| r["score"].as_f64())
         .fold(f64::NEG_INFINITY, f64::max);
     let at = scan
@@ -89,6 +112,14 @@ fn check_plan(p: &Value, stroke_mm: f64) {
         assert!(g["width_mm"].as_f64().unwrap() <= stroke_mm);
     }
     assert!(p["n_grasps"].as_u64().unwrap() > 0, "a regrasp exists: {p}");
+    // The part rests in the jig: on the cavity, nothing beyond the ring (55 mm).
+    let contacts = p["contacts"].as_array().unwrap();
+    assert!(contacts.iter().any(|c| c["surface"] == "cavity"), "{p}");
+    for c in contacts {
+        let x = c["point_mm"][0].as_f64().unwrap();
+        let y = c["point_mm"][1].as_f64().unwrap();
+        assert!(x.hypot(y) < 55.0, "a contact off the membrane: {c}");
+    }
 }
 
 #[test]

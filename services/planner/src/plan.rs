@@ -66,6 +66,10 @@ pub struct ScanRow {
     pub margin: f64,
     /// N_g(D).
     pub n_grasps: usize,
+    /// Whether the part settled into the chosen seat (false: held only by friction).
+    pub settled: bool,
+    /// Whether the chosen seat passed the tilt check (`planner.tilt_check_deg`).
+    pub returns_after_tilt: bool,
     /// λ·N̂_g + (1 − λ)·M̂; null where no seat is stable.
     pub score: Option<f64>,
 }
@@ -103,6 +107,10 @@ pub struct Plan {
     pub accepted_by: Method,
     /// M(D*).
     pub margin: f64,
+    /// Whether the part settled into the SPP (false: held only by friction).
+    pub settled: bool,
+    /// Whether the SPP passed the tilt check (`planner.tilt_check_deg`).
+    pub returns_after_tilt: bool,
     /// N_g(D*).
     pub n_grasps: usize,
     /// Drop height (2 × D*), mm.
@@ -169,15 +177,21 @@ pub struct Planner {
 #[derive(Debug)]
 struct Candidate {
     seat: Seat,
+    /// The depth the seat was searched at; None for a cavity-only seat.
+    depth: Option<f64>,
+    /// Whether it returns after the tilt check, computed only when it could win.
+    robust: std::sync::OnceLock<bool>,
     model: WrenchModel,
     inside: bool,
     bound: f64,
     exact: std::sync::OnceLock<f64>,
     polygon: f64,
+    /// Whether it rests in the jig: some contact in the cavity, none beyond the ring.
+    on_jig: bool,
 }
 
 impl Candidate {
-    fn new(seat: Seat, model: WrenchModel) -> Self {
+    fn new(seat: Seat, depth: Option<f64>, model: WrenchModel, jig: &Jig) -> Self {
         let inside = model.contains_hold();
         let bound = if inside {
             model.margin_upper_bound()
@@ -185,13 +199,17 @@ impl Candidate {
             0.0
         };
         let polygon = polygon_margin(&model.contacts, &model.com).unwrap_or(0.0);
+        let on_jig = seat.rests_in(jig);
         Self {
             seat,
+            depth,
+            robust: std::sync::OnceLock::new(),
             model,
             inside,
             bound,
             exact: std::sync::OnceLock::new(),
             polygon,
+            on_jig,
         }
     }
 
@@ -211,57 +229,52 @@ impl Candidate {
     }
 }
 
-/// The most stable of `cands` (the paper's two-stage criterion): the largest exact wrench
-/// margin (computed beforehand for every wrench-capable seat), else the largest polygon margin.
-fn choose<'a>(cands: impl Iterator<Item = &'a Candidate>) -> Option<(&'a Candidate, Verdict)> {
-    let all: Vec<&Candidate> = cands.collect();
-    let mut wrench: Vec<&Candidate> = all
+/// The most stable of `cands` that rest in the jig (a part settled off the membrane onto the
+/// ring's plane is not placed), by the paper's two-stage criterion (the largest exact wrench
+/// margin, computed beforehand for every wrench-capable seat, else the largest polygon margin),
+/// taken in tiers: seats the part settled into that pass the tilt check `returns` (computed
+/// lazily, best first), then seats it settled into, then seats held only by friction.
+fn choose<'a>(
+    cands: impl Iterator<Item = &'a Candidate>,
+    returns: impl Fn(&Candidate) -> bool,
+) -> Option<(&'a Candidate, Verdict)> {
+    let all: Vec<&Candidate> = cands.filter(|c| c.on_jig).collect();
+    let mut wrench: Vec<(&Candidate, f64)> = all
         .iter()
-        .copied()
         .filter(|c| c.inside && c.bound > MARGIN_FLOOR)
+        .map(|c| (*c, c.wrench_margin()))
+        .filter(|(_, m)| *m > MARGIN_FLOOR)
         .collect();
-    wrench.sort_by(|a, b| b.bound.total_cmp(&a.bound));
-    let mut best: Option<(&Candidate, f64)> = None;
-    for c in wrench {
-        let m = c.wrench_margin();
-        if m > MARGIN_FLOOR && best.is_none_or(|(_, b)| m > b) {
-            best = Some((c, m));
-        }
-    }
-    if let Some((c, margin)) = best {
-        return Some((
-            c,
-            Verdict {
+    wrench.sort_by(|a, b| b.1.total_cmp(&a.1));
+    let mut polygon: Vec<&Candidate> = all.iter().copied().filter(|c| c.polygon > 0.0).collect();
+    polygon.sort_by(|a, b| b.polygon.total_cmp(&a.polygon));
+    let robust = |c: &Candidate| c.seat.settled && *c.robust.get_or_init(|| returns(c));
+    let tiers: [&dyn Fn(&Candidate) -> bool; 3] = [&robust, &|c| c.seat.settled, &|_| true];
+    for tier in tiers {
+        if let Some(&(c, margin)) = wrench.iter().find(|(c, _)| tier(c)) {
+            let verdict = Verdict {
                 inside: true,
                 method: Method::Wrench,
                 margin,
-            },
-        ));
-    }
-    let by_polygon = all
-        .iter()
-        .copied()
-        .filter(|c| c.polygon > 0.0)
-        .max_by(|a, b| a.polygon.total_cmp(&b.polygon));
-    if let Some(c) = by_polygon {
-        return Some((
-            c,
-            Verdict {
+            };
+            return Some((c, verdict));
+        }
+        if let Some(&c) = polygon.iter().find(|c| tier(c)) {
+            let verdict = Verdict {
                 inside: c.inside,
                 method: Method::Polygon,
                 margin: c.polygon,
-            },
-        ));
+            };
+            return Some((c, verdict));
+        }
     }
     all.first().map(|c| {
-        (
-            *c,
-            Verdict {
-                inside: c.inside,
-                method: Method::None,
-                margin: 0.0,
-            },
-        )
+        let verdict = Verdict {
+            inside: c.inside,
+            method: Method::None,
+            margin: 0.0,
+        };
+        (*c, verdict)
     })
 }
 
@@ -300,7 +313,7 @@ impl Planner {
         }
     }
 
-    fn candidate(&self, seat: Seat, rho: f64) -> Candidate {
+    fn candidate(&self, seat: Seat, depth: Option<f64>, rho: f64) -> Candidate {
         let model = WrenchModel {
             contacts: seat
                 .contacts
@@ -314,7 +327,7 @@ impl Planner {
             mu: self.jig.friction,
             rho,
         };
-        Candidate::new(seat, model)
+        Candidate::new(seat, depth, model, &self.jig)
     }
 
     /// Plans `part` with weight `lambda`.
@@ -336,7 +349,7 @@ impl Planner {
             pc.seed,
         );
         let deep: Vec<Candidate> = par_map(&rotations, |r| {
-            self.candidate(seat::seat(&self.jig, None, r, &seatable, None), rho)
+            self.candidate(seat::seat(&self.jig, None, r, &seatable, None), None, rho)
         });
         let mut order: Vec<usize> = (0..deep.len()).collect();
         order.sort_by(|&a, &b| {
@@ -350,6 +363,7 @@ impl Planner {
         let grasps = grasp::sample(&part.mesh, &shape, &self.gripper, pc);
 
         let depths = self.depths();
+        let tilt = pc.tilt_check_deg.to_radians();
         // Each shallow candidate sweeps the depths deepest first, so that each seat
         // warm-starts from its deeper neighbour; the candidates run in parallel.
         let sweeps: Vec<Vec<Option<Candidate>>> = par_map(&shallow_pool, |&i| {
@@ -361,7 +375,7 @@ impl Planner {
                 }
                 let seat = seat::seat(&self.jig, Some(d), &rotations[i], &seatable, Some(warm));
                 warm = seat.translation;
-                out[k] = Some(self.candidate(seat, rho));
+                out[k] = Some(self.candidate(seat, Some(d), rho));
             }
             out
         });
@@ -378,7 +392,10 @@ impl Planner {
             .map(|(k, &d)| {
                 let valid = deep.iter().filter(|c| c.seat.valid_from_depth <= d);
                 let shallow = sweeps.iter().filter_map(|s| s[k].as_ref());
-                choose(valid.chain(shallow))
+                choose(valid.chain(shallow), |c| {
+                    tilt <= 0.0
+                        || seat::returns_after_tilt(&self.jig, c.depth, &seatable, &c.seat, tilt)
+                })
             })
             .collect();
 
@@ -434,12 +451,29 @@ impl Planner {
                     margin
                 },
                 n_grasps: n_g[k],
+                settled: chosen[k].as_ref().is_some_and(|(c, _)| c.seat.settled),
+                returns_after_tilt: chosen[k]
+                    .as_ref()
+                    .is_some_and(|(c, _)| c.robust.get() == Some(&true)),
                 score: m_hat.map(|m| lambda * n_hat + (1.0 - lambda) * m),
             });
         }
+        // The depths of the best tier present compete (see `choose`): a depth with a free
+        // grasp outranks one without (the part must be regrasped); then a seat that passes the
+        // tilt check outranks one that does not, which outranks one held only by friction.
+        let tier = |r: &ScanRow| {
+            let seat = match (r.settled, r.returns_after_tilt) {
+                (true, true) => 0,
+                (true, false) => 1,
+                _ => 2,
+            };
+            (r.n_grasps == 0, seat)
+        };
+        let top = scan.iter().filter(|r| r.score.is_some()).map(tier).min();
         let best = scan
             .iter()
             .enumerate()
+            .filter(|(_, r)| Some(tier(r)) == top)
             .filter_map(|(k, r)| r.score.map(|s| (k, s)))
             .fold(None::<(usize, f64)>, |acc, (k, s)| match acc {
                 Some((_, b)) if b >= s => acc,
@@ -468,6 +502,8 @@ impl Planner {
             lambda,
             accepted_by: verdict.method,
             margin: scan[k].margin,
+            settled: scan[k].settled,
+            returns_after_tilt: scan[k].returns_after_tilt,
             n_grasps: n_g[k],
             drop_height_mm: drop * 1e3,
             cavity_frame: PoseMm::from_iso(&cf),

@@ -130,6 +130,9 @@ pub struct Seat {
     /// The depth from which this seat holds (every contact inside the cavity), m; for a seat
     /// found at a given depth, that depth.
     pub valid_from_depth: f64,
+    /// Whether the part settled into it ([`settle`]); false for a seat held only by friction
+    /// (settling without it, the part would slide off the membrane).
+    pub settled: bool,
 }
 
 /// Contacts kept per seat, spread over the contact patches.
@@ -174,7 +177,7 @@ pub fn seat(
     part: &Seatable,
     start: Option<Vector3<f64>>,
 ) -> Seat {
-    let (fine, coarse, com, tolerance) = (&part.fine, &part.coarse, &part.com, part.tolerance);
+    let (fine, coarse, com) = (&part.fine, &part.coarse, &part.com);
     let d = depth.unwrap_or(f64::INFINITY);
     let rc: Vec<Vector3<f64>> = coarse.iter().map(|p| r * p.coords).collect();
     let rf: Vec<Vector3<f64>> = fine.iter().map(|p| r * p.coords).collect();
@@ -221,20 +224,62 @@ pub fn seat(
     let tz = lift(&rf, tx, ty);
     // The part settles from there: it may roll or tilt into a lower pose. Then again on the
     // dense samples near the surface (sharp edges cut in between the fine ones), and it is
-    // lifted clear of them.
-    let (r, t) = settle(jig, d, fine, com, r, &Vector3::new(tx, ty, tz));
-    let near: Vec<Point3<f64>> = part
-        .dense
+    // lifted clear of them. A part that would slide off the membrane without friction is
+    // held by it in the cell (μ = 1.97): it keeps its unsettled seat, for the wrench test to
+    // judge.
+    let near = |r: &UnitQuaternion<f64>, t: &Vector3<f64>| -> Vec<Point3<f64>> {
+        part.dense
+            .iter()
+            .filter(|p| {
+                let q = r * p.coords + t;
+                q.z - jig.surface_cf(d, q.x, q.y).0 < 1.5e-3
+            })
+            .copied()
+            .collect()
+    };
+    let unsettled = Vector3::new(tx, ty, tz);
+    let (rs, ts) = settle(jig, d, fine, com, r, &unsettled);
+    let (rs, ts) = settle(jig, d, &near(&rs, &ts), com, &rs, &ts);
+    let settled = finish(jig, depth, part, rs, &ts, &near(&rs, &ts), true);
+    if settled.rests_in(jig) {
+        settled
+    } else {
+        finish(
+            jig,
+            depth,
+            part,
+            *r,
+            &unsettled,
+            &near(r, &unsettled),
+            false,
+        )
+    }
+}
+
+/// The seat at pose (`r`, `t`) lifted clear of the fine and the `extra` samples, its contacts
+/// and the depth from which it holds.
+fn finish(
+    jig: &Jig,
+    depth: Option<f64>,
+    part: &Seatable,
+    r: UnitQuaternion<f64>,
+    t: &Vector3<f64>,
+    extra: &[Point3<f64>],
+    settled: bool,
+) -> Seat {
+    let d = depth.unwrap_or(f64::INFINITY);
+    let rf: Vec<Vector3<f64>> = part
+        .fine
         .iter()
-        .filter(|p| {
-            let q = r * p.coords + t;
-            q.z - jig.surface_cf(d, q.x, q.y).0 < 1.5e-3
-        })
-        .copied()
+        .chain(extra)
+        .map(|p| r * p.coords)
         .collect();
-    let (r, t) = settle(jig, d, &near, com, &r, &t);
-    let rf: Vec<Vector3<f64>> = fine.iter().chain(&near).map(|p| r * p.coords).collect();
-    let t = Vector3::new(t.x, t.y, lift(&rf, t.x, t.y));
+    let lift = rf
+        .iter()
+        .map(|p| jig.surface_cf(d, p.x + t.x, p.y + t.y).0 - p.z)
+        .fold(f64::NEG_INFINITY, f64::max);
+    let t = Vector3::new(t.x, t.y, lift);
+    let tolerance = part.tolerance;
     let mut touching: Vec<SeatContact> = rf
         .iter()
         .filter_map(|p| {
@@ -263,9 +308,22 @@ pub fn seat(
     Seat {
         rotation: r,
         translation: t,
-        com: Point3::from(r * com.coords + t),
+        com: Point3::from(r * part.com.coords + t),
         contacts,
         valid_from_depth,
+        settled,
+    }
+}
+
+impl Seat {
+    /// Whether the part rests in the jig: some contact in the cavity, none beyond the ring
+    /// (on the ring's plane, off the membrane).
+    pub fn rests_in(&self, jig: &Jig) -> bool {
+        self.contacts.iter().any(|c| c.kind == SurfaceKind::Cavity)
+            && self
+                .contacts
+                .iter()
+                .all(|c| c.point.x.hypot(c.point.y) < jig.ring_radius)
     }
 }
 
@@ -279,9 +337,10 @@ const SETTLE_SINK: f64 = 0.02e-3;
 /// Why: the seat of a fixed rotation only touches the surface; it need not be at rest. A part
 /// balanced on one point, or a roller on a slope, passes a friction-cone test yet tips or rolls
 /// away once dropped. A local minimum of the energy is stable for any friction, rolling
-/// included. The surface is a penalty on the samples' penetration along the normal, U = z_com
-/// + Σ pᵢ² / (2 s) (in units of the weight, s = [`SETTLE_SINK`]), minimised by
-/// Levenberg–Marquardt over the six rigid-body motions about the COM, each step at most 1 mm.
+/// included. The surface is a penalty on the samples' penetration pᵢ along the normal: the
+/// energy U = z_com + Σ pᵢ² / (2 s), in units of the weight with s = [`SETTLE_SINK`], is
+/// minimised by Levenberg–Marquardt over the six rigid-body motions about the COM, each step at
+/// most 1 mm.
 pub fn settle(
     jig: &Jig,
     d: f64,
@@ -351,6 +410,42 @@ pub fn settle(
         }
     }
     (r, t)
+}
+
+/// How far the COM may end from the seat's for the part to count as back in it, m.
+const RETURN_TOLERANCE: f64 = 1e-3;
+
+/// Whether `seat` sits at the bottom of a well at least `tilt` (rad) wide: tilted by `tilt`
+/// about each of six horizontal axes through its COM, lifted clear and settled again
+/// ([`settle`], frictionless), the part comes back (its COM within 1 mm of the seat's).
+///
+/// Why: a drop never releases the part exactly at its DDP. A seat that is an energy minimum but
+/// a shallow one, a tall part standing in the cavity, tips out under the grasp's few degrees.
+pub fn returns_after_tilt(
+    jig: &Jig,
+    depth: Option<f64>,
+    part: &Seatable,
+    seat: &Seat,
+    tilt: f64,
+) -> bool {
+    let d = depth.unwrap_or(f64::INFINITY);
+    (0..6).all(|k| {
+        let th = std::f64::consts::TAU * k as f64 / 6.0;
+        let axis = Unit::new_normalize(Vector3::new(th.cos(), th.sin(), 0.0));
+        let r = UnitQuaternion::from_axis_angle(&axis, tilt) * seat.rotation;
+        let mut t = seat.com.coords - r * part.com.coords;
+        let lift = part
+            .fine
+            .iter()
+            .map(|p| {
+                let q = r * p.coords + t;
+                jig.surface_cf(d, q.x, q.y).0 - q.z
+            })
+            .fold(0.0, f64::max);
+        t.z += lift;
+        let (r, t) = settle(jig, d, &part.fine, &part.com, &r, &t);
+        (r * part.com.coords + t - seat.com.coords).norm() < RETURN_TOLERANCE
+    })
 }
 
 /// The lowest position against the three stamp faces (moved out by the fillet).
@@ -506,6 +601,41 @@ mod tests {
             );
         }
         assert!(settled.rotation.angle_to(&best) < 1f64.to_radians());
+    }
+
+    #[test]
+    fn a_tall_box_returns_from_a_tilt_short_of_its_tipping_angle_only() {
+        // Beyond the stamp's footprint its model is flat (capped at its height): a 10 × 10 ×
+        // 40 mm box standing there tips over at atan(5 / 20) = 14.0°: back from 13°, not 15°.
+        let cell = CellConfig::default();
+        let jig = Jig::from_config(&cell, 1e-3);
+        let mut m = crate::mesh::tests_support::cube(1.0);
+        for v in &mut m.vertices {
+            *v = Point3::new(v.x * 0.01 - 0.005, v.y * 0.01 - 0.005, v.z * 0.04 - 0.02);
+        }
+        let part = Seatable::new(&m, Point3::origin(), 1e-3, 0.3e-3);
+        let start = Vector3::new(-0.12, 0.0, 0.0);
+        let upright = seat(&jig, None, &UnitQuaternion::identity(), &part, Some(start));
+        assert!((upright.com.z - jig.stamp.height - 0.02).abs() < 0.1e-3);
+        assert!(
+            upright.rotation.angle() < 1e-4,
+            "it stands: {:?}",
+            upright.rotation
+        );
+        assert!(returns_after_tilt(
+            &jig,
+            None,
+            &part,
+            &upright,
+            13f64.to_radians()
+        ));
+        assert!(!returns_after_tilt(
+            &jig,
+            None,
+            &part,
+            &upright,
+            15f64.to_radians()
+        ));
     }
 
     #[test]

@@ -7,7 +7,7 @@
 //! `HFAC=0.005` (release at that fraction of the drop height: ~set down), `CLEAN=1` (no surface
 //! noise or springback), `DT`, `K`, `REST`, `CORR`, `MU` (override `twin.physics_step_ms`,
 //! `membrane_stiffness_kpa_per_mm`, `restitution`, `surface_noise_correlation_mm`,
-//! `jig.membrane_friction`), `SPACING` (`planner.surface_spacing_mm`), `PEN=1` (instead of dropping, how deep the SPP's mesh cuts into the
+//! `jig.membrane_friction`), `SPACING` (`planner.surface_spacing_mm`), `TILT` (`planner.tilt_check_deg`), `PEN=1` (instead of dropping, how deep the SPP's mesh cuts into the
 //! jammed surface), `TRIALS=n` (after the exact release, n − 1 more with the grasp uncertainty).
 
 use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
@@ -47,6 +47,9 @@ fn main() {
     }
     if let Some(v) = env("SPACING") {
         cell.planner.surface_spacing_mm = v;
+    }
+    if let Some(v) = env("TILT") {
+        cell.planner.tilt_check_deg = v;
     }
     if let Some(v) = env("MU") {
         cell.jig.membrane_friction = v;

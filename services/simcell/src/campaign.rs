@@ -122,7 +122,7 @@ pub fn run(
         cell.grader.placement_position_mm * 1e-3,
         cell.grader.placement_angle_deg.to_radians(),
     );
-    let outcomes: Vec<Vec<(usize, Result<Outcome, String>)>> = std::thread::scope(|s| {
+    let outcomes: Vec<Vec<(usize, usize, Result<Outcome, String>)>> = std::thread::scope(|s| {
         let handles: Vec<_> = (0..threads.max(1))
             .map(|_| {
                 s.spawn(|| {
@@ -162,7 +162,7 @@ pub fn run(
                                 out.settled,
                             )
                         });
-                        mine.push((p, r));
+                        mine.push((k, p, r));
                         progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
                     }
                     mine
@@ -174,13 +174,16 @@ pub fn run(
             .map(|h| h.join().expect("campaign worker panicked"))
             .collect()
     });
+    // In job order, so that the means are summed alike however the threads interleaved.
+    let mut outcomes: Vec<(usize, usize, Result<Outcome, String>)> =
+        outcomes.into_iter().flatten().collect();
+    outcomes.sort_by_key(|(k, _, _)| *k);
     let mut parts = Vec::with_capacity(prepared.len());
     for (p, pr) in prepared.iter().enumerate() {
         let mine: Vec<Outcome> = outcomes
             .iter()
-            .flatten()
-            .filter(|(q, _)| *q == p)
-            .map(|(_, r)| r.clone())
+            .filter(|(_, q, _)| *q == p)
+            .map(|(_, _, r)| r.clone())
             .collect::<Result<_, _>>()?;
         let n = mine.len().max(1) as f64;
         let successes = mine.iter().filter(|r| r.0).count();

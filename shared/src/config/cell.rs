@@ -202,6 +202,9 @@ pub struct PlannerConfig {
     pub antipodal_tolerance_deg: f64,
     /// Fingers stand off the part by this before closing, mm.
     pub finger_clearance_mm: f64,
+    /// The tilt check: a seat is preferred when, tilted this much about any horizontal axis
+    /// and let go, it settles back (the drop's pose uncertainty); 0 = off, deg.
+    pub tilt_check_deg: f64,
     /// Seed of every random choice, so a plan is repeatable.
     pub seed: u64,
 }
@@ -221,6 +224,7 @@ impl Default for PlannerConfig {
             approach_directions: 8,
             antipodal_tolerance_deg: 10.0,
             finger_clearance_mm: 1.0,
+            tilt_check_deg: 15.0,
             seed: 1,
         }
     }
@@ -843,6 +847,12 @@ impl CellConfig {
         )?;
         c.positive("planner.contact_tolerance_mm", p.contact_tolerance_mm)?;
         c.positive("planner.surface_spacing_mm", p.surface_spacing_mm)?;
+        c.that(
+            p.tilt_check_deg.is_finite() && (0.0..=45.0).contains(&p.tilt_check_deg),
+            "planner.tilt_check_deg",
+            p.tilt_check_deg,
+            "must be in [0, 45] deg (0: off)",
+        )?;
         c.that(
             p.grid_mm.is_finite() && (0.1..=5.0).contains(&p.grid_mm),
             "planner.grid_mm",
