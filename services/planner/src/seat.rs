@@ -528,21 +528,24 @@ mod tests {
         Seatable::new(&m, Point3::origin(), 1e-3, 0.3e-3)
     }
 
-    #[test]
-    fn cube_seats_in_the_cube_corner_with_three_face_contacts() {
+    /// A jig with a 0.5 mm fillet, a 20 mm cube and the rotation that lays the cube's axes
+    /// onto the stamp's face normals: its three lower faces on the cavity's faces (its outward
+    /// normals −eᵢ against the faces' nᵢ).
+    fn cube_in_corner() -> (Jig, Seatable, UnitQuaternion<f64>) {
         let mut cell = CellConfig::default();
         cell.stamp.fillet_radius_mm = 0.5;
         let jig = Jig::from_config(&cell, 0.5e-3);
-        let s = 0.02;
-        let part = cube_part(s);
-        // The cube's axes onto the stamp's face normals: its three lower faces lie on the
-        // cavity's faces (its outward normals −eᵢ against the faces' nᵢ).
         let n = jig.stamp.normals;
         let mut m = nalgebra::Matrix3::from_columns(&[n[0], n[1], n[2]]);
         if m.determinant() < 0.0 {
             m = nalgebra::Matrix3::from_columns(&[n[0], n[2], n[1]]);
         }
-        let best = UnitQuaternion::from_matrix(&m);
+        (jig, cube_part(0.02), UnitQuaternion::from_matrix(&m))
+    }
+
+    #[test]
+    fn cube_seats_in_the_cube_corner_with_three_face_contacts() {
+        let (jig, part, best) = cube_in_corner();
         let seat = seat(&jig, None, &best, &part, None);
         // The COM sits on the axis, half a diagonal above the (sharp) corner.
         assert!(seat.com.x.hypot(seat.com.y) < 0.3e-3, "{:?}", seat.com);
@@ -560,17 +563,7 @@ mod tests {
 
     #[test]
     fn a_tilted_cube_settles_into_the_corner() {
-        let mut cell = CellConfig::default();
-        cell.stamp.fillet_radius_mm = 0.5;
-        let jig = Jig::from_config(&cell, 0.5e-3);
-        let s = 0.02;
-        let part = cube_part(s);
-        let n = jig.stamp.normals;
-        let mut m = nalgebra::Matrix3::from_columns(&[n[0], n[1], n[2]]);
-        if m.determinant() < 0.0 {
-            m = nalgebra::Matrix3::from_columns(&[n[0], n[2], n[1]]);
-        }
-        let best = UnitQuaternion::from_matrix(&m);
+        let (jig, part, best) = cube_in_corner();
         // Tilted 15° about a horizontal axis: lowered without turning, it would rest on an
         // edge and a corner, above the corner seat.
         let tilt = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 15f64.to_radians());
