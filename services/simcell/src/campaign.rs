@@ -54,6 +54,8 @@ pub struct Campaign {
 
 /// (success, position error m, angle error rad, settled) of one trial.
 type Outcome = (bool, f64, f64, bool);
+/// One trial's job index, part index and outcome.
+type Trial = (usize, usize, Result<Outcome, String>);
 
 struct Prepared {
     part: Part,
@@ -122,7 +124,7 @@ pub fn run(
         cell.grader.placement_position_mm * 1e-3,
         cell.grader.placement_angle_deg.to_radians(),
     );
-    let outcomes: Vec<Vec<(usize, usize, Result<Outcome, String>)>> = std::thread::scope(|s| {
+    let outcomes: Vec<Vec<Trial>> = std::thread::scope(|s| {
         let handles: Vec<_> = (0..threads.max(1))
             .map(|_| {
                 s.spawn(|| {
@@ -175,8 +177,7 @@ pub fn run(
             .collect()
     });
     // In job order, so that the means are summed alike however the threads interleaved.
-    let mut outcomes: Vec<(usize, usize, Result<Outcome, String>)> =
-        outcomes.into_iter().flatten().collect();
+    let mut outcomes: Vec<Trial> = outcomes.into_iter().flatten().collect();
     outcomes.sort_by_key(|(k, _, _)| *k);
     let mut parts = Vec::with_capacity(prepared.len());
     for (p, pr) in prepared.iter().enumerate() {
