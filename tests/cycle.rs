@@ -197,10 +197,12 @@ fn every_catalog_part_runs_a_full_cycle_through_the_real_processes() {
 
 #[test]
 fn an_injected_bad_cavity_is_stamped_again_and_a_failed_drop_dropped_again() {
-    // The bearing holder: a slipped release leaves it on the jig (a shaft would roll off).
+    // The terminal block: released 15 mm off its DDP it comes to rest on the jig, off its seat
+    // (6 mm, 52° in `drop_probe` with SLIP=15); the pulleys, a shaft or the bearing holder
+    // slide off the membrane, and a part the camera cannot find is not dropped again.
     let run = run_sim(
         "faults",
-        "b",
+        "d",
         &[
             ("fault_bad_cavity_cycles", "[0]"),
             ("fault_failed_drop_cycles", "[0]"),

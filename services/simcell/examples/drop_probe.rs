@@ -8,7 +8,8 @@
 //! noise or springback), `DT`, `K`, `REST`, `CORR`, `MU` (override `twin.physics_step_ms`,
 //! `membrane_stiffness_kpa_per_mm`, `restitution`, `surface_noise_correlation_mm`,
 //! `jig.membrane_friction`), `SPACING` (`planner.surface_spacing_mm`), `TILT` (`planner.tilt_check_deg`), `PEN=1` (instead of dropping, how deep the SPP's mesh cuts into the
-//! jammed surface), `TRIALS=n` (after the exact release, n − 1 more with the grasp uncertainty).
+//! jammed surface), `TRIALS=n` (after the exact release, n − 1 more with the grasp uncertainty), `SLIP`
+//! (mm along +x, as the twin's failed-drop fault).
 
 use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 use softjig_planner::part::Part;
@@ -68,8 +69,9 @@ fn main() {
         let spp = plan.spp.to_iso();
         let ddp = plan.ddp.to_iso();
         let dz = ddp.translation.vector - spp.translation.vector;
+        let slip = Vector3::x() * (env("SLIP").unwrap_or(0.0) * 1e-3);
         let release = Isometry3::from_parts(
-            Translation3::from(spp.translation.vector + dz * hfac),
+            Translation3::from(spp.translation.vector + dz * hfac + slip),
             ddp.rotation,
         );
         if std::env::var("PEN").is_ok() {
