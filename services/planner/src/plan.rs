@@ -190,7 +190,34 @@ struct Candidate {
     on_jig: bool,
 }
 
+/// How a seat holds the part, best first; the planner takes seats, and depths, in this order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+enum SeatTier {
+    /// Settled into an energy minimum and back there after the tilt check.
+    Returns,
+    /// Settled into an energy minimum.
+    Settled,
+    /// Held only by friction.
+    Friction,
+}
+
 impl Candidate {
+    /// The seat's tier, running the tilt check `returns` on a settled seat the first time.
+    fn tier(&self, returns: impl Fn(&Candidate) -> bool) -> SeatTier {
+        if !self.seat.settled {
+            SeatTier::Friction
+        } else if *self.robust.get_or_init(|| returns(self)) {
+            SeatTier::Returns
+        } else {
+            SeatTier::Settled
+        }
+    }
+
+    /// The tier as far as it is known (a tilt check never run counts as failed).
+    fn known_tier(&self) -> SeatTier {
+        self.tier(|_| false)
+    }
+
     fn new(seat: Seat, depth: Option<f64>, model: WrenchModel, jig: &Jig) -> Self {
         let inside = model.contains_hold();
         let bound = if inside {
@@ -248,10 +275,9 @@ fn choose<'a>(
     wrench.sort_by(|a, b| b.1.total_cmp(&a.1));
     let mut polygon: Vec<&Candidate> = all.iter().copied().filter(|c| c.polygon > 0.0).collect();
     polygon.sort_by(|a, b| b.polygon.total_cmp(&a.polygon));
-    let robust = |c: &Candidate| c.seat.settled && *c.robust.get_or_init(|| returns(c));
-    let tiers: [&dyn Fn(&Candidate) -> bool; 3] = [&robust, &|c| c.seat.settled, &|_| true];
-    for tier in tiers {
-        if let Some(&(c, margin)) = wrench.iter().find(|(c, _)| tier(c)) {
+    for tier in [SeatTier::Returns, SeatTier::Settled, SeatTier::Friction] {
+        let within = |c: &Candidate| c.tier(&returns) <= tier;
+        if let Some(&(c, margin)) = wrench.iter().find(|(c, _)| within(c)) {
             let verdict = Verdict {
                 inside: true,
                 method: Method::Wrench,
@@ -259,7 +285,7 @@ fn choose<'a>(
             };
             return Some((c, verdict));
         }
-        if let Some(&c) = polygon.iter().find(|c| tier(c)) {
+        if let Some(&c) = polygon.iter().find(|c| within(c)) {
             let verdict = Verdict {
                 inside: c.inside,
                 method: Method::Polygon,
@@ -428,6 +454,12 @@ impl Planner {
                 .fold(0.0, f64::max)
         };
         let (mw, mp) = (max_m(Method::Wrench), max_m(Method::Polygon));
+        let tiers: Vec<SeatTier> = (chosen.iter())
+            .map(|c| {
+                c.as_ref()
+                    .map_or(SeatTier::Friction, |(c, _)| c.known_tier())
+            })
+            .collect();
         let mut scan = Vec::with_capacity(depths.len());
         for (k, &d) in depths.iter().enumerate() {
             let v = chosen[k].as_ref().map(|(_, v)| *v);
@@ -451,29 +483,20 @@ impl Planner {
                     margin
                 },
                 n_grasps: n_g[k],
-                settled: chosen[k].as_ref().is_some_and(|(c, _)| c.seat.settled),
-                returns_after_tilt: chosen[k]
-                    .as_ref()
-                    .is_some_and(|(c, _)| c.robust.get() == Some(&true)),
+                settled: tiers[k] <= SeatTier::Settled,
+                returns_after_tilt: tiers[k] == SeatTier::Returns,
                 score: m_hat.map(|m| lambda * n_hat + (1.0 - lambda) * m),
             });
         }
         // The depths of the best tier present compete (see `choose`): a depth with a free
         // grasp outranks one without (the part must be regrasped); then a seat that passes the
         // tilt check outranks one that does not, which outranks one held only by friction.
-        let tier = |r: &ScanRow| {
-            let seat = match (r.settled, r.returns_after_tilt) {
-                (true, true) => 0,
-                (true, false) => 1,
-                _ => 2,
-            };
-            (r.n_grasps == 0, seat)
-        };
-        let top = scan.iter().filter(|r| r.score.is_some()).map(tier).min();
-        let best = scan
-            .iter()
-            .enumerate()
-            .filter(|(_, r)| Some(tier(r)) == top)
+        let tier = |k: usize| (scan[k].n_grasps == 0, tiers[k]);
+        let scored = || (0..scan.len()).filter(|&k| scan[k].score.is_some());
+        let top = scored().map(tier).min();
+        let best = scored()
+            .map(|k| (k, &scan[k]))
+            .filter(|&(k, _)| Some(tier(k)) == top)
             .filter_map(|(k, r)| r.score.map(|s| (k, s)))
             .fold(None::<(usize, f64)>, |acc, (k, s)| match acc {
                 Some((_, b)) if b >= s => acc,

@@ -181,11 +181,7 @@ pub fn seat(
     let d = depth.unwrap_or(f64::INFINITY);
     let rc: Vec<Vector3<f64>> = coarse.iter().map(|p| r * p.coords).collect();
     let rf: Vec<Vector3<f64>> = fine.iter().map(|p| r * p.coords).collect();
-    let lift = |pts: &[Vector3<f64>], tx: f64, ty: f64| {
-        pts.iter()
-            .map(|p| jig.surface_cf(d, p.x + tx, p.y + ty).0 - p.z)
-            .fold(f64::NEG_INFINITY, f64::max)
-    };
+    let lift = |pts: &[Vector3<f64>], tx: f64, ty: f64| lift_clear(jig, d, pts, tx, ty);
     let (mut tx, mut ty, step) = match start {
         Some(t) => (t.x, t.y, 0.5e-3),
         None => {
@@ -256,6 +252,14 @@ pub fn seat(
     }
 }
 
+/// The height at which the rotated points `pts`, shifted by (`tx`, `ty`), just clear the
+/// jig's surface at depth `d`: the part's vertical translation when it rests on it.
+fn lift_clear(jig: &Jig, d: f64, pts: &[Vector3<f64>], tx: f64, ty: f64) -> f64 {
+    pts.iter()
+        .map(|p| jig.surface_cf(d, p.x + tx, p.y + ty).0 - p.z)
+        .fold(f64::NEG_INFINITY, f64::max)
+}
+
 /// The seat at pose (`r`, `t`) lifted clear of the fine and the `extra` samples, its contacts
 /// and the depth from which it holds.
 fn finish(
@@ -274,11 +278,7 @@ fn finish(
         .chain(extra)
         .map(|p| r * p.coords)
         .collect();
-    let lift = rf
-        .iter()
-        .map(|p| jig.surface_cf(d, p.x + t.x, p.y + t.y).0 - p.z)
-        .fold(f64::NEG_INFINITY, f64::max);
-    let t = Vector3::new(t.x, t.y, lift);
+    let t = Vector3::new(t.x, t.y, lift_clear(jig, d, &rf, t.x, t.y));
     let tolerance = part.tolerance;
     let mut touching: Vec<SeatContact> = rf
         .iter()
