@@ -112,6 +112,18 @@ fn inconsistent_values_are_rejected() {
             "[planner]\nantipodal_tolerance_deg = 95.0\n",
             "planner.antipodal_tolerance_deg",
         ),
+        (
+            "[planner]\ndrop_check_trials = 50\n",
+            "planner.drop_check_trials",
+        ),
+        (
+            "[planner]\ndrop_check_depths = 0\n",
+            "planner.drop_check_depths",
+        ),
+        (
+            "[planner]\ndrop_check_sigma_deg = -1.0\n",
+            "planner.drop_check_sigma_deg",
+        ),
         ("[twin]\nrestitution = 1.5\n", "twin.restitution"),
         ("[twin]\nphysics_step_ms = 50.0\n", "twin.physics_step_ms"),
         ("[twin]\nsurface_noise_mm = -0.1\n", "twin.surface_noise_mm"),

@@ -48,6 +48,7 @@ fn check_plan(p: &Value, stroke_mm: f64) {
         "n_grasps",
         "settled",
         "returns_after_tilt",
+        "drop_check",
         "drop_height_mm",
         "spp",
         "ddp",
@@ -81,33 +82,43 @@ fn check_plan(p: &Value, stroke_mm: f64) {
             "settled",
             "returns_after_tilt",
             "score",
+            "drops_landed",
         ] {
             assert!(row.get(key).is_some(), "scan row lacks {key}");
         }
     }
-    // D* is the argmax of the score over the depths of the best tier: a free grasp first,
-    // then a seat that settled and passed the tilt check, then one that settled.
+    // The depths are taken best first: a free grasp, then a seat that settled and passed
+    // the tilt check, then one that settled; then the score. The drop check runs down that
+    // order (at most 6 depths) and stops at the first depth where all 3 drops land; D* is
+    // the first depth with the most landings.
     let tier = |r: &Value| {
         let settled = r["settled"].as_bool().unwrap();
         let returns = r["returns_after_tilt"].as_bool().unwrap();
         (r["n_grasps"].as_u64() == Some(0), !settled, !returns)
     };
-    let top = scan
+    let mut order: Vec<&Value> = scan.iter().filter(|r| r["score"].is_f64()).collect();
+    order.sort_by(|a, b| {
+        let (sa, sb) = (a["score"].as_f64().unwrap(), b["score"].as_f64().unwrap());
+        tier(a).cmp(&tier(b)).then(sb.total_cmp(&sa))
+    });
+    let checked: Vec<u64> = order
         .iter()
-        .filter(|r| r["score"].as_f64().is_some())
-        .map(tier)
-        .min()
-        .unwrap();
-    let best = scan
-        .iter()
-        .filter(|r| tier(r) == top)
-        .filter_map(|r| r["score"].as_f64())
-        .fold(f64::NEG_INFINITY, f64::max);
-    let at = scan
-        .iter()
-        .find(|r| r["depth_mm"].as_f64() == Some(d))
-        .unwrap();
-    assert_eq!(at["score"].as_f64(), Some(best));
+        .map_while(|r| r["drops_landed"].as_u64())
+        .collect();
+    let n_checked = scan.iter().filter(|r| r["drops_landed"].is_u64()).count();
+    assert!(
+        (1..=6).contains(&checked.len()) && checked.len() == n_checked,
+        "the drop check ran on a prefix of the order: {checked:?} of {n_checked}"
+    );
+    let most = *checked.iter().max().unwrap();
+    assert!(
+        checked[..checked.len() - 1].iter().all(|&n| n < 3),
+        "{checked:?}"
+    );
+    let at = checked.iter().position(|&n| n == most).unwrap();
+    assert_eq!(order[at]["depth_mm"].as_f64(), Some(d), "{checked:?}");
+    assert_eq!(p["drop_check"]["trials"].as_u64(), Some(3));
+    assert_eq!(p["drop_check"]["landed"].as_u64(), Some(most));
     if let Some(g) = p["regrasp"].as_object() {
         assert!(g["width_mm"].as_f64().unwrap() <= stroke_mm);
     }

@@ -116,17 +116,24 @@ pub fn plan(args: &CommonArgs, what: What, lambda: Option<f64>, json: bool) -> R
         plan.grasp_candidates,
         plan.drop_height_mm
     );
+    if let Some(c) = plan.drop_check {
+        println!(
+            "  drop check: {} of {} simulated drops landed",
+            c.landed, c.trials
+        );
+    }
     println!("  SPP {:?}", plan.spp);
     println!("  DDP {:?}", plan.ddp);
-    println!("  depth_mm  accepted_by  margin     n_grasps  score");
+    println!("  depth_mm  accepted_by  margin     n_grasps  score  drops_landed");
     for r in &plan.scan {
         println!(
-            "  {:8.1}  {:11}  {:9.4}  {:8}  {}",
+            "  {:8.1}  {:11}  {:9.4}  {:8}  {:5}  {}",
             r.depth_mm,
             format!("{:?}", r.accepted_by).to_lowercase(),
             r.margin,
             r.n_grasps,
-            r.score.map_or("-".into(), |s| format!("{s:.3}"))
+            r.score.map_or("-".into(), |s| format!("{s:.3}")),
+            r.drops_landed.map_or("-".into(), |n| n.to_string())
         );
     }
     Ok(())

@@ -243,6 +243,15 @@ impl Jig {
         }
     }
 
+    /// The jammed surface after an ideal stamping to depth `d`, jig frame, m, on the stamp
+    /// grid's nodes: what the drop check drops parts onto (the twin's jammed surface adds
+    /// springback and noise to the same press).
+    pub fn jammed(&self, d: f64) -> Grid {
+        let g = &self.stamp_grid;
+        let z0 = self.apex(d).z;
+        Grid::tabulate(g.half, g.step, |x, y| z0 + self.surface_cf(d, x, y).0)
+    }
+
     /// The surface's upward unit normal at (x, y) in C_f (central differences).
     pub fn normal_cf(&self, d: f64, x: f64, y: f64) -> Vector3<f64> {
         let e = 0.25e-3;

@@ -9,10 +9,12 @@
 //! the filleted stamp (and documents our reading of the paper's C_f); [`seat`] finds candidate
 //! poses seated at their lowest COM and their contacts; [`stability`] is the two-stage test
 //! (wrench space by a conic program, margin, support-polygon fallback); [`grasp`] samples
-//! antipodal grasps and checks them with parry3d; [`plan`] scans the depths and picks D*.
+//! antipodal grasps and checks them with parry3d; [`plan`] scans the depths and picks D*,
+//! checking the candidates by simulated drops ([`drop`], the model the twin drops parts with).
 //! [`service`] answers plan requests over iceoryx2; [`cli`] is `planner plan|stability`.
 
 pub mod cli;
+pub mod drop;
 pub mod grasp;
 pub mod jig;
 pub mod mesh;

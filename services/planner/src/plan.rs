@@ -12,6 +12,7 @@
 //! stability term. A depth where no test accepts any seat is not eligible. Ties go to the
 //! shallower depth (less stamping travel, more access).
 
+use crate::drop::{DropParams, PartSurface, WhatIf, drop_part};
 use crate::grasp::{self, GraspCandidate, Gripper, JigShape};
 use crate::jig::{Jig, SurfaceKind};
 use crate::part::Part;
@@ -20,10 +21,15 @@ use crate::stability::{Contact, MARGIN_FLOOR, Method, Verdict, WrenchModel, poly
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use serde::Serialize;
 use softjig_shared::config::CellConfig;
+use softjig_shared::rng::Rng;
 
 /// Orientations whose cavity-only seat is most stable get a seat searched at every depth where
 /// the part does not fit inside the cavity.
 const SHALLOW_CANDIDATES: usize = 4;
+
+/// The drop check gives a drop up once the part has slid this far sideways: it has missed
+/// its seat, and the rest of its slide would only cost time.
+const DROP_GIVE_UP_M: f64 = 0.02;
 
 /// A pose as the plan's JSON gives it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -72,6 +78,17 @@ pub struct ScanRow {
     pub returns_after_tilt: bool,
     /// λ·N̂_g + (1 − λ)·M̂; null where no seat is stable.
     pub score: Option<f64>,
+    /// How many of the drop check's drops landed; null where the check did not run.
+    pub drops_landed: Option<u32>,
+}
+
+/// The drop check's verdict on the chosen depth.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct DropCheck {
+    /// Drops simulated.
+    pub trials: u32,
+    /// Drops that ended within the grader's placement limits.
+    pub landed: u32,
 }
 
 /// The regrasp: the TCP pose at closing, jig frame, and the opening before closing.
@@ -111,6 +128,8 @@ pub struct Plan {
     pub settled: bool,
     /// Whether the SPP passed the tilt check (`planner.tilt_check_deg`).
     pub returns_after_tilt: bool,
+    /// The drop check at D* (`planner.drop_check_trials`); null when off.
+    pub drop_check: Option<DropCheck>,
     /// N_g(D*).
     pub n_grasps: usize,
     /// Drop height (2 × D*), mm.
@@ -339,6 +358,51 @@ impl Planner {
         }
     }
 
+    /// The drop check at depth `d` (scan row `k`, which seeds the draws): how many of
+    /// `planner.drop_check_trials` drops onto the ideal jammed surface land within the grader's
+    /// placement limits of `spp`. The first drop is exactly from the DDP; the others add the
+    /// release uncertainty `planner.drop_check_sigma_mm` / `_deg`.
+    fn drops_landed(
+        &self,
+        part: &Part,
+        surface: &PartSurface,
+        d: f64,
+        spp: &Isometry3<f64>,
+        k: usize,
+    ) -> u32 {
+        let (pc, gr) = (&self.cell.planner, &self.cell.grader);
+        let grid = self.jig.jammed(d);
+        let mut params = DropParams::from_config(&self.cell, WhatIf::None);
+        params.give_up_m = DROP_GIVE_UP_M;
+        let ddp = Translation3::new(0.0, 0.0, 2.0 * d) * spp;
+        let trials: Vec<u32> = (0..pc.drop_check_trials).collect();
+        let landed = par_map(&trials, |&trial| {
+            let mut rng = Rng::new(pc.seed ^ ((k as u64) << 32) ^ u64::from(trial));
+            let release = if trial == 0 {
+                ddp
+            } else {
+                let dp = Vector3::new(rng.normal(), rng.normal(), rng.normal())
+                    * (pc.drop_check_sigma_mm * 1e-3);
+                let axis = Vector3::new(rng.normal(), rng.normal(), rng.normal());
+                let turn = UnitQuaternion::from_axis_angle(
+                    &nalgebra::Unit::new_normalize(axis),
+                    pc.drop_check_sigma_deg.to_radians() * rng.normal(),
+                );
+                Isometry3::from_parts(
+                    Translation3::from(ddp.translation.vector + dp),
+                    turn * ddp.rotation,
+                )
+            };
+            drop_part(&grid, part, surface, &release, &params, &mut rng).is_ok_and(|out| {
+                let (pe, ae) = part.pose_error(spp, &out.pose);
+                out.settled
+                    && pe * 1e3 <= gr.placement_position_mm
+                    && ae.to_degrees() <= gr.placement_angle_deg
+            })
+        });
+        landed.iter().map(|&l| u32::from(l)).sum()
+    }
+
     fn candidate(&self, seat: Seat, depth: Option<f64>, rho: f64) -> Candidate {
         let model = WrenchModel {
             contacts: seat
@@ -486,23 +550,51 @@ impl Planner {
                 settled: tiers[k] <= SeatTier::Settled,
                 returns_after_tilt: tiers[k] == SeatTier::Returns,
                 score: m_hat.map(|m| lambda * n_hat + (1.0 - lambda) * m),
+                drops_landed: None,
             });
         }
         // The depths of the best tier present compete (see `choose`): a depth with a free
         // grasp outranks one without (the part must be regrasped); then a seat that passes the
         // tilt check outranks one that does not, which outranks one held only by friction.
         let tier = |k: usize| (scan[k].n_grasps == 0, tiers[k]);
-        let scored = || (0..scan.len()).filter(|&k| scan[k].score.is_some());
-        let top = scored().map(tier).min();
-        let best = scored()
-            .map(|k| (k, &scan[k]))
-            .filter(|&(k, _)| Some(tier(k)) == top)
-            .filter_map(|(k, r)| r.score.map(|s| (k, s)))
-            .fold(None::<(usize, f64)>, |acc, (k, s)| match acc {
-                Some((_, b)) if b >= s => acc,
-                _ => Some((k, s)),
-            });
-        let Some((k, _)) = best else {
+        let mut order: Vec<usize> = (0..scan.len())
+            .filter(|&k| scan[k].score.is_some())
+            .collect();
+        // Best first; the sort is stable, so a tie goes to the shallower depth.
+        let score = |k: usize| scan[k].score.unwrap_or(f64::NEG_INFINITY);
+        order.sort_by(|&a, &b| tier(a).cmp(&tier(b)).then(score(b).total_cmp(&score(a))));
+        let cf_at = |d: f64| {
+            Isometry3::from_parts(
+                Translation3::from(self.jig.apex(d)),
+                UnitQuaternion::identity(),
+            )
+        };
+        let spp_at = |k: usize| {
+            let (c, _) = chosen[k].as_ref().expect("an eligible depth has a seat");
+            cf_at(depths[k]) * part_to_cf(&c.seat)
+        };
+        let mut drop_check = None;
+        let best = if pc.drop_check_trials == 0 {
+            order.first().copied()
+        } else {
+            let surface =
+                PartSurface::new(part).map_err(|_| PlanError::BadMesh(part.id.clone()))?;
+            let trials = pc.drop_check_trials;
+            let mut best: Option<(usize, u32)> = None;
+            for &k in order.iter().take(pc.drop_check_depths as usize) {
+                let n = self.drops_landed(part, &surface, depths[k], &spp_at(k), k);
+                scan[k].drops_landed = Some(n);
+                if best.is_none_or(|(_, b)| n > b) {
+                    best = Some((k, n));
+                }
+                if n == trials {
+                    break;
+                }
+            }
+            drop_check = best.map(|(_, landed)| DropCheck { trials, landed });
+            best.map(|(k, _)| k)
+        };
+        let Some(k) = best else {
             return Err(PlanError::NoStablePose {
                 part: part.id.clone(),
                 from_mm: self.cell.stamp.depth_min_mm,
@@ -511,11 +603,8 @@ impl Planner {
         };
         let d = depths[k];
         let (c, verdict) = chosen[k].expect("an eligible depth has a seat");
-        let cf = Isometry3::from_parts(
-            Translation3::from(self.jig.apex(d)),
-            UnitQuaternion::identity(),
-        );
-        let spp = cf * part_to_cf(&c.seat);
+        let cf = cf_at(d);
+        let spp = spp_at(k);
         let drop = 2.0 * d;
         let ddp = Translation3::new(0.0, 0.0, drop) * spp;
         let regrasp = pick_regrasp(&grasps, &feasible[k], &spp);
@@ -527,6 +616,7 @@ impl Planner {
             margin: scan[k].margin,
             settled: scan[k].settled,
             returns_after_tilt: scan[k].returns_after_tilt,
+            drop_check,
             n_grasps: n_g[k],
             drop_height_mm: drop * 1e3,
             cavity_frame: PoseMm::from_iso(&cf),

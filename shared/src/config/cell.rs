@@ -205,6 +205,17 @@ pub struct PlannerConfig {
     /// The tilt check: a seat is preferred when, tilted this much about any horizontal axis
     /// and let go, it settles back (the drop's pose uncertainty); 0 = off, deg.
     pub tilt_check_deg: f64,
+    /// The drop check: the seat chosen at a depth is dropped this often in simulation (the
+    /// twin's membrane model; the first drop exactly from the DDP, the others with the release
+    /// uncertainty below) and the depth counts as landing when every drop ends within the
+    /// grader's placement limits; 0 = off.
+    pub drop_check_trials: u32,
+    /// ... for at most this many depths, best first, until one lands.
+    pub drop_check_depths: u32,
+    /// The release uncertainty the check draws: position sigma, mm ...
+    pub drop_check_sigma_mm: f64,
+    /// ... and orientation sigma, deg.
+    pub drop_check_sigma_deg: f64,
     /// Seed of every random choice, so a plan is repeatable.
     pub seed: u64,
 }
@@ -225,6 +236,10 @@ impl Default for PlannerConfig {
             antipodal_tolerance_deg: 10.0,
             finger_clearance_mm: 1.0,
             tilt_check_deg: 15.0,
+            drop_check_trials: 3,
+            drop_check_depths: 6,
+            drop_check_sigma_mm: 1.0,
+            drop_check_sigma_deg: 2.0,
             seed: 1,
         }
     }
@@ -852,6 +867,30 @@ impl CellConfig {
             "planner.tilt_check_deg",
             p.tilt_check_deg,
             "must be in [0, 45] deg (0: off)",
+        )?;
+        c.that(
+            p.drop_check_trials <= 20,
+            "planner.drop_check_trials",
+            p.drop_check_trials,
+            "must be at most 20 (0: off)",
+        )?;
+        c.that(
+            (1..=64).contains(&p.drop_check_depths),
+            "planner.drop_check_depths",
+            p.drop_check_depths,
+            "must be in [1, 64]",
+        )?;
+        c.that(
+            p.drop_check_sigma_mm.is_finite() && (0.0..=10.0).contains(&p.drop_check_sigma_mm),
+            "planner.drop_check_sigma_mm",
+            p.drop_check_sigma_mm,
+            "must be in [0, 10] mm",
+        )?;
+        c.that(
+            p.drop_check_sigma_deg.is_finite() && (0.0..=10.0).contains(&p.drop_check_sigma_deg),
+            "planner.drop_check_sigma_deg",
+            p.drop_check_sigma_deg,
+            "must be in [0, 10] deg",
         )?;
         c.that(
             p.grid_mm.is_finite() && (0.1..=5.0).contains(&p.grid_mm),

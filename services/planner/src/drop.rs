@@ -1,4 +1,7 @@
-//! The drop: the part falls from its release pose onto the jammed membrane and settles.
+//! The drop: the part falls from its release pose onto the jammed membrane and settles. One
+//! model for the planner's drop check ([`crate::plan`]) and the twin's drops (simcell), so
+//! that what the planner trusts is what the twin does, up to the twin's surface noise,
+//! springback and grasp uncertainty.
 //!
 //! **Model.** The part is a rigid body (the planner's mass, COM and inertia about the COM); its
 //! surface is sampled into patches of about [`SAMPLE_SPACING_M`] ([`PartSurface`]). The jig is
@@ -29,9 +32,9 @@
 //! hysteresis gives more); the normal is the height field's, so undercuts cannot be touched;
 //! patches are merged samples, so a convex edge is rounded by up to half the spacing.
 
+use crate::jig::Grid;
+use crate::part::Part;
 use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
-use softjig_planner::jig::Grid;
-use softjig_planner::part::Part;
 use softjig_shared::rng::Rng;
 use std::collections::HashMap;
 
@@ -60,6 +63,9 @@ pub struct DropParams {
     pub dt: f64,
     /// The remedy tried.
     pub what_if: WhatIf,
+    /// Stop early, unsettled, once the COM has moved this far sideways from the release, m
+    /// (the drop check: the part has missed its seat); infinite for the twin.
+    pub give_up_m: f64,
 }
 
 impl DropParams {
@@ -71,6 +77,7 @@ impl DropParams {
             stiffness_pa_per_m: cell.twin.membrane_stiffness_kpa_per_mm * 1e6,
             dt: cell.twin.physics_step_ms * 1e-3,
             what_if,
+            give_up_m: f64::INFINITY,
         }
     }
 
@@ -231,8 +238,9 @@ pub fn drop_part(
         (params.what_if == WhatIf::Vibration && since < 1.5)
             .then(|| shake_dir * (3.0 * (std::f64::consts::TAU * 40.0 * since + phase).sin()))
     };
+    let start = (release * part.com).coords;
     let mut b = Body {
-        x: (release * part.com).coords,
+        x: start,
         q: release.rotation,
         p: Vector3::zeros(),
         l: Vector3::zeros(),
@@ -259,12 +267,13 @@ pub fn drop_part(
             for (patch, s) in surface.patches.iter().zip(stick.iter_mut()) {
                 let rp = r * patch.p;
                 let pw = b.x + rp;
-                let (h, n) = surface_at(grid, pw.x, pw.y);
-                let depth = (h - pw.z) * n.z;
-                if depth <= 0.0 {
+                // Above the surface (most patches, most steps): no normal needed.
+                if pw.z >= grid.at(pw.x, pw.y) {
                     *s = Vector3::zeros();
                     continue;
                 }
+                let (h, n) = surface_at(grid, pw.x, pw.y);
+                let depth = (h - pw.z) * n.z;
                 touching = true;
                 let vp = v + w.cross(&rp);
                 let vn = vp.dot(&n);
@@ -308,6 +317,9 @@ pub fn drop_part(
         if !b.x.iter().all(|x| x.is_finite()) || b.x.z < -0.5 {
             break; // fell off the table (or blew up): reported as not settled
         }
+        if (b.x.xy() - start.xy()).norm() > params.give_up_m {
+            break;
+        }
     }
     let origin = Point3::from(b.x) - b.q * part.com.coords;
     Ok(DropResult {
@@ -320,9 +332,9 @@ pub fn drop_part(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::jig::JigModel;
+    use crate::jig::Jig;
+    use crate::mesh::Mesh;
     use nalgebra::{Matrix3, Point3};
-    use softjig_planner::mesh::Mesh;
     use softjig_shared::config::CellConfig;
 
     fn box_part(sx: f64, sy: f64, sz: f64, mass: f64) -> Part {
@@ -350,6 +362,7 @@ mod tests {
             stiffness_pa_per_m: 60e6,
             dt: 0.0002,
             what_if: WhatIf::None,
+            give_up_m: f64::INFINITY,
         }
     }
 
@@ -391,16 +404,16 @@ mod tests {
         cell.twin.surface_noise_mm = 0.0;
         cell.twin.springback_fraction = 0.0;
         cell.stamp.fillet_radius_mm = 1.0;
-        let mut jig = JigModel::new(&cell);
+        let jig = Jig::from_config(&cell, 1e-3);
         let d = 0.025;
-        let apex = jig.jig.apex(d);
-        jig.press_and_jam([apex.x, apex.y, apex.z]);
+        let apex = jig.apex(d);
+        let surface = jig.jammed(d);
         let s = 0.02;
         let cube = box_part(s, s, s, 0.06);
         let patches = PartSurface::new(&cube).unwrap();
         // The cube's axes onto the stamp's face normals (its diagonal vertical), released 2·D
         // above its seat.
-        let n = jig.jig.stamp.normals;
+        let n = jig.stamp.normals;
         let mut m = Matrix3::from_columns(&[n[0], n[1], n[2]]);
         if m.determinant() < 0.0 {
             m = Matrix3::from_columns(&[n[0], n[2], n[1]]);
@@ -419,15 +432,7 @@ mod tests {
                 Isometry3::from_parts(Translation3::new(offset.0, offset.1, seat_z + lift), r);
             let mut p = params();
             p.friction = mu;
-            let out = drop_part(
-                &jig.surface,
-                &cube,
-                &patches,
-                &release,
-                &p,
-                &mut Rng::new(2),
-            )
-            .unwrap();
+            let out = drop_part(&surface, &cube, &patches, &release, &p, &mut Rng::new(2)).unwrap();
             assert!(out.settled, "{out:?}");
             let c = out.pose.translation.vector;
             assert!(c.x.hypot(c.y) < tol_m, "mu {mu}: off the axis: {c:?}");
