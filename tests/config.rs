@@ -113,6 +113,10 @@ fn inconsistent_values_are_rejected() {
             "planner.antipodal_tolerance_deg",
         ),
         (
+            "[supervisor]\nplan_lookahead = 9\n",
+            "supervisor.plan_lookahead",
+        ),
+        (
             "[planner]\ndrop_check_trials = 50\n",
             "planner.drop_check_trials",
         ),

@@ -360,8 +360,9 @@ impl Planner {
 
     /// The drop check at depth `d` (scan row `k`, which seeds the draws): how many of
     /// `planner.drop_check_trials` drops onto the ideal jammed surface land within the grader's
-    /// placement limits of `spp`. The first drop is exactly from the DDP; the others add the
-    /// release uncertainty `planner.drop_check_sigma_mm` / `_deg`.
+    /// placement limits of `spp`. The first drop is exactly from the DDP (when it misses, the
+    /// answer is 0); the others add the release uncertainty `planner.drop_check_sigma_mm` /
+    /// `_deg`.
     fn drops_landed(
         &self,
         part: &Part,
@@ -375,8 +376,7 @@ impl Planner {
         let mut params = DropParams::from_config(&self.cell, WhatIf::None);
         params.give_up_m = DROP_GIVE_UP_M;
         let ddp = Translation3::new(0.0, 0.0, 2.0 * d) * spp;
-        let trials: Vec<u32> = (0..pc.drop_check_trials).collect();
-        let landed = par_map(&trials, |&trial| {
+        let drop = |trial: u32| {
             let mut rng = Rng::new(pc.seed ^ ((k as u64) << 32) ^ u64::from(trial));
             let release = if trial == 0 {
                 ddp
@@ -399,8 +399,13 @@ impl Planner {
                     && pe * 1e3 <= gr.placement_position_mm
                     && ae.to_degrees() <= gr.placement_angle_deg
             })
-        });
-        landed.iter().map(|&l| u32::from(l)).sum()
+        };
+        // A seat the exact drop misses is not tried again.
+        if pc.drop_check_trials == 0 || !drop(0) {
+            return 0;
+        }
+        let rest: Vec<u32> = (1..pc.drop_check_trials).collect();
+        1 + par_map(&rest, |&t| u32::from(drop(t))).iter().sum::<u32>()
     }
 
     fn candidate(&self, seat: Seat, depth: Option<f64>, rho: f64) -> Candidate {

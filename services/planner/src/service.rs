@@ -127,6 +127,24 @@ impl Worker {
     }
 }
 
+/// The niceness of the planning threads: the supervisor asks for the next part's plan while
+/// the current part cycles, so planning shares the cores with the motion's control loop and
+/// the twin, and must yield to them.
+pub const WORKER_NICE: i32 = 10;
+
+/// Lowers the calling thread's priority to [`WORKER_NICE`] (Linux: per thread, and inherited
+/// by the threads it spawns). A failure only costs latency elsewhere, so it is logged.
+fn background() {
+    // SAFETY: setpriority has no memory effects; `who` 0 is the calling thread.
+    let rc = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, WORKER_NICE) };
+    if rc != 0 {
+        tracing::warn!(
+            "planner: could not lower the worker's priority: {}",
+            std::io::Error::last_os_error()
+        );
+    }
+}
+
 /// configure → run → shutdown.
 pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     let rt = Runtime::configure(SERVICE, args)?;
@@ -146,6 +164,7 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     let thread = std::thread::Builder::new()
         .name("planner-worker".into())
         .spawn(move || {
+            background();
             for r in jobs {
                 let started = std::time::Instant::now();
                 if let Some(rec) = &rec {

@@ -120,6 +120,16 @@ enum Wait {
     Until(u64),
 }
 
+/// A next part's plan, requested while the current part cycles.
+#[derive(Debug, Clone, Copy)]
+struct NextPlan {
+    /// The cycle it is for.
+    index: usize,
+    request_id: u64,
+    /// The answer, once it came.
+    plan: Option<CavityPlan>,
+}
+
 /// The supervisor's cycle over a list of parts.
 #[derive(Debug)]
 pub struct Cycle {
@@ -135,6 +145,8 @@ pub struct Cycle {
     now_ms: u64,
     next_id: u64,
     plan: Option<CavityPlan>,
+    /// Plans requested for the next cycles (`supervisor.plan_lookahead`), in cycle order.
+    ahead: VecDeque<NextPlan>,
     /// The part's pose (jig frame) where the grader last saw it, for a re-pick.
     seen: Option<Isometry3<f64>>,
     restamps: u32,
@@ -171,6 +183,7 @@ impl Cycle {
             now_ms: 0,
             next_id: 1,
             plan: None,
+            ahead: VecDeque::new(),
             seen: None,
             restamps: 0,
             redrops: 0,
@@ -321,25 +334,14 @@ impl Cycle {
         }
         let outcome = match (self.wait, ev) {
             (Wait::Plan(id), Event::Plan(p)) if p.request_id == id => {
-                recs.push(Record::Plan {
-                    t_s: ms(now_ms),
-                    cycle: self.cycle(),
-                    part: self.part().to_string(),
-                    ok: p.ok,
-                    d_star_mm: p.d_star_m * 1e3,
-                    drop_height_mm: p.drop_height_m * 1e3,
-                    margin: p.margin,
-                    n_grasps: p.n_grasps,
-                    reason: p.reason.to_string(),
-                });
-                if !p.ok {
-                    Some(Outcome::CycleFailed(format!("no plan: {}", p.reason)))
-                } else if p.regrasp.width_m <= 0.0 {
-                    Some(Outcome::CycleFailed("the plan has no free regrasp".into()))
-                } else {
-                    self.plan = Some(*p);
-                    None
+                self.accept_plan(p, cmds, recs)
+            }
+            // A next part's plan, early: kept for its cycle.
+            (_, Event::Plan(p)) => {
+                if let Some(next) = self.ahead.iter_mut().find(|n| n.request_id == p.request_id) {
+                    next.plan = Some(*p);
                 }
+                return;
             }
             (Wait::Motion(id), Event::Motion(s)) if s.command_id == id => {
                 let late = s.overruns.saturating_sub(self.overruns_at_start);
@@ -455,6 +457,65 @@ impl Cycle {
         }
     }
 
+    /// The cycle's plan has come: recorded, checked, kept; and the next part's plan is
+    /// requested, so that the planner works while this part cycles.
+    fn accept_plan(
+        &mut self,
+        p: &CavityPlan,
+        cmds: &mut Vec<Command>,
+        recs: &mut Vec<Record>,
+    ) -> Option<Outcome> {
+        recs.push(Record::Plan {
+            t_s: ms(self.now_ms),
+            cycle: self.cycle(),
+            part: self.part().to_string(),
+            ok: p.ok,
+            d_star_mm: p.d_star_m * 1e3,
+            drop_height_mm: p.drop_height_m * 1e3,
+            margin: p.margin,
+            n_grasps: p.n_grasps,
+            reason: p.reason.to_string(),
+        });
+        if !p.ok {
+            return Some(Outcome::CycleFailed(format!("no plan: {}", p.reason)));
+        }
+        if p.regrasp.width_m <= 0.0 {
+            return Some(Outcome::CycleFailed("the plan has no free regrasp".into()));
+        }
+        self.plan = Some(*p);
+        let last =
+            (self.index + self.cell.supervisor.plan_lookahead as usize).min(self.parts.len() - 1);
+        for index in self.index + 1..=last {
+            if self.ahead.iter().any(|n| n.index == index) {
+                continue;
+            }
+            let request_id = self.id();
+            cmds.push(Command::Plan(PlanRequest {
+                request_id,
+                part: Text::new(&self.parts[index]),
+                lambda: f64::NAN,
+            }));
+            self.ahead.push_back(NextPlan {
+                index,
+                request_id,
+                plan: None,
+            });
+        }
+        None
+    }
+
+    /// This cycle's plan if it was requested ahead (those of skipped cycles are dropped).
+    fn take_ahead(&mut self) -> Option<NextPlan> {
+        while self.ahead.front().is_some_and(|n| n.index < self.index) {
+            self.ahead.pop_front();
+        }
+        self.ahead
+            .front()
+            .is_some_and(|n| n.index == self.index)
+            .then(|| self.ahead.pop_front())
+            .flatten()
+    }
+
     /// An external safe-state condition (a lost heartbeat, an E-stop).
     pub fn fault(
         &mut self,
@@ -477,15 +538,27 @@ impl Cycle {
             return self.finish_state(Outcome::Done, cmds, recs);
         };
         let (wait, timeout) = match step {
-            Step::Plan => {
-                let id = self.id();
-                cmds.push(Command::Plan(PlanRequest {
-                    request_id: id,
-                    part: Text::new(self.part()),
-                    lambda: f64::NAN,
-                }));
-                (Wait::Plan(id), sv.plan_timeout_ms)
-            }
+            Step::Plan => match self.take_ahead() {
+                // Requested during an earlier cycle: here already, or still being planned.
+                Some(next) => match next.plan {
+                    Some(p) => {
+                        return match self.accept_plan(&p, cmds, recs) {
+                            None => self.advance(cmds, recs),
+                            Some(o) => self.finish_state(o, cmds, recs),
+                        };
+                    }
+                    None => (Wait::Plan(next.request_id), sv.plan_timeout_ms),
+                },
+                _ => {
+                    let id = self.id();
+                    cmds.push(Command::Plan(PlanRequest {
+                        request_id: id,
+                        part: Text::new(self.part()),
+                        lambda: f64::NAN,
+                    }));
+                    (Wait::Plan(id), sv.plan_timeout_ms)
+                }
+            },
             Step::Move(w) => {
                 let id = self.id();
                 self.overruns_at_start = self.last_overruns;
@@ -822,6 +895,11 @@ mod tests {
         motions: usize,
         stops: usize,
         holding: Holding,
+        /// Plan requests: the cycle they were sent in, and the part.
+        requests: Vec<(u32, String)>,
+        /// A planner that answers only once a cycle waits in `RequestPlan`.
+        slow_planner: bool,
+        pending: Vec<u64>,
     }
 
     impl Fake {
@@ -839,6 +917,9 @@ mod tests {
                 motions: 0,
                 stops: 0,
                 holding: Holding::Nothing,
+                requests: Vec::new(),
+                slow_planner: false,
+                pending: Vec::new(),
             }
         }
 
@@ -903,7 +984,14 @@ mod tests {
                 for c in cmds.drain(..) {
                     match c {
                         Command::State(s) => states.push(s.state),
-                        Command::Plan(r) => events.push(Event::Plan(self.plan(r.request_id))),
+                        Command::Plan(r) => {
+                            self.requests.push((cycle.cycle(), r.part.to_string()));
+                            if self.slow_planner {
+                                self.pending.push(r.request_id);
+                            } else {
+                                events.push(Event::Plan(self.plan(r.request_id)));
+                            }
+                        }
                         Command::Motion(m) if m.kind == MotionKind::Stop => self.stops += 1,
                         Command::Motion(m) => {
                             let n = self.motions;
@@ -989,6 +1077,11 @@ mod tests {
                 if events.is_empty() {
                     self.now += 100;
                     events.push(Event::Tick);
+                    if cycle.state == CellState::RequestPlan {
+                        for id in std::mem::take(&mut self.pending) {
+                            events.push(Event::Plan(self.plan(id)));
+                        }
+                    }
                 }
                 for e in events {
                     cycle.on(&e, self.now, &mut cmds, &mut recs);
@@ -1040,6 +1133,33 @@ mod tests {
         assert_eq!(states, want);
         assert_eq!((c.successes, c.cycles_done), (2, 2));
         assert_eq!(c.ended(), Some(&(true, "every cycle ran".to_string())));
+    }
+
+    #[test]
+    fn the_next_parts_plans_are_requested_while_the_current_part_cycles() {
+        let mut want: Vec<CellState> = Vec::new();
+        for _ in 0..3 {
+            want.extend(ONE_CYCLE);
+            want.push(Idle);
+        }
+        want.push(Done);
+        // Answered at once (kept until their cycle), or only once a cycle waits in
+        // RequestPlan: the same cycles, each part planned once; with the lookahead of 2, b and
+        // c are requested while a cycles, without it each in its own cycle.
+        let early = [(0, "a".into()), (0, "b".into()), (0, "c".into())];
+        let late = [(0, "a".into()), (1, "b".into()), (2, "c".into())];
+        for (lookahead, requests) in [(2, early), (0, late)] {
+            for slow in [false, true] {
+                let mut c = machine(&["a", "b", "c"]);
+                c.cell.supervisor.plan_lookahead = lookahead;
+                let mut f = Fake::new();
+                f.slow_planner = slow;
+                let states = f.run(&mut c);
+                assert_eq!(states, want, "lookahead {lookahead}, slow planner: {slow}");
+                assert_eq!(f.requests, requests, "lookahead {lookahead}, slow: {slow}");
+                assert_eq!((c.successes, c.cycles_done), (3, 3));
+            }
+        }
     }
 
     #[test]

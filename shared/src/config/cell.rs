@@ -69,6 +69,9 @@ pub struct SupervisorConfig {
     pub settle_ms: u64,
     /// Longest wait for the planner's answer, ms.
     pub plan_timeout_ms: u64,
+    /// Plans requested ahead: once a cycle has its plan, the plans of up to this many next
+    /// parts are requested, so that the planner works while the cell moves (0: none).
+    pub plan_lookahead: u32,
     /// Longest wait for one motion, ms.
     pub motion_timeout_ms: u64,
     /// Longest wait for a vacuum action (reset, jam), ms.
@@ -96,6 +99,7 @@ impl Default for SupervisorConfig {
             contact_speed: 0.5,
             settle_ms: 500,
             plan_timeout_ms: 60_000,
+            plan_lookahead: 2,
             motion_timeout_ms: 15_000,
             vacuum_timeout_ms: 10_000,
             grade_timeout_ms: 10_000,
@@ -1008,6 +1012,12 @@ impl CellConfig {
                 "must be a fraction of the motion limits in (0, 1]",
             )?;
         }
+        c.that(
+            sv.plan_lookahead <= 4,
+            "supervisor.plan_lookahead",
+            sv.plan_lookahead,
+            "must be at most 4 (the plans in flight must fit the plan topic's buffer)",
+        )?;
         for (field, v) in [
             ("supervisor.plan_timeout_ms", sv.plan_timeout_ms),
             ("supervisor.motion_timeout_ms", sv.motion_timeout_ms),
