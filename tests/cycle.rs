@@ -168,10 +168,11 @@ fn every_catalog_part_runs_a_full_cycle_through_the_real_processes() {
             "{part}: {grades:?}"
         );
     }
-    // Cycles that succeeded went through the regrasp and the hand-off.
-    assert!(
-        report.successes >= 1,
-        "no cycle succeeded:\n{}",
+    // Every cycle succeeded (re-drops allowed), through the regrasp and the hand-off.
+    assert_eq!(
+        report.successes,
+        10,
+        "not every cycle succeeded:\n{}",
         runlog::table(&report)
     );
     let t = run.transitions();
