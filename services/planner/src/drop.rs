@@ -34,7 +34,7 @@
 
 use crate::jig::Grid;
 use crate::part::Part;
-use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use softjig_shared::rng::Rng;
 use std::collections::HashMap;
 
@@ -189,6 +189,23 @@ impl PartSurface {
     pub fn is_empty(&self) -> bool {
         self.patches.is_empty()
     }
+}
+
+/// `pose` with a release error: a position error of σ = `sigma_m` along each axis and a turn
+/// of σ = `sigma_rad` about a random axis (the grasp uncertainty at release).
+pub fn perturbed(
+    pose: &Isometry3<f64>,
+    sigma_m: f64,
+    sigma_rad: f64,
+    rng: &mut Rng,
+) -> Isometry3<f64> {
+    let dp = Vector3::new(rng.normal(), rng.normal(), rng.normal()) * sigma_m;
+    let axis = Unit::new_normalize(Vector3::new(rng.normal(), rng.normal(), rng.normal()));
+    let turn = UnitQuaternion::from_axis_angle(&axis, sigma_rad * rng.normal());
+    Isometry3::from_parts(
+        Translation3::from(pose.translation.vector + dp),
+        turn * pose.rotation,
+    )
 }
 
 /// The rigid part's state: COM position, orientation, momentum, angular momentum.

@@ -12,7 +12,7 @@
 //! stability term. A depth where no test accepts any seat is not eligible. Ties go to the
 //! shallower depth (less stamping travel, more access).
 
-use crate::drop::{DropParams, PartSurface, WhatIf, drop_part};
+use crate::drop::{DropParams, PartSurface, WhatIf, drop_part, perturbed};
 use crate::grasp::{self, GraspCandidate, Gripper, JigShape};
 use crate::jig::{Jig, SurfaceKind};
 use crate::part::Part;
@@ -381,17 +381,8 @@ impl Planner {
             let release = if trial == 0 {
                 ddp
             } else {
-                let dp = Vector3::new(rng.normal(), rng.normal(), rng.normal())
-                    * (pc.drop_check_sigma_mm * 1e-3);
-                let axis = Vector3::new(rng.normal(), rng.normal(), rng.normal());
-                let turn = UnitQuaternion::from_axis_angle(
-                    &nalgebra::Unit::new_normalize(axis),
-                    pc.drop_check_sigma_deg.to_radians() * rng.normal(),
-                );
-                Isometry3::from_parts(
-                    Translation3::from(ddp.translation.vector + dp),
-                    turn * ddp.rotation,
-                )
+                let (sm, sr) = (pc.drop_check_sigma_mm, pc.drop_check_sigma_deg);
+                perturbed(&ddp, sm * 1e-3, sr.to_radians(), &mut rng)
             };
             drop_part(&grid, part, surface, &release, &params, &mut rng).is_ok_and(|out| {
                 let (pe, ae) = part.pose_error(spp, &out.pose);

@@ -11,12 +11,12 @@
 //! jammed surface), `TRIALS=n` (after the exact release, n − 1 more with the grasp uncertainty), `SLIP`
 //! (mm along +x, as the twin's failed-drop fault).
 
-use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Translation3, Vector3};
 use softjig_planner::part::Part;
 use softjig_planner::plan::Planner;
 use softjig_shared::config::{CellConfig, PartCatalog};
 use softjig_shared::rng::Rng;
-use softjig_simcell::drop::{DropParams, PartSurface, WhatIf, drop_part};
+use softjig_simcell::drop::{DropParams, PartSurface, WhatIf, drop_part, perturbed};
 use softjig_simcell::jig::JigModel;
 
 fn env(k: &str) -> Option<f64> {
@@ -104,17 +104,9 @@ fn main() {
             let release = if trial == 0 {
                 release
             } else {
-                let dp = Vector3::new(rng.normal(), rng.normal(), rng.normal())
-                    * (cell.twin.release_sigma_mm * 1e-3);
-                let axis = Vector3::new(rng.normal(), rng.normal(), rng.normal());
-                let turn = UnitQuaternion::from_axis_angle(
-                    &Unit::new_normalize(axis),
-                    cell.twin.release_sigma_deg.to_radians() * rng.normal(),
-                );
-                Isometry3::from_parts(
-                    Translation3::from(release.translation.vector + dp),
-                    turn * release.rotation,
-                )
+                let t = &cell.twin;
+                let (sm, sr) = (t.release_sigma_mm * 1e-3, t.release_sigma_deg.to_radians());
+                perturbed(&release, sm, sr, &mut rng)
             };
             let t0 = std::time::Instant::now();
             let out = drop_part(&jig.surface, &part, &sp, &release, &params, &mut rng).unwrap();

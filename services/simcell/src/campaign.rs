@@ -8,9 +8,9 @@
 //! Every trial draws from its own generator seeded by (seed, part, trial), so the result does not
 //! depend on how trials are spread over threads: same seed, same campaign.
 
-use crate::drop::{DropParams, PartSurface, WhatIf, drop_part};
+use crate::drop::{DropParams, PartSurface, WhatIf, drop_part, perturbed};
 use crate::jig::JigModel;
-use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
+use nalgebra::Isometry3;
 use serde::Serialize;
 use softjig_planner::part::Part;
 use softjig_planner::plan::Planner;
@@ -137,16 +137,7 @@ pub fn run(
                             seed ^ part_key(&pr.part.id)
                                 ^ (t as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
                         );
-                        let dp = Vector3::new(rng.normal(), rng.normal(), rng.normal()) * sigma_m;
-                        let axis = Vector3::new(rng.normal(), rng.normal(), rng.normal());
-                        let turn = UnitQuaternion::from_axis_angle(
-                            &Unit::new_normalize(axis),
-                            sigma_rad * rng.normal(),
-                        );
-                        let release = Isometry3::from_parts(
-                            Translation3::from(pr.ddp.translation.vector + dp),
-                            turn * pr.ddp.rotation,
-                        );
+                        let release = perturbed(&pr.ddp, sigma_m, sigma_rad, &mut rng);
                         let r = drop_part(
                             &pr.surface,
                             &pr.part,

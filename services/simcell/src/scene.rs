@@ -21,7 +21,7 @@
 use crate::drop::{self, DropParams, WhatIf};
 use crate::jig::{JigModel, Phase};
 use crate::robot::Graspable;
-use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use parry3d::query::{Ray, RayCast};
 use parry3d::shape::TriMesh;
 use softjig_planner::part::Part;
@@ -188,12 +188,9 @@ impl Scene {
             .unwrap_or_else(UnitQuaternion::identity);
         let t = &self.cell.twin;
         let (sm, sr) = (t.release_sigma_mm * 1e-3, t.release_sigma_deg.to_radians());
-        let r = &mut self.rng;
-        let dp = Vector3::new(r.normal(), r.normal(), r.normal()) * sm;
-        let axis = Unit::new_normalize(Vector3::new(r.normal(), r.normal(), r.normal()));
-        let rot = UnitQuaternion::from_axis_angle(&axis, sr * r.normal()) * rot;
-        let at = vec3(mm_to_m(self.cell.supervisor.pick_station_mm)) - self.origin + dp;
-        let pose = Isometry3::from_parts(Translation3::from(at), rot);
+        let at = vec3(mm_to_m(self.cell.supervisor.pick_station_mm)) - self.origin;
+        let station = Isometry3::from_parts(Translation3::from(at), rot);
+        let pose = drop::perturbed(&station, sm, sr, &mut self.rng);
         self.part = Some(PartInWorld {
             part,
             mesh,
