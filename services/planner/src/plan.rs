@@ -11,6 +11,10 @@
 //! 0.5·M / max M_polygon; every wrench-stable depth outranks every polygon-only one on the
 //! stability term. A depth where no test accepts any seat is not eligible. Ties go to the
 //! shallower depth (less stamping travel, more access).
+//!
+//! **Drop check** (ours): the eligible depths, best first, have their seat dropped in
+//! simulation ([`crate::drop`]) until one lands every drop; D* is the first depth with the most
+//! landings. A seat at rest is not always one a drop from the DDP reaches.
 
 use crate::drop::{DropParams, PartSurface, WhatIf, drop_part, perturbed};
 use crate::grasp::{self, GraspCandidate, Gripper, JigShape};

@@ -457,8 +457,9 @@ impl Cycle {
         }
     }
 
-    /// The cycle's plan has come: recorded, checked, kept; and the next part's plan is
-    /// requested, so that the planner works while this part cycles.
+    /// The cycle's plan has come: recorded, checked, kept; and the next parts' plans are
+    /// requested (`supervisor.plan_lookahead`), so that the planner works while this part
+    /// cycles.
     fn accept_plan(
         &mut self,
         p: &CavityPlan,
