@@ -338,7 +338,7 @@ const SETTLE_SINK: f64 = 0.02e-3;
 /// balanced on one point, or a roller on a slope, passes a friction-cone test yet tips or rolls
 /// away once dropped. A local minimum of the energy is stable for any friction, rolling
 /// included. The surface is a penalty on the samples' penetration pᵢ along the normal: the
-/// energy U = z_com + Σ pᵢ² / (2 s), in units of the weight with s = [`SETTLE_SINK`], is
+/// energy U = z_com + Σ pᵢ² / (2 s), in units of the weight with s = `SETTLE_SINK`, is
 /// minimised by Levenberg–Marquardt over the six rigid-body motions about the COM, each step at
 /// most 1 mm.
 pub fn settle(
