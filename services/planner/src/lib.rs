@@ -10,7 +10,7 @@
 //! poses seated at their lowest COM and their contacts; [`stability`] is the two-stage test
 //! (wrench space by a conic program, margin, support-polygon fallback); [`grasp`] samples
 //! antipodal grasps and checks them with parry3d; [`plan`] scans the depths and picks D*,
-//! checking the candidates by simulated drops ([`drop`], the model the twin drops parts with).
+//! checking the candidates by simulated drops ([`drop`](mod@drop), the model the twin drops parts with).
 //! [`service`] answers plan requests over iceoryx2; [`cli`] is `planner plan|stability`.
 
 pub mod cli;

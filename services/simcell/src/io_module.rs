@@ -1,5 +1,5 @@
 //! The twin's I/O module: a Modbus TCP server on loopback with the cell's register map, driving
-//! the [`Pneumatics`](crate::pneumatics::Pneumatics) model. The vacuum driver talks to it exactly
+//! the [`Pneumatics`] model. The vacuum driver talks to it exactly
 //! as to the real module, so its protocol path runs in sim too.
 //!
 //! Register map (addresses from `[io]` in `cell.toml`): two coils (vacuum valve, reset valve,

@@ -5,7 +5,7 @@
 //! Models: [`pneumatics`] (the bag's pressure), [`io_module`] (the Modbus TCP I/O module
 //! serving the cell's register map), [`robot`] (tracks the setpoint stream with a lag, carries
 //! the stamp), [`jig`] (the membrane's height field: stamped, jammed, reset), [`camera`] (the
-//! depth camera's ray cast), [`drop`] (the part's drop onto the compliant membrane: the
+//! depth camera's ray cast), [`drop`](mod@drop) (the part's drop onto the compliant membrane: the
 //! planner's model, which its drop check uses too) and [`campaign`] (drop trials per part).
 //!
 //! As a process (node `simcell`) it serves the I/O module, runs the robot thread (500 Hz) and

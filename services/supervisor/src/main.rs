@@ -26,7 +26,7 @@ struct Cli {
     /// The run's seed (recorded in the run log; the twin seeds its draws with it).
     #[arg(long, env = "SOFTJIG_SEED", default_value_t = 1)]
     seed: u64,
-    /// The run directory; default runs/run-<unix time> under the current directory.
+    /// The run directory; default `runs/run-<unix time>` under the current directory.
     #[arg(long, env = "SOFTJIG_RUN_DIR")]
     run_dir: Option<PathBuf>,
 }
