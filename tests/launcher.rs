@@ -1,6 +1,7 @@
 //! The launcher, through the xtask library, on the real sim topology and the real binaries:
 //! readiness comes from heartbeats (no sleeps), SIGINT stops everything cleanly, a SIGKILLed
-//! service is reported and cleaned up, and no process or iceoryx2 file survives.
+//! service is reported and cleaned up, a SIGKILLed launcher takes its services with it, and no
+//! process or iceoryx2 file survives.
 
 use softjig_shared::config::Topology;
 use softjig_shared::ipc;
@@ -217,4 +218,75 @@ fn a_service_run_on_its_own_leaves_no_shared_memory_after_ctrl_c() {
     assert!(child.0.wait().expect("exit").success());
     let left = ipc::leftovers(&instance).expect("scan");
     assert!(left.is_empty(), "left behind: {left:?}");
+}
+
+#[test]
+fn a_sigkilled_launcher_takes_its_services_with_it() {
+    use std::io::{BufRead, BufReader};
+    let dir = TempDir::new("orphans");
+    let cell = cell_config_with_port(&dir, free_port());
+    let topology = softjig_tests::sim_topology_with_cell(&dir, &cell);
+    let instance = unique_instance("orphans");
+    let _files = softjig_tests::InstanceGuard(instance.clone());
+    let mut launcher = softjig_tests::ChildGuard(
+        std::process::Command::new(bin_dir().join("xtask"))
+            .args(["sim", "--no-build", "--parts", "a", "--instance", &instance])
+            .arg("--topology")
+            .arg(&topology)
+            .arg("--log-dir")
+            .arg(dir.path())
+            .arg("--run-dir")
+            .arg(dir.path().join("run"))
+            .env("SOFTJIG_LOG", "warn")
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("xtask sim"),
+    );
+    // Should the test fail, the services it saw started are stopped anyway.
+    struct Services(Vec<u32>);
+    impl Drop for Services {
+        fn drop(&mut self) {
+            for &pid in &self.0 {
+                if process_exists(pid) {
+                    // SAFETY: kill(2) on a pid this test saw its launcher start.
+                    unsafe { libc::kill(pid as i32, libc::SIGTERM) };
+                }
+            }
+        }
+    }
+    let mut services = Services(Vec::new());
+    let out = BufReader::new(launcher.0.stdout.take().expect("stdout"));
+    for line in out.lines() {
+        let line = line.expect("launcher output");
+        if line.contains(" started ") {
+            let pid = line.rsplit(' ').next().unwrap().parse().expect("pid");
+            services.0.push(pid);
+        }
+        if line.contains("all processes ready") {
+            break;
+        }
+    }
+    let pids = services.0.clone();
+    assert_eq!(pids.len(), 6, "{pids:?}");
+    launcher.0.kill().expect("SIGKILL the launcher");
+    launcher.0.wait().expect("reap the launcher");
+    // The kernel's SIGTERM (the launcher's death) ends each service; each removes its files.
+    let start = std::time::Instant::now();
+    loop {
+        let alive: Vec<u32> = pids
+            .iter()
+            .copied()
+            .filter(|&p| process_exists(p))
+            .collect();
+        let left = ipc::leftovers(&instance).expect("scan");
+        if alive.is_empty() && left.is_empty() {
+            break;
+        }
+        assert!(
+            start.elapsed() < std::time::Duration::from_secs(15),
+            "15 s after the launcher's SIGKILL: alive {alive:?}, left behind {left:?}"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
 }

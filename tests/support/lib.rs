@@ -80,10 +80,19 @@ impl Drop for TempDir {
     }
 }
 
-/// True while a process with `pid` exists.
+/// True while a process with `pid` runs: it exists and is not a zombie (an orphan that exited
+/// stays one until PID 1 reaps it, which not every container's init does promptly).
 pub fn process_exists(pid: u32) -> bool {
     // SAFETY: signal 0 only checks for existence and permission.
-    unsafe { libc::kill(pid as i32, 0) == 0 }
+    if unsafe { libc::kill(pid as i32, 0) } != 0 {
+        return false;
+    }
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    // The state follows the parenthesised command name, which may itself contain spaces.
+    let state = stat
+        .rsplit_once(')')
+        .and_then(|(_, rest)| rest.trim_start().chars().next());
+    state != Some('Z')
 }
 
 /// A 64-bit FNV-1a digest, to compare data that crossed a process boundary.
