@@ -501,24 +501,7 @@ impl Launch<'_> {
             .stdin(Stdio::null())
             // Own process group: the terminal's Ctrl-C reaches only the launcher.
             .process_group(0);
-        let launcher = std::process::id();
-        // SAFETY: between fork and exec the closure calls only prctl(2) and getppid(2), which
-        // are async-signal-safe, and allocates nothing.
-        unsafe {
-            cmd.pre_exec(move || {
-                // Should the launcher die, even by SIGKILL, the kernel sends the service SIGTERM,
-                // on which it shuts down cleanly (its iceoryx2 files with it). The signal follows
-                // the spawning thread: launch() spawns every process from its caller's thread.
-                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
-                    return Err(std::io::Error::last_os_error());
-                }
-                // The launcher died before the prctl: do not start an orphan.
-                if libc::getppid() as u32 != launcher {
-                    return Err(std::io::Error::from_raw_os_error(libc::ESRCH));
-                }
-                Ok(())
-            });
-        }
+        die_with_launcher(&mut cmd);
         if let Some(dir) = &opts.log_dir {
             let path = dir.join(format!("{}.log", p.cfg.name));
             let file = File::options()
@@ -722,6 +705,27 @@ fn rerun_for(sink: &Sink, process: &str) -> String {
         Sink::Save(dir) => format!("save:{}", dir.join(format!("{process}.rrd")).display()),
         Sink::Connect(addr) => format!("connect:{addr}"),
         Sink::Spawn => "spawn".into(),
+    }
+}
+
+/// Makes the child `cmd` starts end with the launcher: should the launcher die, even by
+/// SIGKILL, the kernel sends the child SIGTERM, on which a service shuts down cleanly (its
+/// iceoryx2 files with it). The signal follows the spawning thread: launch() spawns every
+/// process from its caller's thread. A child whose launcher is already gone does not start.
+pub fn die_with_launcher(cmd: &mut Command) {
+    let launcher = std::process::id();
+    // SAFETY: between fork and exec the closure calls only prctl(2) and getppid(2), which are
+    // async-signal-safe, and allocates nothing.
+    unsafe {
+        cmd.pre_exec(move || {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            if libc::getppid() as u32 != launcher {
+                return Err(std::io::Error::from_raw_os_error(libc::ESRCH));
+            }
+            Ok(())
+        });
     }
 }
 

@@ -55,6 +55,7 @@ impl RerunPeer {
             .env("RERUN_ANALYTICS", "off")
             .stdin(Stdio::null())
             .process_group(0);
+        crate::launch::die_with_launcher(&mut cmd);
         if let Some(path) = save {
             if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
                 std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
