@@ -204,9 +204,27 @@ fn main() -> ExitCode {
     }
 }
 
+/// The cargo that runs us, in the workspace. Without the variables `cargo run` set for xtask
+/// itself (`CARGO_PKG_*`, `CARGO_MANIFEST_*`, ...): they leak into the build's fingerprints, and
+/// every `cargo xtask sim` after a plain `cargo build` (and the reverse) rebuilt the services.
 fn cargo() -> Command {
     let mut cmd = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()));
     cmd.current_dir(paths::workspace_root());
+    for (key, _) in std::env::vars_os() {
+        let k = key.to_string_lossy();
+        if [
+            "CARGO_PKG_",
+            "CARGO_MANIFEST_",
+            "CARGO_CRATE_",
+            "CARGO_BIN_",
+            "CARGO_PRIMARY_",
+        ]
+        .iter()
+        .any(|p| k.starts_with(p))
+        {
+            cmd.env_remove(&key);
+        }
+    }
     cmd
 }
 
