@@ -43,6 +43,20 @@ pub struct Camera {
     pub noise_k: f64,
     /// Fraction of pixels dropped.
     pub dropout: f64,
+    noise: NoiseTable,
+}
+
+/// The number of N(0, 1) draws the depth noise is read from, more than a frame's pixels.
+const NOISE_TABLE: usize = 1 << 20;
+
+/// The depth noise's N(0, 1) draws (seeded from `twin.seed`).
+#[derive(Clone)]
+struct NoiseTable(std::sync::Arc<[f32]>);
+
+impl std::fmt::Debug for NoiseTable {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "NoiseTable({} draws)", self.0.len())
+    }
 }
 
 impl Camera {
@@ -77,6 +91,10 @@ impl Camera {
             range: (c.min_depth_mm * 1e-3, c.max_depth_mm * 1e-3),
             noise_k: cell.twin.depth_noise_mm_per_m2 * 1e-3,
             dropout: cell.twin.dropout_fraction,
+            noise: {
+                let mut rng = Rng::new(cell.twin.seed ^ 0x0015_E0DE);
+                NoiseTable((0..NOISE_TABLE).map(|_| rng.normal() as f32).collect())
+            },
         }
     }
 
@@ -88,8 +106,7 @@ impl Camera {
         u: f64,
         v: f64,
     ) -> Option<f64> {
-        let dir_c = Vector3::new((u - self.cx) / self.fx, (v - self.cy) / self.fy, 1.0);
-        let d = self.pose.rotation * dir_c; // p(s) = o + s d, s = depth
+        let d = self.ray(u, v); // p(s) = o + s d, s = depth
         let o = self.pose.translation.vector;
         let mut best = self.jig_hit(jig, &(o - self.jig), &d);
         if let Some((mesh, pose)) = part {
@@ -157,17 +174,142 @@ impl Camera {
         rng: &mut Rng,
         out: &mut Vec<CloudPoint>,
     ) {
+        self.render_with(&mut DepthImage::default(), jig, part, rng, out);
+    }
+
+    /// [`render`](Self::render), keeping the noiseless depth image in `image` between frames:
+    /// only what changed since the last frame is ray-cast again (the pixels that see the part
+    /// of the membrane that moved, and those that see the part), then fresh noise and dropouts
+    /// are drawn. The frame is the one `render` gives with the same `rng`, bit for bit.
+    pub fn render_with(
+        &self,
+        image: &mut DepthImage,
+        jig: &JigModel,
+        part: Option<(&TriMesh, &Isometry3<f64>)>,
+        rng: &mut Rng,
+        out: &mut Vec<CloudPoint>,
+    ) {
+        let n_px = self.width * self.height;
+        let o_jig = self.pose.translation.vector - self.jig;
+        let fresh = image.jig_hit.len() != n_px || image.surface.len() != jig.surface.z.len();
+        let moved = if fresh {
+            image.jig_hit = vec![f64::INFINITY; n_px];
+            Some((0..self.height, 0..self.width))
+        } else {
+            self.seeing_change(&image.surface, jig)
+        };
+        if let Some((rows, cols)) = moved.clone() {
+            for v in rows {
+                for u in cols.clone() {
+                    let d = self.ray(u as f64, v as f64);
+                    image.jig_hit[v * self.width + u] =
+                        self.jig_hit(jig, &o_jig, &d).unwrap_or(f64::INFINITY);
+                }
+            }
+            image.surface.clone_from(&jig.surface.z);
+        }
+        let key = part.map(|(mesh, pose)| {
+            let b = mesh.local_aabb();
+            let aabb = [b.mins.x, b.mins.y, b.mins.z, b.maxs.x, b.maxs.y, b.maxs.z];
+            (*pose, aabb, mesh.vertices().len())
+        });
+        if moved.is_some() || key != image.part_key {
+            image.depth.resize(n_px, f64::INFINITY);
+            // The membrane alone where it moved and where the part was, then the part.
+            for (rows, cols) in [moved.unwrap_or_default(), image.part_px.clone()] {
+                for v in rows {
+                    for u in cols.clone() {
+                        let k = v * self.width + u;
+                        image.depth[k] = self.valid(image.jig_hit[k]);
+                    }
+                }
+            }
+            image.part_px = Default::default();
+            if let Some((mesh, pose)) = part {
+                let inv = pose.inverse();
+                let ol = inv * Point3::from(o_jig);
+                let b = mesh.local_aabb();
+                let (rows, cols) = self.project((0..8).map(|i| {
+                    let pick = |bit: usize, lo: f32, hi: f32| {
+                        f64::from(if i & bit == 0 { lo } else { hi })
+                    };
+                    pose * Point3::new(
+                        pick(1, b.mins.x, b.maxs.x),
+                        pick(2, b.mins.y, b.maxs.y),
+                        pick(4, b.mins.z, b.maxs.z),
+                    )
+                }));
+                for v in rows.clone() {
+                    for u in cols.clone() {
+                        let dl = inv.rotation * self.ray(u as f64, v as f64);
+                        let ray = Ray::new(
+                            Vector::new(ol.x as f32, ol.y as f32, ol.z as f32),
+                            Vector::new(dl.x as f32, dl.y as f32, dl.z as f32),
+                        );
+                        if let Some(s) = mesh.cast_local_ray(&ray, 10.0, true) {
+                            let k = v * self.width + u;
+                            image.depth[k] = self.valid(image.jig_hit[k].min(s as f64));
+                        }
+                    }
+                }
+                image.part_px = (rows, cols);
+            }
+            image.part_key = key;
+        }
+        self.expose(|k| Some(image.depth[k]).filter(|z| z.is_finite()), rng, out);
+    }
+
+    /// The pixels whose rays can meet the membrane where it differs from `before`: the box over
+    /// the changed nodes and their cells (bilinear interpolation reads a node's neighbours),
+    /// from 1 cm below the lowest height to the top the march starts at; `None` if none did.
+    fn seeing_change(&self, before: &[f64], jig: &JigModel) -> Option<Pixels> {
+        let g = &jig.surface;
+        let (mut i0, mut i1, mut j0, mut j1) = (usize::MAX, 0, usize::MAX, 0);
+        let mut lo = f64::MAX;
+        for (k, (a, b)) in before.iter().zip(&g.z).enumerate() {
+            if a != b {
+                let (i, j) = (k / g.n, k % g.n);
+                (i0, i1, j0, j1) = (i0.min(i), i1.max(i), j0.min(j), j1.max(j));
+                lo = lo.min(*a).min(*b);
+            }
+        }
+        if i0 == usize::MAX {
+            return None;
+        }
+        let last = g.n - 1;
+        let (x0, x1) = (g.coord(j0.saturating_sub(1)), g.coord((j1 + 1).min(last)));
+        let (y0, y1) = (g.coord(i0.saturating_sub(1)), g.coord((i1 + 1).min(last)));
+        let (z0, z1) = (lo - 0.01, jig.jig.dome_top + 0.005);
+        Some(self.project((0..8).map(|i| {
+            let pick = |bit: usize, a: f64, b: f64| if i & bit == 0 { a } else { b };
+            Point3::new(pick(1, x0, x1), pick(2, y0, y1), pick(4, z0, z1))
+        })))
+    }
+
+    /// The frame from a noiseless depth per pixel (row-major index): dropouts, then the depth
+    /// noise, then the points. The noise comes from [`NOISE_TABLE`] N(0, 1) draws made once,
+    /// a frame reading them in order from a random start: within a frame every pixel has its
+    /// own draw; drawing ~400k normals per frame at 30 Hz cost the twin a third of a core.
+    fn expose(
+        &self,
+        depth: impl Fn(usize) -> Option<f64>,
+        rng: &mut Rng,
+        out: &mut Vec<CloudPoint>,
+    ) {
+        let table = &self.noise.0;
+        let mut next = rng.below(table.len());
         out.clear();
         for v in 0..self.height {
             for u in 0..self.width {
                 if rng.uniform() < self.dropout {
                     continue;
                 }
-                let (uf, vf) = (u as f64, v as f64);
-                let Some(z) = self.depth(jig, part, uf, vf) else {
+                let Some(z) = depth(v * self.width + u) else {
                     continue;
                 };
-                let z = z + self.noise_k * z * z * rng.normal();
+                let (uf, vf) = (u as f64, v as f64);
+                let z = z + self.noise_k * z * z * f64::from(table[next]);
+                next = (next + 1) % table.len();
                 out.push(CloudPoint {
                     xyz_m: [
                         ((uf - self.cx) / self.fx * z) as f32,
@@ -178,11 +320,142 @@ impl Camera {
             }
         }
     }
+
+    /// Pixel (u, v)'s ray direction in the world (jig axes), depth-parametrised.
+    fn ray(&self, u: f64, v: f64) -> Vector3<f64> {
+        self.pose.rotation * Vector3::new((u - self.cx) / self.fx, (v - self.cy) / self.fy, 1.0)
+    }
+
+    /// A depth inside the valid range, or infinity (no return).
+    fn valid(&self, s: f64) -> f64 {
+        if (self.range.0..=self.range.1).contains(&s) {
+            s
+        } else {
+            f64::INFINITY
+        }
+    }
+
+    /// The pixels that can see a convex body with these corners (jig frame): the image
+    /// rectangle around their projections, with a pixel of margin for the f32 rays and
+    /// rounding, or the whole image when a corner is not in front of the camera.
+    fn project(&self, corners: impl IntoIterator<Item = Point3<f64>>) -> Pixels {
+        let to_camera = self.pose.inverse();
+        let (mut u0, mut u1, mut v0, mut v1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+        for p in corners {
+            let c = to_camera * (p + self.jig);
+            if c.z <= 1e-6 {
+                return (0..self.height, 0..self.width);
+            }
+            let (u, v) = (self.fx * c.x / c.z + self.cx, self.fy * c.y / c.z + self.cy);
+            (u0, u1, v0, v1) = (u0.min(u), u1.max(u), v0.min(v), v1.max(v));
+        }
+        let clamp = |x: f64, n: usize| x.clamp(0.0, n as f64) as usize;
+        (
+            clamp(v0.floor() - 1.0, self.height)..clamp(v1.ceil() + 2.0, self.height),
+            clamp(u0.floor() - 1.0, self.width)..clamp(u1.ceil() + 2.0, self.width),
+        )
+    }
+}
+
+/// Image rows and columns.
+type Pixels = (std::ops::Range<usize>, std::ops::Range<usize>);
+
+/// The camera's noiseless depth image of the scene it last rendered: what
+/// [`Camera::render_with`] keeps between frames so that a still scene costs only its noise.
+#[derive(Debug, Clone, Default)]
+pub struct DepthImage {
+    /// The membrane's heights the image was cast against.
+    surface: Vec<f64>,
+    /// Per pixel (row-major): the ray's depth to the membrane or the table, m (∞: none).
+    jig_hit: Vec<f64>,
+    /// The part it was cast with: its pose, bounding box and vertex count.
+    part_key: Option<(Isometry3<f64>, [f32; 6], usize)>,
+    /// The pixels the part's cast covered.
+    part_px: Pixels,
+    /// Per pixel: the first surface's depth inside the valid range, m (∞: no return).
+    depth: Vec<f64>,
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The frame as the camera sees it pixel by pixel through [`Camera::depth`], nothing kept.
+    fn reference(
+        cam: &Camera,
+        jig: &JigModel,
+        part: Option<(&TriMesh, &Isometry3<f64>)>,
+        rng: &mut Rng,
+    ) -> Vec<CloudPoint> {
+        let mut out = Vec::new();
+        let depth = |k: usize| cam.depth(jig, part, (k % cam.width) as f64, (k / cam.width) as f64);
+        cam.expose(depth, rng, &mut out);
+        out
+    }
+
+    #[test]
+    fn a_kept_depth_image_gives_the_frames_a_fresh_cast_gives() {
+        let cell = CellConfig::default();
+        let mut cam = Camera::new(&cell);
+        // A quarter of the resolution, the same field of view.
+        (cam.width, cam.height) = (cam.width / 4, cam.height / 4);
+        (cam.fx, cam.fy, cam.cx, cam.cy) = (cam.fx / 4.0, cam.fy / 4.0, cam.cx / 4.0, cam.cy / 4.0);
+        let (v, t) = parry3d::shape::Cuboid::new(Vector::new(0.02, 0.01, 0.005)).to_trimesh();
+        let block = TriMesh::new(v, t).unwrap();
+        let (v, t) = parry3d::shape::Cuboid::new(Vector::new(0.01, 0.01, 0.01)).to_trimesh();
+        let cube = TriMesh::new(v, t).unwrap();
+        let above = Isometry3::translation(0.0, 0.0, 0.08);
+        let tilted = Isometry3::new(Vector3::new(0.01, -0.02, 0.06), Vector3::new(0.3, 0.1, 0.5));
+        let mut jig = JigModel::new(&cell);
+        let top = jig.jig.dome_top;
+        let edge = jig.surface.half - 0.01;
+        let (jam, reset) = (
+            cell.jig.jam_threshold_kpa - 5.0,
+            cell.twin.reset_pressure_kpa + 1.0,
+        );
+        type Scene<'a> = (
+            Option<(f64, Option<[f64; 3]>)>,
+            Option<(&'a TriMesh, &'a Isometry3<f64>)>,
+        );
+        // Still, the part arriving and moving, a soft press (a local change) made deeper,
+        // the jam (everywhere), the part swapped for another at the same pose, the reset, a
+        // press at the grid's edge, the part gone.
+        let scenes: [Scene; 11] = [
+            (None, None),
+            (None, None),
+            (None, Some((&block, &above))),
+            (None, Some((&block, &tilted))),
+            (
+                Some((0.0, Some([0.03, 0.01, top - 0.008]))),
+                Some((&block, &tilted)),
+            ),
+            (
+                Some((0.0, Some([0.03, 0.01, top - 0.015]))),
+                Some((&block, &tilted)),
+            ),
+            (Some((jam, None)), Some((&block, &tilted))),
+            (None, Some((&cube, &tilted))),
+            (Some((reset, None)), Some((&cube, &tilted))),
+            (Some((0.0, Some([edge, -0.02, 0.0]))), Some((&cube, &above))),
+            (None, None),
+        ];
+        let (mut a, mut b) = (Rng::new(11), Rng::new(11));
+        let (mut image, mut kept) = (DepthImage::default(), Vec::new());
+        for (k, (step, part)) in scenes.into_iter().enumerate() {
+            if let Some((kpa, stamp)) = step {
+                jig.step(0.01, kpa, stamp);
+            }
+            cam.render_with(&mut image, &jig, part, &mut a, &mut kept);
+            let fresh = reference(&cam, &jig, part, &mut b);
+            assert!(fresh.len() > cam.width * cam.height / 2, "scene {k}");
+            assert!(
+                kept == fresh,
+                "scene {k}: {} vs {} points",
+                kept.len(),
+                fresh.len()
+            );
+        }
+    }
 
     #[test]
     fn cloud_of_the_undisturbed_dome_matches_the_analytic_surface_within_its_noise() {

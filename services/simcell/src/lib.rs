@@ -139,6 +139,8 @@ fn world_thread(
     let cam = camera::Camera::new(cell);
     let mut rng = softjig_shared::rng::Rng::new(cell.twin.seed ^ 0xCA3E);
     let mut frame = Vec::with_capacity(softjig_shared::MAX_CLOUD_POINTS);
+    // The noiseless depth image between frames: a still scene is not ray-cast again.
+    let mut image = camera::DepthImage::default();
     let (mut last, mut seq) = (softjig_shared::time::monotonic_ns(), 0u64);
     let c = &cell.camera;
     while !stop.load(std::sync::atomic::Ordering::Relaxed) {
@@ -181,7 +183,7 @@ fn world_thread(
             .as_ref()
             .zip(pose.as_ref())
             .map(|(p, pose)| (&p.mesh, pose));
-        cam.render(&scene.jig, part, &mut rng, &mut frame);
+        cam.render_with(&mut image, &scene.jig, part, &mut rng, &mut frame);
         seq += 1;
         // Once a second: the cloud and the ground truth to rerun (not a real-time thread).
         if let Some(rec) = rec
