@@ -159,8 +159,8 @@ pub fn run_cycles(
     let mut last_beat: BTreeMap<ServiceId, u64> =
         critical.iter().map(|s| (*s, monotonic_ns())).collect();
     // iceoryx2's dead-node detection: a critical service whose node turns dead (SIGKILL, a
-    // crash) is noticed within a tick, before its heartbeat deadline; nodes already dead at the
-    // start (an earlier run's) do not count.
+    // crash) is noticed once its heartbeat is overdue, before its heartbeat deadline; nodes
+    // already dead at the start (an earlier run's) do not count.
     let stale: Vec<String> = ipc::dead_nodes(&rt.instance)?
         .into_iter()
         .map(|(id, _)| id)
@@ -172,7 +172,9 @@ pub fn run_cycles(
             .find(|(_, name)| critical.iter().any(|s| s.name() == name))
             .map(|(_, name)| format!("{name} died (its iceoryx2 node is dead)")))
     };
-    let mut ticks = 0u64;
+    // A heartbeat this late sends the supervisor to iceoryx2's node list (listing on every
+    // tick cost it a third of a core).
+    let overdue_ns = rt.cell.timing.heartbeat_period_ms * 1_000_000 * 3 / 2;
 
     let waitset = WaitSetBuilder::new()
         .create::<Ipc>()
@@ -239,13 +241,12 @@ pub fn run_cycles(
             }
         }
         if id.has_event_from(&tick) {
-            ticks += 1;
-            if ticks.is_multiple_of(2)
+            let recv = monotonic_ns();
+            if last_beat.values().any(|t| recv - t > overdue_ns)
                 && let Some(why) = died()?
             {
                 cycle.fault(&why, now, &mut cmds, &mut recs);
             }
-            let recv = monotonic_ns();
             if let Some((s, t)) = last_beat.iter().find(|(_, t)| recv - **t > timeout_ns) {
                 let why = format!(
                     "lost the heartbeat of {} ({} ms without one)",
