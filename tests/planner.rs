@@ -334,18 +334,19 @@ fn planner_process_answers_a_plan_request_over_iceoryx2() {
     let _g = waitset
         .attach_notification(plans.listener())
         .expect("attach");
-    let deadline = Instant::now() + Duration::from_secs(60);
+    let deadline = Instant::now() + Duration::from_secs(180);
     let mut got: Vec<softjig_shared::msg::CavityPlan> = Vec::new();
-    while got.len() < 2 && Instant::now() < deadline {
+    while got.len() < 3 && Instant::now() < deadline {
         // Re-sent until answered: a request sent before the planner subscribed is not seen;
-        // the planner answers each request id once.
-        for (id, part) in [(1u64, "g"), (2, "nope")] {
+        // the planner answers each request id once. Request 3 is asked ahead (one thread).
+        for (id, part, ahead) in [(1u64, "g", false), (2, "nope", false), (3, "g", true)] {
             if !got.iter().any(|p| p.request_id == id) {
                 requests
                     .send(PlanRequest {
                         request_id: id,
                         part: Text::new(part),
                         lambda: f64::NAN,
+                        ahead,
                     })
                     .expect("send");
             }
@@ -377,6 +378,13 @@ fn planner_process_answers_a_plan_request_over_iceoryx2() {
     assert!((0.008..=0.030).contains(&ok.d_star_m));
     assert_ne!(ok.accepted_by, StabilityTest::None);
     assert!((ok.drop_height_m - 2.0 * ok.d_star_m).abs() < 1e-9);
+    // Planned on one thread, the same plan.
+    let mut ahead = *got
+        .iter()
+        .find(|p| p.request_id == 3)
+        .expect("plan asked ahead");
+    ahead.request_id = 1;
+    assert!(ahead == *ok, "one thread: {ahead:?}\ntwo: {ok:?}");
     let bad = got
         .iter()
         .find(|p| p.request_id == 2)

@@ -119,6 +119,7 @@ fn the_twins_stamped_cavity_passes_the_grader() {
                 request_id: 1,
                 part: softjig_shared::Text::new(id),
                 lambda: 0.5,
+                ahead: false,
             },
             &Ok(plan.clone()),
         );

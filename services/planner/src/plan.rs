@@ -193,6 +193,8 @@ pub struct Planner {
     pub gripper: Gripper,
     /// The jig's collision shape at each scanned depth, built on first use.
     shapes: std::sync::OnceLock<Vec<JigShape>>,
+    /// Threads a plan may use: 1 or 2 (the cell PC's budget for planning).
+    pub threads: usize,
 }
 
 /// A candidate seat: its contact model, the conic program's answer, a cheap upper bound on
@@ -335,7 +337,24 @@ impl Planner {
             gripper: Gripper::from_config(&cell.gripper, &cell.planner),
             cell: cell.clone(),
             shapes: std::sync::OnceLock::new(),
+            threads: std::thread::available_parallelism().map_or(1, |n| n.get().min(2)),
         }
+    }
+
+    /// `f` over `items` on [`threads`](Self::threads) (1 or 2), in order.
+    fn par_map<T: Sync, R: Send>(&self, items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
+        if self.threads < 2 || items.len() < 2 {
+            return items.iter().map(f).collect();
+        }
+        let half = items.len().div_ceil(2);
+        let (a, b) = items.split_at(half);
+        std::thread::scope(|s| {
+            let first = s.spawn(|| a.iter().map(&f).collect::<Vec<R>>());
+            let mut second: Vec<R> = b.iter().map(&f).collect();
+            let mut out = first.join().expect("planner worker panicked");
+            out.append(&mut second);
+            out
+        })
     }
 
     /// The scanned depths, m.
@@ -351,7 +370,7 @@ impl Planner {
     pub fn shapes(&self) -> &[JigShape] {
         self.shapes.get_or_init(|| {
             let depths = self.depths();
-            par_map(&depths, |&d| JigShape::new(&self.jig, d))
+            self.par_map(&depths, |&d| JigShape::new(&self.jig, d))
         })
     }
 
@@ -400,7 +419,10 @@ impl Planner {
             return 0;
         }
         let rest: Vec<u32> = (1..pc.drop_check_trials).collect();
-        1 + par_map(&rest, |&t| u32::from(drop(t))).iter().sum::<u32>()
+        1 + self
+            .par_map(&rest, |&t| u32::from(drop(t)))
+            .iter()
+            .sum::<u32>()
     }
 
     fn candidate(&self, seat: Seat, depth: Option<f64>, rho: f64) -> Candidate {
@@ -438,7 +460,7 @@ impl Planner {
             pc.random_orientations as usize,
             pc.seed,
         );
-        let deep: Vec<Candidate> = par_map(&rotations, |r| {
+        let deep: Vec<Candidate> = self.par_map(&rotations, |r| {
             self.candidate(seat::seat(&self.jig, None, r, &seatable, None), None, rho)
         });
         let mut order: Vec<usize> = (0..deep.len()).collect();
@@ -456,7 +478,7 @@ impl Planner {
         let tilt = pc.tilt_check_deg.to_radians();
         // Each shallow candidate sweeps the depths deepest first, so that each seat
         // warm-starts from its deeper neighbour; the candidates run in parallel.
-        let sweeps: Vec<Vec<Option<Candidate>>> = par_map(&shallow_pool, |&i| {
+        let sweeps: Vec<Vec<Option<Candidate>>> = self.par_map(&shallow_pool, |&i| {
             let mut warm = deep[i].seat.translation;
             let mut out: Vec<Option<Candidate>> = (0..depths.len()).map(|_| None).collect();
             for (k, &d) in depths.iter().enumerate().rev() {
@@ -475,7 +497,7 @@ impl Planner {
             .chain(sweeps.iter().flatten().flatten())
             .filter(|c| c.inside && c.bound > MARGIN_FLOOR)
             .collect();
-        par_map(&capable, |c| c.wrench_margin());
+        self.par_map(&capable, |c| c.wrench_margin());
         let chosen: Vec<Option<(&Candidate, Verdict)>> = depths
             .iter()
             .enumerate()
@@ -659,23 +681,6 @@ impl Planner {
             warnings: part.warnings.clone(),
         })
     }
-}
-
-/// `f` over `items` on up to two threads (the cell PC's budget for planning), in order.
-fn par_map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get().min(2));
-    if threads < 2 || items.len() < 2 {
-        return items.iter().map(f).collect();
-    }
-    let half = items.len().div_ceil(2);
-    let (a, b) = items.split_at(half);
-    std::thread::scope(|s| {
-        let first = s.spawn(|| a.iter().map(&f).collect::<Vec<R>>());
-        let mut second: Vec<R> = b.iter().map(&f).collect();
-        let mut out = first.join().expect("planner worker panicked");
-        out.append(&mut second);
-        out
-    })
 }
 
 /// The seat as a part-frame → C_f isometry.

@@ -78,6 +78,8 @@ pub fn to_wire(request: &PlanRequest, result: &Result<Plan, String>) -> CavityPl
 #[derive(Debug)]
 pub struct Worker {
     planner: Planner,
+    /// The planner's threads for a plan the cell waits for.
+    threads: usize,
     catalog: PartCatalog,
     parts: HashMap<String, Result<Part, String>>,
 }
@@ -85,8 +87,10 @@ pub struct Worker {
 impl Worker {
     /// A worker for `cell` and its catalog.
     pub fn new(cell: &CellConfig, catalog: PartCatalog) -> Self {
+        let planner = Planner::new(cell);
         Self {
-            planner: Planner::new(cell),
+            threads: planner.threads,
+            planner,
             catalog,
             parts: HashMap::new(),
         }
@@ -99,6 +103,10 @@ impl Worker {
         rec: Option<&softjig_shared::telemetry::RecordingStream>,
     ) -> Result<Plan, String> {
         let id = r.part.as_str().to_string();
+        // A plan asked ahead leaves a core to the cell: on a 2-core PC (and a VM whose host
+        // throttles it once both cores are busy) a planner on both stalls the control loop,
+        // however low its priority.
+        self.planner.threads = if r.ahead { 1 } else { self.threads };
         let lambda = if r.lambda.is_nan() {
             self.planner.cell.planner.lambda
         } else {

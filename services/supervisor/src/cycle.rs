@@ -495,6 +495,7 @@ impl Cycle {
                 request_id,
                 part: Text::new(&self.parts[index]),
                 lambda: f64::NAN,
+                ahead: true,
             }));
             self.ahead.push_back(NextPlan {
                 index,
@@ -556,6 +557,7 @@ impl Cycle {
                         request_id: id,
                         part: Text::new(self.part()),
                         lambda: f64::NAN,
+                        ahead: false,
                     }));
                     (Wait::Plan(id), sv.plan_timeout_ms)
                 }
@@ -896,8 +898,8 @@ mod tests {
         motions: usize,
         stops: usize,
         holding: Holding,
-        /// Plan requests: the cycle they were sent in, and the part.
-        requests: Vec<(u32, String)>,
+        /// Plan requests: the cycle they were sent in, the part, asked ahead.
+        requests: Vec<(u32, String, bool)>,
         /// A planner that answers only once a cycle waits in `RequestPlan`.
         slow_planner: bool,
         pending: Vec<u64>,
@@ -986,7 +988,8 @@ mod tests {
                     match c {
                         Command::State(s) => states.push(s.state),
                         Command::Plan(r) => {
-                            self.requests.push((cycle.cycle(), r.part.to_string()));
+                            self.requests
+                                .push((cycle.cycle(), r.part.to_string(), r.ahead));
                             if self.slow_planner {
                                 self.pending.push(r.request_id);
                             } else {
@@ -1146,9 +1149,18 @@ mod tests {
         want.push(Done);
         // Answered at once (kept until their cycle), or only once a cycle waits in
         // RequestPlan: the same cycles, each part planned once; with the lookahead of 2, b and
-        // c are requested while a cycles, without it each in its own cycle.
-        let early = [(0, "a".into()), (0, "b".into()), (0, "c".into())];
-        let late = [(0, "a".into()), (1, "b".into()), (2, "c".into())];
+        // c are requested (ahead: one planner thread) while a cycles, without it each in its
+        // own cycle.
+        let early = [
+            (0, "a".into(), false),
+            (0, "b".into(), true),
+            (0, "c".into(), true),
+        ];
+        let late = [
+            (0, "a".into(), false),
+            (1, "b".into(), false),
+            (2, "c".into(), false),
+        ];
         for (lookahead, requests) in [(2, early), (0, late)] {
             for slow in [false, true] {
                 let mut c = machine(&["a", "b", "c"]);

@@ -13,6 +13,9 @@ pub struct PlanRequest {
     pub part: PartId,
     /// The weight λ ∈ [0, 1] between grasp count and stability margin; NaN = configured default.
     pub lambda: f64,
+    /// Asked ahead of need (a later part's plan, while the cell moves): planned on one thread,
+    /// so that the control loop and the twin keep a core. Otherwise on up to two.
+    pub ahead: bool,
 }
 
 /// Which test accepted the stable placement pose (the paper's two-stage criterion).
