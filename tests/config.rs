@@ -40,7 +40,12 @@ fn shipped_configs_load() {
     assert!((catalog.get("h").expect("h").mass_kg() - 0.190).abs() < 1e-12);
     for name in ["sim", "cell"] {
         let t = Topology::load(&root.join(format!("config/topologies/{name}.toml"))).expect(name);
-        CellConfig::load(&t.cell_config_path()).expect("the topology's cell config");
+        let mut with_overrides = t.load_cell(None).expect("the topology's cell config");
+        // The sim tolerates a shared machine's scheduling; nothing else differs.
+        let overrun = with_overrides.supervisor.max_overrun_fraction;
+        assert_eq!(overrun, if name == "sim" { 0.6 } else { 0.25 }, "{name}");
+        with_overrides.supervisor.max_overrun_fraction = cell.supervisor.max_overrun_fraction;
+        assert_eq!(with_overrides, cell, "{name}");
         assert_eq!(
             t.instance, name,
             "each topology has its own iceoryx2 instance"
@@ -166,6 +171,56 @@ fn missing_mesh_file_is_named() {
     );
     assert_eq!(err.field(), "model.file");
     assert!(err.to_string().contains("nope.stl"), "{err}");
+}
+
+#[test]
+fn cell_overrides_are_checked_and_named() {
+    let dir = TempDir::new("overrides");
+    let cell = dir.write(
+        "c.toml",
+        &std::fs::read_to_string(workspace_root().join("config/cell.toml")).expect("cell.toml"),
+    );
+    let base = format!(
+        "name = \"t\"\ninstance = \"t\"\ncell_config = {:?}\nparts_dir = \"p\"\n",
+        cell.display().to_string()
+    );
+    let process = "[[process]]\nname = \"planner\"\n";
+    let topology = |overrides: &str| {
+        let path = dir.write("t.toml", &format!("{base}{overrides}{process}"));
+        Topology::load(&path).expect("the topology itself is valid")
+    };
+    let t = topology("[cell_overrides.motion]\nrate_hz = 500.0\n");
+    assert_eq!(t.load_cell(None).expect("valid").motion.rate_hz, 500.0);
+    for (overrides, field) in [
+        (
+            "[cell_overrides.supervisor]\nmax_overrun_fraction = 1.5\n",
+            "cell_overrides.supervisor.max_overrun_fraction",
+        ),
+        (
+            "[cell_overrides.supervisor]\nmax_overun_fraction = 0.5\n",
+            "cell_overrides.supervisor.max_overun_fraction",
+        ),
+        (
+            "[cell_overrides.supervisor]\nmax_overrun_fraction = \"high\"\n",
+            "cell_overrides.supervisor.max_overrun_fraction",
+        ),
+        (
+            "[cell_overrides.robot_arm]\nspeed = 1\n",
+            "cell_overrides.robot_arm",
+        ),
+        (
+            "[cell_overrides]\nsupervisor = 3\n",
+            "cell_overrides.supervisor",
+        ),
+    ] {
+        let t = topology(overrides);
+        let err = t.load_cell(None).expect_err(overrides);
+        assert_eq!(err.field(), field, "{overrides}: {err}");
+        assert!(
+            err.to_string().contains(&t.file.display().to_string()),
+            "names the topology: {err}"
+        );
+    }
 }
 
 #[test]

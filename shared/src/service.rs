@@ -48,11 +48,7 @@ impl CommonArgs {
     /// The topology and its cell config (or the `--config` override), validated.
     pub fn load_configs(&self) -> Result<(Topology, CellConfig), ConfigError> {
         let topology = Topology::load(&self.topology)?;
-        let cell_path = self
-            .config
-            .clone()
-            .unwrap_or_else(|| topology.cell_config_path());
-        let cell = CellConfig::load(&cell_path)?;
+        let cell = topology.load_cell(self.config.as_deref())?;
         Ok((topology, cell))
     }
 }

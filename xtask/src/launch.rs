@@ -282,8 +282,9 @@ pub fn preflight(
     cell_override: Option<&std::path::Path>,
 ) -> Result<(Topology, CellConfig, PartCatalog), String> {
     let topology = Topology::load(topology_file).map_err(|e| e.to_string())?;
-    let cell_path = cell_override.map_or_else(|| topology.cell_config_path(), PathBuf::from);
-    let cell = CellConfig::load(&cell_path).map_err(|e| e.to_string())?;
+    let cell = topology
+        .load_cell(cell_override)
+        .map_err(|e| e.to_string())?;
     let catalog = PartCatalog::load_dir(&topology.parts_dir_path()).map_err(|e| e.to_string())?;
     Ok((topology, cell, catalog))
 }

@@ -1,7 +1,7 @@
 //! `cargo xtask`: see `cargo xtask --help`.
 
 use clap::{Args, Parser, Subcommand};
-use softjig_shared::config::{CellConfig, Topology};
+use softjig_shared::config::Topology;
 use std::path::PathBuf;
 use std::process::{Command, ExitCode};
 use xtask::launch::{self, LaunchOptions, StopHandle};
@@ -472,7 +472,7 @@ fn bench_trajgen(seconds: u64, load: bool) -> Result<(), String> {
 fn install(args: InstallArgs) -> Result<(), String> {
     let file = paths::topology_file(&args.topology);
     let topology = Topology::load(&file).map_err(|e| e.to_string())?;
-    CellConfig::load(&topology.cell_config_path()).map_err(|e| e.to_string())?;
+    topology.load_cell(None).map_err(|e| e.to_string())?;
     if !args.no_build && !args.dry_run {
         build_services(true)?;
     }

@@ -2,7 +2,7 @@
 //! The topology file is the single source of what runs (`cargo xtask sim|cell`, and later the
 //! systemd units).
 
-use super::{Check, ConfigError, load_toml};
+use super::{CellConfig, Check, ConfigError, load_toml};
 use crate::ServiceId;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -111,6 +111,11 @@ pub struct Topology {
     /// How long the launcher waits after SIGINT/SIGTERM before it escalates (SIGTERM, SIGKILL), ms.
     #[serde(default = "default_stop_timeout_ms")]
     pub stop_timeout_ms: u64,
+    /// Cell-config values this topology runs with instead of the cell file's, as `[section]`
+    /// tables of keys (`[cell_overrides.supervisor]`, `max_overrun_fraction = 0.6`); each must
+    /// be a field of the cell config and is validated with it.
+    #[serde(default)]
+    pub cell_overrides: toml::Table,
     /// The processes, in start order.
     #[serde(rename = "process")]
     pub processes: Vec<ProcessConfig>,
@@ -149,6 +154,68 @@ impl Topology {
         t.file = path.to_path_buf();
         t.validate()?;
         Ok(t)
+    }
+
+    /// The cell config this topology runs with: the file at `path` (default: its
+    /// `cell_config`) with its `cell_overrides` applied, validated. An error in the file names
+    /// the file; an error an override brings names this topology and the override.
+    pub fn load_cell(&self, path: Option<&Path>) -> Result<CellConfig, ConfigError> {
+        let path = path.map_or_else(|| self.cell_config_path(), Path::to_path_buf);
+        let cell = CellConfig::load(&path)?;
+        if self.cell_overrides.is_empty() {
+            return Ok(cell);
+        }
+        let invalid = |field: String, value: String, reason: String| ConfigError::Invalid {
+            file: self.file.clone(),
+            field: format!("cell_overrides.{field}"),
+            value,
+            reason,
+        };
+        let mut merged = toml::Table::try_from(&cell)
+            .map_err(|e| invalid(String::new(), String::new(), e.to_string()))?;
+        for (section, keys) in &self.cell_overrides {
+            let (Some(toml::Value::Table(into)), toml::Value::Table(keys)) =
+                (merged.get_mut(section), keys)
+            else {
+                return Err(invalid(
+                    section.clone(),
+                    self.cell_overrides[section].to_string(),
+                    "must be a table named after a section of the cell config".into(),
+                ));
+            };
+            for (key, value) in keys {
+                if !into.contains_key(key) {
+                    return Err(invalid(
+                        format!("{section}.{key}"),
+                        value.to_string(),
+                        "is not a field of the cell config".into(),
+                    ));
+                }
+                into.insert(key.clone(), value.clone());
+            }
+        }
+        let cell: CellConfig = serde_path_to_error::deserialize(toml::Value::Table(merged))
+            .map_err(|e| ConfigError::Parse {
+                file: self.file.clone(),
+                line: None,
+                field: format!("cell_overrides.{}", e.path()),
+                message: e.inner().message().trim().to_string(),
+            })?;
+        cell.validate(&self.file).map_err(|e| match e {
+            ConfigError::Invalid {
+                file,
+                field,
+                value,
+                reason,
+            } => ConfigError::Invalid {
+                file,
+                field: format!("cell_overrides.{field}"),
+                value,
+                reason,
+            },
+            e => e,
+        })?;
+        Ok(cell)
     }
 
     /// The cell config's path, resolved against this file's folder.
