@@ -442,3 +442,70 @@ fn campaign_cli_writes_its_json_table_and_plot() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("zz"));
 }
+
+#[test]
+fn a_stop_during_a_plan_does_not_wait_for_it() {
+    let instance = unique_instance("planstop");
+    let _guard = InstanceGuard(instance.clone());
+    let topology = sim_topology_file();
+    let stop_timeout = softjig_shared::config::Topology::load(&topology)
+        .expect("sim topology")
+        .stop_timeout_ms;
+    let mut child = Command::new(bin_dir().join("planner"))
+        .arg("--topology")
+        .arg(&topology)
+        .args(["--instance", &instance])
+        .env("SOFTJIG_LOG", "info")
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start planner");
+    let (lines, log) = std::sync::mpsc::channel::<String>();
+    let stderr = child.stderr.take().expect("stderr");
+    let reader = std::thread::spawn(move || {
+        use std::io::BufRead;
+        for line in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
+            let _ = lines.send(line);
+        }
+    });
+    let node = ipc::node(&instance, softjig_shared::ServiceId::Supervisor, false).expect("node");
+    let requests = Pub::<PlanRequests>::open(&node).expect("pub");
+    // h, on one thread (asked ahead), plans for seconds; re-sent until the planner has it.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let mut seen = Vec::new();
+    while !seen.iter().any(|l: &String| l.contains("planning part h")) {
+        assert!(
+            Instant::now() < deadline,
+            "the planner never started: {seen:?}"
+        );
+        requests
+            .send(PlanRequest {
+                request_id: 1,
+                part: Text::new("h"),
+                lambda: f64::NAN,
+                ahead: true,
+            })
+            .expect("send");
+        if let Ok(l) = log.recv_timeout(Duration::from_millis(200)) {
+            seen.push(l);
+        }
+    }
+    let stopped = Instant::now();
+    // SAFETY: signalling our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let status = child.wait().expect("exit");
+    let took = stopped.elapsed();
+    reader.join().expect("reader");
+    seen.extend(log.try_iter());
+    assert!(status.success(), "exit 0 on SIGTERM: {status:?}\n{seen:#?}");
+    assert!(
+        seen.iter().any(|l| l.contains("stopped during a plan")),
+        "stopped mid-plan: {seen:#?}"
+    );
+    assert!(
+        took < Duration::from_millis(stop_timeout),
+        "a stop took {took:?}, past the launcher's {stop_timeout} ms"
+    );
+}

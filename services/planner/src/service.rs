@@ -135,6 +135,9 @@ impl Worker {
     }
 }
 
+/// How long a stop waits for a plan in progress before it abandons it.
+const SHUTDOWN_GRACE: std::time::Duration = std::time::Duration::from_millis(500);
+
 /// The niceness of the planning threads: the supervisor asks for the next part's plan while
 /// the current part cycles, so planning shares the cores with the motion's control loop and
 /// the twin, and must yield to them.
@@ -169,11 +172,20 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     let mut worker = Worker::new(&rt.cell, catalog);
     let rec =
         softjig_shared::telemetry::open(SERVICE, &args.rerun).map_err(RuntimeError::Service)?;
+    let main_rec = rec.clone();
+    // Disconnected once the worker has ended (its sender dropped with it).
+    let (worker_alive, worker_ended) = mpsc::channel::<()>();
     let thread = std::thread::Builder::new()
         .name("planner-worker".into())
         .spawn(move || {
+            let _alive = worker_alive;
             background();
             for r in jobs {
+                tracing::info!(
+                    "planner: planning part {} (request {})",
+                    r.part.as_str(),
+                    r.request_id
+                );
                 let started = std::time::Instant::now();
                 if let Some(rec) = &rec {
                     softjig_shared::telemetry::set_time(rec, softjig_shared::time::monotonic_ns());
@@ -236,6 +248,15 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     };
     let result = ipc::process(&waitset, |id| handle(id).map(|()| true));
     drop(to_worker);
-    let _ = thread.join();
+    // A plan takes seconds and cannot be interrupted: a stop does not wait for it (the
+    // launcher would escalate to SIGKILL); what was logged is flushed and the plan abandoned.
+    if worker_ended.recv_timeout(SHUTDOWN_GRACE) == Err(mpsc::RecvTimeoutError::Timeout) {
+        tracing::warn!("planner: stopped during a plan; the plan is abandoned");
+        if let Some(rec) = &main_rec {
+            let _ = rec.flush_blocking();
+        }
+    } else {
+        let _ = thread.join();
+    }
     Ok(result?.into())
 }
