@@ -173,12 +173,9 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     let rec =
         softjig_shared::telemetry::open(SERVICE, &args.rerun).map_err(RuntimeError::Service)?;
     let main_rec = rec.clone();
-    // Disconnected once the worker has ended (its sender dropped with it).
-    let (worker_alive, worker_ended) = mpsc::channel::<()>();
     let thread = std::thread::Builder::new()
         .name("planner-worker".into())
         .spawn(move || {
-            let _alive = worker_alive;
             background();
             for r in jobs {
                 tracing::info!(
@@ -250,13 +247,25 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     drop(to_worker);
     // A plan takes seconds and cannot be interrupted: a stop does not wait for it (the
     // launcher would escalate to SIGKILL); what was logged is flushed and the plan abandoned.
-    if worker_ended.recv_timeout(SHUTDOWN_GRACE) == Err(mpsc::RecvTimeoutError::Timeout) {
-        tracing::warn!("planner: stopped during a plan; the plan is abandoned");
-        if let Some(rec) = &main_rec {
-            let _ = rec.flush_blocking();
+    // The worker has ended once its results channel is closed; an answer still arriving is
+    // for nobody now.
+    let grace = std::time::Instant::now() + SHUTDOWN_GRACE;
+    loop {
+        let left = grace.saturating_duration_since(std::time::Instant::now());
+        match results.recv_timeout(left) {
+            Ok(_) => continue,
+            Err(mpsc::RecvTimeoutError::Disconnected) => {
+                let _ = thread.join();
+                break;
+            }
+            Err(mpsc::RecvTimeoutError::Timeout) => {
+                tracing::warn!("planner: stopped during a plan; the plan is abandoned");
+                if let Some(rec) = &main_rec {
+                    let _ = rec.flush_blocking();
+                }
+                break;
+            }
         }
-    } else {
-        let _ = thread.join();
     }
     Ok(result?.into())
 }

@@ -110,18 +110,11 @@ impl Camera {
         let o = self.pose.translation.vector;
         let mut best = self.jig_hit(jig, &(o - self.jig), &d);
         if let Some((mesh, pose)) = part {
-            // The part's pose is in the jig frame; the ray in the part's own frame.
             let inv = pose.inverse();
-            let (ol, dl) = (inv * Point3::from(o - self.jig), inv.rotation * d);
-            let ray = Ray::new(
-                Vector::new(ol.x as f32, ol.y as f32, ol.z as f32),
-                Vector::new(dl.x as f32, dl.y as f32, dl.z as f32),
-            );
-            if let Some(s) = mesh.cast_local_ray(&ray, 10.0, true) {
-                let s = s as f64;
-                if best.is_none_or(|b| s < b) {
-                    best = Some(s);
-                }
+            if let Some(s) = part_hit(mesh, &inv, &(inv * Point3::from(o - self.jig)), &d)
+                && best.is_none_or(|b| s < b)
+            {
+                best = Some(s);
             }
         }
         best.filter(|s| (self.range.0..=self.range.1).contains(s))
@@ -229,26 +222,15 @@ impl Camera {
                 let inv = pose.inverse();
                 let ol = inv * Point3::from(o_jig);
                 let b = mesh.local_aabb();
-                let (rows, cols) = self.project((0..8).map(|i| {
-                    let pick = |bit: usize, lo: f32, hi: f32| {
-                        f64::from(if i & bit == 0 { lo } else { hi })
-                    };
-                    pose * Point3::new(
-                        pick(1, b.mins.x, b.maxs.x),
-                        pick(2, b.mins.y, b.maxs.y),
-                        pick(4, b.mins.z, b.maxs.z),
-                    )
-                }));
+                let f = |v: Vector| [v.x, v.y, v.z].map(f64::from);
+                let box_corners = corners(f(b.mins), f(b.maxs));
+                let (rows, cols) = self.project(box_corners.map(|c| pose * c));
                 for v in rows.clone() {
                     for u in cols.clone() {
-                        let dl = inv.rotation * self.ray(u as f64, v as f64);
-                        let ray = Ray::new(
-                            Vector::new(ol.x as f32, ol.y as f32, ol.z as f32),
-                            Vector::new(dl.x as f32, dl.y as f32, dl.z as f32),
-                        );
-                        if let Some(s) = mesh.cast_local_ray(&ray, 10.0, true) {
+                        let d = self.ray(u as f64, v as f64);
+                        if let Some(s) = part_hit(mesh, &inv, &ol, &d) {
                             let k = v * self.width + u;
-                            image.depth[k] = self.valid(image.jig_hit[k].min(s as f64));
+                            image.depth[k] = self.valid(image.jig_hit[k].min(s));
                         }
                     }
                 }
@@ -280,10 +262,7 @@ impl Camera {
         let (x0, x1) = (g.coord(j0.saturating_sub(1)), g.coord((j1 + 1).min(last)));
         let (y0, y1) = (g.coord(i0.saturating_sub(1)), g.coord((i1 + 1).min(last)));
         let (z0, z1) = (lo - 0.01, jig.jig.dome_top + 0.005);
-        Some(self.project((0..8).map(|i| {
-            let pick = |bit: usize, a: f64, b: f64| if i & bit == 0 { a } else { b };
-            Point3::new(pick(1, x0, x1), pick(2, y0, y1), pick(4, z0, z1))
-        })))
+        Some(self.project(corners([x0, y0, z0], [x1, y1, z1])))
     }
 
     /// The frame from a noiseless depth per pixel (row-major index): dropouts, then the depth
@@ -359,6 +338,36 @@ impl Camera {
 
 /// Image rows and columns.
 type Pixels = (std::ops::Range<usize>, std::ops::Range<usize>);
+
+/// The eight corners of the axis-aligned box from `lo` to `hi`.
+fn corners(lo: [f64; 3], hi: [f64; 3]) -> [Point3<f64>; 8] {
+    std::array::from_fn(|i| {
+        let pick = |axis: usize| {
+            if i >> axis & 1 == 0 {
+                lo[axis]
+            } else {
+                hi[axis]
+            }
+        };
+        Point3::new(pick(0), pick(1), pick(2))
+    })
+}
+
+/// The depth at which the ray from `origin` along `d` (jig frame, depth-parametrised) meets
+/// the part, whose pose in the jig frame `inv` inverts (`origin` already in the part's frame).
+fn part_hit(
+    mesh: &TriMesh,
+    inv: &Isometry3<f64>,
+    origin: &Point3<f64>,
+    d: &Vector3<f64>,
+) -> Option<f64> {
+    let dl = inv.rotation * d;
+    let ray = Ray::new(
+        Vector::new(origin.x as f32, origin.y as f32, origin.z as f32),
+        Vector::new(dl.x as f32, dl.y as f32, dl.z as f32),
+    );
+    mesh.cast_local_ray(&ray, 10.0, true).map(f64::from)
+}
 
 /// The camera's noiseless depth image of the scene it last rendered: what
 /// [`Camera::render_with`] keeps between frames so that a still scene costs only its noise.

@@ -201,18 +201,14 @@ impl Topology {
                 field: format!("cell_overrides.{}", e.path()),
                 message: e.inner().message().trim().to_string(),
             })?;
+        // The file alone was valid: what fails now is an override's doing.
         cell.validate(&self.file).map_err(|e| match e {
             ConfigError::Invalid {
-                file,
                 field,
                 value,
                 reason,
-            } => ConfigError::Invalid {
-                file,
-                field: format!("cell_overrides.{field}"),
-                value,
-                reason,
-            },
+                ..
+            } => invalid(field, value, reason),
             e => e,
         })?;
         Ok(cell)
