@@ -253,7 +253,7 @@ fn the_grader_process_grades_a_placement_by_registering_the_part_model() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let catalog =
         softjig_shared::config::PartCatalog::load_dir(&root.join("config/parts")).expect("parts");
-    let part = softjig_planner::part::Part::build(catalog.get("f").unwrap(), 0.11).expect("part");
+    let part = softjig_model::part::Part::build(catalog.get("f").unwrap(), 0.11).expect("part");
     let spp = Isometry3::from_parts(
         Vector3::new(0.0, 0.0, 0.03).into(),
         UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.4),

@@ -95,7 +95,7 @@ fn simcell_publishes_camera_clouds_of_the_dome() {
 /// grade against the plan that stamped it (the twin and the grader agree on the geometry).
 #[test]
 fn the_twins_stamped_cavity_passes_the_grader() {
-    use softjig_planner::part::Part;
+    use softjig_model::part::Part;
     use softjig_planner::plan::Planner;
     let cell = softjig_shared::config::CellConfig::load(
         &softjig_tests::workspace_root().join("config/cell.toml"),

@@ -7,6 +7,9 @@
 //! * [`cleanup_dead_nodes`] removes what a killed process left (iceoryx2's dead-node detection:
 //!   a node's lock file is released by the OS when its process dies), and [`leftovers`] lists
 //!   whatever of an instance is still on disk.
+//!
+//! Services are opened from the topic table ([`crate::topics`]), which is plain data: this
+//! module reads it, it never reads this one.
 
 use crate::ServiceId;
 use crate::msg::{CloudHeader, CloudPoint, MAX_CLOUD_POINTS};
@@ -18,6 +21,8 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
+use iceoryx2::service::builder::publish_subscribe::{Builder, PublishSubscribeOpenOrCreateError};
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 use std::path::PathBuf;
 
 /// The iceoryx2 service type of the cell: inter-process, shared memory.
@@ -93,11 +98,7 @@ pub fn process<E: From<IpcError>>(
 }
 
 /// An [`IpcError::Port`] for `topic`, from iceoryx2's error.
-pub(crate) fn port_error(
-    topic: &TopicInfo,
-    op: &'static str,
-    e: impl core::fmt::Debug,
-) -> IpcError {
+fn port_error(topic: &TopicInfo, op: &'static str, e: impl core::fmt::Debug) -> IpcError {
     IpcError::Port {
         topic: topic.name,
         op,
@@ -106,9 +107,57 @@ pub(crate) fn port_error(
 }
 
 /// `name` as an iceoryx2 service name.
-pub(crate) fn service_name(topic: &TopicInfo, name: &str) -> Result<ServiceName, IpcError> {
+fn service_name(topic: &TopicInfo, name: &str) -> Result<ServiceName, IpcError> {
     name.try_into()
         .map_err(|e| port_error(topic, "name the service", e))
+}
+
+/// A topic's payload as iceoryx2 opens it: its builders differ for fixed-size messages and for
+/// slices (`[T]`, the point cloud), so the one opener below dispatches on this.
+pub trait Payload: core::fmt::Debug + IceoryxSend + 'static {
+    /// `builder.open_or_create()` for this kind of payload.
+    fn open_or_create<H: core::fmt::Debug + ZeroCopySend>(
+        builder: Builder<Self, H, Ipc>,
+    ) -> Result<PortFactory<Ipc, Self, H>, PublishSubscribeOpenOrCreateError>;
+}
+
+impl<T: core::fmt::Debug + ZeroCopySend + 'static> Payload for T {
+    fn open_or_create<H: core::fmt::Debug + ZeroCopySend>(
+        builder: Builder<Self, H, Ipc>,
+    ) -> Result<PortFactory<Ipc, Self, H>, PublishSubscribeOpenOrCreateError> {
+        builder.open_or_create()
+    }
+}
+
+impl<T: core::fmt::Debug + ZeroCopySend + 'static> Payload for [T] {
+    fn open_or_create<H: core::fmt::Debug + ZeroCopySend>(
+        builder: Builder<Self, H, Ipc>,
+    ) -> Result<PortFactory<Ipc, Self, H>, PublishSubscribeOpenOrCreateError> {
+        builder.open_or_create()
+    }
+}
+
+/// Opens (or creates) topic `T`'s iceoryx2 service with the table's QoS: every opener uses the
+/// same values, so the first process to create the service and every later one agree.
+fn open_service<T: Topic>(
+    node: &Node<Ipc>,
+) -> Result<PortFactory<Ipc, T::Payload, T::Header>, IpcError>
+where
+    T::Payload: Payload,
+{
+    let info = &T::INFO;
+    let q = &info.qos;
+    let builder = node
+        .service_builder(&service_name(info, info.name)?)
+        .publish_subscribe::<T::Payload>()
+        .user_header::<T::Header>()
+        .history_size(q.history)
+        .subscriber_max_buffer_size(q.buffer)
+        .max_publishers(q.max_publishers)
+        .max_subscribers(q.max_subscribers)
+        .enable_safe_overflow(q.overflow == Overflow::DropOldest);
+    <T::Payload as Payload>::open_or_create(builder)
+        .map_err(|e| port_error(info, "open the service", e))
 }
 
 /// The iceoryx2 config of an instance: default settings with the instance's file prefix.
@@ -206,7 +255,7 @@ where
             Overflow::DropOldest => BackpressureStrategy::DiscardData,
             Overflow::Block => BackpressureStrategy::RetryUntilDelivered,
         };
-        let port = T::open_service(node)?
+        let port = open_service::<T>(node)?
             .publisher_builder()
             .backpressure_strategy(strategy)
             .create()
@@ -237,7 +286,7 @@ impl Pub<Clouds> {
     /// Opens the cloud publisher with room for one full frame per sample.
     pub fn open_clouds(node: &Node<Ipc>) -> Result<Self, IpcError> {
         let info = &Clouds::INFO;
-        let port = Clouds::open_service(node)?
+        let port = open_service::<Clouds>(node)?
             .publisher_builder()
             .initial_max_slice_len(info.qos.max_slice_len)
             .allocation_strategy(AllocationStrategy::Static)
@@ -295,9 +344,12 @@ pub struct Sub<T: Topic> {
 
 impl<T: Topic> Sub<T> {
     /// Opens a subscriber of `T` (fixed-size or slice topic).
-    pub fn open(node: &Node<Ipc>) -> Result<Self, IpcError> {
+    pub fn open(node: &Node<Ipc>) -> Result<Self, IpcError>
+    where
+        T::Payload: Payload,
+    {
         let info = &T::INFO;
-        let port = T::open_service(node)?
+        let port = open_service::<T>(node)?
             .subscriber_builder()
             .buffer_size(info.qos.buffer)
             .create()

@@ -14,6 +14,7 @@
 //! * [`service`]: the lifecycle every service binary shares (`configure`, `run`, `shutdown`):
 //!   common flags, logging, heartbeat, status replies, SIGINT/SIGTERM.
 //! * [`convert`]: the one place where wire types meet nalgebra.
+//! * [`plan_file`]: the plan as `planner plan --json` writes it, read back by the twin's campaign.
 //! * [`realtime`]: scheduling policy, CPU affinity, memory locking for real-time threads.
 //! * [`telemetry`]: the rerun stream of a process (with the `rerun` feature), entity paths.
 
@@ -21,6 +22,7 @@ pub mod config;
 pub mod convert;
 pub mod ipc;
 pub mod msg;
+pub mod plan_file;
 pub mod realtime;
 pub mod rng;
 pub mod runlog;

@@ -136,6 +136,23 @@ mod stream {
         Ok(Some(rec))
     }
 
+    /// A triangle mesh with its vertices moved by `pose` (e.g. a part's mesh, part frame → the
+    /// entity's frame): the one conversion of the model's meshes for rerun.
+    pub fn posed_mesh(
+        vertices: &[nalgebra::Point3<f64>],
+        triangles: &[[u32; 3]],
+        pose: &nalgebra::Isometry3<f64>,
+    ) -> rerun::Mesh3D {
+        let vertices: Vec<[f32; 3]> = vertices
+            .iter()
+            .map(|v| {
+                let p = pose * v;
+                [p.x as f32, p.y as f32, p.z as f32]
+            })
+            .collect();
+        rerun::Mesh3D::new(vertices).with_triangle_indices(triangles.to_vec())
+    }
+
     /// Sets the shared `monotonic` timeline (s of `CLOCK_MONOTONIC`) that all processes use.
     pub fn set_time(rec: &RecordingStream, stamp_ns: u64) {
         rec.set_duration_secs("monotonic", stamp_ns as f64 * 1e-9);

@@ -6,15 +6,15 @@
 //! spelled twice. Each topic has a paired event service (`<name>/event`) that its publishers
 //! notify after every send, so consumers wait on it with a `WaitSet` instead of polling.
 //!
+//! The table is data: this module names no iceoryx2 port or node. The IPC layer reads it (one
+//! way: `ipc` uses `topics`, never the reverse).
+//!
 //! [`TOPICS`] lists them for people: ARCHITECTURE.md embeds [`markdown_table`] and a test fails
 //! when the two differ (`cargo xtask topics` prints the current table).
 
 use crate::ServiceId::{self, *};
-use crate::ipc::{Ipc, IpcError};
 use crate::msg::*;
-use iceoryx2::node::Node;
 use iceoryx2::prelude::{IceoryxSend, ZeroCopySend};
-use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 
 /// What a full subscriber buffer does to the next sample.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -73,12 +73,6 @@ pub trait Topic: 'static {
     type Header: core::fmt::Debug + ZeroCopySend + Default + 'static;
     /// The row of the table.
     const INFO: TopicInfo;
-
-    /// Opens (or creates) the iceoryx2 service with the table's QoS. Generated per topic, because
-    /// iceoryx2's builders differ for fixed-size and slice payloads.
-    fn open_service(
-        node: &Node<Ipc>,
-    ) -> Result<PortFactory<Ipc, Self::Payload, Self::Header>, IpcError>;
 }
 
 macro_rules! topics {
@@ -115,21 +109,6 @@ macro_rules! topics {
                         max_slice_len: 0 $(+ $slice)?,
                     },
                 };
-
-                fn open_service(node: &Node<Ipc>) -> Result<PortFactory<Ipc, $payload, $header>, IpcError> {
-                    let info = &Self::INFO;
-                    let q = &info.qos;
-                    node.service_builder(&crate::ipc::service_name(info, info.name)?)
-                        .publish_subscribe::<$payload>()
-                        .user_header::<$header>()
-                        .history_size(q.history)
-                        .subscriber_max_buffer_size(q.buffer)
-                        .max_publishers(q.max_publishers)
-                        .max_subscribers(q.max_subscribers)
-                        .enable_safe_overflow(q.overflow == Overflow::DropOldest)
-                        .open_or_create()
-                        .map_err(|e| crate::ipc::port_error(info, "open the service", e))
-                }
             }
         )*
 

@@ -30,8 +30,9 @@ enum Task {
     },
     /// Drop trials of catalog parts into cavities stamped at their planned D*, in the twin:
     /// `simcell campaign` with these arguments (`--trials`, `--parts`, `--seed`, `--run-dir`,
-    /// `--what-if`; see `cargo run -p softjig-simcell -- campaign --help`). The run directory
-    /// defaults to target/runs/campaign-<unix time>.
+    /// `--what-if`, `--plans`; see `target/debug/simcell campaign --help`). Each part is planned
+    /// first by the planner binary into RUN_DIR/plans/. The run directory defaults to
+    /// target/runs/campaign-<unix time>.
     Campaign {
         /// Passed to `simcell campaign`.
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
@@ -165,21 +166,17 @@ fn main() -> ExitCode {
                 let dir = paths::workspace_root().join(format!("target/runs/campaign-{secs}"));
                 args.extend(["--run-dir".to_string(), dir.display().to_string()]);
             }
-            run_step(
-                "campaign (simcell campaign)",
-                cargo()
-                    .args([
-                        "run",
-                        "--quiet",
-                        "-p",
-                        "softjig-simcell",
-                        "--bin",
-                        "simcell",
-                        "--",
-                    ])
-                    .arg("campaign")
-                    .args(&args),
-            )
+            // The twin drops what the planner planned: simcell runs the planner binary beside it
+            // for each part (RUN_DIR/plans/<id>.json) unless `--plans DIR` names plans already made.
+            build_services(false).and_then(|()| {
+                run_step(
+                    "campaign (simcell campaign)",
+                    Command::new(paths::bin_dir(false).join("simcell"))
+                        .current_dir(paths::workspace_root())
+                        .arg("campaign")
+                        .args(&args),
+                )
+            })
         }
         Task::Report { run_dir, json } => report(&run_dir, json.as_deref()).map(|_| ()),
         Task::Topics => {

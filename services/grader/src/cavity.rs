@@ -39,8 +39,8 @@ impl CavityModel {
     }
 
     /// The planner's (sharp) stamp of this corner angle: one definition of the pyramid.
-    fn stamp(&self) -> softjig_planner::jig::Stamp {
-        softjig_planner::jig::Stamp::new(self.corner_angle, 0.0, 0.0)
+    fn stamp(&self) -> softjig_model::jig::Stamp {
+        softjig_model::jig::Stamp::new(self.corner_angle, 0.0, 0.0)
     }
 
     pub fn sample(&self, spacing: f64) -> Cloud {

@@ -28,7 +28,7 @@ pub struct Placement {
 /// `planned`. The underside rests on the jig and would otherwise pull the fit onto it; self-
 /// occlusion is not modelled.
 pub fn visible_model(
-    mesh: &softjig_planner::mesh::Mesh,
+    mesh: &softjig_model::mesh::Mesh,
     planned: &Isometry3<f64>,
     camera: &Point3<f64>,
     spacing: f64,

@@ -25,7 +25,7 @@ use softjig_shared::*;
 /// `jig` (the planner's model of the jig) says where the undisturbed membrane is.
 pub fn cavity_grade(
     cell: &CellConfig,
-    jig: &softjig_planner::jig::Jig,
+    jig: &softjig_model::jig::Jig,
     plan: &CavityPlan,
     observed_jig: &Cloud,
     request_id: u64,
@@ -130,9 +130,9 @@ pub const ABOVE_SURFACE_M: f64 = 0.002;
 pub fn placement_grade(
     cell: &CellConfig,
     plan: &CavityPlan,
-    part: &softjig_planner::part::Part,
+    part: &softjig_model::part::Part,
     observed_jig: &Cloud,
-    jig: &softjig_planner::jig::Jig,
+    jig: &softjig_model::jig::Jig,
     request_id: u64,
 ) -> (PlacementGrade, Option<crate::placement::Placement>) {
     let g = &cell.grader;
@@ -222,12 +222,16 @@ fn log_observed(rec: &telemetry::RecordingStream, observed: &Cloud) {
 /// The part's mesh at the estimated pose, with the fit's numbers.
 fn log_placement(
     rec: &telemetry::RecordingStream,
-    part: &softjig_planner::part::Part,
+    part: &softjig_model::part::Part,
     p: &crate::placement::Placement,
 ) {
     let _ = rec.log(
         format!("{}/estimate", paths::GRADER),
-        &softjig_planner::telemetry::part_mesh(part, &p.registration.transformation),
+        &telemetry::posed_mesh(
+            &part.mesh.vertices,
+            &part.mesh.triangles,
+            &p.registration.transformation,
+        ),
     );
 }
 
@@ -245,8 +249,8 @@ pub enum Graded {
 struct GradeWorker {
     cell: CellConfig,
     catalog: PartCatalog,
-    parts: std::collections::HashMap<String, Result<softjig_planner::part::Part, String>>,
-    jig: softjig_planner::jig::Jig,
+    parts: std::collections::HashMap<String, Result<softjig_model::part::Part, String>>,
+    jig: softjig_model::jig::Jig,
     rec: Option<telemetry::RecordingStream>,
 }
 
@@ -280,7 +284,7 @@ impl GradeWorker {
                         let cfg = catalog
                             .get(&id)
                             .ok_or_else(|| format!("no part {id:?} in the catalog"))?;
-                        softjig_planner::part::Part::build(cfg, diameter).map_err(|e| e.to_string())
+                        softjig_model::part::Part::build(cfg, diameter).map_err(|e| e.to_string())
                     });
                     match part {
                         Ok(part) => {
@@ -330,7 +334,7 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
         cell: rt.cell.clone(),
         catalog: rt.parts()?,
         parts: std::collections::HashMap::new(),
-        jig: softjig_planner::jig::Jig::from_config(&rt.cell, rt.cell.planner.grid_mm * 1e-3),
+        jig: softjig_model::jig::Jig::from_config(&rt.cell, rt.cell.planner.grid_mm * 1e-3),
         rec: telemetry::open(SERVICE, &args.rerun).map_err(RuntimeError::Service)?,
     };
     type Job = (GradeRequest, Option<CavityPlan>, std::sync::Arc<Cloud>);

@@ -3,7 +3,7 @@
 //! writes `target/bench/planner.json`: `{"parts": [{"part", "total_ms", "per_depth_ms"}],
 //! "total_ms"}`. Part building (mesh, mass properties) is timed apart from planning.
 
-use softjig_planner::part::Part;
+use softjig_model::part::Part;
 use softjig_planner::plan::Planner;
 use softjig_shared::config::{CellConfig, PartCatalog};
 use std::path::Path;

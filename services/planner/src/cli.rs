@@ -1,10 +1,10 @@
 //! The offline commands: `planner plan` and `planner stability`.
 
-use crate::part::Part;
 use crate::plan::{Plan, Planner};
 use crate::stability::{Contact, WrenchModel};
 use nalgebra::{Point3, Vector3};
 use serde::Deserialize;
+use softjig_model::part::Part;
 use softjig_shared::config::{LengthUnit, PartCatalog, PartConfig, PartModel};
 use softjig_shared::service::CommonArgs;
 use std::path::{Path, PathBuf};

@@ -15,12 +15,12 @@
 //! TriMesh of the surface at depth D on a 2 mm grid, plus a check that no box corner lies under it, which
 //! catches a box buried whole).
 
-use crate::jig::Jig;
-use crate::mesh::Mesh;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use parry3d::math::{Pose, Vector};
 use parry3d::query;
 use parry3d::shape::{CompositeShapeRef, Cuboid, TriMesh};
+use softjig_model::jig::Jig;
+use softjig_model::mesh::Mesh;
 use softjig_shared::config::{GripperConfig, PlannerConfig};
 use softjig_shared::rng::Rng;
 
@@ -118,16 +118,6 @@ fn pose(iso: &Isometry3<f64>) -> Pose {
 
 fn cuboid(half: &Vector3<f64>) -> Cuboid {
     Cuboid::new(Vector::new(half.x as f32, half.y as f32, half.z as f32))
-}
-
-/// The part as parry sees it.
-pub fn part_shape(mesh: &Mesh) -> Option<TriMesh> {
-    let v = mesh
-        .vertices
-        .iter()
-        .map(|p| Vector::new(p.x as f32, p.y as f32, p.z as f32))
-        .collect();
-    TriMesh::new(v, mesh.triangles.clone()).ok()
 }
 
 /// Samples up to `cfg.grasp_candidates` antipodal grasps (part frame), and checks each approach
@@ -269,7 +259,7 @@ impl JigShape {
                 vertices.push(Vector::new(x as f32, y as f32, z as f32));
             }
         }
-        let triangles = crate::jig::grid_triangles(n);
+        let triangles = softjig_model::jig::grid_triangles(n);
         let mesh = TriMesh::new(vertices, triangles).expect("a grid of at least 2 x 2 nodes");
         Self { depth: d, mesh }
     }
@@ -325,22 +315,21 @@ pub fn feasible(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::part::Part;
+    use softjig_model::part::Part;
     use softjig_shared::config::CellConfig;
 
     fn pulley() -> Part {
-        let cfg = crate::part::tests::catalog()
-            .into_iter()
-            .find(|c| c.id == "f")
-            .unwrap();
-        Part::build(&cfg, 0.11).unwrap()
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/parts");
+        let catalog = softjig_shared::config::PartCatalog::load_dir(&dir).unwrap();
+        let cfg = catalog.get("f").unwrap();
+        Part::build(cfg, 0.11).unwrap()
     }
 
     #[test]
     fn sampled_grasps_are_antipodal_and_fit_the_stroke() {
         let cell = CellConfig::default();
         let part = pulley();
-        let shape = part_shape(&part.mesh).unwrap();
+        let shape = part.mesh.trimesh().unwrap();
         let gripper = Gripper::from_config(&cell.gripper, &cell.planner);
         let grasps = sample(&part.mesh, &shape, &gripper, &cell.planner);
         assert!(grasps.len() >= 20, "{}", grasps.len());
@@ -362,7 +351,7 @@ mod tests {
         let cell = CellConfig::default();
         let jig = Jig::from_config(&cell, 1e-3);
         let part = pulley();
-        let shape = part_shape(&part.mesh).unwrap();
+        let shape = part.mesh.trimesh().unwrap();
         let gripper = Gripper::from_config(&cell.gripper, &cell.planner);
         let grasps = sample(&part.mesh, &shape, &gripper, &cell.planner);
         // The pulley lying flat, its lowest point 2 mm above the apex.

@@ -13,18 +13,19 @@
 //! shallower depth (less stamping travel, more access).
 //!
 //! **Drop check** (ours): the eligible depths, best first, have their seat dropped in
-//! simulation ([`crate::drop`]) until one lands every drop; D* is the first depth with the most
+//! simulation ([`softjig_model::drop`]) until one lands every drop; D* is the first depth with the most
 //! landings. A seat at rest is not always one a drop from the DDP reaches.
 
-use crate::drop::{DropParams, PartSurface, WhatIf, drop_part, perturbed};
 use crate::grasp::{self, GraspCandidate, Gripper, JigShape};
-use crate::jig::{Jig, SurfaceKind};
-use crate::part::Part;
 use crate::seat::{self, Seat, Seatable};
 use crate::stability::{Contact, MARGIN_FLOOR, Method, Verdict, WrenchModel, polygon_margin};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use serde::Serialize;
+use softjig_model::drop::{DropParams, PartSurface, WhatIf, drop_part, perturbed};
+use softjig_model::jig::{Jig, SurfaceKind};
+use softjig_model::part::Part;
 use softjig_shared::config::CellConfig;
+use softjig_shared::plan_file::PoseMm;
 use softjig_shared::rng::Rng;
 
 /// Orientations whose cavity-only seat is most stable get a seat searched at every depth where
@@ -34,36 +35,6 @@ const SHALLOW_CANDIDATES: usize = 4;
 /// The drop check gives a drop up once the part has slid this far sideways: it has missed
 /// its seat, and the rest of its slide would only cost time.
 const DROP_GIVE_UP_M: f64 = 0.02;
-
-/// A pose as the plan's JSON gives it.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct PoseMm {
-    /// Position, mm.
-    pub position_mm: [f64; 3],
-    /// Orientation quaternion (w, x, y, z).
-    pub quat_wxyz: [f64; 4],
-}
-
-impl PoseMm {
-    /// From an isometry in metres.
-    pub fn from_iso(iso: &Isometry3<f64>) -> Self {
-        let t = iso.translation.vector * 1e3;
-        let q = iso.rotation.quaternion();
-        Self {
-            position_mm: [t.x, t.y, t.z],
-            quat_wxyz: [q.w, q.i, q.j, q.k],
-        }
-    }
-
-    /// As an isometry in metres.
-    pub fn to_iso(&self) -> Isometry3<f64> {
-        let [w, x, y, z] = self.quat_wxyz;
-        Isometry3::from_parts(
-            Translation3::from(Vector3::from(self.position_mm) * 1e-3),
-            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z)),
-        )
-    }
-}
 
 /// One row of the depth scan.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -470,8 +441,10 @@ impl Planner {
         });
         let shallow_pool: Vec<usize> = order.iter().copied().take(SHALLOW_CANDIDATES).collect();
 
-        let shape =
-            grasp::part_shape(&part.mesh).ok_or_else(|| PlanError::BadMesh(part.id.clone()))?;
+        let shape = part
+            .mesh
+            .trimesh()
+            .ok_or_else(|| PlanError::BadMesh(part.id.clone()))?;
         let grasps = grasp::sample(&part.mesh, &shape, &self.gripper, pc);
 
         let depths = self.depths();

@@ -14,9 +14,9 @@
 //! deep enough for every contact to lie inside the cavity ([`Seat::valid_from_depth`]); below
 //! that, the seat is searched for each depth, and the part may rest on the rim.
 
-use crate::jig::{Jig, SurfaceKind};
-use crate::mesh::Mesh;
 use nalgebra::{Matrix3, Point3, Unit, UnitQuaternion, Vector3};
+use softjig_model::jig::{Jig, SurfaceKind};
+use softjig_model::mesh::Mesh;
 use softjig_shared::rng::Rng;
 use std::collections::HashSet;
 
@@ -53,7 +53,7 @@ pub fn orientations(
     random: usize,
     seed: u64,
 ) -> Vec<UnitQuaternion<f64>> {
-    let hull = crate::mesh::convex_hull(&mesh.vertices);
+    let hull = softjig_model::mesh::convex_hull(&mesh.vertices);
     // Hull facets grouped by normal (within 2°), by area.
     let mut faces: Vec<(Vector3<f64>, f64)> = Vec::new();
     for t in 0..hull.triangles.len() {
@@ -523,7 +523,7 @@ mod tests {
     use softjig_shared::config::CellConfig;
 
     fn cube_part(s: f64) -> Seatable {
-        let mut m = crate::mesh::tests_support::cube(s);
+        let mut m = Mesh::cube(s);
         m.translate(Vector3::new(-s / 2.0, -s / 2.0, -s / 2.0));
         Seatable::new(&m, Point3::origin(), 1e-3, 0.3e-3)
     }
@@ -602,7 +602,7 @@ mod tests {
         // 40 mm box standing there tips over at atan(5 / 20) = 14.0°: back from 13°, not 15°.
         let cell = CellConfig::default();
         let jig = Jig::from_config(&cell, 1e-3);
-        let mut m = crate::mesh::tests_support::cube(1.0);
+        let mut m = Mesh::cube(1.0);
         for v in &mut m.vertices {
             *v = Point3::new(v.x * 0.01 - 0.005, v.y * 0.01 - 0.005, v.z * 0.04 - 0.02);
         }
@@ -635,7 +635,7 @@ mod tests {
     fn flat_plate_on_a_shallow_cavity_rests_on_the_membrane() {
         let cell = CellConfig::default();
         let jig = Jig::from_config(&cell, 1e-3);
-        let mut plate = crate::mesh::tests_support::cube(1.0);
+        let mut plate = Mesh::cube(1.0);
         for v in &mut plate.vertices {
             *v = Point3::new(v.x * 0.06 - 0.03, v.y * 0.06 - 0.03, v.z * 0.004 - 0.002);
         }

@@ -6,14 +6,15 @@
 //! built once per process and kept.
 
 use crate::SERVICE;
-use crate::part::Part;
-use crate::plan::{Plan, Planner, PoseMm};
+use crate::plan::{Plan, Planner};
 use crate::stability::Method;
 use iceoryx2::prelude::*;
+use softjig_model::part::Part;
 use softjig_shared::config::{CellConfig, PartCatalog};
 use softjig_shared::convert;
 use softjig_shared::ipc::{self, Ipc, Pub, Sub};
 use softjig_shared::msg::{CavityPlan, FrameId, Grasp, PlanRequest, Pose, StabilityTest, Text};
+use softjig_shared::plan_file::PoseMm;
 use softjig_shared::service::{CommonArgs, Runtime, RuntimeError, Shutdown};
 use softjig_shared::topics::{PlanRequests, Plans};
 use std::collections::HashMap;

@@ -2,28 +2,14 @@
 //! its SPP, the contacts with their normals, the COM, the support polygon and the free grasps,
 //! all under the jig's frame.
 
-use crate::jig::Jig;
-use crate::part::Part;
 use crate::plan::Plan;
+use softjig_model::jig::Jig;
+use softjig_model::part::Part;
 use softjig_shared::config::CellConfig;
-use softjig_shared::telemetry::{RecordingStream, paths};
+use softjig_shared::telemetry::{RecordingStream, paths, posed_mesh};
 
 fn p32(p: [f64; 3]) -> [f32; 3] {
     p.map(|v| (v * 1e-3) as f32)
-}
-
-/// The part's surface at `pose` (part frame → the entity's frame), for rerun.
-pub fn part_mesh(part: &Part, pose: &nalgebra::Isometry3<f64>) -> rerun::Mesh3D {
-    let vertices: Vec<[f32; 3]> = part
-        .mesh
-        .vertices
-        .iter()
-        .map(|v| {
-            let p = pose * v;
-            [p.x as f32, p.y as f32, p.z as f32]
-        })
-        .collect();
-    rerun::Mesh3D::new(vertices).with_triangle_indices(part.mesh.triangles.clone())
 }
 
 /// Logs one plan; errors are returned for the caller to report once.
@@ -50,7 +36,7 @@ pub fn log_plan(
             vertices.push([x as f32, y as f32, z as f32]);
         }
     }
-    let triangles = crate::jig::grid_triangles(n);
+    let triangles = softjig_model::jig::grid_triangles(n);
     rec.log(
         paths::JIG_SURFACE,
         &rerun::Mesh3D::new(vertices)
@@ -61,7 +47,8 @@ pub fn log_plan(
     let spp = plan.spp.to_iso();
     rec.log(
         format!("{}/part", paths::PLAN),
-        &part_mesh(part, &spp).with_albedo_factor(rerun::Rgba32::from_rgb(200, 170, 90)),
+        &posed_mesh(&part.mesh.vertices, &part.mesh.triangles, &spp)
+            .with_albedo_factor(rerun::Rgba32::from_rgb(200, 170, 90)),
     )?;
     let contacts: Vec<[f32; 3]> = plan.contacts.iter().map(|c| p32(c.point_mm)).collect();
     rec.log(

@@ -12,11 +12,11 @@
 //! (mm along +x, as the twin's failed-drop fault).
 
 use nalgebra::{Isometry3, Translation3, Vector3};
-use softjig_planner::part::Part;
+use softjig_model::drop::{DropParams, PartSurface, WhatIf, drop_part, perturbed};
+use softjig_model::part::Part;
 use softjig_planner::plan::Planner;
 use softjig_shared::config::{CellConfig, PartCatalog};
 use softjig_shared::rng::Rng;
-use softjig_simcell::drop::{DropParams, PartSurface, WhatIf, drop_part, perturbed};
 use softjig_simcell::jig::JigModel;
 
 fn env(k: &str) -> Option<f64> {

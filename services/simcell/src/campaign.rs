@@ -1,20 +1,23 @@
-//! The drop campaign (`simcell campaign`, `cargo xtask campaign`): for each catalog part, plan
-//! it, stamp and jam the twin's jig at its D*, and drop it `trials` times from its DDP with the
-//! release perturbed by the grasp uncertainty (`twin.release_sigma_mm`, `twin.release_sigma_deg`).
-//! A trial succeeds when the part settled within the grader's limits of its SPP (5 mm and 5° by
-//! default; an axisymmetric part's angle is that of its axis). The paper's placement figure is
-//! the model; nothing is tuned per part.
+//! The drop campaign (`simcell campaign`, `cargo xtask campaign`): for each catalog part, take
+//! its plan, stamp and jam the twin's jig at its D*, and drop it `trials` times from its DDP with
+//! the release perturbed by the grasp uncertainty (`twin.release_sigma_mm`,
+//! `twin.release_sigma_deg`). A trial succeeds when the part settled within the grader's limits
+//! of its SPP (5 mm and 5° by default; an axisymmetric part's angle is that of its axis). The
+//! paper's placement figure is the model; nothing is tuned per part.
+//!
+//! The plans are the planner's answers as files ([`PlanSummary`], what `planner plan --json`
+//! writes): the twin evaluates plans, it does not make them.
 //!
 //! Every trial draws from its own generator seeded by (seed, part, trial), so the result does not
 //! depend on how trials are spread over threads: same seed, same campaign.
 
-use crate::drop::{DropParams, PartSurface, WhatIf, drop_part, perturbed};
 use crate::jig::JigModel;
 use nalgebra::Isometry3;
 use serde::Serialize;
-use softjig_planner::part::Part;
-use softjig_planner::plan::Planner;
+use softjig_model::drop::{DropParams, PartSurface, WhatIf, drop_part, perturbed};
+use softjig_model::part::Part;
 use softjig_shared::config::{CellConfig, PartCatalog};
+use softjig_shared::plan_file::PlanSummary;
 use softjig_shared::rng::Rng;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -62,7 +65,7 @@ struct Prepared {
     spp: Isometry3<f64>,
     ddp: Isometry3<f64>,
     d_star_mm: f64,
-    surface: softjig_planner::jig::Grid,
+    surface: softjig_model::jig::Grid,
     patches: PartSurface,
 }
 
@@ -73,28 +76,27 @@ fn part_key(id: &str) -> u64 {
     })
 }
 
-/// Runs the campaign on `threads` threads; `progress(done, total)` after each trial.
+/// Runs the campaign over `plans` (one per part, in order) on `threads` threads;
+/// `progress(done, total)` after each trial.
 #[allow(clippy::too_many_arguments)] // one call site per front end; a struct would only rename them
 pub fn run(
     cell: &CellConfig,
     catalog: &PartCatalog,
-    ids: &[String],
+    plans: &[PlanSummary],
     trials: usize,
     seed: u64,
     what_if: WhatIf,
     threads: usize,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Campaign, String> {
-    let planner = Planner::new(cell);
-    let mut prepared = Vec::with_capacity(ids.len());
-    for id in ids {
+    let ring_diameter = 2.0 * cell.jig.ring_radius_mm * 1e-3;
+    let mut prepared = Vec::with_capacity(plans.len());
+    for plan in plans {
+        let id = &plan.part;
         let cfg = catalog
             .get(id)
             .ok_or_else(|| format!("no part {id:?} in the catalog"))?;
-        let part = Part::build(cfg, 2.0 * planner.jig.ring_radius).map_err(|e| e.to_string())?;
-        let plan = planner
-            .plan(&part, cell.planner.lambda)
-            .map_err(|e| e.to_string())?;
+        let part = Part::build(cfg, ring_diameter).map_err(|e| e.to_string())?;
         let mut tw = cell.clone();
         tw.twin.seed = seed ^ part_key(id);
         let mut jig = JigModel::new(&tw);
@@ -270,12 +272,21 @@ mod tests {
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
         let cell = CellConfig::load(&root.join("config/cell.toml")).unwrap();
         let catalog = PartCatalog::load_dir(&root.join("config/parts")).unwrap();
-        let ids = vec!["g".to_string()];
+        // The plan as the planner makes it (a dev-dependency: the twin itself reads plan files).
+        let planner = softjig_planner::plan::Planner::new(&cell);
+        let part = Part::build(catalog.get("g").unwrap(), 2.0 * planner.jig.ring_radius).unwrap();
+        let plan = planner.plan(&part, cell.planner.lambda).unwrap();
+        let plans = [PlanSummary {
+            part: plan.part.clone(),
+            d_star_mm: plan.d_star_mm,
+            spp: plan.spp,
+            ddp: plan.ddp,
+        }];
         let run_once = |threads| {
             run(
                 &cell,
                 &catalog,
-                &ids,
+                &plans,
                 3,
                 11,
                 WhatIf::None,
@@ -287,7 +298,7 @@ mod tests {
         let (a, b) = (run_once(2), run_once(1));
         assert_eq!(a, b, "same seed, same result on 1 or 2 threads");
         assert_eq!(a.parts[0].trials, 3);
-        let other = run(&cell, &catalog, &ids, 3, 12, WhatIf::None, 2, &|_, _| {}).unwrap();
+        let other = run(&cell, &catalog, &plans, 3, 12, WhatIf::None, 2, &|_, _| {}).unwrap();
         assert_ne!(
             a.parts[0].mean_position_error_mm,
             other.parts[0].mean_position_error_mm

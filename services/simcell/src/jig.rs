@@ -13,7 +13,7 @@
 //! **Limits.** Beads displaced by the stamp vanish (no bulge around the imprint); the bed
 //! responds instantly to the stamp; the membrane is a height field, so undercuts cannot form.
 
-use softjig_planner::jig::{Grid, Jig};
+use softjig_model::jig::{Grid, Jig};
 use softjig_shared::config::CellConfig;
 use softjig_shared::rng::Rng;
 
@@ -189,7 +189,7 @@ impl JigModel {
                 ]);
             }
         }
-        let t = softjig_planner::jig::grid_triangles(m);
+        let t = softjig_model::jig::grid_triangles(m);
         (v, t)
     }
 }

@@ -5,8 +5,9 @@
 //! Models: [`pneumatics`] (the bag's pressure), [`io_module`] (the Modbus TCP I/O module
 //! serving the cell's register map), [`robot`] (tracks the setpoint stream with a lag, carries
 //! the stamp), [`jig`] (the membrane's height field: stamped, jammed, reset), [`camera`] (the
-//! depth camera's ray cast), [`drop`](mod@drop) (the part's drop onto the compliant membrane: the
-//! planner's model, which its drop check uses too) and [`campaign`] (drop trials per part).
+//! depth camera's ray cast) and [`campaign`] (drop trials per part). The part's drop onto the
+//! compliant membrane is the shared model's (`softjig_model::drop`, which the planner's drop
+//! check runs too).
 //!
 //! As a process (node `simcell`) it serves the I/O module, runs the robot thread (500 Hz) and
 //! the world thread: at `camera.rate_hz` the [`scene`] advances (the jig with the pneumatic
@@ -17,7 +18,6 @@
 
 pub mod camera;
 pub mod campaign;
-pub use softjig_planner::drop;
 pub mod io_module;
 pub mod jig;
 pub mod pneumatics;
@@ -30,8 +30,8 @@ use softjig_shared::service::{CommonArgs, Runtime, RuntimeError, Shutdown};
 /// This process.
 pub const SERVICE: ServiceId = ServiceId::Simcell;
 
-/// configure → run → shutdown. Serves the I/O module (Modbus TCP on `[io] host:port`) while
-/// alive; the robot, jig, camera and drop models land with the twin's issue.
+/// configure → run → shutdown. Serves the I/O module (Modbus TCP on `[io] host:port`) and runs
+/// the robot thread and the world thread (jig, part, camera) until SIGINT/SIGTERM.
 pub fn run(args: &CommonArgs, seed: Option<u64>) -> Result<Shutdown, RuntimeError> {
     let mut rt = Runtime::configure(SERVICE, args)?;
     if let Some(seed) = seed {
@@ -254,8 +254,12 @@ fn log_world(
     if let (Some(p), Some(pose)) = (&scene.part, scene.part_pose()) {
         let _ = rec.log(
             format!("{}/part", paths::TRUTH),
-            &softjig_planner::telemetry::part_mesh(&p.part, &pose)
-                .with_albedo_factor(rerun::Rgba32::from_rgb(200, 120, 60)),
+            &softjig_shared::telemetry::posed_mesh(
+                &p.part.mesh.vertices,
+                &p.part.mesh.triangles,
+                &pose,
+            )
+            .with_albedo_factor(rerun::Rgba32::from_rgb(200, 120, 60)),
         );
     } else {
         let _ = rec.log(format!("{}/part", paths::TRUTH), &rerun::Clear::flat());

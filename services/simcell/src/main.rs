@@ -1,10 +1,11 @@
 //! `simcell`: the twin as a process (see the library's docs), and `simcell campaign`.
 
 use clap::{Parser, Subcommand, ValueEnum};
+use softjig_model::drop::WhatIf;
+use softjig_shared::plan_file::PlanSummary;
 use softjig_shared::service::{self, CommonArgs};
 use softjig_simcell::campaign;
-use softjig_simcell::drop::WhatIf;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 /// The digital twin of the cell's hardware: robot, jig, I/O module, depth camera and drop physics.
@@ -31,6 +32,14 @@ enum Remedy {
 enum Command {
     /// Drop trials of catalog parts into cavities stamped at their planned D*.
     Campaign {
+        /// A folder of plan files, `<part>.json` as `planner plan --json` writes them. Without
+        /// it, each part is planned first by the planner binary (`--planner`) into
+        /// RUN_DIR/plans/.
+        #[arg(long, value_name = "DIR")]
+        plans: Option<PathBuf>,
+        /// The planner binary that plans the parts when `--plans` is not given.
+        #[arg(long, value_name = "FILE")]
+        planner: Option<PathBuf>,
         /// Trials per part.
         #[arg(long, default_value_t = 20)]
         trials: usize,
@@ -56,6 +65,8 @@ fn main() -> ExitCode {
     service::init_logging();
     let cli = Cli::parse();
     let Some(Command::Campaign {
+        plans,
+        planner,
         trials,
         parts,
         seed,
@@ -76,6 +87,10 @@ fn main() -> ExitCode {
     };
     match run_campaign(
         &cli.common,
+        Plans {
+            dir: plans,
+            planner,
+        },
         trials,
         &parts,
         seed,
@@ -91,12 +106,22 @@ fn main() -> ExitCode {
     }
 }
 
+/// Where the campaign's plans come from.
+struct Plans {
+    /// Plan files already made.
+    dir: Option<PathBuf>,
+    /// The planner binary that makes them otherwise.
+    planner: Option<PathBuf>,
+}
+
+#[allow(clippy::too_many_arguments)] // the subcommand's flags, once
 fn run_campaign(
     common: &CommonArgs,
+    plans: Plans,
     trials: usize,
     parts: &str,
     seed: u64,
-    run_dir: &std::path::Path,
+    run_dir: &Path,
     what_if: WhatIf,
     threads: usize,
 ) -> Result<(), String> {
@@ -108,6 +133,28 @@ fn run_campaign(
         .map_err(|e| e.to_string())?;
     let ids = catalog.select(parts)?;
     std::fs::create_dir_all(run_dir).map_err(|e| format!("{}: {e}", run_dir.display()))?;
+    let plan_dir = match plans.dir {
+        Some(dir) => dir,
+        None => {
+            let dir = run_dir.join("plans");
+            plan_parts(common, plans.planner, &ids, &dir)?;
+            dir
+        }
+    };
+    let plans = ids
+        .iter()
+        .map(|id| {
+            let plan = PlanSummary::load(&plan_dir.join(format!("{id}.json")))?;
+            if plan.part != *id {
+                return Err(format!(
+                    "{}: the plan is for part {:?}, not {id:?}",
+                    plan_dir.join(format!("{id}.json")).display(),
+                    plan.part
+                ));
+            }
+            Ok(plan)
+        })
+        .collect::<Result<Vec<_>, String>>()?;
     let progress = |done: usize, total: usize| {
         let width = 40;
         let filled = done * width / total.max(1);
@@ -121,7 +168,7 @@ fn run_campaign(
         }
     };
     let c = campaign::run(
-        &cell, &catalog, &ids, trials, seed, what_if, threads, &progress,
+        &cell, &catalog, &plans, trials, seed, what_if, threads, &progress,
     )?;
     let table = campaign::table(&c);
     print!("{table}");
@@ -136,5 +183,48 @@ fn run_campaign(
     write("campaign.svg", &campaign::svg(&c))?;
     write("campaign.txt", &table)?;
     println!("wrote {}/campaign.json, campaign.svg", run_dir.display());
+    Ok(())
+}
+
+/// Plans each part with the planner binary (`planner plan --part ID --json`, the same topology
+/// and cell config) into `dir/<id>.json`: the plans the campaign then drops are on disk with it.
+fn plan_parts(
+    common: &CommonArgs,
+    planner: Option<PathBuf>,
+    ids: &[String],
+    dir: &Path,
+) -> Result<(), String> {
+    let planner = match planner {
+        Some(p) => p,
+        None => std::env::current_exe()
+            .map_err(|e| format!("cannot find this executable's folder: {e}"))?
+            .with_file_name("planner"),
+    };
+    if !planner.is_file() {
+        return Err(format!(
+            "{}: no planner binary (build it with `cargo build -p softjig-planner`, or pass \
+             --planner FILE or --plans DIR)",
+            planner.display()
+        ));
+    }
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    for id in ids {
+        eprintln!("planning part {id} ({})", planner.display());
+        let mut cmd = std::process::Command::new(&planner);
+        cmd.arg("--topology").arg(&common.topology);
+        if let Some(cfg) = &common.config {
+            cmd.arg("--config").arg(cfg);
+        }
+        cmd.args(["plan", "--part", id, "--json"]);
+        let out = cmd
+            .stderr(std::process::Stdio::inherit())
+            .output()
+            .map_err(|e| format!("{}: cannot run: {e}", planner.display()))?;
+        if !out.status.success() {
+            return Err(format!("planning part {id} failed ({})", out.status));
+        }
+        let path = dir.join(format!("{id}.json"));
+        std::fs::write(&path, &out.stdout).map_err(|e| format!("{}: {e}", path.display()))?;
+    }
     Ok(())
 }

@@ -18,13 +18,13 @@
 //! release of that cycle slip 15 mm sideways; a *leak* opens `twin.fault_leak_kpa_s` once the
 //! jig has jammed in that cycle (closed again by the next reset).
 
-use crate::drop::{self, DropParams, WhatIf};
 use crate::jig::{JigModel, Phase};
 use crate::robot::Graspable;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use parry3d::query::{Ray, RayCast};
 use parry3d::shape::TriMesh;
-use softjig_planner::part::Part;
+use softjig_model::drop::{self, DropParams, WhatIf};
+use softjig_model::part::Part;
 use softjig_shared::config::{CellConfig, PartCatalog};
 use softjig_shared::convert::{mm_to_m, pose_to_isometry, vec3};
 use softjig_shared::rng::Rng;
@@ -170,7 +170,9 @@ impl Scene {
             .ok_or_else(|| format!("feeder: no part {id:?} in the catalog"))?;
         let part = Part::build(cfg, 2.0 * self.cell.jig.ring_radius_mm * 1e-3)
             .map_err(|e| format!("feeder: part {id}: {e}"))?;
-        let mesh = softjig_planner::grasp::part_shape(&part.mesh)
+        let mesh = part
+            .mesh
+            .trimesh()
             .ok_or_else(|| format!("feeder: part {id}: no triangle mesh"))?;
         let patches = drop::PartSurface::new(&part)?;
         let built = (part, mesh, patches);

@@ -4,14 +4,16 @@
 //! heartbeat of every service of the topology, ask them all for their status over iceoryx2
 //! ([`StatusRequests`] → [`StatusReports`]) and print the answers. `--mode round-trip` then
 //! exits 0 (the topology marks the supervisor `ends_run`, so the launcher stops the rest);
-//! `--mode cycle` runs the regrasp cycle ([`cycle`], over iceoryx2 in [`driver`]) for the parts
-//! asked and exits 0 when every cycle ran, non-zero in the safe state.
+//! `--mode cycle` runs the regrasp cycle ([`cycle`], its waypoints from [`moves`], over iceoryx2
+//! in [`driver`]) for the parts asked and exits 0 when every cycle ran, non-zero in the safe
+//! state.
 //!
 //! The logic ([`RoundTrip`], [`cycle::Cycle`]) is plain data in, decisions out, and is
 //! unit-tested without IPC; [`run`] only moves messages between it and iceoryx2.
 
 pub mod cycle;
 pub mod driver;
+pub mod moves;
 
 use iceoryx2::prelude::*;
 use softjig_shared::ipc::{self, Ipc, IpcError, Pub, Sub};

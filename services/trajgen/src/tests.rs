@@ -390,65 +390,32 @@ fn the_loop_brakes_to_rest_on_shutdown_and_reports_status() {
 }
 
 #[test]
-fn the_press_runs_along_the_cavity_axis_and_the_drop_releases_at_the_ddp() {
-    use crate::moves::{MoveSpeeds, drop_sequence, stamp_sequence};
-    // A C_f tilted 20° about x, 0.45 m ahead; the apex 0.12 m below the TCP.
-    let cf = Isometry3::from_parts(
-        Vector3::new(0.45, 0.0, 0.02).into(),
-        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 20f64.to_radians()),
-    );
-    let tcp_to_apex = Isometry3::from_parts(
-        Vector3::new(0.0, 0.0, 0.12).into(),
-        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI),
-    );
-    let seq = stamp_sequence(&cf, &tcp_to_apex, 0.02, 0.03, MoveSpeeds::default());
-    let segments: Vec<Segment> = seq.iter().map(|w| w.segment).collect();
-    assert_eq!(
-        segments,
-        [
-            Segment::Approach,
-            Segment::Press,
-            Segment::Hold,
-            Segment::Retract
-        ]
-    );
-    // At the press target the apex is exactly at C_f.
-    let apex = seq[1].tcp * tcp_to_apex;
-    assert!((apex.translation.vector - cf.translation.vector).norm() < 1e-12);
-    assert!(apex.rotation.angle_to(&cf.rotation) < 1e-12);
-    // Run the generator through the press: the TCP stays on the line along C_f's axis.
-    let axis = cf.rotation * Vector3::z();
-    let mut g = Generator::new(seq[0].tcp, limits(), workspace(), DT).expect("generator");
+fn a_move_from_rest_along_a_tilted_axis_stays_on_that_axis() {
+    // The press along C_f (here tilted 20° about x): the supervisor commands the TCP from 50 mm
+    // above the cavity along its axis down onto it; the generator must keep the TCP on the line.
+    let tilt = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 20f64.to_radians());
+    let axis = tilt * Vector3::z();
+    let down = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI) * tilt;
+    let at_depth = Isometry3::from_parts(Vector3::new(0.45, 0.0, 0.14).into(), down);
+    let above = Isometry3::from_parts((at_depth.translation.vector + axis * 0.05).into(), down);
+    let mut g = Generator::new(above, limits(), workspace(), DT).expect("generator");
     let press = MotionCommand {
         segment: Segment::Press,
-        velocity_scale: seq[1].velocity_scale,
-        ..move_to(1, &seq[1].tcp)
+        velocity_scale: 0.1,
+        ..move_to(1, &at_depth)
     };
     g.command(&press).expect("press");
-    let start = seq[0].tcp.translation.vector;
+    let start = above.translation.vector;
     let mut travelled: f64 = 0.0;
     for _ in 0..20_000 {
         g.step(0);
         let off = g.pose().translation.vector - start;
-        assert!(
-            (off - axis * off.dot(&axis)).norm() < 1e-9,
-            "left the C_f axis"
-        );
+        assert!((off - axis * off.dot(&axis)).norm() < 1e-9, "left the axis");
+        assert!(g.pose().rotation.angle_to(&down) < 1e-9, "turned");
         travelled = travelled.max(-off.dot(&axis));
         if !g.is_moving() {
             break;
         }
     }
     assert!((travelled - 0.05).abs() < 1e-9, "pressed {travelled} m");
-
-    let ddp = Isometry3::translation(0.45, 0.0, 0.06);
-    let grasp = Isometry3::translation(0.0, 0.0, 0.01);
-    let drop = drop_sequence(&ddp, &grasp, 0.05, 0.06, MoveSpeeds::default());
-    assert_eq!(
-        drop.map(|w| w.segment),
-        [Segment::Transfer, Segment::PreDrop, Segment::Release]
-    );
-    assert!(((drop[2].tcp * grasp).translation.vector - ddp.translation.vector).norm() < 1e-12);
-    assert_eq!(drop[2].gripper.action, GripperAction::Open);
-    assert!((drop[0].tcp.translation.z - drop[1].tcp.translation.z - 0.05).abs() < 1e-12);
 }

@@ -52,6 +52,17 @@ pub struct Mesh {
 }
 
 impl Mesh {
+    /// The mesh as parry's collision shape (`None` when parry rejects its topology). The one
+    /// seam between the model's f64 nalgebra meshes and parry's f32 shapes.
+    pub fn trimesh(&self) -> Option<parry3d::shape::TriMesh> {
+        let v = self
+            .vertices
+            .iter()
+            .map(|p| parry3d::math::Vector::new(p.x as f32, p.y as f32, p.z as f32))
+            .collect();
+        parry3d::shape::TriMesh::new(v, self.triangles.clone()).ok()
+    }
+
     /// The three corners of triangle `t`.
     pub fn corners(&self, t: usize) -> [Point3<f64>; 3] {
         let [a, b, c] = self.triangles[t];
@@ -130,6 +141,13 @@ impl Mesh {
             vertices,
             triangles,
         }
+    }
+
+    /// A cube of side `s` (m) with a corner at the origin, in the positive octant.
+    pub fn cube(s: f64) -> Self {
+        let mut m = Self::cuboid([s, s, s]);
+        m.translate(Vector3::new(s / 2.0, s / 2.0, s / 2.0));
+        m
     }
 
     /// Reverses the winding of triangle `t`.
@@ -546,25 +564,12 @@ pub fn convex_hull(points: &[Point3<f64>]) -> Mesh {
 }
 
 #[cfg(test)]
-pub(crate) mod tests_support {
-    use super::*;
-
-    /// A cube of side `s` with a corner at the origin.
-    pub fn cube(s: f64) -> Mesh {
-        let mut m = Mesh::cuboid([s, s, s]);
-        m.translate(Vector3::new(s / 2.0, s / 2.0, s / 2.0));
-        m
-    }
-}
-
-#[cfg(test)]
 mod tests {
-    use super::tests_support::cube;
     use super::*;
 
     #[test]
     fn cube_mass_properties_are_analytic() {
-        let mut m = cube(0.02);
+        let mut m = Mesh::cube(0.02);
         let (report, bodies) = repair(&mut m, 1e-7, Path::new("cube")).unwrap();
         assert_eq!(report.flipped_triangles, 0);
         assert_eq!(bodies.len(), 1);
@@ -580,7 +585,7 @@ mod tests {
     #[test]
     fn repair_welds_splits_and_reorients() {
         // An unindexed "STL soup" of a cube with two triangles reversed, plus a second cube.
-        let c = cube(0.01);
+        let c = Mesh::cube(0.01);
         let mut soup = Mesh::default();
         for (k, t) in c.triangles.iter().enumerate() {
             let mut t = *t;
@@ -593,7 +598,7 @@ mod tests {
             let n = soup.vertices.len() as u32;
             soup.triangles.push([n - 3, n - 2, n - 1]);
         }
-        let mut other = cube(0.01);
+        let mut other = Mesh::cube(0.01);
         other.translate(Vector3::new(0.05, 0.0, 0.0));
         let base = soup.vertices.len() as u32;
         soup.vertices.extend(other.vertices);

@@ -111,3 +111,55 @@ pub fn drop_sequence(
         },
     ]
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::UnitQuaternion;
+
+    #[test]
+    fn the_press_ends_with_the_apex_at_c_f_and_the_drop_releases_at_the_ddp() {
+        // A C_f tilted 20° about x, 0.45 m ahead; the apex 0.12 m below the TCP.
+        let cf = Isometry3::from_parts(
+            Vector3::new(0.45, 0.0, 0.02).into(),
+            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 20f64.to_radians()),
+        );
+        let tcp_to_apex = Isometry3::from_parts(
+            Vector3::new(0.0, 0.0, 0.12).into(),
+            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI),
+        );
+        let seq = stamp_sequence(&cf, &tcp_to_apex, 0.02, 0.03, MoveSpeeds::default());
+        assert_eq!(
+            seq.map(|w| w.segment),
+            [
+                Segment::Approach,
+                Segment::Press,
+                Segment::Hold,
+                Segment::Retract
+            ]
+        );
+        // At the press target the apex is exactly at C_f ...
+        let apex = seq[1].tcp * tcp_to_apex;
+        assert!((apex.translation.vector - cf.translation.vector).norm() < 1e-12);
+        assert!(apex.rotation.angle_to(&cf.rotation) < 1e-12);
+        // ... and the approach is depth + clearance above it along C_f's axis, same orientation.
+        let axis = cf.rotation * Vector3::z();
+        let lift = seq[0].tcp.translation.vector - seq[1].tcp.translation.vector;
+        assert!((lift - axis * 0.05).norm() < 1e-12);
+        assert!(seq[0].tcp.rotation.angle_to(&seq[1].tcp.rotation) < 1e-12);
+        assert_eq!(seq[3].tcp, seq[0].tcp);
+        assert_eq!(seq[1].velocity_scale, MoveSpeeds::default().contact);
+
+        let ddp = Isometry3::translation(0.45, 0.0, 0.06);
+        let grasp = Isometry3::translation(0.0, 0.0, 0.01);
+        let drop = drop_sequence(&ddp, &grasp, 0.05, 0.06, MoveSpeeds::default());
+        assert_eq!(
+            drop.map(|w| w.segment),
+            [Segment::Transfer, Segment::PreDrop, Segment::Release]
+        );
+        assert!(((drop[2].tcp * grasp).translation.vector - ddp.translation.vector).norm() < 1e-12);
+        assert_eq!(drop[2].gripper.action, GripperAction::Open);
+        assert_eq!(drop[2].gripper.width_m, 0.06);
+        assert!((drop[0].tcp.translation.z - drop[1].tcp.translation.z - 0.05).abs() < 1e-12);
+    }
+}

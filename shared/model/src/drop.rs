@@ -1,5 +1,5 @@
 //! The drop: the part falls from its release pose onto the jammed membrane and settles. One
-//! model for the planner's drop check ([`crate::plan`]) and the twin's drops (simcell), so
+//! model for the planner's drop check and the twin's drops (simcell), so
 //! that what the planner trusts is what the twin does, up to the twin's surface noise,
 //! springback and grasp uncertainty.
 //!

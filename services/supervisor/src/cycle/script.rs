@@ -1,0 +1,160 @@
+//! Each state's script: the steps (motions, grips, vacuum actions, grades, dwells) that
+//! [`Cycle::script`] builds from the plan and the cell's stations. The paper's regrasp, move by
+//! move; the waypoint geometry is [`crate::moves`].
+
+use super::{Cycle, Step};
+use crate::moves::{self, MoveSpeeds, Waypoint};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use softjig_shared::convert::{mm_to_m, pose_to_isometry, vec3};
+use softjig_shared::{
+    CellState, GradeKind, GripperAction, GripperCommand, Holding, Segment, VacuumAction,
+};
+
+impl Cycle {
+    /// The world pose of a jig-frame pose.
+    fn world(&self, jig: &Isometry3<f64>) -> Isometry3<f64> {
+        Translation3::from(vec3(mm_to_m(self.cell.jig.position_mm))) * jig
+    }
+
+    /// A state's steps.
+    pub fn script(&self, state: CellState) -> Result<Vec<Step>, String> {
+        use CellState::*;
+        let sv = &self.cell.supervisor;
+        let speeds = MoveSpeeds {
+            free: sv.free_speed,
+            contact: sv.contact_speed,
+        };
+        let up = |tcp: &Isometry3<f64>| Translation3::new(0.0, 0.0, sv.clearance_mm * 1e-3) * tcp;
+        let mv = |segment, tcp, action, width_m, velocity_scale| {
+            Step::Move(Waypoint {
+                segment,
+                tcp,
+                gripper: GripperCommand { action, width_m },
+                velocity_scale,
+            })
+        };
+        let keep = GripperAction::Keep;
+        let stroke = self.cell.gripper.stroke_mm * 1e-3;
+        // Open 10 mm wider than the stamp's handle to take it or let it go.
+        let stamp_open = ((self.cell.stamp.handle_width_mm + 10.0) * 1e-3).min(stroke);
+        let [r, p, y] = self.cell.robot.home_rpy_deg.map(f64::to_radians);
+        let down = UnitQuaternion::from_euler_angles(r, p, y);
+        let holder = Isometry3::from_parts(
+            Translation3::from(vec3(mm_to_m(self.cell.stamp.holder_position_mm))),
+            down,
+        );
+        // Descend open, close, wait for the grip, leave.
+        let grasp = |at: Isometry3<f64>, width: f64, what: Holding| {
+            vec![
+                mv(
+                    Segment::Approach,
+                    up(&at),
+                    GripperAction::Open,
+                    width,
+                    speeds.free,
+                ),
+                mv(Segment::Approach, at, keep, 0.0, speeds.contact),
+                mv(
+                    Segment::Approach,
+                    at,
+                    GripperAction::Close,
+                    0.0,
+                    speeds.contact,
+                ),
+                Step::Hold(what),
+                mv(Segment::Retract, up(&at), keep, 0.0, speeds.contact),
+            ]
+        };
+        if matches!(
+            state,
+            Idle | Done | Safe | Startup | StatusRoundTrip | RequestPlan
+        ) {
+            return Ok(if state == RequestPlan {
+                vec![Step::Plan]
+            } else {
+                vec![]
+            });
+        }
+        let plan = self.plan.as_ref().ok_or("no plan")?;
+        let regrasp = pose_to_isometry(&plan.regrasp.tcp);
+        let spp = pose_to_isometry(&plan.spp);
+        // The part in the TCP frame, as the planned regrasp holds it.
+        let tcp_to_part = regrasp.inverse() * spp;
+        let open = (plan.regrasp.width_m + 0.02).min(stroke);
+        let cf = self.world(&pose_to_isometry(&plan.cavity_frame));
+        // The stamp's apex `height` along the TCP's z, its axis out of the cavity (TCP z down).
+        let tcp_to_apex = Isometry3::from_parts(
+            Translation3::new(0.0, 0.0, self.cell.stamp.height_mm * 1e-3),
+            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI),
+        );
+        let stamp = moves::stamp_sequence(
+            &cf,
+            &tcp_to_apex,
+            plan.d_star_m,
+            sv.clearance_mm * 1e-3,
+            speeds,
+        );
+        let ddp = self.world(&pose_to_isometry(&plan.ddp));
+        let drop = moves::drop_sequence(&ddp, &tcp_to_part, sv.clearance_mm * 1e-3, open, speeds);
+        Ok(match state {
+            ResetMembrane => vec![Step::Vacuum(VacuumAction::Reset)],
+            PickStamp => grasp(holder, stamp_open, Holding::Stamp),
+            Press => vec![Step::Move(stamp[0]), Step::Move(stamp[1])],
+            Jam => vec![Step::Vacuum(VacuumAction::Jam)],
+            RetractStamp => vec![
+                Step::Move(stamp[3]),
+                mv(Segment::Transfer, up(&holder), keep, 0.0, speeds.free),
+                mv(Segment::Approach, holder, keep, 0.0, speeds.contact),
+                mv(
+                    Segment::Approach,
+                    holder,
+                    GripperAction::Open,
+                    stroke,
+                    speeds.contact,
+                ),
+                Step::Hold(Holding::Nothing),
+                mv(Segment::Retract, up(&holder), keep, 0.0, speeds.free),
+            ],
+            GradeCavity => vec![Step::Grade(GradeKind::Cavity)],
+            PickPart => {
+                // Fresh: the feeder holds the part's frame at the pick station, SPP-oriented;
+                // a re-pick: where the grader saw it.
+                let part = match self.seen {
+                    Some(seen) => self.world(&seen),
+                    None => Isometry3::from_parts(
+                        Translation3::from(vec3(mm_to_m(sv.pick_station_mm))),
+                        spp.rotation,
+                    ),
+                };
+                grasp(part * tcp_to_part.inverse(), open, Holding::Part)
+            }
+            MoveToDdp => vec![Step::Move(drop[0]), Step::Move(drop[1])],
+            Release => vec![
+                Step::Move(drop[2]),
+                Step::Hold(Holding::Nothing),
+                mv(Segment::Retract, drop[0].tcp, keep, 0.0, speeds.free),
+                Step::Dwell(sv.settle_ms),
+            ],
+            GradePlacement => vec![Step::Grade(GradeKind::Placement)],
+            Regrasp => grasp(self.world(&regrasp), open, Holding::Part),
+            HandOff => {
+                let at = Isometry3::from_parts(
+                    Translation3::from(vec3(mm_to_m(sv.handoff_position_mm))),
+                    self.world(&regrasp).rotation,
+                );
+                vec![
+                    mv(Segment::Transfer, at, keep, 0.0, speeds.free),
+                    mv(
+                        Segment::Transfer,
+                        at,
+                        GripperAction::Open,
+                        open,
+                        speeds.free,
+                    ),
+                    Step::Hold(Holding::Nothing),
+                ]
+            }
+            _ => vec![],
+        })
+    }
+}

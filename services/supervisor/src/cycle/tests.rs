@@ -1,0 +1,409 @@
+//! The machine against fake services: the paper's order, retries, failures and every
+//! safe-state edge.
+
+use super::*;
+use softjig_shared::{Grasp, Pose, StabilityTest};
+use std::collections::VecDeque;
+
+/// The services and the robot as the machine sees them, answering every command at once.
+struct Fake {
+    now: u64,
+    cavity: VecDeque<GradeOutcome>,
+    placement: VecDeque<GradeOutcome>,
+    plan_ok: bool,
+    /// The n-th motion command (from 0) fails, or never answers.
+    motion_fails: Option<usize>,
+    motion_silent: Option<usize>,
+    /// A leak fault while the cavity is graded.
+    leak: bool,
+    /// Deadline overruns the control loop reports, added at every motion.
+    overruns_per_motion: u64,
+    overruns: u64,
+    motions: usize,
+    stops: usize,
+    holding: Holding,
+    /// Plan requests: the cycle they were sent in, the part, asked ahead.
+    requests: Vec<(u32, String, bool)>,
+    /// A planner that answers only once a cycle waits in `RequestPlan`.
+    slow_planner: bool,
+    pending: Vec<u64>,
+}
+
+impl Fake {
+    fn new() -> Self {
+        Self {
+            now: 0,
+            cavity: VecDeque::new(),
+            placement: VecDeque::new(),
+            plan_ok: true,
+            motion_fails: None,
+            motion_silent: None,
+            leak: false,
+            overruns_per_motion: 0,
+            overruns: 0,
+            motions: 0,
+            stops: 0,
+            holding: Holding::Nothing,
+            requests: Vec::new(),
+            slow_planner: false,
+            pending: Vec::new(),
+        }
+    }
+
+    fn plan(&self, request_id: u64) -> CavityPlan {
+        let at = |z: f64| Pose {
+            frame: FrameId::Jig,
+            position_m: [0.0, 0.0, z],
+            orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
+        };
+        CavityPlan {
+            request_id,
+            part: Text::new("a"),
+            ok: self.plan_ok,
+            reason: Text::new(if self.plan_ok { "" } else { "no stable pose" }),
+            d_star_m: 0.02,
+            lambda: 0.5,
+            accepted_by: StabilityTest::Wrench,
+            margin: 0.1,
+            n_grasps: 5,
+            drop_height_m: 0.04,
+            cavity_frame: at(0.016),
+            spp: at(0.03),
+            ddp: at(0.07),
+            regrasp: Grasp {
+                tcp: Pose {
+                    orientation_wxyz: [0.0, 1.0, 0.0, 0.0],
+                    ..at(0.04)
+                },
+                width_m: 0.03,
+            },
+        }
+    }
+
+    fn vacuum(id: u64, phase: VacuumPhase, fault: VacuumFault) -> VacuumState {
+        VacuumState {
+            stamp_ns: 0,
+            command_id: id,
+            pressure_pa: -91_000.0,
+            vacuum_valve: false,
+            reset_valve: false,
+            phase,
+            jammed: phase == VacuumPhase::Jammed,
+            fault,
+            reason: Text::new(if fault == VacuumFault::None {
+                ""
+            } else {
+                "leak"
+            }),
+        }
+    }
+
+    /// Runs until the machine ends (or 10 000 events); returns the states entered.
+    fn run(&mut self, cycle: &mut Cycle) -> Vec<CellState> {
+        let (mut cmds, mut recs) = (Vec::new(), Vec::new());
+        let mut states = Vec::new();
+        cycle.start(self.now, &mut cmds, &mut recs);
+        for _ in 0..10_000 {
+            if cycle.ended().is_some() {
+                break;
+            }
+            let mut events = Vec::new();
+            for c in cmds.drain(..) {
+                match c {
+                    Command::State(s) => states.push(s.state),
+                    Command::Plan(r) => {
+                        self.requests
+                            .push((cycle.cycle(), r.part.to_string(), r.ahead));
+                        if self.slow_planner {
+                            self.pending.push(r.request_id);
+                        } else {
+                            events.push(Event::Plan(self.plan(r.request_id)));
+                        }
+                    }
+                    Command::Motion(m) if m.kind == MotionKind::Stop => self.stops += 1,
+                    Command::Motion(m) => {
+                        let n = self.motions;
+                        self.motions += 1;
+                        if self.motion_silent == Some(n) {
+                            continue;
+                        }
+                        let failed = self.motion_fails == Some(n);
+                        self.overruns += self.overruns_per_motion;
+                        events.push(Event::Motion(MotionStatus {
+                            command_id: m.command_id,
+                            state: if failed {
+                                MotionState::Failed
+                            } else {
+                                MotionState::Done
+                            },
+                            progress: 1.0,
+                            time_left_s: 0.0,
+                            overruns: self.overruns,
+                            reason: Text::new(if failed { "workspace" } else { "" }),
+                            stamp_ns: 0,
+                        }));
+                        self.holding = match m.gripper.action {
+                            GripperAction::Close if cycle.state == CellState::PickStamp => {
+                                Holding::Stamp
+                            }
+                            GripperAction::Close => Holding::Part,
+                            GripperAction::Open => Holding::Nothing,
+                            GripperAction::Keep => self.holding,
+                        };
+                        events.push(Event::Robot(RobotState {
+                            stamp_ns: 0,
+                            tcp: m.target,
+                            gripper_width_m: 0.02,
+                            holding: self.holding,
+                        }));
+                    }
+                    Command::Vacuum(v) => events.push(Event::Vacuum(Self::vacuum(
+                        v.command_id,
+                        match v.action {
+                            VacuumAction::Jam => VacuumPhase::Jammed,
+                            _ => VacuumPhase::Vented,
+                        },
+                        VacuumFault::None,
+                    ))),
+                    Command::Grade(g) if g.kind == GradeKind::Cavity => {
+                        if self.leak {
+                            events.push(Event::Vacuum(Self::vacuum(
+                                0,
+                                VacuumPhase::Fault,
+                                VacuumFault::Leak,
+                            )));
+                        }
+                        let outcome = self.cavity.pop_front().unwrap_or(GradeOutcome::Pass);
+                        events.push(Event::Cavity(CavityGrade {
+                            request_id: g.request_id,
+                            outcome,
+                            transformation: Pose::identity(FrameId::Jig),
+                            fitness: 0.9,
+                            inlier_rmse_m: 0.001,
+                            correspondences: 100,
+                            limit_m: 0.0044,
+                            reason: Text::empty(),
+                        }));
+                    }
+                    Command::Grade(g) => {
+                        let outcome = self.placement.pop_front().unwrap_or(GradeOutcome::Pass);
+                        let p = self.plan(0);
+                        events.push(Event::Placement(PlacementGrade {
+                            request_id: g.request_id,
+                            outcome,
+                            estimated: p.spp,
+                            planned: p.spp,
+                            position_error_m: 0.001,
+                            angle_error_rad: 0.01,
+                            fitness: 0.9,
+                            inlier_rmse_m: 0.001,
+                            reason: Text::empty(),
+                        }));
+                    }
+                }
+            }
+            if events.is_empty() {
+                self.now += 100;
+                events.push(Event::Tick);
+                if cycle.state == CellState::RequestPlan {
+                    for id in std::mem::take(&mut self.pending) {
+                        events.push(Event::Plan(self.plan(id)));
+                    }
+                }
+            }
+            for e in events {
+                cycle.on(&e, self.now, &mut cmds, &mut recs);
+            }
+        }
+        for c in cmds {
+            match c {
+                Command::State(s) => states.push(s.state),
+                Command::Motion(m) if m.kind == MotionKind::Stop => self.stops += 1,
+                _ => {}
+            }
+        }
+        states
+    }
+}
+
+use CellState::*;
+const ONE_CYCLE: [CellState; 13] = [
+    RequestPlan,
+    ResetMembrane,
+    PickStamp,
+    Press,
+    Jam,
+    RetractStamp,
+    GradeCavity,
+    PickPart,
+    MoveToDdp,
+    Release,
+    GradePlacement,
+    Regrasp,
+    HandOff,
+];
+
+fn machine(parts: &[&str]) -> Cycle {
+    Cycle::new(
+        &CellConfig::default(),
+        parts.iter().map(|s| s.to_string()).collect(),
+    )
+}
+
+#[test]
+fn two_parts_run_the_papers_cycle_in_order() {
+    let mut c = machine(&["a", "b"]);
+    let states = Fake::new().run(&mut c);
+    let mut want: Vec<CellState> = ONE_CYCLE.to_vec();
+    want.push(Idle);
+    want.extend(ONE_CYCLE);
+    want.extend([Idle, Done]);
+    assert_eq!(states, want);
+    assert_eq!((c.successes, c.cycles_done), (2, 2));
+    assert_eq!(c.ended(), Some(&(true, "every cycle ran".to_string())));
+}
+
+#[test]
+fn the_next_parts_plans_are_requested_while_the_current_part_cycles() {
+    let mut want: Vec<CellState> = Vec::new();
+    for _ in 0..3 {
+        want.extend(ONE_CYCLE);
+        want.push(Idle);
+    }
+    want.push(Done);
+    // Answered at once (kept until their cycle), or only once a cycle waits in
+    // RequestPlan: the same cycles, each part planned once; with the lookahead of 2, b and
+    // c are requested (ahead: one planner thread) while a cycles, without it each in its
+    // own cycle.
+    let early = [
+        (0, "a".into(), false),
+        (0, "b".into(), true),
+        (0, "c".into(), true),
+    ];
+    let late = [
+        (0, "a".into(), false),
+        (1, "b".into(), false),
+        (2, "c".into(), false),
+    ];
+    for (lookahead, requests) in [(2, early), (0, late)] {
+        for slow in [false, true] {
+            let mut c = machine(&["a", "b", "c"]);
+            c.cell.supervisor.plan_lookahead = lookahead;
+            let mut f = Fake::new();
+            f.slow_planner = slow;
+            let states = f.run(&mut c);
+            assert_eq!(states, want, "lookahead {lookahead}, slow planner: {slow}");
+            assert_eq!(f.requests, requests, "lookahead {lookahead}, slow: {slow}");
+            assert_eq!((c.successes, c.cycles_done), (3, 3));
+        }
+    }
+}
+
+#[test]
+fn a_failed_cavity_is_reset_and_stamped_again_up_to_the_limit() {
+    let mut c = machine(&["a"]);
+    let mut f = Fake::new();
+    f.cavity = [GradeOutcome::Fail].into();
+    let states = f.run(&mut c);
+    let resets = states.iter().filter(|s| **s == ResetMembrane).count();
+    assert_eq!(resets, 2);
+    assert_eq!(c.successes, 1);
+    // Failing again after the last re-stamp (max 1) fails the cycle; the run goes on.
+    let mut c = machine(&["a", "b"]);
+    let mut f = Fake::new();
+    f.cavity = [GradeOutcome::Fail, GradeOutcome::Invalid].into();
+    let states = f.run(&mut c);
+    assert_eq!((c.successes, c.cycles_done), (1, 2));
+    assert!(!states.contains(&Safe));
+    assert_eq!(c.ended().map(|e| e.0), Some(true));
+}
+
+#[test]
+fn a_failed_placement_is_picked_where_it_lies_and_dropped_again() {
+    let mut c = machine(&["a"]);
+    let mut f = Fake::new();
+    f.placement = [GradeOutcome::Fail, GradeOutcome::Fail].into();
+    let states = f.run(&mut c);
+    assert_eq!(states.iter().filter(|s| **s == PickPart).count(), 3);
+    assert_eq!(c.successes, 1);
+    // A part the grader cannot find is not picked again: the cycle fails.
+    let mut c = machine(&["a"]);
+    let mut f = Fake::new();
+    f.placement = [GradeOutcome::Invalid].into();
+    let states = f.run(&mut c);
+    assert_eq!(states.iter().filter(|s| **s == PickPart).count(), 1);
+    assert_eq!(c.successes, 0);
+}
+
+#[test]
+fn a_failed_plan_ends_the_cycle_and_stop_ends_the_run() {
+    let mut cell = CellConfig::default();
+    let mut f = Fake::new();
+    f.plan_ok = false;
+    let mut c = Cycle::new(&cell, vec!["a".into(), "b".into()]);
+    let states = f.run(&mut c);
+    assert_eq!(states, vec![RequestPlan, Idle, RequestPlan, Idle, Done]);
+    cell.supervisor.on_cycle_failure = OnCycleFailure::Stop;
+    let mut c = Cycle::new(&cell, vec!["a".into(), "b".into()]);
+    let states = f.run(&mut c);
+    assert_eq!(states, vec![RequestPlan, Idle, Done]);
+    assert_eq!(c.ended().map(|e| e.0), Some(false));
+}
+
+#[test]
+fn motion_failures_timeouts_leaks_and_faults_lead_to_the_safe_state() {
+    // A motion that fails.
+    let mut c = machine(&["a"]);
+    let mut f = Fake::new();
+    f.motion_fails = Some(3);
+    let states = f.run(&mut c);
+    assert_eq!(states.last(), Some(&Safe));
+    assert_eq!(f.stops, 1, "motion is stopped");
+    let (ok, why) = c.ended().unwrap();
+    assert!(!ok && why.contains("motion failed: workspace"), "{why}");
+    // A motion that never ends: the timeout.
+    let mut c = machine(&["a"]);
+    let mut f = Fake::new();
+    f.motion_silent = Some(5);
+    f.run(&mut c);
+    assert_eq!(c.state, Safe);
+    assert!(c.ended().unwrap().1.contains("timed out"));
+    assert!(f.now >= CellConfig::default().supervisor.motion_timeout_ms);
+    // A stall of 100 cycles per motion is tolerated; a flood is not.
+    let mut c = machine(&["a"]);
+    let mut f = Fake::new();
+    f.overruns_per_motion = 100;
+    f.run(&mut c);
+    assert_eq!(c.successes, 1);
+    let mut c = machine(&["a"]);
+    let mut f = Fake::new();
+    f.overruns_per_motion = 300;
+    f.run(&mut c);
+    assert_eq!(c.state, Safe);
+    assert!(c.ended().unwrap().1.contains("overrun flood"));
+    // A leak while jammed.
+    let mut c = machine(&["a"]);
+    let mut f = Fake::new();
+    f.leak = true;
+    f.run(&mut c);
+    assert_eq!(c.state, Safe);
+    assert!(c.ended().unwrap().1.contains("Leak"));
+    // An outside fault (a lost heartbeat) at any time.
+    let mut c = machine(&["a"]);
+    let (mut cmds, mut recs) = (Vec::new(), Vec::new());
+    c.start(0, &mut cmds, &mut recs);
+    c.fault("lost the heartbeat of grader", 10, &mut cmds, &mut recs);
+    assert_eq!(c.state, Safe);
+    assert!(
+        cmds.iter()
+            .any(|c| matches!(c, Command::Motion(m) if m.kind == MotionKind::Stop))
+    );
+    assert!(
+        recs.iter()
+            .any(|r| matches!(r, Record::Cycle { success: false, .. }))
+    );
+    // Nothing moves it out of the safe state.
+    let n = cmds.len();
+    c.on(&Event::Tick, 1_000_000, &mut cmds, &mut recs);
+    assert_eq!((c.state, cmds.len()), (Safe, n));
+}

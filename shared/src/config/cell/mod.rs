@@ -1,0 +1,93 @@
+//! `config/cell.toml`: the physical cell (jig, stamp, gripper, camera, motion limits, I/O
+//! addresses, timing). Every section and field may be left out and then takes the default
+//! documented here; the defaults describe the paper's cell.
+
+mod camera;
+mod grader;
+mod gripper;
+mod io;
+mod jig;
+mod motion;
+mod planner;
+mod robot;
+mod stamp;
+mod supervisor;
+mod timing;
+mod twin;
+
+pub use camera::*;
+pub use grader::*;
+pub use gripper::*;
+pub use io::*;
+pub use jig::*;
+pub use motion::*;
+pub use planner::*;
+pub use robot::*;
+pub use stamp::*;
+pub use supervisor::*;
+pub use timing::*;
+pub use twin::*;
+
+use super::{Check, ConfigError, load_toml};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Standard atmosphere, kPa: a gauge pressure below −101.325 kPa is impossible.
+pub const ATMOSPHERE_KPA: f64 = 101.325;
+
+/// The whole cell.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct CellConfig {
+    /// The soft jig.
+    pub jig: JigConfig,
+    /// The triangular-pyramid stamp.
+    pub stamp: StampConfig,
+    /// The two-finger gripper.
+    pub gripper: GripperConfig,
+    /// The depth camera.
+    pub camera: CameraConfig,
+    /// Cartesian motion limits and the control loop.
+    pub motion: MotionConfig,
+    /// The I/O module (Modbus TCP) and the pneumatics.
+    pub io: IoConfig,
+    /// Heartbeats and timeouts.
+    pub timing: TimingConfig,
+    /// The camera grader.
+    pub grader: GraderConfig,
+    /// The robot (its model in the twin, and its home pose).
+    pub robot: RobotConfig,
+    /// The placement planner (the paper's Section III).
+    pub planner: PlannerConfig,
+    /// The digital twin's models (sim only).
+    pub twin: TwinConfig,
+    /// The regrasp cycle: stations, speeds, dwell, timeouts and retries.
+    pub supervisor: SupervisorConfig,
+}
+
+impl CellConfig {
+    /// Loads and validates `cell.toml`.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let cfg: CellConfig = load_toml(path)?;
+        cfg.validate(path)?;
+        Ok(cfg)
+    }
+
+    /// Checks every value against its physical meaning; `file` is named in the error.
+    pub fn validate(&self, file: &Path) -> Result<(), ConfigError> {
+        let c = Check::new(file);
+        self.jig.validate(&c, self)?;
+        self.stamp.validate(&c, self)?;
+        self.gripper.validate(&c, self)?;
+        self.camera.validate(&c, self)?;
+        self.motion.validate(&c, self)?;
+        self.io.validate(&c, self)?;
+        self.grader.validate(&c, self)?;
+        self.planner.validate(&c, self)?;
+        self.twin.validate(&c, self)?;
+        self.supervisor.validate(&c, self)?;
+        self.robot.validate(&c, self)?;
+        self.timing.validate(&c, self)?;
+        Ok(())
+    }
+}

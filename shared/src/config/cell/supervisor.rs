@@ -1,0 +1,132 @@
+//! `[supervisor]`: the regrasp cycle's stations, speeds, timeouts and retries.
+
+use super::CellConfig;
+use crate::config::{Check, ConfigError};
+use serde::{Deserialize, Serialize};
+
+/// What the cell does when a cycle fails after its retries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OnCycleFailure {
+    /// Log the failure and start the next part.
+    Continue,
+    /// Log the failure and end the run (exit non-zero).
+    Stop,
+}
+
+/// The supervisor's regrasp cycle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SupervisorConfig {
+    /// Where the feeder presents a part: the origin of its frame, world frame, mm. It holds the
+    /// part in its planned SPP's orientation (in sim the twin places it so, with the grasp
+    /// uncertainty of `twin.release_sigma_*`).
+    pub pick_station_mm: [f64; 3],
+    /// Where the regrasped part is handed off: the TCP, world frame, mm.
+    pub handoff_position_mm: [f64; 3],
+    /// Free moves approach and leave every station this far above it, mm.
+    pub clearance_mm: f64,
+    /// Speed of free moves, as a fraction of the motion limits, (0, 1].
+    pub free_speed: f64,
+    /// Speed of the press, the descents and the release, (0, 1].
+    pub contact_speed: f64,
+    /// Time the dropped part is given to come to rest before it is graded, ms.
+    pub settle_ms: u64,
+    /// Longest wait for the planner's answer, ms.
+    pub plan_timeout_ms: u64,
+    /// Plans requested ahead: once a cycle has its plan, the plans of up to this many next
+    /// parts are requested, so that the planner works while the cell moves (0: none).
+    pub plan_lookahead: u32,
+    /// Longest wait for one motion, ms.
+    pub motion_timeout_ms: u64,
+    /// Longest wait for a vacuum action (reset, jam), ms.
+    pub vacuum_timeout_ms: u64,
+    /// Longest wait for a grade, ms.
+    pub grade_timeout_ms: u64,
+    /// A cavity that fails its grade is reset and stamped again at most this often.
+    pub max_restamps: u32,
+    /// A placement that fails its grade is picked and dropped again at most this often.
+    pub max_redrops: u32,
+    /// What a cycle that failed after its retries does to the run.
+    pub on_cycle_failure: OnCycleFailure,
+    /// A motion in which more than this fraction of the 1 kHz loop's cycles missed their
+    /// deadline (counted once 250 cycles have passed) is an overrun flood → safe state.
+    pub max_overrun_fraction: f64,
+}
+
+impl Default for SupervisorConfig {
+    fn default() -> Self {
+        Self {
+            pick_station_mm: [450.0, 200.0, 20.0],
+            handoff_position_mm: [300.0, 200.0, 150.0],
+            clearance_mm: 30.0,
+            free_speed: 1.0,
+            contact_speed: 0.5,
+            settle_ms: 500,
+            plan_timeout_ms: 60_000,
+            plan_lookahead: 2,
+            motion_timeout_ms: 15_000,
+            vacuum_timeout_ms: 10_000,
+            grade_timeout_ms: 10_000,
+            max_restamps: 1,
+            max_redrops: 2,
+            on_cycle_failure: OnCycleFailure::Continue,
+            max_overrun_fraction: 0.25,
+        }
+    }
+}
+
+impl SupervisorConfig {
+    /// Checks the section against its physical meaning (and the sections it depends on).
+    pub(super) fn validate(&self, c: &Check, cell: &CellConfig) -> Result<(), ConfigError> {
+        let sv = self;
+        let m = &cell.motion;
+        for (field, v) in [
+            ("supervisor.pick_station_mm", &sv.pick_station_mm),
+            ("supervisor.handoff_position_mm", &sv.handoff_position_mm),
+        ] {
+            c.finite_all(field, v)?;
+            for (i, x) in v.iter().enumerate() {
+                c.that(
+                    (m.workspace_min_mm[i]..=m.workspace_max_mm[i]).contains(x),
+                    &format!("{field}[{i}]"),
+                    *x,
+                    "must lie inside the motion workspace",
+                )?;
+            }
+        }
+        c.positive("supervisor.clearance_mm", sv.clearance_mm)?;
+        c.that(
+            sv.max_overrun_fraction > 0.0 && sv.max_overrun_fraction <= 1.0,
+            "supervisor.max_overrun_fraction",
+            sv.max_overrun_fraction,
+            "must be a fraction in (0, 1]",
+        )?;
+        for (field, v) in [
+            ("supervisor.free_speed", sv.free_speed),
+            ("supervisor.contact_speed", sv.contact_speed),
+        ] {
+            c.that(
+                v.is_finite() && v > 0.0 && v <= 1.0,
+                field,
+                v,
+                "must be a fraction of the motion limits in (0, 1]",
+            )?;
+        }
+        c.that(
+            sv.plan_lookahead <= 4,
+            "supervisor.plan_lookahead",
+            sv.plan_lookahead,
+            "must be at most 4 (the plans in flight must fit the plan topic's buffer)",
+        )?;
+        for (field, v) in [
+            ("supervisor.plan_timeout_ms", sv.plan_timeout_ms),
+            ("supervisor.motion_timeout_ms", sv.motion_timeout_ms),
+            ("supervisor.vacuum_timeout_ms", sv.vacuum_timeout_ms),
+            ("supervisor.grade_timeout_ms", sv.grade_timeout_ms),
+        ] {
+            c.that(v > 0, field, v, "must be above 0")?;
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,128 @@
+//! `[twin]`: the digital twin's physical parameters and fault injection (sim only).
+
+use super::CellConfig;
+use crate::config::{Check, ConfigError};
+use serde::{Deserialize, Serialize};
+
+/// The digital twin's physical parameters (sim only; the cell ignores them).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TwinConfig {
+    /// Fraction of the imprint's local depth that springs back when the jig jams.
+    pub springback_fraction: f64,
+    /// Standard deviation of the jammed surface's noise, mm.
+    pub surface_noise_mm: f64,
+    /// Correlation length (Gaussian σ) of that noise, mm: the membrane bridges a few beads, so
+    /// the surface cannot wrinkle on the scale of one grid node. 0 = independent per node.
+    pub surface_noise_correlation_mm: f64,
+    /// Time constant with which an unjammed membrane recovers its dome after the stamp, ms.
+    pub recover_time_ms: f64,
+    /// Gauge pressure above which the membrane is being reset to its dome, kPa.
+    pub reset_pressure_kpa: f64,
+    /// Restitution of the membrane in a drop at 1 m/s (its elasticity).
+    pub restitution: f64,
+    /// Winkler stiffness of the membrane over the jammed beads, kPa per mm of indentation
+    /// (E/t of the 1 mm Shore-2A silicone sheet: about 60).
+    pub membrane_stiffness_kpa_per_mm: f64,
+    /// Grasp uncertainty at release: σ of the position, mm ...
+    pub release_sigma_mm: f64,
+    /// ... and of the orientation, deg.
+    pub release_sigma_deg: f64,
+    /// Depth noise σ = k·z² of the camera, k in mm per m² (D455-like: about 2 mm at 1 m).
+    pub depth_noise_mm_per_m2: f64,
+    /// Fraction of the camera's pixels dropped at random.
+    pub dropout_fraction: f64,
+    /// Physics time step of the drop, ms.
+    pub physics_step_ms: f64,
+    /// Seed of every random draw of the twin.
+    pub seed: u64,
+    /// Fault injection: in these cycles (from 0) the first stamping is spoiled (the jig
+    /// jams before the stamp is down: a cavity of a third of the depth).
+    pub fault_bad_cavity_cycles: Vec<u32>,
+    /// Fault injection: in these cycles the first release slips 15 mm sideways.
+    pub fault_failed_drop_cycles: Vec<u32>,
+    /// Fault injection: in these cycles a leak of `fault_leak_kpa_s` opens once the jig jams.
+    pub fault_leak_cycles: Vec<u32>,
+    /// The injected leak, kPa/s.
+    pub fault_leak_kpa_s: f64,
+}
+
+impl Default for TwinConfig {
+    fn default() -> Self {
+        Self {
+            springback_fraction: 0.03,
+            surface_noise_mm: 0.2,
+            surface_noise_correlation_mm: 3.0,
+            recover_time_ms: 300.0,
+            reset_pressure_kpa: 10.0,
+            restitution: 0.1,
+            membrane_stiffness_kpa_per_mm: 60.0,
+            release_sigma_mm: 1.0,
+            release_sigma_deg: 2.0,
+            depth_noise_mm_per_m2: 2.0,
+            dropout_fraction: 0.01,
+            physics_step_ms: 0.2,
+            seed: 7,
+            fault_bad_cavity_cycles: Vec::new(),
+            fault_failed_drop_cycles: Vec::new(),
+            fault_leak_cycles: Vec::new(),
+            fault_leak_kpa_s: 20.0,
+        }
+    }
+}
+
+impl TwinConfig {
+    /// Checks the section against its physical meaning (and the sections it depends on).
+    pub(super) fn validate(&self, c: &Check, _cell: &CellConfig) -> Result<(), ConfigError> {
+        let tw = self;
+        c.that(
+            (0.0..0.5).contains(&tw.springback_fraction),
+            "twin.springback_fraction",
+            tw.springback_fraction,
+            "must be in [0, 0.5)",
+        )?;
+        for (field, v) in [
+            ("twin.surface_noise_mm", tw.surface_noise_mm),
+            (
+                "twin.surface_noise_correlation_mm",
+                tw.surface_noise_correlation_mm,
+            ),
+            ("twin.release_sigma_mm", tw.release_sigma_mm),
+            ("twin.release_sigma_deg", tw.release_sigma_deg),
+            ("twin.depth_noise_mm_per_m2", tw.depth_noise_mm_per_m2),
+        ] {
+            c.that(
+                v.is_finite() && v >= 0.0,
+                field,
+                v,
+                "must be a finite number ≥ 0",
+            )?;
+        }
+        c.positive("twin.recover_time_ms", tw.recover_time_ms)?;
+        c.positive(
+            "twin.membrane_stiffness_kpa_per_mm",
+            tw.membrane_stiffness_kpa_per_mm,
+        )?;
+        c.positive("twin.reset_pressure_kpa", tw.reset_pressure_kpa)?;
+        c.that(
+            (0.0..=1.0).contains(&tw.restitution),
+            "twin.restitution",
+            tw.restitution,
+            "must be in [0, 1]",
+        )?;
+        c.that(
+            (0.0..0.9).contains(&tw.dropout_fraction),
+            "twin.dropout_fraction",
+            tw.dropout_fraction,
+            "must be in [0, 0.9)",
+        )?;
+        c.that(
+            tw.physics_step_ms.is_finite() && (0.01..=0.5).contains(&tw.physics_step_ms),
+            "twin.physics_step_ms",
+            tw.physics_step_ms,
+            "must be in [0.01, 0.5] ms (the membrane contact is stiff)",
+        )?;
+        c.positive("twin.fault_leak_kpa_s", tw.fault_leak_kpa_s)?;
+        Ok(())
+    }
+}
