@@ -1,4 +1,5 @@
-//! ARCHITECTURE.md embeds the topic table; it must be the table `shared/` defines.
+//! The architecture as the repository states it: ARCHITECTURE.md embeds the topic table, which
+//! must be the table `shared/` defines; and services share only through `shared/`.
 
 use softjig_tests::workspace_root;
 
@@ -16,4 +17,62 @@ fn architecture_md_topic_table_matches_shared() {
         table,
         "ARCHITECTURE.md's topic table is out of date: paste the output of `cargo xtask topics`"
     );
+}
+
+/// The `[dependencies]` table of a manifest, and its package name.
+fn manifest(path: &std::path::Path) -> (String, Vec<String>) {
+    let text = std::fs::read_to_string(path).expect("Cargo.toml");
+    let doc: toml::Table = text
+        .parse()
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let name = doc["package"]["name"]
+        .as_str()
+        .expect("package.name")
+        .to_string();
+    let deps = doc
+        .get("dependencies")
+        .and_then(|d| d.as_table())
+        .map(|t| t.keys().cloned().collect())
+        .unwrap_or_default();
+    (name, deps)
+}
+
+#[test]
+fn no_service_crate_depends_on_another_service_crate() {
+    let services = workspace_root().join("services");
+    let crates: Vec<(String, Vec<String>)> = std::fs::read_dir(&services)
+        .expect("services/")
+        .filter_map(|e| e.ok())
+        .map(|e| e.path().join("Cargo.toml"))
+        .filter(|p| p.is_file())
+        .map(|p| manifest(&p))
+        .collect();
+    assert!(crates.len() >= 6, "found {} service crates", crates.len());
+    let names: Vec<&str> = crates.iter().map(|(n, _)| n.as_str()).collect();
+    for (name, deps) in &crates {
+        let linked: Vec<&String> = deps
+            .iter()
+            .filter(|d| names.contains(&d.as_str()))
+            .collect();
+        assert!(
+            linked.is_empty(),
+            "{name} lists the service crate(s) {linked:?} in [dependencies]: what two services \
+             share belongs in shared/ (the contract, or the model crate)"
+        );
+    }
+    // shared/ links no service, and the model crate neither IPC nor telemetry.
+    for dir in ["shared", "shared/model"] {
+        let (name, deps) = manifest(&workspace_root().join(dir).join("Cargo.toml"));
+        for d in &deps {
+            assert!(
+                !names.contains(&d.as_str()),
+                "{name} depends on the service {d}"
+            );
+        }
+        if dir == "shared/model" {
+            for d in ["iceoryx2", "rerun"] {
+                assert!(!deps.iter().any(|x| x == d), "{name} depends on {d}");
+            }
+        }
+    }
 }
