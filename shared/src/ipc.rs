@@ -189,6 +189,9 @@ pub fn node(
         detail,
     };
     let name = NodeName::new(service.name()).map_err(|e| err(format!("{e:?}")))?;
+    // Held until the node exists (and counts as alive), so that no `remove_instance` can take
+    // the instance's management segment away while this node joins it.
+    let _joining = InstanceLock::acquire(instance, false)?;
     NodeBuilder::new()
         .name(&name)
         .config(&config)
@@ -466,22 +469,121 @@ pub fn alive_nodes(instance: &str) -> Result<usize, IpcError> {
 
 /// Tears an instance down once its last process is gone: removes dead nodes' resources and then
 /// iceoryx2's per-instance management segment (a node counter iceoryx2 keeps across runs).
-/// Returns the dead nodes cleaned up. Does nothing while a node of the instance is alive, so it
-/// is safe to call from the launcher, which owns its instance.
+/// Returns the dead nodes cleaned up. Does nothing while a node of the instance is alive.
+///
+/// **The rule.** Any process may call this (the launcher at the start and end of a run; every
+/// service on its way out, so that one run by hand leaves nothing behind), because the check
+/// "no node alive" and the removal happen under the instance's lifecycle lock held exclusively,
+/// and [`node`] holds the same lock (shared) until its node exists. A service that starts while
+/// the last one exits (a restart by policy, a second one run by hand) either joins before the
+/// check, and then nothing is removed, or waits and joins a fresh segment after it.
 pub fn remove_instance(instance: &str) -> Result<Vec<String>, IpcError> {
+    remove_instance_observed(instance, || {})
+}
+
+/// [`remove_instance`], calling `in_window` while it holds the lock, between the "no node alive"
+/// check and the removal: a seam for the test that starts a node in exactly that window.
+#[doc(hidden)]
+pub fn remove_instance_observed(
+    instance: &str,
+    in_window: impl FnOnce(),
+) -> Result<Vec<String>, IpcError> {
+    let lock = InstanceLock::acquire(instance, true)?;
     let dead = cleanup_dead_nodes(instance)?;
     if alive_nodes(instance)? == 0 {
+        in_window();
         let config = instance_config(instance)?;
-        // SAFETY: no node of this instance is alive (checked just above), and an instance
-        // belongs to one launcher, so nobody else uses the segment.
+        // SAFETY: no node of this instance is alive (checked just above), and none can be
+        // created until the lock is released: `node` takes it too.
         unsafe { iceoryx2::testing::remove_global_mgmt_segment::<Ipc>(&config) }.map_err(|e| {
             IpcError::Node {
                 node: "(management segment)".into(),
                 detail: format!("{e:?}"),
             }
         })?;
+        lock.remove_file();
     }
     Ok(dead)
+}
+
+/// The instance's lifecycle lock: an `flock` on `/dev/shm/sj_<instance>_lifecycle.lock`, shared
+/// while a node is being created, exclusive while the instance is torn down. The file goes with
+/// the management segment (unlinked under the exclusive lock); whoever locked a file that was
+/// unlinked meanwhile opens the new one and locks again.
+struct InstanceLock {
+    file: std::fs::File,
+    path: PathBuf,
+}
+
+/// Lock attempts that had to wait (a node created while the instance was being torn down); the
+/// remove-during-start test watches it.
+static LOCK_WAITS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
+/// How often a lifecycle lock had to wait in this process (for tests).
+#[doc(hidden)]
+pub fn lifecycle_lock_waits() -> usize {
+    LOCK_WAITS.load(std::sync::atomic::Ordering::SeqCst)
+}
+
+impl InstanceLock {
+    fn path(instance: &str) -> PathBuf {
+        PathBuf::from("/dev/shm").join(format!("{}lifecycle.lock", prefix(instance)))
+    }
+
+    fn acquire(instance: &str, exclusive: bool) -> Result<Self, IpcError> {
+        use std::os::fd::AsRawFd;
+        use std::os::unix::fs::{MetadataExt, OpenOptionsExt};
+        let path = Self::path(instance);
+        let err = |what: &str, e: std::io::Error| IpcError::Node {
+            node: "(instance lock)".into(),
+            detail: format!("{}: {what}: {e}", path.display()),
+        };
+        let mode = if exclusive {
+            libc::LOCK_EX
+        } else {
+            libc::LOCK_SH
+        };
+        loop {
+            let file = std::fs::OpenOptions::new()
+                .read(true)
+                .write(true)
+                .create(true)
+                .truncate(false)
+                .mode(0o600)
+                .open(&path)
+                .map_err(|e| err("open", e))?;
+            let fd = file.as_raw_fd();
+            // SAFETY: flock on a descriptor this function owns.
+            if unsafe { libc::flock(fd, mode | libc::LOCK_NB) } != 0 {
+                let e = std::io::Error::last_os_error();
+                if e.raw_os_error() != Some(libc::EWOULDBLOCK) {
+                    return Err(err("lock", e));
+                }
+                LOCK_WAITS.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                // SAFETY: as above; blocks until the holder releases it.
+                while unsafe { libc::flock(fd, mode) } != 0 {
+                    let e = std::io::Error::last_os_error();
+                    if e.kind() != std::io::ErrorKind::Interrupted {
+                        return Err(err("lock", e));
+                    }
+                }
+            }
+            // Still the file at `path`? A remover may have unlinked it while we waited.
+            let held = file.metadata().map_err(|e| err("stat", e))?;
+            match std::fs::metadata(&path) {
+                Ok(now) if now.ino() == held.ino() && now.dev() == held.dev() => {
+                    return Ok(Self { file, path });
+                }
+                _ => continue,
+            }
+        }
+    }
+
+    /// Unlinks the lock file while the (exclusive) lock is held; it is released on drop.
+    fn remove_file(&self) {
+        let _ = &self.file;
+        let _ = std::fs::remove_file(&self.path);
+    }
 }
 
 /// Where iceoryx2 keeps the files of an instance: its root folder and `/dev/shm`.
@@ -517,4 +619,76 @@ pub fn leftovers(instance: &str) -> Result<Vec<PathBuf>, IpcError> {
     }
     found.sort();
     Ok(found)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::{Duration, Instant};
+
+    fn mgmt_segment(instance: &str) -> Vec<PathBuf> {
+        leftovers(instance)
+            .unwrap()
+            .into_iter()
+            .filter(|p| p.to_string_lossy().contains("global_mgmt"))
+            .collect()
+    }
+
+    /// The last process of an instance exits and removes the instance while a new one starts:
+    /// the new one must end up alive in an instance that still has its management segment.
+    #[test]
+    fn a_node_started_while_the_instance_is_removed_keeps_its_domain() {
+        let instance = format!("rmrace{}", std::process::id());
+        // The exiting process: it was alive, it is gone.
+        drop(node(&instance, ServiceId::Planner, false).unwrap());
+        assert!(
+            !mgmt_segment(&instance).is_empty(),
+            "a node makes the segment"
+        );
+        let waits = lifecycle_lock_waits();
+        let (joined_tx, joined) = std::sync::mpsc::channel();
+        let (release, release_rx) = std::sync::mpsc::channel::<()>();
+        let mut starter = None;
+        let mut joined_in_window = false;
+        remove_instance_observed(&instance, || {
+            // The restart, exactly in the window between the check and the removal.
+            let inst = instance.clone();
+            starter = Some(std::thread::spawn(move || {
+                let n = node(&inst, ServiceId::Planner, false).unwrap();
+                joined_tx.send(()).unwrap();
+                release_rx.recv().unwrap();
+                drop(n);
+            }));
+            // It either joins now (no lock: the removal below would pull the segment from
+            // under it) or waits on the lock until the removal is over.
+            let t0 = Instant::now();
+            while lifecycle_lock_waits() == waits {
+                if joined.recv_timeout(Duration::from_millis(1)).is_ok() {
+                    joined_in_window = true;
+                    break;
+                }
+                assert!(
+                    t0.elapsed() < Duration::from_secs(10),
+                    "the starter never ran"
+                );
+            }
+        })
+        .unwrap();
+        // The starter is alive now: it joined in the window, or joins right after the removal.
+        if !joined_in_window {
+            joined
+                .recv_timeout(Duration::from_secs(10))
+                .expect("the starter joined");
+        }
+        assert_eq!(alive_nodes(&instance).unwrap(), 1);
+        assert!(
+            !mgmt_segment(&instance).is_empty(),
+            "a live node's instance lost its management segment: {:?}",
+            leftovers(&instance).unwrap()
+        );
+        release.send(()).unwrap();
+        starter.unwrap().join().unwrap();
+        remove_instance(&instance).unwrap();
+        assert_eq!(leftovers(&instance).unwrap(), Vec::<PathBuf>::new());
+    }
 }

@@ -116,7 +116,8 @@ pub fn init_logging() {
 pub fn exit_code(service: ServiceId, result: Result<Shutdown, RuntimeError>) -> ExitCode {
     // The last process of an instance removes its management segment, so a service run on its
     // own (not under the launcher, which does this itself) leaves nothing in /dev/shm. With any
-    // node of the instance still alive (the launcher's, a sibling's) nothing is removed.
+    // node of the instance still alive (the launcher's, a sibling's) nothing is removed, and a
+    // node being created meanwhile waits for the removal (ipc::remove_instance's lock).
     if let Some(instance) = INSTANCE.get()
         && let Err(e) = crate::ipc::remove_instance(instance)
     {
