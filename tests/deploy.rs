@@ -221,6 +221,30 @@ fn status_detail(
     panic!("no matching status from {service}; last detail: {last:?}");
 }
 
+/// Whether this process may run a thread with SCHED_FIFO at `priority` and lock its memory, as
+/// the topology asks: tried on a scratch thread (and undone), not guessed from the uid (root in
+/// a default container has no CAP_SYS_NICE; a user with RLIMIT_RTPRIO may have it).
+fn fifo_allowed(priority: i32) -> bool {
+    std::thread::spawn(move || {
+        let param = libc::sched_param {
+            sched_priority: priority,
+        };
+        // SAFETY: this scratch thread changes only its own policy, and ends right after; the
+        // memory lock is undone at once.
+        unsafe {
+            let fifo =
+                libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) == 0;
+            let locked = libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) == 0;
+            if locked {
+                libc::munlockall();
+            }
+            fifo && locked
+        }
+    })
+    .join()
+    .expect("scratch thread")
+}
+
 #[test]
 fn a_service_started_with_sched_fifo_reports_the_policy_read_back_from_the_os() {
     let dir = TempDir::new("rtfifo");
@@ -249,9 +273,7 @@ fn a_service_started_with_sched_fifo_reports_the_policy_read_back_from_the_os() 
     let _cleanup = InstanceGuard(instance.clone());
     let node = ipc::node(&instance, ServiceId::Launcher, false).expect("node");
     let mut trajgen = spawn_service("trajgen", &topo, &instance, &[]);
-    // SAFETY: geteuid has no preconditions.
-    let privileged = unsafe { libc::geteuid() } == 0;
-    if privileged {
+    if fifo_allowed(10) {
         let detail = status_detail(&node, ServiceId::Trajgen, |d| d.contains("control thread"));
         assert!(detail.contains("SCHED_FIFO/10"), "{detail}");
         // SAFETY: signalling the child we started.

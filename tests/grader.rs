@@ -96,7 +96,16 @@ fn grader_register_recovers_a_known_transform_from_ply_files() {
     assert!(err.contains("bad.ply") && err.contains("no `y`"), "{err}");
 }
 
-fn plan(request_id: u64, depth: f64) -> CavityPlan {
+fn cell() -> softjig_shared::config::CellConfig {
+    softjig_shared::config::CellConfig::load(
+        &softjig_tests::workspace_root().join("config/cell.toml"),
+    )
+    .expect("cell.toml")
+}
+
+/// A plan for part `a` stamped to `depth` at the jig's centre, as the planner places C_f.
+fn twin_plan(request_id: u64, cell: &softjig_shared::config::CellConfig, depth: f64) -> CavityPlan {
+    let jig = softjig_model::jig::Jig::from_config(cell, cell.planner.grid_mm * 1e-3);
     CavityPlan {
         request_id,
         part: Text::new("a"),
@@ -110,7 +119,7 @@ fn plan(request_id: u64, depth: f64) -> CavityPlan {
         drop_height_m: 2.0 * depth,
         cavity_frame: Pose {
             frame: FrameId::Jig,
-            position_m: [0.0, 0.0, -depth],
+            position_m: jig.apex(depth).into(),
             orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
         },
         spp: Pose::identity(FrameId::Jig),
@@ -120,6 +129,33 @@ fn plan(request_id: u64, depth: f64) -> CavityPlan {
             width_m: 0.05,
         },
     }
+}
+
+/// One frame of the twin's camera (its header and its points, camera frame) over the twin's jig
+/// stamped and jammed with the apex at `apex` (jig frame), with `part` (mesh, jig-frame pose) on
+/// it.
+fn twin_frame(
+    cell: &softjig_shared::config::CellConfig,
+    apex: [f64; 3],
+    part: Option<(&softjig_model::part::Part, &Isometry3<f64>)>,
+) -> (CloudHeader, Vec<CloudPoint>) {
+    let mut jig = softjig_simcell::jig::JigModel::new(cell);
+    jig.press_and_jam(apex);
+    let cam = softjig_simcell::camera::Camera::new(cell);
+    let mesh = part.map(|(p, _)| p.mesh.trimesh().expect("collision mesh"));
+    let mut points = Vec::new();
+    cam.render(
+        &jig,
+        mesh.as_ref().zip(part.map(|(_, pose)| pose)),
+        &mut softjig_shared::rng::Rng::new(3),
+        &mut points,
+    );
+    let header = CloudHeader {
+        camera_pose: softjig_shared::convert::isometry_to_pose(&cam.pose, FrameId::World),
+        frame: FrameId::Camera,
+        ..CloudHeader::default()
+    };
+    (header, points)
 }
 
 #[test]
@@ -132,34 +168,16 @@ fn the_grader_process_grades_a_cavity_cloud_from_the_camera_topic() {
     let clouds = Pub::open_clouds(&node).expect("clouds");
     let grades = Sub::<CavityGrades>::open(&node).expect("grades");
     let mut grader = spawn_service("grader", &sim_topology_file(), &instance, &[]);
+    // The observed cloud comes from an independent source: the twin's jig stamped and jammed
+    // 1 mm off the planned C_f, seen by the twin's ray-cast camera (noise, dropouts, springback),
+    // not from the grader's own cavity model.
+    let cell = cell();
     let depth = 0.02;
-    // The imprint as the camera sees it: the jig frame is at (0.45, 0, 0) in the world; the
-    // camera pose in the header is the identity, so points are world coordinates. 1 mm off.
-    let model = CavityModel {
-        corner_angle: 90f64.to_radians(),
-        depth,
-    };
-    let jig = Vector3::new(0.45, 0.0, 0.0);
-    let actual = Isometry3::translation(0.001, 0.0, -depth);
-    let points: Vec<CloudPoint> = model
-        .sample(0.0008)
-        .transformed(&actual)
-        .points
-        .iter()
-        .map(|p| CloudPoint {
-            xyz_m: [
-                (p.x + jig.x) as f32,
-                (p.y + jig.y) as f32,
-                (p.z + jig.z) as f32,
-            ],
-        })
-        .collect();
-    let header = CloudHeader {
-        camera_pose: Pose::identity(FrameId::World),
-        frame: FrameId::World,
-        ..CloudHeader::default()
-    };
-
+    let plan = twin_plan(7, &cell, depth);
+    let apex = softjig_shared::convert::pose_to_isometry(&plan.cavity_frame)
+        .translation
+        .vector;
+    let (header, points) = twin_frame(&cell, [apex.x + 0.001, apex.y, apex.z], None);
     let waitset = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Ipc>()
@@ -172,7 +190,7 @@ fn the_grader_process_grades_a_cavity_cloud_from_the_camera_topic() {
         while start.elapsed() < Duration::from_secs(20) {
             // The planner publishes its plan before the grade is asked for; resent here because
             // a subscriber that joins later gets iceoryx2's history only at the next send.
-            plans.send(plan(7, depth)).expect("plan");
+            plans.send(plan).expect("plan");
             requests
                 .send(GradeRequest {
                     request_id,
@@ -198,8 +216,15 @@ fn the_grader_process_grades_a_cavity_cloud_from_the_camera_topic() {
     };
     let g = ask(1, 7, &points);
     assert_eq!(g.outcome, GradeOutcome::Pass, "{g:?}");
-    assert!(g.inlier_rmse_m < 0.001 && g.fitness > 0.9, "{g:?}");
+    assert!(g.inlier_rmse_m < 0.0015 && g.fitness > 0.9, "{g:?}");
     assert!((g.limit_m - 0.0044).abs() < 1e-12);
+    // The registration moved the observed cavity back by the 1 mm it was stamped off.
+    let t = softjig_shared::convert::pose_to_isometry(&g.transformation);
+    let seen_apex = t.inverse() * nalgebra::Point3::from(apex);
+    assert!(
+        (seen_apex.x - apex.x - 0.001).abs() < 0.5e-3 && (seen_apex.y - apex.y).abs() < 0.5e-3,
+        "the observed apex at {seen_apex:?}, stamped at {apex:?} + 1 mm in x"
+    );
 
     // A cloud with nothing around C_f: invalid, with the reason, never a number.
     let far: Vec<CloudPoint> = (0..500)
@@ -248,51 +273,35 @@ fn the_grader_process_grades_a_placement_by_registering_the_part_model() {
         &instance,
         &["--rerun".as_ref(), sink.as_ref()],
     );
-    // The idler pulley (f) planned flat 30 mm above the jig's origin; it settled 2 mm and 2°
-    // off. The camera sees its visible surface and the jig's flat top around it.
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let catalog =
-        softjig_shared::config::PartCatalog::load_dir(&root.join("config/parts")).expect("parts");
-    let part = softjig_model::part::Part::build(catalog.get("f").unwrap(), 0.11).expect("part");
-    let spp = Isometry3::from_parts(
-        Vector3::new(0.0, 0.0, 0.03).into(),
-        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.4),
-    );
-    let truth = Isometry3::from_parts(
-        Vector3::new(0.0015, -0.0013, 0.0).into(),
-        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 2f64.to_radians()),
-    ) * spp;
-    let cell = softjig_shared::config::CellConfig::load(&root.join("config/cell.toml")).unwrap();
-    let camera_jig = Point3::new(0.0, -0.2, 0.5);
-    let seen = softjig_grader::placement::visible_model(&part.mesh, &truth, &camera_jig, 0.7e-3);
-    let jig = Vector3::new(0.45, 0.0, 0.0);
-    let mut points: Vec<CloudPoint> = seen
-        .points
-        .iter()
-        .map(|p| {
-            let q = truth * p + jig;
-            CloudPoint {
-                xyz_m: [q.x as f32, q.y as f32, q.z as f32],
-            }
-        })
-        .collect();
-    for i in 0..80 {
-        for j in 0..80 {
-            let (x, y) = (-0.04 + i as f64 * 0.001, -0.04 + j as f64 * 0.001);
-            points.push(CloudPoint {
-                xyz_m: [(x + jig.x) as f32, y as f32, 0.0],
-            });
-        }
-    }
-    assert!(cell.camera.position_mm[1] < 0.0);
-    let mut p = plan(11, 0.02);
-    p.part = Text::new("f");
-    p.spp = softjig_shared::convert::isometry_to_pose(&spp, FrameId::Jig);
-    let header = CloudHeader {
-        camera_pose: Pose::identity(FrameId::World),
-        frame: FrameId::World,
-        ..CloudHeader::default()
+    // The idler pulley (f) as the planner seats it, settled 2 mm and 2° off its SPP in the
+    // twin's jig stamped at its D*; the scene is the twin's ray-cast camera frame of the jig and
+    // the part (an independent source: not the grader's visible-surface model).
+    let cell = cell();
+    let catalog = softjig_shared::config::PartCatalog::load_dir(
+        &softjig_tests::workspace_root().join("config/parts"),
+    )
+    .expect("parts");
+    let planner = softjig_planner::plan::Planner::new(&cell);
+    let part =
+        softjig_model::part::Part::build(catalog.get("f").unwrap(), 2.0 * planner.jig.ring_radius)
+            .expect("part");
+    let request = PlanRequest {
+        request_id: 11,
+        part: Text::new("f"),
+        lambda: 0.5,
+        ahead: false,
     };
+    let p =
+        softjig_planner::service::to_wire(&request, &Ok(planner.plan(&part, 0.5).expect("plan")));
+    let spp = softjig_shared::convert::pose_to_isometry(&p.spp);
+    let truth = Isometry3::from_parts(
+        (spp.translation.vector + Vector3::new(0.0015, -0.0013, 0.0)).into(),
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 2f64.to_radians()) * spp.rotation,
+    );
+    let apex = softjig_shared::convert::pose_to_isometry(&p.cavity_frame)
+        .translation
+        .vector;
+    let (header, points) = twin_frame(&cell, [apex.x, apex.y, apex.z], Some((&part, &truth)));
     let waitset = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Ipc>()
@@ -300,57 +309,97 @@ fn the_grader_process_grades_a_placement_by_registering_the_part_model() {
     let _g = waitset
         .attach_notification(grades.listener())
         .expect("attach");
-    let start = Instant::now();
-    let grade = loop {
-        assert!(
-            start.elapsed() < Duration::from_secs(30),
-            "no placement grade"
-        );
-        plans.send(p).expect("plan");
-        requests
-            .send(GradeRequest {
-                request_id: 21,
-                plan_request_id: 11,
-                kind: GradeKind::Placement,
-            })
-            .expect("request");
-        clouds.publish(header, &points).expect("cloud");
-        waitset
-            .wait_and_process_once_with_timeout(
-                |_| CallbackProgression::Continue,
-                Duration::from_millis(300),
-            )
-            .expect("wait");
-        grades.clear_events();
-        if let Some(g) =
-            std::iter::from_fn(|| grades.take().expect("take")).find(|g| g.request_id == 21)
-        {
-            break g;
+    let ask = |request_id: u64, points: &[CloudPoint]| -> PlacementGrade {
+        let start = Instant::now();
+        loop {
+            assert!(
+                start.elapsed() < Duration::from_secs(30),
+                "no placement grade for request {request_id}"
+            );
+            plans.send(p).expect("plan");
+            requests
+                .send(GradeRequest {
+                    request_id,
+                    plan_request_id: 11,
+                    kind: GradeKind::Placement,
+                })
+                .expect("request");
+            clouds.publish(header, points).expect("cloud");
+            waitset
+                .wait_and_process_once_with_timeout(
+                    |_| CallbackProgression::Continue,
+                    Duration::from_millis(300),
+                )
+                .expect("wait");
+            grades.clear_events();
+            if let Some(g) = std::iter::from_fn(|| grades.take().expect("take"))
+                .find(|g| g.request_id == request_id)
+            {
+                return g;
+            }
         }
     };
+    let grade = ask(21, &points);
+    // Against a scene the grader did not make (the twin's ray cast: occlusion by the jig and by
+    // the part itself, the camera's noise) it measures the placement to within a small part of
+    // the 5 mm / 5° limits: 0.6 mm and 1.2° (its visible-face model ignores self-occlusion).
     assert_eq!(grade.outcome, GradeOutcome::Pass, "{}", grade.reason);
     let true_offset = (truth.translation.vector - spp.translation.vector).norm();
     assert!(
-        (grade.position_error_m - true_offset).abs() < 0.5e-3,
+        (grade.position_error_m - true_offset).abs() < 0.6e-3,
         "{} vs {true_offset}",
         grade.position_error_m
     );
     // The pulley is axisymmetric: the angle error is that of its axis, which the 2° turn about
-    // the vertical tilts by 2°·sin(0.4 rad).
+    // the vertical tilts by as much as the axis leans.
     let axis = part.symmetry_axis().expect("axisymmetric");
     let true_angle = (spp.rotation * axis).angle(&(truth.rotation * axis));
     assert!(
-        (grade.angle_error_rad - true_angle).abs() < 0.3f64.to_radians(),
+        (grade.angle_error_rad - true_angle).abs() < 1.2f64.to_radians(),
         "{} vs {}",
         grade.angle_error_rad.to_degrees(),
         true_angle.to_degrees()
     );
+    // The same part 7 mm off its seat: measured, and failed.
+    let off = Isometry3::from_parts(
+        (spp.translation.vector + Vector3::new(0.007, 0.0, 0.0)).into(),
+        spp.rotation,
+    );
+    let (_, points) = twin_frame(&cell, [apex.x, apex.y, apex.z], Some((&part, &off)));
+    let far = ask(22, &points);
+    assert_eq!(far.outcome, GradeOutcome::Fail, "{}", far.reason);
+    assert!(
+        (far.position_error_m - 0.007).abs() < 0.6e-3,
+        "measured {} m off for 7 mm",
+        far.position_error_m
+    );
     // SAFETY: signalling the child we started.
     unsafe { libc::kill(grader.0.id() as i32, libc::SIGINT) };
     assert!(grader.0.wait().expect("exit").success());
-    // The observed cloud, the estimate's mesh and the grade went to rerun.
-    let size = std::fs::metadata(&rrd).expect("grader.rrd").len();
-    assert!(size > 20_000, "grader.rrd: {size} bytes");
+    // The observed cloud, the estimate's mesh and the grade went to rerun (read back with
+    // rerun's own reader).
+    let rrd = softjig_tests::rrd_contents(&rrd);
+    let observed =
+        softjig_tests::rrd_column(&rrd, "/world/jig/grader/observed", "Points3D:positions");
+    let n = observed
+        .last()
+        .map_or(0, |v| v["len"].as_u64().unwrap_or(0));
+    assert!(n > 500, "the observed cloud has {n} points");
+    let mesh = softjig_tests::rrd_column(
+        &rrd,
+        "/world/jig/grader/estimate",
+        "Mesh3D:vertex_positions",
+    );
+    assert_eq!(
+        mesh.last().map_or(0, |v| v["len"].as_u64().unwrap_or(0)) as usize,
+        part.mesh.vertices.len(),
+        "the estimate is the part's mesh"
+    );
+    let logged = softjig_tests::rrd_column(&rrd, "/grader/grades", "TextLog:text");
+    assert!(
+        logged.iter().any(|g| g.to_string().contains("Pass")),
+        "no passing grade logged: {logged:?}"
+    );
     drop(_g);
     drop(waitset);
     drop((plans, requests, clouds, grades, node));

@@ -3,32 +3,8 @@
 //! rerun-sdk 0.36.3 (installed into target/venv by `cargo xtask test`).
 
 use softjig_shared::runlog::{self, Record};
-use softjig_tests::{TempDir, bin_dir, free_port, unique_instance, workspace_root};
-use std::path::Path;
+use softjig_tests::{TempDir, bin_dir, free_port, rerun, unique_instance};
 use std::process::Command;
-
-fn rerun(args: &[&str], file: &Path) -> (bool, String) {
-    let cli = workspace_root().join("target/venv/bin/rerun");
-    assert!(
-        cli.exists(),
-        "{} is missing: `cargo xtask test` installs tests/requirements.txt",
-        cli.display()
-    );
-    let out = Command::new(cli)
-        .args(args)
-        .arg(file)
-        .env("RERUN_ANALYTICS", "off")
-        .output()
-        .expect("run rerun");
-    (
-        out.status.success(),
-        format!(
-            "{}{}",
-            String::from_utf8_lossy(&out.stdout),
-            String::from_utf8_lossy(&out.stderr)
-        ),
-    )
-}
 
 #[test]
 fn a_recorded_sim_run_holds_every_process_the_state_sequence_and_a_cloud() {

@@ -140,10 +140,15 @@ fn every_catalog_part_plans_without_failure() {
         assert_eq!(p["part"], id);
         check_plan(&p, 85.0);
         assert!(p["warnings"].as_array().unwrap().is_empty());
-        // The drop check found a depth where the exact drop and at least one of the two
-        // perturbed ones land (all three, for all but the terminal block d).
+        // The drop check found a depth where all three simulated drops land (the exact one and
+        // both perturbed ones) for every part but the terminal block d, whose best depth lands
+        // the exact drop and one of the two perturbed ones.
         let landed = p["drop_check"]["landed"].as_u64().unwrap();
-        assert!(landed >= 2, "{id}: {landed} of 3 simulated drops landed");
+        let wanted = if id == "d" { 2 } else { 3 };
+        assert!(
+            landed >= wanted,
+            "{id}: {landed} of 3 simulated drops landed"
+        );
     }
 }
 

@@ -131,14 +131,33 @@ fn trajgen_streams_setpoints_reaches_the_target_and_stops_on_sigint() {
     unsafe { libc::kill(trajgen.0.id() as i32, libc::SIGINT) };
     let status = trajgen.0.wait().expect("trajgen exit");
     assert!(status.success(), "trajgen exited with {status}");
-    // The rerun recording was flushed on shutdown (its contents are read back by the monitoring
-    // tests with rerun's own reader).
-    let bytes = std::fs::read(&rrd).expect("trajgen wrote its rerun recording");
-    assert!(
-        bytes.len() > 1000 && bytes.starts_with(b"RRF"),
-        "not an .rrd: {} bytes",
-        bytes.len()
-    );
+    // The rerun recording was flushed on shutdown: read back with rerun's own reader, it holds
+    // the setpoint plots and the TCP, and the last position plotted is the target.
+    let rrd = softjig_tests::rrd_contents(&rrd);
+    let positions = softjig_tests::rrd_column(&rrd, "/plots/trajgen/position", "Scalars:scalars");
+    assert!(positions.len() > 10, "{} position samples", positions.len());
+    let last: Vec<f64> = positions
+        .last()
+        .and_then(|v| v.as_array())
+        .map(|v| v.iter().filter_map(|x| x.as_f64()).collect())
+        .unwrap_or_default();
+    assert_eq!(last.len(), 3, "{positions:?}");
+    for k in 0..3 {
+        assert!(
+            (last[k] - target.position_m[k]).abs() < 1e-6,
+            "plotted {last:?}"
+        );
+    }
+    for entity in [
+        "/plots/trajgen/velocity",
+        "/plots/trajgen/acceleration",
+        "/world/robot/tcp",
+    ] {
+        assert!(
+            rrd["entities"][entity]["rows"].as_u64().unwrap_or(0) > 0,
+            "no {entity} in the recording"
+        );
+    }
     drop((heartbeats, states, commands, setpoints, statuses, node));
     ipc::remove_instance(&instance).expect("cleanup");
     assert!(ipc::leftovers(&instance).expect("scan").is_empty());

@@ -81,9 +81,27 @@ fn simcell_publishes_camera_clouds_of_the_dome() {
     // SAFETY: signalling our own child.
     unsafe { libc::kill(sim.0.id() as i32, libc::SIGINT) };
     assert!(sim.0.wait().expect("exit").success());
-    // The first frame's cloud (up to 50k points) and the true surface went to rerun.
-    let size = std::fs::metadata(&rrd).expect("simcell.rrd").len();
-    assert!(size > 300_000, "simcell.rrd: {size} bytes");
+    // The first frame's cloud (decimated to every n-th point, n = points / 50 000: 50 to 100
+    // thousand) and the true surface went to rerun (read back with rerun's own reader).
+    let rrd = softjig_tests::rrd_contents(&rrd);
+    let cloud = softjig_tests::rrd_column(&rrd, "/camera/cloud", "Points3D:positions");
+    let n = cloud.first().map_or(0, |v| v["len"].as_u64().unwrap_or(0));
+    assert!(
+        (50_000..=100_000).contains(&n),
+        "the logged cloud has {n} points"
+    );
+    let surface =
+        softjig_tests::rrd_column(&rrd, "/world/jig/truth/surface", "Mesh3D:vertex_positions");
+    assert!(
+        surface
+            .first()
+            .map_or(0, |v| v["len"].as_u64().unwrap_or(0))
+            > 1000,
+        "no true surface mesh: {:?}",
+        rrd["entities"]
+            .as_object()
+            .map(|e| e.keys().collect::<Vec<_>>())
+    );
     drop(_g);
     drop(waitset);
     drop((clouds, node));

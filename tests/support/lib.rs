@@ -221,3 +221,63 @@ pub fn spawn_service(
         .unwrap_or_else(|e| panic!("start {name}: {e}"));
     ChildGuard(child)
 }
+
+/// Runs the `rerun` CLI of rerun-sdk 0.36.3 (target/venv, installed by `cargo xtask test`) on
+/// `file` (`rerun rrd verify|stats|print ...`): whether it succeeded, and what it printed.
+pub fn rerun(args: &[&str], file: &Path) -> (bool, String) {
+    let cli = workspace_root().join("target/venv/bin/rerun");
+    assert!(
+        cli.exists(),
+        "{} is missing: `cargo xtask test` installs tests/requirements.txt",
+        cli.display()
+    );
+    let out = std::process::Command::new(cli)
+        .args(args)
+        .arg(file)
+        .env("RERUN_ANALYTICS", "off")
+        .output()
+        .expect("run rerun");
+    (
+        out.status.success(),
+        format!(
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        ),
+    )
+}
+
+/// What an .rrd holds, read back with rerun-sdk's own reader (`tests/support/rrd_dump.py` in
+/// target/venv): `{"entities": {"/path": {"rows": n, "columns": {"Archetype:component": [...]}}}}`.
+pub fn rrd_contents(file: &Path) -> serde_json::Value {
+    let python = workspace_root().join("target/venv/bin/python");
+    assert!(
+        python.exists(),
+        "{} is missing: `cargo xtask test` installs tests/requirements.txt",
+        python.display()
+    );
+    let out = std::process::Command::new(python)
+        .arg(workspace_root().join("tests/support/rrd_dump.py"))
+        .arg(file)
+        .env("RERUN_ANALYTICS", "off")
+        .output()
+        .expect("run rrd_dump.py");
+    assert!(
+        out.status.success(),
+        "rrd_dump.py {}: {}",
+        file.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("rrd_dump.py prints JSON")
+}
+
+/// The values of `column` at `entity` in [`rrd_contents`]' output (empty when absent).
+pub fn rrd_column<'a>(
+    rrd: &'a serde_json::Value,
+    entity: &str,
+    column: &str,
+) -> &'a [serde_json::Value] {
+    rrd["entities"][entity]["columns"][column]
+        .as_array()
+        .map_or(&[], Vec::as_slice)
+}

@@ -208,20 +208,74 @@ fn an_imprinted_cavity_is_graded_against_its_plan() {
         t_mm < 0.5 && r_deg < 0.5,
         "error {t_mm:.3} mm, {r_deg:.3} deg"
     );
-    // A shallower imprint than planned is measurably worse.
-    let shallow = CavityModel {
-        depth: 0.012,
-        corner_angle: model.corner_angle,
+}
+
+/// A press that stalled short leaves a shallower pyramid of the same shape, higher up: it fits
+/// the planned faces, so the residual alone cannot tell; the offset the registration needed to
+/// move it onto the plan does, and the grade fails on it.
+#[test]
+fn a_shallower_imprint_than_planned_fails_its_grade_on_the_offset() {
+    use softjig_shared::convert::isometry_to_pose;
+    use softjig_shared::{CavityPlan, FrameId, GradeOutcome, Grasp, Pose, StabilityTest, Text};
+    let cell = softjig_shared::config::CellConfig::default();
+    let jig = softjig_model::jig::Jig::from_config(&cell, cell.planner.grid_mm * 1e-3);
+    let depth = 0.02;
+    let cf = Isometry3::translation(0.0, 0.0, jig.apex(depth).z);
+    let plan = CavityPlan {
+        request_id: 1,
+        part: Text::new("a"),
+        ok: true,
+        reason: Text::empty(),
+        d_star_m: depth,
+        lambda: 0.5,
+        accepted_by: StabilityTest::Wrench,
+        margin: 0.1,
+        n_grasps: 1,
+        drop_height_m: 2.0 * depth,
+        cavity_frame: isometry_to_pose(&cf, FrameId::Jig),
+        spp: Pose::identity(FrameId::Jig),
+        ddp: Pose::identity(FrameId::Jig),
+        regrasp: Grasp {
+            tcp: Pose::identity(FrameId::Jig),
+            width_m: 0.05,
+        },
     };
-    let observed = noisy(
-        &shallow
-            .sample(0.001)
-            .transformed(&Isometry3::translation(0.0, 0.0, 0.008)),
-        0.0005,
-        12,
+    let imprint = |d: f64| {
+        let model = CavityModel {
+            depth: d,
+            corner_angle: cell.stamp.corner_angle_deg.to_radians(),
+        };
+        // The stalled press's apex is (depth − d) higher than planned.
+        let at = cf * Isometry3::translation(0.0, 0.0, depth - d);
+        noisy(&model.sample(0.001).transformed(&at), 0.0005, 12)
+    };
+    let moved = |g: &softjig_shared::CavityGrade| {
+        let t = softjig_shared::convert::pose_to_isometry(&g.transformation);
+        let apex = Point3::from(cf.translation.vector);
+        (t.inverse() * apex - apex).norm()
+    };
+    let exact = crate::service::cavity_grade(&cell, &jig, &plan, &imprint(depth), 1);
+    assert_eq!(exact.outcome, GradeOutcome::Pass, "{exact:?}");
+    assert!(moved(&exact) < 0.5e-3, "offset {} m", moved(&exact));
+    // 8 mm short: the same faces, 8 mm higher.
+    let shallow = crate::service::cavity_grade(&cell, &jig, &plan, &imprint(0.012), 2);
+    assert_eq!(shallow.outcome, GradeOutcome::Fail, "{shallow:?}");
+    let off = moved(&shallow);
+    assert!(
+        (0.006..0.010).contains(&off),
+        "measured offset {off} m for an 8 mm stall"
     );
-    let r = grade_cavity(&observed, &model, &Isometry3::identity(), 0.001, 0.004).expect("graded");
-    assert!(r.inlier_rmse > 0.0, "{r:?}");
+    assert!(
+        shallow.reason.as_str().contains("offset"),
+        "{}",
+        shallow.reason
+    );
+    // The residual is no larger than the exact imprint's by more than the noise: the offset is
+    // what fails it, and what the check is for.
+    assert!(
+        shallow.inlier_rmse_m < exact.inlier_rmse_m + 0.5e-3,
+        "{shallow:?}"
+    );
 }
 
 #[test]

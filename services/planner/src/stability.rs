@@ -17,8 +17,10 @@
 //! of closed-form per-contact terms: with vᵢ = u_f + u_τ × (pᵢ − c)/ρ, aᵢ = vᵢ·nᵢ and βᵢ the
 //! tangential length of vᵢ, hᵢ(u) = max(0, aᵢ + μ βᵢ) (for a pyramid: max(0, maxₖ vᵢ·gᵢₖ)).
 //! The minimum over the 5-sphere is found by multi-start Nelder–Mead on h_W(u)/‖u‖ − u·q/‖u‖;
-//! every evaluated direction bounds M from above, and the search converges to the exact
-//! minimum (tests check it against a brute-force facet enumeration on pyramid cones, to 1e-6).
+//! every evaluated direction bounds M from above, so the result is an upper bound on M. Nelder–
+//! Mead is a local search: the starts make a missed basin unlikely, not impossible, and no
+//! convergence to the global minimum is guaranteed. On the cases tested it finds it (a
+//! brute-force facet enumeration on pyramid cones agrees to 1e-6).
 //! A flat (rank-deficient) W has a direction with h_W(u) = u·q, so its margin is 0.
 //!
 //! **Fallback.** When the wrench test fails: the COM's vertical projection against the
