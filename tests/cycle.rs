@@ -290,6 +290,128 @@ fn a_vacuum_leak_while_jammed_is_caught_and_reported() {
     assert!(reason.contains("Leak"), "{reason}");
 }
 
+/// Waits (reading the run log every 10 ms, at most 90 s) until `state` is entered.
+fn wait_for_state(run_dir: &Path, state: &str) {
+    let log = run_dir.join(runlog::FILE);
+    let start = std::time::Instant::now();
+    loop {
+        let (records, _) = runlog::read(&log).unwrap_or_default();
+        if records
+            .iter()
+            .any(|r| matches!(r, Record::Transition { state: s, .. } if s == state))
+        {
+            return;
+        }
+        assert!(
+            start.elapsed().as_secs() < 90,
+            "the cycle never reached {state}"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+}
+
+#[test]
+fn a_late_io_module_and_a_frozen_grader_do_not_end_the_run() {
+    // The I/O module answers nothing for 150 ms once the jig is jammed (the twin's fault), and
+    // the grader is frozen for 150 ms (SIGSTOP/SIGCONT) as the cavity is graded: both are late,
+    // neither is lost, and the cycle goes on to the hand-off.
+    let mut freezer = None;
+    let run = run_sim(
+        "late",
+        "g",
+        &[
+            ("fault_io_stall_cycles", "[0]"),
+            ("fault_io_stall_ms", "150"),
+        ],
+        |pids, run_dir| {
+            let (grader, run_dir) = (pids["grader"], run_dir.to_path_buf());
+            freezer = Some(std::thread::spawn(move || {
+                wait_for_state(&run_dir, "GradeCavity");
+                // SAFETY: signalling a child of this test's launcher; SIGCONT follows.
+                unsafe { libc::kill(grader as i32, libc::SIGSTOP) };
+                std::thread::sleep(std::time::Duration::from_millis(150));
+                // SAFETY: as above.
+                unsafe { libc::kill(grader as i32, libc::SIGCONT) };
+            }));
+        },
+    );
+    freezer.expect("frozen").join().expect("freezer");
+    let report = runlog::report(&run.records, false);
+    assert!(
+        run.outcome.success(),
+        "{:?}\n{}",
+        run.outcome.failure,
+        runlog::table(&report)
+    );
+    assert_eq!(
+        (report.cycles, report.successes),
+        (1, 1),
+        "{}",
+        runlog::table(&report)
+    );
+    let log = |name: &str| std::fs::read_to_string(run.dir.path().join(format!("{name}.log")));
+    assert!(
+        log("simcell")
+            .unwrap_or_default()
+            .contains("I/O module stalled for 150 ms"),
+        "the stall was not injected"
+    );
+    assert!(
+        log("vacuum")
+            .unwrap_or_default()
+            .contains("answered again after"),
+        "the vacuum driver did not log the stall it survived"
+    );
+}
+
+#[test]
+fn a_silent_io_module_is_the_safe_state_within_its_stall_budget() {
+    let run = run_sim(
+        "silent",
+        "g",
+        &[
+            ("fault_io_stall_cycles", "[0]"),
+            ("fault_io_stall_ms", "2000"),
+        ],
+        |_, _| {},
+    );
+    assert!(!run.outcome.success());
+    let safe = run
+        .records
+        .iter()
+        .find_map(|r| match r {
+            Record::Transition {
+                state,
+                reason,
+                mono_ns,
+                ..
+            } if state == "Safe" => Some((reason.clone(), *mono_ns)),
+            _ => None,
+        })
+        .expect("a Safe transition");
+    assert!(
+        safe.0.contains("ConnectionLost") && safe.0.contains("stall budget"),
+        "{}",
+        safe.0
+    );
+    // When the twin froze its module, from its own log.
+    let twin = std::fs::read_to_string(run.dir.path().join("simcell.log")).expect("simcell.log");
+    let at: u64 = twin
+        .lines()
+        .find_map(|l| l.split("stalled for 2000 ms at mono_ns ").nth(1))
+        .and_then(|rest| rest.split(|c: char| !c.is_ascii_digit()).next())
+        .and_then(|n| n.parse().ok())
+        .expect("the twin logged the stall");
+    let budget = softjig_shared::config::CellConfig::default()
+        .io
+        .stall_budget_ms as f64;
+    let ms = (safe.1 - at) as f64 * 1e-6;
+    assert!(
+        ms <= budget + 100.0,
+        "safe state {ms:.0} ms after the module fell silent (budget {budget} ms)"
+    );
+}
+
 #[test]
 fn a_bad_config_stops_the_launch_before_any_process_starts() {
     let dir = TempDir::new("badcfg");

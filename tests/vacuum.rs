@@ -178,6 +178,122 @@ fn the_vacuum_process_drives_the_twins_io_module() {
     assert!(ipc::leftovers(&instance).expect("scan").is_empty());
 }
 
+/// The robustness issue's peer faults, against the twin's I/O module: a module late for
+/// 150 ms is asked again and the jam goes on (the stall counted); a module that reboots without
+/// dropping the connection (its outputs off) has its valves written again within a state period
+/// and the jam is kept; a module silent for 2 s is `ConnectionLost` within the stall budget and
+/// 100 ms.
+#[test]
+fn a_late_module_is_asked_again_a_reset_one_rewritten_a_silent_one_lost() {
+    let dir = TempDir::new("vacstall");
+    let cell = CellConfig::default();
+    let io = cell.io.clone();
+    let server = IoModuleServer::start(
+        "127.0.0.1:0".parse().expect("addr"),
+        RegisterMap::from_config(&io),
+        PneumaticParams::default(),
+    )
+    .expect("I/O module");
+    let config = cell_config_with_port(&dir, server.addr().port());
+    let instance = unique_instance("vacst");
+    let _cleanup = InstanceGuard(instance.clone());
+    let node = ipc::node(&instance, ServiceId::Supervisor, false).expect("node");
+    let commands = Pub::<VacuumCommands>::open(&node).expect("commands");
+    let states = Sub::<VacuumStates>::open(&node).expect("states");
+    let mut vacuum = spawn_service(
+        "vacuum",
+        &sim_topology_file(),
+        &instance,
+        &["--config".as_ref(), config.as_os_str()],
+    );
+    wait_state(&states, Duration::from_secs(20), |s| {
+        s.phase == VacuumPhase::Vented && s.fault == VacuumFault::None
+    });
+    commands
+        .send(VacuumCommand {
+            command_id: 1,
+            action: VacuumAction::Jam,
+        })
+        .expect("command");
+    wait_state(&states, Duration::from_secs(8), |s| {
+        s.command_id == 1 && s.jammed
+    });
+
+    // Late for 150 ms: no fault, the jam holds, the stall is counted once it answers.
+    server.stall(Duration::from_millis(150));
+    let survived = wait_state(&states, Duration::from_secs(3), |s| {
+        assert!(
+            s.fault == VacuumFault::None && s.jammed,
+            "a 150 ms stall was taken for a lost module: {s:?}"
+        );
+        s.stalls_survived >= 1
+    });
+    assert_eq!(survived.stalls_survived, 1);
+    let quiet = Instant::now() + Duration::from_millis(500);
+    wait_state(&states, Duration::from_secs(2), |s| {
+        assert!(
+            s.fault == VacuumFault::None && s.jammed,
+            "after the stall: {s:?}"
+        );
+        Instant::now() > quiet
+    });
+
+    // Its outputs reset under the driver: written again within a state period, the jam kept.
+    let period_ms = 1e3 / io.state_rate_hz;
+    let reset_at = time::monotonic_ns();
+    server.reset_outputs();
+    let rewritten = wait_state(&states, Duration::from_secs(2), |s| s.valve_reasserts >= 1);
+    let ms = time::monotonic_ns().saturating_sub(reset_at) as f64 * 1e-6;
+    assert!(
+        ms <= 2.0 * period_ms + 20.0,
+        "valves written again {ms:.0} ms after the reset (state period {period_ms} ms)"
+    );
+    assert!(rewritten.vacuum_valve && rewritten.jammed, "{rewritten:?}");
+    assert!(server.valves().0, "the vacuum valve is on again");
+    let quiet = Instant::now() + Duration::from_millis(1000);
+    wait_state(&states, Duration::from_secs(3), |s| {
+        assert!(
+            s.fault == VacuumFault::None && s.jammed,
+            "the jam was lost after the re-assertion: {s:?}"
+        );
+        Instant::now() > quiet
+    });
+
+    // Silent for 2 s: lost within the budget (+ 100 ms), with the reason.
+    let stall_at = time::monotonic_ns();
+    server.stall(Duration::from_millis(2000));
+    let lost = wait_state(&states, Duration::from_secs(3), |s| {
+        s.fault != VacuumFault::None
+    });
+    let ms = time::monotonic_ns().saturating_sub(stall_at) as f64 * 1e-6;
+    assert_eq!(
+        (lost.fault, lost.jammed),
+        (VacuumFault::ConnectionLost, false),
+        "{lost:?}"
+    );
+    assert!(
+        lost.reason.as_str().contains("stall budget"),
+        "{}",
+        lost.reason
+    );
+    assert!(
+        ms <= (io.stall_budget_ms + 100) as f64,
+        "lost {ms:.0} ms after the module fell silent (budget {} ms)",
+        io.stall_budget_ms
+    );
+    assert!(
+        ms >= io.stall_budget_ms as f64 - period_ms,
+        "lost after only {ms:.0} ms"
+    );
+
+    // SAFETY: signalling the child we started.
+    unsafe { libc::kill(vacuum.0.id() as i32, libc::SIGINT) };
+    assert!(vacuum.0.wait().expect("exit").success());
+    drop((commands, states, node, server));
+    ipc::remove_instance(&instance).expect("cleanup");
+    assert!(ipc::leftovers(&instance).expect("scan").is_empty());
+}
+
 fn venv_python() -> std::path::PathBuf {
     let python = workspace_root().join("target/venv/bin/python");
     assert!(

@@ -76,24 +76,46 @@ pub fn waitset_error(e: impl core::fmt::Debug) -> IpcError {
 /// Waits on `waitset` and hands every wake-up to `handle` until a signal arrives, `handle`
 /// returns `Ok(false)` (done), or it fails; its error is returned as it is. The capture of the
 /// callback's error, which iceoryx2's callback cannot return, lives here once.
+///
+/// Only a real SIGINT or SIGTERM ends the wait. iceoryx2 reports any interrupted `epoll_wait`
+/// as [`WaitSetRunResult::Interrupt`](iceoryx2::waitset::WaitSetRunResult), and Linux
+/// interrupts it also when a stopped process is continued (SIGSTOP, then SIGCONT: a debugger,
+/// a frozen container, a host pausing the process) with no SIGINT at all; that wake-up is
+/// waited through, so a service frozen for a moment runs on instead of shutting down.
 pub fn process<E: From<IpcError>>(
     waitset: &WaitSet<Ipc>,
     mut handle: impl FnMut(WaitSetAttachmentId<Ipc>) -> Result<bool, E>,
 ) -> Result<iceoryx2::waitset::WaitSetRunResult, E> {
-    let mut failure = None;
-    let result = waitset
-        .wait_and_process(|id| match handle(id) {
-            Ok(true) => CallbackProgression::Continue,
-            Ok(false) => CallbackProgression::Stop,
-            Err(e) => {
-                failure = Some(e);
-                CallbackProgression::Stop
+    use iceoryx2::waitset::WaitSetRunResult;
+    use iceoryx2_bb_posix::signal::{NonFatalFetchableSignal, SignalHandler};
+    loop {
+        let mut failure = None;
+        let result = waitset
+            .wait_and_process(|id| match handle(id) {
+                Ok(true) => CallbackProgression::Continue,
+                Ok(false) => CallbackProgression::Stop,
+                Err(e) => {
+                    failure = Some(e);
+                    CallbackProgression::Stop
+                }
+            })
+            .map_err(|e| E::from(waitset_error(e)))?;
+        if let Some(e) = failure {
+            return Err(e);
+        }
+        if result != WaitSetRunResult::Interrupt {
+            return Ok(result);
+        }
+        // An interrupted wait: which signal, if any, interrupted it.
+        match SignalHandler::last_signal() {
+            Some(NonFatalFetchableSignal::Interrupt) => return Ok(WaitSetRunResult::Interrupt),
+            Some(NonFatalFetchableSignal::Terminate) => {
+                return Ok(WaitSetRunResult::TerminationRequest);
             }
-        })
-        .map_err(|e| E::from(waitset_error(e)))?;
-    match failure {
-        Some(e) => Err(e),
-        None => Ok(result),
+            _ => {
+                tracing::debug!("an interrupted wait without SIGINT/SIGTERM (SIGCONT?): waiting on")
+            }
+        }
     }
 }
 

@@ -122,7 +122,20 @@ pub enum Record {
         state: String,
         /// Why.
         reason: String,
+        /// Control-loop cycles that missed their deadline during the run.
+        #[serde(default)]
+        control_overruns: u64,
+        /// Control-loop cycles run during the run.
+        #[serde(default)]
+        control_cycles: u64,
     },
+}
+
+/// fsyncs a directory, so the entries created in it survive a crash.
+fn sync_dir(dir: &Path) -> Result<(), String> {
+    std::fs::File::open(dir)
+        .and_then(|d| d.sync_all())
+        .map_err(|e| format!("run dir {}: sync: {e}", dir.display()))
 }
 
 /// Appends records to `RUN_DIR/run.jsonl`.
@@ -133,8 +146,12 @@ pub struct RunLog {
 }
 
 impl RunLog {
-    /// Creates the run directory if needed and opens its log for appending.
+    /// Creates the run directory if needed and opens its log for appending. The directory is
+    /// synced once the log exists, so a crash right after creation keeps the (empty) file: a
+    /// record synced later always has its file. The run directory's parent is synced too when
+    /// the directory was new.
     pub fn create(dir: &Path) -> Result<Self, String> {
+        let fresh = !dir.exists();
         std::fs::create_dir_all(dir).map_err(|e| format!("run dir {}: {e}", dir.display()))?;
         let path = dir.join(FILE);
         let file = std::fs::OpenOptions::new()
@@ -142,6 +159,10 @@ impl RunLog {
             .append(true)
             .open(&path)
             .map_err(|e| format!("{}: {e}", path.display()))?;
+        sync_dir(dir)?;
+        if fresh && let Some(parent) = dir.parent().filter(|p| !p.as_os_str().is_empty()) {
+            sync_dir(parent)?;
+        }
         Ok(Self { file, path })
     }
 
@@ -215,6 +236,15 @@ pub struct Report {
     pub end_reason: String,
     /// The log's last line was cut short.
     pub truncated: bool,
+    /// Control-loop cycles that missed their deadline, and cycles run (from the end record).
+    #[serde(default)]
+    pub control_overruns: u64,
+    /// See `control_overruns`.
+    #[serde(default)]
+    pub control_cycles: u64,
+    /// The run's duration, s (from the end record).
+    #[serde(default)]
+    pub duration_s: f64,
 }
 
 fn mean(v: &[f64]) -> Option<f64> {
@@ -226,6 +256,7 @@ pub fn report(records: &[Record], truncated: bool) -> Report {
     let mut order: Vec<String> = Vec::new();
     let mut by: BTreeMap<String, Vec<&Record>> = BTreeMap::new();
     let (mut end_state, mut end_reason) = ("running".to_string(), String::new());
+    let (mut control_overruns, mut control_cycles, mut duration_s) = (0, 0, 0.0);
     for r in records {
         match r {
             Record::Cycle { part, .. } => {
@@ -234,9 +265,17 @@ pub fn report(records: &[Record], truncated: bool) -> Report {
                 }
                 by.entry(part.clone()).or_default().push(r);
             }
-            Record::End { state, reason, .. } => {
+            Record::End {
+                state,
+                reason,
+                t_s,
+                control_overruns: o,
+                control_cycles: c,
+                ..
+            } => {
                 end_state = state.clone();
                 end_reason = reason.clone();
+                (control_overruns, control_cycles, duration_s) = (*o, *c, *t_s);
             }
             _ => {}
         }
@@ -279,6 +318,9 @@ pub fn report(records: &[Record], truncated: bool) -> Report {
         end_state,
         end_reason,
         truncated,
+        control_overruns,
+        control_cycles,
+        duration_s,
     }
 }
 
@@ -309,6 +351,15 @@ pub fn table(r: &Report) -> String {
         if r.end_reason.is_empty() { "" } else { ": " },
         r.end_reason
     ));
+    if r.control_cycles > 0 {
+        out.push_str(&format!(
+            "control loop: {} of {} cycles late ({:.1} %), {:.1} s of cycles\n",
+            r.control_overruns,
+            r.control_cycles,
+            100.0 * r.control_overruns as f64 / r.control_cycles as f64,
+            r.duration_s
+        ));
+    }
     if r.truncated {
         out.push_str("(the log's last line was cut short and is not counted)\n");
     }

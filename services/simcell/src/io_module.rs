@@ -5,15 +5,18 @@
 //! Register map (addresses from `[io]` in `cell.toml`): two coils (vacuum valve, reset valve,
 //! read/write), the pressure sensor as a 16-bit register (`raw = (p_kPa − offset) / scale`),
 //! served both as an input register and as a holding register at the same address. The model
-//! advances on wall-clock time at every request. Test hooks: inject a leak, override the raw
-//! sensor value, stop and restart the server on the same port.
+//! advances on wall-clock time at every request. Test hooks and fault injection: inject a leak,
+//! override the raw sensor value, stall (answer nothing for a while, as a frozen module: the
+//! requests are answered when it ends), reset the outputs (a module that rebooted without
+//! dropping the connection: both valves off), stop and restart the server on the same port.
 
 use crate::pneumatics::{PneumaticParams, Pneumatics};
 use softjig_shared::config::IoConfig;
-use std::future;
+use std::future::Future;
 use std::net::SocketAddr;
+use std::pin::Pin;
 use std::sync::{Arc, Mutex, MutexGuard};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 use tokio_modbus::prelude::*;
 use tokio_modbus::server::tcp::{Server, accept_tcp_connection};
 
@@ -57,6 +60,8 @@ struct State {
     model: Pneumatics,
     updated: Instant,
     raw_override: Option<u16>,
+    /// No request is answered before this (a stalled module).
+    stall_until: Option<Instant>,
 }
 
 #[derive(Debug, Clone)]
@@ -75,6 +80,18 @@ impl PressureProbe {
     /// Injects a leak, Pa/s (0 to stop it): the twin's fault injection.
     pub fn set_leak(&self, leak_pa_s: f64) {
         self.0.advanced().model.leak_pa_s = leak_pa_s;
+    }
+
+    /// Answers no request for `d` (a frozen module); the requests are answered when it ends.
+    pub fn stall(&self, d: Duration) {
+        self.0.lock().stall_until = Some(Instant::now() + d);
+    }
+
+    /// Both outputs off, as a module that rebooted keeps no output: the vacuum valve vents.
+    pub fn reset_outputs(&self) {
+        let mut s = self.0.advanced();
+        s.model.vacuum_valve = false;
+        s.model.reset_valve = false;
     }
 }
 
@@ -103,53 +120,68 @@ impl tokio_modbus::server::Service for ModbusService {
     type Request = Request<'static>;
     type Response = Response;
     type Exception = ExceptionCode;
-    type Future = future::Ready<Result<Response, ExceptionCode>>;
+    type Future = Pin<Box<dyn Future<Output = Result<Response, ExceptionCode>> + Send>>;
 
     fn call(&self, req: Request<'static>) -> Self::Future {
-        let map = self.map;
-        let mut s = self.state.advanced();
-        let coil = |s: &State, addr: u16| -> Result<bool, ExceptionCode> {
+        let (map, state) = (self.map, self.state.clone());
+        let stall = state.lock().stall_until.filter(|t| *t > Instant::now());
+        Box::pin(async move {
+            if let Some(until) = stall {
+                tokio::time::sleep_until(until.into()).await;
+            }
+            answer(&map, &state, req)
+        })
+    }
+}
+
+/// The module's answer to one request, from the model as it is now.
+fn answer(
+    map: &RegisterMap,
+    state: &Shared,
+    req: Request<'static>,
+) -> Result<Response, ExceptionCode> {
+    let map = *map;
+    let mut s = state.advanced();
+    let coil = |s: &State, addr: u16| -> Result<bool, ExceptionCode> {
+        if addr == map.vacuum_coil {
+            Ok(s.model.vacuum_valve)
+        } else if addr == map.reset_coil {
+            Ok(s.model.reset_valve)
+        } else {
+            Err(ExceptionCode::IllegalDataAddress)
+        }
+    };
+    match req {
+        Request::ReadCoils(addr, n) => (addr..addr.saturating_add(n))
+            .map(|a| coil(&s, a))
+            .collect::<Result<Vec<_>, _>>()
+            .map(Response::ReadCoils),
+        Request::WriteSingleCoil(addr, value) => {
             if addr == map.vacuum_coil {
-                Ok(s.model.vacuum_valve)
+                s.model.vacuum_valve = value;
+                Ok(Response::WriteSingleCoil(addr, value))
             } else if addr == map.reset_coil {
-                Ok(s.model.reset_valve)
+                s.model.reset_valve = value;
+                Ok(Response::WriteSingleCoil(addr, value))
             } else {
                 Err(ExceptionCode::IllegalDataAddress)
             }
-        };
-        let result = match req {
-            Request::ReadCoils(addr, n) => (addr..addr.saturating_add(n))
-                .map(|a| coil(&s, a))
-                .collect::<Result<Vec<_>, _>>()
-                .map(Response::ReadCoils),
-            Request::WriteSingleCoil(addr, value) => {
-                if addr == map.vacuum_coil {
-                    s.model.vacuum_valve = value;
-                    Ok(Response::WriteSingleCoil(addr, value))
-                } else if addr == map.reset_coil {
-                    s.model.reset_valve = value;
-                    Ok(Response::WriteSingleCoil(addr, value))
-                } else {
-                    Err(ExceptionCode::IllegalDataAddress)
-                }
-            }
-            Request::ReadInputRegisters(addr, 1) | Request::ReadHoldingRegisters(addr, 1)
-                if addr == map.pressure_register =>
-            {
-                let raw = s
-                    .raw_override
-                    .unwrap_or_else(|| map.raw_for(s.model.pressure_pa));
-                Ok(match req {
-                    Request::ReadInputRegisters(..) => Response::ReadInputRegisters(vec![raw]),
-                    _ => Response::ReadHoldingRegisters(vec![raw]),
-                })
-            }
-            Request::ReadInputRegisters(..) | Request::ReadHoldingRegisters(..) => {
-                Err(ExceptionCode::IllegalDataAddress)
-            }
-            _ => Err(ExceptionCode::IllegalFunction),
-        };
-        future::ready(result)
+        }
+        Request::ReadInputRegisters(addr, 1) | Request::ReadHoldingRegisters(addr, 1)
+            if addr == map.pressure_register =>
+        {
+            let raw = s
+                .raw_override
+                .unwrap_or_else(|| map.raw_for(s.model.pressure_pa));
+            Ok(match req {
+                Request::ReadInputRegisters(..) => Response::ReadInputRegisters(vec![raw]),
+                _ => Response::ReadHoldingRegisters(vec![raw]),
+            })
+        }
+        Request::ReadInputRegisters(..) | Request::ReadHoldingRegisters(..) => {
+            Err(ExceptionCode::IllegalDataAddress)
+        }
+        _ => Err(ExceptionCode::IllegalFunction),
     }
 }
 
@@ -174,6 +206,7 @@ impl IoModuleServer {
             model: Pneumatics::new(params),
             updated: Instant::now(),
             raw_override: None,
+            stall_until: None,
         })));
         Self::serve(addr, map, state)
     }
@@ -261,6 +294,16 @@ impl IoModuleServer {
     /// Injects a leak, Pa/s (0 to stop it).
     pub fn set_leak(&self, leak_pa_s: f64) {
         self.state.advanced().model.leak_pa_s = leak_pa_s;
+    }
+
+    /// Answers no request for `d` (see [`PressureProbe::stall`]).
+    pub fn stall(&self, d: Duration) {
+        self.probe().stall(d);
+    }
+
+    /// Both outputs off (see [`PressureProbe::reset_outputs`]).
+    pub fn reset_outputs(&self) {
+        self.probe().reset_outputs();
     }
 
     /// Makes the sensor read `raw` (a broken sensor); `None` restores the model.

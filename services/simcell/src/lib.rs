@@ -163,11 +163,12 @@ fn world_thread(
         slot.set(scene.graspable());
         let now = softjig_shared::time::monotonic_ns();
         let stamp = scene.stamp_in_jig(held);
-        if let Some(leak) = scene.step(
+        let faults = scene.step(
             (now - last) as f64 * 1e-9,
             probe.pressure_pa() * 1e-3,
             stamp,
-        ) {
+        );
+        if let Some(leak) = faults.leak_pa_s {
             probe.set_leak(leak);
             let what = if leak > 0.0 {
                 "leak opened"
@@ -175,6 +176,17 @@ fn world_thread(
                 "leak closed"
             };
             happened(Ok(Some(scene::Happening::Fault(what.into()))))?;
+        }
+        if let Some(ms) = faults.stall_ms {
+            probe.stall(std::time::Duration::from_millis(ms));
+            let what = format!("I/O module stalled for {ms} ms at mono_ns {now}");
+            happened(Ok(Some(scene::Happening::Fault(what))))?;
+        }
+        if faults.reset_outputs {
+            probe.reset_outputs();
+            happened(Ok(Some(scene::Happening::Fault(
+                "I/O module outputs reset (a reboot that kept the connection)".into(),
+            ))))?;
         }
         last = now;
         let pose = scene.part_pose();

@@ -16,7 +16,10 @@
 //! **Faults** (`twin.fault_*_cycles`, for the supervisor's tests): a *bad cavity* makes the
 //! first press of that cycle stall 10 mm short of its depth; a *failed drop* makes the first
 //! release of that cycle slip 15 mm sideways; a *leak* opens `twin.fault_leak_kpa_s` once the
-//! jig has jammed in that cycle (closed again by the next reset).
+//! jig has jammed in that cycle (closed again by the next reset); an *I/O stall* freezes the I/O
+//! module for `twin.fault_io_stall_ms` once the jig has jammed; an *I/O reset* turns the
+//! module's outputs off once the jig has jammed (a module that rebooted without dropping the
+//! connection).
 
 use crate::jig::{JigModel, Phase};
 use crate::robot::Graspable;
@@ -95,6 +98,8 @@ pub struct Scene {
     released: BTreeSet<u32>,
     leaked: BTreeSet<u32>,
     leak_on: bool,
+    io_stalled: BTreeSet<u32>,
+    io_reset: BTreeSet<u32>,
     tcp: Isometry3<f64>,
     holding: Holding,
     rng: Rng,
@@ -116,6 +121,8 @@ impl Scene {
             released: BTreeSet::new(),
             leaked: BTreeSet::new(),
             leak_on: false,
+            io_stalled: BTreeSet::new(),
+            io_reset: BTreeSet::new(),
             tcp: Isometry3::identity(),
             holding: Holding::Nothing,
             rng: Rng::new(cell.twin.seed ^ 0xFEED),
@@ -339,24 +346,47 @@ impl Scene {
         Some([a.x, a.y, a.z + if stall { STALL_M } else { 0.0 }])
     }
 
-    /// Advances the jig by `dt_s` at `pressure_kpa`; returns the leak to inject when it changes
-    /// (Pa/s).
-    pub fn step(&mut self, dt_s: f64, pressure_kpa: f64, stamp: Option<[f64; 3]>) -> Option<f64> {
+    /// Advances the jig by `dt_s` at `pressure_kpa`; returns what to do to the I/O module
+    /// (the injected faults that start now).
+    pub fn step(&mut self, dt_s: f64, pressure_kpa: f64, stamp: Option<[f64; 3]>) -> ModuleFaults {
         self.jig.step(dt_s, pressure_kpa, stamp);
-        if self.leak_on && pressure_kpa >= self.cell.twin.reset_pressure_kpa {
+        let tw = &self.cell.twin;
+        let mut out = ModuleFaults::default();
+        if self.leak_on && pressure_kpa >= tw.reset_pressure_kpa {
             self.leak_on = false;
-            return Some(0.0);
+            out.leak_pa_s = Some(0.0);
+        }
+        if self.jig.phase != Phase::Jammed {
+            return out;
         }
         if !self.leak_on
-            && self.jig.phase == Phase::Jammed
-            && let Some(c) = self.in_fault(&self.cell.twin.fault_leak_cycles, &self.leaked)
+            && let Some(c) = self.in_fault(&tw.fault_leak_cycles, &self.leaked)
         {
             self.leaked.insert(c);
             self.leak_on = true;
-            return Some(self.cell.twin.fault_leak_kpa_s * 1e3);
+            out.leak_pa_s = Some(tw.fault_leak_kpa_s * 1e3);
         }
-        None
+        if let Some(c) = self.in_fault(&tw.fault_io_stall_cycles, &self.io_stalled) {
+            self.io_stalled.insert(c);
+            out.stall_ms = Some(tw.fault_io_stall_ms);
+        }
+        if let Some(c) = self.in_fault(&tw.fault_io_reset_cycles, &self.io_reset) {
+            self.io_reset.insert(c);
+            out.reset_outputs = true;
+        }
+        out
     }
+}
+
+/// What the twin does to its I/O module this frame: the injected faults that start now.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ModuleFaults {
+    /// Set the leak, Pa/s (0: it closes).
+    pub leak_pa_s: Option<f64>,
+    /// Answer nothing for this long, ms.
+    pub stall_ms: Option<u64>,
+    /// Turn both outputs off.
+    pub reset_outputs: bool,
 }
 
 #[cfg(test)]
@@ -463,16 +493,26 @@ mod tests {
         let mut cell = CellConfig::default();
         cell.twin.fault_bad_cavity_cycles = vec![1];
         cell.twin.fault_leak_cycles = vec![1];
+        cell.twin.fault_io_stall_cycles = vec![1];
+        cell.twin.fault_io_reset_cycles = vec![1];
         let mut scene = Scene::new(&cell, catalog());
         let apex = Some(scene.origin + Vector3::new(0.0, 0.0, -0.01));
         scene.on_supervisor(&sv(CellState::Press, 0)).unwrap();
         assert_eq!(scene.stamp_in_jig(apex).unwrap()[2], -0.01);
         scene.on_supervisor(&sv(CellState::Press, 1)).unwrap();
         assert!((scene.stamp_in_jig(apex).unwrap()[2] - (-0.01 + STALL_M)).abs() < 1e-12);
-        // Jammed in cycle 1: the leak opens once; a reset closes it.
-        assert_eq!(scene.step(0.01, -95.0, None), Some(20_000.0));
-        assert_eq!(scene.step(0.01, -95.0, None), None);
-        assert_eq!(scene.step(0.01, 20.0, None), Some(0.0));
+        // Jammed in cycle 1: the leak opens once, the I/O module stalls and resets once; a
+        // reset of the membrane closes the leak.
+        assert_eq!(
+            scene.step(0.01, -95.0, None),
+            ModuleFaults {
+                leak_pa_s: Some(20_000.0),
+                stall_ms: Some(cell.twin.fault_io_stall_ms),
+                reset_outputs: true
+            }
+        );
+        assert_eq!(scene.step(0.01, -95.0, None), ModuleFaults::default());
+        assert_eq!(scene.step(0.01, 20.0, None).leak_pa_s, Some(0.0));
         scene
             .on_supervisor(&sv(CellState::RetractStamp, 1))
             .unwrap();
@@ -482,6 +522,10 @@ mod tests {
             -0.01,
             "re-stamp is clean"
         );
-        assert_eq!(scene.step(0.01, -95.0, None), None, "one leak per cycle");
+        assert_eq!(
+            scene.step(0.01, -95.0, None),
+            ModuleFaults::default(),
+            "one of each per cycle"
+        );
     }
 }

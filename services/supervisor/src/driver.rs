@@ -288,6 +288,8 @@ pub fn run_cycles(
             ok,
             state: state.clone(),
             reason: reason.clone(),
+            control_overruns: cycle.control_loop().0,
+            control_cycles: cycle.control_loop().1,
         })
         .map_err(RuntimeError::Service)?;
     println!(

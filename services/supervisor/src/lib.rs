@@ -311,19 +311,17 @@ fn round_trip(rt: &Runtime, states: &StatePublisher, last: bool) -> Result<Shutd
             Next::Wait => Ok(false),
         }
     };
-    let result = waitset
-        .wait_and_process(|id| match step(id) {
-            Ok(false) => CallbackProgression::Continue,
-            Ok(true) => {
-                outcome = Some(Ok(()));
-                CallbackProgression::Stop
-            }
-            Err(e) => {
-                outcome = Some(Err(e));
-                CallbackProgression::Stop
-            }
-        })
-        .map_err(ipc::waitset_error)?;
+    let result = ipc::process(&waitset, |id| match step(id) {
+        Ok(false) => Ok::<_, RuntimeError>(true),
+        Ok(true) => {
+            outcome = Some(Ok(()));
+            Ok(false)
+        }
+        Err(e) => {
+            outcome = Some(Err(e));
+            Ok(false)
+        }
+    })?;
     match outcome {
         Some(Ok(())) => {
             let ms = asked_at

@@ -7,7 +7,7 @@
 //! * allocations: a counting global allocator around the whole 10 s loop (target: zero).
 //!
 //! Writes `target/bench/trajgen.json`: `{"compute_us": {"p50", "p99"}, "jitter_us": {"p50",
-//! "p99", "max"}, "overruns"}`.
+//! "p99", "max"}, "overruns", "cycles", "allocations"}`.
 //!
 //! With `--load`: a busy-loop thread on every core, and the loop's jitter measured twice in the
 //! same run, first with SCHED_OTHER, then with SCHED_FIFO priority 80 (memory locked), written to
@@ -262,8 +262,8 @@ fn main() {
     );
     if let Some(path) = json_path {
         let body = format!(
-            "{{\"compute_us\": {{\"p50\": {c50:.3}, \"p99\": {c99:.3}}}, \"jitter_us\": {{\"p50\": {j50:.3}, \"p99\": {j99:.3}, \"max\": {jmax:.3}}}, \"overruns\": {}}}\n",
-            report.overruns
+            "{{\"compute_us\": {{\"p50\": {c50:.3}, \"p99\": {c99:.3}}}, \"jitter_us\": {{\"p50\": {j50:.3}, \"p99\": {j99:.3}, \"max\": {jmax:.3}}}, \"overruns\": {}, \"cycles\": {}, \"allocations\": {allocations}}}\n",
+            report.overruns, report.cycles
         );
         std::fs::write(&path, body).expect("write json");
         println!("wrote {path}");

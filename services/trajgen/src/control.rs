@@ -104,7 +104,7 @@ pub fn run(
         report.cycles += 1;
         let done = shutting_down && !generator.is_moving();
         if report.cycles.is_multiple_of(cfg.status_every) || done {
-            io.publish_status(&generator.status(report.overruns, woke));
+            io.publish_status(&generator.status(report.overruns, report.cycles, woke));
         }
         let end = monotonic_ns();
         observe(&CycleTiming {

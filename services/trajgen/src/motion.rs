@@ -394,8 +394,8 @@ impl Generator {
         self.hold_here();
     }
 
-    /// The motion status now.
-    pub fn status(&self, overruns: u64, stamp_ns: u64) -> MotionStatus {
+    /// The motion status now, with the loop's deadline misses and cycles so far.
+    pub fn status(&self, overruns: u64, cycles: u64, stamp_ns: u64) -> MotionStatus {
         let (progress, time_left_s) = match self.mode {
             Mode::Hold => (
                 if self.state == MotionState::Done {
@@ -421,6 +421,7 @@ impl Generator {
             progress,
             time_left_s,
             overruns,
+            cycles,
             reason: self.reason,
             stamp_ns,
         }

@@ -149,7 +149,7 @@ fn every_sample_is_within_limits_and_the_target_is_reached_exactly() {
     let reached = g.pose();
     assert!((reached.translation.vector - target.translation.vector).norm() < 1e-9);
     assert!(reached.rotation.angle_to(&target.rotation) < 1e-9);
-    let status = g.status(0, 0);
+    let status = g.status(0, 0, 0);
     assert_eq!(
         (status.state, status.command_id, status.progress),
         (MotionState::Done, 1, 1.0)
@@ -270,7 +270,7 @@ fn a_stop_from_full_speed_respects_jerk_and_acceleration_limits() {
         v.iter().chain(&a).all(|x| x.abs() < 1e-9),
         "not at rest: {v:?} {a:?}"
     );
-    let status = g.status(0, 0);
+    let status = g.status(0, 0, 0);
     assert_eq!(status.state, MotionState::Failed);
     assert_eq!(status.reason.as_str(), "stop command");
 }
@@ -303,7 +303,7 @@ fn invalid_commands_are_rejected_without_moving() {
         }
         assert!(!g.is_moving());
         assert_eq!(g.pose(), before, "a refused command moved the TCP");
-        let status = g.status(0, 0);
+        let status = g.status(0, 0, 0);
         assert_eq!(
             (status.state, status.command_id),
             (MotionState::Failed, cmd.command_id)
@@ -329,7 +329,7 @@ fn an_invalid_target_in_motion_brakes_within_limits() {
     assert!(g.is_moving(), "must brake, not freeze");
     let states = run_to_end(&mut g, 5_000);
     assert_within_limits(&states, &limits());
-    assert_eq!(g.status(0, 0).state, MotionState::Failed);
+    assert_eq!(g.status(0, 0, 0).state, MotionState::Failed);
 }
 
 /// A fake I/O: one command at the first cycle, shutdown after `shutdown_at` cycles.

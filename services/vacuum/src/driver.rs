@@ -84,6 +84,8 @@ pub struct Driver {
     command_at_ns: u64,
     leak_ref: Option<(u64, f64)>,
     pressure_pa: f64,
+    reasserts: u32,
+    stalls_survived: u32,
 }
 
 impl Driver {
@@ -100,6 +102,8 @@ impl Driver {
             command_at_ns: 0,
             leak_ref: None,
             pressure_pa: 0.0,
+            reasserts: 0,
+            stalls_survived: 0,
         }
     }
 
@@ -156,6 +160,23 @@ impl Driver {
                 }
             }
         }
+    }
+
+    /// The module's valves were found other than the driver had set them (`found`) and have
+    /// been written again. Counted in the state; returns the count. The pressure transient while they were wrong
+    /// is explained, so the leak-rate window starts afresh; the absolute limit (threshold +
+    /// hysteresis) still guards the jam.
+    pub fn valves_reasserted(&mut self) -> u32 {
+        self.reasserts += 1;
+        self.leak_ref = None;
+        self.reasserts
+    }
+
+    /// The module answered again after a stall shorter than the stall budget; returns the
+    /// count.
+    pub fn stall_survived(&mut self) -> u32 {
+        self.stalls_survived += 1;
+        self.stalls_survived
     }
 
     /// The connection to the I/O module was lost: a fault at once, never "jammed".
@@ -279,6 +300,8 @@ impl Driver {
             jammed: self.phase == VacuumPhase::Jammed && self.fault == VacuumFault::None,
             fault: self.fault,
             reason: self.reason,
+            valve_reasserts: self.reasserts,
+            stalls_survived: self.stalls_survived,
         }
     }
 

@@ -47,10 +47,11 @@ fn probe(
     json: bool,
 ) -> Result<(), String> {
     let cell = CellConfig::load(config).map_err(|e| e.to_string())?;
-    let target = ModbusTarget::from_config(&cell.io, host, port, unit).map_err(|e| e.0)?;
-    let mut io = ModbusIo::connect(&target).map_err(|e| e.0)?;
-    let pressure = io.read_pressure_pa().map_err(|e| e.0)?;
-    let valves = io.read_valves().map_err(|e| e.0)?;
+    let target =
+        ModbusTarget::from_config(&cell.io, host, port, unit).map_err(|e| e.to_string())?;
+    let mut io = ModbusIo::connect(&target).map_err(|e| e.to_string())?;
+    let pressure = io.read_pressure_pa().map_err(|e| e.to_string())?;
+    let valves = io.read_valves().map_err(|e| e.to_string())?;
     if json {
         println!(
             "{}",

@@ -10,8 +10,24 @@ use tokio_modbus::client::sync::{self, Context, Reader, Writer};
 
 /// An I/O failure: the connection, a timeout, or an exception from the module.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("{0}")]
-pub struct IoError(pub String);
+#[error("{message}")]
+pub struct IoError {
+    /// What failed, for people.
+    pub message: String,
+    /// The module did not answer within the request timeout (it may only be late); otherwise
+    /// the connection is gone or the module refused.
+    pub timed_out: bool,
+}
+
+impl IoError {
+    /// A failure that is not a timeout.
+    pub fn new(message: impl Into<String>) -> Self {
+        Self {
+            message: message.into(),
+            timed_out: false,
+        }
+    }
+}
 
 /// What the driver needs of an I/O module.
 pub trait IoModule {
@@ -58,9 +74,9 @@ impl ModbusTarget {
         let port = port.unwrap_or(io.port);
         let addr = (host, port)
             .to_socket_addrs()
-            .map_err(|e| IoError(format!("cannot resolve {host}:{port}: {e}")))?
+            .map_err(|e| IoError::new(format!("cannot resolve {host}:{port}: {e}")))?
             .next()
-            .ok_or_else(|| IoError(format!("{host}:{port} resolves to no address")))?;
+            .ok_or_else(|| IoError::new(format!("{host}:{port} resolves to no address")))?;
         Ok(Self {
             addr,
             unit: unit.unwrap_or(io.unit_id),
@@ -97,8 +113,14 @@ impl core::fmt::Debug for ModbusIo {
 fn flatten<T>(what: &str, r: tokio_modbus::Result<T>) -> Result<T, IoError> {
     match r {
         Ok(Ok(v)) => Ok(v),
-        Ok(Err(exception)) => Err(IoError(format!("{what}: Modbus exception {exception:?}"))),
-        Err(e) => Err(IoError(format!("{what}: {e}"))),
+        Ok(Err(exception)) => Err(IoError::new(format!(
+            "{what}: Modbus exception {exception:?}"
+        ))),
+        Err(e) => Err(IoError {
+            timed_out: matches!(&e, tokio_modbus::Error::Transport(io)
+                if io.kind() == std::io::ErrorKind::TimedOut),
+            message: format!("{what}: {e}"),
+        }),
     }
 }
 
@@ -110,11 +132,22 @@ impl ModbusIo {
             Slave(target.unit),
             Some(target.timeout),
         )
-        .map_err(|e| IoError(format!("cannot connect to {}: {e}", target.addr)))?;
+        .map_err(|e| IoError {
+            timed_out: e.kind() == std::io::ErrorKind::TimedOut,
+            message: format!("cannot connect to {}: {e}", target.addr),
+        })?;
         Ok(Self {
             target: target.clone(),
             ctx,
         })
+    }
+}
+
+impl ModbusIo {
+    /// The timeout of the requests that follow (a stall's remaining budget may be shorter than
+    /// the configured request timeout).
+    pub fn set_timeout(&mut self, timeout: Duration) {
+        self.ctx.set_timeout(Some(timeout));
     }
 }
 
@@ -133,7 +166,7 @@ impl IoModule for ModbusIo {
         };
         let raw = *words
             .first()
-            .ok_or_else(|| IoError("read pressure: empty response".into()))?;
+            .ok_or_else(|| IoError::new("read pressure: empty response"))?;
         Ok(t.pressure_pa(raw))
     }
 
@@ -143,7 +176,7 @@ impl IoModule for ModbusIo {
         let reset = flatten("read reset valve", self.ctx.read_coils(t.reset_coil, 1))?;
         match (vacuum.first(), reset.first()) {
             (Some(&vacuum), Some(&reset)) => Ok(Valves { vacuum, reset }),
-            _ => Err(IoError("read valves: empty response".into())),
+            _ => Err(IoError::new("read valves: empty response")),
         }
     }
 

@@ -101,6 +101,8 @@ pub struct MotionStatus {
     pub time_left_s: f64,
     /// Control cycles that missed their deadline since start.
     pub overruns: u64,
+    /// Control cycles run since start (the late fraction is `overruns / cycles`).
+    pub cycles: u64,
     /// Why it failed; empty otherwise.
     pub reason: Reason,
     /// Send time, `CLOCK_MONOTONIC` ns.

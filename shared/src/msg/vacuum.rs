@@ -83,4 +83,10 @@ pub struct VacuumState {
     pub fault: VacuumFault,
     /// The fault's reason; empty otherwise.
     pub reason: Reason,
+    /// How often the driver found the module's valves other than it had set them (a module
+    /// restarted without dropping the connection, a coil toggled by hand) and wrote them again.
+    pub valve_reasserts: u32,
+    /// How often the module stalled (requests unanswered) and answered again within
+    /// `io.stall_budget_ms`, so that no fault was raised.
+    pub stalls_survived: u32,
 }

@@ -156,6 +156,8 @@ pub struct Cycle {
     placement: Option<(f64, f64)>,
     overruns_at_start: u64,
     last_overruns: u64,
+    /// The control loop's (overruns, cycles) at its first status and at its last.
+    control: Option<((u64, u64), (u64, u64))>,
     robot: Option<RobotState>,
     /// Cycles that succeeded.
     pub successes: u32,
@@ -192,6 +194,7 @@ impl Cycle {
             placement: None,
             overruns_at_start: 0,
             last_overruns: 0,
+            control: None,
             robot: None,
             successes: 0,
             cycles_done: 0,
@@ -212,6 +215,14 @@ impl Cycle {
     /// Retries in this cycle.
     pub fn attempt(&self) -> u32 {
         self.restamps + self.redrops
+    }
+
+    /// The control loop's deadline misses and cycles during the run (from trajgen's statuses):
+    /// `(overruns, cycles)`.
+    pub fn control_loop(&self) -> (u64, u64) {
+        self.control.map_or((0, 0), |((o0, c0), (o1, c1))| {
+            (o1.saturating_sub(o0), c1.saturating_sub(c0))
+        })
     }
 
     /// `Some((ok, reason))` once the run is over (`Done` or `Safe`).
@@ -331,6 +342,8 @@ impl Cycle {
         }
         if let Event::Motion(m) = ev {
             self.last_overruns = self.last_overruns.max(m.overruns);
+            let now = (m.overruns, m.cycles);
+            self.control = Some(self.control.map_or((now, now), |(first, _)| (first, now)));
         }
         let outcome = match (self.wait, ev) {
             (Wait::Plan(id), Event::Plan(p)) if p.request_id == id => {

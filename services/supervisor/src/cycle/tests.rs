@@ -95,6 +95,8 @@ impl Fake {
             } else {
                 "leak"
             }),
+            valve_reasserts: 0,
+            stalls_survived: 0,
         }
     }
 
@@ -139,6 +141,7 @@ impl Fake {
                             progress: 1.0,
                             time_left_s: 0.0,
                             overruns: self.overruns,
+                            cycles: 0,
                             reason: Text::new(if failed { "workspace" } else { "" }),
                             stamp_ns: 0,
                         }));

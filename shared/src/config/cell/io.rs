@@ -58,6 +58,12 @@ pub struct IoConfig {
     /// Timeout of one Modbus request (and of connecting), ms; keep it below
     /// `timing.heartbeat_timeout_ms` so a dead module cannot stall the driver's heartbeat.
     pub request_timeout_ms: u64,
+    /// How long the module may leave requests unanswered before it counts as lost, ms. A late
+    /// reply (a busy module, a busy host) within it is asked for again and is no fault; a closed
+    /// connection is lost at once. Safe for the jig: a module that is only late holds its valves,
+    /// so a jammed jig stays jammed; a module that died vents the jig (τ ≈ 0.3 s), which is why
+    /// the budget is short and at most 1 s.
+    pub stall_budget_ms: u64,
 }
 
 impl Default for IoConfig {
@@ -82,6 +88,7 @@ impl Default for IoConfig {
             state_rate_hz: 50.0,
             vent_on_exit: true,
             request_timeout_ms: 100,
+            stall_budget_ms: 250,
         }
     }
 }
@@ -154,6 +161,13 @@ impl IoConfig {
         )?;
         c.positive("io.leak_rate_kpa_s", io.leak_rate_kpa_s)?;
         c.positive("io.state_rate_hz", io.state_rate_hz)?;
+        c.that(
+            io.stall_budget_ms >= io.request_timeout_ms && io.stall_budget_ms <= 1000,
+            "io.stall_budget_ms",
+            io.stall_budget_ms,
+            "must be at least io.request_timeout_ms (one unanswered request) and at most 1000 ms \
+             (a dead module vents the jig)",
+        )?;
         Ok(())
     }
 }

@@ -45,6 +45,14 @@ pub struct TwinConfig {
     pub fault_leak_cycles: Vec<u32>,
     /// The injected leak, kPa/s.
     pub fault_leak_kpa_s: f64,
+    /// Fault injection: in these cycles the I/O module answers nothing for `fault_io_stall_ms`
+    /// once the jig jams (a frozen module; its valves hold).
+    pub fault_io_stall_cycles: Vec<u32>,
+    /// The injected stall, ms.
+    pub fault_io_stall_ms: u64,
+    /// Fault injection: in these cycles the I/O module turns its outputs off once the jig jams
+    /// (it rebooted without dropping the connection: the vacuum valve vents).
+    pub fault_io_reset_cycles: Vec<u32>,
 }
 
 impl Default for TwinConfig {
@@ -67,6 +75,9 @@ impl Default for TwinConfig {
             fault_failed_drop_cycles: Vec::new(),
             fault_leak_cycles: Vec::new(),
             fault_leak_kpa_s: 20.0,
+            fault_io_stall_cycles: Vec::new(),
+            fault_io_stall_ms: 150,
+            fault_io_reset_cycles: Vec::new(),
         }
     }
 }
@@ -123,6 +134,12 @@ impl TwinConfig {
             "must be in [0.01, 0.5] ms (the membrane contact is stiff)",
         )?;
         c.positive("twin.fault_leak_kpa_s", tw.fault_leak_kpa_s)?;
+        c.that(
+            (1..=10_000).contains(&tw.fault_io_stall_ms),
+            "twin.fault_io_stall_ms",
+            tw.fault_io_stall_ms,
+            "must be in 1..=10000 ms",
+        )?;
         Ok(())
     }
 }
