@@ -2,13 +2,17 @@
 //!
 //! * [`launch`]: runs a topology file's processes (start order, readiness by first heartbeat,
 //!   restart policy, critical processes, teardown, iceoryx2 cleanup).
+//! * [`bench`]: the benchmarks' figures against their targets, and `docs/benchmarks.md`.
 //! * [`install`]: the topology as systemd units on the cell PC (install, uninstall).
 //! * [`paths`]: where the workspace, the target folder and the binaries are.
+//! * [`soak`]: the sim under load and with a peer frozen for a moment (`cargo xtask soak`).
 //!
 //! xtask stays light to build: it links the contract crate (for the heartbeat topic and the
 //! iceoryx2 cleanup) but none of the services' heavy dependencies.
 
+pub mod bench;
 pub mod install;
 pub mod launch;
 pub mod paths;
 pub mod rerun_peer;
+pub mod soak;

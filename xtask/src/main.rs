@@ -47,6 +47,9 @@ enum Task {
         #[arg(long, value_name = "FILE")]
         json: Option<PathBuf>,
     },
+    /// The ten-part sim under load (a busy loop per core) and with a process frozen for a
+    /// moment; prints the report and what was injected, writes target/bench/soak-<label>.json.
+    Soak(SoakArgs),
     /// Print the topic table (as embedded in ARCHITECTURE.md).
     Topics,
     /// Install a topology on this machine as systemd services (release build, config, units).
@@ -60,6 +63,26 @@ enum Task {
         #[arg(long, default_value = "cell")]
         topology: String,
     },
+}
+
+#[derive(Debug, Args)]
+struct SoakArgs {
+    /// Keep this many cores busy (a busy loop each, normal priority) for the whole run.
+    #[arg(long, value_name = "CORES", default_value_t = 0)]
+    load: usize,
+    /// Freeze PROCESS (SIGSTOP, then SIGCONT) for MS when cycle 2 enters GradeCavity; `io:MS`
+    /// freezes the twin's I/O module once the jig is jammed in cycle 2.
+    #[arg(long, value_name = "PROCESS:MS")]
+    stall: Option<xtask::soak::Stall>,
+    /// The parts: `all` or a comma-separated list of catalog ids.
+    #[arg(long, default_value = "all")]
+    parts: String,
+    /// The run's seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Do not build; run the binaries as they are.
+    #[arg(long)]
+    no_build: bool,
 }
 
 #[derive(Debug, Args)]
@@ -90,6 +113,27 @@ enum Bench {
     Grader,
     /// The planner: a whole plan (seats, stability, grasps, depth scan) per catalog part.
     Planner,
+    /// The twin's drop campaign, plain, lubricated and with vibration (20 trials, seed 1;
+    /// release); writes target/bench/campaign.json.
+    Campaign,
+    /// Every benchmark in turn, then the figures against their targets.
+    All {
+        /// Write docs/benchmarks.md from the results.
+        #[arg(long)]
+        markdown: bool,
+        /// Exit 1 when a figure misses its target (xtask/bench-targets.toml).
+        #[arg(long)]
+        check: bool,
+    },
+    /// The figures of the benchmarks already run (target/bench/*.json) against their targets.
+    Report {
+        /// Write docs/benchmarks.md.
+        #[arg(long)]
+        markdown: bool,
+        /// Exit 1 when a figure misses its target (or was never measured).
+        #[arg(long)]
+        check: bool,
+    },
     /// The trajgen control loop: compute per online update, 1 kHz period jitter, allocations.
     Trajgen {
         /// Seconds of the 1 kHz loop.
@@ -151,12 +195,7 @@ fn main() -> ExitCode {
         Task::Sim(args) => run_topology("sim", args),
         Task::Cell(args) => run_topology("cell", args),
         Task::Test => test(),
-        Task::Bench { which } => match which {
-            Bench::Ipc { samples } => bench_ipc(samples),
-            Bench::Trajgen { seconds, load } => bench_trajgen(seconds, load),
-            Bench::Grader => bench_harness("softjig-grader", "grader"),
-            Bench::Planner => bench_harness("softjig-planner", "planner"),
-        },
+        Task::Bench { which } => bench(which),
         Task::Campaign { mut args } => {
             if !args
                 .iter()
@@ -179,6 +218,7 @@ fn main() -> ExitCode {
             })
         }
         Task::Report { run_dir, json } => report(&run_dir, json.as_deref()).map(|_| ()),
+        Task::Soak(args) => soak(args),
         Task::Topics => {
             print!("{}", softjig_shared::topics::markdown_table());
             Ok(())
@@ -424,6 +464,144 @@ fn python_venv() -> Result<(), String> {
     std::fs::write(&stamp, wanted).map_err(|e| format!("{}: {e}", stamp.display()))
 }
 
+/// The stop handle Ctrl-C triggers; the handler is installed once per process (`bench all`
+/// runs several soaks).
+fn ctrl_c_stop() -> Result<StopHandle, String> {
+    static STOP: std::sync::OnceLock<StopHandle> = std::sync::OnceLock::new();
+    if let Some(stop) = STOP.get() {
+        return Ok(stop.clone());
+    }
+    let stop = StopHandle::new();
+    let handler_stop = stop.clone();
+    ctrlc::set_handler(move || handler_stop.stop())
+        .map_err(|e| format!("cannot install the Ctrl-C handler: {e}"))?;
+    Ok(STOP.get_or_init(|| stop).clone())
+}
+
+fn soak(args: SoakArgs) -> Result<(), String> {
+    let file = paths::topology_file("sim");
+    let (_, _, catalog) = launch::preflight(&file, None)?;
+    catalog.select(&args.parts)?;
+    if !args.no_build {
+        build_services(false)?;
+    }
+    let opts = xtask::soak::SoakOptions {
+        load: args.load,
+        stall: args.stall,
+        parts: args.parts,
+        seed: args.seed,
+        bin_dir: paths::bin_dir(false),
+        run_dir: paths::target_dir()
+            .join(format!("runs/soak-{}", softjig_shared::time::unix_secs())),
+    };
+    let stop = ctrl_c_stop()?;
+    println!(
+        "[soak] {} (run directory {})",
+        opts.label(),
+        opts.run_dir.display()
+    );
+    let r = xtask::soak::run(&file, &opts, &stop, &mut |e| {
+        println!("{}", launch::describe(e))
+    })?;
+    for what in &r.injected {
+        println!("[soak] injected: {what}");
+    }
+    println!(
+        "[soak] {} of {} cycles, ended {}{}{}; {:.0} s wall; control loop {} of {} cycles late ({:.1} %)",
+        r.successes,
+        r.cycles,
+        r.end_state,
+        if r.end_reason.is_empty() { "" } else { ": " },
+        r.end_reason,
+        r.wall_s,
+        r.control_overruns,
+        r.control_cycles,
+        100.0 * r.late_fraction
+    );
+    let name = format!("soak-{}", r.label);
+    let path = bench_dir()?.join(format!("{name}.json"));
+    let text = serde_json::to_string_pretty(&r).map_err(|e| e.to_string())?;
+    std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut command = "cargo xtask soak".to_string();
+    if opts.load > 0 {
+        command += &format!(" --load {}", opts.load);
+    }
+    if let Some(s) = &opts.stall {
+        command += &format!(" --stall {}:{}", s.target, s.ms);
+    }
+    stamp_bench(&name, &command)?;
+    println!("[soak] wrote {}", path.display());
+    Ok(())
+}
+
+fn bench(which: Bench) -> Result<(), String> {
+    match which {
+        Bench::Ipc { samples } => bench_ipc(samples),
+        Bench::Trajgen { seconds, load } => bench_trajgen(seconds, load),
+        Bench::Grader => bench_harness("softjig-grader", "grader"),
+        Bench::Planner => bench_harness("softjig-planner", "planner"),
+        Bench::Campaign => bench_campaign(),
+        Bench::All { markdown, check } => {
+            bench_ipc(1000)?;
+            bench_trajgen(10, false)?;
+            bench_trajgen(10, true)?;
+            bench_harness("softjig-grader", "grader")?;
+            bench_harness("softjig-planner", "planner")?;
+            bench_campaign()?;
+            for (load, stall) in [
+                (0, None),
+                (2, None),
+                (0, Some("io:150")),
+                (0, Some("grader:150")),
+            ] {
+                soak(SoakArgs {
+                    load,
+                    stall: stall.map(|s: &str| s.parse()).transpose()?,
+                    parts: "all".into(),
+                    seed: 1,
+                    no_build: false,
+                })?;
+            }
+            bench_report(markdown, check)
+        }
+        Bench::Report { markdown, check } => bench_report(markdown, check),
+    }
+}
+
+/// Prints every figure against its target; writes docs/benchmarks.md with `markdown`; fails
+/// with `check` when a figure misses.
+fn bench_report(markdown: bool, check: bool) -> Result<(), String> {
+    use xtask::bench;
+    let targets = bench::Targets::load()?;
+    let rows = bench::rows(&targets, &paths::target_dir().join("bench"));
+    print!("{}", bench::table(&rows));
+    if markdown {
+        let path = paths::workspace_root().join("docs/benchmarks.md");
+        std::fs::write(&path, bench::markdown(&targets, &rows))
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        println!("wrote {}", path.display());
+    }
+    let misses = bench::misses(&rows);
+    if check && !misses.is_empty() {
+        for m in &misses {
+            println!("miss: {m}");
+        }
+        return Err(format!("{} figure(s) miss their target", misses.len()));
+    }
+    Ok(())
+}
+
+/// Adds the run's date, machine, command and commit to target/bench/<name>.json.
+fn stamp_bench(name: &str, command: &str) -> Result<(), String> {
+    xtask::bench::stamp(
+        &paths::target_dir()
+            .join("bench")
+            .join(format!("{name}.json")),
+        command,
+        &paths::workspace_root(),
+    )
+}
+
 /// Runs `package`'s harness-less bench `name` in release; it writes target/bench/<name>.json.
 fn bench_harness(package: &str, name: &str) -> Result<(), String> {
     let out = bench_dir()?;
@@ -432,7 +610,49 @@ fn bench_harness(package: &str, name: &str) -> Result<(), String> {
         cargo()
             .args(["bench", "-p", package, "--bench", name, "--", "--json"])
             .arg(out.join(format!("{name}.json"))),
-    )
+    )?;
+    stamp_bench(name, &format!("cargo xtask bench {name}"))
+}
+
+/// The three drop campaigns of seed 1 in the release twin, into target/bench/campaign.json:
+/// `{"none" | "lubricated" | "vibration": {campaign.json, "rate": landed / dropped}}`.
+fn bench_campaign() -> Result<(), String> {
+    let out = bench_dir()?;
+    build_services(true)?;
+    let mut doc = serde_json::Map::new();
+    for what_if in ["none", "lubricated", "vibration"] {
+        let run_dir = out.join(format!("campaign-{what_if}"));
+        run_step(
+            &format!("campaign benchmark, what-if {what_if} (release)"),
+            Command::new(paths::bin_dir(true).join("simcell"))
+                .current_dir(paths::workspace_root())
+                .args([
+                    "campaign",
+                    "--trials",
+                    "20",
+                    "--seed",
+                    "1",
+                    "--what-if",
+                    what_if,
+                ])
+                .arg("--run-dir")
+                .arg(&run_dir),
+        )?;
+        let path = run_dir.join("campaign.json");
+        let text =
+            std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let mut c: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+        let parts = c["parts"].as_array().cloned().unwrap_or_default();
+        let sum = |k: &str| parts.iter().filter_map(|p| p[k].as_f64()).sum::<f64>();
+        let rate = sum("successes") / sum("trials").max(1.0);
+        c["rate"] = rate.into();
+        doc.insert(what_if.into(), c);
+    }
+    let path = out.join("campaign.json");
+    let text = serde_json::to_string_pretty(&doc).map_err(|e| e.to_string())?;
+    std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
+    stamp_bench("campaign", "cargo xtask bench campaign")
 }
 
 fn bench_dir() -> Result<PathBuf, String> {
@@ -463,7 +683,15 @@ fn bench_trajgen(seconds: u64, load: bool) -> Result<(), String> {
     if load {
         cmd.arg("--load");
     }
-    run_step("trajgen benchmark (release)", &mut cmd)
+    run_step("trajgen benchmark (release)", &mut cmd)?;
+    if load {
+        stamp_bench("trajgen-rt", "cargo xtask bench trajgen --load")
+    } else {
+        stamp_bench(
+            "trajgen",
+            &format!("cargo xtask bench trajgen --seconds {seconds}"),
+        )
+    }
 }
 
 fn install(args: InstallArgs) -> Result<(), String> {
@@ -517,5 +745,8 @@ fn bench_ipc(samples: usize) -> Result<(), String> {
                 "--json",
             ])
             .arg(out.join("ipc.json")),
-    )
+    )?;
+    let command = format!("cargo xtask bench ipc --samples {samples}");
+    stamp_bench("ipc", &command)?;
+    stamp_bench("ipc-waitset", &command)
 }
