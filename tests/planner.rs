@@ -369,6 +369,30 @@ fn planner_process_answers_a_plan_request_over_iceoryx2() {
             }
         }
     }
+    // The plans the cell waits for run at normal priority, those asked ahead behind it.
+    let nice_of = |thread: &str| -> Option<i64> {
+        let tasks = std::fs::read_dir(format!("/proc/{}/task", child.0.id())).ok()?;
+        tasks.flatten().find_map(|t| {
+            let comm = std::fs::read_to_string(t.path().join("comm")).ok()?;
+            if comm.trim() != thread {
+                return None;
+            }
+            // Field 19 of stat is the nice value; the command name (field 2) is in parentheses.
+            let stat = std::fs::read_to_string(t.path().join("stat")).ok()?;
+            let rest = stat.rsplit_once(')')?.1;
+            rest.split_whitespace().nth(16)?.parse().ok()
+        })
+    };
+    assert_eq!(
+        nice_of("planner-now"),
+        Some(0),
+        "the urgent worker's niceness"
+    );
+    assert_eq!(
+        nice_of("planner-ahead"),
+        Some(10),
+        "the ahead worker's niceness"
+    );
     // SAFETY: signalling our own child.
     unsafe { libc::kill(child.0.id() as i32, libc::SIGINT) };
     assert!(

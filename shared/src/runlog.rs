@@ -128,6 +128,10 @@ pub enum Record {
         /// Control-loop cycles run during the run.
         #[serde(default)]
         control_cycles: u64,
+        /// The largest fraction of late control cycles in one motion (of at least 250 cycles):
+        /// what `supervisor.max_overrun_fraction` is compared with.
+        #[serde(default)]
+        worst_motion_late: f64,
     },
 }
 
@@ -245,6 +249,9 @@ pub struct Report {
     /// The run's duration, s (from the end record).
     #[serde(default)]
     pub duration_s: f64,
+    /// The worst motion's fraction of late control cycles (from the end record).
+    #[serde(default)]
+    pub worst_motion_late: f64,
 }
 
 fn mean(v: &[f64]) -> Option<f64> {
@@ -256,7 +263,8 @@ pub fn report(records: &[Record], truncated: bool) -> Report {
     let mut order: Vec<String> = Vec::new();
     let mut by: BTreeMap<String, Vec<&Record>> = BTreeMap::new();
     let (mut end_state, mut end_reason) = ("running".to_string(), String::new());
-    let (mut control_overruns, mut control_cycles, mut duration_s) = (0, 0, 0.0);
+    let (mut control_overruns, mut control_cycles, mut duration_s, mut worst_motion_late) =
+        (0, 0, 0.0, 0.0);
     for r in records {
         match r {
             Record::Cycle { part, .. } => {
@@ -271,11 +279,17 @@ pub fn report(records: &[Record], truncated: bool) -> Report {
                 t_s,
                 control_overruns: o,
                 control_cycles: c,
+                worst_motion_late: w,
                 ..
             } => {
                 end_state = state.clone();
                 end_reason = reason.clone();
-                (control_overruns, control_cycles, duration_s) = (*o, *c, *t_s);
+                (
+                    control_overruns,
+                    control_cycles,
+                    duration_s,
+                    worst_motion_late,
+                ) = (*o, *c, *t_s, *w);
             }
             _ => {}
         }
@@ -321,6 +335,7 @@ pub fn report(records: &[Record], truncated: bool) -> Report {
         control_overruns,
         control_cycles,
         duration_s,
+        worst_motion_late,
     }
 }
 
@@ -353,10 +368,11 @@ pub fn table(r: &Report) -> String {
     ));
     if r.control_cycles > 0 {
         out.push_str(&format!(
-            "control loop: {} of {} cycles late ({:.1} %), {:.1} s of cycles\n",
+            "control loop: {} of {} cycles late ({:.1} %; the worst motion {:.1} %), {:.1} s of cycles\n",
             r.control_overruns,
             r.control_cycles,
             100.0 * r.control_overruns as f64 / r.control_cycles as f64,
+            100.0 * r.worst_motion_late,
             r.duration_s
         ));
     }

@@ -11,7 +11,8 @@
 //!
 //! It prints the run's report and what was injected, and writes `target/bench/soak-<label>.json`
 //! (`{"label", "cycles", "successes", "end_state", "end_reason", "wall_s", "control_overruns",
-//! "control_cycles", "late_fraction", "injected"}`) for the benchmark table.
+//! "control_cycles", "late_fraction", "worst_motion_late", "injected"}`) for the benchmark
+//! table.
 
 use crate::launch::{self, Event, LaunchOptions, StopHandle};
 use softjig_shared::config::Topology;
@@ -102,6 +103,9 @@ pub struct SoakResult {
     pub control_cycles: u64,
     /// `control_overruns / control_cycles`.
     pub late_fraction: f64,
+    /// The worst motion's fraction of late cycles (what `supervisor.max_overrun_fraction`
+    /// guards).
+    pub worst_motion_late: f64,
     /// What was injected, and when.
     pub injected: Vec<String>,
 }
@@ -267,6 +271,7 @@ pub fn run(
         } else {
             0.0
         },
+        worst_motion_late: r.worst_motion_late,
         injected,
     })
 }

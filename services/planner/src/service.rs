@@ -1,9 +1,13 @@
 //! The planner process: answers `softjig/plan/request` with `softjig/plan`.
 //!
-//! Planning takes a fraction of a second, longer than a heartbeat period, so it runs on a
-//! worker thread; the main thread keeps the heartbeat and the status replies going and
-//! publishes each finished plan at its next wake-up (within one heartbeat period). Parts are
-//! built once per process and kept.
+//! Planning takes seconds, longer than a heartbeat period, so it runs on worker threads; the
+//! main thread keeps the heartbeat and the status replies going and publishes each finished
+//! plan at its next wake-up (within one heartbeat period). Two workers: one for the plans the
+//! cell waits for, at normal priority (on up to two threads), and one for the plans asked ahead,
+//! at niceness [`WORKER_NICE`] on one thread, behind the control loop and the twin. A request
+//! asked ahead and then asked again as urgent (the cell got to it first) is planned by the
+//! urgent worker too; the first answer is sent, once. Each worker builds its parts once and
+//! keeps them.
 
 use crate::SERVICE;
 use crate::plan::{Plan, Planner};
@@ -139,9 +143,10 @@ impl Worker {
 /// How long a stop waits for a plan in progress before it abandons it.
 const SHUTDOWN_GRACE: std::time::Duration = std::time::Duration::from_millis(500);
 
-/// The niceness of the planning threads: the supervisor asks for the next part's plan while
-/// the current part cycles, so planning shares the cores with the motion's control loop and
-/// the twin, and must yield to them.
+/// The niceness of the worker that plans ahead: the supervisor asks for the next parts' plans
+/// while the current part cycles, so that planning shares the cores with the motion's control
+/// loop and the twin, and must yield to them. (A thread cannot lower its niceness again without
+/// CAP_SYS_NICE, so the plans the cell waits for have a worker of their own.)
 pub const WORKER_NICE: i32 = 10;
 
 /// Lowers the calling thread's priority to [`WORKER_NICE`] (Linux: per thread, and inherited
@@ -157,32 +162,39 @@ fn background() {
     }
 }
 
-/// configure → run → shutdown.
-pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
-    let rt = Runtime::configure(SERVICE, args)?;
-    let catalog = rt.parts()?;
-    let requests = Sub::<PlanRequests>::open(&rt.node)?;
-    let plans = Pub::<Plans>::open(&rt.node)?;
-    rt.set_detail(&format!(
-        "ready; {} parts in the catalog",
-        catalog.parts.len()
-    ));
+/// A plan, or why there is none, for the request it answers.
+type Answer = (PlanRequest, Result<Plan, String>);
 
-    let (to_worker, jobs) = mpsc::channel::<PlanRequest>();
-    let (done, results) = mpsc::channel::<(PlanRequest, Result<Plan, String>)>();
-    let mut worker = Worker::new(&rt.cell, catalog);
-    let rec =
-        softjig_shared::telemetry::open(SERVICE, &args.rerun).map_err(RuntimeError::Service)?;
-    let main_rec = rec.clone();
-    let thread = std::thread::Builder::new()
-        .name("planner-worker".into())
+/// Starts a worker thread that plans the requests of `jobs` (skipping those `answered` already
+/// holds) and sends each answer to `done`.
+fn spawn_worker(
+    name: &str,
+    ahead: bool,
+    mut worker: Worker,
+    jobs: mpsc::Receiver<PlanRequest>,
+    done: mpsc::Sender<Answer>,
+    answered: std::sync::Arc<std::sync::Mutex<std::collections::HashSet<u64>>>,
+    rec: Option<softjig_shared::telemetry::RecordingStream>,
+) -> Result<std::thread::JoinHandle<()>, RuntimeError> {
+    std::thread::Builder::new()
+        .name(name.into())
         .spawn(move || {
-            background();
+            if ahead {
+                background();
+            }
             for r in jobs {
+                let taken = answered
+                    .lock()
+                    .map(|a| a.contains(&r.request_id))
+                    .unwrap_or(false);
+                if taken {
+                    continue;
+                }
                 tracing::info!(
-                    "planner: planning part {} (request {})",
+                    "planner: planning part {} (request {}{})",
                     r.part.as_str(),
-                    r.request_id
+                    r.request_id,
+                    if ahead { ", ahead" } else { "" }
                 );
                 let started = std::time::Instant::now();
                 if let Some(rec) = &rec {
@@ -206,7 +218,47 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
                 }
             }
         })
-        .map_err(|e| RuntimeError::Service(format!("worker thread: {e}")))?;
+        .map_err(|e| RuntimeError::Service(format!("worker thread: {e}")))
+}
+
+/// configure → run → shutdown.
+pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
+    let rt = Runtime::configure(SERVICE, args)?;
+    let catalog = rt.parts()?;
+    let requests = Sub::<PlanRequests>::open(&rt.node)?;
+    let plans = Pub::<Plans>::open(&rt.node)?;
+    rt.set_detail(&format!(
+        "ready; {} parts in the catalog",
+        catalog.parts.len()
+    ));
+
+    let (to_now, now_jobs) = mpsc::channel::<PlanRequest>();
+    let (to_ahead, ahead_jobs) = mpsc::channel::<PlanRequest>();
+    let (done, results) = mpsc::channel::<Answer>();
+    let answered = std::sync::Arc::new(std::sync::Mutex::new(std::collections::HashSet::new()));
+    let rec =
+        softjig_shared::telemetry::open(SERVICE, &args.rerun).map_err(RuntimeError::Service)?;
+    let main_rec = rec.clone();
+    let threads = [
+        spawn_worker(
+            "planner-now",
+            false,
+            Worker::new(&rt.cell, catalog.clone()),
+            now_jobs,
+            done.clone(),
+            answered.clone(),
+            rec.clone(),
+        )?,
+        spawn_worker(
+            "planner-ahead",
+            true,
+            Worker::new(&rt.cell, catalog),
+            ahead_jobs,
+            done,
+            answered.clone(),
+            rec,
+        )?,
+    ];
 
     let waitset = WaitSetBuilder::new()
         .create::<Ipc>()
@@ -216,36 +268,57 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
         .attach_notification(requests.listener())
         .map_err(ipc::waitset_error)?;
     if let Some(how) = live.start()? {
-        drop(to_worker);
-        let _ = thread.join();
+        drop((to_now, to_ahead));
+        for t in threads {
+            let _ = t.join();
+        }
         return Ok(how);
     }
-    let mut seen: std::collections::VecDeque<u64> = std::collections::VecDeque::new();
+    // (request id, asked ahead) already handed to a worker, and the answers already sent.
+    let mut seen: std::collections::VecDeque<(u64, bool)> = std::collections::VecDeque::new();
+    let mut sent: std::collections::VecDeque<CavityPlan> = std::collections::VecDeque::new();
     let mut handle = |id: WaitSetAttachmentId<Ipc>| -> Result<(), RuntimeError> {
         live.handle(&id)?;
         if id.has_event_from(&req_guard) {
             requests.clear_events();
         }
         while let Some(r) = requests.take()? {
-            // Each request id is planned once (a requester may re-send until answered).
-            if seen.contains(&r.request_id) {
+            // Answered already (a requester that missed it asks again): the same answer.
+            if let Some(p) = sent.iter().find(|p| p.request_id == r.request_id) {
+                plans.send(*p)?;
+                continue;
+            }
+            // Each (id, urgency) is planned once: a requester may re-send until answered, and
+            // a plan asked ahead may be asked again as urgent.
+            if seen.contains(&(r.request_id, r.ahead)) {
                 continue;
             }
             if seen.len() == 64 {
                 seen.pop_front();
             }
-            seen.push_back(r.request_id);
-            to_worker
+            seen.push_back((r.request_id, r.ahead));
+            if r.ahead { &to_ahead } else { &to_now }
                 .send(r)
-                .map_err(|_| RuntimeError::Service("the planning thread stopped".into()))?;
+                .map_err(|_| RuntimeError::Service("a planning thread stopped".into()))?;
         }
         while let Ok((r, result)) = results.try_recv() {
-            plans.send(to_wire(&r, &result))?;
+            if sent.iter().any(|p| p.request_id == r.request_id) {
+                continue;
+            }
+            let wire = to_wire(&r, &result);
+            if let Ok(mut a) = answered.lock() {
+                a.insert(r.request_id);
+            }
+            plans.send(wire)?;
+            if sent.len() == 16 {
+                sent.pop_front();
+            }
+            sent.push_back(wire);
         }
         Ok(())
     };
     let result = ipc::process(&waitset, |id| handle(id).map(|()| true));
-    drop(to_worker);
+    drop((to_now, to_ahead));
     // A plan takes seconds and cannot be interrupted: a stop does not wait for it (the
     // launcher would escalate to SIGKILL); what was logged is flushed and the plan abandoned.
     // The worker has ended once its results channel is closed; an answer still arriving is
@@ -256,7 +329,9 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
         match results.recv_timeout(left) {
             Ok(_) => continue,
             Err(mpsc::RecvTimeoutError::Disconnected) => {
-                let _ = thread.join();
+                for t in threads {
+                    let _ = t.join();
+                }
                 break;
             }
             Err(mpsc::RecvTimeoutError::Timeout) => {

@@ -290,6 +290,7 @@ pub fn run_cycles(
             reason: reason.clone(),
             control_overruns: cycle.control_loop().0,
             control_cycles: cycle.control_loop().1,
+            worst_motion_late: cycle.worst_motion_late(),
         })
         .map_err(RuntimeError::Service)?;
     println!(

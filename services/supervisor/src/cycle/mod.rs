@@ -158,6 +158,9 @@ pub struct Cycle {
     last_overruns: u64,
     /// The control loop's (overruns, cycles) at its first status and at its last.
     control: Option<((u64, u64), (u64, u64))>,
+    /// The largest fraction of late control cycles in one motion of 250 cycles or more (what
+    /// `supervisor.max_overrun_fraction` is compared with).
+    worst_motion_late: f64,
     robot: Option<RobotState>,
     /// Cycles that succeeded.
     pub successes: u32,
@@ -195,6 +198,7 @@ impl Cycle {
             overruns_at_start: 0,
             last_overruns: 0,
             control: None,
+            worst_motion_late: 0.0,
             robot: None,
             successes: 0,
             cycles_done: 0,
@@ -223,6 +227,11 @@ impl Cycle {
         self.control.map_or((0, 0), |((o0, c0), (o1, c1))| {
             (o1.saturating_sub(o0), c1.saturating_sub(c0))
         })
+    }
+
+    /// The largest fraction of late control cycles seen in one motion (of 250 cycles or more).
+    pub fn worst_motion_late(&self) -> f64 {
+        self.worst_motion_late
     }
 
     /// `Some((ok, reason))` once the run is over (`Done` or `Safe`).
@@ -361,6 +370,9 @@ impl Cycle {
                 let cycles = (now_ms.saturating_sub(self.step_start_ms)) as f64
                     * self.cell.motion.rate_hz
                     * 1e-3;
+                if cycles >= 250.0 {
+                    self.worst_motion_late = self.worst_motion_late.max(late as f64 / cycles);
+                }
                 if late > 250 && late as f64 > self.cell.supervisor.max_overrun_fraction * cycles {
                     Some(Outcome::Unsafe(format!(
                         "overrun flood: {late} of {cycles:.0} control cycles missed their deadline in one motion"
@@ -562,7 +574,18 @@ impl Cycle {
                             Some(o) => self.finish_state(o, cmds, recs),
                         };
                     }
-                    None => (Wait::Plan(next.request_id), sv.plan_timeout_ms),
+                    None => {
+                        // Still being planned, behind the cell at a low priority: the cell
+                        // waits for it now, so it is asked again as urgent (same id; the
+                        // planner answers it once, from whichever worker finishes first).
+                        cmds.push(Command::Plan(PlanRequest {
+                            request_id: next.request_id,
+                            part: Text::new(self.part()),
+                            lambda: f64::NAN,
+                            ahead: false,
+                        }));
+                        (Wait::Plan(next.request_id), sv.plan_timeout_ms)
+                    }
                 },
                 _ => {
                     let id = self.id();

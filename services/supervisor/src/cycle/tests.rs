@@ -278,18 +278,32 @@ fn the_next_parts_plans_are_requested_while_the_current_part_cycles() {
     // RequestPlan: the same cycles, each part planned once; with the lookahead of 2, b and
     // c are requested (ahead: one planner thread) while a cycles, without it each in its
     // own cycle.
-    let early = [
+    // A plan asked ahead that is not there when its cycle begins is asked again as urgent
+    // (the same request: it runs behind the cell until then); the slow planner answers every
+    // pending request once a cycle waits, so c's is there when its cycle begins.
+    let early = vec![
         (0, "a".into(), false),
         (0, "b".into(), true),
         (0, "c".into(), true),
     ];
-    let late = [
+    let promoted = vec![
+        (0, "a".into(), false),
+        (0, "b".into(), true),
+        (0, "c".into(), true),
+        (1, "b".into(), false),
+    ];
+    let late = vec![
         (0, "a".into(), false),
         (1, "b".into(), false),
         (2, "c".into(), false),
     ];
-    for (lookahead, requests) in [(2, early), (0, late)] {
-        for slow in [false, true] {
+    for (lookahead, slow, requests) in [
+        (2, false, early),
+        (2, true, promoted),
+        (0, false, late.clone()),
+        (0, true, late),
+    ] {
+        {
             let mut c = machine(&["a", "b", "c"]);
             c.cell.supervisor.plan_lookahead = lookahead;
             let mut f = Fake::new();

@@ -32,7 +32,9 @@ pub struct SupervisorConfig {
     pub contact_speed: f64,
     /// Time the dropped part is given to come to rest before it is graded, ms.
     pub settle_ms: u64,
-    /// Longest wait for the planner's answer, ms.
+    /// Longest wait for the planner's answer, ms. A hang detector, not a deadline: a dead planner
+    /// is known from its heartbeat within `timing.heartbeat_timeout_ms`, and a plan that takes
+    /// several times its usual seconds on a loaded PC is no failure.
     pub plan_timeout_ms: u64,
     /// Plans requested ahead: once a cycle has its plan, the plans of up to this many next
     /// parts are requested, so that the planner works while the cell moves (0: none).
@@ -41,7 +43,7 @@ pub struct SupervisorConfig {
     pub motion_timeout_ms: u64,
     /// Longest wait for a vacuum action (reset, jam), ms.
     pub vacuum_timeout_ms: u64,
-    /// Longest wait for a grade, ms.
+    /// Longest wait for a grade, ms (a hang detector, as `plan_timeout_ms`).
     pub grade_timeout_ms: u64,
     /// A cavity that fails its grade is reset and stamped again at most this often.
     pub max_restamps: u32,
@@ -63,11 +65,11 @@ impl Default for SupervisorConfig {
             free_speed: 1.0,
             contact_speed: 0.5,
             settle_ms: 500,
-            plan_timeout_ms: 60_000,
+            plan_timeout_ms: 180_000,
             plan_lookahead: 2,
             motion_timeout_ms: 15_000,
             vacuum_timeout_ms: 10_000,
-            grade_timeout_ms: 10_000,
+            grade_timeout_ms: 30_000,
             max_restamps: 1,
             max_redrops: 2,
             on_cycle_failure: OnCycleFailure::Continue,
