@@ -60,8 +60,8 @@ fn no_service_crate_depends_on_another_service_crate() {
              share belongs in shared/ (the contract, or the model crate)"
         );
     }
-    // shared/ links no service, and the model crate neither IPC nor telemetry.
-    for dir in ["shared", "shared/model"] {
+    // shared/ links no service, and the model and protocol crates neither IPC nor telemetry.
+    for dir in ["shared", "shared/model", "shared/ur"] {
         let (name, deps) = manifest(&workspace_root().join(dir).join("Cargo.toml"));
         for d in &deps {
             assert!(
@@ -69,7 +69,7 @@ fn no_service_crate_depends_on_another_service_crate() {
                 "{name} depends on the service {d}"
             );
         }
-        if dir == "shared/model" {
+        if dir != "shared" {
             for d in ["iceoryx2", "rerun"] {
                 assert!(!deps.iter().any(|x| x == d), "{name} depends on {d}");
             }

@@ -22,6 +22,7 @@ pub mod io_module;
 pub mod jig;
 pub mod pneumatics;
 pub mod robot;
+pub mod rtde_server;
 pub mod scene;
 
 use softjig_shared::ServiceId;
