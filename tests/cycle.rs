@@ -34,6 +34,22 @@ impl Run {
             .collect()
     }
 
+    /// The Safe transition's reason and `mono_ns`.
+    fn safe_transition(&self) -> (String, u64) {
+        self.records
+            .iter()
+            .find_map(|r| match r {
+                Record::Transition {
+                    state,
+                    reason,
+                    mono_ns,
+                    ..
+                } if state == "Safe" => Some((reason.clone(), *mono_ns)),
+                _ => None,
+            })
+            .expect("a Safe transition")
+    }
+
     fn dump_logs(&self) {
         for entry in std::fs::read_dir(self.dir.path()).expect("logs").flatten() {
             if entry.path().extension().is_some_and(|e| e == "log") {
@@ -257,19 +273,7 @@ fn killing_the_grader_mid_cycle_puts_the_cell_in_the_safe_state_within_500_ms() 
         unsafe { libc::kill(pids["grader"] as i32, libc::SIGKILL) };
     });
     assert!(!run.outcome.success());
-    let safe = run
-        .records
-        .iter()
-        .find_map(|r| match r {
-            Record::Transition {
-                state,
-                reason,
-                mono_ns,
-                ..
-            } if state == "Safe" => Some((reason.clone(), *mono_ns)),
-            _ => None,
-        })
-        .expect("a Safe transition");
+    let safe = run.safe_transition();
     assert!(safe.0.contains("grader"), "{}", safe.0);
     let ms = (safe.1 - killed_at) as f64 * 1e-6;
     assert!(ms < 500.0, "safe state {ms:.0} ms after the kill");
@@ -376,19 +380,7 @@ fn a_silent_io_module_is_the_safe_state_within_its_stall_budget() {
         |_, _| {},
     );
     assert!(!run.outcome.success());
-    let safe = run
-        .records
-        .iter()
-        .find_map(|r| match r {
-            Record::Transition {
-                state,
-                reason,
-                mono_ns,
-                ..
-            } if state == "Safe" => Some((reason.clone(), *mono_ns)),
-            _ => None,
-        })
-        .expect("a Safe transition");
+    let safe = run.safe_transition();
     assert!(
         safe.0.contains("ConnectionLost") && safe.0.contains("stall budget"),
         "{}",

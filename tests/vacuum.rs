@@ -56,47 +56,107 @@ fn wait_state(
     panic!("no matching vacuum state within {limit:?}; last: {last:?}");
 }
 
+/// The `vacuum` process against the twin's I/O module (in this process), over Modbus TCP on
+/// loopback, with the supervisor's ports to command it and read its states.
+struct Rig {
+    server: IoModuleServer,
+    vacuum: ChildGuard,
+    commands: Pub<VacuumCommands>,
+    states: Sub<VacuumStates>,
+    node: iceoryx2::node::Node<Ipc>,
+    instance: String,
+    _dir: TempDir,
+    _cleanup: InstanceGuard,
+}
+
+impl Rig {
+    fn start(tag: &str) -> Self {
+        let dir = TempDir::new(tag);
+        let io = CellConfig::default().io;
+        let server = IoModuleServer::start(
+            "127.0.0.1:0".parse().expect("addr"),
+            RegisterMap::from_config(&io),
+            PneumaticParams::default(),
+        )
+        .expect("I/O module");
+        let config = cell_config_with_port(&dir, server.addr().port());
+        let instance = unique_instance(tag);
+        let cleanup = InstanceGuard(instance.clone());
+        let node = ipc::node(&instance, ServiceId::Supervisor, false).expect("node");
+        let commands = Pub::<VacuumCommands>::open(&node).expect("commands");
+        let states = Sub::<VacuumStates>::open(&node).expect("states");
+        let vacuum = spawn_service(
+            "vacuum",
+            &sim_topology_file(),
+            &instance,
+            &["--config".as_ref(), config.as_os_str()],
+        );
+        Self {
+            server,
+            vacuum,
+            commands,
+            states,
+            node,
+            instance,
+            _dir: dir,
+            _cleanup: cleanup,
+        }
+    }
+
+    fn send(&self, id: u64, action: VacuumAction) {
+        self.commands
+            .send(VacuumCommand {
+                command_id: id,
+                action,
+            })
+            .expect("command");
+    }
+
+    /// SIGINT, exit 0, then nothing of the instance left.
+    fn stop(self) -> IoModuleServer {
+        let Rig {
+            server,
+            mut vacuum,
+            commands,
+            states,
+            node,
+            instance,
+            ..
+        } = self;
+        // SAFETY: signalling the child we started.
+        unsafe { libc::kill(vacuum.0.id() as i32, libc::SIGINT) };
+        assert!(vacuum.0.wait().expect("exit").success());
+        drop((commands, states, node));
+        ipc::remove_instance(&instance).expect("cleanup");
+        assert!(ipc::leftovers(&instance).expect("scan").is_empty());
+        server
+    }
+}
+
 #[test]
 fn the_vacuum_process_drives_the_twins_io_module() {
-    let dir = TempDir::new("vac");
+    let mut rig = Rig::start("vac");
     let io = CellConfig::default().io;
-    let mut server = IoModuleServer::start(
-        "127.0.0.1:0".parse().expect("addr"),
-        RegisterMap::from_config(&io),
-        PneumaticParams::default(),
-    )
-    .expect("I/O module");
-    let config = cell_config_with_port(&dir, server.addr().port());
-    let instance = unique_instance("vac");
-    let _cleanup = InstanceGuard(instance.clone());
-    let node = ipc::node(&instance, ServiceId::Supervisor, false).expect("node");
-    let commands = Pub::<VacuumCommands>::open(&node).expect("commands");
-    let states = Sub::<VacuumStates>::open(&node).expect("states");
-    let mut vacuum = spawn_service(
-        "vacuum",
-        &sim_topology_file(),
-        &instance,
-        &["--config".as_ref(), config.as_os_str()],
-    );
+    let (states, server) = (&rig.states, &mut rig.server);
     let send = |id: u64, action: VacuumAction| {
-        commands
+        rig.commands
             .send(VacuumCommand {
                 command_id: id,
                 action,
             })
             .expect("command");
     };
-    wait_state(&states, Duration::from_secs(20), |s| {
+    wait_state(states, Duration::from_secs(20), |s| {
         s.phase == VacuumPhase::Vented && s.fault == VacuumFault::None
     });
 
     // Reset: the pulse's length as the driver reports it.
     send(1, VacuumAction::Reset);
-    let began = wait_state(&states, Duration::from_secs(5), |s| {
+    let began = wait_state(states, Duration::from_secs(5), |s| {
         s.command_id == 1 && s.phase == VacuumPhase::Resetting
     });
     assert!(began.reset_valve && !began.vacuum_valve, "{began:?}");
-    let ended = wait_state(&states, Duration::from_secs(5), |s| {
+    let ended = wait_state(states, Duration::from_secs(5), |s| {
         s.command_id == 1 && s.phase == VacuumPhase::Vented
     });
     let pulse_ms = (ended.stamp_ns - began.stamp_ns) as f64 * 1e-6;
@@ -108,7 +168,7 @@ fn the_vacuum_process_drives_the_twins_io_module() {
 
     // Jam, then a leak.
     send(2, VacuumAction::Jam);
-    let jammed = wait_state(&states, Duration::from_secs(8), |s| {
+    let jammed = wait_state(states, Duration::from_secs(8), |s| {
         s.command_id == 2 && s.jammed
     });
     assert!(
@@ -116,7 +176,7 @@ fn the_vacuum_process_drives_the_twins_io_module() {
         "{jammed:?}"
     );
     server.set_leak(25_000.0);
-    let leak = wait_state(&states, Duration::from_secs(3), |s| {
+    let leak = wait_state(states, Duration::from_secs(3), |s| {
         s.fault != VacuumFault::None
     });
     assert_eq!(
@@ -128,11 +188,11 @@ fn the_vacuum_process_drives_the_twins_io_module() {
 
     // Jam again, then the module restarts mid-hold: a fault at once, never a false jammed.
     send(3, VacuumAction::Jam);
-    wait_state(&states, Duration::from_secs(8), |s| {
+    wait_state(states, Duration::from_secs(8), |s| {
         s.command_id == 3 && s.jammed
     });
     server.restart().expect("restart the I/O module");
-    let lost = wait_state(&states, Duration::from_secs(3), |s| {
+    let lost = wait_state(states, Duration::from_secs(3), |s| {
         s.fault != VacuumFault::None
     });
     assert_eq!(
@@ -141,19 +201,19 @@ fn the_vacuum_process_drives_the_twins_io_module() {
         "{lost:?}"
     );
     let deadline = Instant::now() + Duration::from_millis(800);
-    wait_state(&states, Duration::from_secs(2), |s| {
+    wait_state(states, Duration::from_secs(2), |s| {
         assert!(!s.jammed, "claimed jammed after a lost connection: {s:?}");
         Instant::now() > deadline
     });
     // A new command resumes over the new connection.
     send(4, VacuumAction::Jam);
-    wait_state(&states, Duration::from_secs(10), |s| {
+    wait_state(states, Duration::from_secs(10), |s| {
         s.command_id == 4 && s.jammed
     });
 
     // A broken sensor.
     server.override_sensor(Some(0)); // −150 kPa: below absolute vacuum
-    let broken = wait_state(&states, Duration::from_secs(3), |s| {
+    let broken = wait_state(states, Duration::from_secs(3), |s| {
         s.fault != VacuumFault::None
     });
     assert_eq!(
@@ -165,17 +225,12 @@ fn the_vacuum_process_drives_the_twins_io_module() {
 
     // SIGINT vents the jig and exits 0.
     assert!(server.valves().0, "vacuum valve on before the exit");
-    // SAFETY: signalling the child we started.
-    unsafe { libc::kill(vacuum.0.id() as i32, libc::SIGINT) };
-    assert!(vacuum.0.wait().expect("exit").success());
+    let server = rig.stop();
     assert_eq!(
         server.valves(),
         (false, false),
         "the driver left a valve open on exit"
     );
-    drop((commands, states, node));
-    ipc::remove_instance(&instance).expect("cleanup");
-    assert!(ipc::leftovers(&instance).expect("scan").is_empty());
 }
 
 /// The robustness issue's peer faults, against the twin's I/O module: a module late for
@@ -185,43 +240,20 @@ fn the_vacuum_process_drives_the_twins_io_module() {
 /// 100 ms.
 #[test]
 fn a_late_module_is_asked_again_a_reset_one_rewritten_a_silent_one_lost() {
-    let dir = TempDir::new("vacstall");
-    let cell = CellConfig::default();
-    let io = cell.io.clone();
-    let server = IoModuleServer::start(
-        "127.0.0.1:0".parse().expect("addr"),
-        RegisterMap::from_config(&io),
-        PneumaticParams::default(),
-    )
-    .expect("I/O module");
-    let config = cell_config_with_port(&dir, server.addr().port());
-    let instance = unique_instance("vacst");
-    let _cleanup = InstanceGuard(instance.clone());
-    let node = ipc::node(&instance, ServiceId::Supervisor, false).expect("node");
-    let commands = Pub::<VacuumCommands>::open(&node).expect("commands");
-    let states = Sub::<VacuumStates>::open(&node).expect("states");
-    let mut vacuum = spawn_service(
-        "vacuum",
-        &sim_topology_file(),
-        &instance,
-        &["--config".as_ref(), config.as_os_str()],
-    );
-    wait_state(&states, Duration::from_secs(20), |s| {
+    let rig = Rig::start("vacst");
+    let io = CellConfig::default().io;
+    let (states, server) = (&rig.states, &rig.server);
+    wait_state(states, Duration::from_secs(20), |s| {
         s.phase == VacuumPhase::Vented && s.fault == VacuumFault::None
     });
-    commands
-        .send(VacuumCommand {
-            command_id: 1,
-            action: VacuumAction::Jam,
-        })
-        .expect("command");
-    wait_state(&states, Duration::from_secs(8), |s| {
+    rig.send(1, VacuumAction::Jam);
+    wait_state(states, Duration::from_secs(8), |s| {
         s.command_id == 1 && s.jammed
     });
 
     // Late for 150 ms: no fault, the jam holds, the stall is counted once it answers.
     server.stall(Duration::from_millis(150));
-    let survived = wait_state(&states, Duration::from_secs(3), |s| {
+    let survived = wait_state(states, Duration::from_secs(3), |s| {
         assert!(
             s.fault == VacuumFault::None && s.jammed,
             "a 150 ms stall was taken for a lost module: {s:?}"
@@ -230,7 +262,7 @@ fn a_late_module_is_asked_again_a_reset_one_rewritten_a_silent_one_lost() {
     });
     assert_eq!(survived.stalls_survived, 1);
     let quiet = Instant::now() + Duration::from_millis(500);
-    wait_state(&states, Duration::from_secs(2), |s| {
+    wait_state(states, Duration::from_secs(2), |s| {
         assert!(
             s.fault == VacuumFault::None && s.jammed,
             "after the stall: {s:?}"
@@ -242,7 +274,7 @@ fn a_late_module_is_asked_again_a_reset_one_rewritten_a_silent_one_lost() {
     let period_ms = 1e3 / io.state_rate_hz;
     let reset_at = time::monotonic_ns();
     server.reset_outputs();
-    let rewritten = wait_state(&states, Duration::from_secs(2), |s| s.valve_reasserts >= 1);
+    let rewritten = wait_state(states, Duration::from_secs(2), |s| s.valve_reasserts >= 1);
     let ms = time::monotonic_ns().saturating_sub(reset_at) as f64 * 1e-6;
     assert!(
         ms <= 2.0 * period_ms + 20.0,
@@ -251,7 +283,7 @@ fn a_late_module_is_asked_again_a_reset_one_rewritten_a_silent_one_lost() {
     assert!(rewritten.vacuum_valve && rewritten.jammed, "{rewritten:?}");
     assert!(server.valves().0, "the vacuum valve is on again");
     let quiet = Instant::now() + Duration::from_millis(1000);
-    wait_state(&states, Duration::from_secs(3), |s| {
+    wait_state(states, Duration::from_secs(3), |s| {
         assert!(
             s.fault == VacuumFault::None && s.jammed,
             "the jam was lost after the re-assertion: {s:?}"
@@ -262,7 +294,7 @@ fn a_late_module_is_asked_again_a_reset_one_rewritten_a_silent_one_lost() {
     // Silent for 2 s: lost within the budget (+ 100 ms), with the reason.
     let stall_at = time::monotonic_ns();
     server.stall(Duration::from_millis(2000));
-    let lost = wait_state(&states, Duration::from_secs(3), |s| {
+    let lost = wait_state(states, Duration::from_secs(3), |s| {
         s.fault != VacuumFault::None
     });
     let ms = time::monotonic_ns().saturating_sub(stall_at) as f64 * 1e-6;
@@ -286,12 +318,7 @@ fn a_late_module_is_asked_again_a_reset_one_rewritten_a_silent_one_lost() {
         "lost after only {ms:.0} ms"
     );
 
-    // SAFETY: signalling the child we started.
-    unsafe { libc::kill(vacuum.0.id() as i32, libc::SIGINT) };
-    assert!(vacuum.0.wait().expect("exit").success());
-    drop((commands, states, node, server));
-    ipc::remove_instance(&instance).expect("cleanup");
-    assert!(ipc::leftovers(&instance).expect("scan").is_empty());
+    rig.stop();
 }
 
 fn venv_python() -> std::path::PathBuf {
