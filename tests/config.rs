@@ -41,10 +41,16 @@ fn shipped_configs_load() {
     for name in ["sim", "cell"] {
         let t = Topology::load(&root.join(format!("config/topologies/{name}.toml"))).expect(name);
         let mut with_overrides = t.load_cell(None).expect("the topology's cell config");
-        // The sim tolerates a shared machine's scheduling; nothing else differs.
+        // The sim tolerates a shared machine's scheduling (the control loop's late cycles, the
+        // twin's controller's RTDE stream and program cycle); nothing else differs.
         let overrun = with_overrides.supervisor.max_overrun_fraction;
         assert_eq!(overrun, if name == "sim" { 0.6 } else { 0.25 }, "{name}");
+        let r = &with_overrides.robot;
+        let expected = if name == "sim" { (50, 50) } else { (3, 10) };
+        assert_eq!((r.stale_periods, r.watchdog_cycles), expected, "{name}");
         with_overrides.supervisor.max_overrun_fraction = cell.supervisor.max_overrun_fraction;
+        with_overrides.robot.stale_periods = cell.robot.stale_periods;
+        with_overrides.robot.watchdog_cycles = cell.robot.watchdog_cycles;
         assert_eq!(with_overrides, cell, "{name}");
         assert_eq!(
             t.instance, name,
@@ -228,7 +234,7 @@ fn topology_errors_are_named() {
     let dir = TempDir::new("topo");
     let base = "name = \"t\"\ninstance = \"t\"\ncell_config = \"c.toml\"\nparts_dir = \"p\"\n";
     for (extra, field) in [
-        ("[[process]]\nname = \"robot\"\n", "process[0].name"),
+        ("[[process]]\nname = \"arm\"\n", "process[0].name"),
         (
             "[[process]]\nname = \"planner\"\n[[process]]\nname = \"planner\"\n",
             "process[1].name",

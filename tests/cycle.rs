@@ -1,6 +1,7 @@
-//! The regrasp cycle end to end: `cargo xtask sim`'s launch of the real processes (the five
-//! services and the twin), the supervisor's run log read back. The runs here take turns (one
-//! at a time): the sim topology is six processes, and the machine has two cores.
+//! The regrasp cycle end to end: `cargo xtask sim`'s launch of the real processes (the
+//! services, the robot bridge and the twin), the supervisor's run log read back. The runs here
+//! take turns (one at a time): the sim topology is seven processes, and the machine has two
+//! cores.
 
 use softjig_shared::runlog::{self, Record};
 use softjig_tests::{TempDir, bin_dir, cell_config_with_port, free_port, unique_instance};
@@ -401,6 +402,84 @@ fn a_silent_io_module_is_the_safe_state_within_its_stall_budget() {
     assert!(
         ms <= budget + 100.0,
         "safe state {ms:.0} ms after the module fell silent (budget {budget} ms)"
+    );
+}
+
+/// The twin's `mono_ns` of the fault it logged as `what ... at mono_ns N`.
+fn twin_fault_at(run: &Run, what: &str) -> u64 {
+    let twin = std::fs::read_to_string(run.dir.path().join("simcell.log")).expect("simcell.log");
+    twin.lines()
+        .filter(|l| l.contains(what))
+        .find_map(|l| l.split(" at mono_ns ").nth(1))
+        .and_then(|rest| rest.split(|c: char| !c.is_ascii_digit()).next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("the twin logged no {what:?}"))
+}
+
+#[test]
+fn a_protective_stop_mid_press_is_the_safe_state_within_100_ms_and_the_jig_never_jams() {
+    let run = run_sim(
+        "pstop",
+        "g",
+        &[("fault_protective_stop_cycles", "[0]")],
+        |_, _| {},
+    );
+    assert!(!run.outcome.success());
+    let safe = run.safe_transition();
+    assert!(
+        safe.0.contains("E-stop") && safe.0.contains("protective stop"),
+        "{}",
+        safe.0
+    );
+    let at = twin_fault_at(&run, "robot controller: protective stop");
+    let ms = (safe.1 - at) as f64 * 1e-6;
+    assert!(
+        ms < 100.0,
+        "safe state {ms:.1} ms after the protective stop"
+    );
+    assert!(
+        !run.transitions().iter().any(|(_, s, _)| s == "Jam"),
+        "the jig was jammed after the stop: {:?}",
+        run.transitions()
+    );
+}
+
+#[test]
+fn a_lost_rtde_connection_or_a_killed_bridge_is_the_safe_state_at_once() {
+    let run = run_sim(
+        "rtdedrop",
+        "g",
+        &[("fault_rtde_drop_cycles", "[0]")],
+        |_, _| {},
+    );
+    assert!(!run.outcome.success());
+    let safe = run.safe_transition();
+    assert!(
+        safe.0.contains("connection lost") || safe.0.contains("robot"),
+        "{}",
+        safe.0
+    );
+    let at = twin_fault_at(&run, "RTDE connections dropped");
+    let ms = (safe.1 - at) as f64 * 1e-6;
+    assert!(ms < 100.0, "safe state {ms:.1} ms after the drop");
+
+    let mut killed_at = 0;
+    let run = run_sim("killrobot", "g", &[], |pids, run_dir| {
+        wait_for_state(run_dir, "Press");
+        killed_at = softjig_shared::time::monotonic_ns();
+        // SAFETY: killing a child of this test's launcher.
+        unsafe { libc::kill(pids["robot"] as i32, libc::SIGKILL) };
+    });
+    assert!(!run.outcome.success());
+    let safe = run.safe_transition();
+    assert!(safe.0.contains("robot"), "{}", safe.0);
+    let ms = (safe.1 - killed_at) as f64 * 1e-6;
+    assert!(ms < 500.0, "safe state {ms:.0} ms after the kill");
+    // The twin's control program stopped the arm on its watchdog.
+    let twin = std::fs::read_to_string(run.dir.path().join("simcell.log")).expect("simcell.log");
+    assert!(
+        twin.contains("control program: WatchdogStop"),
+        "the twin's log: no watchdog stop"
     );
 }
 

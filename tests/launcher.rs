@@ -78,7 +78,7 @@ fn run(
 fn sim_round_trip_ends_the_run_with_every_process_exiting_zero() {
     let (outcome, _, events) = run(&sim_topology(), "rt", |_, _| {});
     assert!(outcome.success(), "{outcome:?}");
-    assert_eq!(outcome.exits.len(), 6);
+    assert_eq!(outcome.exits.len(), sim_processes());
     assert!(events.iter().any(
         |e| matches!(e, Event::Stopping { reason } if reason.contains("supervisor finished"))
     ));
@@ -91,7 +91,7 @@ fn sigint_stops_every_process_cleanly() {
     supervisor.args = vec!["--mode".into(), "serve".into()];
     let (outcome, _, events) = run(&topology, "int", |_, stop| stop.stop());
     assert!(outcome.success(), "{outcome:?}");
-    assert_eq!(outcome.exits.len(), 6, "{:?}", outcome.exits);
+    assert_eq!(outcome.exits.len(), sim_processes(), "{:?}", outcome.exits);
     assert!(outcome.exits.iter().all(|e| e.exit.code == 0));
     assert!(events.iter().any(|e| matches!(e, Event::AllReady)));
 }
@@ -268,7 +268,7 @@ fn a_sigkilled_launcher_takes_its_services_with_it() {
         }
     }
     let pids = services.0.clone();
-    assert_eq!(pids.len(), 6, "{pids:?}");
+    assert_eq!(pids.len(), sim_processes(), "{pids:?}");
     launcher.0.kill().expect("SIGKILL the launcher");
     launcher.0.wait().expect("reap the launcher");
     // The kernel's SIGTERM (the launcher's death) ends each service; each removes its files.
@@ -289,4 +289,12 @@ fn a_sigkilled_launcher_takes_its_services_with_it() {
         );
         std::thread::sleep(std::time::Duration::from_millis(50));
     }
+}
+
+/// The sim topology's processes (every one of them must have started and exited).
+fn sim_processes() -> usize {
+    softjig_shared::config::Topology::load(&softjig_tests::sim_topology_file())
+        .expect("sim.toml")
+        .processes
+        .len()
 }

@@ -105,10 +105,7 @@ fn trajgen_streams_setpoints_reaches_the_target_and_stops_on_sigint() {
             kind: MotionKind::MoveTo,
             segment: Segment::Approach,
             target,
-            gripper: GripperCommand {
-                action: GripperAction::Open,
-                width_m: 0.06,
-            },
+            gripper: GripperCommand::open(0.06),
             velocity_scale: 1.0,
         })
         .expect("command");
@@ -226,10 +223,7 @@ fn trajgen_brakes_when_the_supervisors_heartbeat_is_lost() {
             kind: MotionKind::MoveTo,
             segment: Segment::Transfer,
             target: far,
-            gripper: GripperCommand {
-                action: GripperAction::Keep,
-                width_m: 0.0,
-            },
+            gripper: GripperCommand::KEEP,
             velocity_scale: 0.2,
         })
         .expect("command");

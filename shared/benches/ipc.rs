@@ -77,10 +77,7 @@ fn setpoint(seq: u64) -> RobotSetpoint {
         },
         velocity: [0.0; 6],
         acceleration: [0.0; 6],
-        gripper: GripperCommand {
-            action: GripperAction::Keep,
-            width_m: 0.0,
-        },
+        gripper: GripperCommand::KEEP,
     }
 }
 

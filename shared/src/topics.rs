@@ -56,8 +56,8 @@ pub struct TopicInfo {
     pub payload: &'static str,
     /// The user header type (`()` for none).
     pub header: &'static str,
-    /// Who publishes. `simcell` stands for the hardware side: the twin in sim, hardware bridges
-    /// in the cell.
+    /// Who publishes. `simcell` stands for the camera (the twin in sim; the camera bridge is
+    /// to come); the arm's side is the robot bridge in sim and cell alike.
     pub producers: &'static [ServiceId],
     /// Who subscribes.
     pub consumers: &'static [ServiceId],
@@ -120,16 +120,16 @@ macro_rules! topics {
 topics! {
     /// Liveness of every process; readiness for the launcher, deadlines for the supervisor.
     Heartbeats: "softjig/heartbeat" => Heartbeat, header (),
-        from [Planner, Trajgen, Vacuum, Grader, Supervisor, Simcell] to [Supervisor, Launcher],
-        history 0, buffer 64, publishers 8, subscribers 6, DropOldest;
+        from [Planner, Trajgen, Vacuum, Grader, Supervisor, Simcell, Robot] to [Supervisor, Launcher],
+        history 0, buffer 64, publishers 10, subscribers 6, DropOldest;
     /// "Report your status": one request, answered by every process.
     StatusRequests: "softjig/status/request" => StatusRequest, header (),
-        from [Supervisor, Launcher] to [Planner, Trajgen, Vacuum, Grader, Supervisor, Simcell],
-        history 0, buffer 8, publishers 4, subscribers 8, DropOldest;
+        from [Supervisor, Launcher] to [Planner, Trajgen, Vacuum, Grader, Supervisor, Simcell, Robot],
+        history 0, buffer 8, publishers 4, subscribers 10, DropOldest;
     /// The answers to [`StatusRequests`].
     StatusReports: "softjig/status/report" => StatusReport, header (),
-        from [Planner, Trajgen, Vacuum, Grader, Supervisor, Simcell] to [Supervisor, Launcher],
-        history 0, buffer 32, publishers 8, subscribers 6, DropOldest;
+        from [Planner, Trajgen, Vacuum, Grader, Supervisor, Simcell, Robot] to [Supervisor, Launcher],
+        history 0, buffer 32, publishers 10, subscribers 6, DropOldest;
     /// The supervisor asks for a cavity plan.
     PlanRequests: "softjig/plan/request" => PlanRequest, header (),
         from [Supervisor] to [Planner],
@@ -148,11 +148,11 @@ topics! {
         history 1, buffer 16, publishers 2, subscribers 6, DropOldest;
     /// The 1 kHz TCP setpoint stream for the robot.
     RobotSetpoints: "softjig/robot/setpoint" => RobotSetpoint, header (),
-        from [Trajgen] to [Simcell],
+        from [Trajgen] to [Robot],
         history 0, buffer 16, publishers 2, subscribers 4, DropOldest;
-    /// The robot's measured TCP and gripper state.
+    /// The robot's measured TCP and gripper state, from the arm's controller (the twin's in sim).
     RobotStates: "softjig/robot/state" => RobotState, header (),
-        from [Simcell] to [Trajgen, Supervisor, Simcell],
+        from [Robot] to [Trajgen, Supervisor],
         history 1, buffer 16, publishers 2, subscribers 6, DropOldest;
     /// Commands for the jig's pneumatics.
     VacuumCommands: "softjig/vacuum/command" => VacuumCommand, header (),
@@ -182,9 +182,10 @@ topics! {
     SupervisorStates: "softjig/supervisor/state" => SupervisorState, header (),
         from [Supervisor] to [Launcher, Simcell],
         history 1, buffer 32, publishers 2, subscribers 6, DropOldest;
-    /// Emergency stops, from the twin's panel in sim or an E-stop bridge in the cell.
+    /// Emergency stops: the robot bridge's (the arm's safety stops, its program stopped, its
+    /// connection lost; in sim, the twin's controller's).
     EStops: "softjig/safety/estop" => EStop, header (),
-        from [Simcell] to [Supervisor, Trajgen],
+        from [Robot] to [Supervisor, Trajgen],
         history 1, buffer 8, publishers 4, subscribers 6, Block;
 }
 

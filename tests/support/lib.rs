@@ -156,16 +156,38 @@ pub fn free_port() -> u16 {
         .expect("a free port")
 }
 
-/// `config/cell.toml` with its Modbus port replaced, written into `dir`; returns the path.
+/// `config/cell.toml` with its Modbus port replaced, and the twin's robot controller on ports
+/// the OS picked (so sims run beside each other), written into `dir`; returns the path.
 pub fn cell_config_with_port(dir: &TempDir, port: u16) -> PathBuf {
-    let text =
+    cell_config_with_lines(
+        dir,
+        &[
+            ("port = ", format!("port = {port}")),
+            ("rtde_port = ", format!("rtde_port = {}", free_port())),
+            ("script_port = ", format!("script_port = {}", free_port())),
+            (
+                "dashboard_port = ",
+                format!("dashboard_port = {}", free_port()),
+            ),
+            ("gripper_port = ", format!("gripper_port = {}", free_port())),
+        ],
+    )
+}
+
+/// `config/cell.toml` with the lines that start with each `(prefix, line)`'s prefix replaced by
+/// its line (the first such line of the file), written into `dir`; returns the path.
+pub fn cell_config_with_lines(dir: &TempDir, lines: &[(&str, String)]) -> PathBuf {
+    let mut text =
         std::fs::read_to_string(workspace_root().join("config/cell.toml")).expect("cell.toml");
-    let line = text
-        .lines()
-        .find(|l| l.starts_with("port = "))
-        .expect("cell.toml has an [io] port line")
-        .to_string();
-    dir.write("cell.toml", &text.replace(&line, &format!("port = {port}")))
+    for (prefix, new) in lines {
+        let old = text
+            .lines()
+            .find(|l| l.starts_with(prefix))
+            .unwrap_or_else(|| panic!("cell.toml has no line starting {prefix:?}"))
+            .to_string();
+        text = text.replacen(&old, new, 1);
+    }
+    dir.write("cell.toml", &text)
 }
 
 /// Removes an iceoryx2 instance's resources when dropped, also when an assertion fails; declare

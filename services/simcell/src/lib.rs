@@ -24,6 +24,8 @@ pub mod pneumatics;
 pub mod robot;
 pub mod rtde_server;
 pub mod scene;
+pub mod tcp_server;
+pub mod ur_controller;
 
 use softjig_shared::ServiceId;
 use softjig_shared::service::{CommonArgs, Runtime, RuntimeError, Shutdown};
@@ -58,14 +60,34 @@ pub fn run(args: &CommonArgs, seed: Option<u64>) -> Result<Shutdown, RuntimeErro
     ));
     let catalog = softjig_shared::config::PartCatalog::load_dir(&rt.topology.parts_dir_path())
         .map_err(|e| RuntimeError::Service(e.to_string()))?;
+    // The controller's servers listen before the first heartbeat: the robot bridge, started
+    // after simcell is ready, connects at once.
+    let mut model = robot::Robot::with_stamp(&rt.cell.robot, &rt.cell.stamp);
+    let mut controller =
+        ur_controller::UrController::start(&rt.cell, ur_controller::Ports::loopback(&rt.cell.robot))
+            .map_err(|e| {
+                RuntimeError::Service(format!(
+                    "cannot serve the robot controller (RTDE {}, script {}, dashboard {}, gripper {} on 127.0.0.1): {e}",
+                    rt.cell.robot.rtde_port,
+                    rt.cell.robot.script_port,
+                    rt.cell.robot.dashboard_port,
+                    rt.cell.robot.gripper_port
+                ))
+            })?;
+    controller.cycle(&mut model, 0.0);
+    tracing::info!("simcell: robot controller {:?}", controller.ports());
+    let robot_faults = controller.faults();
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let slot = std::sync::Arc::new(robot::PartSlot::default());
+    // The robot model's ground truth for the world thread, every cycle (bounded: a late world
+    // thread loses the oldest it did not read, never blocks the robot).
+    let (truth_tx, truth_rx) = std::sync::mpsc::sync_channel(1024);
     let robot = {
-        let (instance, cell, stop) = (rt.instance.clone(), rt.cell.clone(), stop.clone());
+        let (cell, stop) = (rt.cell.clone(), stop.clone());
         let slot = slot.clone();
         std::thread::Builder::new()
             .name("simcell-robot".into())
-            .spawn(move || robot_thread(&instance, &cell, &stop, &slot))
+            .spawn(move || robot_thread(&cell, &stop, &slot, model, controller, &truth_tx))
             .map_err(|e| RuntimeError::Service(format!("cannot start the robot model: {e}")))?
     };
     let rec =
@@ -77,7 +99,15 @@ pub fn run(args: &CommonArgs, seed: Option<u64>) -> Result<Shutdown, RuntimeErro
             .name("simcell-world".into())
             .spawn(move || {
                 let scene = scene::Scene::new(&cell, catalog);
-                world_thread(&instance, &cell, scene, &stop, &probe, &slot, rec.as_ref())
+                world_thread(
+                    &instance,
+                    &cell,
+                    scene,
+                    &stop,
+                    &probe,
+                    (&slot, &truth_rx, &robot_faults),
+                    rec.as_ref(),
+                )
             })
             .map_err(|e| RuntimeError::Service(format!("cannot start the world model: {e}")))?
     };
@@ -103,16 +133,19 @@ fn world_thread(
     mut scene: scene::Scene,
     stop: &std::sync::atomic::AtomicBool,
     probe: &io_module::PressureProbe,
-    slot: &robot::PartSlot,
+    (slot, truth, robot_faults): (
+        &robot::PartSlot,
+        &std::sync::mpsc::Receiver<softjig_shared::RobotState>,
+        &ur_controller::ControllerFaults,
+    ),
     rec: Option<&softjig_shared::telemetry::RecordingStream>,
 ) -> Result<(), RuntimeError> {
     use iceoryx2::prelude::*;
     use softjig_shared::ipc::{self, Ipc, Pub, Sub};
-    use softjig_shared::topics::{Plans, RobotStates, SupervisorStates};
+    use softjig_shared::topics::{Plans, SupervisorStates};
     use softjig_shared::{CameraIntrinsics, CloudHeader, FrameId, Holding};
     let node = ipc::node(instance, SERVICE, false)?;
     let clouds = Pub::open_clouds(&node)?;
-    let robot_states = Sub::<RobotStates>::open(&node)?;
     let plans = Sub::<Plans>::open(&node)?;
     let supervisor = Sub::<SupervisorStates>::open(&node)?;
     let mut held: Option<nalgebra::Vector3<f64>> = None;
@@ -154,7 +187,7 @@ fn world_thread(
         while let Some(s) = supervisor.take()? {
             happened(scene.on_supervisor(&s))?;
         }
-        while let Some(state) = robot_states.take()? {
+        while let Ok(state) = truth.try_recv() {
             held = (state.holding == Holding::Stamp).then(|| {
                 let tcp = softjig_shared::convert::pose_to_isometry(&state.tcp);
                 robot::stamp_apex(&tcp, cell.stamp.height_mm * 1e-3)
@@ -182,6 +215,11 @@ fn world_thread(
             probe.stall(std::time::Duration::from_millis(ms));
             let what = format!("I/O module stalled for {ms} ms at mono_ns {now}");
             happened(Ok(Some(scene::Happening::Fault(what))))?;
+        }
+        for what in robot_faults.inject(&faults.robot) {
+            happened(Ok(Some(scene::Happening::Fault(format!(
+                "{what} at mono_ns {now}"
+            )))))?;
         }
         if faults.reset_outputs {
             probe.reset_outputs();
@@ -291,43 +329,40 @@ fn log_world(
     );
 }
 
-/// The robot model's loop: every `1 / state_rate_hz` take the latest setpoint, advance, publish.
+/// The robot's loop at the controller's cycle (`1 / robot.rtde_frequency_hz`): the twin's UR
+/// controller runs softjig's control program on the RTDE input registers and drives the
+/// fingers from the gripper socket, the model advances, the controller serves the outcome over
+/// RTDE, and the world thread gets the model's ground truth (never through the bridge).
 fn robot_thread(
-    instance: &str,
     cell: &softjig_shared::config::CellConfig,
     stop: &std::sync::atomic::AtomicBool,
     slot: &robot::PartSlot,
+    mut model: robot::Robot,
+    mut controller: ur_controller::UrController,
+    truth: &std::sync::mpsc::SyncSender<softjig_shared::RobotState>,
 ) -> Result<(), RuntimeError> {
-    let cfg = &cell.robot;
     use iceoryx2::prelude::*;
-    use softjig_shared::ipc::{self, Ipc, Pub, Sub};
-    use softjig_shared::topics::{RobotSetpoints, RobotStates};
-    let node = ipc::node(instance, SERVICE, false)?;
-    let setpoints = Sub::<RobotSetpoints>::open(&node)?;
-    let states = Pub::<RobotStates>::open(&node)?;
+    use softjig_shared::ipc::{self, Ipc};
     let waitset = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Ipc>()
         .map_err(ipc::waitset_error)?;
-    let period = std::time::Duration::from_secs_f64(1.0 / cfg.state_rate_hz);
+    let period = std::time::Duration::from_secs_f64(1.0 / cell.robot.rtde_frequency_hz);
     let _tick = waitset
         .attach_interval(period)
         .map_err(ipc::waitset_error)?;
-    let mut model = robot::Robot::with_stamp(cfg, &cell.stamp);
     let mut last = softjig_shared::time::monotonic_ns();
     while !stop.load(std::sync::atomic::Ordering::Relaxed) {
         waitset
             .wait_and_process_once(|_| CallbackProgression::Continue)
             .map_err(ipc::waitset_error)?;
-        while let Some(sp) = setpoints.take()? {
-            model.command(&sp);
-        }
-        setpoints.clear_events();
         let now = softjig_shared::time::monotonic_ns();
         model.part = slot.get();
-        model.step((now - last) as f64 * 1e-9);
+        if let Some(said) = controller.cycle(&mut model, (now - last) as f64 * 1e-9) {
+            tracing::info!("simcell: {said}");
+        }
         last = now;
-        states.send(model.state(now))?;
+        let _ = truth.try_send(model.state(now));
     }
     Ok(())
 }

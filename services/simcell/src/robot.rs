@@ -154,6 +154,36 @@ impl Robot {
         }
     }
 
+    /// Tracks `target` (world frame) from now on: the controller's servo target.
+    pub fn set_target(&mut self, target: Isometry3<f64>) {
+        self.target = target;
+    }
+
+    /// Moves the fingers towards `width_m` (0: close on whatever is between them).
+    pub fn set_finger_target(&mut self, width_m: f64) {
+        self.target_width_m = width_m.max(0.0);
+    }
+
+    /// The measured TCP, world frame.
+    pub fn tcp(&self) -> Isometry3<f64> {
+        self.tcp
+    }
+
+    /// The fingers: the measured opening and the opening they move to, m.
+    pub fn fingers(&self) -> (f64, f64) {
+        (self.width_m, self.target_width_m)
+    }
+
+    /// The fingers rest on what they hold (their opening is its width).
+    pub fn fingers_blocked(&self) -> bool {
+        let floor = match self.holding {
+            Holding::Stamp => self.stamp_handle,
+            Holding::Part => self.held_width,
+            Holding::Nothing => return false,
+        };
+        self.target_width_m < floor && (self.width_m - floor).abs() < 1e-9
+    }
+
     /// Advances the model by `dt_s`.
     pub fn step(&mut self, dt_s: f64) {
         let a = 1.0 - (-dt_s / self.tau_s).exp();
@@ -235,10 +265,7 @@ mod tests {
             },
             velocity: [0.0; 6],
             acceleration: [0.0; 6],
-            gripper: GripperCommand {
-                action: GripperAction::Close,
-                width_m: 0.0,
-            },
+            gripper: GripperCommand::close(Holding::Nothing),
         };
         robot.command(&sp);
         // After one time constant (5 ms, stepped at 1 ms): 1 − 1/e of the step.
@@ -280,6 +307,7 @@ mod tests {
                 gripper: GripperCommand {
                     action,
                     width_m: width,
+                    grasp: Holding::Nothing,
                 },
             });
             for _ in 0..1000 {

@@ -103,6 +103,10 @@ struct Shared {
     inputs: ControllerInputs,
     /// Input variables a connection has set up (another asking for one gets `IN_USE`).
     claimed: HashSet<String>,
+    /// No data packages until then (a stalled controller).
+    stalled_until: Option<Instant>,
+    /// Bumped to drop every connection (a pulled cable, a controller reboot).
+    generation: u64,
 }
 
 #[derive(Debug, Clone)]
@@ -167,6 +171,37 @@ impl RtdeServer {
     /// What clients wrote.
     pub fn inputs(&self) -> ControllerInputs {
         self.shared.lock().inputs
+    }
+
+    /// Sends no data packages for `d` (the connections stay open): a stalled controller.
+    pub fn stall(&self, d: Duration) {
+        self.faults().stall(d);
+    }
+
+    /// Closes every connection now (new ones are accepted).
+    pub fn drop_connections(&self) {
+        self.faults().drop_connections();
+    }
+
+    /// A handle for fault injection from another thread.
+    pub fn faults(&self) -> RtdeFaults {
+        RtdeFaults(self.shared.clone())
+    }
+}
+
+/// Fault injection into a running [`RtdeServer`].
+#[derive(Debug, Clone)]
+pub struct RtdeFaults(Handle);
+
+impl RtdeFaults {
+    /// See [`RtdeServer::stall`].
+    pub fn stall(&self, d: Duration) {
+        self.0.lock().stalled_until = Some(Instant::now() + d);
+    }
+
+    /// See [`RtdeServer::drop_connections`].
+    pub fn drop_connections(&self) {
+        self.0.lock().generation += 1;
     }
 }
 
@@ -296,9 +331,15 @@ fn serve(
     let streaming = Arc::new(AtomicBool::new(false));
     let mut streamer: Option<std::thread::JoinHandle<()>> = None;
     let mut pending: std::collections::VecDeque<Packet> = std::collections::VecDeque::new();
+    let generation = shared.lock().generation;
     let result = 'conn: loop {
         if stop.load(Ordering::Relaxed) {
             break Ok(());
+        }
+        if shared.lock().generation != generation {
+            break Err(RtdeError::Io(
+                "dropped by the twin (fault injection)".into(),
+            ));
         }
         let Some(packet) = pending.pop_front() else {
             // Bytes in, packets out: a read that times out loses nothing (no partial reads
@@ -399,6 +440,10 @@ fn serve(
             }
             Request::Start => match &output {
                 Some((recipe, hz)) if streamer.is_none() => {
+                    // The reply goes out before the first data package, as the controller's.
+                    if let Err(e) = send(Reply::Started { accepted: true }) {
+                        break Err(e);
+                    }
                     streaming.store(true, Ordering::Relaxed);
                     let (recipe, period) = (recipe.clone(), Duration::from_secs_f64(1.0 / hz));
                     let (writer, shared, stop, streaming) = (
@@ -415,7 +460,7 @@ fn serve(
                             })
                             .map_err(|e| RtdeError::Io(e.to_string()))?,
                     );
-                    send(Reply::Started { accepted: true })
+                    Ok(())
                 }
                 Some(_) => send(Reply::Started { accepted: true }),
                 None => send(Reply::Started { accepted: false }),
@@ -486,12 +531,13 @@ fn stream_outputs(
     let mut frame = Vec::with_capacity(4 + recipe.size());
     let mut next = Instant::now();
     while streaming.load(Ordering::Relaxed) && !stop.load(Ordering::Relaxed) {
-        {
+        let stalled = {
             let s = shared.lock();
             for ((name, t), v) in recipe.variables.iter().zip(values.iter_mut()) {
                 *v = output_value(&s.state, name, *t);
             }
-        }
+            s.stalled_until.is_some_and(|t| Instant::now() < t)
+        };
         // One frame, one write: size, type, recipe id, values.
         frame.clear();
         frame.extend_from_slice(&[
@@ -511,11 +557,13 @@ fn stream_outputs(
             return;
         };
         frame[..2].copy_from_slice(&size.to_be_bytes());
-        let mut w = writer.lock().unwrap_or_else(|e| e.into_inner());
-        let sent = std::io::Write::write_all(&mut *w, &frame);
-        drop(w);
-        if sent.is_err() {
-            return;
+        if !stalled {
+            let mut w = writer.lock().unwrap_or_else(|e| e.into_inner());
+            let sent = std::io::Write::write_all(&mut *w, &frame);
+            drop(w);
+            if sent.is_err() {
+                return;
+            }
         }
         next += period;
         let now = Instant::now();

@@ -19,7 +19,9 @@
 //! jig has jammed in that cycle (closed again by the next reset); an *I/O stall* freezes the I/O
 //! module for `twin.fault_io_stall_ms` once the jig has jammed; an *I/O reset* turns the
 //! module's outputs off once the jig has jammed (a module that rebooted without dropping the
-//! connection).
+//! connection). The robot's faults start as the stamp goes down in `Press` in their cycle: a
+//! *protective stop*, an *emergency stop*, the *RTDE connection dropped*, the controller
+//! *stalled* (no RTDE data packages for `twin.fault_rtde_stall_ms`).
 
 use crate::jig::{JigModel, Phase};
 use crate::robot::Graspable;
@@ -100,6 +102,7 @@ pub struct Scene {
     leak_on: bool,
     io_stalled: BTreeSet<u32>,
     io_reset: BTreeSet<u32>,
+    robot_faulted: BTreeSet<u32>,
     tcp: Isometry3<f64>,
     holding: Holding,
     rng: Rng,
@@ -123,6 +126,7 @@ impl Scene {
             leak_on: false,
             io_stalled: BTreeSet::new(),
             io_reset: BTreeSet::new(),
+            robot_faulted: BTreeSet::new(),
             tcp: Isometry3::identity(),
             holding: Holding::Nothing,
             rng: Rng::new(cell.twin.seed ^ 0xFEED),
@@ -356,6 +360,21 @@ impl Scene {
             self.leak_on = false;
             out.leak_pa_s = Some(0.0);
         }
+        let pressing = self.state.is_some_and(|s| s.state == CellState::Press);
+        if pressing && stamp.is_some() {
+            let cycle = self.state.map(|s| s.cycle);
+            if let Some(c) = cycle.filter(|c| !self.robot_faulted.contains(c)) {
+                let on = |cycles: &[u32]| cycles.contains(&c);
+                out.robot = RobotFaults {
+                    protective_stop: on(&tw.fault_protective_stop_cycles),
+                    emergency_stop: on(&tw.fault_estop_cycles),
+                    rtde_drop: on(&tw.fault_rtde_drop_cycles),
+                    rtde_stall_ms: on(&tw.fault_rtde_stall_cycles)
+                        .then_some(tw.fault_rtde_stall_ms),
+                };
+                self.robot_faulted.insert(c);
+            }
+        }
         if self.jig.phase != Phase::Jammed {
             return out;
         }
@@ -387,6 +406,21 @@ pub struct ModuleFaults {
     pub stall_ms: Option<u64>,
     /// Turn both outputs off.
     pub reset_outputs: bool,
+    /// What the robot controller does.
+    pub robot: RobotFaults,
+}
+
+/// The robot controller's injected faults that start now (the stamp going down in `Press`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct RobotFaults {
+    /// A protective stop.
+    pub protective_stop: bool,
+    /// The emergency stop pressed.
+    pub emergency_stop: bool,
+    /// The RTDE connections dropped.
+    pub rtde_drop: bool,
+    /// No RTDE data packages for this long, ms.
+    pub rtde_stall_ms: Option<u64>,
 }
 
 #[cfg(test)]
@@ -508,7 +542,8 @@ mod tests {
             ModuleFaults {
                 leak_pa_s: Some(20_000.0),
                 stall_ms: Some(cell.twin.fault_io_stall_ms),
-                reset_outputs: true
+                reset_outputs: true,
+                robot: RobotFaults::default(),
             }
         );
         assert_eq!(scene.step(0.01, -95.0, None), ModuleFaults::default());
@@ -526,6 +561,37 @@ mod tests {
             scene.step(0.01, -95.0, None),
             ModuleFaults::default(),
             "one of each per cycle"
+        );
+    }
+
+    #[test]
+    fn robot_faults_start_once_as_the_held_stamp_goes_down_in_their_cycle() {
+        let mut cell = CellConfig::default();
+        cell.twin.fault_protective_stop_cycles = vec![1];
+        cell.twin.fault_rtde_stall_cycles = vec![1];
+        let mut scene = Scene::new(&cell, catalog());
+        let stamp = Some([0.0, 0.0, 0.01]);
+        scene.on_supervisor(&sv(CellState::Press, 0)).unwrap();
+        assert_eq!(scene.step(0.01, 0.0, stamp).robot, RobotFaults::default());
+        scene.on_supervisor(&sv(CellState::PickStamp, 1)).unwrap();
+        assert_eq!(
+            scene.step(0.01, 0.0, stamp).robot,
+            RobotFaults::default(),
+            "not before Press"
+        );
+        scene.on_supervisor(&sv(CellState::Press, 1)).unwrap();
+        assert_eq!(
+            scene.step(0.01, 0.0, None).robot,
+            RobotFaults::default(),
+            "not without the stamp"
+        );
+        let f = scene.step(0.01, 0.0, stamp).robot;
+        assert!(f.protective_stop && !f.emergency_stop && !f.rtde_drop);
+        assert_eq!(f.rtde_stall_ms, Some(cell.twin.fault_rtde_stall_ms));
+        assert_eq!(
+            scene.step(0.01, 0.0, stamp).robot,
+            RobotFaults::default(),
+            "once"
         );
     }
 }

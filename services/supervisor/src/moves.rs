@@ -9,7 +9,7 @@
 //! frame) sits in the TCP frame, so the TCP targets are `tool target · tcp_to_tool⁻¹`.
 
 use nalgebra::{Isometry3, Translation3, Vector3};
-use softjig_shared::{GripperAction, GripperCommand, Segment};
+use softjig_shared::{GripperCommand, Segment};
 
 /// One waypoint of a sequence.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -24,10 +24,7 @@ pub struct Waypoint {
     pub velocity_scale: f64,
 }
 
-const KEEP: GripperCommand = GripperCommand {
-    action: GripperAction::Keep,
-    width_m: 0.0,
-};
+const KEEP: GripperCommand = GripperCommand::KEEP;
 
 /// Speeds of the stamping and dropping moves, as fractions of the configured limits.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -103,10 +100,7 @@ pub fn drop_sequence(
         Waypoint {
             segment: Segment::Release,
             tcp: tcp_at_ddp,
-            gripper: GripperCommand {
-                action: GripperAction::Open,
-                width_m: open_width_m,
-            },
+            gripper: GripperCommand::open(open_width_m),
             velocity_scale: speeds.contact,
         },
     ]
@@ -116,6 +110,7 @@ pub fn drop_sequence(
 mod tests {
     use super::*;
     use nalgebra::UnitQuaternion;
+    use softjig_shared::GripperAction;
 
     #[test]
     fn the_press_ends_with_the_apex_at_c_f_and_the_drop_releases_at_the_ddp() {

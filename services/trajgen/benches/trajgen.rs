@@ -54,10 +54,7 @@ fn targets() -> [MotionCommand; 2] {
         kind: MotionKind::MoveTo,
         segment: Segment::Transfer,
         target: convert::isometry_to_pose(&iso, FrameId::World),
-        gripper: GripperCommand {
-            action: GripperAction::Keep,
-            width_m: 0.0,
-        },
+        gripper: GripperCommand::KEEP,
         velocity_scale: 1.0,
     })
 }

@@ -23,8 +23,8 @@ use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
 use rsruckig::prelude::*;
 use softjig_shared::convert::{isometry_to_pose, pose_to_isometry};
 use softjig_shared::{
-    FrameId, GripperAction, GripperCommand, MotionCommand, MotionKind, MotionState, MotionStatus,
-    Reason, RobotSetpoint, Text,
+    FrameId, GripperCommand, MotionCommand, MotionKind, MotionState, MotionStatus, Reason,
+    RobotSetpoint, Text,
 };
 
 /// Why a command was refused (nothing moved because of it).
@@ -87,10 +87,7 @@ pub struct Generator {
     seq: u64,
 }
 
-const KEEP: GripperCommand = GripperCommand {
-    action: GripperAction::Keep,
-    width_m: 0.0,
-};
+const KEEP: GripperCommand = GripperCommand::KEEP;
 
 fn right_jacobian(r: &Vector3<f64>) -> Matrix3<f64> {
     let theta = r.norm();

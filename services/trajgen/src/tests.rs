@@ -38,10 +38,7 @@ fn move_to(id: u64, iso: &Isometry3<f64>) -> MotionCommand {
         kind: MotionKind::MoveTo,
         segment: Segment::Transfer,
         target: convert::isometry_to_pose(iso, FrameId::World),
-        gripper: GripperCommand {
-            action: GripperAction::Close,
-            width_m: 0.0,
-        },
+        gripper: GripperCommand::close(softjig_shared::Holding::Part),
         velocity_scale: 1.0,
     }
 }

@@ -140,15 +140,19 @@ pub enum ServiceId {
     Supervisor,
     /// The digital twin of the cell's hardware (sim topology only).
     Simcell,
+    /// The robot bridge: trajgen's setpoints to the arm's controller, its state and safety
+    /// stops back.
+    Robot,
     /// `cargo xtask sim|cell`: starts, watches and stops the others.
     Launcher,
 }
 
 impl ServiceId {
     /// Every process that can appear in a topology, in the order a cell starts them.
-    pub const ALL: [ServiceId; 7] = [
+    pub const ALL: [ServiceId; 8] = [
         ServiceId::Simcell,
         ServiceId::Vacuum,
+        ServiceId::Robot,
         ServiceId::Trajgen,
         ServiceId::Planner,
         ServiceId::Grader,
@@ -165,6 +169,7 @@ impl ServiceId {
             ServiceId::Grader => "grader",
             ServiceId::Supervisor => "supervisor",
             ServiceId::Simcell => "simcell",
+            ServiceId::Robot => "robot",
             ServiceId::Launcher => "launcher",
         }
     }

@@ -1,6 +1,6 @@
 //! Motion commands from the supervisor to the trajectory generator, and its status.
 
-use super::{Pose, Reason};
+use super::{Holding, Pose, Reason};
 use iceoryx2::prelude::ZeroCopySend;
 
 /// What the gripper does with a setpoint.
@@ -23,6 +23,36 @@ pub struct GripperCommand {
     pub action: GripperAction,
     /// Opening for `Open`, m.
     pub width_m: f64,
+    /// For `Close`: what the fingers close on. A gripper reports only that its fingers stopped
+    /// on an object; the robot bridge reports this as held then. `Nothing` otherwise.
+    pub grasp: Holding,
+}
+
+impl GripperCommand {
+    /// Keep the fingers as they are.
+    pub const KEEP: Self = Self {
+        action: GripperAction::Keep,
+        width_m: 0.0,
+        grasp: Holding::Nothing,
+    };
+
+    /// Open to `width_m`.
+    pub const fn open(width_m: f64) -> Self {
+        Self {
+            action: GripperAction::Open,
+            width_m,
+            grasp: Holding::Nothing,
+        }
+    }
+
+    /// Close on `what`.
+    pub const fn close(what: Holding) -> Self {
+        Self {
+            action: GripperAction::Close,
+            width_m: 0.0,
+            grasp: what,
+        }
+    }
 }
 
 /// The regrasp move a command belongs to (for status, logs and per-segment limits).

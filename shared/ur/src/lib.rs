@@ -10,8 +10,12 @@
 //! * [`robotiq`]: the Robotiq URCap's gripper socket (port 63352): `SET`/`GET` of the
 //!   activation, goal, position, speed, force, object detection and faults.
 //!
+//! * [`program`]: softjig's control program on the controller and the registers it shares
+//!   with the bridge (the target, a sequence counter its watchdog follows).
+//!
 //! Every malformed input is an error that names what was wrong; nothing here panics on input.
 
 pub mod dashboard;
+pub mod program;
 pub mod robotiq;
 pub mod rtde;

@@ -23,9 +23,9 @@ use softjig_shared::convert::{isometry_to_pose, pose_to_isometry};
 use softjig_shared::runlog::Record;
 use softjig_shared::{
     CavityGrade, CavityPlan, CellState, FrameId, GradeKind, GradeOutcome, GradeRequest,
-    GripperAction, GripperCommand, Holding, MotionCommand, MotionKind, MotionState, MotionStatus,
-    PlacementGrade, PlanRequest, RobotState, Segment, SupervisorState, Text, VacuumAction,
-    VacuumCommand, VacuumFault, VacuumPhase, VacuumState,
+    GripperCommand, Holding, MotionCommand, MotionKind, MotionState, MotionStatus, PlacementGrade,
+    PlanRequest, RobotState, Segment, SupervisorState, Text, VacuumAction, VacuumCommand,
+    VacuumFault, VacuumPhase, VacuumState,
 };
 use std::collections::VecDeque;
 
@@ -68,10 +68,7 @@ pub fn stop_command(command_id: u64) -> MotionCommand {
         kind: MotionKind::Stop,
         segment: Segment::Transfer,
         target: isometry_to_pose(&Isometry3::identity(), FrameId::World),
-        gripper: GripperCommand {
-            action: GripperAction::Keep,
-            width_m: 0.0,
-        },
+        gripper: GripperCommand::KEEP,
         velocity_scale: 1.0,
     }
 }

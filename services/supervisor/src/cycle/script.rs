@@ -29,7 +29,11 @@ impl Cycle {
             Step::Move(Waypoint {
                 segment,
                 tcp,
-                gripper: GripperCommand { action, width_m },
+                gripper: GripperCommand {
+                    action,
+                    width_m,
+                    grasp: Holding::Nothing,
+                },
                 velocity_scale,
             })
         };
@@ -54,13 +58,12 @@ impl Cycle {
                     speeds.free,
                 ),
                 mv(Segment::Approach, at, keep, 0.0, speeds.contact),
-                mv(
-                    Segment::Approach,
-                    at,
-                    GripperAction::Close,
-                    0.0,
-                    speeds.contact,
-                ),
+                Step::Move(Waypoint {
+                    segment: Segment::Approach,
+                    tcp: at,
+                    gripper: GripperCommand::close(what),
+                    velocity_scale: speeds.contact,
+                }),
                 Step::Hold(what),
                 mv(Segment::Retract, up(&at), keep, 0.0, speeds.contact),
             ]

@@ -2,7 +2,7 @@
 //! safe-state edge.
 
 use super::*;
-use softjig_shared::{Grasp, Pose, StabilityTest};
+use softjig_shared::{Grasp, GripperAction, Pose, StabilityTest};
 use std::collections::VecDeque;
 
 /// The services and the robot as the machine sees them, answering every command at once.
@@ -146,10 +146,16 @@ impl Fake {
                             stamp_ns: 0,
                         }));
                         self.holding = match m.gripper.action {
-                            GripperAction::Close if cycle.state == CellState::PickStamp => {
-                                Holding::Stamp
+                            GripperAction::Close => {
+                                let on = if cycle.state == CellState::PickStamp {
+                                    Holding::Stamp
+                                } else {
+                                    Holding::Part
+                                };
+                                // The bridge reports what the close was for.
+                                assert_eq!(m.gripper.grasp, on, "a close names what it closes on");
+                                on
                             }
-                            GripperAction::Close => Holding::Part,
                             GripperAction::Open => Holding::Nothing,
                             GripperAction::Keep => self.holding,
                         };

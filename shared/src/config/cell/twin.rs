@@ -53,6 +53,18 @@ pub struct TwinConfig {
     /// Fault injection: in these cycles the I/O module turns its outputs off once the jig jams
     /// (it rebooted without dropping the connection: the vacuum valve vents).
     pub fault_io_reset_cycles: Vec<u32>,
+    /// Fault injection: in these cycles the robot controller protective-stops as the stamp
+    /// goes down (the supervisor in `Press`, the stamp held).
+    pub fault_protective_stop_cycles: Vec<u32>,
+    /// Fault injection: in these cycles the robot's emergency stop is pressed at the same moment.
+    pub fault_estop_cycles: Vec<u32>,
+    /// Fault injection: in these cycles the controller drops its RTDE connections then.
+    pub fault_rtde_drop_cycles: Vec<u32>,
+    /// Fault injection: in these cycles the controller sends no RTDE data package for
+    /// `fault_rtde_stall_ms` then.
+    pub fault_rtde_stall_cycles: Vec<u32>,
+    /// The injected controller stall, ms.
+    pub fault_rtde_stall_ms: u64,
 }
 
 impl Default for TwinConfig {
@@ -78,6 +90,11 @@ impl Default for TwinConfig {
             fault_io_stall_cycles: Vec::new(),
             fault_io_stall_ms: 150,
             fault_io_reset_cycles: Vec::new(),
+            fault_protective_stop_cycles: Vec::new(),
+            fault_estop_cycles: Vec::new(),
+            fault_rtde_drop_cycles: Vec::new(),
+            fault_rtde_stall_cycles: Vec::new(),
+            fault_rtde_stall_ms: 100,
         }
     }
 }
@@ -138,6 +155,12 @@ impl TwinConfig {
             (1..=10_000).contains(&tw.fault_io_stall_ms),
             "twin.fault_io_stall_ms",
             tw.fault_io_stall_ms,
+            "must be in 1..=10000 ms",
+        )?;
+        c.that(
+            (1..=10_000).contains(&tw.fault_rtde_stall_ms),
+            "twin.fault_rtde_stall_ms",
+            tw.fault_rtde_stall_ms,
             "must be in 1..=10000 ms",
         )?;
         Ok(())

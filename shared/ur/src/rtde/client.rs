@@ -3,10 +3,11 @@
 //! runs against a UR controller (or the twin).
 //!
 //! Text messages the controller sends in between are kept ([`Client::take_texts`]); any other
-//! unexpected packet is an error.
+//! unexpected packet is an error. Receiving and sending data packages reuse the client's
+//! buffers: nothing is allocated per package once they have grown to one.
 
 use crate::rtde::msg::Text;
-use crate::rtde::packet::Packet;
+use crate::rtde::packet::{HEADER, Packet, kind};
 use crate::rtde::value::Value;
 use crate::rtde::{PROTOCOL_VERSION, Recipe, Reply, Request, RtdeError};
 use std::io::ErrorKind;
@@ -31,6 +32,7 @@ pub struct ControllerVersion {
 pub struct Client {
     stream: TcpStream,
     buf: Vec<u8>,
+    out: Vec<u8>,
     texts: Vec<Text>,
     /// The controller's version, asked at connect.
     pub version: ControllerVersion,
@@ -45,7 +47,8 @@ impl Client {
         stream.set_read_timeout(Some(timeout))?;
         let mut c = Self {
             stream,
-            buf: Vec::with_capacity(4096),
+            buf: Vec::with_capacity(8192),
+            out: Vec::with_capacity(1024),
             texts: Vec::new(),
             version: ControllerVersion {
                 major: 0,
@@ -124,28 +127,52 @@ impl Client {
         }
     }
 
+    /// Bounds every later read (after [`start`](Self::start): the silence that counts as a
+    /// lost controller).
+    pub fn set_read_timeout(&mut self, timeout: Duration) -> Result<(), RtdeError> {
+        self.stream.set_read_timeout(Some(timeout))?;
+        Ok(())
+    }
+
     /// Waits for the next output package of `recipe` and decodes it into `values` (one per
-    /// variable); a read that times out is an error (the controller went silent).
+    /// variable); a read that times out is an error (the controller went silent). A data
+    /// package is decoded where it lies in the receive buffer (no allocation).
     pub fn receive_into(&mut self, recipe: &Recipe, values: &mut [Value]) -> Result<(), RtdeError> {
-        match self.next_reply()? {
-            Reply::Data {
-                recipe: id,
-                values: bytes,
-            } => recipe.decode_into(id, &bytes, values),
-            other => Err(unexpected(&other)),
+        loop {
+            if self.buf.len() >= HEADER {
+                let size = usize::from(u16::from_be_bytes([self.buf[0], self.buf[1]]));
+                if size > HEADER && self.buf.len() >= size && self.buf[2] == kind::DATA_PACKAGE {
+                    let decoded =
+                        recipe.decode_into(self.buf[HEADER], &self.buf[HEADER + 1..size], values);
+                    self.buf.drain(..size);
+                    return decoded;
+                }
+            }
+            if let Some((p, used)) = Packet::parse(&self.buf)? {
+                // Anything else: a text message is kept, the rest is an error.
+                self.buf.drain(..used);
+                match Reply::decode(&p)? {
+                    Reply::Text(t) => self.texts.push(t),
+                    other => return Err(unexpected(&other)),
+                }
+                continue;
+            }
+            self.fill()?;
         }
     }
 
-    /// Sends an input package of `recipe`.
+    /// Sends an input package of `recipe` from the client's reused buffer.
     pub fn send(&mut self, recipe: &Recipe, values: &[Value]) -> Result<(), RtdeError> {
-        let mut bytes = Vec::with_capacity(recipe.size());
-        recipe.encode_into(values, &mut bytes)?;
-        Request::Data {
-            recipe: recipe.id,
-            values: bytes,
-        }
-        .to_packet()?
-        .write_to(&mut self.stream)
+        self.out.clear();
+        self.out
+            .extend_from_slice(&[0, 0, kind::DATA_PACKAGE, recipe.id]);
+        recipe.encode_into(values, &mut self.out)?;
+        let size = u16::try_from(self.out.len()).map_err(|_| RtdeError::Oversize {
+            len: self.out.len() - HEADER,
+        })?;
+        self.out[..2].copy_from_slice(&size.to_be_bytes());
+        std::io::Write::write_all(&mut self.stream, &self.out)?;
+        Ok(())
     }
 
     /// The text messages the controller sent so far.
@@ -169,10 +196,20 @@ impl Client {
                 }
                 continue;
             }
-            let mut chunk = [0u8; 4096];
+            self.fill()?;
+        }
+    }
+
+    /// Reads what the socket has into the buffer.
+    fn fill(&mut self) -> Result<(), RtdeError> {
+        let mut chunk = [0u8; 4096];
+        loop {
             match std::io::Read::read(&mut self.stream, &mut chunk) {
                 Ok(0) => return Err(RtdeError::Io("the controller closed the connection".into())),
-                Ok(n) => self.buf.extend_from_slice(&chunk[..n]),
+                Ok(n) => {
+                    self.buf.extend_from_slice(&chunk[..n]);
+                    return Ok(());
+                }
                 Err(e) if e.kind() == ErrorKind::Interrupted => {}
                 Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {
                     return Err(RtdeError::Io("no RTDE packet within the timeout".into()));
