@@ -113,6 +113,9 @@ enum Bench {
     Grader,
     /// The planner: a whole plan (seats, stability, grasps, depth scan) per catalog part.
     Planner,
+    /// The robot bridge's RTDE loop against the twin's controller for 10 s: turnaround,
+    /// setpoint age, package period (release); writes target/bench/robot.json.
+    Robot,
     /// The twin's drop campaign, plain, lubricated and with vibration (20 trials, seed 1;
     /// release); writes target/bench/campaign.json.
     Campaign,
@@ -540,6 +543,7 @@ fn bench(which: Bench) -> Result<(), String> {
         Bench::Trajgen { seconds, load } => bench_trajgen(seconds, load),
         Bench::Grader => bench_harness("softjig-grader", "grader"),
         Bench::Planner => bench_harness("softjig-planner", "planner"),
+        Bench::Robot => bench_harness("softjig-robot", "robot"),
         Bench::Campaign => bench_campaign(),
         Bench::All { markdown, check } => {
             bench_ipc(1000)?;
@@ -547,6 +551,7 @@ fn bench(which: Bench) -> Result<(), String> {
             bench_trajgen(10, true)?;
             bench_harness("softjig-grader", "grader")?;
             bench_harness("softjig-planner", "planner")?;
+            bench_harness("softjig-robot", "robot")?;
             bench_campaign()?;
             for (load, stall) in [
                 (0, None),

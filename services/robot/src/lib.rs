@@ -13,6 +13,7 @@
 //! * [`frames`]: the world frame of the cell ↔ the robot's base frame (RTDE's poses).
 //! * [`gripper`]: a Robotiq 2F over the URCap's socket: opening ↔ `POS`, what the fingers hold.
 //! * [`bridge`]: one controller cycle of the bridge, without IPC (unit-tested here).
+//! * [`service`]: the process's threads over iceoryx2; [`stats`]: its cycle timing.
 //!
 //! **Rate.** The bridge writes one target per RTDE data package, at the controller's rate
 //! (`robot.rtde_frequency_hz`: 500 Hz e-Series, 125 Hz CB3), the newest setpoint trajgen
@@ -25,4 +26,6 @@ pub mod driver;
 pub mod frames;
 pub mod gripper;
 pub mod safety;
+pub mod service;
+pub mod stats;
 pub mod ur;

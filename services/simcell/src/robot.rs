@@ -1,9 +1,10 @@
-//! The twin's robot: it tracks the setpoint stream with a first-order lag and reports its
-//! measured TCP and gripper.
+//! The twin's robot: it tracks the target its controller gives it (`ur_controller`: the control
+//! program's servo target, or its stop) with a first-order lag and reports its measured TCP
+//! and gripper.
 //!
-//! Position and orientation follow the latest setpoint as `x ← x + (x_sp − x)·(1 − e^(−dt/τ))`
+//! Position and orientation follow the target as `x ← x + (x_sp − x)·(1 − e^(−dt/τ))`
 //! (slerp for the orientation), τ = `robot.tracking_lag_ms`; the fingers move at
-//! `robot.gripper_speed_mm_s` towards the commanded opening (0 when closing).
+//! `robot.gripper_speed_mm_s` towards the requested opening (0 when closing).
 //!
 //! **The stamp.** It waits at `stamp.holder_position_mm`. Closing the gripper with the TCP
 //! within [`GRAB_RADIUS`] of it picks it up (the fingers stop on its handle,
@@ -19,8 +20,8 @@
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use softjig_shared::config::{RobotConfig, StampConfig};
-use softjig_shared::convert::{isometry_to_pose, pose_to_isometry};
-use softjig_shared::{FrameId, GripperAction, Holding, RobotSetpoint, RobotState};
+use softjig_shared::convert::isometry_to_pose;
+use softjig_shared::{FrameId, Holding, RobotState};
 use std::sync::atomic::{AtomicU64, Ordering};
 
 /// How close the TCP must be to the stamp to pick it up, m.
@@ -142,18 +143,6 @@ impl Robot {
         }
     }
 
-    /// Takes a setpoint (the latest one wins).
-    pub fn command(&mut self, sp: &RobotSetpoint) {
-        if sp.tcp.is_valid() {
-            self.target = pose_to_isometry(&sp.tcp);
-        }
-        match sp.gripper.action {
-            GripperAction::Open => self.target_width_m = sp.gripper.width_m.max(0.0),
-            GripperAction::Close => self.target_width_m = 0.0,
-            GripperAction::Keep => {}
-        }
-    }
-
     /// Tracks `target` (world frame) from now on: the controller's servo target.
     pub fn set_target(&mut self, target: Isometry3<f64>) {
         self.target = target;
@@ -245,29 +234,24 @@ impl Robot {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use softjig_shared::{GripperCommand, Pose};
+    use softjig_shared::convert::pose_to_isometry;
+    use softjig_shared::{GripperAction, Pose};
 
     #[test]
-    fn a_step_in_the_setpoint_is_followed_with_the_configured_lag() {
+    fn a_step_in_the_target_is_followed_with_the_configured_lag() {
         let cfg = RobotConfig::default();
         let mut robot = Robot::new(&cfg);
         let start = robot.state(0).tcp;
-        let mut sp = RobotSetpoint {
-            seq: 1,
-            stamp_ns: 0,
-            tcp: Pose {
-                position_m: [
-                    start.position_m[0] + 0.01,
-                    start.position_m[1],
-                    start.position_m[2],
-                ],
-                ..start
-            },
-            velocity: [0.0; 6],
-            acceleration: [0.0; 6],
-            gripper: GripperCommand::close(Holding::Nothing),
+        let target = Pose {
+            position_m: [
+                start.position_m[0] + 0.01,
+                start.position_m[1],
+                start.position_m[2],
+            ],
+            ..start
         };
-        robot.command(&sp);
+        robot.set_target(pose_to_isometry(&target));
+        robot.set_finger_target(0.0);
         // After one time constant (5 ms, stepped at 1 ms): 1 − 1/e of the step.
         for _ in 0..5 {
             robot.step(0.001);
@@ -279,9 +263,6 @@ mod tests {
         );
         // The fingers close at their speed: 0.1 m/s × 5 ms = 0.5 mm.
         assert!((robot.state(0).gripper_width_m - 0.0795).abs() < 1e-12);
-        // An invalid setpoint is ignored.
-        sp.tcp.orientation_wxyz = [0.0; 4];
-        robot.command(&sp);
         for _ in 0..200 {
             robot.step(0.001);
         }
@@ -295,21 +276,15 @@ mod tests {
         let mut robot = Robot::with_stamp(&cfg, &stamp);
         let home = robot.state(0).tcp;
         let go = |robot: &mut Robot, pos: [f64; 3], action: GripperAction, width: f64| {
-            robot.command(&RobotSetpoint {
-                seq: 0,
-                stamp_ns: 0,
-                tcp: Pose {
-                    position_m: pos,
-                    ..home
-                },
-                velocity: [0.0; 6],
-                acceleration: [0.0; 6],
-                gripper: GripperCommand {
-                    action,
-                    width_m: width,
-                    grasp: Holding::Nothing,
-                },
-            });
+            robot.set_target(pose_to_isometry(&Pose {
+                position_m: pos,
+                ..home
+            }));
+            match action {
+                GripperAction::Open => robot.set_finger_target(width),
+                GripperAction::Close => robot.set_finger_target(0.0),
+                GripperAction::Keep => {}
+            }
             for _ in 0..1000 {
                 robot.step(0.001);
             }

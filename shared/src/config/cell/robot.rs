@@ -34,10 +34,9 @@ pub struct RobotConfig {
     pub home_position_mm: [f64; 3],
     /// The TCP's home orientation as roll, pitch, yaw (about x, y, z of the world), deg.
     pub home_rpy_deg: [f64; 3],
-    /// The twin's tracking lag: a first-order time constant from setpoint to measured pose, ms.
+    /// The twin's tracking lag: a first-order time constant from its controller's target to
+    /// the measured pose, ms.
     pub tracking_lag_ms: f64,
-    /// Robot-state publication rate, Hz.
-    pub state_rate_hz: f64,
     /// Gripper finger speed, mm/s.
     pub gripper_speed_mm_s: f64,
     /// The arm controller's host (an IP address or a name); the twin serves on loopback.
@@ -82,7 +81,6 @@ impl Default for RobotConfig {
             home_position_mm: [450.0, 0.0, 250.0],
             home_rpy_deg: [180.0, 0.0, 0.0],
             tracking_lag_ms: 5.0,
-            state_rate_hz: 500.0,
             gripper_speed_mm_s: 100.0,
             host: "127.0.0.1".into(),
             controller: Controller::ESeries,
@@ -121,7 +119,6 @@ impl RobotConfig {
             )?;
         }
         c.positive("robot.tracking_lag_ms", r.tracking_lag_ms)?;
-        c.positive("robot.state_rate_hz", r.state_rate_hz)?;
         c.positive("robot.gripper_speed_mm_s", r.gripper_speed_mm_s)?;
         c.that(
             !r.host.trim().is_empty(),
