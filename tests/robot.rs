@@ -5,103 +5,13 @@
 //! The twin's controller is stepped here at its 2 ms cycle by a thread of the test (the
 //! clock of the simulated controller), exactly as simcell's robot thread steps it.
 
-use softjig_shared::config::{CellConfig, RobotConfig};
-use softjig_shared::ipc::{self, Ipc, Pub, Sub};
+use softjig_shared::GripperCommand;
+use softjig_shared::config::RobotConfig;
 use softjig_shared::time::monotonic_ns;
-use softjig_shared::topics::{EStops, Heartbeats, RobotSetpoints, RobotStates};
-use softjig_shared::{FrameId, GripperCommand, Pose, RobotSetpoint, RobotState, ServiceId};
-use softjig_simcell::robot::Robot;
-use softjig_simcell::ur_controller::{Ports, UrController};
-use softjig_tests::{
-    ChildGuard, InstanceGuard, TempDir, bin_dir, cell_config_with_lines, sim_topology_file,
-    spawn_service, unique_instance,
-};
+use softjig_tests::robot::{Bridged, KEEP, Twin, within};
+use softjig_tests::{TempDir, bin_dir, sim_topology_file};
 use softjig_ur::program::ProgramState;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-
-/// The twin's controller and robot, stepped every 2 ms on a thread until dropped.
-struct Twin {
-    cell: Arc<Mutex<(UrController, Robot)>>,
-    stop: Arc<AtomicBool>,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
-
-impl Twin {
-    fn start() -> Self {
-        let cell = CellConfig::default();
-        let any = Ports {
-            rtde: "127.0.0.1:0".parse().expect("addr"),
-            script: "127.0.0.1:0".parse().expect("addr"),
-            dashboard: "127.0.0.1:0".parse().expect("addr"),
-            gripper: "127.0.0.1:0".parse().expect("addr"),
-        };
-        let controller = UrController::start(&cell, any).expect("the twin's controller");
-        let robot = Robot::with_stamp(&cell.robot, &cell.stamp);
-        let cell = Arc::new(Mutex::new((controller, robot)));
-        let stop = Arc::new(AtomicBool::new(false));
-        let thread = {
-            let (cell, stop) = (cell.clone(), stop.clone());
-            std::thread::spawn(move || {
-                let mut last = Instant::now();
-                while !stop.load(Ordering::Relaxed) {
-                    std::thread::sleep(Duration::from_millis(2));
-                    let now = Instant::now();
-                    let mut c = cell.lock().unwrap_or_else(|e| e.into_inner());
-                    let (controller, robot) = &mut *c;
-                    if let Some(said) = controller.cycle(robot, (now - last).as_secs_f64()) {
-                        eprintln!("twin: {said}");
-                    }
-                    last = now;
-                }
-            })
-        };
-        Self {
-            cell,
-            stop,
-            thread: Some(thread),
-        }
-    }
-
-    fn with<T>(&self, f: impl FnOnce(&mut UrController, &mut Robot) -> T) -> T {
-        let mut c = self.cell.lock().unwrap_or_else(|e| e.into_inner());
-        let (controller, robot) = &mut *c;
-        f(controller, robot)
-    }
-
-    /// `config/cell.toml` with the twin's ports.
-    fn config(&self, dir: &TempDir) -> std::path::PathBuf {
-        let p = self.with(|c, _| c.ports());
-        cell_config_with_lines(
-            dir,
-            &[
-                ("rtde_port = ", format!("rtde_port = {}", p.rtde.port())),
-                (
-                    "script_port = ",
-                    format!("script_port = {}", p.script.port()),
-                ),
-                (
-                    "dashboard_port = ",
-                    format!("dashboard_port = {}", p.dashboard.port()),
-                ),
-                (
-                    "gripper_port = ",
-                    format!("gripper_port = {}", p.gripper.port()),
-                ),
-            ],
-        )
-    }
-}
-
-impl Drop for Twin {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
 
 fn robot_cli(args: &[&str], config: &std::path::Path) -> (bool, String, String) {
     let out = std::process::Command::new(bin_dir().join("robot"))
@@ -154,107 +64,6 @@ fn probe_and_dashboard_report_the_twins_controller() {
     assert!(err.contains("RTDE 127.0.0.1:"), "{err}");
 }
 
-/// The bridge running against the twin, and the test's ends of its topics.
-struct Bridged {
-    bridge: ChildGuard,
-    setpoints: Pub<RobotSetpoints>,
-    states: Sub<RobotStates>,
-    estops: Sub<EStops>,
-    config: std::path::PathBuf,
-    _node: iceoryx2::node::Node<Ipc>,
-    _dir: TempDir,
-    _cleanup: InstanceGuard,
-}
-
-impl Bridged {
-    fn start(twin: &Twin, tag: &str) -> Self {
-        let dir = TempDir::new(tag);
-        let config = twin.config(&dir);
-        let instance = unique_instance(tag);
-        let cleanup = InstanceGuard(instance.clone());
-        let node = ipc::node(&instance, ServiceId::Trajgen, false).expect("node");
-        let setpoints = Pub::<RobotSetpoints>::open(&node).expect("setpoints");
-        let states = Sub::<RobotStates>::open(&node).expect("states");
-        let estops = Sub::<EStops>::open(&node).expect("estops");
-        let beats = Sub::<Heartbeats>::open(&node).expect("heartbeats");
-        let bridge = spawn_service(
-            "robot",
-            &sim_topology_file(),
-            &instance,
-            &["--config".as_ref(), config.as_os_str()],
-        );
-        // Ready is the first heartbeat, sent once the program servos.
-        let t0 = Instant::now();
-        'ready: loop {
-            while let Some(b) = beats.take().expect("take") {
-                if b.service == ServiceId::Robot {
-                    break 'ready;
-                }
-            }
-            assert!(
-                t0.elapsed() < Duration::from_secs(20),
-                "the bridge never reported ready"
-            );
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        assert_eq!(
-            twin.with(|c, _| c.program_state()),
-            ProgramState::Servoing,
-            "ready before the program ran"
-        );
-        Self {
-            bridge,
-            setpoints,
-            states,
-            estops,
-            config,
-            _node: node,
-            _dir: dir,
-            _cleanup: cleanup,
-        }
-    }
-
-    fn latest_state(&self) -> Option<RobotState> {
-        let mut last = None;
-        while let Some(s) = self.states.take().expect("take") {
-            last = Some(s);
-        }
-        last
-    }
-
-    fn send(&self, seq: u64, position_m: [f64; 3], gripper: GripperCommand) {
-        let home = RobotConfig::default();
-        let [r, p, y] = home.home_rpy_deg.map(f64::to_radians);
-        let q = nalgebra::UnitQuaternion::from_euler_angles(r, p, y);
-        self.setpoints
-            .send(RobotSetpoint {
-                seq,
-                stamp_ns: monotonic_ns(),
-                tcp: Pose {
-                    frame: FrameId::World,
-                    position_m,
-                    orientation_wxyz: [q.w, q.i, q.j, q.k],
-                },
-                velocity: [0.0; 6],
-                acceleration: [0.0; 6],
-                gripper,
-            })
-            .expect("send");
-    }
-}
-
-const KEEP: GripperCommand = GripperCommand::KEEP;
-
-/// Waits (polling the twin, up to `limit`) until `done`; returns how long it took.
-fn within(limit: Duration, what: &str, mut done: impl FnMut() -> bool) -> Duration {
-    let t0 = Instant::now();
-    while !done() {
-        assert!(t0.elapsed() < limit, "{what}: not within {limit:?}");
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    t0.elapsed()
-}
-
 #[test]
 fn the_bridge_servos_the_twin_and_its_watchdog_stops_the_arm_when_the_bridge_dies() {
     let twin = Twin::start();
@@ -303,10 +112,7 @@ fn the_bridge_servos_the_twin_and_its_watchdog_stops_the_arm_when_the_bridge_die
         twin.with(|c, _| c.speed()) < 1e-3
     });
     eprintln!("watchdog stop {stopped:?} after the kill");
-    assert!(
-        b.estops.take().expect("take").is_none(),
-        "a kill sends no E-stop itself"
-    );
+    assert!(b.estop_now().is_none(), "a kill sends no E-stop itself");
 }
 
 #[test]
@@ -315,12 +121,7 @@ fn a_protective_stop_or_a_lost_controller_is_an_estop_at_once_and_motion_never_r
     let mut b = Bridged::start(&twin, "robot_stop");
     let t0 = monotonic_ns();
     twin.with(|c, _| c.panel().protective_stop());
-    let mut estop = None;
-    within(Duration::from_secs(1), "the E-stop", || {
-        estop = b.estops.take().expect("take");
-        estop.is_some()
-    });
-    let e = estop.expect("estop");
+    let e = b.next_estop("the E-stop");
     assert!(e.engaged);
     assert!(
         e.source.as_str().contains("protective stop"),
@@ -349,16 +150,7 @@ fn a_protective_stop_or_a_lost_controller_is_an_estop_at_once_and_motion_never_r
     let twin = Twin::start();
     let mut b = Bridged::start(&twin, "robot_drop");
     twin.with(|c, _| c.rtde.drop_connections());
-    let mut estop = None;
-    within(
-        Duration::from_secs(1),
-        "the E-stop on a lost connection",
-        || {
-            estop = b.estops.take().expect("take");
-            estop.is_some()
-        },
-    );
-    let e = estop.expect("estop");
+    let e = b.next_estop("the E-stop on a lost connection");
     assert!(
         e.source.as_str().contains("connection lost"),
         "{:?}",
@@ -385,16 +177,7 @@ fn a_protective_stop_or_a_lost_controller_is_an_estop_at_once_and_motion_never_r
     let b = Bridged::start(&twin, "robot_stall");
     let t0 = monotonic_ns();
     twin.with(|c, _| c.rtde.stall(Duration::from_secs(2)));
-    let mut estop = None;
-    within(
-        Duration::from_secs(1),
-        "the E-stop on a silent controller",
-        || {
-            estop = b.estops.take().expect("take");
-            estop.is_some()
-        },
-    );
-    let e = estop.expect("estop");
+    let e = b.next_estop("the E-stop on a silent controller");
     assert!(
         e.source.as_str().contains("connection lost"),
         "{:?}",

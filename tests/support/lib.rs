@@ -1,5 +1,8 @@
 //! Helpers for the end-to-end tests: unique iceoryx2 instances, temporary folders that remove
-//! themselves, and where the workspace and the service binaries are.
+//! themselves, and where the workspace and the service binaries are; [`robot`]: the twin's
+//! UR controller and the bridge against it.
+
+pub mod robot;
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -28,6 +31,7 @@ pub fn bin_dir() -> PathBuf {
         "grader",
         "supervisor",
         "simcell",
+        "robot",
         "xtask",
     ] {
         assert!(

@@ -95,6 +95,9 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     Ok(how)
 }
 
+/// The gripper thread's poll period.
+const GRIPPER_POLL: Duration = Duration::from_millis(20);
+
 /// How long the program may take to start servoing after it was sent.
 const PROGRAM_START: Duration = Duration::from_secs(5);
 
@@ -241,6 +244,7 @@ pub fn gripper_loop(
         g.set(&[(robotiq::Var::Act, 1)]).map_err(io)?;
     }
     let (mut last, mut grasp) = (None, Holding::Nothing);
+    let mut polls = 0u32;
     while !stop.load(Ordering::Relaxed) {
         if let Some(cmd) = commands.command()
             && Some(cmd) != last
@@ -251,7 +255,18 @@ pub fn gripper_loop(
             }
             last = Some(cmd);
         }
-        let s = g.status().map_err(io)?;
+        // The opening and the object every poll; activation and faults every 10th.
+        let s = robotiq::Status {
+            activation: 3,
+            position: g.get(robotiq::Var::Pos).map_err(io)?,
+            object: g.get(robotiq::Var::Obj).map_err(io)?,
+            fault: if polls.is_multiple_of(10) {
+                g.get(robotiq::Var::Flt).map_err(io)?
+            } else {
+                0
+            },
+        };
+        polls = polls.wrapping_add(1);
         if s.fault != 0 {
             return Err(format!("gripper {addr}: fault {}", s.fault));
         }
@@ -259,8 +274,8 @@ pub fn gripper_loop(
             width_m: f.width_at(s.position),
             holding: Fingers::holding(&s, grasp),
         });
-        // The status takes four exchanges; a short pause keeps the socket from spinning.
-        std::thread::sleep(Duration::from_millis(5));
+        // 50 Hz: the fingers move 2 mm between polls at full speed.
+        std::thread::sleep(GRIPPER_POLL);
     }
     Ok(())
 }

@@ -13,13 +13,14 @@
 //! Limits: one output recipe per connection (as the controller allows one at a time); no
 //! text-message replies to bad requests beyond the refusals above; no CB3 protocol v1.
 
+use crate::tcp_server::{POLL, TcpServer};
 use softjig_ur::rtde::msg::{Level, Text};
 use softjig_ur::rtde::packet::Packet;
 use softjig_ur::rtde::value::Value;
 use softjig_ur::rtde::{Recipe, Reply, Request, RtdeError, VarType, vars};
 use std::collections::HashSet;
 use std::io::ErrorKind;
-use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::net::{SocketAddr, TcpStream};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
@@ -122,10 +123,8 @@ impl Handle {
 /// A running RTDE server. Dropping it stops it (and its connections).
 #[derive(Debug)]
 pub struct RtdeServer {
-    addr: SocketAddr,
+    server: TcpServer,
     shared: Handle,
-    stop: Arc<AtomicBool>,
-    thread: Option<std::thread::JoinHandle<()>>,
 }
 
 /// The controller version a `v` request is answered with (major, minor, bugfix, build).
@@ -134,28 +133,22 @@ pub type ControllerVersion = (u32, u32, u32, u32);
 impl RtdeServer {
     /// Serves on `addr` (port 0 picks one; see [`addr`](Self::addr)).
     pub fn start(addr: SocketAddr, version: ControllerVersion) -> std::io::Result<Self> {
-        let listener = TcpListener::bind(addr)?;
-        listener.set_nonblocking(true)?;
-        let addr = listener.local_addr()?;
         let shared = Handle(Arc::new(Mutex::new(Shared::default())));
-        let stop = Arc::new(AtomicBool::new(false));
-        let thread = {
-            let (shared, stop) = (shared.clone(), stop.clone());
-            std::thread::Builder::new()
-                .name("rtde-server".into())
-                .spawn(move || accept_loop(&listener, &shared, &stop, version))?
+        let server = {
+            let shared = shared.clone();
+            TcpServer::start(addr, "rtde", move |stream, stop| {
+                let peer = stream.peer_addr().ok();
+                if let Err(e) = serve(stream, &shared, stop, version) {
+                    tracing::debug!("rtde: {peer:?}: {e}");
+                }
+            })?
         };
-        Ok(Self {
-            addr,
-            shared,
-            stop,
-            thread: Some(thread),
-        })
+        Ok(Self { server, shared })
     }
 
     /// The address it serves on.
     pub fn addr(&self) -> SocketAddr {
-        self.addr
+        self.server.addr()
     }
 
     /// Updates the outputs (the robot model, at its rate).
@@ -202,55 +195,6 @@ impl RtdeFaults {
     /// See [`RtdeServer::drop_connections`].
     pub fn drop_connections(&self) {
         self.0.lock().generation += 1;
-    }
-}
-
-impl Drop for RtdeServer {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
-/// How often the blocking loops look at the stop flag.
-const POLL: Duration = Duration::from_millis(50);
-
-fn accept_loop(
-    listener: &TcpListener,
-    shared: &Handle,
-    stop: &Arc<AtomicBool>,
-    version: ControllerVersion,
-) {
-    let mut connections = Vec::new();
-    while !stop.load(Ordering::Relaxed) {
-        match listener.accept() {
-            Ok((stream, peer)) => {
-                let (shared, stop) = (shared.clone(), stop.clone());
-                let spawned =
-                    std::thread::Builder::new()
-                        .name("rtde-conn".into())
-                        .spawn(move || {
-                            if let Err(e) = serve(stream, &shared, &stop, version) {
-                                tracing::debug!("rtde: {peer}: {e}");
-                            }
-                        });
-                match spawned {
-                    Ok(t) => connections.push(t),
-                    Err(e) => tracing::warn!("rtde: cannot serve {peer}: {e}"),
-                }
-            }
-            Err(e) if e.kind() == ErrorKind::WouldBlock => std::thread::sleep(POLL),
-            Err(e) => {
-                tracing::warn!("rtde: accept: {e}");
-                std::thread::sleep(POLL);
-            }
-        }
-        connections.retain(|t| !t.is_finished());
-    }
-    for t in connections {
-        let _ = t.join();
     }
 }
 
@@ -311,7 +255,7 @@ fn store_input(inputs: &mut ControllerInputs, name: &str, v: Value) {
 fn serve(
     stream: TcpStream,
     shared: &Handle,
-    stop: &Arc<AtomicBool>,
+    stop: &AtomicBool,
     version: ControllerVersion,
 ) -> Result<(), RtdeError> {
     stream.set_nodelay(true)?;
@@ -446,17 +390,13 @@ fn serve(
                     }
                     streaming.store(true, Ordering::Relaxed);
                     let (recipe, period) = (recipe.clone(), Duration::from_secs_f64(1.0 / hz));
-                    let (writer, shared, stop, streaming) = (
-                        writer.clone(),
-                        shared.clone(),
-                        stop.clone(),
-                        streaming.clone(),
-                    );
+                    let (writer, shared, streaming) =
+                        (writer.clone(), shared.clone(), streaming.clone());
                     streamer = Some(
                         std::thread::Builder::new()
                             .name("rtde-stream".into())
                             .spawn(move || {
-                                stream_outputs(&recipe, period, &writer, &shared, &stop, &streaming)
+                                stream_outputs(&recipe, period, &writer, &shared, &streaming)
                             })
                             .map_err(|e| RtdeError::Io(e.to_string()))?,
                     );
@@ -518,19 +458,19 @@ fn serve(
     result
 }
 
-/// Streams the output recipe's packages at its period, on absolute deadlines, until paused.
+/// Streams the output recipe's packages at its period, on absolute deadlines, until paused
+/// (or the connection ends: its loop clears `streaming` before it returns).
 fn stream_outputs(
     recipe: &Recipe,
     period: Duration,
     writer: &Mutex<TcpStream>,
     shared: &Handle,
-    stop: &AtomicBool,
     streaming: &AtomicBool,
 ) {
     let mut values: Vec<Value> = recipe.variables.iter().map(|(_, t)| t.zero()).collect();
     let mut frame = Vec::with_capacity(4 + recipe.size());
     let mut next = Instant::now();
-    while streaming.load(Ordering::Relaxed) && !stop.load(Ordering::Relaxed) {
+    while streaming.load(Ordering::Relaxed) {
         let stalled = {
             let s = shared.lock();
             for ((name, t), v) in recipe.variables.iter().zip(values.iter_mut()) {
