@@ -15,7 +15,7 @@ use crate::stats::CycleStats;
 use crate::ur::{self, UrDriver};
 use softjig_shared::config::CellConfig;
 use softjig_shared::service::{CommonArgs, Runtime, RuntimeError, Shutdown};
-use softjig_shared::{EStop, Holding, Reason, ServiceId};
+use softjig_shared::{EStop, GripperAction, Holding, Reason, ServiceId};
 use softjig_ur::robotiq;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -166,12 +166,16 @@ pub fn rtde_loop(
         stats.received(now, period_ns);
         let mut newest = None;
         while let Some(sp) = setpoints.take().map_err(|e| e.to_string())? {
+            // trajgen sends an open or a close on one setpoint and Keep after it: a Keep never
+            // replaces a command the gripper thread has not taken yet.
+            if sp.gripper.action != GripperAction::Keep {
+                commands.put_command(&sp.gripper);
+            }
             newest = Some(sp);
         }
         setpoints.clear_events();
         if let Some(sp) = newest {
             bridge.on_setpoint(&sp);
-            commands.put_command(&sp.gripper);
         }
         if let Some(f) = fingers.fingers() {
             finger_state = f;
