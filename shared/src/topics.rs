@@ -120,15 +120,15 @@ macro_rules! topics {
 topics! {
     /// Liveness of every process; readiness for the launcher, deadlines for the supervisor.
     Heartbeats: "softjig/heartbeat" => Heartbeat, header (),
-        from [Planner, Trajgen, Vacuum, Grader, Supervisor, Simcell, Robot] to [Supervisor, Launcher],
+        from [Planner, Trajgen, Vacuum, Grader, Supervisor, Simcell, Robot, Camera] to [Supervisor, Launcher],
         history 0, buffer 64, publishers 10, subscribers 6, DropOldest;
     /// "Report your status": one request, answered by every process.
     StatusRequests: "softjig/status/request" => StatusRequest, header (),
-        from [Supervisor, Launcher] to [Planner, Trajgen, Vacuum, Grader, Supervisor, Simcell, Robot],
+        from [Supervisor, Launcher] to [Planner, Trajgen, Vacuum, Grader, Supervisor, Simcell, Robot, Camera],
         history 0, buffer 8, publishers 4, subscribers 10, DropOldest;
     /// The answers to [`StatusRequests`].
     StatusReports: "softjig/status/report" => StatusReport, header (),
-        from [Planner, Trajgen, Vacuum, Grader, Supervisor, Simcell, Robot] to [Supervisor, Launcher],
+        from [Planner, Trajgen, Vacuum, Grader, Supervisor, Simcell, Robot, Camera] to [Supervisor, Launcher],
         history 0, buffer 32, publishers 10, subscribers 6, DropOldest;
     /// The supervisor asks for a cavity plan.
     PlanRequests: "softjig/plan/request" => PlanRequest, header (),
@@ -162,9 +162,10 @@ topics! {
     VacuumStates: "softjig/vacuum/state" => VacuumState, header (),
         from [Vacuum] to [Supervisor],
         history 1, buffer 16, publishers 2, subscribers 6, DropOldest;
-    /// Depth-camera point clouds, zero-copy: up to one full 848x480 frame per sample.
+    /// Depth-camera point clouds, zero-copy and organized (one point per pixel, row-major, NaN
+    /// where the pixel has no depth): up to one full 848x480 frame per sample, written in place.
     Clouds: "softjig/camera/cloud" => [CloudPoint], header CloudHeader,
-        from [Simcell] to [Grader],
+        from [Simcell, Camera] to [Grader],
         history 0, buffer 2, publishers 2, subscribers 4, DropOldest, slice MAX_CLOUD_POINTS;
     /// "Grade the next frame against this plan".
     GradeRequests: "softjig/grade/request" => GradeRequest, header (),

@@ -1,7 +1,8 @@
 //! Helpers for the end-to-end tests: unique iceoryx2 instances, temporary folders that remove
 //! themselves, and where the workspace and the service binaries are; [`robot`]: the twin's
-//! UR controller and the bridge against it.
+//! UR controller and the bridge against it; [`camera`]: librealsense from PyPI and recordings.
 
+pub mod camera;
 pub mod robot;
 
 use std::path::{Path, PathBuf};
@@ -32,6 +33,7 @@ pub fn bin_dir() -> PathBuf {
         "supervisor",
         "simcell",
         "robot",
+        "camera",
         "xtask",
     ] {
         assert!(

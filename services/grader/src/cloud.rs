@@ -91,6 +91,26 @@ impl Cloud {
         )
     }
 
+    /// From wire points read in place (an iceoryx2 sample): each valid point is moved by `to`
+    /// and kept only when `keep` holds there, so only the crop is widened to f64 and stored.
+    pub fn from_wire_within(
+        points: &[CloudPoint],
+        to: &Isometry3<f64>,
+        keep: impl Fn(&Point3<f64>) -> bool,
+    ) -> Self {
+        let mut out = Vec::new();
+        for p in points {
+            if !(p.xyz_m.iter().all(|v| v.is_finite()) && p.xyz_m[2] != 0.0) {
+                continue;
+            }
+            let q = to * Point3::new(p.xyz_m[0] as f64, p.xyz_m[1] as f64, p.xyz_m[2] as f64);
+            if keep(&q) {
+                out.push(q);
+            }
+        }
+        Self::new(out)
+    }
+
     /// Number of points.
     pub fn len(&self) -> usize {
         self.points.len()

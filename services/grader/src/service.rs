@@ -235,6 +235,33 @@ fn log_placement(
     );
 }
 
+/// The region of the jig frame every grade's crop lies in: a cylinder of twice the ring's
+/// radius about the jig's axis, from 50 mm below the ring plane to 200 mm above the dome's top
+/// (the cavity is stamped inside the ring; a part in it reaches no further). A frame's points
+/// outside it (the table, the cell) are never widened nor stored.
+#[derive(Debug, Clone, Copy)]
+pub struct OverJig {
+    radius2: f64,
+    z: (f64, f64),
+}
+
+impl OverJig {
+    /// Of this jig.
+    pub fn new(jig: &softjig_model::jig::Jig) -> Self {
+        let r = 2.0 * jig.ring_radius;
+        Self {
+            radius2: r * r,
+            z: (-0.05, jig.dome_top + 0.2),
+        }
+    }
+
+    /// True for a point (jig frame) in the region.
+    #[inline]
+    pub fn contains(&self, p: &Point3<f64>) -> bool {
+        p.x * p.x + p.y * p.y <= self.radius2 && (self.z.0..=self.z.1).contains(&p.z)
+    }
+}
+
 /// A finished grade, for the main thread to publish.
 #[derive(Debug, Clone, Copy)]
 pub enum Graded {
@@ -337,6 +364,7 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
         jig: softjig_model::jig::Jig::from_config(&rt.cell, rt.cell.planner.grid_mm * 1e-3),
         rec: telemetry::open(SERVICE, &args.rerun).map_err(RuntimeError::Service)?,
     };
+    let over_jig = OverJig::new(&worker.jig);
     type Job = (GradeRequest, Option<CavityPlan>, std::sync::Arc<Cloud>);
     let (to_worker, jobs) = std::sync::mpsc::channel::<Job>();
     let (done, results) = std::sync::mpsc::channel::<Graded>();
@@ -397,8 +425,11 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
                 let camera_in_world = convert::pose_to_isometry(&header.camera_pose);
                 let to_jig: Isometry3<f64> =
                     Isometry3::from(jig_in_world).inverse() * camera_in_world;
+                // Read in place, and only what lies over the jig is widened and kept.
                 let observed =
-                    std::sync::Arc::new(Cloud::from_wire(sample.payload()).transformed(&to_jig));
+                    std::sync::Arc::new(Cloud::from_wire_within(sample.payload(), &to_jig, |p| {
+                        over_jig.contains(p)
+                    }));
                 drop(sample);
                 for r in pending.drain(..) {
                     let plan = latest_plans

@@ -10,7 +10,7 @@
 //! jig is the plane z = 0 of the jig frame.
 
 use crate::jig::JigModel;
-use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, Vector3};
 use parry3d::math::Vector;
 use parry3d::query::{Ray, RayCast};
 use parry3d::shape::TriMesh;
@@ -64,18 +64,6 @@ impl Camera {
     pub fn new(cell: &CellConfig) -> Self {
         let c = &cell.camera;
         let mm = |a: [f64; 3]| Vector3::new(a[0], a[1], a[2]) * 1e-3;
-        let (pos, at) = (mm(c.position_mm), mm(c.look_at_mm));
-        let z = (at - pos).normalize();
-        let x = {
-            let x = z.cross(&Vector3::z());
-            if x.norm() < 1e-9 {
-                Vector3::x()
-            } else {
-                x.normalize()
-            }
-        };
-        let y = z.cross(&x);
-        let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z]));
         Self {
             width: c.width_px as usize,
             height: c.height_px as usize,
@@ -83,10 +71,7 @@ impl Camera {
             fy: c.fy_px,
             cx: c.cx_px,
             cy: c.cy_px,
-            pose: Isometry3::from_parts(
-                Translation3::from(pos),
-                UnitQuaternion::from_rotation_matrix(&r),
-            ),
+            pose: c.optical_frame(),
             jig: mm(cell.jig.position_mm),
             range: (c.min_depth_mm * 1e-3, c.max_depth_mm * 1e-3),
             noise_k: cell.twin.depth_noise_mm_per_m2 * 1e-3,
@@ -159,7 +144,8 @@ impl Camera {
         None
     }
 
-    /// Renders one frame: points in the optical frame, noisy, with dropouts.
+    /// Renders one frame: the organized cloud (a point per pixel, row-major, NaN where the
+    /// pixel has no return or was dropped), in the optical frame, noisy.
     pub fn render(
         &self,
         jig: &JigModel,
@@ -170,10 +156,9 @@ impl Camera {
         self.render_with(&mut DepthImage::default(), jig, part, rng, out);
     }
 
-    /// [`render`](Self::render), keeping the noiseless depth image in `image` between frames:
-    /// only what changed since the last frame is ray-cast again (the pixels that see the part
-    /// of the membrane that moved, and those that see the part), then fresh noise and dropouts
-    /// are drawn. The frame is the one `render` gives with the same `rng`, bit for bit.
+    /// [`render`](Self::render), keeping the noiseless depth image in `image` between frames
+    /// ([`update`](Self::update)). The frame is the one `render` gives with the same `rng`, bit
+    /// for bit.
     pub fn render_with(
         &self,
         image: &mut DepthImage,
@@ -181,6 +166,21 @@ impl Camera {
         part: Option<(&TriMesh, &Isometry3<f64>)>,
         rng: &mut Rng,
         out: &mut Vec<CloudPoint>,
+    ) {
+        self.update(image, jig, part);
+        out.clear();
+        let mut exposure = self.exposure(rng);
+        out.extend((0..self.width * self.height).map(|k| exposure.point(image, k)));
+    }
+
+    /// Brings the noiseless depth image up to the scene: only what changed since the last
+    /// frame is ray-cast again (the pixels that see the part of the membrane that moved, and
+    /// those that see the part). A still scene costs nothing here.
+    pub fn update(
+        &self,
+        image: &mut DepthImage,
+        jig: &JigModel,
+        part: Option<(&TriMesh, &Isometry3<f64>)>,
     ) {
         let n_px = self.width * self.height;
         let o_jig = self.pose.translation.vector - self.jig;
@@ -238,7 +238,6 @@ impl Camera {
             }
             image.part_key = key;
         }
-        self.expose(|k| Some(image.depth[k]).filter(|z| z.is_finite()), rng, out);
     }
 
     /// The pixels whose rays can meet the membrane where it differs from `before`: the box over
@@ -265,38 +264,29 @@ impl Camera {
         Some(self.project(corners([x0, y0, z0], [x1, y1, z1])))
     }
 
-    /// The frame from a noiseless depth per pixel (row-major index): dropouts, then the depth
-    /// noise, then the points. The noise comes from [`NOISE_TABLE`] N(0, 1) draws made once,
-    /// a frame reading them in order from a random start: within a frame every pixel has its
-    /// own draw; drawing ~400k normals per frame at 30 Hz cost the twin a third of a core.
-    fn expose(
-        &self,
-        depth: impl Fn(usize) -> Option<f64>,
-        rng: &mut Rng,
-        out: &mut Vec<CloudPoint>,
-    ) {
-        let table = &self.noise.0;
-        let mut next = rng.below(table.len());
-        out.clear();
-        for v in 0..self.height {
-            for u in 0..self.width {
-                if rng.uniform() < self.dropout {
-                    continue;
-                }
-                let Some(z) = depth(v * self.width + u) else {
-                    continue;
-                };
-                let (uf, vf) = (u as f64, v as f64);
-                let z = z + self.noise_k * z * z * f64::from(table[next]);
-                next = (next + 1) % table.len();
-                out.push(CloudPoint {
-                    xyz_m: [
-                        ((uf - self.cx) / self.fx * z) as f32,
-                        ((vf - self.cy) / self.fy * z) as f32,
-                        z as f32,
-                    ],
-                });
-            }
+    /// One frame's exposure: dropouts and depth noise drawn pixel by pixel, in row-major order
+    /// (the frame is the same whoever asks: a cloud written in place, a Vec, a depth image).
+    /// The noise comes from [`NOISE_TABLE`] N(0, 1) draws made once, a frame reading them in
+    /// order from a random start: within a frame every pixel has its own draw; drawing ~400k
+    /// normals per frame at 30 Hz cost the twin a third of a core.
+    pub fn exposure<'a>(&'a self, rng: &'a mut Rng) -> Exposure<'a> {
+        let next = rng.below(self.noise.0.len());
+        Exposure {
+            cam: self,
+            rng,
+            next,
+        }
+    }
+
+    /// The point of pixel `k` (row-major) at depth `z`, optical frame.
+    fn point(&self, k: usize, z: f64) -> CloudPoint {
+        let (uf, vf) = ((k % self.width) as f64, (k / self.width) as f64);
+        CloudPoint {
+            xyz_m: [
+                ((uf - self.cx) / self.fx * z) as f32,
+                ((vf - self.cy) / self.fy * z) as f32,
+                z as f32,
+            ],
         }
     }
 
@@ -369,6 +359,54 @@ fn part_hit(
     mesh.cast_local_ray(&ray, 10.0, true).map(f64::from)
 }
 
+/// A dropped pixel.
+pub const NO_POINT: CloudPoint = CloudPoint {
+    xyz_m: [f32::NAN; 3],
+};
+
+/// One frame's draws of dropouts and noise ([`Camera::exposure`]); pixels are asked for in
+/// row-major order, each once.
+#[derive(Debug)]
+pub struct Exposure<'a> {
+    cam: &'a Camera,
+    rng: &'a mut Rng,
+    next: usize,
+}
+
+impl Exposure<'_> {
+    /// The next pixel's noisy depth from its noiseless one, m; `None` when dropped or without
+    /// a return.
+    pub fn depth(&mut self, noiseless: Option<f64>) -> Option<f64> {
+        let cam = self.cam;
+        if self.rng.uniform() < cam.dropout {
+            return None;
+        }
+        let z = noiseless?;
+        let table = &cam.noise.0;
+        let z = z + cam.noise_k * z * z * f64::from(table[self.next]);
+        self.next = (self.next + 1) % table.len();
+        Some(z)
+    }
+
+    /// Pixel `k` of `image` as a point of the organized cloud (NaN: no point).
+    #[inline]
+    pub fn point(&mut self, image: &DepthImage, k: usize) -> CloudPoint {
+        match self.depth(image.noiseless(k)) {
+            Some(z) => self.cam.point(k, z),
+            None => NO_POINT,
+        }
+    }
+
+    /// Pixel `k` of `image` as a Z16 depth in `units_m` (0: no depth), as a RealSense reports
+    /// it.
+    pub fn z16(&mut self, image: &DepthImage, k: usize, units_m: f64) -> u16 {
+        match self.depth(image.noiseless(k)) {
+            Some(z) => (z / units_m).round().clamp(1.0, f64::from(u16::MAX)) as u16,
+            None => 0,
+        }
+    }
+}
+
 /// The camera's noiseless depth image of the scene it last rendered: what
 /// [`Camera::render_with`] keeps between frames so that a still scene costs only its noise.
 #[derive(Debug, Clone, Default)]
@@ -385,6 +423,14 @@ pub struct DepthImage {
     depth: Vec<f64>,
 }
 
+impl DepthImage {
+    /// Pixel `k`'s noiseless depth, m, if it has a return.
+    #[inline]
+    pub fn noiseless(&self, k: usize) -> Option<f64> {
+        self.depth.get(k).copied().filter(|z| z.is_finite())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -396,10 +442,13 @@ mod tests {
         part: Option<(&TriMesh, &Isometry3<f64>)>,
         rng: &mut Rng,
     ) -> Vec<CloudPoint> {
-        let mut out = Vec::new();
-        let depth = |k: usize| cam.depth(jig, part, (k % cam.width) as f64, (k / cam.width) as f64);
-        cam.expose(depth, rng, &mut out);
-        out
+        let mut e = cam.exposure(rng);
+        (0..cam.width * cam.height)
+            .map(|k| {
+                let z = cam.depth(jig, part, (k % cam.width) as f64, (k / cam.width) as f64);
+                e.depth(z).map_or(NO_POINT, |z| cam.point(k, z))
+            })
+            .collect()
     }
 
     #[test]
@@ -456,12 +505,17 @@ mod tests {
             }
             cam.render_with(&mut image, &jig, part, &mut a, &mut kept);
             let fresh = reference(&cam, &jig, part, &mut b);
-            assert!(fresh.len() > cam.width * cam.height / 2, "scene {k}");
+            let valid = |f: &[CloudPoint]| f.iter().filter(|p| p.xyz_m[2].is_finite()).count();
+            assert!(valid(&fresh) > cam.width * cam.height / 2, "scene {k}");
+            // Bit for bit, NaN pixels included.
+            let bits = |f: &[CloudPoint]| -> Vec<[u32; 3]> {
+                f.iter().map(|p| p.xyz_m.map(f32::to_bits)).collect()
+            };
             assert!(
-                kept == fresh,
+                bits(&kept) == bits(&fresh),
                 "scene {k}: {} vs {} points",
-                kept.len(),
-                fresh.len()
+                valid(&kept),
+                valid(&fresh)
             );
         }
     }
@@ -475,6 +529,8 @@ mod tests {
         let mut pts = Vec::new();
         cam.render(&jig, None, &mut rng, &mut pts);
         let n_px = cam.width * cam.height;
+        assert_eq!(pts.len(), n_px, "organized: a point per pixel");
+        pts.retain(|p| p.xyz_m[2].is_finite());
         // Pixels nearer than min_depth (the image's bottom rows) are invalid.
         assert!(pts.len() > n_px / 2, "{} of {n_px}", pts.len());
         // Residuals along the depth axis against the analytic dome, for points on the dome.

@@ -172,7 +172,6 @@ fn world_thread(
         .map_err(ipc::waitset_error)?;
     let cam = camera::Camera::new(cell);
     let mut rng = softjig_shared::rng::Rng::new(cell.twin.seed ^ 0xCA3E);
-    let mut frame = Vec::with_capacity(softjig_shared::MAX_CLOUD_POINTS);
     // The noiseless depth image between frames: a still scene is not ray-cast again.
     let mut image = camera::DepthImage::default();
     let (mut last, mut seq) = (softjig_shared::time::monotonic_ns(), 0u64);
@@ -234,9 +233,10 @@ fn world_thread(
             .as_ref()
             .zip(pose.as_ref())
             .map(|(p, pose)| (&p.mesh, pose));
-        cam.render_with(&mut image, &scene.jig, part, &mut rng, &mut frame);
+        cam.update(&mut image, &scene.jig, part);
         seq += 1;
-        // Once a second: the cloud and the ground truth to rerun (not a real-time thread).
+        // Once a second: the noiseless cloud and the ground truth to rerun (not a real-time
+        // thread).
         if let Some(rec) = rec
             && seq % (cell.camera.rate_hz.round() as u64).max(1) == 1
         {
@@ -246,12 +246,14 @@ fn world_thread(
                 &scene,
                 softjig_shared::convert::mm_to_m(cell.jig.position_mm),
                 &cam,
-                &frame,
+                &image,
             );
         }
+        // The frame's points are drawn straight into the loaned sample: no frame buffer.
+        let mut exposure = cam.exposure(&mut rng);
         clouds.publish_with(
-            frame.len(),
-            |i| frame[i],
+            cam.width * cam.height,
+            |k| exposure.point(&image, k),
             || CloudHeader {
                 stamp_ns: now,
                 seq,
@@ -272,25 +274,26 @@ fn world_thread(
     Ok(())
 }
 
-/// The camera's cloud (world frame, at most 50k points) and the true jammed surface.
+/// The camera's noiseless cloud (world frame, at most 50k points) and the true jammed surface.
 fn log_world(
     rec: &softjig_shared::telemetry::RecordingStream,
     now: u64,
     scene: &scene::Scene,
     cell_jig_m: [f64; 3],
     cam: &camera::Camera,
-    frame: &[softjig_shared::CloudPoint],
+    image: &camera::DepthImage,
 ) {
     use softjig_shared::telemetry::{self, paths};
     telemetry::set_time(rec, now);
-    let step = (frame.len() / 50_000).max(1);
-    let pts: Vec<[f32; 3]> = frame
-        .iter()
-        .step_by(step)
-        .map(|p| {
-            let w = cam.pose
-                * nalgebra::Point3::new(p.xyz_m[0] as f64, p.xyz_m[1] as f64, p.xyz_m[2] as f64);
-            [w.x as f32, w.y as f32, w.z as f32]
+    let n = cam.width * cam.height;
+    let pts: Vec<[f32; 3]> = (0..n)
+        .step_by((n / 50_000).max(1))
+        .filter_map(|k| {
+            let z = image.noiseless(k)?;
+            let (u, v) = ((k % cam.width) as f64, (k / cam.width) as f64);
+            let p = nalgebra::Point3::new((u - cam.cx) / cam.fx * z, (v - cam.cy) / cam.fy * z, z);
+            let w = cam.pose * p;
+            Some([w.x as f32, w.y as f32, w.z as f32])
         })
         .collect();
     let _ = rec.log(

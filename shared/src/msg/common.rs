@@ -143,16 +143,19 @@ pub enum ServiceId {
     /// The robot bridge: trajgen's setpoints to the arm's controller, its state and safety
     /// stops back.
     Robot,
+    /// The camera bridge: a RealSense depth camera's frames (live or a recording) as clouds.
+    Camera,
     /// `cargo xtask sim|cell`: starts, watches and stops the others.
     Launcher,
 }
 
 impl ServiceId {
     /// Every process that can appear in a topology, in the order a cell starts them.
-    pub const ALL: [ServiceId; 8] = [
+    pub const ALL: [ServiceId; 9] = [
         ServiceId::Simcell,
         ServiceId::Vacuum,
         ServiceId::Robot,
+        ServiceId::Camera,
         ServiceId::Trajgen,
         ServiceId::Planner,
         ServiceId::Grader,
@@ -170,6 +173,7 @@ impl ServiceId {
             ServiceId::Supervisor => "supervisor",
             ServiceId::Simcell => "simcell",
             ServiceId::Robot => "robot",
+            ServiceId::Camera => "camera",
             ServiceId::Launcher => "launcher",
         }
     }
