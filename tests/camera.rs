@@ -86,7 +86,7 @@ fn wait_exit(
 fn a_recording_of_the_twin_played_through_the_bridge_grades_as_the_twins_own_clouds() {
     let dir = TempDir::new("cam");
     let cell = cell();
-    let cfg = rs::cell_config_with_wheel(&dir, &[]);
+    let cfg = rs::cell_config_with_wheel(&dir);
     // Part f as the planner seats it, settled 1.5 mm and 2° off its SPP in the twin's jig
     // stamped at its D*.
     let catalog =
@@ -312,7 +312,7 @@ fn a_missing_library_a_wrong_version_and_bad_recordings_are_named_and_exit_2() {
     let corrupt = dir.path().join("corrupt.db3");
     let bytes = std::fs::read(&good).expect("read");
     std::fs::write(&corrupt, &bytes[..bytes.len() / 3]).expect("write");
-    let wheel = rs::cell_config_with_wheel(&dir, &[]);
+    let wheel = rs::cell_config_with_wheel(&dir);
     let topo = sim_topology_file();
     let run = |cfg: &std::path::Path, from: &std::path::Path| -> Vec<std::ffi::OsString> {
         [
@@ -366,7 +366,7 @@ fn a_missing_library_a_wrong_version_and_bad_recordings_are_named_and_exit_2() {
 #[test]
 fn camera_list_and_snapshot_go_through_librealsense() {
     let dir = TempDir::new("camcli");
-    let cfg = rs::cell_config_with_wheel(&dir, &[]);
+    let cfg = rs::cell_config_with_wheel(&dir);
     let out = Command::new(bin_dir().join("camera"))
         .args(["list", "--json", "--config"])
         .arg(&cfg)

@@ -5,6 +5,7 @@
 //! * [`bench`]: the benchmarks' figures against their targets, and `docs/benchmarks.md`.
 //! * [`install`]: the topology as systemd units on the cell PC (install, uninstall).
 //! * [`paths`]: where the workspace, the target folder and the binaries are.
+//! * [`realsense`]: librealsense from PyPI and recordings of depth frames, without a camera.
 //! * [`soak`]: the sim under load and with a peer frozen for a moment (`cargo xtask soak`).
 //!
 //! xtask stays light to build: it links the contract crate (for the heartbeat topic and the
@@ -14,5 +15,6 @@ pub mod bench;
 pub mod install;
 pub mod launch;
 pub mod paths;
+pub mod realsense;
 pub mod rerun_peer;
 pub mod soak;

@@ -116,6 +116,10 @@ enum Bench {
     /// The robot bridge's RTDE loop against the twin's controller for 10 s: turnaround,
     /// setpoint age, package period (release); writes target/bench/robot.json.
     Robot,
+    /// The camera: a full 848x480 cloud published by the twin and by the bridge (a recording
+    /// played through librealsense from target/venv), the points alone against the producer's
+    /// path; writes target/bench/camera.json.
+    Camera,
     /// The twin's drop campaign, plain, lubricated and with vibration (20 trials, seed 1;
     /// release); writes target/bench/campaign.json.
     Campaign,
@@ -544,6 +548,10 @@ fn bench(which: Bench) -> Result<(), String> {
         Bench::Grader => bench_harness("softjig-grader", "grader"),
         Bench::Planner => bench_harness("softjig-planner", "planner"),
         Bench::Robot => bench_harness("softjig-robot", "robot"),
+        Bench::Camera => {
+            python_venv()?;
+            bench_harness("softjig-camera", "camera")
+        }
         Bench::Campaign => bench_campaign(),
         Bench::All { markdown, check } => {
             bench_ipc(1000)?;
@@ -552,6 +560,8 @@ fn bench(which: Bench) -> Result<(), String> {
             bench_harness("softjig-grader", "grader")?;
             bench_harness("softjig-planner", "planner")?;
             bench_harness("softjig-robot", "robot")?;
+            python_venv()?;
+            bench_harness("softjig-camera", "camera")?;
             bench_campaign()?;
             for (load, stall) in [
                 (0, None),
@@ -582,7 +592,8 @@ fn bench_report(markdown: bool, check: bool) -> Result<(), String> {
     print!("{}", bench::table(&rows));
     if markdown {
         let path = paths::workspace_root().join("docs/benchmarks.md");
-        std::fs::write(&path, bench::markdown(&targets, &rows))
+        let previous = bench::Previous::parse(&std::fs::read_to_string(&path).unwrap_or_default());
+        std::fs::write(&path, bench::markdown(&targets, &rows, &previous))
             .map_err(|e| format!("{}: {e}", path.display()))?;
         println!("wrote {}", path.display());
     }

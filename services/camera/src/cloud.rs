@@ -56,14 +56,37 @@ impl Rays {
     #[inline]
     pub fn point(&self, frame: &DepthView<'_>, range_m: (f32, f32), i: usize) -> CloudPoint {
         let (u, v) = (i % frame.width, i / frame.width);
-        let raw = frame.data[v * frame.stride + u];
-        let z = f32::from(raw) * frame.units_m;
+        self.point_of(frame.data[v * frame.stride + u], frame.units_m, range_m, i)
+    }
+
+    /// The point of pixel `i` whose raw depth is `raw`.
+    #[inline]
+    fn point_of(&self, raw: u16, units_m: f32, range_m: (f32, f32), i: usize) -> CloudPoint {
+        let z = f32::from(raw) * units_m;
         if raw == 0 || z < range_m.0 || z > range_m.1 {
             return NO_POINT;
         }
         let r = self.rays[i];
         CloudPoint {
             xyz_m: [r[0] * z, r[1] * z, r[2] * z],
+        }
+    }
+
+    /// The points of `frame` in pixel order, for a writer that asks for them in that order
+    /// (`publish_with` does): the row and column are carried along, no division per pixel.
+    pub fn points<'a>(
+        &'a self,
+        frame: &'a DepthView<'a>,
+        range_m: (f32, f32),
+    ) -> impl FnMut(usize) -> CloudPoint + 'a {
+        let (mut u, mut row) = (0usize, 0usize);
+        move |i| {
+            let p = self.point_of(frame.data[row + u], frame.units_m, range_m, i);
+            u += 1;
+            if u == frame.width {
+                (u, row) = (0, row + frame.stride);
+            }
+            p
         }
     }
 
@@ -150,6 +173,16 @@ mod tests {
             assert!((a - b).abs() < 1e-6, "{:?} vs {want:?}", p.xyz_m);
         }
         assert!(rays.point(&view, (0.1, 6.0), 8).xyz_m[2].is_nan());
+        // In order, the carried row and column give the same points.
+        let mut next = rays.points(&view, (0.1, 6.0));
+        for i in 0..12 {
+            let (a, b) = (next(i), rays.point(&view, (0.1, 6.0), i));
+            assert_eq!(
+                a.xyz_m.map(f32::to_bits),
+                b.xyz_m.map(f32::to_bits),
+                "pixel {i}"
+            );
+        }
         assert!(rays.point(&view, (0.1, 6.0), 9).xyz_m[2].is_nan());
         assert_eq!(rays.len(), 12);
         assert!(rays.matches(&k));

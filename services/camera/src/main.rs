@@ -174,9 +174,7 @@ fn snapshot(
         (cell.camera.min_depth_mm * 1e-3) as f32,
         (cell.camera.max_depth_mm * 1e-3) as f32,
     );
-    let points: Vec<_> = (0..rays.len())
-        .map(|i| rays.point(&view, range, i))
-        .collect();
+    let points: Vec<_> = (0..rays.len()).map(rays.points(&view, range)).collect();
     let n = softjig_camera::write_ply(
         out,
         &points,

@@ -156,6 +156,9 @@ fn stream(
         }
         let Some(view) = source.view() else { continue };
         let view = view.map_err(|e| e.to_string())?;
+        // The header's stamp: when the frame reached the bridge (librealsense's own timestamp is
+        // the camera's clock, not CLOCK_MONOTONIC).
+        let received_ns = monotonic_ns();
         last_frame = Instant::now();
         if health.state() == State::Lost {
             tracing::info!("camera: frames again");
@@ -189,25 +192,32 @@ fn stream(
         }
         drops.frame(view.number);
         seq += 1;
-        let stamp_ns = monotonic_ns();
-        clouds
-            .publish_with(
-                rays.len(),
-                |i| rays.point(&view, range, i),
-                || CloudHeader {
-                    stamp_ns,
-                    seq,
-                    frame: FrameId::Camera,
-                    camera_pose: pose,
-                    intrinsics: rays.header_intrinsics(),
-                    num_points: 0,
-                },
-            )
+        publish_frame(&clouds, &rays, &view, range, (seq, received_ns), pose)
             .map_err(|e| e.to_string())?;
         health.published.fetch_add(1, Ordering::Relaxed);
         health.dropped.store(drops.dropped, Ordering::Relaxed);
     }
     Ok(())
+}
+
+/// Publishes one depth frame as an organized cloud, each point deprojected straight into the
+/// loaned sample (one pass over the frame, no buffer); `(seq, stamp_ns)` go into the header.
+pub fn publish_frame(
+    clouds: &CloudPub,
+    rays: &Rays,
+    view: &rs2::DepthView<'_>,
+    range_m: (f32, f32),
+    (seq, stamp_ns): (u64, u64),
+    camera_pose: softjig_shared::msg::Pose,
+) -> Result<usize, softjig_shared::ipc::IpcError> {
+    clouds.publish_with(rays.len(), rays.points(view, range_m), || CloudHeader {
+        stamp_ns,
+        seq,
+        frame: FrameId::Camera,
+        camera_pose,
+        intrinsics: rays.header_intrinsics(),
+        num_points: 0,
+    })
 }
 
 /// A live camera that stopped sending: reported, then its pipeline restarted every

@@ -1,6 +1,10 @@
 //! `cargo xtask bench grader`: the cavity grade (three-plane RANSAC + point-to-plane ICP) on a
 //! 50k-point cavity crop and on a full 848x480 frame (the frame is cropped, downsampled and
-//! cleaned first, as the service does). Writes `target/bench/grader.json`: `{"crop_ms", "frame_ms"}`.
+//! cleaned first, as the service does). Then the service's path on a real frame (the twin's
+//! camera over its jig stamped 20 mm deep), before and after reading the sample in place:
+//! widening the whole frame to f64 and moving it to the jig frame, against widening only the
+//! points over the jig. Writes `target/bench/grader.json`: `{"crop_ms", "frame_ms",
+//! "in_place": {...}}`.
 
 use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
 use softjig_grader::cavity::{CavityModel, Rng, crop_to_cavity, grade_cavity};
@@ -83,12 +87,112 @@ fn main() {
         rf.fitness,
         rf.inlier_rmse * 1e3
     );
+    let in_place = in_place();
     if let Some(path) = json {
         std::fs::write(
             &path,
-            format!("{{\"crop_ms\": {crop_ms:.3}, \"frame_ms\": {frame_ms:.3}}}\n"),
+            format!(
+                "{{\"crop_ms\": {crop_ms:.3}, \"frame_ms\": {frame_ms:.3}, \"in_place\": {in_place}}}\n"
+            ),
         )
         .expect("write");
         println!("wrote {path}");
     }
+}
+
+/// The cavity grade of a twin frame as the service runs it, the frame read whole (before) and
+/// in place over the jig (after), alternately, 15 times each: p50 ms of the read and of the
+/// whole grade, the points kept, and whether both grades agree. Prints its table; returns JSON.
+fn in_place() -> String {
+    use softjig_grader::service::{OverJig, cavity_grade};
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let cell = CellConfig::load(&root.join("config/cell.toml")).expect("cell.toml");
+    let jig = softjig_model::jig::Jig::from_config(&cell, cell.planner.grid_mm * 1e-3);
+    let depth = 0.02;
+    let apex = jig.apex(depth);
+    let mut twin = softjig_simcell::jig::JigModel::new(&cell);
+    twin.press_and_jam([apex.x, apex.y, apex.z]);
+    let cam = softjig_simcell::camera::Camera::new(&cell);
+    let mut wire = Vec::new();
+    cam.render(
+        &twin,
+        None,
+        &mut softjig_shared::rng::Rng::new(3),
+        &mut wire,
+    );
+    let j = cell.jig.position_mm;
+    let to_jig = Isometry3::translation(-j[0] * 1e-3, -j[1] * 1e-3, -j[2] * 1e-3) * cam.pose;
+    let plan = CavityPlan {
+        request_id: 1,
+        part: Text::new("a"),
+        ok: true,
+        reason: Text::empty(),
+        d_star_m: depth,
+        lambda: 0.5,
+        accepted_by: StabilityTest::Wrench,
+        margin: 0.1,
+        n_grasps: 10,
+        drop_height_m: 2.0 * depth,
+        cavity_frame: Pose {
+            frame: FrameId::Jig,
+            position_m: apex.into(),
+            orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
+        },
+        spp: Pose::identity(FrameId::Jig),
+        ddp: Pose::identity(FrameId::Jig),
+        regrasp: Grasp {
+            tcp: Pose::identity(FrameId::Jig),
+            width_m: 0.05,
+        },
+    };
+    let over = OverJig::new(&jig);
+    let (mut read, mut total) = ([Vec::new(), Vec::new()], [Vec::new(), Vec::new()]);
+    let mut kept = [0usize; 2];
+    let mut grades = [None, None];
+    for _ in 0..15 {
+        for (i, whole) in [true, false].into_iter().enumerate() {
+            let t = Instant::now();
+            let observed = if whole {
+                Cloud::from_wire(&wire).transformed(&to_jig)
+            } else {
+                Cloud::from_wire_within(&wire, &to_jig, |p| over.contains(p))
+            };
+            read[i].push(t.elapsed().as_secs_f64() * 1e3);
+            let g = cavity_grade(&cell, &jig, &plan, &observed, 1);
+            total[i].push(t.elapsed().as_secs_f64() * 1e3);
+            kept[i] = observed.len();
+            grades[i] = Some(g);
+        }
+    }
+    let p50 = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let (read_before, read_after) = (p50(&mut read[0]), p50(&mut read[1]));
+    let (grade_before, grade_after) = (p50(&mut total[0]), p50(&mut total[1]));
+    let same = grades[0] == grades[1];
+    println!();
+    println!(
+        "the service's cavity grade of a twin frame ({} pixels), p50 of 15",
+        wire.len()
+    );
+    println!(
+        "{:<44} {:>10} {:>12} {:>12}",
+        "the sample read", "read ms", "grade ms", "points kept"
+    );
+    println!(
+        "{:<44} {:>10.1} {:>12.1} {:>12}",
+        "whole: f64 copy, then moved to the jig frame", read_before, grade_before, kept[0]
+    );
+    println!(
+        "{:<44} {:>10.1} {:>12.1} {:>12}",
+        "in place: only the points over the jig", read_after, grade_after, kept[1]
+    );
+    println!("the two grades are identical: {same}");
+    format!(
+        "{{\"read_before_ms\": {read_before:.3}, \"read_after_ms\": {read_after:.3}, \"grade_before_ms\": {grade_before:.3}, \"grade_after_ms\": {grade_after:.3}, \"kept_before\": {}, \"kept_after\": {}, \"pixels\": {}, \"same_grade\": {same}}}",
+        kept[0],
+        kept[1],
+        wire.len()
+    )
 }

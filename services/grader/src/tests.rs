@@ -210,6 +210,65 @@ fn an_imprinted_cavity_is_graded_against_its_plan() {
     );
 }
 
+/// The global step: a cavity observed 30 mm and 60° about its axis (tilted 20°) away from the
+/// plan is out of ICP's reach from the plan alone, and the three-plane RANSAC hypotheses bring
+/// it back — both asserted, so a grade that loses its RANSAC step fails here.
+#[test]
+fn a_cavity_far_from_its_plan_is_found_by_ransac_where_icp_from_the_plan_fails() {
+    use crate::registration::best_refined;
+    let model = CavityModel {
+        corner_angle: 90f64.to_radians(),
+        depth: 0.02,
+    };
+    let planned = Isometry3::translation(0.0, 0.0, -0.01);
+    let tilt = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 20f64.to_radians());
+    let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 60f64.to_radians());
+    let actual =
+        planned * Isometry3::from_parts(Vector3::new(0.024, -0.018, 0.0).into(), tilt * turn);
+    assert!((actual.translation.vector - planned.translation.vector).norm() >= 0.030);
+    let observed = noisy(&model.sample(0.001).transformed(&actual), 0.0005, 13);
+    let (spacing, d) = (0.001, 0.004);
+    let target = model.sample(spacing).transformed(&planned);
+    let tree = Tree::new(&target.points).expect("tree");
+    let icp_only = best_refined(
+        &observed,
+        &target,
+        &tree,
+        &[Isometry3::identity()],
+        &[d * 4.0, d],
+    )
+    .expect("icp");
+    assert!(
+        icp_only.fitness < 0.5,
+        "ICP from the plan alone should not reach it: fitness {}",
+        icp_only.fitness
+    );
+    let r = grade_cavity(&observed, &model, &planned, spacing, d).expect("graded");
+    assert!(
+        r.fitness > 0.9 && r.inlier_rmse < 0.0009,
+        "fitness {}, rmse {}",
+        r.fitness,
+        r.inlier_rmse
+    );
+    let truth = planned * actual.inverse();
+    let (t_mm, r_deg) = (0..3)
+        .map(|k| {
+            let turn = planned
+                * UnitQuaternion::from_axis_angle(
+                    &Vector3::z_axis(),
+                    k as f64 * 120f64.to_radians(),
+                )
+                * planned.inverse();
+            errors(&r.transformation, &(turn * truth))
+        })
+        .min_by(|a, b| (a.0 + a.1).total_cmp(&(b.0 + b.1)))
+        .expect("three");
+    assert!(
+        t_mm < 0.5 && r_deg < 0.5,
+        "error {t_mm:.3} mm, {r_deg:.3} deg"
+    );
+}
+
 /// A press that stalled short leaves a shallower pyramid of the same shape, higher up: it fits
 /// the planned faces, so the residual alone cannot tell; the offset the registration needed to
 /// move it onto the plan does, and the grade fails on it.
