@@ -5,9 +5,8 @@
 //! version, recording) named, exit status 2, no panic.
 
 use iceoryx2::prelude::*;
-use nalgebra::{Isometry3, UnitQuaternion, Vector3};
+use nalgebra::Isometry3;
 use softjig_grader::cloud::Cloud;
-use softjig_shared::config::CellConfig;
 use softjig_shared::ipc::{self, Ipc, Sub};
 use softjig_shared::topics::Clouds;
 use softjig_shared::*;
@@ -22,9 +21,7 @@ use std::time::{Duration, Instant};
 /// The recordings' depth units: 0.1 mm, so quantisation (±0.05 mm) stays below the noise.
 const UNITS_M: f64 = 1e-4;
 
-fn cell() -> CellConfig {
-    CellConfig::load(&softjig_tests::workspace_root().join("config/cell.toml")).expect("cell.toml")
-}
+use softjig_tests::cell;
 
 fn intrinsics(cam: &Camera) -> Intrinsics {
     Intrinsics {
@@ -89,26 +86,12 @@ fn a_recording_of_the_twin_played_through_the_bridge_grades_as_the_twins_own_clo
     let cfg = rs::cell_config_with_wheel(&dir);
     // Part f as the planner seats it, settled 1.5 mm and 2° off its SPP in the twin's jig
     // stamped at its D*.
-    let catalog =
-        config::PartCatalog::load_dir(&softjig_tests::workspace_root().join("config/parts"))
-            .expect("parts");
-    let planner = softjig_planner::plan::Planner::new(&cell);
-    let part =
-        softjig_model::part::Part::build(catalog.get("f").unwrap(), 2.0 * planner.jig.ring_radius)
-            .expect("part");
-    let request = PlanRequest {
-        request_id: 7,
-        part: Text::new("f"),
-        lambda: 0.5,
-        ahead: false,
-    };
-    let plan =
-        softjig_planner::service::to_wire(&request, &Ok(planner.plan(&part, 0.5).expect("plan")));
-    let spp = convert::pose_to_isometry(&plan.spp);
-    let truth = Isometry3::from_parts(
-        (spp.translation.vector + Vector3::new(0.0015, -0.0013, 0.0)).into(),
-        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 2f64.to_radians()) * spp.rotation,
-    );
+    let softjig_tests::PlannedPart {
+        planner,
+        part,
+        plan,
+        settled: truth,
+    } = softjig_tests::planned_part(&cell, "f", 7);
     let apex = convert::pose_to_isometry(&plan.cavity_frame)
         .translation
         .vector;

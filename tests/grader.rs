@@ -96,39 +96,17 @@ fn grader_register_recovers_a_known_transform_from_ply_files() {
     assert!(err.contains("bad.ply") && err.contains("no `y`"), "{err}");
 }
 
-fn cell() -> softjig_shared::config::CellConfig {
-    softjig_shared::config::CellConfig::load(
-        &softjig_tests::workspace_root().join("config/cell.toml"),
-    )
-    .expect("cell.toml")
-}
+use softjig_tests::cell;
 
 /// A plan for part `a` stamped to `depth` at the jig's centre, as the planner places C_f.
 fn twin_plan(request_id: u64, cell: &softjig_shared::config::CellConfig, depth: f64) -> CavityPlan {
     let jig = softjig_model::jig::Jig::from_config(cell, cell.planner.grid_mm * 1e-3);
-    CavityPlan {
+    let apex = jig.apex(depth);
+    softjig_grader::service::cavity_plan(
         request_id,
-        part: Text::new("a"),
-        ok: true,
-        reason: Text::empty(),
-        d_star_m: depth,
-        lambda: 0.5,
-        accepted_by: StabilityTest::Wrench,
-        margin: 0.1,
-        n_grasps: 10,
-        drop_height_m: 2.0 * depth,
-        cavity_frame: Pose {
-            frame: FrameId::Jig,
-            position_m: jig.apex(depth).into(),
-            orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
-        },
-        spp: Pose::identity(FrameId::Jig),
-        ddp: Pose::identity(FrameId::Jig),
-        regrasp: Grasp {
-            tcp: Pose::identity(FrameId::Jig),
-            width_m: 0.05,
-        },
-    }
+        depth,
+        &Isometry3::translation(apex.x, apex.y, apex.z),
+    )
 }
 
 /// One frame of the twin's camera (its header and its points, camera frame) over the twin's jig
@@ -277,27 +255,13 @@ fn the_grader_process_grades_a_placement_by_registering_the_part_model() {
     // twin's jig stamped at its D*; the scene is the twin's ray-cast camera frame of the jig and
     // the part (an independent source: not the grader's visible-surface model).
     let cell = cell();
-    let catalog = softjig_shared::config::PartCatalog::load_dir(
-        &softjig_tests::workspace_root().join("config/parts"),
-    )
-    .expect("parts");
-    let planner = softjig_planner::plan::Planner::new(&cell);
-    let part =
-        softjig_model::part::Part::build(catalog.get("f").unwrap(), 2.0 * planner.jig.ring_radius)
-            .expect("part");
-    let request = PlanRequest {
-        request_id: 11,
-        part: Text::new("f"),
-        lambda: 0.5,
-        ahead: false,
-    };
-    let p =
-        softjig_planner::service::to_wire(&request, &Ok(planner.plan(&part, 0.5).expect("plan")));
+    let softjig_tests::PlannedPart {
+        part,
+        plan: p,
+        settled: truth,
+        ..
+    } = softjig_tests::planned_part(&cell, "f", 11);
     let spp = softjig_shared::convert::pose_to_isometry(&p.spp);
-    let truth = Isometry3::from_parts(
-        (spp.translation.vector + Vector3::new(0.0015, -0.0013, 0.0)).into(),
-        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 2f64.to_radians()) * spp.rotation,
-    );
     let apex = softjig_shared::convert::pose_to_isometry(&p.cavity_frame)
         .translation
         .vector;

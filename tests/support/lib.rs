@@ -309,3 +309,57 @@ pub fn rrd_column<'a>(
         .as_array()
         .map_or(&[], Vec::as_slice)
 }
+
+/// The repository's `config/cell.toml`.
+pub fn cell() -> softjig_shared::config::CellConfig {
+    softjig_shared::config::CellConfig::load(&workspace_root().join("config/cell.toml"))
+        .expect("cell.toml")
+}
+
+/// A catalog part as the planner plans it (λ 0.5) and where the grading tests let it settle:
+/// 1.5 mm and 2° off its SPP.
+#[derive(Debug)]
+pub struct PlannedPart {
+    /// The planner (its jig is the planner's model of the jig).
+    pub planner: softjig_planner::plan::Planner,
+    /// The part.
+    pub part: softjig_model::part::Part,
+    /// Its plan, as the planner publishes it.
+    pub plan: softjig_shared::CavityPlan,
+    /// The part's settled pose, jig frame.
+    pub settled: nalgebra::Isometry3<f64>,
+}
+
+/// Plans catalog part `id` as request `request_id`.
+pub fn planned_part(
+    cell: &softjig_shared::config::CellConfig,
+    id: &str,
+    request_id: u64,
+) -> PlannedPart {
+    use nalgebra::{Isometry3, UnitQuaternion, Vector3};
+    let catalog =
+        softjig_shared::config::PartCatalog::load_dir(&workspace_root().join("config/parts"))
+            .expect("parts");
+    let planner = softjig_planner::plan::Planner::new(cell);
+    let cfg = catalog.get(id).unwrap_or_else(|| panic!("no part {id}"));
+    let part = softjig_model::part::Part::build(cfg, 2.0 * planner.jig.ring_radius).expect("part");
+    let request = softjig_shared::PlanRequest {
+        request_id,
+        part: softjig_shared::Text::new(id),
+        lambda: 0.5,
+        ahead: false,
+    };
+    let plan =
+        softjig_planner::service::to_wire(&request, &Ok(planner.plan(&part, 0.5).expect("plan")));
+    let spp = softjig_shared::convert::pose_to_isometry(&plan.spp);
+    let settled = Isometry3::from_parts(
+        (spp.translation.vector + Vector3::new(0.0015, -0.0013, 0.0)).into(),
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 2f64.to_radians()) * spp.rotation,
+    );
+    PlannedPart {
+        planner,
+        part,
+        plan,
+        settled,
+    }
+}

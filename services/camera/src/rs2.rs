@@ -531,16 +531,22 @@ impl Pipeline {
 }
 
 impl PipelineProfile {
-    /// True when the pipeline plays a recording; sets its pace (real time, or as fast as the
-    /// frames are taken).
-    pub fn set_playback_real_time(&self, real_time: bool) -> Result<bool, Rs2Error> {
+    /// The device the pipeline streams from (a playback device for a recording).
+    fn device(&self) -> Result<Device, Rs2Error> {
         let api = &self.api;
-        let dev = Device {
+        Ok(Device {
             api: api.clone(),
             ptr: api.handle("rs2_pipeline_profile_get_device", |e| unsafe {
                 (api.rs2_pipeline_profile_get_device)(self.as_ptr(), e)
             })?,
-        };
+        })
+    }
+
+    /// True when the pipeline plays a recording; sets its pace (real time, or as fast as the
+    /// frames are taken).
+    pub fn set_playback_real_time(&self, real_time: bool) -> Result<bool, Rs2Error> {
+        let api = &self.api;
+        let dev = self.device()?;
         let playback = api.call(|e| unsafe {
             (api.rs2_is_device_extendable_to)(dev.as_ptr(), EXTENSION_PLAYBACK, e)
         })? != 0;
@@ -555,12 +561,7 @@ impl PipelineProfile {
     /// True when a recording has been played to its end.
     pub fn playback_ended(&self) -> Result<bool, Rs2Error> {
         let api = &self.api;
-        let dev = Device {
-            api: api.clone(),
-            ptr: api.handle("rs2_pipeline_profile_get_device", |e| unsafe {
-                (api.rs2_pipeline_profile_get_device)(self.as_ptr(), e)
-            })?,
-        };
+        let dev = self.device()?;
         Ok(api
             .call(|e| unsafe { (api.rs2_playback_device_get_current_status)(dev.as_ptr(), e) })?
             == PLAYBACK_STATUS_STOPPED)

@@ -122,29 +122,11 @@ fn in_place() -> String {
     );
     let j = cell.jig.position_mm;
     let to_jig = Isometry3::translation(-j[0] * 1e-3, -j[1] * 1e-3, -j[2] * 1e-3) * cam.pose;
-    let plan = CavityPlan {
-        request_id: 1,
-        part: Text::new("a"),
-        ok: true,
-        reason: Text::empty(),
-        d_star_m: depth,
-        lambda: 0.5,
-        accepted_by: StabilityTest::Wrench,
-        margin: 0.1,
-        n_grasps: 10,
-        drop_height_m: 2.0 * depth,
-        cavity_frame: Pose {
-            frame: FrameId::Jig,
-            position_m: apex.into(),
-            orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
-        },
-        spp: Pose::identity(FrameId::Jig),
-        ddp: Pose::identity(FrameId::Jig),
-        regrasp: Grasp {
-            tcp: Pose::identity(FrameId::Jig),
-            width_m: 0.05,
-        },
-    };
+    let plan = softjig_grader::service::cavity_plan(
+        1,
+        depth,
+        &Isometry3::translation(apex.x, apex.y, apex.z),
+    );
     let over = OverJig::new(&jig);
     let (mut read, mut total) = ([Vec::new(), Vec::new()], [Vec::new(), Vec::new()]);
     let mut kept = [0usize; 2];

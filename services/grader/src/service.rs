@@ -235,6 +235,31 @@ fn log_placement(
     );
 }
 
+/// A plan that says only where a cavity is and how deep (part `a`, no seat or grasp): all a
+/// cavity grade reads of a plan. For grading offline: the tests and the benchmark.
+pub fn cavity_plan(request_id: u64, depth_m: f64, cavity_frame: &Isometry3<f64>) -> CavityPlan {
+    use softjig_shared::{Grasp, StabilityTest};
+    CavityPlan {
+        request_id,
+        part: Text::new("a"),
+        ok: true,
+        reason: Text::empty(),
+        d_star_m: depth_m,
+        lambda: 0.5,
+        accepted_by: StabilityTest::Wrench,
+        margin: 0.1,
+        n_grasps: 1,
+        drop_height_m: 2.0 * depth_m,
+        cavity_frame: isometry_to_pose(cavity_frame, FrameId::Jig),
+        spp: Pose::identity(FrameId::Jig),
+        ddp: Pose::identity(FrameId::Jig),
+        regrasp: Grasp {
+            tcp: Pose::identity(FrameId::Jig),
+            width_m: 0.05,
+        },
+    }
+}
+
 /// The region of the jig frame every grade's crop lies in: a cylinder of twice the ring's
 /// radius about the jig's axis, from 50 mm below the ring plane to 200 mm above the dome's top
 /// (the cavity is stamped inside the ring; a part in it reaches no further). A frame's points

@@ -71,6 +71,27 @@ fn offset(mm: f64, deg: f64) -> Isometry3<f64> {
     )
 }
 
+/// [`errors`] up to the cavity's own threefold symmetry about C_f's axis (a 120° turn maps the
+/// cavity onto itself): the least of the three.
+fn cavity_errors(
+    found: &Isometry3<f64>,
+    planned: &Isometry3<f64>,
+    truth: &Isometry3<f64>,
+) -> (f64, f64) {
+    (0..3)
+        .map(|k| {
+            let turn = planned
+                * UnitQuaternion::from_axis_angle(
+                    &Vector3::z_axis(),
+                    k as f64 * 120f64.to_radians(),
+                )
+                * planned.inverse();
+            errors(found, &(turn * truth))
+        })
+        .min_by(|a, b| (a.0 + a.1).total_cmp(&(b.0 + b.1)))
+        .unwrap_or((f64::INFINITY, f64::INFINITY))
+}
+
 fn errors(found: &Isometry3<f64>, truth: &Isometry3<f64>) -> (f64, f64) {
     let d = found * truth.inverse();
     (
@@ -192,18 +213,7 @@ fn an_imprinted_cavity_is_graded_against_its_plan() {
     // The registration undoes the offset: observed → planned, up to the cavity's own threefold
     // symmetry about C_f's axis (a 120° turn maps the cavity onto itself).
     let truth = planned * actual.inverse();
-    let (t_mm, r_deg) = (0..3)
-        .map(|k| {
-            let turn = planned
-                * UnitQuaternion::from_axis_angle(
-                    &Vector3::z_axis(),
-                    k as f64 * 120f64.to_radians(),
-                )
-                * planned.inverse();
-            errors(&r.transformation, &(turn * truth))
-        })
-        .min_by(|a, b| (a.0 + a.1).total_cmp(&(b.0 + b.1)))
-        .expect("three");
+    let (t_mm, r_deg) = cavity_errors(&r.transformation, &planned, &truth);
     assert!(
         t_mm < 0.5 && r_deg < 0.5,
         "error {t_mm:.3} mm, {r_deg:.3} deg"
@@ -251,18 +261,7 @@ fn a_cavity_far_from_its_plan_is_found_by_ransac_where_icp_from_the_plan_fails()
         r.inlier_rmse
     );
     let truth = planned * actual.inverse();
-    let (t_mm, r_deg) = (0..3)
-        .map(|k| {
-            let turn = planned
-                * UnitQuaternion::from_axis_angle(
-                    &Vector3::z_axis(),
-                    k as f64 * 120f64.to_radians(),
-                )
-                * planned.inverse();
-            errors(&r.transformation, &(turn * truth))
-        })
-        .min_by(|a, b| (a.0 + a.1).total_cmp(&(b.0 + b.1)))
-        .expect("three");
+    let (t_mm, r_deg) = cavity_errors(&r.transformation, &planned, &truth);
     assert!(
         t_mm < 0.5 && r_deg < 0.5,
         "error {t_mm:.3} mm, {r_deg:.3} deg"
@@ -274,31 +273,12 @@ fn a_cavity_far_from_its_plan_is_found_by_ransac_where_icp_from_the_plan_fails()
 /// move it onto the plan does, and the grade fails on it.
 #[test]
 fn a_shallower_imprint_than_planned_fails_its_grade_on_the_offset() {
-    use softjig_shared::convert::isometry_to_pose;
-    use softjig_shared::{CavityPlan, FrameId, GradeOutcome, Grasp, Pose, StabilityTest, Text};
+    use softjig_shared::GradeOutcome;
     let cell = softjig_shared::config::CellConfig::default();
     let jig = softjig_model::jig::Jig::from_config(&cell, cell.planner.grid_mm * 1e-3);
     let depth = 0.02;
     let cf = Isometry3::translation(0.0, 0.0, jig.apex(depth).z);
-    let plan = CavityPlan {
-        request_id: 1,
-        part: Text::new("a"),
-        ok: true,
-        reason: Text::empty(),
-        d_star_m: depth,
-        lambda: 0.5,
-        accepted_by: StabilityTest::Wrench,
-        margin: 0.1,
-        n_grasps: 1,
-        drop_height_m: 2.0 * depth,
-        cavity_frame: isometry_to_pose(&cf, FrameId::Jig),
-        spp: Pose::identity(FrameId::Jig),
-        ddp: Pose::identity(FrameId::Jig),
-        regrasp: Grasp {
-            tcp: Pose::identity(FrameId::Jig),
-            width_m: 0.05,
-        },
-    };
+    let plan = crate::service::cavity_plan(1, depth, &cf);
     let imprint = |d: f64| {
         let model = CavityModel {
             depth: d,
