@@ -346,6 +346,93 @@ fn a_missing_library_a_wrong_version_and_bad_recordings_are_named_and_exit_2() {
     refused(&v, &["frame.ply", ".db3"]);
 }
 
+/// A 1280x720 recording is more than one cloud: the bridge says to decimate, and with
+/// `decimation = 2` librealsense's own decimation filter (through the bridge's FFI) halves it.
+#[test]
+fn a_stream_larger_than_a_cloud_is_refused_until_librealsense_decimates_it() {
+    let dir = TempDir::new("camhd");
+    let k = Intrinsics {
+        width: 1280,
+        height: 720,
+        fx: 640.0,
+        fy: 640.0,
+        ppx: 640.0,
+        ppy: 360.0,
+    };
+    let rec = rs::record(
+        &dir,
+        "hd.db3",
+        k,
+        UNITS_M,
+        Stream::Depth,
+        &[vec![6000u16; 1280 * 720]],
+    );
+    let plain = rs::cell_config_with_wheel(&dir);
+    let instance = unique_instance("camhd");
+    let _cleanup = InstanceGuard(instance.clone());
+    let out = Command::new(bin_dir().join("camera"))
+        .arg("--topology")
+        .arg(sim_topology_file())
+        .args(["--instance", &instance, "--config"])
+        .arg(&plain)
+        .arg("--from")
+        .arg(&rec)
+        .arg("--fast")
+        .env("SOFTJIG_LOG", "warn")
+        .output()
+        .expect("run camera");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("1280x720") && err.contains("camera.realsense.decimation"),
+        "{err}"
+    );
+
+    let sub = TempDir::new("camhd-dec");
+    let text = std::fs::read_to_string(&plain).expect("config");
+    let decimated = sub.write(
+        "cell.toml",
+        &text.replacen("decimation = 1", "decimation = 2", 1),
+    );
+    let node = ipc::node(&instance, ServiceId::Grader, false).expect("node");
+    let clouds = Sub::<Clouds>::open(&node).expect("clouds");
+    let mut bridge = spawn_service(
+        "camera",
+        &sim_topology_file(),
+        &instance,
+        &[
+            "--config".as_ref(),
+            decimated.as_os_str(),
+            "--from".as_ref(),
+            rec.as_os_str(),
+            "--fast".as_ref(),
+        ],
+    );
+    let start = Instant::now();
+    let (header, points) = loop {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "no cloud from the bridge"
+        );
+        if let Some(s) = clouds.take_cloud().expect("take") {
+            break (*s.user_header(), s.payload().to_vec());
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    let status = wait_exit(&mut bridge.0, Duration::from_secs(10)).expect("the bridge ends");
+    assert!(status.success(), "{status:?}");
+    assert_eq!(
+        (header.intrinsics.width, header.intrinsics.height),
+        (640, 360)
+    );
+    assert_eq!(points.len(), 640 * 360);
+    let centre = points[180 * 640 + 320].xyz_m;
+    assert!(
+        (centre[2] - 0.6).abs() < 1e-3 && centre[0].abs() < 2e-3,
+        "{centre:?}"
+    );
+}
+
 #[test]
 fn camera_list_and_snapshot_go_through_librealsense() {
     let dir = TempDir::new("camcli");

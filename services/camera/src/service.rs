@@ -190,6 +190,13 @@ fn stream(
                 rays.header_intrinsics().height
             ));
         }
+        if rays.len() > softjig_shared::msg::MAX_CLOUD_POINTS {
+            return Err(format!(
+                "a {}x{} depth stream is larger than one 848x480 cloud: set \
+                 camera.realsense.decimation to 2 or more",
+                view.width, view.height
+            ));
+        }
         drops.frame(view.number);
         seq += 1;
         publish_frame(&clouds, &rays, &view, range, (seq, received_ns), pose)
