@@ -142,6 +142,26 @@ fn inconsistent_values_are_rejected() {
         ("[twin]\nrestitution = 1.5\n", "twin.restitution"),
         ("[twin]\nphysics_step_ms = 50.0\n", "twin.physics_step_ms"),
         ("[twin]\nsurface_noise_mm = -0.1\n", "twin.surface_noise_mm"),
+        (
+            "[twin]\ncamera_rotation_error_deg = [30.0, 0.0, 0.0]\n",
+            "twin.camera_rotation_error_deg",
+        ),
+        (
+            "[twin]\njig_position_error_mm = [0.0, inf, 0.0]\n",
+            "twin.jig_position_error_mm[1]",
+        ),
+        (
+            "[camera.realsense]\ndecimation = 9\n",
+            "camera.realsense.decimation",
+        ),
+        (
+            "[camera.realsense]\nhole_filling = \"all\"\n",
+            "camera.realsense.hole_filling",
+        ),
+        (
+            "[camera.realsense]\nframe_timeout_ms = 5\n",
+            "camera.realsense.frame_timeout_ms",
+        ),
     ] {
         let err = cell_error(text);
         assert_eq!(err.field(), field, "{text}: {err}");

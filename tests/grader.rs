@@ -128,12 +128,80 @@ fn twin_frame(
         &mut softjig_shared::rng::Rng::new(3),
         &mut points,
     );
+    // The header says where the cell believes the camera is (the twin may know better).
     let header = CloudHeader {
-        camera_pose: softjig_shared::convert::isometry_to_pose(&cam.pose, FrameId::World),
+        camera_pose: softjig_shared::convert::isometry_to_pose(&cam.believed, FrameId::World),
         frame: FrameId::Camera,
         ..CloudHeader::default()
     };
     (header, points)
+}
+
+/// The twin's calibration errors: its camera truly sits 5 mm, or turned 1°, from where
+/// `[camera]` puts it, or its jig 3 mm from `jig.position_mm`. The grader can only use the believed pose, so it sees the part millimetres from where
+/// it truly lies — the bias a calibration has to remove (issue 29); without the error its
+/// estimate is within a millimetre.
+#[test]
+fn a_camera_off_its_configured_pose_biases_the_placement_estimate() {
+    let mut cell = cell();
+    let softjig_tests::PlannedPart {
+        planner,
+        part,
+        plan,
+        settled: truth,
+    } = softjig_tests::planned_part(&cell, "f", 12);
+    let apex = softjig_shared::convert::pose_to_isometry(&plan.cavity_frame)
+        .translation
+        .vector;
+    let estimate = |cell: &softjig_shared::config::CellConfig| -> f64 {
+        let (header, points) = twin_frame(cell, [apex.x, apex.y, apex.z], Some((&part, &truth)));
+        let j = cell.jig.position_mm;
+        let to_jig = Isometry3::translation(-j[0] * 1e-3, -j[1] * 1e-3, -j[2] * 1e-3)
+            * softjig_shared::convert::pose_to_isometry(&header.camera_pose);
+        let observed = softjig_grader::cloud::Cloud::from_wire(&points).transformed(&to_jig);
+        let (_, placement) = softjig_grader::service::placement_grade(
+            cell,
+            &plan,
+            &part,
+            &observed,
+            &planner.jig,
+            1,
+        );
+        let p = placement.expect("the part is found");
+        (p.registration.transformation.translation.vector - truth.translation.vector).norm()
+    };
+    let exact = estimate(&cell);
+    assert!(
+        exact < 1e-3,
+        "calibrated: {:.2} mm off the truth",
+        exact * 1e3
+    );
+    // Moved 5 mm: everything it sees moves 5 mm.
+    cell.twin.camera_position_error_mm = [5.0, 0.0, 0.0];
+    let moved = estimate(&cell);
+    assert!(
+        (moved - 5e-3).abs() < 1e-3,
+        "a camera 5 mm off: the estimate {:.2} mm off the truth",
+        moved * 1e3
+    );
+    // Turned 1° about its optical centre: the part, 0.5 m away, moves about 9 mm.
+    cell.twin.camera_position_error_mm = [0.0; 3];
+    cell.twin.camera_rotation_error_deg = [1.0, 0.0, 0.0];
+    let turned = estimate(&cell);
+    assert!(
+        turned > 5e-3,
+        "a camera turned 1°: the estimate only {:.2} mm off the truth",
+        turned * 1e3
+    );
+    // The jig 3 mm from `jig.position_mm`: the part, placed in the true jig, is seen 3 mm off.
+    cell.twin.camera_rotation_error_deg = [0.0; 3];
+    cell.twin.jig_position_error_mm = [0.0, 3.0, 0.0];
+    let shifted = estimate(&cell);
+    assert!(
+        (shifted - 3e-3).abs() < 1e-3,
+        "a jig 3 mm off: the estimate {:.2} mm off the truth",
+        shifted * 1e3
+    );
 }
 
 #[test]

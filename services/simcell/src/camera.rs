@@ -33,9 +33,12 @@ pub struct Camera {
     pub cx: f64,
     /// See `fx`.
     pub cy: f64,
-    /// The optical frame in the world, m.
+    /// The optical frame in the world as it really is (`[camera]` moved by the twin's
+    /// calibration errors), m: what the camera renders from.
     pub pose: Isometry3<f64>,
-    /// The jig frame in the world, m.
+    /// The optical frame the cell believes (`[camera]`): what a cloud's header says.
+    pub believed: Isometry3<f64>,
+    /// The jig frame in the world as it really is, m.
     pub jig: Vector3<f64>,
     /// Valid depth range, m.
     pub range: (f64, f64),
@@ -63,7 +66,6 @@ impl Camera {
     /// From the cell's `[camera]`, `[jig]` and `[twin]`.
     pub fn new(cell: &CellConfig) -> Self {
         let c = &cell.camera;
-        let mm = |a: [f64; 3]| Vector3::new(a[0], a[1], a[2]) * 1e-3;
         Self {
             width: c.width_px as usize,
             height: c.height_px as usize,
@@ -71,8 +73,9 @@ impl Camera {
             fy: c.fy_px,
             cx: c.cx_px,
             cy: c.cy_px,
-            pose: c.optical_frame(),
-            jig: mm(cell.jig.position_mm),
+            pose: cell.twin.true_camera_frame(c),
+            believed: c.optical_frame(),
+            jig: Vector3::from(cell.twin.true_jig_position_m(&cell.jig)),
             range: (c.min_depth_mm * 1e-3, c.max_depth_mm * 1e-3),
             noise_k: cell.twin.depth_noise_mm_per_m2 * 1e-3,
             dropout: cell.twin.dropout_fraction,

@@ -244,7 +244,7 @@ fn world_thread(
                 rec,
                 now,
                 &scene,
-                softjig_shared::convert::mm_to_m(cell.jig.position_mm),
+                cell.twin.true_jig_position_m(&cell.jig),
                 &cam,
                 &image,
             );
@@ -258,7 +258,10 @@ fn world_thread(
                 stamp_ns: now,
                 seq,
                 frame: FrameId::Camera,
-                camera_pose: softjig_shared::convert::isometry_to_pose(&cam.pose, FrameId::World),
+                camera_pose: softjig_shared::convert::isometry_to_pose(
+                    &cam.believed,
+                    FrameId::World,
+                ),
                 intrinsics: CameraIntrinsics {
                     width: c.width_px,
                     height: c.height_px,

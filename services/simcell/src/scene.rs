@@ -116,7 +116,8 @@ impl Scene {
             part: None,
             cell: cell.clone(),
             catalog,
-            origin: vec3(mm_to_m(cell.jig.position_mm)),
+            // Where the jig really is (the twin's calibration error included).
+            origin: vec3(cell.twin.true_jig_position_m(&cell.jig)),
             spp: BTreeMap::new(),
             built: BTreeMap::new(),
             state: None,

@@ -65,6 +65,13 @@ pub struct TwinConfig {
     pub fault_rtde_stall_cycles: Vec<u32>,
     /// The injected controller stall, ms.
     pub fault_rtde_stall_ms: u64,
+    /// The cell as it really is, unknown to the services: the camera's optical centre sits this
+    /// far from `[camera] position_mm`, world frame, mm (what a calibration has to find) ...
+    pub camera_position_error_mm: [f64; 3],
+    /// ... and the camera is turned about it by this rotation vector, world frame, deg.
+    pub camera_rotation_error_deg: [f64; 3],
+    /// The jig sits this far from `jig.position_mm`, world frame, mm.
+    pub jig_position_error_mm: [f64; 3],
 }
 
 impl Default for TwinConfig {
@@ -95,11 +102,35 @@ impl Default for TwinConfig {
             fault_rtde_drop_cycles: Vec::new(),
             fault_rtde_stall_cycles: Vec::new(),
             fault_rtde_stall_ms: 100,
+            camera_position_error_mm: [0.0; 3],
+            camera_rotation_error_deg: [0.0; 3],
+            jig_position_error_mm: [0.0; 3],
         }
     }
 }
 
 impl TwinConfig {
+    /// The camera's true optical frame in the world: `[camera]`'s, moved by the configured
+    /// errors (turned about its optical centre).
+    pub fn true_camera_frame(&self, camera: &super::CameraConfig) -> nalgebra::Isometry3<f64> {
+        use nalgebra::{Translation3, UnitQuaternion, Vector3};
+        let believed = camera.optical_frame();
+        let v = |a: [f64; 3]| Vector3::new(a[0], a[1], a[2]);
+        let turn =
+            UnitQuaternion::from_scaled_axis(v(self.camera_rotation_error_deg) * 1f64.to_radians());
+        nalgebra::Isometry3::from_parts(
+            Translation3::from(
+                believed.translation.vector + v(self.camera_position_error_mm) * 1e-3,
+            ),
+            turn * believed.rotation,
+        )
+    }
+
+    /// The jig's true position in the world, m.
+    pub fn true_jig_position_m(&self, jig: &super::JigConfig) -> [f64; 3] {
+        std::array::from_fn(|i| (jig.position_mm[i] + self.jig_position_error_mm[i]) * 1e-3)
+    }
+
     /// Checks the section against its physical meaning (and the sections it depends on).
     pub(super) fn validate(&self, c: &Check, _cell: &CellConfig) -> Result<(), ConfigError> {
         let tw = self;
@@ -163,6 +194,35 @@ impl TwinConfig {
             tw.fault_rtde_stall_ms,
             "must be in 1..=10000 ms",
         )?;
+        let norm = |v: &[f64; 3]| v.iter().map(|c| c * c).sum::<f64>().sqrt();
+        for (field, v, max, unit) in [
+            (
+                "twin.camera_position_error_mm",
+                &tw.camera_position_error_mm,
+                100.0,
+                "mm",
+            ),
+            (
+                "twin.camera_rotation_error_deg",
+                &tw.camera_rotation_error_deg,
+                20.0,
+                "deg",
+            ),
+            (
+                "twin.jig_position_error_mm",
+                &tw.jig_position_error_mm,
+                50.0,
+                "mm",
+            ),
+        ] {
+            c.finite_all(field, v)?;
+            c.that(
+                norm(v) <= max,
+                field,
+                format!("{v:?}"),
+                &format!("must be at most {max} {unit} long (an error a calibration finds, not a different cell)"),
+            )?;
+        }
         Ok(())
     }
 }
