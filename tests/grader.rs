@@ -94,6 +94,59 @@ fn grader_register_recovers_a_known_transform_from_ply_files() {
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("bad.ply") && err.contains("no `y`"), "{err}");
+
+    let register = |src: &std::path::Path, tgt: &std::path::Path| {
+        Command::new(bin_dir().join("grader"))
+            .args(["register", "--json", "--source"])
+            .arg(src)
+            .arg("--target")
+            .arg(tgt)
+            .output()
+            .expect("run grader register")
+    };
+    // A source in millimetres against a target in metres: nothing corresponds, and that is a
+    // failure with its reason, not an RMSE of 0 and a transform kilometres away.
+    let target_m = dir.path().join("target-m.ply");
+    ply::write(&target_m, &target).expect("write");
+    let out = register(&src, &target_m);
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    assert_eq!(v["converged"], false, "{v}");
+    assert!(
+        v["inlier_rmse_mm"].is_null() && v["transform"].is_null(),
+        "{v}"
+    );
+    assert!(
+        v["reason"].as_str().unwrap_or("").contains("--unit mm"),
+        "{v}"
+    );
+    // A collinear source fixes no rotation about its line: refused as input.
+    let line: Vec<Point3<f64>> = (0..200)
+        .map(|i| Point3::new(i as f64 * 1e-3, 0.0, 0.0))
+        .collect();
+    let line_ply = dir.path().join("line.ply");
+    ply::write(&line_ply, &line).expect("write");
+    let out = register(&line_ply, &target_m);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("is a line"), "{err}");
+    // A row of four values under a header of three is named by its line, not misread.
+    let four = dir.write(
+        "four.ply",
+        "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0 1\n1 1 1 1\n",
+    );
+    let out = register(&four, &target_m);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("line 8") && err.contains("more values"),
+        "{err}"
+    );
 }
 
 use softjig_tests::cell;

@@ -244,6 +244,17 @@ fn degenerate_and_oversized_meshes_are_rejected_with_the_file_named() {
     let out = planner(&["plan", "--mesh", shaft.to_str().unwrap(), "--mass-g", "-3"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("mass_g"));
+    // Masses no solid of the shaft's volume has: 1000 kg, 1 µg. The density is named.
+    for mass in ["1e6", "1e-6"] {
+        let out = planner(&["plan", "--mesh", shaft.to_str().unwrap(), "--mass-g", mass]);
+        assert_eq!(out.status.code(), Some(2), "--mass-g {mass}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("kg/m³") && err.contains("08_KZAF"), "{err}");
+    }
+    // --mass-g does nothing for a catalog part: refused, not ignored.
+    let out = planner(&["plan", "--part", "a", "--mass-g", "5"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--mass-g applies to --mesh only"));
 }
 
 #[test]

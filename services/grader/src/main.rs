@@ -76,13 +76,13 @@ fn register(
     max_distance_mm: f64,
     unit: Unit,
     json: bool,
-) -> Result<(), String> {
+) -> Result<(), Failure> {
     for (name, v) in [
         ("--voxel-mm", voxel_mm),
         ("--max-distance-mm", max_distance_mm),
     ] {
         if !(v.is_finite() && v >= 0.0) || (name == "--max-distance-mm" && v == 0.0) {
-            return Err(format!("{name} {v}: must be a positive number"));
+            return Err(format!("{name} {v}: must be a positive number").into());
         }
     }
     let scale = if unit == Unit::Mm { 1e-3 } else { 1.0 };
@@ -93,8 +93,25 @@ fn register(
         max_distance: max_distance_mm * 1e-3,
         global: true,
     };
-    let r = registration::register(&src, &tgt, &Isometry3::identity(), &params)
-        .ok_or("registration needs at least 3 points in each cloud")?;
+    for (what, c) in [("source", &src), ("target", &tgt)] {
+        if let Some(why) = registration::undetermined(what, c) {
+            return Err(Failure::Input(why));
+        }
+    }
+    let r = registration::register(&src, &tgt, &Isometry3::identity(), &params).ok_or(
+        Failure::Input("registration needs at least 3 points in each cloud".into()),
+    )?;
+    // Too few correspondences decide nothing: no RMSE is reported as if it measured a fit.
+    let min = MIN_CORRESPONDENCES.max(src.len() / 100);
+    let failed = (r.correspondences < min).then(|| {
+        format!(
+            "{} of {} source points within --max-distance-mm {max_distance_mm} of the target \
+             after registration (at least {min} needed): the clouds do not overlap (in \
+             millimetres read as metres? --unit mm)",
+            r.correspondences,
+            src.len()
+        )
+    });
     let m = r.transformation.to_homogeneous();
     let rows: Vec<Vec<f64>> = (0..4)
         .map(|i| (0..4).map(|j| m[(i, j)]).collect())
@@ -103,13 +120,15 @@ fn register(
         println!(
             "{}",
             serde_json::json!({
-                "transform": rows,
+                "converged": failed.is_none(),
+                "reason": failed,
+                "transform": failed.is_none().then_some(&rows),
                 "fitness": r.fitness,
-                "inlier_rmse_mm": r.inlier_rmse * 1e3,
+                "inlier_rmse_mm": failed.is_none().then_some(r.inlier_rmse * 1e3),
                 "correspondences": r.correspondences,
             })
         );
-    } else {
+    } else if failed.is_none() {
         println!(
             "fitness {:.4}, inlier_rmse {:.3} mm, {} correspondences\ntransform (source → target, m):",
             r.fitness,
@@ -120,7 +139,34 @@ fn register(
             println!("  {row:?}");
         }
     }
-    Ok(())
+    match failed {
+        Some(why) => Err(Failure::Runtime(format!(
+            "registration did not converge: {why}"
+        ))),
+        None => Ok(()),
+    }
+}
+
+/// The fewest correspondences a registration must end with to report a fit.
+const MIN_CORRESPONDENCES: usize = 10;
+
+/// How a command failed: bad input (exit 2) or a run that could not succeed (exit 1).
+#[derive(Debug)]
+enum Failure {
+    Input(String),
+    Runtime(String),
+}
+
+impl From<String> for Failure {
+    fn from(s: String) -> Self {
+        Failure::Input(s)
+    }
+}
+
+impl From<&str> for Failure {
+    fn from(s: &str) -> Self {
+        Failure::Input(s.into())
+    }
 }
 
 fn main() -> ExitCode {
@@ -145,17 +191,17 @@ fn main() -> ExitCode {
                 && corner_angle_deg > 20.0
                 && corner_angle_deg < 119.0)
             {
-                Err(
+                Err(Failure::Input(
                     "--depth-mm and --spacing-mm must be above 0, --corner-angle-deg in (20, 119)"
                         .into(),
-                )
+                ))
             } else {
                 let model = CavityModel {
                     corner_angle: corner_angle_deg.to_radians(),
                     depth: depth_mm * 1e-3,
                 };
                 ply::write(&out, &model.sample(spacing_mm * 1e-3).points)
-                    .map_err(|e| format!("{}: {e}", out.display()))
+                    .map_err(|e| Failure::Runtime(format!("{}: {e}", out.display())))
             }
         }
         None => {
@@ -168,9 +214,13 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
+        Err(Failure::Input(e)) => {
             eprintln!("error: {e}");
             ExitCode::from(2)
+        }
+        Err(Failure::Runtime(e)) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
         }
     }
 }

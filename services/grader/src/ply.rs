@@ -151,34 +151,68 @@ pub fn parse(bytes: &[u8], scale: f64) -> Result<Vec<Point3<f64>>, String> {
     let mut points = Vec::with_capacity(elements[vertex_index].count);
     match format.as_deref() {
         Some("ascii") => {
+            // One element per line, as the format defines it: a row with more or fewer values
+            // than the header declares, or rows beyond its counts, are errors naming the line.
             let text = std::str::from_utf8(body).map_err(|_| "ASCII body is not text")?;
-            let mut tokens = text.split_whitespace();
+            let first_line = header.lines().count() + 2;
+            let mut rows = text
+                .lines()
+                .enumerate()
+                .map(|(i, l)| (first_line + i, l))
+                .filter(|(_, l)| !l.trim().is_empty());
             for (ei, e) in elements.iter().enumerate() {
                 for row in 0..e.count {
-                    let mut values = Vec::new();
+                    let Some((line_no, line)) = rows.next() else {
+                        return Err(format!(
+                            "the file ends at {} {row} of the {} its header declares",
+                            e.name, e.count
+                        ));
+                    };
+                    let mut tokens = line.split_whitespace();
+                    let mut next = || -> Result<f64, String> {
+                        let t = tokens.next().ok_or(format!(
+                            "line {line_no} ({} {row}): fewer values than the header declares",
+                            e.name
+                        ))?;
+                        t.parse::<f64>().map_err(|_| {
+                            format!("line {line_no} ({} {row}): {t:?} is not a number", e.name)
+                        })
+                    };
+                    let mut values = Vec::with_capacity(e.properties.len());
                     for p in &e.properties {
-                        let mut next = || -> Result<f64, String> {
-                            tokens
-                                .next()
-                                .ok_or(format!("{} {row}: file ends early", e.name))?
-                                .parse::<f64>()
-                                .map_err(|_| format!("{} {row}: not a number", e.name))
-                        };
                         match p {
                             Property::Scalar(..) => values.push(next()?),
                             Property::List(..) => {
-                                let n = next()? as usize;
-                                for _ in 0..n {
+                                let n = next()?;
+                                if !(n >= 0.0 && n.fract() == 0.0) {
+                                    return Err(format!(
+                                        "line {line_no} ({} {row}): list length {n} is not a count",
+                                        e.name
+                                    ));
+                                }
+                                for _ in 0..n as usize {
                                     next()?;
                                 }
                                 values.push(0.0);
                             }
                         }
                     }
+                    if tokens.next().is_some() {
+                        return Err(format!(
+                            "line {line_no} ({} {row}): more values than the header declares ({})",
+                            e.name,
+                            e.properties.len()
+                        ));
+                    }
                     if ei == vertex_index {
                         points.push(Point3::new(values[ix], values[iy], values[iz]) * scale);
                     }
                 }
+            }
+            if let Some((line_no, _)) = rows.next() {
+                return Err(format!(
+                    "line {line_no}: data beyond the element counts the header declares"
+                ));
             }
         }
         Some("binary_little_endian") => {
@@ -216,6 +250,12 @@ pub fn parse(bytes: &[u8], scale: f64) -> Result<Vec<Point3<f64>>, String> {
                     }
                 }
             }
+            if at < body.len() {
+                return Err(format!(
+                    "{} bytes beyond the element counts the header declares",
+                    body.len() - at
+                ));
+            }
         }
         Some(other) => {
             return Err(format!(
@@ -246,4 +286,61 @@ pub fn write(path: &Path, points: &[Point3<f64>]) -> std::io::Result<()> {
         }
     }
     std::fs::write(path, out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const HEAD: &str = "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\n";
+
+    #[test]
+    fn an_ascii_row_must_hold_what_the_header_declares_and_no_more() {
+        let ok = parse(format!("{HEAD}0 0 0\n1 2 3\n").as_bytes(), 1.0).expect("parses");
+        assert_eq!(
+            ok,
+            vec![Point3::new(0.0, 0.0, 0.0), Point3::new(1.0, 2.0, 3.0)]
+        );
+        let cases = [
+            (
+                format!("{HEAD}0 0 0 1\n1 2 3 1\n"),
+                "line 8 (vertex 0): more values",
+            ),
+            (
+                format!("{HEAD}0 0\n1 2 3\n"),
+                "line 8 (vertex 0): fewer values",
+            ),
+            (
+                format!("{HEAD}0 0 0\n1 2 3\n4 5 6\n"),
+                "line 10: data beyond",
+            ),
+            (format!("{HEAD}0 0 0\n"), "ends at vertex 1 of the 2"),
+            (
+                format!("{HEAD}0 0 0\n1 x 3\n"),
+                "line 9 (vertex 1): \"x\" is not a number",
+            ),
+        ];
+        for (text, wanted) in cases {
+            let err = parse(text.as_bytes(), 1.0).expect_err(&text);
+            assert!(err.contains(wanted), "{text:?}: {err}");
+        }
+    }
+
+    #[test]
+    fn a_binary_body_longer_than_the_header_declares_is_an_error() {
+        let dir = std::env::temp_dir().join(format!("sj-ply-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("two.ply");
+        write(
+            &path,
+            &[Point3::new(1.0, 2.0, 3.0), Point3::new(4.0, 5.0, 6.0)],
+        )
+        .unwrap();
+        let mut bytes = std::fs::read(&path).unwrap();
+        assert_eq!(parse(&bytes, 1.0).unwrap().len(), 2);
+        bytes.extend_from_slice(&[0u8; 12]);
+        let err = parse(&bytes, 1.0).expect_err("extra bytes");
+        assert!(err.contains("12 bytes beyond"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

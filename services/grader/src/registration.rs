@@ -137,6 +137,41 @@ pub fn icp_point_to_plane(
     last
 }
 
+/// The cloud's spread along its principal axes (standard deviations, m, largest first).
+pub fn spread(c: &Cloud) -> [f64; 3] {
+    let m = c.centroid();
+    let cov = c.points.iter().fold(Matrix3::zeros(), |a, p| {
+        let d = p - m;
+        a + d * d.transpose()
+    }) / c.len().max(1) as f64;
+    let mut e: Vec<f64> = SymmetricEigen::new(cov)
+        .eigenvalues
+        .iter()
+        .map(|v| v.max(0.0).sqrt())
+        .collect();
+    e.sort_by(|a, b| b.total_cmp(a));
+    [e[0], e[1], e[2]]
+}
+
+/// Why a rigid registration of `c` is not determined, if it is not: all its points in one
+/// place or on one line (the rotation about that line is free). `what` names the cloud.
+pub fn undetermined(what: &str, c: &Cloud) -> Option<String> {
+    let s = spread(c);
+    let mm = |v: f64| v * 1e3;
+    if s[0] <= 1e-9 {
+        return Some(format!("the {what} cloud's points all coincide"));
+    }
+    (s[1] < 1e-3 * s[0]).then(|| {
+        format!(
+            "the {what} cloud is a line (spread {:.3} x {:.3} x {:.3} mm along its axes): the \
+             rotation about it is not determined",
+            mm(s[0]),
+            mm(s[1]),
+            mm(s[2])
+        )
+    })
+}
+
 /// Principal axes of a cloud (columns, by decreasing variance) as a proper rotation.
 fn principal_axes(c: &Cloud) -> Rotation3<f64> {
     let m = c.centroid();

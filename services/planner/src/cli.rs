@@ -95,6 +95,17 @@ pub fn plan(args: &CommonArgs, what: What, lambda: Option<f64>, json: bool) -> R
     let cfg = part_config(args, &what)?;
     let planner = Planner::new(&cell);
     let plan = plan_part(&planner, &cfg, lambda)?;
+    // A plan none of whose simulated drops landed is not expected to work: said on stderr in
+    // either output mode (the plan is still printed: it is the best the planner found).
+    if let Some(c) = plan.drop_check
+        && c.landed == 0
+    {
+        eprintln!(
+            "warning: none of the {} simulated drops landed in the seat at D* = {:.1} mm: the \
+             plan is not expected to work",
+            c.trials, plan.d_star_mm
+        );
+    }
     if json {
         println!(
             "{}",

@@ -86,6 +86,13 @@ fn main() -> ExitCode {
                 Unit::In => LengthUnit::Inch,
             };
             let what = match (part, mesh) {
+                (Some(_), None) if mass_g.is_some() => {
+                    eprintln!(
+                        "planner plan: --mass-g applies to --mesh only (a part's mass is its \
+                         TOML's mass_g)"
+                    );
+                    return ExitCode::from(2);
+                }
                 (Some(p), None) => cli::What::Part(p),
                 (None, Some(m)) => cli::What::Mesh {
                     file: m,

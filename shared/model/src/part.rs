@@ -32,6 +32,10 @@ pub struct Part {
     pub warnings: Vec<String>,
 }
 
+/// The densities a part may have, kg/m³: from a foam (a hollow part over its hull's volume
+/// is lighter than its material) to tungsten.
+pub const DENSITY_KG_M3: (f64, f64) = (20.0, 20000.0);
+
 impl Part {
     /// Builds the part from its catalog entry; `jig_diameter_m` bounds its size.
     pub fn build(cfg: &PartConfig, jig_diameter_m: f64) -> Result<Self, MeshError> {
@@ -104,6 +108,17 @@ impl Part {
             }
         }
         let mass_kg = cfg.mass_g * 1e-3;
+        let density = mass_kg / moments.volume;
+        if !(DENSITY_KG_M3.0..=DENSITY_KG_M3.1).contains(&density) {
+            return Err(invalid(format!(
+                "{} g over {:.3} cm³ is {density:.3e} kg/m³, outside what a solid part weighs \
+                 ({}..{} kg/m³, foam to tungsten): is the mass or the mesh's unit wrong?",
+                cfg.mass_g,
+                moments.volume * 1e6,
+                DENSITY_KG_M3.0,
+                DENSITY_KG_M3.1
+            )));
+        }
         let mut com = moments.centroid();
         let inertia = moments.inertia_about_centroid(mass_kg);
         if let Some(c) = cfg.com_override_mm {
