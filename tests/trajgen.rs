@@ -264,3 +264,40 @@ fn trajgen_brakes_when_the_supervisors_heartbeat_is_lost() {
     ipc::remove_instance(&instance).expect("cleanup");
     assert!(ipc::leftovers(&instance).expect("scan").is_empty());
 }
+
+/// An offline command piped into a reader that stops at once (`| head`): the process ends
+/// quietly (exit 0, or SIGPIPE as any Unix tool), never a panic on the broken pipe.
+#[test]
+fn an_offline_command_whose_reader_stops_ends_quietly() {
+    use std::os::unix::process::ExitStatusExt;
+    // At a 0.5 ms sample period the motion's JSON is far beyond a pipe's 64 KB.
+    let mut child = std::process::Command::new(softjig_tests::bin_dir().join("trajgen"))
+        .args([
+            "plan",
+            "--from",
+            r#"{"position": [0.3, 0.0, 0.3, 0.0, 0.0, 0.0]}"#,
+            "--to",
+            r#"{"position": [0.6, 0.2, 0.3, 0.0, 0.0, 1.0]}"#,
+            "--dt",
+            "0.0005",
+            "--json",
+            "--cell-config",
+        ])
+        .arg(softjig_tests::workspace_root().join("config/cell.toml"))
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("run trajgen plan");
+    drop(child.stdout.take());
+    let out = child.wait_with_output().expect("wait");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !err.contains("panicked") && !err.contains("Broken pipe"),
+        "{err}"
+    );
+    assert!(
+        out.status.success() || out.status.signal() == Some(libc::SIGPIPE),
+        "{:?}: {err}",
+        out.status
+    );
+}

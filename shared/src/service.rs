@@ -100,6 +100,17 @@ fn take_termination_request() -> Option<Shutdown> {
     }
 }
 
+/// For an offline command that prints to stdout: a reader that stops early (`| head`) ends the
+/// process quietly, as it ends any Unix tool, where Rust's `println!` would panic on the broken
+/// pipe. Only for offline commands: a service keeps SIGPIPE ignored (sockets are written with
+/// `MSG_NOSIGNAL` either way, so a peer that closes one is an error, not a death).
+pub fn quiet_broken_pipe() {
+    // SAFETY: restoring the default disposition of SIGPIPE, before any thread is started.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 /// Sets up `tracing` on stderr; `SOFTJIG_LOG` filters (default `info`).
 pub fn init_logging() {
     let filter = tracing_subscriber::EnvFilter::try_from_env("SOFTJIG_LOG")

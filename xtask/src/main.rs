@@ -198,6 +198,9 @@ struct RunArgs {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if matches!(cli.task, Task::Report { .. } | Task::Topics) {
+        softjig_shared::service::quiet_broken_pipe();
+    }
     let result = match cli.task {
         Task::Sim(args) => run_topology("sim", args),
         Task::Cell(args) => run_topology("cell", args),

@@ -197,6 +197,9 @@ fn snapshot(
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if cli.command.is_some() {
+        service::quiet_broken_pipe();
+    }
     let done = |r: Result<(), String>| match r {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -171,6 +171,9 @@ impl From<&str> for Failure {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if cli.command.is_some() {
+        service::quiet_broken_pipe();
+    }
     let result = match cli.command {
         Some(Command::Register {
             source,

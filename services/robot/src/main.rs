@@ -180,6 +180,9 @@ fn dashboard_action(cfg: &RobotConfig, action: Action) -> Result<(), String> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if cli.command.is_some() {
+        service::quiet_broken_pipe();
+    }
     let done = |r: Result<(), String>| match r {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

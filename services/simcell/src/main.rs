@@ -64,6 +64,9 @@ enum Command {
 fn main() -> ExitCode {
     service::init_logging();
     let cli = Cli::parse();
+    if cli.command.is_some() {
+        service::quiet_broken_pipe();
+    }
     let Some(Command::Campaign {
         plans,
         planner,

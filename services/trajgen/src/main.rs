@@ -84,6 +84,9 @@ fn plan(
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if cli.command.is_some() {
+        service::quiet_broken_pipe();
+    }
     match cli.command {
         Some(Command::Plan {
             from,

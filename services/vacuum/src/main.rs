@@ -71,6 +71,9 @@ fn probe(
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if cli.command.is_some() {
+        service::quiet_broken_pipe();
+    }
     match cli.command {
         Some(Command::Probe {
             host,
