@@ -19,7 +19,10 @@
 //! jig has jammed in that cycle (closed again by the next reset); an *I/O stall* freezes the I/O
 //! module for `twin.fault_io_stall_ms` once the jig has jammed; an *I/O reset* turns the
 //! module's outputs off once the jig has jammed (a module that rebooted without dropping the
-//! connection). The robot's faults start as the stamp goes down in `Press` in their cycle: a
+//! connection). "Jammed" is the jig's phase *and* the supervisor past `Jam`: the vacuum driver
+//! has seen the threshold too. On the jig's phase alone, a leak opening the moment the twin saw
+//! -90 kPa could keep the driver, sampling a few milliseconds later, from ever seeing it: a
+//! threshold timeout instead of the leak under test. The robot's faults start as the stamp goes down in `Press` in their cycle: a
 //! *protective stop*, an *emergency stop*, the *RTDE connection dropped*, the controller
 //! *stalled* (no RTDE data packages for `twin.fault_rtde_stall_ms`).
 
@@ -376,7 +379,20 @@ impl Scene {
                 self.robot_faulted.insert(c);
             }
         }
-        if self.jig.phase != Phase::Jammed {
+        let jam_confirmed = self.state.is_some_and(|s| {
+            matches!(
+                s.state,
+                CellState::RetractStamp
+                    | CellState::GradeCavity
+                    | CellState::PickPart
+                    | CellState::MoveToDdp
+                    | CellState::Release
+                    | CellState::GradePlacement
+                    | CellState::Regrasp
+                    | CellState::HandOff
+            )
+        });
+        if self.jig.phase != Phase::Jammed || !jam_confirmed {
             return out;
         }
         if !self.leak_on
@@ -536,8 +552,14 @@ mod tests {
         assert_eq!(scene.stamp_in_jig(apex).unwrap()[2], -0.01);
         scene.on_supervisor(&sv(CellState::Press, 1)).unwrap();
         assert!((scene.stamp_in_jig(apex).unwrap()[2] - (-0.01 + STALL_M)).abs() < 1e-12);
-        // Jammed in cycle 1: the leak opens once, the I/O module stalls and resets once; a
-        // reset of the membrane closes the leak.
+        // Jammed in cycle 1 but the jam not yet seen by the supervisor (still in Jam): nothing
+        // yet. Once it is (RetractStamp): the leak opens once, the I/O module stalls and resets
+        // once; a reset of the membrane closes the leak.
+        scene.on_supervisor(&sv(CellState::Jam, 1)).unwrap();
+        assert_eq!(scene.step(0.01, -95.0, None), ModuleFaults::default());
+        scene
+            .on_supervisor(&sv(CellState::RetractStamp, 1))
+            .unwrap();
         assert_eq!(
             scene.step(0.01, -95.0, None),
             ModuleFaults {
