@@ -523,9 +523,33 @@ pub fn remove_instance_observed(
                 detail: format!("{e:?}"),
             }
         })?;
+        remove_orphan_node_files(&config, instance);
         lock.remove_file();
     }
     Ok(dead)
+}
+
+/// A node killed in the middle of removing itself (a SIGKILL while it exits) can leave its
+/// monitor files without the details iceoryx2's listing reads, so no cleanup of dead nodes
+/// finds them. With no node of the instance alive and the lifecycle lock held, every file of
+/// the instance left in iceoryx2's node folder goes, and the node's folder if it is empty.
+fn remove_orphan_node_files(config: &Config, instance: &str) {
+    let dir = PathBuf::from(config.global.node_dir().to_string());
+    let prefix = prefix(instance);
+    let Ok(entries) = std::fs::read_dir(&dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let Some(rest) = name.strip_prefix(&prefix) else {
+            continue;
+        };
+        let _ = std::fs::remove_file(entry.path());
+        if let Some(id) = rest.split('.').next().filter(|id| !id.is_empty()) {
+            // Only an empty folder is removed: a live node's (of another instance) never is.
+            let _ = std::fs::remove_dir(dir.join(id));
+        }
+    }
 }
 
 /// The instance's lifecycle lock: an `flock` on `/dev/shm/sj_<instance>_lifecycle.lock`, shared
@@ -654,6 +678,41 @@ mod tests {
             .into_iter()
             .filter(|p| p.to_string_lossy().contains("global_mgmt"))
             .collect()
+    }
+
+    /// A node's monitor files left without their details (its process killed while it removed
+    /// itself) go with the instance; an empty node folder with them, another's files stay.
+    #[test]
+    fn an_orphaned_node_monitor_goes_with_the_instance() {
+        let instance = format!("orph{}", std::process::id());
+        let config = instance_config(&instance).unwrap();
+        let dir = PathBuf::from(config.global.node_dir().to_string());
+        std::fs::create_dir_all(&dir).unwrap();
+        let id = format!("9{}", std::process::id());
+        let files: Vec<PathBuf> = [
+            "node_monitor",
+            "node_monitor_context",
+            "node_monitor_owner_lock",
+        ]
+        .iter()
+        .map(|s| dir.join(format!("{}{id}.{s}", prefix(&instance))))
+        .collect();
+        for f in &files {
+            std::fs::write(f, b"").unwrap();
+        }
+        std::fs::create_dir_all(dir.join(&id)).unwrap();
+        let other = dir.join(format!(
+            "{}{id}.node_monitor",
+            prefix(&format!("{instance}x"))
+        ));
+        std::fs::write(&other, b"").unwrap();
+        remove_instance(&instance).unwrap();
+        for f in &files {
+            assert!(!f.exists(), "{} left", f.display());
+        }
+        assert!(!dir.join(&id).exists(), "the empty node folder is left");
+        assert!(other.exists(), "another instance's file was removed");
+        std::fs::remove_file(&other).unwrap();
     }
 
     /// The last process of an instance exits and removes the instance while a new one starts:
