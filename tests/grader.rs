@@ -295,6 +295,7 @@ fn the_grader_process_grades_a_cavity_cloud_from_the_camera_topic() {
                     request_id,
                     plan_request_id: plan_id,
                     kind: GradeKind::Cavity,
+                    expected: Pose::identity(FrameId::World),
                 })
                 .expect("request");
             clouds.publish(header, points).expect("cloud");
@@ -407,6 +408,7 @@ fn the_grader_process_grades_a_placement_by_registering_the_part_model() {
                     request_id,
                     plan_request_id: 11,
                     kind: GradeKind::Placement,
+                    expected: Pose::identity(FrameId::World),
                 })
                 .expect("request");
             clouds.publish(header, points).expect("cloud");

@@ -179,6 +179,10 @@ topics! {
     PlacementGrades: "softjig/grade/placement" => PlacementGrade, header (),
         from [Grader] to [Supervisor],
         history 1, buffer 8, publishers 2, subscribers 6, DropOldest;
+    /// Calibration sightings (the stamp or the jig, camera frame).
+    Sightings: "softjig/grade/sighting" => Sighting, header (),
+        from [Grader] to [Supervisor],
+        history 1, buffer 8, publishers 2, subscribers 6, DropOldest;
     /// The supervisor's state on every transition.
     SupervisorStates: "softjig/supervisor/state" => SupervisorState, header (),
         from [Supervisor] to [Launcher, Simcell],

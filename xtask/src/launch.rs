@@ -289,6 +289,29 @@ pub fn preflight(
     Ok((topology, cell, catalog))
 }
 
+/// `topology` with its supervisor's `--mode` set to `mode` (`calibrate`, `calibrate-check`):
+/// the same processes run a calibration instead of the topology's own mode.
+pub fn with_supervisor_mode(topology: &Topology, mode: &str) -> Result<Topology, String> {
+    let mut t = topology.clone();
+    let sv = t
+        .processes
+        .iter_mut()
+        .find(|p| p.name == "supervisor")
+        .ok_or_else(|| format!("topology {} has no supervisor process", topology.name))?;
+    let mut args = Vec::new();
+    let mut it = sv.args.iter();
+    while let Some(a) = it.next() {
+        if a == "--mode" {
+            it.next();
+        } else if !a.starts_with("--mode=") {
+            args.push(a.clone());
+        }
+    }
+    args.extend(["--mode".to_string(), mode.to_string()]);
+    sv.args = args;
+    Ok(t)
+}
+
 /// Runs `topology` until it ends (its `ends_run` process exits 0), fails, or `stop` is
 /// requested; then tears it down and cleans the instance up. `on_event` sees every step.
 pub fn launch(

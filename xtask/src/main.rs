@@ -21,6 +21,10 @@ enum Task {
     Sim(RunArgs),
     /// Run the cell topology: the five services against the real robot, I/O module and camera.
     Cell(RunArgs),
+    /// Calibrate the cell (the camera's and the jig's pose, measured with the arm, the stamp and
+    /// the camera; docs/calibration.md) and write `[calibration] file`; `check` measures and
+    /// compares only (exit 1 when drifted).
+    Calibrate(CalibrateArgs),
     /// The test command: fmt --check, clippy -D warnings, build, and every test.
     Test,
     /// Benchmarks; each prints a table and writes JSON under target/bench/.
@@ -63,6 +67,36 @@ enum Task {
         #[arg(long, default_value = "cell")]
         topology: String,
     },
+}
+
+#[derive(Debug, Args)]
+struct CalibrateArgs {
+    /// `check`: measure, compare with the current calibration, write nothing.
+    what: Option<CalibrateWhat>,
+    /// In the sim topology (the twin's cell) instead of the cell's.
+    #[arg(long)]
+    sim: bool,
+    /// The topology file (default: config/topologies/<sim|cell>.toml).
+    #[arg(long, value_name = "FILE")]
+    topology: Option<PathBuf>,
+    /// Override the topology's cell config (its `[calibration] file` is written).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Override the topology's iceoryx2 instance.
+    #[arg(long, value_name = "NAME")]
+    instance: Option<String>,
+    /// Write each process's output to DIR/<name>.log instead of the terminal.
+    #[arg(long, value_name = "DIR")]
+    log_dir: Option<PathBuf>,
+    /// Do not build; run the binaries as they are.
+    #[arg(long)]
+    no_build: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum CalibrateWhat {
+    /// Measure and compare only.
+    Check,
 }
 
 #[derive(Debug, Args)]
@@ -204,6 +238,7 @@ fn main() -> ExitCode {
     let result = match cli.task {
         Task::Sim(args) => run_topology("sim", args),
         Task::Cell(args) => run_topology("cell", args),
+        Task::Calibrate(args) => calibrate(args),
         Task::Test => test(),
         Task::Bench { which } => bench(which),
         Task::Campaign { mut args } => {
@@ -294,6 +329,63 @@ fn build_services(release: bool) -> Result<(), String> {
         cmd.arg("--release");
     }
     run_step("building the services", &mut cmd)
+}
+
+fn calibrate(args: CalibrateArgs) -> Result<(), String> {
+    let file = args
+        .topology
+        .unwrap_or_else(|| paths::topology_file(if args.sim { "sim" } else { "cell" }));
+    let (topology, cell, _) = launch::preflight(&file, args.config.as_deref())?;
+    let check = args.what == Some(CalibrateWhat::Check);
+    let topology =
+        launch::with_supervisor_mode(&topology, if check { "calibrate-check" } else { "calibrate" })?;
+    let cell_path = args
+        .config
+        .clone()
+        .unwrap_or_else(|| topology.cell_config_path());
+    let written = cell.calibration_path(&cell_path);
+    if !check && written.is_none() {
+        return Err(format!(
+            "{}: [calibration] file is \"\": name the file the calibration is written to",
+            cell_path.display()
+        ));
+    }
+    if !args.no_build {
+        build_services(false)?;
+    }
+    let stop = StopHandle::new();
+    let handler_stop = stop.clone();
+    ctrlc::set_handler(move || handler_stop.stop())
+        .map_err(|e| format!("cannot install the Ctrl-C handler: {e}"))?;
+    let secs = softjig_shared::time::unix_secs();
+    let run_dir = paths::target_dir().join(format!("runs/calibration-{secs}"));
+    let opts = LaunchOptions {
+        bin_dir: paths::bin_dir(false),
+        instance: args.instance,
+        log_dir: args.log_dir,
+        env: vec![("SOFTJIG_RUN_DIR".into(), run_dir.display().to_string())],
+        cell_config: args.config.map(|p| std::path::absolute(&p).unwrap_or(p)),
+        rerun: softjig_shared::telemetry::Sink::Off,
+    };
+    println!(
+        "[launcher] calibration{} in topology {} ({})",
+        if check { " check" } else { "" },
+        topology.name,
+        file.display()
+    );
+    let outcome = launch::launch(&topology, &opts, &stop, &mut |e| {
+        println!("{}", launch::describe(e))
+    })
+    .map_err(|e| e.to_string())?;
+    if !outcome.success() {
+        return Err(outcome
+            .failure
+            .unwrap_or_else(|| "a process exited non-zero (its log says why)".into()));
+    }
+    if let (false, Some(f)) = (check, written) {
+        println!("[launcher] calibration: {}", f.display());
+    }
+    Ok(())
 }
 
 fn run_topology(default: &str, args: RunArgs) -> Result<(), String> {

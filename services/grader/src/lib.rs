@@ -9,11 +9,13 @@
 //! * [`cavity`]: the planned cavity's surface and the cavity grade (three-plane RANSAC global
 //!   step, then ICP).
 //! * [`placement`]: the placement grade (the part model registered to the scene near the SPP).
+//! * [`locate`]: calibration sightings (the held stamp, the undisturbed jig), camera frame.
 //! * [`ply`]: PLY in and out.
 //! * [`service`]: the process: grade requests, clouds zero-copy from the camera topic, grades.
 
 pub mod cavity;
 pub mod cloud;
+pub mod locate;
 pub mod placement;
 pub mod ply;
 pub mod registration;

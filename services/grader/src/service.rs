@@ -18,7 +18,9 @@ use softjig_shared::convert::{isometry_to_pose, pose_to_isometry};
 use softjig_shared::ipc::{self, Ipc, Pub, Sub};
 use softjig_shared::service::{CommonArgs, Runtime, RuntimeError, Shutdown};
 use softjig_shared::telemetry::{self, paths};
-use softjig_shared::topics::{CavityGrades, Clouds, GradeRequests, PlacementGrades, Plans};
+use softjig_shared::topics::{
+    CavityGrades, Clouds, GradeRequests, PlacementGrades, Plans, Sightings,
+};
 use softjig_shared::*;
 
 /// Grades one observed cloud (jig frame) against a plan; pure, for the service and the tests.
@@ -145,8 +147,8 @@ pub fn placement_grade(
         );
     }
     let camera = Point3::from(
-        convert::vec3(convert::mm_to_m(cell.camera.position_mm))
-            - convert::vec3(convert::mm_to_m(cell.jig.position_mm)),
+        cell.camera_frame().translation.vector
+            - convert::vec3(convert::mm_to_m(cell.jig_position_mm())),
     );
     let model = crate::placement::visible_model(&part.mesh, &planned, &camera, 1e-3);
     let (d, cf) = (plan.d_star_m, pose_to_isometry(&plan.cavity_frame));
@@ -294,6 +296,50 @@ pub enum Graded {
     Cavity(CavityGrade),
     /// A placement grade.
     Placement(PlacementGrade),
+    /// A calibration sighting.
+    Sighting(Sighting),
+}
+
+/// A calibration sighting of `r` (its `expected` already in the camera frame) in `observed`
+/// (camera frame, cropped around it); pure, for the service and the tests.
+pub fn sighting(cell: &CellConfig, jig: &softjig_model::jig::Jig, r: &GradeRequest, observed: &Cloud) -> Sighting {
+    let expected = pose_to_isometry(&r.expected);
+    let voxel = (cell.grader.voxel_mm * 1e-3).clamp(1e-3, 2e-3);
+    let found = match r.kind {
+        GradeKind::Stamp => crate::locate::locate_stamp(jig, observed, &expected, voxel),
+        _ => crate::locate::locate_jig(jig, observed, &expected, voxel),
+    };
+    match found {
+        Ok(l) => {
+            let t = l.registration.transformation;
+            Sighting {
+                request_id: r.request_id,
+                kind: r.kind,
+                outcome: GradeOutcome::Pass,
+                estimated: isometry_to_pose(&t, FrameId::Camera),
+                fitness: l.registration.fitness,
+                inlier_rmse_m: l.registration.inlier_rmse,
+                points: l.points as u32,
+                reason: Text::new(&format!(
+                    "fitness {:.2}, inlier_rmse {:.2} mm over {} points; {:.1} mm from the expected pose",
+                    l.registration.fitness,
+                    l.registration.inlier_rmse * 1e3,
+                    l.points,
+                    (t.translation.vector - expected.translation.vector).norm() * 1e3
+                )),
+            }
+        }
+        Err(why) => Sighting {
+            request_id: r.request_id,
+            kind: r.kind,
+            outcome: GradeOutcome::Invalid,
+            estimated: r.expected,
+            fitness: 0.0,
+            inlier_rmse_m: 0.0,
+            points: 0,
+            reason: Text::new(&why),
+        },
+    }
 }
 
 /// Grades off the main thread (a full frame takes longer than a heartbeat period), keeping the
@@ -314,6 +360,9 @@ impl GradeWorker {
         }
         let no_plan = format!("no plan {} received", r.plan_request_id);
         let graded = match r.kind {
+            GradeKind::Stamp | GradeKind::Jig => {
+                Graded::Sighting(sighting(&self.cell, &self.jig, r, observed))
+            }
             GradeKind::Cavity => Graded::Cavity(match plan {
                 Some(plan) => cavity_grade(&self.cell, &self.jig, plan, observed, r.request_id),
                 None => CavityGrade {
@@ -363,6 +412,7 @@ impl GradeWorker {
             let (what, id, outcome, reason) = match &graded {
                 Graded::Cavity(g) => ("cavity", g.request_id, g.outcome, g.reason),
                 Graded::Placement(g) => ("placement", g.request_id, g.outcome, g.reason),
+                Graded::Sighting(g) => ("sighting", g.request_id, g.outcome, g.reason),
             };
             let _ = rec.log(
                 paths::GRADER_LOG,
@@ -381,7 +431,8 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     let clouds = Sub::<Clouds>::open(&rt.node)?;
     let cavity_out = Pub::<CavityGrades>::open(&rt.node)?;
     let placement_out = Pub::<PlacementGrades>::open(&rt.node)?;
-    let jig_in_world = Translation3::from(convert::vec3(convert::mm_to_m(rt.cell.jig.position_mm)));
+    let sightings_out = Pub::<Sightings>::open(&rt.node)?;
+    let jig_in_world = Translation3::from(convert::vec3(convert::mm_to_m(rt.cell.jig_position_mm())));
     let mut worker = GradeWorker {
         cell: rt.cell.clone(),
         catalog: rt.parts()?,
@@ -406,7 +457,7 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
             }
         })
         .map_err(|e| RuntimeError::Service(format!("worker thread: {e}")))?;
-    rt.set_detail("ready: cavity and placement grading");
+    rt.set_detail("ready: cavity and placement grading, calibration sightings");
 
     let waitset = WaitSetBuilder::new()
         .create::<Ipc>()
@@ -455,7 +506,38 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
                     std::sync::Arc::new(Cloud::from_wire_within(sample.payload(), &to_jig, |p| {
                         over_jig.contains(p)
                     }));
+                // A sighting looks near its expected pose, in the camera frame.
+                let to_camera = camera_in_world.inverse();
+                let sightings: Vec<_> = pending
+                    .iter()
+                    .filter(|r| matches!(r.kind, GradeKind::Stamp | GradeKind::Jig))
+                    .map(|r| {
+                        let mut r = *r;
+                        // In the world (then the header's camera pose maps it), or already
+                        // in the camera frame (the calibration's fit's own).
+                        let given = convert::pose_to_isometry(&r.expected);
+                        let expected = if r.expected.frame == FrameId::Camera {
+                            given
+                        } else {
+                            to_camera * given
+                        };
+                        r.expected = isometry_to_pose(&expected, FrameId::Camera);
+                        let (c, r2) = (Point3::from(expected.translation.vector), 0.15f64.powi(2));
+                        let crop = Cloud::from_wire_within(
+                            sample.payload(),
+                            &Isometry3::identity(),
+                            |p| (p - c).norm_squared() <= r2,
+                        );
+                        (r, std::sync::Arc::new(crop))
+                    })
+                    .collect();
+                pending.retain(|r| !matches!(r.kind, GradeKind::Stamp | GradeKind::Jig));
                 drop(sample);
+                for (r, crop) in sightings {
+                    to_worker
+                        .send((r, None, crop))
+                        .map_err(|_| RuntimeError::Service("the grading thread stopped".into()))?;
+                }
                 for r in pending.drain(..) {
                     let plan = latest_plans
                         .iter()
@@ -471,6 +553,7 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
             match g {
                 Graded::Cavity(g) => cavity_out.send(g)?,
                 Graded::Placement(g) => placement_out.send(g)?,
+                Graded::Sighting(g) => sightings_out.send(g)?,
             };
         }
         Ok(())

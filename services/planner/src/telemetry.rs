@@ -20,7 +20,7 @@ pub fn log_plan(
     part: &Part,
     plan: &Plan,
 ) -> Result<(), rerun::RecordingStreamError> {
-    let j = cell.jig.position_mm;
+    let j = cell.jig_position_mm();
     rec.log_static(paths::JIG, &rerun::Transform3D::from_translation(p32(j)))?;
     // The jammed surface at D*, on a 2 mm grid over the ring.
     let d = plan.d_star_mm * 1e-3;

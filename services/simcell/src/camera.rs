@@ -74,7 +74,7 @@ impl Camera {
             cx: c.cx_px,
             cy: c.cy_px,
             pose: cell.twin.true_camera_frame(c),
-            believed: c.optical_frame(),
+            believed: cell.camera_frame(),
             jig: Vector3::from(cell.twin.true_jig_position_m(&cell.jig)),
             range: (c.min_depth_mm * 1e-3, c.max_depth_mm * 1e-3),
             noise_k: cell.twin.depth_noise_mm_per_m2 * 1e-3,

@@ -149,6 +149,12 @@ fn world_thread(
     let plans = Sub::<Plans>::open(&node)?;
     let supervisor = Sub::<SupervisorStates>::open(&node)?;
     let mut held: Option<nalgebra::Vector3<f64>> = None;
+    // The held stamp as the camera sees it (its pose in the true jig frame), and its mesh.
+    let mut held_pose: Option<nalgebra::Isometry3<f64>> = None;
+    let stamp_mesh = scene.jig.jig.stamp.mesh().trimesh();
+    let to_jig = nalgebra::Translation3::from(-nalgebra::Vector3::from(
+        cell.twin.true_jig_position_m(&cell.jig),
+    ));
     let happened = |h: Result<Option<scene::Happening>, String>| -> Result<(), RuntimeError> {
         // The twin's own log of ground truth.
         if let Some(h) = h.map_err(RuntimeError::Service)? {
@@ -187,10 +193,10 @@ fn world_thread(
             happened(scene.on_supervisor(&s))?;
         }
         while let Ok(state) = truth.try_recv() {
-            held = (state.holding == Holding::Stamp).then(|| {
-                let tcp = softjig_shared::convert::pose_to_isometry(&state.tcp);
-                robot::stamp_apex(&tcp, cell.stamp.height_mm * 1e-3)
-            });
+            let tcp = softjig_shared::convert::pose_to_isometry(&state.tcp);
+            held_pose =
+                (state.holding == Holding::Stamp).then(|| to_jig * tcp * cell.stamp.tcp_to_apex());
+            held = held_pose.map(|_| robot::stamp_apex(&tcp, cell.stamp.height_mm * 1e-3));
             happened(scene.on_robot(&state))?;
         }
         slot.set(scene.graspable());
@@ -232,7 +238,9 @@ fn world_thread(
             .part
             .as_ref()
             .zip(pose.as_ref())
-            .map(|(p, pose)| (&p.mesh, pose));
+            .map(|(p, pose)| (&p.mesh, pose))
+            // The camera sees one body: the part, or else the held stamp.
+            .or(stamp_mesh.as_ref().zip(held_pose.as_ref()));
         cam.update(&mut image, &scene.jig, part);
         seq += 1;
         // Once a second: the noiseless cloud and the ground truth to rerun (not a real-time

@@ -12,7 +12,7 @@ use softjig_shared::service::{Runtime, RuntimeError, Shutdown};
 use softjig_shared::time::monotonic_ns;
 use softjig_shared::topics::{
     CavityGrades, EStops, GradeRequests, Heartbeats, MotionCommands, MotionStatuses,
-    PlacementGrades, PlanRequests, Plans, RobotStates, VacuumCommands, VacuumStates,
+    PlacementGrades, PlanRequests, Plans, RobotStates, Sightings, VacuumCommands, VacuumStates,
 };
 use softjig_shared::{CellState, ServiceId};
 use std::collections::BTreeMap;
@@ -27,6 +27,11 @@ pub struct CycleOptions {
     pub seed: u64,
     /// The run directory (`run.jsonl` goes there).
     pub run_dir: std::path::PathBuf,
+    /// A calibration instead of cycles: `Some(check)`, and the file it writes (not for a
+    /// check).
+    pub calibrate: Option<(bool, Option<std::path::PathBuf>)>,
+    /// What the run found of the cell's calibration (logged at the start).
+    pub note: String,
 }
 
 struct Ports {
@@ -42,6 +47,7 @@ struct Ports {
     grade_requests: Pub<GradeRequests>,
     cavity: Sub<CavityGrades>,
     placement: Sub<PlacementGrades>,
+    sightings: Sub<Sightings>,
 }
 
 impl Ports {
@@ -59,6 +65,7 @@ impl Ports {
             grade_requests: Pub::open(node)?,
             cavity: Sub::open(node)?,
             placement: Sub::open(node)?,
+            sightings: Sub::open(node)?,
         })
     }
 
@@ -136,7 +143,10 @@ pub fn run_cycles(
         states,
         total: opts.parts.len(),
     };
-    let mut cycle = Cycle::new(&rt.cell, opts.parts.clone());
+    let mut cycle = match opts.calibrate {
+        Some((check, _)) => Cycle::calibrate(&rt.cell, check).map_err(RuntimeError::Service)?,
+        None => Cycle::new(&rt.cell, opts.parts.clone()),
+    };
     let t0 = monotonic_ns();
     let now_ms = || (monotonic_ns() - t0) / 1_000_000;
     let (mut cmds, mut recs) = (Vec::new(), Vec::new());
@@ -145,6 +155,17 @@ pub fn run_cycles(
         parts: opts.parts.clone(),
         seed: opts.seed,
     });
+    if !opts.note.is_empty() {
+        recs.push(Record::Transition {
+            t_s: 0.0,
+            mono_ns: 0,
+            cycle: 0,
+            part: String::new(),
+            state: "Startup".into(),
+            attempt: 0,
+            reason: opts.note.clone(),
+        });
+    }
 
     // The critical services' heartbeats: a deadline each (the topology's `critical` list).
     let timeout_ns = rt.cell.timing.heartbeat_timeout_ms * 1_000_000;
@@ -192,6 +213,7 @@ pub fn run_cycles(
         ports.vacuum_state.listener(),
         ports.cavity.listener(),
         ports.placement.listener(),
+        ports.sightings.listener(),
     ];
     let mut guards = Vec::new();
     for l in listeners {
@@ -222,6 +244,7 @@ pub fn run_cycles(
         drain!(ports.vacuum_state, Event::Vacuum);
         drain!(ports.cavity, Event::Cavity);
         drain!(ports.placement, Event::Placement);
+        drain!(ports.sightings, Event::Sighting);
         ports.heartbeats.clear_events();
         let recv = monotonic_ns();
         while let Some(hb) = ports.heartbeats.take()? {
@@ -293,6 +316,9 @@ pub fn run_cycles(
             worst_motion_late: cycle.worst_motion_late(),
         })
         .map_err(RuntimeError::Service)?;
+    if let Some(cal) = &cycle.calibration {
+        return finish_calibration(rt, cal, opts, how, ok, &reason);
+    }
     println!(
         "[supervisor] {} of {} cycles succeeded; ended {state}: {reason} (the table: cargo xtask report {})",
         cycle.successes,
@@ -307,6 +333,70 @@ pub fn run_cycles(
         }
         (Some(_), false) => Err(RuntimeError::Service(reason)),
     }
+}
+
+/// Reports a calibration's result; writes the file, or compares for a check.
+fn finish_calibration(
+    rt: &Runtime,
+    cal: &crate::cycle::CalibrationRun,
+    opts: &CycleOptions,
+    how: Shutdown,
+    ok: bool,
+    reason: &str,
+) -> Result<Shutdown, RuntimeError> {
+    let made = match (&cal.result, ok) {
+        (Some(Ok(c)), true) => c,
+        (Some(Err(e)), _) => return Err(RuntimeError::Service(e.clone())),
+        _ if how != Shutdown::Finished => return Ok(how),
+        _ => return Err(RuntimeError::Service(reason.to_string())),
+    };
+    println!("[supervisor] {reason}");
+    println!(
+        "[supervisor] {:>4} {:>8} {:>12}  note",
+        "view", "used", "residual_mm"
+    );
+    for (i, v) in made.views.iter().enumerate() {
+        println!(
+            "[supervisor] {:>4} {:>8} {:>12}  {}",
+            i + 1,
+            v.used,
+            v.residual_mm.map_or("-".into(), |r| format!("{r:.3}")),
+            v.note
+        );
+    }
+    let drift = crate::calibration::Drift::of(&rt.cell, made);
+    let against = match &rt.cell.calibrated {
+        Some(c) => format!("the calibration of {} ({})", c.data.date, c.file.display()),
+        None => "the typed poses ([camera], [jig])".into(),
+    };
+    println!(
+        "[supervisor] against {against}: camera moved {:.2} mm and turned {:.3} deg, jig moved {:.2} mm",
+        drift.camera_mm, drift.camera_deg, drift.jig_mm
+    );
+    let (check, file) = opts.calibrate.clone().unwrap_or_default();
+    if check {
+        let k = &rt.cell.calibration;
+        return if drift.within(&rt.cell) {
+            println!(
+                "[supervisor] calibration check: within {} mm and {} deg",
+                k.check_position_mm, k.check_angle_deg
+            );
+            Ok(Shutdown::Finished)
+        } else {
+            Err(RuntimeError::Service(format!(
+                "calibration check: drifted beyond calibration.check_position_mm {} / check_angle_deg {} (camera {:.2} mm, {:.3} deg; jig {:.2} mm): calibrate again",
+                k.check_position_mm, k.check_angle_deg, drift.camera_mm, drift.camera_deg, drift.jig_mm
+            )))
+        };
+    }
+    let Some(file) = file else {
+        return Err(RuntimeError::Service(
+            "no calibration file: [calibration] file is \"\"".into(),
+        ));
+    };
+    made.save(&file).map_err(RuntimeError::Service)?;
+    println!("[supervisor] calibration written to {}", file.display());
+    Ok(Shutdown::Finished)
 }
 
 fn flush(

@@ -11,6 +11,7 @@
 //! The logic ([`RoundTrip`], [`cycle::Cycle`]) is plain data in, decisions out, and is
 //! unit-tested without IPC; [`run`] only moves messages between it and iceoryx2.
 
+pub mod calibration;
 pub mod cycle;
 pub mod driver;
 pub mod moves;
@@ -39,6 +40,11 @@ pub enum Mode {
     Cycle,
     /// Stay alive (heartbeat, status) until SIGINT/SIGTERM.
     Serve,
+    /// The round trip, then the cell's calibration: written to `[calibration] file`.
+    Calibrate,
+    /// The round trip, then the calibration's measurement, compared with the current poses:
+    /// nothing written; exit 1 when drifted beyond `calibration.check_*`.
+    CalibrateCheck,
 }
 
 /// The round trip's progress: which services have beaten, which have answered.
@@ -226,7 +232,11 @@ pub fn run(
     if mode == Mode::RoundTrip || trip != Shutdown::Finished {
         return Ok(trip);
     }
-    rt.set_detail(&format!("regrasp cycle over {} parts", cycles.parts.len()));
+    rt.set_detail(&match cycles.calibrate {
+        Some((true, _)) => "calibration check".to_string(),
+        Some((false, _)) => "calibration".to_string(),
+        None => format!("regrasp cycle over {} parts", cycles.parts.len()),
+    });
     let out = driver::run_cycles(&rt, &states, cycles);
     if let Some(rec) = &states.rec {
         let _ = rec.flush_blocking();

@@ -29,10 +29,72 @@ struct Cli {
     /// The run directory; default `runs/run-<unix time>` under the current directory.
     #[arg(long, env = "SOFTJIG_RUN_DIR")]
     run_dir: Option<PathBuf>,
+    /// Run the cycles on a calibration the cell refuses (too old, residuals above their
+    /// thresholds, or none where `calibration.required`); the override is logged.
+    #[arg(long)]
+    accept_calibration: bool,
+}
+
+/// The cell's calibration as a run finds it: a note for the log, or the refusal.
+fn calibration_note(cli: &Cli, cell: &softjig_shared::config::CellConfig) -> Result<String, String> {
+    let now = softjig_shared::time::unix_secs();
+    let refusal = match &cell.calibrated {
+        Some(c) => c.data.refusal(&cell.calibration, now).map(|why| {
+            format!("{why} ({})", c.file.display())
+        }),
+        None if cell.calibration.required => Some(
+            "no calibration, and calibration.required is set: calibrate first (cargo xtask calibrate)"
+                .into(),
+        ),
+        None => None,
+    };
+    let note = match (&cell.calibrated, refusal) {
+        (_, Some(why)) if cli.accept_calibration => {
+            format!("calibration refused but accepted (--accept-calibration): {why}")
+        }
+        (_, Some(why)) => {
+            return Err(format!(
+                "{why}; calibrate again (cargo xtask calibrate) or run with --accept-calibration"
+            ));
+        }
+        (Some(c), None) => format!(
+            "calibration of {} ({}): camera residual {:.2} mm over {} views, jig residual {:.2} mm",
+            c.data.date,
+            c.file.display(),
+            c.data.camera_rmse_mm,
+            c.data.views_used,
+            c.data.jig_rmse_mm
+        ),
+        (None, None) => "uncalibrated: the typed poses of [camera] and [jig]".into(),
+    };
+    Ok(note)
 }
 
 fn cycle_options(cli: &Cli) -> Result<CycleOptions, String> {
-    let topology = cli.common.load_configs().map_err(|e| e.to_string())?.0;
+    let (topology, cell) = cli.common.load_configs().map_err(|e| e.to_string())?;
+    let cell_path = cli
+        .common
+        .config
+        .clone()
+        .unwrap_or_else(|| topology.cell_config_path());
+    if matches!(cli.mode, Mode::Calibrate | Mode::CalibrateCheck) {
+        let secs = softjig_shared::time::unix_secs();
+        return Ok(CycleOptions {
+            parts: Vec::new(),
+            seed: cli.seed,
+            run_dir: cli
+                .run_dir
+                .clone()
+                .unwrap_or_else(|| PathBuf::from(format!("runs/calibration-{secs}"))),
+            calibrate: Some((
+                cli.mode == Mode::CalibrateCheck,
+                cell.calibration_path(&cell_path),
+            )),
+            note: String::new(),
+        });
+    }
+    let note = calibration_note(cli, &cell)?;
+    println!("[supervisor] {note}");
     let catalog = PartCatalog::load_dir(&topology.parts_dir_path()).map_err(|e| e.to_string())?;
     let ids = catalog.select(&cli.parts)?;
     if cli.cycles == 0 {
@@ -47,13 +109,15 @@ fn cycle_options(cli: &Cli) -> Result<CycleOptions, String> {
         parts,
         seed: cli.seed,
         run_dir,
+        calibrate: None,
+        note,
     })
 }
 
 fn main() -> ExitCode {
     service::init_logging();
     let cli = Cli::parse();
-    let opts = if cli.mode == Mode::Cycle {
+    let opts = if matches!(cli.mode, Mode::Cycle | Mode::Calibrate | Mode::CalibrateCheck) {
         match cycle_options(&cli) {
             Ok(o) => o,
             Err(e) => {
@@ -66,6 +130,8 @@ fn main() -> ExitCode {
             parts: Vec::new(),
             seed: cli.seed,
             run_dir: PathBuf::new(),
+            calibrate: None,
+            note: String::new(),
         }
     };
     service::exit_code(

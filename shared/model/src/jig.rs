@@ -90,6 +90,32 @@ impl Stamp {
         best
     }
 
+    /// The stamp as a closed mesh in C_f, for what sees it from outside (the twin's camera,
+    /// the grader's calibration locator): its three faces on their true planes (the sharp
+    /// pyramid's faces moved out by the fillet) up to the stamp's height, and the flat top.
+    /// The fillets are left out: the faces' common apex lies r_f (1/cos θ − 1) below the
+    /// rounded one (θ the angle between a face normal and the axis), 2.2 mm for the default.
+    pub fn mesh(&self) -> crate::mesh::Mesh {
+        let nz = self.normals[0].z;
+        let apex = Point3::new(0.0, 0.0, self.fillet * (1.0 - 1.0 / nz));
+        let top = |k: usize| apex + self.edges[k] * ((self.height - apex.z) / self.edges[k].z);
+        let vertices = vec![apex, top(0), top(1), top(2)];
+        // Faces k = (apex, edge k, edge k+1) and the top, wound outward.
+        let mut triangles = vec![[0, 2, 1], [0, 3, 2], [0, 1, 3], [1, 2, 3]];
+        let centre = Point3::new(0.0, 0.0, 0.5 * (apex.z + self.height));
+        for t in &mut triangles {
+            let [a, b, c] = t.map(|i| vertices[i as usize]);
+            let n = (b - a).cross(&(c - a));
+            if n.dot(&(a - centre)) < 0.0 {
+                t.swap(1, 2);
+            }
+        }
+        crate::mesh::Mesh {
+            vertices,
+            triangles,
+        }
+    }
+
     /// Height of the stamp's lower surface above the apex at (x, y) in C_f, m (capped at the
     /// stamp's height).
     pub fn lower_surface(&self, x: f64, y: f64) -> f64 {

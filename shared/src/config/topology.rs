@@ -194,7 +194,7 @@ impl Topology {
                 into.insert(key.clone(), value.clone());
             }
         }
-        let cell: CellConfig = serde_path_to_error::deserialize(toml::Value::Table(merged))
+        let mut cell: CellConfig = serde_path_to_error::deserialize(toml::Value::Table(merged))
             .map_err(|e| ConfigError::Parse {
                 file: self.file.clone(),
                 line: None,
@@ -211,6 +211,7 @@ impl Topology {
             } => invalid(field, value, reason),
             e => e,
         })?;
+        cell.load_calibration(&path)?;
         Ok(cell)
     }
 

@@ -11,18 +11,25 @@ pub enum GradeKind {
     Cavity,
     /// The dropped part's pose against the planned SPP.
     Placement,
+    /// Calibration: the stamp held by the arm, located near `expected` (a [`Sighting`]).
+    Stamp,
+    /// Calibration: the undisturbed dome and ring, located near `expected` (a [`Sighting`]).
+    Jig,
 }
 
 /// Asks the grader to grade the next camera frame against the plan `plan_request_id`.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 pub struct GradeRequest {
     /// Echoed in the grade.
     pub request_id: u64,
     /// Which plan the grade compares with.
     pub plan_request_id: u64,
-    /// Cavity or placement.
+    /// Cavity, placement, or a calibration sighting.
     pub kind: GradeKind,
+    /// Where the sighted body is believed to be, world frame (the stamp's apex frame, or the
+    /// jig frame): where the grader looks, and its fit's start. Identity for grades.
+    pub expected: Pose,
 }
 
 /// A grade's verdict.
@@ -80,5 +87,28 @@ pub struct PlacementGrade {
     /// Registration inlier RMSE, m.
     pub inlier_rmse_m: f64,
     /// Why it failed or is invalid; empty on pass.
+    pub reason: Reason,
+}
+
+/// A calibration sighting: the stamp or the jig located in one camera frame, in the camera's
+/// optical frame (so that a wrong camera pose in the config does not enter it).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+pub struct Sighting {
+    /// The request this answers.
+    pub request_id: u64,
+    /// Stamp or jig.
+    pub kind: GradeKind,
+    /// `Pass`: located; `Invalid`: not (`reason` says why: out of view, occluded, no fit).
+    pub outcome: GradeOutcome,
+    /// The body's pose in the camera's optical frame (the stamp's apex frame or the jig frame).
+    pub estimated: Pose,
+    /// Registration fitness of the body's model to the cloud.
+    pub fitness: f64,
+    /// Registration inlier RMSE, m.
+    pub inlier_rmse_m: f64,
+    /// Cloud points near the expected pose.
+    pub points: u32,
+    /// Why it is invalid; the fit's numbers otherwise.
     pub reason: Reason,
 }

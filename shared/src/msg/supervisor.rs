@@ -43,6 +43,12 @@ pub enum CellState {
     Done,
     /// Safe state: motion stopped, jig kept; only reset/abort are accepted.
     Safe,
+    /// Calibration: the camera looks at the undisturbed dome and ring.
+    LocateJig,
+    /// Calibration: the arm shows the held stamp to the camera, view after view.
+    ShowStamp,
+    /// Calibration: the stamp goes back to its holder.
+    ReturnStamp,
 }
 
 /// Published on every transition.

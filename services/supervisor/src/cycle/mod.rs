@@ -16,6 +16,7 @@
 //! station (the part's frame at `pick_station_mm`, oriented as at its SPP), at the DDP and at
 //! the regrasp.
 
+use crate::calibration::{self, CameraFit, Observation, View};
 use crate::moves::Waypoint;
 use nalgebra::Isometry3;
 use softjig_shared::config::{CellConfig, OnCycleFailure};
@@ -24,8 +25,8 @@ use softjig_shared::runlog::Record;
 use softjig_shared::{
     CavityGrade, CavityPlan, CellState, FrameId, GradeKind, GradeOutcome, GradeRequest,
     GripperCommand, Holding, MotionCommand, MotionKind, MotionState, MotionStatus, PlacementGrade,
-    PlanRequest, RobotState, Segment, SupervisorState, Text, VacuumAction, VacuumCommand,
-    VacuumFault, VacuumPhase, VacuumState,
+    PlanRequest, Pose, RobotState, Segment, Sighting, SupervisorState, Text, VacuumAction,
+    VacuumCommand, VacuumFault, VacuumPhase, VacuumState,
 };
 use std::collections::VecDeque;
 
@@ -42,6 +43,8 @@ pub enum Step {
     Vacuum(VacuumAction),
     /// Grade the next camera frame.
     Grade(GradeKind),
+    /// Calibration: locate the stamp or the jig in the next frame, near this pose.
+    Sight(GradeKind, Pose),
     /// Let the dropped part come to rest, ms.
     Dwell(u64),
 }
@@ -90,6 +93,8 @@ pub enum Event {
     Cavity(CavityGrade),
     /// A placement grade.
     Placement(PlacementGrade),
+    /// A calibration sighting.
+    Sighting(Sighting),
 }
 
 /// What a state's script ended with.
@@ -125,6 +130,23 @@ struct NextPlan {
     request_id: u64,
     /// The answer, once it came.
     plan: Option<CavityPlan>,
+}
+
+/// A calibration's progress (`supervisor --mode calibrate`).
+#[derive(Debug, Clone)]
+pub struct CalibrationRun {
+    /// `calibrate check`: measure and compare, write nothing.
+    pub check: bool,
+    /// Where the arm shows the stamp.
+    pub views: Vec<View>,
+    /// What each view saw.
+    pub observations: Vec<Observation>,
+    /// The TCP measured when the pending sighting was asked for.
+    pending_tcp: Option<Isometry3<f64>>,
+    /// The camera fit, once every view is made.
+    pub fit: Option<CameraFit>,
+    /// The result: the calibration, or why there is none.
+    pub result: Option<Result<softjig_shared::config::Calibration, String>>,
 }
 
 /// The supervisor's cycle over a list of parts.
@@ -164,6 +186,8 @@ pub struct Cycle {
     /// Cycles that ended, successful or not.
     pub cycles_done: u32,
     ended: Option<(bool, String)>,
+    /// A calibration instead of regrasp cycles.
+    pub calibration: Option<CalibrationRun>,
 }
 
 fn ms(v: u64) -> f64 {
@@ -200,7 +224,23 @@ impl Cycle {
             successes: 0,
             cycles_done: 0,
             ended: None,
+            calibration: None,
         }
+    }
+
+    /// A calibration run (`check`: compare only) instead of cycles; fails when the cell
+    /// leaves no room for the views.
+    pub fn calibrate(cell: &CellConfig, check: bool) -> Result<Self, String> {
+        let mut c = Self::new(cell, Vec::new());
+        c.calibration = Some(CalibrationRun {
+            check,
+            views: calibration::views(cell)?,
+            observations: Vec::new(),
+            pending_tcp: None,
+            fit: None,
+            result: None,
+        });
+        Ok(c)
     }
 
     /// The cycle number (from 0).
@@ -280,7 +320,14 @@ impl Cycle {
     /// Starts the run: the first cycle's first state.
     pub fn start(&mut self, now_ms: u64, cmds: &mut Vec<Command>, recs: &mut Vec<Record>) {
         self.now_ms = now_ms;
-        if self.parts.is_empty() {
+        if let Some(cal) = &self.calibration {
+            let why = format!(
+                "calibration{}: {} views of the stamp, then the jig",
+                if cal.check { " check" } else { "" },
+                cal.views.len()
+            );
+            self.enter(CellState::ResetMembrane, &why, cmds, recs);
+        } else if self.parts.is_empty() {
             self.enter(CellState::Done, "no parts to run", cmds, recs);
         } else {
             self.begin_cycle(cmds, recs);
@@ -322,6 +369,10 @@ impl Cycle {
             (_, Outcome::GradeFailed(_)) => Idle,
             (RequestPlan, Outcome::Done) => ResetMembrane,
             (ResetMembrane, Outcome::Done) => PickStamp,
+            (PickStamp, Outcome::Done) if self.calibration.is_some() => ShowStamp,
+            (ShowStamp, Outcome::Done) => ReturnStamp,
+            (ReturnStamp, Outcome::Done) => LocateJig,
+            (LocateJig, Outcome::Done) => Done,
             (PickStamp, Outcome::Done) => Press,
             (Press, Outcome::Done) => Jam,
             (Jam, Outcome::Done) => RetractStamp,
@@ -454,6 +505,62 @@ impl Cycle {
                         "placement {:?}: {}",
                         g.outcome, g.reason
                     ))),
+                }
+            }
+            (Wait::Grade(id, kind), Event::Sighting(g)) if g.request_id == id => {
+                recs.push(self.grade_record(
+                    if kind == GradeKind::Stamp { "stamp view" } else { "jig" },
+                    g.outcome,
+                    g.inlier_rmse_m,
+                    g.fitness,
+                    None,
+                    &g.reason,
+                ));
+                let Some(cal) = self.calibration.as_mut() else {
+                    return;
+                };
+                let seen = match g.outcome {
+                    GradeOutcome::Pass => Ok(pose_to_isometry(&g.estimated)),
+                    _ => Err(g.reason.to_string()),
+                };
+                match kind {
+                    GradeKind::Stamp => {
+                        let tcp = cal.pending_tcp.take();
+                        cal.observations.push(Observation {
+                            tcp: tcp.unwrap_or_else(Isometry3::identity),
+                            seen: if tcp.is_some() {
+                                seen
+                            } else {
+                                Err("no robot state when the frame was asked for".into())
+                            },
+                        });
+                        None
+                    }
+                    _ => match (seen, cal.fit.as_ref()) {
+                        (Ok(jig), Some(fit)) => {
+                            let made = calibration::calibration(
+                                fit,
+                                &jig,
+                                g.inlier_rmse_m,
+                                &cal.observations,
+                                softjig_shared::time::unix_secs(),
+                            );
+                            let k = &self.cell.calibration;
+                            cal.result = Some(if made.jig_rmse_mm > k.max_jig_rmse_mm {
+                                Err(format!(
+                                    "refused: the jig fit's inlier RMSE {:.2} mm is above calibration.max_jig_rmse_mm {}",
+                                    made.jig_rmse_mm, k.max_jig_rmse_mm
+                                ))
+                            } else {
+                                Ok(made)
+                            });
+                            None
+                        }
+                        (Err(why), _) => {
+                            Some(Outcome::CycleFailed(format!("the jig was not located: {why}")))
+                        }
+                        (Ok(_), None) => Some(Outcome::CycleFailed("no camera fit".into())),
+                    },
                 }
             }
             (_, Event::Tick) => {
@@ -629,6 +736,21 @@ impl Cycle {
                     request_id: id,
                     plan_request_id: plan,
                     kind,
+                    expected: Pose::identity(FrameId::World),
+                }));
+                (Wait::Grade(id, kind), sv.grade_timeout_ms)
+            }
+            Step::Sight(kind, expected) => {
+                let id = self.id();
+                let tcp = self.robot.map(|r| pose_to_isometry(&r.tcp));
+                if let Some(cal) = self.calibration.as_mut() {
+                    cal.pending_tcp = tcp;
+                }
+                cmds.push(Command::Grade(GradeRequest {
+                    request_id: id,
+                    plan_request_id: 0,
+                    kind,
+                    expected,
                 }));
                 (Wait::Grade(id, kind), sv.grade_timeout_ms)
             }
@@ -640,6 +762,52 @@ impl Cycle {
     }
 
     fn finish_state(&mut self, outcome: Outcome, cmds: &mut Vec<Command>, recs: &mut Vec<Record>) {
+        if let Some(cal) = self.calibration.as_mut() {
+            match (&outcome, self.state) {
+                (Outcome::CycleFailed(why) | Outcome::GradeFailed(why), _) => {
+                    let why = format!("calibration failed in {:?}: {why}", self.state);
+                    cal.result = Some(Err(why.clone()));
+                    return self.enter(CellState::Done, &why, cmds, recs);
+                }
+                (Outcome::Done, CellState::LocateJig) => {
+                    let why = match &cal.result {
+                        Some(Ok(c)) => format!(
+                            "calibration{}: camera fit over {} of {} views, RMS residual {:.2} mm; jig at {:.1?} mm (inlier RMSE {:.2} mm)",
+                            if cal.check { " check" } else { "" },
+                            c.views_used,
+                            c.views_made,
+                            c.camera_rmse_mm,
+                            c.jig_position_mm,
+                            c.jig_rmse_mm
+                        ),
+                        Some(Err(e)) => e.clone(),
+                        None => "calibration: no result".into(),
+                    };
+                    return self.enter(CellState::Done, &why, cmds, recs);
+                }
+                // Every view made: the camera fit, before the jig is looked for with it.
+                (Outcome::Done, CellState::ReturnStamp) => {
+                    match calibration::fit_camera(&self.cell, &cal.observations) {
+                        Ok(fit) if fit.rmse * 1e3 > self.cell.calibration.max_camera_rmse_mm => {
+                            let why = format!(
+                                "calibration refused: the camera fit's RMS residual {:.2} mm is above calibration.max_camera_rmse_mm {}",
+                                fit.rmse * 1e3,
+                                self.cell.calibration.max_camera_rmse_mm
+                            );
+                            cal.result = Some(Err(why.clone()));
+                            return self.enter(CellState::Done, &why, cmds, recs);
+                        }
+                        Ok(fit) => cal.fit = Some(fit),
+                        Err(why) => {
+                            let why = format!("calibration failed: {why}");
+                            cal.result = Some(Err(why.clone()));
+                            return self.enter(CellState::Done, &why, cmds, recs);
+                        }
+                    }
+                }
+                _ => {}
+            }
+        }
         let next = self.next_state(self.state, &outcome);
         match (&outcome, self.state, next) {
             (Outcome::GradeFailed(why), CellState::GradeCavity, CellState::ResetMembrane) => {
@@ -744,8 +912,13 @@ impl Cycle {
                 self.ended = Some((false, reason.to_string()));
             }
             CellState::Done => {
-                let ok = self.successes == self.cycles_done
-                    || self.cell.supervisor.on_cycle_failure == OnCycleFailure::Continue;
+                let ok = match &self.calibration {
+                    Some(cal) => matches!(cal.result, Some(Ok(_))),
+                    None => {
+                        self.successes == self.cycles_done
+                            || self.cell.supervisor.on_cycle_failure == OnCycleFailure::Continue
+                    }
+                };
                 self.ended = Some((ok, reason.to_string()));
             }
             // Between cycles: the caller moves on.

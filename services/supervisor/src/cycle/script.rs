@@ -4,16 +4,16 @@
 
 use super::{Cycle, Step};
 use crate::moves::{self, MoveSpeeds, Waypoint};
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use softjig_shared::convert::{mm_to_m, pose_to_isometry, vec3};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use softjig_shared::convert::{isometry_to_pose, mm_to_m, pose_to_isometry, vec3};
 use softjig_shared::{
-    CellState, GradeKind, GripperAction, GripperCommand, Holding, Segment, VacuumAction,
+    CellState, FrameId, GradeKind, GripperAction, GripperCommand, Holding, Segment, VacuumAction,
 };
 
 impl Cycle {
     /// The world pose of a jig-frame pose.
     fn world(&self, jig: &Isometry3<f64>) -> Isometry3<f64> {
-        Translation3::from(vec3(mm_to_m(self.cell.jig.position_mm))) * jig
+        Translation3::from(vec3(mm_to_m(self.cell.jig_position_mm()))) * jig
     }
 
     /// A state's steps.
@@ -68,6 +68,57 @@ impl Cycle {
                 mv(Segment::Retract, up(&at), keep, 0.0, speeds.contact),
             ]
         };
+        // Back to the holder, let go, leave.
+        let return_stamp = vec![
+            mv(Segment::Transfer, up(&holder), keep, 0.0, speeds.free),
+            mv(Segment::Approach, holder, keep, 0.0, speeds.contact),
+            mv(
+                Segment::Approach,
+                holder,
+                GripperAction::Open,
+                stroke,
+                speeds.contact,
+            ),
+            Step::Hold(Holding::Nothing),
+            mv(Segment::Retract, up(&holder), keep, 0.0, speeds.free),
+        ];
+        match state {
+            ResetMembrane => return Ok(vec![Step::Vacuum(VacuumAction::Reset)]),
+            PickStamp => return Ok(grasp(holder, stamp_open, Holding::Stamp)),
+            ReturnStamp => return Ok(return_stamp),
+            ShowStamp => {
+                let cal = self.calibration.as_ref().ok_or("not calibrating")?;
+                let settle = self.cell.calibration.view_settle_ms;
+                return Ok(cal
+                    .views
+                    .iter()
+                    .flat_map(|v| {
+                        [
+                            mv(Segment::Transfer, v.tcp, keep, 0.0, speeds.free),
+                            Step::Dwell(settle),
+                            Step::Sight(
+                                GradeKind::Stamp,
+                                isometry_to_pose(&v.apex, FrameId::World),
+                            ),
+                        ]
+                    })
+                    .collect());
+            }
+            LocateJig => {
+                // Where the jig is believed to be, level, seen by the fitted camera.
+                let fit = self
+                    .calibration
+                    .as_ref()
+                    .and_then(|c| c.fit.as_ref())
+                    .ok_or("no camera fit")?;
+                let jig = fit.frame.inverse() * self.world(&Isometry3::identity());
+                return Ok(vec![Step::Sight(
+                    GradeKind::Jig,
+                    isometry_to_pose(&jig, FrameId::Camera),
+                )]);
+            }
+            _ => {}
+        }
         if matches!(
             state,
             Idle | Done | Safe | Startup | StatusRoundTrip | RequestPlan
@@ -86,10 +137,7 @@ impl Cycle {
         let open = (plan.regrasp.width_m + 0.02).min(stroke);
         let cf = self.world(&pose_to_isometry(&plan.cavity_frame));
         // The stamp's apex `height` along the TCP's z, its axis out of the cavity (TCP z down).
-        let tcp_to_apex = Isometry3::from_parts(
-            Translation3::new(0.0, 0.0, self.cell.stamp.height_mm * 1e-3),
-            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI),
-        );
+        let tcp_to_apex = self.cell.stamp.tcp_to_apex();
         let stamp = moves::stamp_sequence(
             &cf,
             &tcp_to_apex,
@@ -100,24 +148,11 @@ impl Cycle {
         let ddp = self.world(&pose_to_isometry(&plan.ddp));
         let drop = moves::drop_sequence(&ddp, &tcp_to_part, sv.clearance_mm * 1e-3, open, speeds);
         Ok(match state {
-            ResetMembrane => vec![Step::Vacuum(VacuumAction::Reset)],
-            PickStamp => grasp(holder, stamp_open, Holding::Stamp),
             Press => vec![Step::Move(stamp[0]), Step::Move(stamp[1])],
             Jam => vec![Step::Vacuum(VacuumAction::Jam)],
-            RetractStamp => vec![
-                Step::Move(stamp[3]),
-                mv(Segment::Transfer, up(&holder), keep, 0.0, speeds.free),
-                mv(Segment::Approach, holder, keep, 0.0, speeds.contact),
-                mv(
-                    Segment::Approach,
-                    holder,
-                    GripperAction::Open,
-                    stroke,
-                    speeds.contact,
-                ),
-                Step::Hold(Holding::Nothing),
-                mv(Segment::Retract, up(&holder), keep, 0.0, speeds.free),
-            ],
+            RetractStamp => std::iter::once(Step::Move(stamp[3]))
+                .chain(return_stamp)
+                .collect(),
             GradeCavity => vec![Step::Grade(GradeKind::Cavity)],
             PickPart => {
                 // Fresh: the feeder holds the part's frame at the pick station, SPP-oriented;

@@ -2,6 +2,7 @@
 //! addresses, timing). Every section and field may be left out and then takes the default
 //! documented here; the defaults describe the paper's cell.
 
+mod calibration;
 mod camera;
 mod grader;
 mod gripper;
@@ -15,6 +16,7 @@ mod supervisor;
 mod timing;
 mod twin;
 
+pub use calibration::*;
 pub use camera::*;
 pub use grader::*;
 pub use gripper::*;
@@ -63,13 +65,20 @@ pub struct CellConfig {
     pub twin: TwinConfig,
     /// The regrasp cycle: stations, speeds, dwell, timeouts and retries.
     pub supervisor: SupervisorConfig,
+    /// The cell's calibration: how it is measured, where it is kept, when a run refuses it.
+    pub calibration: CalibrationConfig,
+    /// The calibration file's contents, when `[calibration] file` exists (not a TOML field:
+    /// loaded with the config).
+    #[serde(skip)]
+    pub calibrated: Option<Calibrated>,
 }
 
 impl CellConfig {
     /// Loads and validates `cell.toml`.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let cfg: CellConfig = load_toml(path)?;
+        let mut cfg: CellConfig = load_toml(path)?;
         cfg.validate(path)?;
+        cfg.load_calibration(path)?;
         Ok(cfg)
     }
 
@@ -88,6 +97,7 @@ impl CellConfig {
         self.supervisor.validate(&c, self)?;
         self.robot.validate(&c, self)?;
         self.timing.validate(&c, self)?;
+        self.calibration.validate(&c, self)?;
         Ok(())
     }
 }

@@ -44,6 +44,17 @@ impl Default for StampConfig {
 }
 
 impl StampConfig {
+    /// The held stamp's apex frame (C_f's convention: origin at the apex, z along the axis
+    /// toward the handle) in the TCP frame: the TCP grasps the stamp at its top, `height_mm`
+    /// above the apex along the TCP's z, the stamp's axis pointing back at the TCP.
+    pub fn tcp_to_apex(&self) -> nalgebra::Isometry3<f64> {
+        use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+        Isometry3::from_parts(
+            Translation3::new(0.0, 0.0, self.height_mm * 1e-3),
+            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI),
+        )
+    }
+
     /// Checks the section against its physical meaning (and the sections it depends on).
     pub(super) fn validate(&self, c: &Check, cell: &CellConfig) -> Result<(), ConfigError> {
         let s = self;
