@@ -4,8 +4,9 @@
 //! cores.
 
 use softjig_shared::runlog::{self, Record};
-use softjig_tests::{TempDir, bin_dir, cell_config_with_port, free_port, unique_instance};
+use softjig_tests::{MISTYPED_CELL, TempDir, bin_dir, cell_config_with_port, free_port};
 use softjig_tests::{process_exists, workspace_root};
+use softjig_tests::{run_calibration, unique_instance, with_keys};
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Mutex;
@@ -71,22 +72,30 @@ fn run_sim(
     tag: &str,
     parts: &str,
     twin: &[(&str, &str)],
+    on_ready: impl FnMut(&BTreeMap<String, u32>, &Path),
+) -> Run {
+    run_sim_with(tag, parts, twin, false, on_ready)
+}
+
+/// [`run_sim`], calibrating the cell first when `calibrate` (`supervisor --mode calibrate`
+/// through the same processes, the file beside the run's cell config).
+fn run_sim_with(
+    tag: &str,
+    parts: &str,
+    twin: &[(&str, &str)],
+    calibrate: bool,
     mut on_ready: impl FnMut(&BTreeMap<String, u32>, &Path),
 ) -> Run {
     let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let instance = unique_instance(tag);
     let dir = TempDir::new(tag);
     let cell = cell_config_with_port(&dir, free_port());
-    let mut text = std::fs::read_to_string(&cell).expect("cell copy");
-    for (key, value) in twin {
-        let line = text
-            .lines()
-            .find(|l| l.starts_with(&format!("{key} =")))
-            .unwrap_or_else(|| panic!("cell.toml has no {key}"))
-            .to_string();
-        text = text.replace(&line, &format!("{key} = {value}"));
+    let text = std::fs::read_to_string(&cell).expect("cell copy");
+    std::fs::write(&cell, with_keys(&text, twin)).expect("write cell");
+    if calibrate {
+        let outcome = run_calibration(&dir, &cell, &instance, "calibrate");
+        assert!(outcome.success(), "calibration: {:?}", outcome.failure);
     }
-    std::fs::write(&cell, text).expect("write cell");
     let run_dir = dir.path().join("run");
     let topology = softjig_shared::config::Topology::load(
         &workspace_root().join("config/topologies/sim.toml"),
@@ -149,7 +158,14 @@ fn run_sim(
 
 #[test]
 fn every_catalog_part_runs_a_full_cycle_through_the_real_processes() {
-    let run = run_sim("all", "all", &[], |_, _| {});
+    // On a cell typed 5 mm and 1° off at the camera and 3 mm at the jig, calibrated first.
+    let run = run_sim_with("all", "all", &MISTYPED_CELL, true, |_, _| {});
+    assert!(
+        run.transitions()
+            .iter()
+            .any(|t| t.1 == "Startup" && t.2.starts_with("calibration of ")),
+        "the run logs the calibration it runs on"
+    );
     let report = runlog::report(&run.records, false);
     println!("{}", runlog::table(&report));
     assert!(run.outcome.success(), "{:?}", run.outcome.failure);

@@ -363,3 +363,61 @@ pub fn planned_part(
         settled,
     }
 }
+
+/// The twin's true cell for the calibration tests: the camera 5 mm and 1° off what `[camera]`
+/// says, the jig 3 mm off `[jig]` (the example errors).
+pub const MISTYPED_CELL: [(&str, &str); 3] = [
+    ("camera_position_error_mm", "[3.0, -4.0, 0.0]"),
+    ("camera_rotation_error_deg", "[0.6, 0.0, 0.8]"),
+    ("jig_position_error_mm", "[3.0, 0.0, 0.0]"),
+];
+
+/// `text` (a cell.toml) with each `key = ...` line of `lines` set to `key = value`.
+pub fn with_keys(text: &str, lines: &[(&str, &str)]) -> String {
+    let mut text = text.to_string();
+    for (key, value) in lines {
+        let line = text
+            .lines()
+            .find(|l| l.starts_with(&format!("{key} =")))
+            .unwrap_or_else(|| panic!("cell.toml has no {key}"))
+            .to_string();
+        text = text.replace(&line, &format!("{key} = {value}"));
+    }
+    text
+}
+
+/// Launches the sim topology on `cell` with the supervisor in `mode` (`calibrate`,
+/// `calibrate-check`), each process's log in `dir`; asserts nothing was left behind.
+pub fn run_calibration(
+    dir: &TempDir,
+    cell: &Path,
+    instance: &str,
+    mode: &str,
+) -> xtask::launch::Outcome {
+    use xtask::launch::{self, LaunchOptions, StopHandle};
+    let topology = softjig_shared::config::Topology::load(&sim_topology_file()).expect("sim.toml");
+    let topology = launch::with_supervisor_mode(&topology, mode).expect("supervisor");
+    let opts = LaunchOptions {
+        bin_dir: bin_dir(),
+        instance: Some(instance.to_string()),
+        log_dir: Some(dir.path().to_path_buf()),
+        env: vec![
+            ("SOFTJIG_LOG".into(), "info".into()),
+            (
+                "SOFTJIG_RUN_DIR".into(),
+                dir.path().join(format!("{mode}-run")).display().to_string(),
+            ),
+        ],
+        cell_config: Some(cell.to_path_buf()),
+        rerun: softjig_shared::telemetry::Sink::Off,
+    };
+    let outcome =
+        launch::launch(&topology, &opts, &StopHandle::new(), &mut |_| {}).expect("launch");
+    assert!(
+        softjig_shared::ipc::leftovers(instance)
+            .expect("scan")
+            .is_empty(),
+        "iceoryx2 files left behind"
+    );
+    outcome
+}

@@ -337,8 +337,14 @@ fn calibrate(args: CalibrateArgs) -> Result<(), String> {
         .unwrap_or_else(|| paths::topology_file(if args.sim { "sim" } else { "cell" }));
     let (topology, cell, _) = launch::preflight(&file, args.config.as_deref())?;
     let check = args.what == Some(CalibrateWhat::Check);
-    let topology =
-        launch::with_supervisor_mode(&topology, if check { "calibrate-check" } else { "calibrate" })?;
+    let topology = launch::with_supervisor_mode(
+        &topology,
+        if check {
+            "calibrate-check"
+        } else {
+            "calibrate"
+        },
+    )?;
     let cell_path = args
         .config
         .clone()

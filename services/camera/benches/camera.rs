@@ -214,8 +214,7 @@ fn main() {
         (cell.camera.min_depth_mm * 1e-3) as f32,
         (cell.camera.max_depth_mm * 1e-3) as f32,
     );
-    let pose =
-        softjig_shared::convert::isometry_to_pose(&cell.camera_frame(), FrameId::World);
+    let pose = softjig_shared::convert::isometry_to_pose(&cell.camera_frame(), FrameId::World);
     let mut rays = Rays::default();
     let (mut w, mut p, mut o) = (Vec::new(), Vec::new(), Vec::new());
     // Several passes over the recording, for enough frames.

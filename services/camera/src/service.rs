@@ -123,8 +123,7 @@ fn stream(
         (cell.camera.min_depth_mm * 1e-3) as f32,
         (cell.camera.max_depth_mm * 1e-3) as f32,
     );
-    let pose =
-        softjig_shared::convert::isometry_to_pose(&cell.camera_frame(), FrameId::World);
+    let pose = softjig_shared::convert::isometry_to_pose(&cell.camera_frame(), FrameId::World);
     let timeout = Duration::from_millis(rs.frame_timeout_ms);
     let mut rays = Rays::default();
     let mut drops = Drops::default();

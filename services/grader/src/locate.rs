@@ -19,8 +19,12 @@ use softjig_model::jig::Jig;
 
 /// Fewer cloud points than this near the expected pose: nothing to locate.
 pub const MIN_POINTS: usize = 200;
-/// A fit matching less of the model than this found something else.
-pub const MIN_FITNESS: f64 = 0.5;
+/// A stamp fit matching less of its visible model than this is not trusted: the stamp is
+/// partly out of view or occluded (a finger, a reflection), and what is left may not fix the
+/// pose. A clear view matches all of it (0.99-1.0 in the twin).
+pub const MIN_STAMP_FITNESS: f64 = 0.8;
+/// The same for the jig, of which the camera may not see the dome's far slope.
+pub const MIN_JIG_FITNESS: f64 = 0.6;
 /// The stamp's crop: its body grown by this, m.
 const STAMP_MARGIN: f64 = 0.02;
 /// The ring's top plane is modelled this far beyond the ring, m.
@@ -92,7 +96,7 @@ pub fn locate_stamp(
     .ok_or("the fit failed")?;
     let full = Tree::new(&crop.points).ok_or("degenerate crop")?;
     let registration = registration::evaluate(&model, &full, 0.0025, &best.transformation);
-    check(registration, points, expected, "stamp")
+    check(registration, points, expected, "stamp", MIN_STAMP_FITNESS)
 }
 
 /// The jig's model: the dome and the ring's top plane, a point every `spacing` (m), jig frame.
@@ -143,7 +147,7 @@ pub fn locate_jig(
     let full = Tree::new(&crop.points).ok_or("degenerate crop")?;
     // Fitness over the model points the crop can match: the fit's own measure of the seen part.
     let registration = registration::evaluate(&source, &full, 0.0025, &t);
-    check(registration, points, expected, "jig")
+    check(registration, points, expected, "jig", MIN_JIG_FITNESS)
 }
 
 fn check(
@@ -151,12 +155,13 @@ fn check(
     points: usize,
     expected: &Isometry3<f64>,
     what: &str,
+    min_fitness: f64,
 ) -> Result<Located, String> {
-    let moved = (registration.transformation.translation.vector - expected.translation.vector)
-        .norm();
-    if registration.fitness < MIN_FITNESS {
+    let moved =
+        (registration.transformation.translation.vector - expected.translation.vector).norm();
+    if registration.fitness < min_fitness {
         return Err(format!(
-            "no {what} found: fitness {:.2} (at least {MIN_FITNESS}) over {points} points",
+            "no {what} found: fitness {:.2} (at least {min_fitness}) over {points} points",
             registration.fitness
         ));
     }
@@ -196,7 +201,11 @@ fn icp_translation(
             b += nrm * (target.points[j] - q).dot(&nrm);
             n += 1;
         }
-        let Some(step) = (n >= 3).then(|| a.cholesky()).flatten().map(|c| c.solve(&b)) else {
+        let Some(step) = (n >= 3)
+            .then(|| a.cholesky())
+            .flatten()
+            .map(|c| c.solve(&b))
+        else {
             break;
         };
         t = Translation3::from(step) * t;
@@ -239,6 +248,10 @@ mod tests {
             "{t:?}"
         );
         assert!(t.rotation.angle_to(&truth.rotation) < 0.1f64.to_radians());
+        // One face hidden (occluded): the rest is not trusted.
+        let hidden = cloud.filtered(|p| (truth.inverse() * p).x > 0.0);
+        let e = locate_stamp(&jig, &hidden, &start, 1e-3).unwrap_err();
+        assert!(e.starts_with("no stamp found: fitness"), "{e}");
         // Nothing there: refused with the count.
         let empty = Cloud::new(vec![Point3::new(0.0, 0.0, 1.0); 10]);
         assert!(

@@ -302,7 +302,12 @@ pub enum Graded {
 
 /// A calibration sighting of `r` (its `expected` already in the camera frame) in `observed`
 /// (camera frame, cropped around it); pure, for the service and the tests.
-pub fn sighting(cell: &CellConfig, jig: &softjig_model::jig::Jig, r: &GradeRequest, observed: &Cloud) -> Sighting {
+pub fn sighting(
+    cell: &CellConfig,
+    jig: &softjig_model::jig::Jig,
+    r: &GradeRequest,
+    observed: &Cloud,
+) -> Sighting {
     let expected = pose_to_isometry(&r.expected);
     let voxel = (cell.grader.voxel_mm * 1e-3).clamp(1e-3, 2e-3);
     let found = match r.kind {
@@ -432,7 +437,8 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     let cavity_out = Pub::<CavityGrades>::open(&rt.node)?;
     let placement_out = Pub::<PlacementGrades>::open(&rt.node)?;
     let sightings_out = Pub::<Sightings>::open(&rt.node)?;
-    let jig_in_world = Translation3::from(convert::vec3(convert::mm_to_m(rt.cell.jig_position_mm())));
+    let jig_in_world =
+        Translation3::from(convert::vec3(convert::mm_to_m(rt.cell.jig_position_mm())));
     let mut worker = GradeWorker {
         cell: rt.cell.clone(),
         catalog: rt.parts()?,

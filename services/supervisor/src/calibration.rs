@@ -166,8 +166,14 @@ pub fn views(cell: &CellConfig) -> Result<Vec<View>, String> {
 /// Kabsch: the rigid X minimising Σ |X·aᵢ − bᵢ|².
 fn kabsch(pairs: &[(Point3<f64>, Point3<f64>)]) -> Isometry3<f64> {
     let n = pairs.len().max(1) as f64;
-    let ca = pairs.iter().fold(Vector3::zeros(), |s, (a, _)| s + a.coords) / n;
-    let cb = pairs.iter().fold(Vector3::zeros(), |s, (_, b)| s + b.coords) / n;
+    let ca = pairs
+        .iter()
+        .fold(Vector3::zeros(), |s, (a, _)| s + a.coords)
+        / n;
+    let cb = pairs
+        .iter()
+        .fold(Vector3::zeros(), |s, (_, b)| s + b.coords)
+        / n;
     let h = pairs.iter().fold(Matrix3::zeros(), |s, (a, b)| {
         s + (a.coords - ca) * (b.coords - cb).transpose()
     });
@@ -199,7 +205,12 @@ pub fn fit_camera(cell: &CellConfig, obs: &[Observation]) -> Result<CameraFit, S
     let skipped: Vec<String> = obs
         .iter()
         .enumerate()
-        .filter_map(|(i, o)| o.seen.as_ref().err().map(|e| format!("view {}: {e}", i + 1)))
+        .filter_map(|(i, o)| {
+            o.seen
+                .as_ref()
+                .err()
+                .map(|e| format!("view {}: {e}", i + 1))
+        })
         .collect();
     let too_few = |n: usize, why: &str| {
         format!(
@@ -225,10 +236,7 @@ pub fn fit_camera(cell: &CellConfig, obs: &[Observation]) -> Result<CameraFit, S
             .filter(|(_, u)| **u)
             .flat_map(|((o, w), _)| {
                 let seen = *o.seen.as_ref().expect("used views were seen");
-                probes(&seen)
-                    .zip(probes(w))
-                    .collect::<Vec<_>>()
-                    .into_iter()
+                probes(&seen).zip(probes(w)).collect::<Vec<_>>().into_iter()
             })
             .collect();
         let x = kabsch(&pairs);
@@ -431,7 +439,8 @@ mod tests {
             .iter()
             .map(|v| (camera.inverse() * v.apex).translation.x)
             .collect();
-        let span = xs.iter().cloned().fold(f64::MIN, f64::max) - xs.iter().cloned().fold(f64::MAX, f64::min);
+        let span = xs.iter().cloned().fold(f64::MIN, f64::max)
+            - xs.iter().cloned().fold(f64::MAX, f64::min);
         assert!(span > 0.2, "{span}");
     }
 
@@ -444,7 +453,10 @@ mod tests {
             * UnitQuaternion::from_scaled_axis(Vector3::new(0.01, -0.012, 0.008));
         let mut obs = observe(&cell, &views, &truth);
         // One view 8 mm off (a bad fit the grader did not catch), one not seen.
-        obs[2].seen = obs[2].seen.clone().map(|s| Translation3::new(0.008, 0.0, 0.0) * s);
+        obs[2].seen = obs[2]
+            .seen
+            .clone()
+            .map(|s| Translation3::new(0.008, 0.0, 0.0) * s);
         obs[5].seen = Err("12 points near the expected stamp: out of view or occluded".into());
         let fit = fit_camera(&cell, &obs).unwrap();
         assert!((fit.frame.translation.vector - truth.translation.vector).norm() < 1e-9);
@@ -453,12 +465,19 @@ mod tests {
         assert_eq!(fit.residuals[5], None, "skipped");
         let jig_in_camera = truth.inverse() * Isometry3::translation(0.451, 0.002, -0.001);
         let cal = calibration(&fit, &jig_in_camera, 4e-4, &obs, 1_797_000_000);
-        assert!((Vector3::from(cal.jig_position_mm) - Vector3::new(451.0, 2.0, -1.0)).norm() < 1e-6);
+        assert!(
+            (Vector3::from(cal.jig_position_mm) - Vector3::new(451.0, 2.0, -1.0)).norm() < 1e-6
+        );
         assert_eq!(cal.views_used as usize, views.len() - 2);
         assert!(cal.views[5].note.starts_with("skipped: 12 points"));
         assert!(cal.views[2].note.starts_with("dropped"));
         let drift = Drift::of(&cell, &cal);
-        assert!((drift.camera_mm - (0.004f64.powi(2) + 0.003f64.powi(2) + 0.002f64.powi(2)).sqrt() * 1e3).abs() < 1e-6);
+        assert!(
+            (drift.camera_mm
+                - (0.004f64.powi(2) + 0.003f64.powi(2) + 0.002f64.powi(2)).sqrt() * 1e3)
+                .abs()
+                < 1e-6
+        );
         assert!(!drift.within(&cell));
     }
 

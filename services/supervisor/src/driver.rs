@@ -385,7 +385,11 @@ fn finish_calibration(
         } else {
             Err(RuntimeError::Service(format!(
                 "calibration check: drifted beyond calibration.check_position_mm {} / check_angle_deg {} (camera {:.2} mm, {:.3} deg; jig {:.2} mm): calibrate again",
-                k.check_position_mm, k.check_angle_deg, drift.camera_mm, drift.camera_deg, drift.jig_mm
+                k.check_position_mm,
+                k.check_angle_deg,
+                drift.camera_mm,
+                drift.camera_deg,
+                drift.jig_mm
             )))
         };
     }

@@ -36,7 +36,10 @@ struct Cli {
 }
 
 /// The cell's calibration as a run finds it: a note for the log, or the refusal.
-fn calibration_note(cli: &Cli, cell: &softjig_shared::config::CellConfig) -> Result<String, String> {
+fn calibration_note(
+    cli: &Cli,
+    cell: &softjig_shared::config::CellConfig,
+) -> Result<String, String> {
     let now = softjig_shared::time::unix_secs();
     let refusal = match &cell.calibrated {
         Some(c) => c.data.refusal(&cell.calibration, now).map(|why| {
@@ -117,7 +120,10 @@ fn cycle_options(cli: &Cli) -> Result<CycleOptions, String> {
 fn main() -> ExitCode {
     service::init_logging();
     let cli = Cli::parse();
-    let opts = if matches!(cli.mode, Mode::Cycle | Mode::Calibrate | Mode::CalibrateCheck) {
+    let opts = if matches!(
+        cli.mode,
+        Mode::Cycle | Mode::Calibrate | Mode::CalibrateCheck
+    ) {
         match cycle_options(&cli) {
             Ok(o) => o,
             Err(e) => {

@@ -509,7 +509,11 @@ impl Cycle {
             }
             (Wait::Grade(id, kind), Event::Sighting(g)) if g.request_id == id => {
                 recs.push(self.grade_record(
-                    if kind == GradeKind::Stamp { "stamp view" } else { "jig" },
+                    if kind == GradeKind::Stamp {
+                        "stamp view"
+                    } else {
+                        "jig"
+                    },
                     g.outcome,
                     g.inlier_rmse_m,
                     g.fitness,
@@ -556,9 +560,9 @@ impl Cycle {
                             });
                             None
                         }
-                        (Err(why), _) => {
-                            Some(Outcome::CycleFailed(format!("the jig was not located: {why}")))
-                        }
+                        (Err(why), _) => Some(Outcome::CycleFailed(format!(
+                            "the jig was not located: {why}"
+                        ))),
                         (Ok(_), None) => Some(Outcome::CycleFailed("no camera fit".into())),
                     },
                 }

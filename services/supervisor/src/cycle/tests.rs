@@ -27,6 +27,11 @@ struct Fake {
     /// A planner that answers only once a cycle waits in `RequestPlan`.
     slow_planner: bool,
     pending: Vec<u64>,
+    /// The camera as it really is (calibration sightings), the views it cannot see (from 0).
+    camera: Isometry3<f64>,
+    unseen: Vec<usize>,
+    sightings: usize,
+    last_tcp: Isometry3<f64>,
 }
 
 impl Fake {
@@ -47,6 +52,10 @@ impl Fake {
             requests: Vec::new(),
             slow_planner: false,
             pending: Vec::new(),
+            camera: CellConfig::default().camera_frame(),
+            unseen: Vec::new(),
+            sightings: 0,
+            last_tcp: Isometry3::identity(),
         }
     }
 
@@ -159,6 +168,7 @@ impl Fake {
                             GripperAction::Open => Holding::Nothing,
                             GripperAction::Keep => self.holding,
                         };
+                        self.last_tcp = pose_to_isometry(&m.target);
                         events.push(Event::Robot(RobotState {
                             stamp_ns: 0,
                             tcp: m.target,
@@ -192,6 +202,33 @@ impl Fake {
                             correspondences: 100,
                             limit_m: 0.0044,
                             reason: Text::empty(),
+                        }));
+                    }
+                    Command::Grade(g) if matches!(g.kind, GradeKind::Stamp | GradeKind::Jig) => {
+                        let cell = CellConfig::default();
+                        let n = self.sightings;
+                        self.sightings += 1;
+                        let (seen, outcome) = if g.kind == GradeKind::Stamp {
+                            let apex = self.last_tcp * cell.stamp.tcp_to_apex();
+                            let ok = !self.unseen.contains(&n);
+                            (self.camera.inverse() * apex, ok)
+                        } else {
+                            let jig = Isometry3::translation(0.452, 0.001, 0.0);
+                            (self.camera.inverse() * jig, true)
+                        };
+                        events.push(Event::Sighting(Sighting {
+                            request_id: g.request_id,
+                            kind: g.kind,
+                            outcome: if outcome {
+                                GradeOutcome::Pass
+                            } else {
+                                GradeOutcome::Invalid
+                            },
+                            estimated: isometry_to_pose(&seen, FrameId::Camera),
+                            fitness: 0.9,
+                            inlier_rmse_m: 0.0005,
+                            points: 5000,
+                            reason: Text::new(if outcome { "" } else { "3 points: out of view" }),
                         }));
                     }
                     Command::Grade(g) => {
@@ -429,4 +466,66 @@ fn motion_failures_timeouts_leaks_and_faults_lead_to_the_safe_state() {
     let n = cmds.len();
     c.on(&Event::Tick, 1_000_000, &mut cmds, &mut recs);
     assert_eq!((c.state, cmds.len()), (Safe, n));
+}
+
+#[test]
+fn a_calibration_shows_the_stamp_fits_the_camera_then_finds_the_jig() {
+    let cell = CellConfig::default();
+    let mut f = Fake::new();
+    f.camera = nalgebra::Translation3::new(0.004, -0.003, 0.0)
+        * cell.camera_frame()
+        * nalgebra::UnitQuaternion::from_scaled_axis(nalgebra::Vector3::new(0.01, 0.0, 0.012));
+    f.unseen = vec![3];
+    let mut cycle = Cycle::calibrate(&cell, false).unwrap();
+    let states = f.run(&mut cycle);
+    assert_eq!(
+        states,
+        [
+            ResetMembrane,
+            PickStamp,
+            ShowStamp,
+            ReturnStamp,
+            LocateJig,
+            Done
+        ]
+    );
+    assert_eq!(
+        cycle.ended().map(|e| e.0),
+        Some(true),
+        "{:?}",
+        cycle.ended()
+    );
+    let cal = cycle.calibration.as_ref().unwrap();
+    let made = cal.result.as_ref().unwrap().as_ref().unwrap();
+    assert!(
+        made.camera_frame()
+            .translation
+            .vector
+            .metric_distance(&f.camera.translation.vector)
+            < 1e-9
+    );
+    assert!(made.camera_frame().rotation.angle_to(&f.camera.rotation) < 1e-9);
+    assert!(
+        (nalgebra::Vector3::from(made.jig_position_mm) - nalgebra::Vector3::new(452.0, 1.0, 0.0))
+            .norm()
+            < 1e-6
+    );
+    assert_eq!(made.views_made, 12);
+    assert_eq!(made.views_used, 11, "the unseen view is skipped");
+    assert!(
+        made.views[3].note.contains("out of view"),
+        "{:?}",
+        made.views[3]
+    );
+    assert_eq!(f.holding, Holding::Nothing, "the stamp went back");
+
+    // Too few views seen: a clear failure, nothing made.
+    let mut f = Fake::new();
+    f.unseen = (0..8).collect();
+    let mut cycle = Cycle::calibrate(&cell, false).unwrap();
+    let states = f.run(&mut cycle);
+    assert_eq!(*states.last().unwrap(), Done);
+    let (ok, why) = cycle.ended().unwrap();
+    assert!(!ok);
+    assert!(why.contains("too few good views: 4 of 12"), "{why}");
 }
