@@ -42,12 +42,20 @@ fn shipped_configs_load() {
         let t = Topology::load(&root.join(format!("config/topologies/{name}.toml"))).expect(name);
         let mut with_overrides = t.load_cell(None).expect("the topology's cell config");
         // The sim tolerates a shared machine's scheduling (the control loop's late cycles, the
-        // twin's controller's RTDE stream and program cycle); nothing else differs.
+        // twin's controller's RTDE stream and program cycle); the cell requires a calibration;
+        // nothing else differs.
         let overrun = with_overrides.supervisor.max_overrun_fraction;
         assert_eq!(overrun, if name == "sim" { 0.6 } else { 0.25 }, "{name}");
         let r = &with_overrides.robot;
         let expected = if name == "sim" { (50, 50) } else { (3, 10) };
         assert_eq!((r.stale_periods, r.watchdog_cycles), expected, "{name}");
+        // On hardware a run needs a calibration; the sim runs on the typed poses as well.
+        assert_eq!(
+            with_overrides.calibration.required,
+            name == "cell",
+            "{name}"
+        );
+        with_overrides.calibration.required = cell.calibration.required;
         with_overrides.supervisor.max_overrun_fraction = cell.supervisor.max_overrun_fraction;
         with_overrides.robot.stale_periods = cell.robot.stale_periods;
         with_overrides.robot.watchdog_cycles = cell.robot.watchdog_cycles;

@@ -161,9 +161,9 @@ fn every_catalog_part_runs_a_full_cycle_through_the_real_processes() {
     // On a cell typed 5 mm and 1° off at the camera and 3 mm at the jig, calibrated first.
     let run = run_sim_with("all", "all", &MISTYPED_CELL, true, |_, _| {});
     assert!(
-        run.transitions()
-            .iter()
-            .any(|t| t.1 == "Startup" && t.2.starts_with("calibration of ")),
+        run.records.iter().any(
+            |r| matches!(r, Record::Calibration { note, .. } if note.starts_with("calibration of "))
+        ),
         "the run logs the calibration it runs on"
     );
     let report = runlog::report(&run.records, false);

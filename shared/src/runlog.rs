@@ -26,6 +26,14 @@ pub enum Record {
         /// The seed of the run.
         seed: u64,
     },
+    /// The cell's calibration the run runs on: its date and residuals, "uncalibrated", or a
+    /// refusal accepted with `--accept-calibration`.
+    Calibration {
+        /// Seconds since the run started (0).
+        t_s: f64,
+        /// What the supervisor found.
+        note: String,
+    },
     /// The supervisor entered `state`.
     Transition {
         /// Seconds since the run started.

@@ -76,15 +76,7 @@ pub fn locate_stamp(
             .iter()
             .all(|(n, d)| n.dot(&q.coords) - d <= STAMP_MARGIN)
     });
-    let points = crop.len();
-    if points < MIN_POINTS {
-        return Err(format!(
-            "{points} points near the expected stamp (at least {MIN_POINTS}): out of view or occluded"
-        ));
-    }
-    let mut target = crop.voxel_down_sample(voxel);
-    target.estimate_normals(16, &Point3::origin());
-    let tree = Tree::new(&target.points).ok_or("degenerate crop")?;
+    let (points, target, tree) = prepared(&crop, voxel, "stamp")?;
     let source = model.voxel_down_sample(voxel);
     let best = registration::best_refined(
         &source,
@@ -129,15 +121,7 @@ pub fn locate_jig(
         let q = to_jig * p;
         q.x * q.x + q.y * q.y <= r * r && (-0.015..=top).contains(&q.z)
     });
-    let points = crop.len();
-    if points < MIN_POINTS {
-        return Err(format!(
-            "{points} points near the expected jig (at least {MIN_POINTS}): out of view or occluded"
-        ));
-    }
-    let mut target = crop.voxel_down_sample(voxel);
-    target.estimate_normals(16, &Point3::origin());
-    let tree = Tree::new(&target.points).ok_or("degenerate crop")?;
+    let (points, target, tree) = prepared(&crop, voxel, "jig")?;
     let model = jig_model(jig, 1e-3);
     let source = model.voxel_down_sample(voxel);
     let mut t = *expected;
@@ -148,6 +132,20 @@ pub fn locate_jig(
     // Fitness over the model points the crop can match: the fit's own measure of the seen part.
     let registration = registration::evaluate(&source, &full, 0.0025, &t);
     check(registration, points, expected, "jig", MIN_JIG_FITNESS)
+}
+
+/// The crop as ICP's target: enough points, downsampled, normals toward the camera, a tree.
+fn prepared(crop: &Cloud, voxel: f64, what: &str) -> Result<(usize, Cloud, Tree), String> {
+    let points = crop.len();
+    if points < MIN_POINTS {
+        return Err(format!(
+            "{points} points near the expected {what} (at least {MIN_POINTS}): out of view or occluded"
+        ));
+    }
+    let mut target = crop.voxel_down_sample(voxel);
+    target.estimate_normals(16, &Point3::origin());
+    let tree = Tree::new(&target.points).ok_or("degenerate crop")?;
+    Ok((points, target, tree))
 }
 
 fn check(
@@ -185,20 +183,12 @@ fn icp_translation(
     max_distance: f64,
     init: &Isometry3<f64>,
 ) -> Isometry3<f64> {
-    let normals = target.normals.as_deref().unwrap_or(&[]);
-    let max2 = max_distance * max_distance;
     let mut t = *init;
     for _ in 0..30 {
         let (mut a, mut b, mut n) = (Matrix3::zeros(), Vector3::zeros(), 0);
-        for p in &source.points {
-            let q = t * p;
-            let (j, d2) = tree.nearest(&q);
-            if d2 > max2 || j >= normals.len() {
-                continue;
-            }
-            let nrm = normals[j];
+        for (q, on, nrm) in registration::plane_pairs(source, target, tree, max_distance, t) {
             a += nrm * nrm.transpose();
-            b += nrm * (target.points[j] - q).dot(&nrm);
+            b += nrm * (on - q).dot(&nrm);
             n += 1;
         }
         let Some(step) = (n >= 3)

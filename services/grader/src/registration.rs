@@ -84,6 +84,25 @@ impl Default for IcpCriteria {
     }
 }
 
+/// The point-to-plane correspondences of `source` moved by `t`: each moved point with its
+/// nearest `target` point and that point's normal, within `max_distance` (`target` needs
+/// normals).
+pub fn plane_pairs<'a>(
+    source: &'a Cloud,
+    target: &'a Cloud,
+    tree: &'a Tree,
+    max_distance: f64,
+    t: Isometry3<f64>,
+) -> impl Iterator<Item = (Point3<f64>, Point3<f64>, Vector3<f64>)> + 'a {
+    let normals = target.normals.as_deref().unwrap_or(&[]);
+    let max2 = max_distance * max_distance;
+    source.points.iter().filter_map(move |p| {
+        let q = t * p;
+        let (j, d2) = tree.nearest(&q);
+        (d2 <= max2 && j < normals.len()).then(|| (q, target.points[j], normals[j]))
+    })
+}
+
 /// Point-to-plane ICP of `source` onto `target` (which needs normals), from `init`.
 pub fn icp_point_to_plane(
     source: &Cloud,
@@ -93,24 +112,16 @@ pub fn icp_point_to_plane(
     init: &Isometry3<f64>,
     criteria: &IcpCriteria,
 ) -> RegistrationResult {
-    let normals = target.normals.as_deref().unwrap_or(&[]);
     let mut t = *init;
     let mut last = evaluate(source, tree, max_distance, &t);
-    let max2 = max_distance * max_distance;
     for _ in 0..criteria.max_iterations {
         let mut a = Matrix6::zeros();
         let mut b = Vector6::zeros();
         let mut n = 0;
-        for p in &source.points {
-            let q = t * p;
-            let (j, d2) = tree.nearest(&q);
-            if d2 > max2 || j >= normals.len() {
-                continue;
-            }
-            let nrm = normals[j];
+        for (q, on, nrm) in plane_pairs(source, target, tree, max_distance, t) {
             let c = q.coords.cross(&nrm);
             let row = Vector6::new(c.x, c.y, c.z, nrm.x, nrm.y, nrm.z);
-            let r = (target.points[j] - q).dot(&nrm);
+            let r = (on - q).dot(&nrm);
             a += row * row.transpose();
             b += row * r;
             n += 1;

@@ -330,7 +330,7 @@ pub fn calibration(
         .collect::<Vec<_>>();
     Calibration {
         unix_s,
-        date: utc(unix_s),
+        date: format!("{} UTC", softjig_shared::time::utc(unix_s)),
         camera_position_mm: mm(&fit.frame.translation.vector),
         camera_wxyz: wxyz(&fit.frame.rotation),
         camera_rmse_mm: fit.rmse * 1e3,
@@ -372,27 +372,6 @@ impl Drift {
             && self.jig_mm <= k.check_position_mm
             && self.camera_deg <= k.check_angle_deg
     }
-}
-
-/// `YYYY-MM-DD HH:MM:SS UTC` (civil from days, Howard Hinnant's algorithm).
-pub fn utc(unix_s: u64) -> String {
-    let days = (unix_s / 86_400) as i64;
-    let secs = unix_s % 86_400;
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
-    format!(
-        "{y:04}-{m:02}-{d:02} {:02}:{:02}:{:02} UTC",
-        secs / 3600,
-        secs / 60 % 60,
-        secs % 60
-    )
 }
 
 #[cfg(test)]
@@ -492,12 +471,5 @@ mod tests {
         let e = fit_camera(&cell, &obs).unwrap_err();
         assert!(e.starts_with("too few good views: 3 of 12"), "{e}");
         assert!(e.contains("view 4: out of view"), "{e}");
-    }
-
-    #[test]
-    fn utc_dates() {
-        assert_eq!(utc(0), "1970-01-01 00:00:00 UTC");
-        assert_eq!(utc(1_797_000_000), "2026-12-11 14:40:00 UTC");
-        assert_eq!(utc(1_700_000_000), "2023-11-14 22:13:20 UTC");
     }
 }

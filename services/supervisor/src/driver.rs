@@ -156,14 +156,9 @@ pub fn run_cycles(
         seed: opts.seed,
     });
     if !opts.note.is_empty() {
-        recs.push(Record::Transition {
+        recs.push(Record::Calibration {
             t_s: 0.0,
-            mono_ns: 0,
-            cycle: 0,
-            part: String::new(),
-            state: "Startup".into(),
-            attempt: 0,
-            reason: opts.note.clone(),
+            note: opts.note.clone(),
         });
     }
 
