@@ -81,12 +81,45 @@ pub fn part_config(args: &CommonArgs, what: &What) -> Result<PartConfig, String>
 
 /// Builds and plans one part.
 pub fn plan_part(planner: &Planner, cfg: &PartConfig, lambda: f64) -> Result<Plan, String> {
-    let part = Part::build(cfg, 2.0 * planner.jig.ring_radius).map_err(|e| e.to_string())?;
-    planner.plan(&part, lambda).map_err(|e| e.to_string())
+    plan_part_profiled(planner, cfg, lambda).0
+}
+
+/// [`plan_part`], with where the plan's time went.
+pub fn plan_part_profiled(
+    planner: &Planner,
+    cfg: &PartConfig,
+    lambda: f64,
+) -> (Result<Plan, String>, crate::plan::Profile) {
+    match Part::build(cfg, 2.0 * planner.jig.ring_radius) {
+        Ok(part) => {
+            let (plan, profile) = planner.plan_profiled(&part, lambda);
+            (plan.map_err(|e| e.to_string()), profile)
+        }
+        Err(e) => (Err(e.to_string()), Default::default()),
+    }
+}
+
+/// The profile as a table, for the terminal.
+pub fn profile_table(p: &crate::plan::Profile) -> String {
+    let mut out = format!("{:<20} {:>10}\n", "stage", "ms");
+    for (name, ms) in p.rows() {
+        out.push_str(&format!("{name:<20} {ms:>10.1}\n"));
+    }
+    out.push_str(&format!(
+        "{:<20} {:>10.1}\n({} drops simulated, {:.1} s of simulated time)\n",
+        "total", p.total_ms, p.drops, p.simulated_s
+    ));
+    out
 }
 
 /// `planner plan`.
-pub fn plan(args: &CommonArgs, what: What, lambda: Option<f64>, json: bool) -> Result<(), String> {
+pub fn plan(
+    args: &CommonArgs,
+    what: What,
+    lambda: Option<f64>,
+    json: bool,
+    profile: bool,
+) -> Result<(), String> {
     let (_, cell) = args.load_configs().map_err(|e| e.to_string())?;
     let lambda = lambda.unwrap_or(cell.planner.lambda);
     if !(0.0..=1.0).contains(&lambda) {
@@ -94,7 +127,11 @@ pub fn plan(args: &CommonArgs, what: What, lambda: Option<f64>, json: bool) -> R
     }
     let cfg = part_config(args, &what)?;
     let planner = Planner::new(&cell);
-    let plan = plan_part(&planner, &cfg, lambda)?;
+    let (plan, stages) = plan_part_profiled(&planner, &cfg, lambda);
+    if profile {
+        eprint!("{}", profile_table(&stages));
+    }
+    let plan = plan?;
     // A plan none of whose simulated drops landed is not expected to work: said on stderr in
     // either output mode (the plan is still printed: it is the best the planner found).
     if let Some(c) = plan.drop_check

@@ -48,6 +48,9 @@ enum Command {
         /// Print the plan as JSON (schema in the README).
         #[arg(long)]
         json: bool,
+        /// Print where the plan's time went, per stage, on stderr.
+        #[arg(long)]
+        profile: bool,
     },
     /// Evaluate a given contact set (JSON, metres): {"contacts": [{"point", "normal"}], "com",
     /// "mass_kg", "mu", "torque_scale_m"}; normals point into the part, gravity is −z.
@@ -81,6 +84,7 @@ fn main() -> ExitCode {
             unit,
             lambda,
             json,
+            profile,
         }) => {
             let unit = match unit {
                 Unit::M => LengthUnit::Metre,
@@ -107,7 +111,7 @@ fn main() -> ExitCode {
                     return ExitCode::from(2);
                 }
             };
-            cli::plan(&cli.common, what, lambda, json)
+            cli::plan(&cli.common, what, lambda, json, profile)
         }
         Some(Command::Stability { contacts, json }) => cli::stability(&contacts, json),
     };

@@ -36,6 +36,66 @@ const SHALLOW_CANDIDATES: usize = 4;
 /// its seat, and the rest of its slide would only cost time.
 const DROP_GIVE_UP_M: f64 = 0.02;
 
+/// Where one plan's time went (`planner plan --profile`, `cargo xtask bench planner`): wall
+/// time per stage, ms, and the drop check's work.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Profile {
+    /// The candidate orientations (hull faces, spins, random).
+    pub orientations_ms: f64,
+    /// The cavity-only ("deep") seat of every orientation, settled.
+    pub deep_seats_ms: f64,
+    /// The antipodal grasp candidates, part frame.
+    pub grasps_ms: f64,
+    /// The most promising orientations' seats at every shallower depth.
+    pub shallow_seats_ms: f64,
+    /// The Ferrari-Canny margins of the wrench-capable seats.
+    pub margins_ms: f64,
+    /// The choice per depth, with its tilt checks.
+    pub choose_ms: f64,
+    /// ... of which the tilt checks (re-settles after a tilt).
+    pub tilt_ms: f64,
+    /// Collision-free grasps (N_g) per depth.
+    pub feasible_grasps_ms: f64,
+    /// The drop check.
+    pub drop_check_ms: f64,
+    /// Drops simulated.
+    pub drops: u32,
+    /// Time they simulated, s.
+    pub simulated_s: f64,
+    /// The whole plan.
+    pub total_ms: f64,
+}
+
+impl Profile {
+    /// The stages as (name, ms) rows, in order.
+    pub fn rows(&self) -> [(&'static str, f64); 9] {
+        [
+            ("orientations", self.orientations_ms),
+            ("deep seats", self.deep_seats_ms),
+            ("grasp candidates", self.grasps_ms),
+            ("shallow seats", self.shallow_seats_ms),
+            ("wrench margins", self.margins_ms),
+            ("choice (with tilt)", self.choose_ms),
+            ("  tilt checks", self.tilt_ms),
+            ("feasible grasps", self.feasible_grasps_ms),
+            ("drop check", self.drop_check_ms),
+        ]
+    }
+}
+
+/// A stopwatch over the stages of one plan.
+struct Stages(std::time::Instant);
+
+impl Stages {
+    /// ms since the last lap.
+    fn lap(&mut self) -> f64 {
+        let now = std::time::Instant::now();
+        let ms = (now - self.0).as_secs_f64() * 1e3;
+        self.0 = now;
+        ms
+    }
+}
+
 /// One row of the depth scan.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct ScanRow {
@@ -364,6 +424,7 @@ impl Planner {
         d: f64,
         spp: &Isometry3<f64>,
         k: usize,
+        work: &std::sync::Mutex<(u32, f64)>,
     ) -> u32 {
         let (pc, gr) = (&self.cell.planner, &self.cell.grader);
         let grid = self.jig.jammed(d);
@@ -379,6 +440,10 @@ impl Planner {
                 perturbed(&ddp, sm * 1e-3, sr.to_radians(), &mut rng)
             };
             drop_part(&grid, part, surface, &release, &params, &mut rng).is_ok_and(|out| {
+                if let Ok(mut w) = work.lock() {
+                    w.0 += 1;
+                    w.1 += out.time_s;
+                }
                 let (pe, ae) = part.pose_error(spp, &out.pose);
                 out.settled
                     && pe * 1e3 <= gr.placement_position_mm
@@ -415,6 +480,26 @@ impl Planner {
 
     /// Plans `part` with weight `lambda`.
     pub fn plan(&self, part: &Part, lambda: f64) -> Result<Plan, PlanError> {
+        self.plan_profiled(part, lambda).0
+    }
+
+    /// [`plan`](Self::plan), with where its time went.
+    pub fn plan_profiled(&self, part: &Part, lambda: f64) -> (Result<Plan, PlanError>, Profile) {
+        let started = std::time::Instant::now();
+        let mut profile = Profile::default();
+        let mut stages = Stages(started);
+        let plan = self.plan_stages(part, lambda, &mut profile, &mut stages);
+        profile.total_ms = started.elapsed().as_secs_f64() * 1e3;
+        (plan, profile)
+    }
+
+    fn plan_stages(
+        &self,
+        part: &Part,
+        lambda: f64,
+        profile: &mut Profile,
+        stages: &mut Stages,
+    ) -> Result<Plan, PlanError> {
         let pc = &self.cell.planner;
         let rho = self.rho(part);
         let seatable = Seatable::new(
@@ -431,9 +516,11 @@ impl Planner {
             pc.random_orientations as usize,
             pc.seed,
         );
+        profile.orientations_ms = stages.lap();
         let deep: Vec<Candidate> = self.par_map(&rotations, |r| {
             self.candidate(seat::seat(&self.jig, None, r, &seatable, None), None, rho)
         });
+        profile.deep_seats_ms = stages.lap();
         let mut order: Vec<usize> = (0..deep.len()).collect();
         order.sort_by(|&a, &b| {
             let (ra, rb) = (deep[a].promise(), deep[b].promise());
@@ -446,6 +533,7 @@ impl Planner {
             .trimesh()
             .ok_or_else(|| PlanError::BadMesh(part.id.clone()))?;
         let grasps = grasp::sample(&part.mesh, &shape, &self.gripper, pc);
+        profile.grasps_ms = stages.lap();
 
         let depths = self.depths();
         let tilt = pc.tilt_check_deg.to_radians();
@@ -464,6 +552,7 @@ impl Planner {
             }
             out
         });
+        profile.shallow_seats_ms = stages.lap();
         // Exact margins of every wrench-capable seat, on both cores (choose() reads them).
         let capable: Vec<&Candidate> = deep
             .iter()
@@ -471,6 +560,8 @@ impl Planner {
             .filter(|c| c.inside && c.bound > MARGIN_FLOOR)
             .collect();
         self.par_map(&capable, |c| c.wrench_margin());
+        profile.margins_ms = stages.lap();
+        let tilt_time = std::cell::Cell::new(0.0);
         let chosen: Vec<Option<(&Candidate, Verdict)>> = depths
             .iter()
             .enumerate()
@@ -478,11 +569,16 @@ impl Planner {
                 let valid = deep.iter().filter(|c| c.seat.valid_from_depth <= d);
                 let shallow = sweeps.iter().filter_map(|s| s[k].as_ref());
                 choose(valid.chain(shallow), |c| {
-                    tilt <= 0.0
-                        || seat::returns_after_tilt(&self.jig, c.depth, &seatable, &c.seat, tilt)
+                    let t0 = std::time::Instant::now();
+                    let back = tilt <= 0.0
+                        || seat::returns_after_tilt(&self.jig, c.depth, &seatable, &c.seat, tilt);
+                    tilt_time.set(tilt_time.get() + t0.elapsed().as_secs_f64() * 1e3);
+                    back
                 })
             })
             .collect();
+        profile.choose_ms = stages.lap();
+        profile.tilt_ms = tilt_time.get();
 
         // N_g per depth for the chosen seat.
         let mut feasible: Vec<Vec<Option<usize>>> = Vec::with_capacity(depths.len());
@@ -502,6 +598,7 @@ impl Planner {
             .iter()
             .map(|f| f.iter().filter(|x| x.is_some()).count())
             .collect();
+        profile.feasible_grasps_ms = stages.lap();
 
         let max_n = n_g.iter().copied().max().unwrap_or(0) as f64;
         let max_m = |m: Method| {
@@ -576,8 +673,9 @@ impl Planner {
                 PartSurface::new(part).map_err(|_| PlanError::BadMesh(part.id.clone()))?;
             let trials = pc.drop_check_trials;
             let mut best: Option<(usize, u32)> = None;
+            let work = std::sync::Mutex::new((0, 0.0));
             for &k in order.iter().take(pc.drop_check_depths as usize) {
-                let n = self.drops_landed(part, &surface, depths[k], &spp_at(k), k);
+                let n = self.drops_landed(part, &surface, depths[k], &spp_at(k), k, &work);
                 scan[k].drops_landed = Some(n);
                 if best.is_none_or(|(_, b)| n > b) {
                     best = Some((k, n));
@@ -587,8 +685,10 @@ impl Planner {
                 }
             }
             drop_check = best.map(|(_, landed)| DropCheck { trials, landed });
+            (profile.drops, profile.simulated_s) = work.into_inner().unwrap_or_default();
             best.map(|(k, _)| k)
         };
+        profile.drop_check_ms = stages.lap();
         let Some(k) = best else {
             return Err(PlanError::NoStablePose {
                 part: part.id.clone(),
