@@ -23,17 +23,6 @@ const UNITS_M: f64 = 1e-4;
 
 use softjig_tests::cell;
 
-fn intrinsics(cam: &Camera) -> Intrinsics {
-    Intrinsics {
-        width: cam.width,
-        height: cam.height,
-        fx: cam.fx,
-        fy: cam.fy,
-        ppx: cam.cx,
-        ppy: cam.cy,
-    }
-}
-
 /// One scene as the twin's camera sees it: its Z16 depth image and its own organized cloud,
 /// from the same draws of noise and dropouts.
 fn twin_views(
@@ -104,7 +93,7 @@ fn a_recording_of_the_twin_played_through_the_bridge_grades_as_the_twins_own_clo
     let recording = rs::record(
         &dir,
         "twin.db3",
-        intrinsics(&cam),
+        Intrinsics::from(cell.camera.intrinsics()),
         UNITS_M,
         Stream::Depth,
         &[depth0, depth1],
@@ -280,8 +269,7 @@ fn refused(args: &[std::ffi::OsString], wanted: &[&str]) {
 #[test]
 fn a_missing_library_a_wrong_version_and_bad_recordings_are_named_and_exit_2() {
     let dir = TempDir::new("camerr");
-    let cam = Camera::new(&cell());
-    let k = intrinsics(&cam);
+    let k = Intrinsics::from(cell().camera.intrinsics());
     let frame = vec![5000u16; k.width * k.height];
     let good = rs::record(
         &dir,
@@ -456,8 +444,7 @@ fn camera_list_and_snapshot_go_through_librealsense() {
     );
 
     // A frame of three depths: one inside the range, one nearer than min_depth (400 mm), none.
-    let cam = Camera::new(&cell());
-    let k = intrinsics(&cam);
+    let k = Intrinsics::from(cell().camera.intrinsics());
     let n = k.width * k.height;
     let frame: Vec<u16> = (0..n).map(|i| [6000, 1000, 0][i % 3]).collect();
     let rec = rs::record(&dir, "three.db3", k, UNITS_M, Stream::Depth, &[frame]);

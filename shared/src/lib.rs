@@ -17,7 +17,9 @@
 //! * [`plan_file`]: the plan as `planner plan --json` writes it, read back by the twin's campaign.
 //! * [`realtime`]: scheduling policy, CPU affinity, memory locking for real-time threads.
 //! * [`telemetry`]: the rerun stream of a process (with the `rerun` feature), entity paths.
+//! * [`bench`]: the benchmark binaries' arguments (`--json FILE`).
 
+pub mod bench;
 pub mod config;
 pub mod convert;
 pub mod ipc;

@@ -111,6 +111,19 @@ pub struct Intrinsics {
     pub ppy: f64,
 }
 
+impl From<softjig_shared::CameraIntrinsics> for Intrinsics {
+    fn from(k: softjig_shared::CameraIntrinsics) -> Self {
+        Self {
+            width: k.width as usize,
+            height: k.height as usize,
+            fx: k.fx,
+            fy: k.fy,
+            ppx: k.cx,
+            ppy: k.cy,
+        }
+    }
+}
+
 /// Records `frames` (row-major pixels) into `dir/name` (a `.db3`) through librealsense's
 /// software device and recorder, at 30 Hz; `units_m` is the depth stream's depth units.
 pub fn record(

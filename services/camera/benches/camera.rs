@@ -116,11 +116,7 @@ fn measure(
 }
 
 fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    let json = args
-        .iter()
-        .position(|a| a == "--json")
-        .and_then(|i| args.get(i + 1).cloned());
+    let json = softjig_shared::bench::json_path();
     let root = xtask::paths::workspace_root();
     let cell = CellConfig::load(&root.join("config/cell.toml")).expect("cell.toml");
     let instance = format!("benchcam{}", std::process::id());
@@ -182,14 +178,7 @@ fn main() {
             (0..n).map(|k| e.z16(&image, k, units)).collect()
         })
         .collect();
-    let k = xtask::realsense::Intrinsics {
-        width: cam.width,
-        height: cam.height,
-        fx: cam.fx,
-        fy: cam.fy,
-        ppx: cam.cx,
-        ppy: cam.cy,
-    };
+    let k = xtask::realsense::Intrinsics::from(cell.camera.intrinsics());
     let file = xtask::realsense::record(
         &dir,
         "twin.db3",

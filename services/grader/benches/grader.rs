@@ -14,11 +14,7 @@ use softjig_shared::*;
 use std::time::Instant;
 
 fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    let json = args
-        .iter()
-        .position(|a| a == "--json")
-        .and_then(|i| args.get(i + 1).cloned());
+    let json = softjig_shared::bench::json_path();
     let model = CavityModel {
         corner_angle: 90f64.to_radians(),
         depth: 0.02,

@@ -11,11 +11,7 @@ use std::path::Path;
 use std::time::Instant;
 
 fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    let json = args
-        .iter()
-        .position(|a| a == "--json")
-        .and_then(|i| args.get(i + 1).cloned());
+    let json = softjig_shared::bench::json_path();
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let cell = CellConfig::load(&root.join("config/cell.toml")).expect("config/cell.toml");
     let catalog = PartCatalog::load_dir(&root.join("config/parts")).expect("config/parts");

@@ -430,6 +430,7 @@ impl Planner {
         let grid = self.jig.jammed(d);
         let mut params = DropParams::from_config(&self.cell, WhatIf::None);
         params.give_up_m = DROP_GIVE_UP_M;
+        params.dt = pc.drop_check_step_ms * 1e-3;
         let ddp = Translation3::new(0.0, 0.0, 2.0 * d) * spp;
         let drop = |trial: u32| {
             let mut rng = Rng::new(pc.seed ^ ((k as u64) << 32) ^ u64::from(trial));

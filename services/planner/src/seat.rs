@@ -179,8 +179,8 @@ pub fn seat(
 ) -> Seat {
     let (fine, coarse, com) = (&part.fine, &part.coarse, &part.com);
     let d = depth.unwrap_or(f64::INFINITY);
-    let rc: Vec<Vector3<f64>> = coarse.iter().map(|p| r * p.coords).collect();
-    let rf: Vec<Vector3<f64>> = fine.iter().map(|p| r * p.coords).collect();
+    let rc = by_height(coarse.iter().map(|p| r * p.coords).collect());
+    let rf = by_height(fine.iter().map(|p| r * p.coords).collect());
     let lift = |pts: &[Vector3<f64>], tx: f64, ty: f64| lift_clear(jig, d, pts, tx, ty);
     let (mut tx, mut ty, step) = match start {
         Some(t) => (t.x, t.y, 0.5e-3),
@@ -211,9 +211,13 @@ pub fn seat(
         };
     (tx, ty) = compass(&rc, (tx, ty), step, 0.05e-3);
     let tz0 = lift(&rc, tx, ty).max(lift(&rf, tx, ty));
+    // No point lies above the surface's bound: what is 2 mm above it is not near (no lookup).
+    let top = jig.surface_cf_bound(d);
     let near: Vec<Vector3<f64>> = rf
         .iter()
-        .filter(|p| p.z + tz0 - jig.surface_cf(d, p.x + tx, p.y + ty).0 < 2e-3)
+        .filter(|p| {
+            p.z + tz0 < top + 2e-3 && p.z + tz0 - jig.surface_cf(d, p.x + tx, p.y + ty).0 < 2e-3
+        })
         .copied()
         .collect();
     (tx, ty) = compass(&near, (tx, ty), 0.1e-3, 0.002e-3);
@@ -228,7 +232,7 @@ pub fn seat(
             .iter()
             .filter(|p| {
                 let q = r * p.coords + t;
-                q.z - jig.surface_cf(d, q.x, q.y).0 < 1.5e-3
+                q.z < top + 1.5e-3 && q.z - jig.surface_cf(d, q.x, q.y).0 < 1.5e-3
             })
             .copied()
             .collect()
@@ -253,11 +257,25 @@ pub fn seat(
 }
 
 /// The height at which the rotated points `pts`, shifted by (`tx`, `ty`), just clear the
-/// jig's surface at depth `d`: the part's vertical translation when it rests on it.
+/// jig's surface at depth `d`: the part's vertical translation when it rests on it. `pts` are
+/// sorted by z, lowest first: once a point's height above the surface's bound exceeds the
+/// best lift so far, no later point can lift more, and the rest are not looked up.
 fn lift_clear(jig: &Jig, d: f64, pts: &[Vector3<f64>], tx: f64, ty: f64) -> f64 {
-    pts.iter()
-        .map(|p| jig.surface_cf(d, p.x + tx, p.y + ty).0 - p.z)
-        .fold(f64::NEG_INFINITY, f64::max)
+    let top = jig.surface_cf_bound(d);
+    let mut best = f64::NEG_INFINITY;
+    for p in pts {
+        if top - p.z <= best {
+            break;
+        }
+        best = best.max(jig.surface_cf(d, p.x + tx, p.y + ty).0 - p.z);
+    }
+    best
+}
+
+/// Points sorted by z, lowest first (what [`lift_clear`] takes).
+fn by_height(mut pts: Vec<Vector3<f64>>) -> Vec<Vector3<f64>> {
+    pts.sort_by(|a, b| a.z.total_cmp(&b.z));
+    pts
 }
 
 /// The seat at pose (`r`, `t`) lifted clear of the fine and the `extra` samples, its contacts
@@ -278,12 +296,20 @@ fn finish(
         .chain(extra)
         .map(|p| r * p.coords)
         .collect();
-    let t = Vector3::new(t.x, t.y, lift_clear(jig, d, &rf, t.x, t.y));
+    let t = Vector3::new(
+        t.x,
+        t.y,
+        lift_clear(jig, d, &by_height(rf.clone()), t.x, t.y),
+    );
     let tolerance = part.tolerance;
+    let top = jig.surface_cf_bound(d);
     let mut touching: Vec<SeatContact> = rf
         .iter()
         .filter_map(|p| {
             let q = p + t;
+            if q.z - top > tolerance * 3.0 {
+                return None; // above the whole surface: no lookup
+            }
             let (h, kind) = jig.surface_cf(d, q.x, q.y);
             // The gap along the surface normal, not the vertical (faces are steep).
             if q.z - h > tolerance * 3.0 {
@@ -352,6 +378,7 @@ pub fn settle(
     let kappa = 1.0 / SETTLE_SINK;
     // Rotations are scaled by the part's radius so that all six coordinates are in metres.
     let rho = pts.iter().map(|p| (p - com).norm()).fold(1e-3, f64::max);
+    let top = jig.surface_cf_bound(d);
     // Energy, gradient and Gauss–Newton Hessian at a pose.
     let eval = |r: &UnitQuaternion<f64>, t: &Vector3<f64>, full: bool| {
         let c = r * com.coords + t;
@@ -360,6 +387,10 @@ pub fn settle(
         let mut h = nalgebra::Matrix6::<f64>::zeros();
         for p in pts {
             let q = r * p.coords + t;
+            // Above every point of the surface (the part's upper side): no lookup.
+            if q.z >= top {
+                continue;
+            }
             let gap = q.z - jig.surface_cf(d, q.x, q.y).0;
             if gap >= 0.0 {
                 continue;
@@ -429,6 +460,7 @@ pub fn returns_after_tilt(
     tilt: f64,
 ) -> bool {
     let d = depth.unwrap_or(f64::INFINITY);
+    let top = jig.surface_cf_bound(d);
     (0..6).all(|k| {
         let th = std::f64::consts::TAU * k as f64 / 6.0;
         let axis = Unit::new_normalize(Vector3::new(th.cos(), th.sin(), 0.0));
@@ -439,7 +471,12 @@ pub fn returns_after_tilt(
             .iter()
             .map(|p| {
                 let q = r * p.coords + t;
-                jig.surface_cf(d, q.x, q.y).0 - q.z
+                // Above the whole surface: it lifts nothing (no lookup).
+                if q.z >= top {
+                    0.0
+                } else {
+                    jig.surface_cf(d, q.x, q.y).0 - q.z
+                }
             })
             .fold(0.0, f64::max);
         t.z += lift;
@@ -647,6 +684,35 @@ mod tests {
         for p in &pts {
             let q = p.coords + s.translation;
             assert!(q.z >= jig.surface_cf(0.005, q.x, q.y).0 - 1e-9);
+        }
+    }
+
+    #[test]
+    fn the_bounded_lift_is_the_brute_force_one_and_the_bound_holds() {
+        let cell = CellConfig::default();
+        let jig = Jig::from_config(&cell, 1e-3);
+        let mut rng = softjig_shared::rng::Rng::new(3);
+        for d in [0.008, 0.02, f64::INFINITY] {
+            let top = jig.surface_cf_bound(d);
+            let pts: Vec<Vector3<f64>> = (0..400)
+                .map(|_| {
+                    Vector3::new(
+                        0.05 * (rng.uniform() - 0.5),
+                        0.05 * (rng.uniform() - 0.5),
+                        0.06 * rng.uniform() - 0.01,
+                    )
+                })
+                .collect();
+            for (tx, ty) in [(0.0, 0.0), (0.004, -0.002), (0.03, 0.01)] {
+                let brute = pts
+                    .iter()
+                    .map(|p| jig.surface_cf(d, p.x + tx, p.y + ty).0 - p.z)
+                    .fold(f64::NEG_INFINITY, f64::max);
+                assert_eq!(lift_clear(&jig, d, &by_height(pts.clone()), tx, ty), brute);
+                for p in &pts {
+                    assert!(jig.surface_cf(d, p.x + tx, p.y + ty).0 <= top);
+                }
+            }
         }
     }
 }

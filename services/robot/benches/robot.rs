@@ -38,11 +38,7 @@ fn row(name: &str, h: &Histogram) -> serde_json::Value {
 }
 
 fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    let json = args
-        .iter()
-        .position(|a| a == "--json")
-        .and_then(|i| args.get(i + 1).cloned());
+    let json = softjig_shared::bench::json_path();
     let seconds = 10.0;
     let any = "127.0.0.1:0".parse().expect("addr");
     let mut cell = CellConfig::default();

@@ -143,7 +143,7 @@ fn world_thread(
     use iceoryx2::prelude::*;
     use softjig_shared::ipc::{self, Ipc, Pub, Sub};
     use softjig_shared::topics::{Plans, SupervisorStates};
-    use softjig_shared::{CameraIntrinsics, CloudHeader, FrameId, Holding};
+    use softjig_shared::{CloudHeader, FrameId, Holding};
     let node = ipc::node(instance, SERVICE, false)?;
     let clouds = Pub::open_clouds(&node)?;
     let plans = Sub::<Plans>::open(&node)?;
@@ -270,14 +270,7 @@ fn world_thread(
                     &cam.believed,
                     FrameId::World,
                 ),
-                intrinsics: CameraIntrinsics {
-                    width: c.width_px,
-                    height: c.height_px,
-                    fx: c.fx_px,
-                    fy: c.fy_px,
-                    cx: c.cx_px,
-                    cy: c.cy_px,
-                },
+                intrinsics: c.intrinsics(),
                 num_points: 0,
             },
         )?;

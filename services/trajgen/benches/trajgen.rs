@@ -197,10 +197,7 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let json_path = args
-        .iter()
-        .position(|a| a == "--json")
-        .and_then(|i| args.get(i + 1).cloned());
+    let json_path = softjig_shared::bench::json_path();
     let seconds: u64 = args
         .iter()
         .position(|a| a == "--seconds")

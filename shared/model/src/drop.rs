@@ -281,7 +281,13 @@ pub fn drop_part(
         let mut tau = Vector3::zeros();
         let mut touching = false;
         if b.x.z - surface.radius < top {
+            let rz = r.matrix().row(2).transpose();
             for (patch, s) in surface.patches.iter().zip(stick.iter_mut()) {
+                // Above the jig's highest point (the part's upper side): no lookup, no normal.
+                if b.x.z + rz.dot(&patch.p) >= top {
+                    *s = Vector3::zeros();
+                    continue;
+                }
                 let rp = r * patch.p;
                 let pw = b.x + rp;
                 // Above the surface (most patches, most steps): no normal needed.

@@ -168,6 +168,7 @@ impl Grid {
     }
 
     /// Bilinear interpolation.
+    #[inline]
     pub fn at(&self, x: f64, y: f64) -> f64 {
         let last = (self.n - 1) as f64;
         let fx = ((x + self.half) / self.step).clamp(0.0, last);
@@ -219,6 +220,8 @@ pub struct Jig {
     pub stamp: Stamp,
     /// The stamp's lower surface in C_f, tabulated.
     pub stamp_grid: Grid,
+    /// The highest node of `stamp_grid`, m: with `d`, the bound of [`Jig::surface_cf`].
+    stamp_top: f64,
 }
 
 impl Jig {
@@ -233,7 +236,9 @@ impl Jig {
         );
         let half = ra + 5e-3;
         let stamp_grid = Grid::tabulate(half, grid_step, |x, y| stamp.lower_surface(x, y));
+        let stamp_top = stamp_grid.z.iter().copied().fold(f64::MIN, f64::max);
         Self {
+            stamp_top,
             dome_radius: rd,
             ring_radius: ra,
             dome_top: rd - (rd * rd - ra * ra).max(0.0).sqrt(),
@@ -244,6 +249,7 @@ impl Jig {
     }
 
     /// The undisturbed membrane (or the ring plane outside it), jig frame, m.
+    #[inline]
     pub fn dome(&self, x: f64, y: f64) -> f64 {
         let r2 = x * x + y * y;
         if r2 >= self.ring_radius * self.ring_radius {
@@ -259,6 +265,7 @@ impl Jig {
 
     /// The jammed surface after stamping to depth `d`, in C_f coordinates, and which surface
     /// it is. `d = ∞` gives the stamp's own lower surface.
+    #[inline]
     pub fn surface_cf(&self, d: f64, x: f64, y: f64) -> (f64, SurfaceKind) {
         let cavity = self.stamp_grid.at(x, y);
         let membrane = self.dome(x, y) - self.dome_top + d;
@@ -267,6 +274,14 @@ impl Jig {
         } else {
             (membrane, SurfaceKind::Membrane)
         }
+    }
+
+    /// No point of the jammed surface at depth `d` (C_f) lies higher than this, m: the membrane
+    /// is at most `d` above C_f (the dome's top), the cavity at most the stamp grid's top (and
+    /// a nanometre for rounding). A point above it needs no lookup.
+    #[inline]
+    pub fn surface_cf_bound(&self, d: f64) -> f64 {
+        d.min(self.stamp_top) + 1e-9
     }
 
     /// The jammed surface after an ideal stamping to depth `d`, jig frame, m, on the stamp
@@ -279,6 +294,7 @@ impl Jig {
     }
 
     /// The surface's upward unit normal at (x, y) in C_f (central differences).
+    #[inline]
     pub fn normal_cf(&self, d: f64, x: f64, y: f64) -> Vector3<f64> {
         let e = 0.25e-3;
         let dx = (self.surface_cf(d, x + e, y).0 - self.surface_cf(d, x - e, y).0) / (2.0 * e);

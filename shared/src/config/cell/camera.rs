@@ -171,6 +171,18 @@ impl CameraConfig {
         Ok(())
     }
 
+    /// The configured intrinsics as a cloud header carries them.
+    pub fn intrinsics(&self) -> crate::CameraIntrinsics {
+        crate::CameraIntrinsics {
+            width: self.width_px,
+            height: self.height_px,
+            fx: self.fx_px,
+            fy: self.fy_px,
+            cx: self.cx_px,
+            cy: self.cy_px,
+        }
+    }
+
     /// The camera's optical frame (z along the view, x right, y down) in the world, m: at
     /// `position_mm`, looking at `look_at_mm`, its x axis horizontal. The header of every cloud
     /// carries it; the twin renders from it.

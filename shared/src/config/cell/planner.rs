@@ -46,6 +46,10 @@ pub struct PlannerConfig {
     pub drop_check_sigma_mm: f64,
     /// ... and orientation sigma, deg.
     pub drop_check_sigma_deg: f64,
+    /// The time step of the check's drops, ms (the twin's is `twin.physics_step_ms`): a drop's
+    /// outcome is the same from 0.05 to 0.5 ms, and the check's cost is inversely
+    /// proportional to it.
+    pub drop_check_step_ms: f64,
     /// Seed of every random choice, so a plan is repeatable.
     pub seed: u64,
 }
@@ -70,6 +74,7 @@ impl Default for PlannerConfig {
             drop_check_depths: 6,
             drop_check_sigma_mm: 1.0,
             drop_check_sigma_deg: 2.0,
+            drop_check_step_ms: 0.2,
             seed: 1,
         }
     }
@@ -122,6 +127,12 @@ impl PlannerConfig {
             "planner.drop_check_sigma_deg",
             p.drop_check_sigma_deg,
             "must be in [0, 10] deg",
+        )?;
+        c.that(
+            p.drop_check_step_ms.is_finite() && (0.01..=0.5).contains(&p.drop_check_step_ms),
+            "planner.drop_check_step_ms",
+            p.drop_check_step_ms,
+            "must be in [0.01, 0.5] ms (beyond 0.5 ms the membrane's contact is not resolved)",
         )?;
         c.that(
             p.grid_mm.is_finite() && (0.1..=5.0).contains(&p.grid_mm),
