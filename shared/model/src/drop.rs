@@ -217,13 +217,12 @@ struct Body {
     l: Vector3<f64>,
 }
 
-/// The height field's height and upward unit normal at (x, y).
-fn surface_at(grid: &Grid, x: f64, y: f64) -> (f64, Vector3<f64>) {
-    let h = grid.at(x, y);
+/// The height field's upward unit normal at (x, y) (central differences).
+fn normal_at(grid: &Grid, x: f64, y: f64) -> Vector3<f64> {
     let e = 0.5 * grid.step;
     let hx = (grid.at(x + e, y) - grid.at(x - e, y)) / (2.0 * e);
     let hy = (grid.at(x, y + e) - grid.at(x, y - e)) / (2.0 * e);
-    (h, Vector3::new(-hx, -hy, 1.0).normalize())
+    Vector3::new(-hx, -hy, 1.0).normalize()
 }
 
 /// Drops `part` (its patches `surface`, from [`PartSurface::new`]) at rest from `release` (part
@@ -291,11 +290,12 @@ pub fn drop_part(
                 let rp = r * patch.p;
                 let pw = b.x + rp;
                 // Above the surface (most patches, most steps): no normal needed.
-                if pw.z >= grid.at(pw.x, pw.y) {
+                let h = grid.at(pw.x, pw.y);
+                if pw.z >= h {
                     *s = Vector3::zeros();
                     continue;
                 }
-                let (h, n) = surface_at(grid, pw.x, pw.y);
+                let n = normal_at(grid, pw.x, pw.y);
                 let depth = (h - pw.z) * n.z;
                 touching = true;
                 let vp = v + w.cross(&rp);
