@@ -80,7 +80,17 @@ fn calibration_recovers_the_twins_true_cell_and_its_check_sees_a_moved_camera() 
         "a drifted camera must fail the check:\n{sv}"
     );
     assert!(sv.contains("drifted beyond"), "{sv}");
-    assert!(sv.contains("camera moved 3.0"), "{sv}");
+    // The drift it reports is the 3 mm the camera moved (within the fit's noise).
+    let moved_mm: f64 = sv
+        .rsplit("camera moved ")
+        .next()
+        .and_then(|t| t.split(" mm").next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no drift reported:\n{sv}"));
+    assert!(
+        (moved_mm - 3.0).abs() < 0.3,
+        "reported {moved_mm} mm:\n{sv}"
+    );
 
     // Views spread beyond the image: each is skipped with its reason, and too few good views
     // fail the calibration, which writes nothing.
