@@ -41,10 +41,9 @@ pub enum Step {
     Hold(Holding),
     /// A vacuum action, done when the jig reaches its phase.
     Vacuum(VacuumAction),
-    /// Grade the next camera frame.
-    Grade(GradeKind),
-    /// Calibration: locate the stamp or the jig in the next frame, near this pose.
-    Sight(GradeKind, Pose),
+    /// Grade the next camera frame; a calibration sighting (stamp, jig) looks near the pose
+    /// (identity for a grade).
+    Grade(GradeKind, Pose),
     /// Let the dropped part come to rest, ms.
     Dwell(u64),
 }
@@ -733,26 +732,16 @@ impl Cycle {
                 }));
                 (Wait::Vacuum(id, action), sv.vacuum_timeout_ms)
             }
-            Step::Grade(kind) => {
+            Step::Grade(kind, expected) => {
                 let id = self.id();
-                let plan = self.plan.map_or(0, |p| p.request_id);
-                cmds.push(Command::Grade(GradeRequest {
-                    request_id: id,
-                    plan_request_id: plan,
-                    kind,
-                    expected: Pose::identity(FrameId::World),
-                }));
-                (Wait::Grade(id, kind), sv.grade_timeout_ms)
-            }
-            Step::Sight(kind, expected) => {
-                let id = self.id();
+                // A sighting keeps the arm's pose it was asked at.
                 let tcp = self.robot.map(|r| pose_to_isometry(&r.tcp));
                 if let Some(cal) = self.calibration.as_mut() {
                     cal.pending_tcp = tcp;
                 }
                 cmds.push(Command::Grade(GradeRequest {
                     request_id: id,
-                    plan_request_id: 0,
+                    plan_request_id: self.plan.map_or(0, |p| p.request_id),
                     kind,
                     expected,
                 }));

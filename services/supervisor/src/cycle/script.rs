@@ -7,7 +7,8 @@ use crate::moves::{self, MoveSpeeds, Waypoint};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use softjig_shared::convert::{isometry_to_pose, mm_to_m, pose_to_isometry, vec3};
 use softjig_shared::{
-    CellState, FrameId, GradeKind, GripperAction, GripperCommand, Holding, Segment, VacuumAction,
+    CellState, FrameId, GradeKind, GripperAction, GripperCommand, Holding, Pose, Segment,
+    VacuumAction,
 };
 
 impl Cycle {
@@ -96,7 +97,7 @@ impl Cycle {
                         [
                             mv(Segment::Transfer, v.tcp, keep, 0.0, speeds.free),
                             Step::Dwell(settle),
-                            Step::Sight(
+                            Step::Grade(
                                 GradeKind::Stamp,
                                 isometry_to_pose(&v.apex, FrameId::World),
                             ),
@@ -112,7 +113,7 @@ impl Cycle {
                     .and_then(|c| c.fit.as_ref())
                     .ok_or("no camera fit")?;
                 let jig = fit.frame.inverse() * self.world(&Isometry3::identity());
-                return Ok(vec![Step::Sight(
+                return Ok(vec![Step::Grade(
                     GradeKind::Jig,
                     isometry_to_pose(&jig, FrameId::Camera),
                 )]);
@@ -153,7 +154,10 @@ impl Cycle {
             RetractStamp => std::iter::once(Step::Move(stamp[3]))
                 .chain(return_stamp)
                 .collect(),
-            GradeCavity => vec![Step::Grade(GradeKind::Cavity)],
+            GradeCavity => vec![Step::Grade(
+                GradeKind::Cavity,
+                Pose::identity(FrameId::World),
+            )],
             PickPart => {
                 // Fresh: the feeder holds the part's frame at the pick station, SPP-oriented;
                 // a re-pick: where the grader saw it.
@@ -173,7 +177,10 @@ impl Cycle {
                 mv(Segment::Retract, drop[0].tcp, keep, 0.0, speeds.free),
                 Step::Dwell(sv.settle_ms),
             ],
-            GradePlacement => vec![Step::Grade(GradeKind::Placement)],
+            GradePlacement => vec![Step::Grade(
+                GradeKind::Placement,
+                Pose::identity(FrameId::World),
+            )],
             Regrasp => grasp(self.world(&regrasp), open, Holding::Part),
             HandOff => {
                 let at = Isometry3::from_parts(
