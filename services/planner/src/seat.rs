@@ -375,42 +375,12 @@ pub fn settle(
     r: &UnitQuaternion<f64>,
     t: &Vector3<f64>,
 ) -> (UnitQuaternion<f64>, Vector3<f64>) {
-    let kappa = 1.0 / SETTLE_SINK;
-    // Rotations are scaled by the part's radius so that all six coordinates are in metres.
-    let rho = pts.iter().map(|p| (p - com).norm()).fold(1e-3, f64::max);
-    let top = jig.surface_cf_bound(d);
-    // Energy, gradient and Gauss–Newton Hessian at a pose.
-    let eval = |r: &UnitQuaternion<f64>, t: &Vector3<f64>, full: bool| {
-        let c = r * com.coords + t;
-        let mut u = c.z;
-        let mut g = nalgebra::Vector6::new(0.0, 0.0, 1.0, 0.0, 0.0, 0.0);
-        let mut h = nalgebra::Matrix6::<f64>::zeros();
-        for p in pts {
-            let q = r * p.coords + t;
-            // Above every point of the surface (the part's upper side): no lookup.
-            if q.z >= top {
-                continue;
-            }
-            let gap = q.z - jig.surface_cf(d, q.x, q.y).0;
-            if gap >= 0.0 {
-                continue;
-            }
-            let n = jig.normal_cf(d, q.x, q.y);
-            let pen = -gap * n.z;
-            u += 0.5 * kappa * pen * pen;
-            if full {
-                let arm = (q - c).cross(&n) / rho;
-                let j = nalgebra::Vector6::new(n.x, n.y, n.z, arm.x, arm.y, arm.z);
-                g -= j * (kappa * pen);
-                h += j * j.transpose() * kappa;
-            }
-        }
-        (u, g, h)
-    };
+    let mut energy = Energy::new(jig, d, pts, com);
+    let rho = energy.rho;
     let (mut r, mut t) = (*r, *t);
+    let (mut u0, mut g, mut h) = energy.eval(&r, &t);
     let mut damping = 1.0;
     for _ in 0..400 {
-        let (u0, g, h) = eval(&r, &t, true);
         let mut accepted = false;
         while damping < 1e12 {
             let a = h + nalgebra::Matrix6::identity() * damping;
@@ -426,8 +396,10 @@ pub fn settle(
             let w = Vector3::new(step[3], step[4], step[5]) / rho;
             let r1 = UnitQuaternion::from_scaled_axis(w) * r;
             let t1 = c + Vector3::new(step[0], step[1], step[2]) - r1 * com.coords;
-            if eval(&r1, &t1, false).0 < u0 {
-                (r, t, accepted) = (r1, t1, true);
+            // A trial's gradient and Hessian are the next iteration's when it is accepted.
+            let (u1, g1, h1) = energy.eval(&r1, &t1);
+            if u1 < u0 {
+                (r, t, u0, g, h, accepted) = (r1, t1, u1, g1, h1, true);
                 damping = (damping * 0.3).max(1e-6);
                 if step.norm() < 1e-8 {
                     return (r, t);
@@ -441,6 +413,117 @@ pub fn settle(
         }
     }
     (r, t)
+}
+
+/// How far the part may move from where [`Energy`]'s active set was taken before it is taken
+/// again, m.
+const ACTIVE_BUDGET: f64 = 1.5e-3;
+
+/// The settle's energy U = z_com + Σ κ pᵢ² / 2 over the samples `pts`, with its gradient and
+/// Gauss–Newton Hessian in the six motions about the COM (rotations scaled by `rho`, so all six
+/// are in metres).
+///
+/// Only the samples that can touch are looked up: where the active set was taken (the
+/// reference pose), every sample farther above the surface than `(1 + slope)·ACTIVE_BUDGET`
+/// stays clear of it for any pose whose points have moved at most `ACTIVE_BUDGET` (the
+/// surface's slope bounds how much its height changes under a moving point; the COM's move
+/// plus the turn's chord at `rho` bounds how far any point moves). Beyond that the set is
+/// taken again. The sums run over the samples in their order either way, so U and its
+/// derivatives are bit for bit those of the full sum.
+struct Energy<'a> {
+    jig: &'a Jig,
+    d: f64,
+    pts: &'a [Point3<f64>],
+    com: Point3<f64>,
+    /// The largest distance of a sample from the COM (at least 1 mm), m.
+    rho: f64,
+    kappa: f64,
+    /// The surface's bound at `d` ([`Jig::surface_cf_bound`]).
+    top: f64,
+    /// The gap beyond which a sample is not in the active set, m.
+    band: f64,
+    /// The reference pose: rotation and COM; None before the first evaluation.
+    reference: Option<(UnitQuaternion<f64>, Vector3<f64>)>,
+    /// Indices of the samples that may touch while the pose stays within the budget.
+    active: Vec<u32>,
+}
+
+type Derivatives = (f64, nalgebra::Vector6<f64>, nalgebra::Matrix6<f64>);
+
+impl<'a> Energy<'a> {
+    fn new(jig: &'a Jig, d: f64, pts: &'a [Point3<f64>], com: &Point3<f64>) -> Self {
+        Self {
+            jig,
+            d,
+            pts,
+            com: *com,
+            rho: pts.iter().map(|p| (p - com).norm()).fold(1e-3, f64::max),
+            kappa: 1.0 / SETTLE_SINK,
+            top: jig.surface_cf_bound(d),
+            band: (1.0 + jig.surface_slope()) * ACTIVE_BUDGET + 1e-9,
+            reference: None,
+            active: Vec::with_capacity(pts.len()),
+        }
+    }
+
+    /// U, its gradient and its Hessian at the pose (`r`, `t`).
+    fn eval(&mut self, r: &UnitQuaternion<f64>, t: &Vector3<f64>) -> Derivatives {
+        let c = r * self.com.coords + t;
+        let within = self.reference.is_some_and(|(r0, c0)| {
+            let chord = 2.0 * (0.5 * r.angle_to(&r0)).sin() * self.rho;
+            (c - c0).norm() + chord <= ACTIVE_BUDGET
+        });
+        let mut out = (
+            c.z,
+            nalgebra::Vector6::new(0.0, 0.0, 1.0, 0.0, 0.0, 0.0),
+            nalgebra::Matrix6::<f64>::zeros(),
+        );
+        if within {
+            for &i in &self.active {
+                let p = self.pts[i as usize];
+                let q = r * p.coords + t;
+                if q.z < self.top {
+                    let h = self.jig.surface_cf(self.d, q.x, q.y).0;
+                    self.add(&mut out, &q, &c, h);
+                }
+            }
+        } else {
+            self.active.clear();
+            self.reference = Some((*r, c));
+            for (i, p) in self.pts.iter().enumerate() {
+                let q = r * p.coords + t;
+                // Above every point of the surface (the part's upper side): no lookup.
+                if q.z >= self.top {
+                    if q.z - self.top <= self.band {
+                        self.active.push(i as u32);
+                    }
+                    continue;
+                }
+                let h = self.jig.surface_cf(self.d, q.x, q.y).0;
+                if q.z - h <= self.band {
+                    self.active.push(i as u32);
+                }
+                self.add(&mut out, &q, &c, h);
+            }
+        }
+        out
+    }
+
+    /// Adds the penalty of the sample at `q` (C_f) over the surface's height `h` there.
+    #[inline]
+    fn add(&self, (u, g, hess): &mut Derivatives, q: &Vector3<f64>, c: &Vector3<f64>, h: f64) {
+        let gap = q.z - h;
+        if gap >= 0.0 {
+            return;
+        }
+        let n = self.jig.normal_cf(self.d, q.x, q.y);
+        let pen = -gap * n.z;
+        *u += 0.5 * self.kappa * pen * pen;
+        let arm = (q - c).cross(&n) / self.rho;
+        let j = nalgebra::Vector6::new(n.x, n.y, n.z, arm.x, arm.y, arm.z);
+        *g -= j * (self.kappa * pen);
+        *hess += j * j.transpose() * self.kappa;
+    }
 }
 
 /// How far the COM may end from the seat's for the part to count as back in it, m.
@@ -666,6 +749,35 @@ mod tests {
             &upright,
             15f64.to_radians()
         ));
+    }
+
+    /// The energy over its active set is bit for bit the full sum, for poses within the
+    /// budget of the reference and beyond it.
+    #[test]
+    fn the_active_set_energy_is_the_full_energy() {
+        let (jig, part, best) = cube_in_corner();
+        let seat = seat(&jig, None, &best, &part, None);
+        let mut rng = softjig_shared::rng::Rng::new(5);
+        for d in [f64::INFINITY, 0.012] {
+            let mut energy = Energy::new(&jig, d, &part.fine, &part.com);
+            let mut pose = (seat.rotation, seat.translation);
+            let mut reused = 0;
+            for _ in 0..200 {
+                let turn = Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 2e-3;
+                let shift = Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 0.3e-3;
+                pose = (
+                    UnitQuaternion::from_scaled_axis(turn) * pose.0,
+                    pose.1 + shift,
+                );
+                let before = energy.active.len();
+                let fast = energy.eval(&pose.0, &pose.1);
+                reused += usize::from(energy.active.len() == before);
+                let full = Energy::new(&jig, d, &part.fine, &part.com).eval(&pose.0, &pose.1);
+                assert_eq!(fast, full);
+            }
+            assert!(reused > 50, "the active set was reused {reused} times");
+            assert!(energy.active.len() < part.fine.len());
+        }
     }
 
     #[test]

@@ -111,10 +111,27 @@ struct Patch {
     area: f64,
 }
 
+/// Patches per cluster, at most: a cluster whose bounding sphere clears the surface under it
+/// skips its patches' lookups.
+const CLUSTER: usize = 16;
+
+/// A run of nearby patches, `patches[start..end]`, and the sphere that holds them.
+#[derive(Debug, Clone, Copy)]
+struct Cluster {
+    start: usize,
+    end: usize,
+    /// The sphere's centre relative to the COM, part frame, m.
+    centre: Vector3<f64>,
+    /// Its radius, m.
+    radius: f64,
+}
+
 /// The part's surface as contact patches, built once per part (~10 ms).
 #[derive(Debug, Clone)]
 pub struct PartSurface {
+    /// In cluster order: each cluster is a contiguous run.
     patches: Vec<Patch>,
+    clusters: Vec<Cluster>,
     /// Largest distance of a patch from the COM, m.
     radius: f64,
 }
@@ -177,7 +194,14 @@ impl PartSurface {
             })
             .collect();
         let radius = patches.iter().map(|q| q.p.norm()).fold(0.0, f64::max);
-        Ok(Self { patches, radius })
+        let mut patches = patches;
+        let mut clusters = Vec::new();
+        split(&mut patches, 0, &mut clusters);
+        Ok(Self {
+            patches,
+            clusters,
+            radius,
+        })
     }
 
     /// Number of surface patches.
@@ -189,6 +213,96 @@ impl PartSurface {
     pub fn is_empty(&self) -> bool {
         self.patches.is_empty()
     }
+}
+
+/// Orders `patches` (the run from `offset` of the whole) into clusters of at most [`CLUSTER`]
+/// by halving the run at the median of its box's longest side, and records them.
+fn split(patches: &mut [Patch], offset: usize, out: &mut Vec<Cluster>) {
+    let (mut lo, mut hi) = (
+        Vector3::repeat(f64::INFINITY),
+        Vector3::repeat(f64::NEG_INFINITY),
+    );
+    for q in patches.iter() {
+        lo = lo.inf(&q.p);
+        hi = hi.sup(&q.p);
+    }
+    if patches.len() <= CLUSTER {
+        let centre = (lo + hi) / 2.0;
+        let radius = patches
+            .iter()
+            .map(|q| (q.p - centre).norm())
+            .fold(0.0, f64::max);
+        out.push(Cluster {
+            start: offset,
+            end: offset + patches.len(),
+            centre,
+            radius,
+        });
+        return;
+    }
+    let axis = (hi - lo).imax();
+    let mid = patches.len() / 2;
+    patches.select_nth_unstable_by(mid, |a, b| a.p[axis].total_cmp(&b.p[axis]));
+    let (a, b) = patches.split_at_mut(mid);
+    split(a, offset, out);
+    split(b, offset + mid, out);
+}
+
+/// The highest node of a height field's tiles of `TILE` × `TILE` cells: a bound of the
+/// bilinear surface over any rectangle, read from the few tiles it overlaps.
+#[derive(Debug)]
+struct TileMax {
+    /// Tiles per side.
+    nt: usize,
+    max: Vec<f64>,
+}
+
+/// Cells per tile side.
+const TILE: usize = 4;
+
+impl TileMax {
+    fn new(grid: &Grid) -> Self {
+        let cells = grid.n.saturating_sub(1).max(1);
+        let nt = cells.div_ceil(TILE);
+        let mut max = vec![f64::NEG_INFINITY; nt * nt];
+        for i in 0..grid.n {
+            for j in 0..grid.n {
+                let z = grid.z[i * grid.n + j];
+                // A node bounds every cell it is a corner of, so every tile of those cells.
+                for ti in tiles_of_node(i, cells) {
+                    for tj in tiles_of_node(j, cells) {
+                        let m = &mut max[ti * nt + tj];
+                        *m = m.max(z);
+                    }
+                }
+            }
+        }
+        Self { nt, max }
+    }
+
+    /// The highest the surface gets over [x0, x1] × [y0, y1] (clamped to the grid, as
+    /// [`Grid::at`] is).
+    fn over(&self, grid: &Grid, x0: f64, x1: f64, y0: f64, y1: f64) -> f64 {
+        let tile = |v: f64| {
+            let f = ((v + grid.half) / grid.step).clamp(0.0, (grid.n - 1) as f64);
+            ((f as usize).min(grid.n.saturating_sub(2)) / TILE).min(self.nt - 1)
+        };
+        let (j0, j1, i0, i1) = (tile(x0), tile(x1), tile(y0), tile(y1));
+        let mut m = f64::NEG_INFINITY;
+        for i in i0..=i1 {
+            for j in j0..=j1 {
+                m = m.max(self.max[i * self.nt + j]);
+            }
+        }
+        m
+    }
+}
+
+/// The tiles (along one side) of the cells node `i` is a corner of.
+fn tiles_of_node(i: usize, cells: usize) -> impl Iterator<Item = usize> {
+    let first = i.saturating_sub(1).min(cells - 1) / TILE;
+    let last = i.min(cells - 1) / TILE;
+    first..=last
 }
 
 /// `pose` with a release error: a position error of σ = `sigma_m` along each axis and a turn
@@ -263,6 +377,9 @@ pub fn drop_part(
     };
     // The tangential spring of each patch (its stick displacement), reset when it lifts off.
     let mut stick = vec![Vector3::<f64>::zeros(); surface.patches.len()];
+    // Whether a cluster's springs may be other than zero.
+    let mut sticky = vec![false; surface.clusters.len()];
+    let tiles = TileMax::new(grid);
     let weight = Vector3::new(0.0, 0.0, -9.81 * m);
     let top = grid.z.iter().copied().fold(f64::MIN, f64::max);
     let max_time = 4.0;
@@ -281,41 +398,60 @@ pub fn drop_part(
         let mut touching = false;
         if b.x.z - surface.radius < top {
             let rz = r.matrix().row(2).transpose();
-            for (patch, s) in surface.patches.iter().zip(stick.iter_mut()) {
-                // Above the jig's highest point (the part's upper side): no lookup, no normal.
-                if b.x.z + rz.dot(&patch.p) >= top {
-                    *s = Vector3::zeros();
+            for (cl, sticky) in surface.clusters.iter().zip(sticky.iter_mut()) {
+                // A cluster whose sphere lies above the highest node under it: its patches are
+                // all above the surface (each would find so, with its lookup).
+                let low = b.x.z + rz.dot(&cl.centre) - cl.radius - 1e-9;
+                let clear = low >= top || {
+                    let c = b.x + r * cl.centre;
+                    let w = cl.radius + 1e-9;
+                    low > tiles.over(grid, c.x - w, c.x + w, c.y - w, c.y + w)
+                };
+                let patches = surface.patches[cl.start..cl.end].iter();
+                let springs = &mut stick[cl.start..cl.end];
+                if clear {
+                    if std::mem::take(sticky) {
+                        springs.fill(Vector3::zeros());
+                    }
                     continue;
                 }
-                let rp = r * patch.p;
-                let pw = b.x + rp;
-                // Above the surface (most patches, most steps): no normal needed.
-                let h = grid.at(pw.x, pw.y);
-                if pw.z >= h {
-                    *s = Vector3::zeros();
-                    continue;
+                *sticky = true;
+                for (patch, s) in patches.zip(springs.iter_mut()) {
+                    // Above the jig's highest point (the part's upper side): no lookup, no normal.
+                    if b.x.z + rz.dot(&patch.p) >= top {
+                        *s = Vector3::zeros();
+                        continue;
+                    }
+                    let rp = r * patch.p;
+                    let pw = b.x + rp;
+                    // Above the surface (most patches, most steps): no normal needed.
+                    let h = grid.at(pw.x, pw.y);
+                    if pw.z >= h {
+                        *s = Vector3::zeros();
+                        continue;
+                    }
+                    let n = normal_at(grid, pw.x, pw.y);
+                    let depth = (h - pw.z) * n.z;
+                    touching = true;
+                    let vp = v + w.cross(&rp);
+                    let vn = vp.dot(&n);
+                    let ka = patch.area * k;
+                    let normal = (ka * depth * (1.0 - c * vn)).max(0.0);
+                    let vt = vp - n * vn;
+                    let mut spring = *s + vt * dt;
+                    spring -= n * spring.dot(&n);
+                    let mut ft = -(spring + vt * (c * depth)) * ka;
+                    let limit = friction * normal;
+                    let ft_norm = ft.norm();
+                    if ft_norm > limit {
+                        ft *= limit / ft_norm;
+                        spring = -ft / ka; // slides: the spring keeps what friction holds
+                    }
+                    *s = spring;
+                    let fp = n * normal + ft;
+                    f += fp;
+                    tau += rp.cross(&fp);
                 }
-                let n = normal_at(grid, pw.x, pw.y);
-                let depth = (h - pw.z) * n.z;
-                touching = true;
-                let vp = v + w.cross(&rp);
-                let vn = vp.dot(&n);
-                let ka = patch.area * k;
-                let normal = (ka * depth * (1.0 - c * vn)).max(0.0);
-                let vt = vp - n * vn;
-                let mut spring = *s + vt * dt;
-                spring -= n * spring.dot(&n);
-                let mut ft = -(spring + vt * (c * depth)) * ka;
-                let limit = friction * normal;
-                let ft_norm = ft.norm();
-                if ft_norm > limit {
-                    ft *= limit / ft_norm;
-                    spring = -ft / ka; // slides: the spring keeps what friction holds
-                }
-                *s = spring;
-                let fp = n * normal + ft;
-                f += fp;
-                tau += rp.cross(&fp);
             }
         }
         if touching && impact.is_none() {
@@ -387,6 +523,39 @@ mod tests {
             what_if: WhatIf::None,
             give_up_m: f64::INFINITY,
         }
+    }
+
+    /// The tiles bound the bilinear surface over any rectangle, also beyond the grid, and
+    /// every patch lies in its cluster's sphere.
+    #[test]
+    fn tiles_bound_the_surface_and_clusters_hold_their_patches() {
+        let cell = CellConfig::default();
+        let jig = Jig::from_config(&cell, 1e-3);
+        let grid = jig.jammed(0.02);
+        let tiles = TileMax::new(&grid);
+        let mut rng = Rng::new(11);
+        for _ in 0..2000 {
+            let (x, y) = (0.16 * (rng.uniform() - 0.5), 0.16 * (rng.uniform() - 0.5));
+            let (w, h) = (0.01 * rng.uniform(), 0.01 * rng.uniform());
+            let bound = tiles.over(&grid, x, x + w, y, y + h);
+            for k in 0..25 {
+                let (u, v) = ((k % 5) as f64 / 4.0, (k / 5) as f64 / 4.0);
+                assert!(grid.at(x + u * w, y + v * h) <= bound);
+            }
+        }
+        let part = box_part(0.03, 0.02, 0.01, 0.05);
+        let surface = PartSurface::new(&part).unwrap();
+        assert!(surface.clusters.len() > 1);
+        let mut next = 0;
+        for c in &surface.clusters {
+            assert_eq!(c.start, next, "the clusters tile the patches in order");
+            assert!(c.end - c.start <= CLUSTER && c.end > c.start);
+            next = c.end;
+            for q in &surface.patches[c.start..c.end] {
+                assert!((q.p - c.centre).norm() <= c.radius + 1e-12);
+            }
+        }
+        assert_eq!(next, surface.len());
     }
 
     #[test]

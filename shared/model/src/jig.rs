@@ -179,6 +179,26 @@ impl Grid {
         (1.0 - v) * ((1.0 - u) * z(i, j) + u * z(i, j + 1))
             + v * ((1.0 - u) * z(i + 1, j) + u * z(i + 1, j + 1))
     }
+
+    /// A Lipschitz constant of [`Grid::at`]: the largest gradient of any cell's bilinear
+    /// patch (each partial derivative is a blend of the cell's two edge differences), 0 for a
+    /// grid too small to have a cell. Outside the grid the clamped surface is flatter.
+    pub fn slope(&self) -> f64 {
+        let z = |i: usize, j: usize| self.z[i * self.n + j];
+        let mut worst: f64 = 0.0;
+        for i in 0..self.n.saturating_sub(1) {
+            for j in 0..self.n - 1 {
+                let dx = (z(i, j + 1) - z(i, j))
+                    .abs()
+                    .max((z(i + 1, j + 1) - z(i + 1, j)).abs());
+                let dy = (z(i + 1, j) - z(i, j))
+                    .abs()
+                    .max((z(i + 1, j + 1) - z(i, j + 1)).abs());
+                worst = worst.max(dx.hypot(dy) / self.step);
+            }
+        }
+        worst
+    }
 }
 
 /// The triangles (wound up, +z) of an `n` × `n` grid of vertices stored row by row.
@@ -222,6 +242,11 @@ pub struct Jig {
     pub stamp_grid: Grid,
     /// The highest node of `stamp_grid`, m: with `d`, the bound of [`Jig::surface_cf`].
     stamp_top: f64,
+    /// A Lipschitz constant of [`Jig::surface_cf`] over (x, y) at any depth (see
+    /// [`Jig::surface_slope`]).
+    slope: f64,
+    /// 1 / (R + √(R² − a²)): the membrane lies at most r² times this below the dome's top.
+    dome_sag: f64,
 }
 
 impl Jig {
@@ -237,8 +262,16 @@ impl Jig {
         let half = ra + 5e-3;
         let stamp_grid = Grid::tabulate(half, grid_step, |x, y| stamp.lower_surface(x, y));
         let stamp_top = stamp_grid.z.iter().copied().fold(f64::MIN, f64::max);
+        // The membrane is steepest at the ring: |∇| = a / √(R² − a²); the cavity's bilinear
+        // patches at most their steepest cell.
+        let membrane_slope = match rd * rd - ra * ra {
+            s if s > 0.0 => ra / s.sqrt(),
+            _ => f64::INFINITY,
+        };
         Self {
             stamp_top,
+            slope: stamp_grid.slope().max(membrane_slope),
+            dome_sag: 1.0 / (rd + (rd * rd - ra * ra).max(0.0).sqrt()),
             dome_radius: rd,
             ring_radius: ra,
             dome_top: rd - (rd * rd - ra * ra).max(0.0).sqrt(),
@@ -268,6 +301,13 @@ impl Jig {
     #[inline]
     pub fn surface_cf(&self, d: f64, x: f64, y: f64) -> (f64, SurfaceKind) {
         let cavity = self.stamp_grid.at(x, y);
+        // The membrane's sag below the dome's top, R − √(R² − r²) = r² / (R + √(R² − r²)), is
+        // at most r² / (R + √(R² − a²)) (and that at the ring and beyond): a cavity lower than
+        // that bound is the surface without the square root.
+        let r2 = (x * x + y * y).min(self.ring_radius * self.ring_radius);
+        if cavity < d - r2 * self.dome_sag - 1e-12 {
+            return (cavity, SurfaceKind::Cavity);
+        }
         let membrane = self.dome(x, y) - self.dome_top + d;
         if cavity <= membrane {
             (cavity, SurfaceKind::Cavity)
@@ -282,6 +322,15 @@ impl Jig {
     #[inline]
     pub fn surface_cf_bound(&self, d: f64) -> f64 {
         d.min(self.stamp_top) + 1e-9
+    }
+
+    /// No two points of the jammed surface at any depth (C_f) differ in height by more than
+    /// this times their horizontal distance: a point that moves by δ changes its gap to the
+    /// surface by at most (1 + slope)·δ, so one farther than that from it cannot touch it
+    /// (what the settle's active set relies on). Infinite for a dome flatter than its ring.
+    #[inline]
+    pub fn surface_slope(&self) -> f64 {
+        self.slope
     }
 
     /// The jammed surface after an ideal stamping to depth `d`, jig frame, m, on the stamp
@@ -360,6 +409,41 @@ mod tests {
         let z = s.lower_surface(x, y);
         let offset = n.dot(&(Vector3::new(x, y, z) - Vector3::new(0.0, 0.0, r)));
         assert!((offset + r).abs() < 1e-9, "{offset}");
+    }
+
+    /// The square root skipped where the cavity is provably lower changes no answer, and no
+    /// two points of the surface differ by more than its slope allows.
+    #[test]
+    fn the_surface_shortcut_is_exact_and_its_slope_bounds_it() {
+        let cell = CellConfig::default();
+        let jig = Jig::from_config(&cell, 1e-3);
+        let mut rng = softjig_shared::rng::Rng::new(7);
+        let mut points = Vec::new();
+        for d in [0.005, 0.015, 0.03, f64::INFINITY] {
+            for _ in 0..20_000 {
+                let (x, y) = (0.13 * (rng.uniform() - 0.5), 0.13 * (rng.uniform() - 0.5));
+                let cavity = jig.stamp_grid.at(x, y);
+                let membrane = jig.dome(x, y) - jig.dome_top + d;
+                let brute = if cavity <= membrane {
+                    (cavity, SurfaceKind::Cavity)
+                } else {
+                    (membrane, SurfaceKind::Membrane)
+                };
+                assert_eq!(jig.surface_cf(d, x, y), brute, "d {d} at ({x}, {y})");
+                points.push((d, x, y, brute.0));
+            }
+        }
+        let slope = jig.surface_slope();
+        assert!(slope.is_finite() && slope > 1.4, "{slope}");
+        // Neighbours 0–2 mm apart (steep faces, the rim, the ring's edge).
+        for (d, x0, y0, z0) in points.into_iter().filter(|p| p.0.is_finite()) {
+            let (x1, y1) = (
+                x0 + 0.002 * (rng.uniform() - 0.5),
+                y0 + 0.002 * (rng.uniform() - 0.5),
+            );
+            let z1 = jig.surface_cf(d, x1, y1).0;
+            assert!((z1 - z0).abs() <= slope * (x1 - x0).hypot(y1 - y0) + 1e-12);
+        }
     }
 
     #[test]
