@@ -10,10 +10,11 @@
 //! contacts; [`stability`] is the two-stage test (wrench space by a conic program, margin,
 //! support-polygon fallback); [`grasp`] samples antipodal grasps and checks them with parry3d;
 //! [`plan`] scans the depths and picks D*, checking the candidates by simulated drops (the
-//! model the twin drops parts with). [`service`] answers plan requests over iceoryx2; [`cli`] is
+//! model the twin drops parts with), on both cores in the order [`dropcheck`] gives. [`service`] answers plan requests over iceoryx2; [`cli`] is
 //! `planner plan|stability`; [`telemetry`] logs a plan to rerun.
 
 pub mod cli;
+pub mod dropcheck;
 pub mod grasp;
 pub mod plan;
 pub mod seat;

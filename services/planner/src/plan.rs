@@ -16,13 +16,14 @@
 //! simulation ([`softjig_model::drop`]) until one lands every drop; D* is the first depth with the most
 //! landings. A seat at rest is not always one a drop from the DDP reaches.
 
+use crate::dropcheck;
 use crate::grasp::{self, GraspCandidate, Gripper, JigShape};
 use crate::seat::{self, Seat, Seatable};
 use crate::stability::{Contact, MARGIN_FLOOR, Method, Verdict, WrenchModel, polygon_margin};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use serde::Serialize;
 use softjig_model::drop::{DropParams, PartSurface, WhatIf, drop_part, perturbed};
-use softjig_model::jig::{Jig, SurfaceKind};
+use softjig_model::jig::{Grid, Jig, SurfaceKind};
 use softjig_model::part::Part;
 use softjig_shared::config::CellConfig;
 use softjig_shared::plan_file::PoseMm;
@@ -412,54 +413,44 @@ impl Planner {
         }
     }
 
-    /// The drop check at depth `d` (scan row `k`, which seeds the draws): how many of
-    /// `planner.drop_check_trials` drops onto the ideal jammed surface land within the grader's
-    /// placement limits of `spp`. The first drop is exactly from the DDP (when it misses, the
-    /// answer is 0); the others add the release uncertainty `planner.drop_check_sigma_mm` /
-    /// `_deg`.
-    fn drops_landed(
+    /// One drop of the check at depth `d` (scan row `k` and `trial` seed the draws) onto the
+    /// ideal jammed surface `grid`: whether it lands within the grader's placement limits of
+    /// `spp`. Trial 0 is exactly from the DDP; the others add the release uncertainty
+    /// `planner.drop_check_sigma_mm` / `_deg`.
+    #[allow(clippy::too_many_arguments)]
+    fn drop_lands(
         &self,
         part: &Part,
         surface: &PartSurface,
+        grid: &Grid,
         d: f64,
         spp: &Isometry3<f64>,
         k: usize,
+        trial: u32,
         work: &std::sync::Mutex<(u32, f64)>,
-    ) -> u32 {
+    ) -> bool {
         let (pc, gr) = (&self.cell.planner, &self.cell.grader);
-        let grid = self.jig.jammed(d);
         let mut params = DropParams::from_config(&self.cell, WhatIf::None);
         params.give_up_m = DROP_GIVE_UP_M;
         params.dt = pc.drop_check_step_ms * 1e-3;
         let ddp = Translation3::new(0.0, 0.0, 2.0 * d) * spp;
-        let drop = |trial: u32| {
-            let mut rng = Rng::new(pc.seed ^ ((k as u64) << 32) ^ u64::from(trial));
-            let release = if trial == 0 {
-                ddp
-            } else {
-                let (sm, sr) = (pc.drop_check_sigma_mm, pc.drop_check_sigma_deg);
-                perturbed(&ddp, sm * 1e-3, sr.to_radians(), &mut rng)
-            };
-            drop_part(&grid, part, surface, &release, &params, &mut rng).is_ok_and(|out| {
-                if let Ok(mut w) = work.lock() {
-                    w.0 += 1;
-                    w.1 += out.time_s;
-                }
-                let (pe, ae) = part.pose_error(spp, &out.pose);
-                out.settled
-                    && pe * 1e3 <= gr.placement_position_mm
-                    && ae.to_degrees() <= gr.placement_angle_deg
-            })
+        let mut rng = Rng::new(pc.seed ^ ((k as u64) << 32) ^ u64::from(trial));
+        let release = if trial == 0 {
+            ddp
+        } else {
+            let (sm, sr) = (pc.drop_check_sigma_mm, pc.drop_check_sigma_deg);
+            perturbed(&ddp, sm * 1e-3, sr.to_radians(), &mut rng)
         };
-        // A seat the exact drop misses is not tried again.
-        if pc.drop_check_trials == 0 || !drop(0) {
-            return 0;
-        }
-        let rest: Vec<u32> = (1..pc.drop_check_trials).collect();
-        1 + self
-            .par_map(&rest, |&t| u32::from(drop(t)))
-            .iter()
-            .sum::<u32>()
+        drop_part(grid, part, surface, &release, &params, &mut rng).is_ok_and(|out| {
+            if let Ok(mut w) = work.lock() {
+                w.0 += 1;
+                w.1 += out.time_s;
+            }
+            let (pe, ae) = part.pose_error(spp, &out.pose);
+            out.settled
+                && pe * 1e3 <= gr.placement_position_mm
+                && ae.to_degrees() <= gr.placement_angle_deg
+        })
     }
 
     fn candidate(&self, seat: Seat, depth: Option<f64>, rho: f64) -> Candidate {
@@ -673,16 +664,36 @@ impl Planner {
             let surface =
                 PartSurface::new(part).map_err(|_| PlanError::BadMesh(part.id.clone()))?;
             let trials = pc.drop_check_trials;
-            let mut best: Option<(usize, u32)> = None;
+            let rows: Vec<usize> = order
+                .iter()
+                .copied()
+                .take(pc.drop_check_depths as usize)
+                .collect();
+            let grids: Vec<Grid> = rows.iter().map(|&k| self.jig.jammed(depths[k])).collect();
+            let spps: Vec<Isometry3<f64>> = rows.iter().map(|&k| spp_at(k)).collect();
             let work = std::sync::Mutex::new((0, 0.0));
-            for &k in order.iter().take(pc.drop_check_depths as usize) {
-                let n = self.drops_landed(part, &surface, depths[k], &spp_at(k), k, &work);
+            // On both cores, in the order that gives the sequential check's answer.
+            let mut outcomes: dropcheck::Outcomes = vec![vec![None; trials as usize]; rows.len()];
+            loop {
+                let batch = dropcheck::next(&outcomes, self.threads);
+                if batch.is_empty() {
+                    break;
+                }
+                let landed = self.par_map(&batch, |&(c, t)| {
+                    let k = rows[c];
+                    let (grid, spp) = (&grids[c], &spps[c]);
+                    self.drop_lands(part, &surface, grid, depths[k], spp, k, t as u32, &work)
+                });
+                for (&(c, t), l) in batch.iter().zip(landed) {
+                    outcomes[c][t] = Some(l);
+                }
+            }
+            let mut best: Option<(usize, u32)> = None;
+            let counts = dropcheck::reported(&outcomes).unwrap_or_default();
+            for (&k, n) in rows.iter().zip(counts) {
                 scan[k].drops_landed = Some(n);
                 if best.is_none_or(|(_, b)| n > b) {
                     best = Some((k, n));
-                }
-                if n == trials {
-                    break;
                 }
             }
             drop_check = best.map(|(_, landed)| DropCheck { trials, landed });
