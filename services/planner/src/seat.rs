@@ -151,6 +151,53 @@ pub struct Seatable {
     pub com: Point3<f64>,
     /// Contact tolerance, m.
     pub tolerance: f64,
+    /// The bounding spheres of `fine` and `dense` in runs of [`RUN`] ([`runs`]).
+    fine_runs: Vec<Sphere>,
+    dense_runs: Vec<Sphere>,
+}
+
+/// Samples per run: consecutive samples (mostly of one triangle) share a bounding sphere, and
+/// a sphere far enough above the surface excuses its samples' lookups.
+const RUN: usize = 16;
+
+/// A bounding sphere, part frame: centre and radius, m.
+type Sphere = (Vector3<f64>, f64);
+
+/// The bounding sphere of every [`RUN`] consecutive points of `pts` (their box's centre).
+fn runs(pts: &[Point3<f64>]) -> Vec<Sphere> {
+    pts.chunks(RUN)
+        .map(|run| {
+            let (mut lo, mut hi) = (run[0].coords, run[0].coords);
+            for p in run {
+                lo = lo.inf(&p.coords);
+                hi = hi.sup(&p.coords);
+            }
+            let c = (lo + hi) / 2.0;
+            let r = run
+                .iter()
+                .map(|p| (p.coords - c).norm())
+                .fold(0.0, f64::max);
+            (c, r)
+        })
+        .collect()
+}
+
+/// Whether every point of the run with bounding sphere `sphere`, placed by (`r`, `t`) in C_f,
+/// lies more than `gap` (vertically) above the jig's surface at depth `d`. Its points are
+/// within the radius of the centre, and the surface rises at most its slope times that from
+/// under the centre ([`Jig::surface_slope`]); one lookup for the run.
+fn run_clear(
+    jig: &Jig,
+    d: f64,
+    (c, radius): &Sphere,
+    r: &UnitQuaternion<f64>,
+    t: &Vector3<f64>,
+    gap: f64,
+) -> bool {
+    let q = r * c + t;
+    let low = q.z - radius - gap - 1e-9;
+    low > jig.surface_cf_bound(d)
+        || low - jig.surface_slope() * radius > jig.surface_cf(d, q.x, q.y).0
 }
 
 impl Seatable {
@@ -158,8 +205,11 @@ impl Seatable {
     pub fn new(mesh: &Mesh, com: Point3<f64>, spacing: f64, tolerance: f64) -> Self {
         let fine = surface_samples(mesh, spacing);
         let coarse = thin(&fine, spacing * 3.0);
+        let dense = surface_samples(mesh, spacing / 4.0);
         Self {
-            dense: surface_samples(mesh, spacing / 4.0),
+            fine_runs: runs(&fine),
+            dense_runs: runs(&dense),
+            dense,
             fine,
             coarse,
             com,
@@ -228,8 +278,9 @@ pub fn seat(
     // held by it in the cell (μ = 1.97): it keeps its unsettled seat, for the wrench test to
     // judge.
     let near = |r: &UnitQuaternion<f64>, t: &Vector3<f64>| -> Vec<Point3<f64>> {
-        part.dense
-            .iter()
+        let runs = part.dense.chunks(RUN).zip(&part.dense_runs);
+        runs.filter(|(_, sphere)| !run_clear(jig, d, sphere, r, t, 1.5e-3))
+            .flat_map(|(run, _)| run.iter())
             .filter(|p| {
                 let q = r * p.coords + t;
                 q.z < top + 1.5e-3 && q.z - jig.surface_cf(d, q.x, q.y).0 < 1.5e-3
@@ -303,10 +354,14 @@ fn finish(
     );
     let tolerance = part.tolerance;
     let top = jig.surface_cf_bound(d);
-    let mut touching: Vec<SeatContact> = rf
-        .iter()
+    // The fine samples' runs that clear the surface by the contact band touch nowhere.
+    let fine = (part.fine.chunks(RUN).zip(&part.fine_runs))
+        .filter(|(_, sphere)| !run_clear(jig, d, sphere, &r, &t, tolerance * 3.0))
+        .flat_map(|(run, _)| run.iter());
+    let mut touching: Vec<SeatContact> = fine
+        .chain(extra)
         .filter_map(|p| {
-            let q = p + t;
+            let q = r * p.coords + t;
             if q.z - top > tolerance * 3.0 {
                 return None; // above the whole surface: no lookup
             }
@@ -446,6 +501,9 @@ struct Energy<'a> {
     reference: Option<(UnitQuaternion<f64>, Vector3<f64>)>,
     /// Indices of the samples that may touch while the pose stays within the budget.
     active: Vec<u32>,
+    /// The samples' bounding spheres in runs ([`runs`]): a run clear of the band is skipped
+    /// whole when the set is taken.
+    runs: Vec<Sphere>,
 }
 
 type Derivatives = (f64, nalgebra::Vector6<f64>, nalgebra::Matrix6<f64>);
@@ -463,6 +521,7 @@ impl<'a> Energy<'a> {
             band: (1.0 + jig.surface_slope()) * ACTIVE_BUDGET + 1e-9,
             reference: None,
             active: Vec::with_capacity(pts.len()),
+            runs: runs(pts),
         }
     }
 
@@ -490,7 +549,11 @@ impl<'a> Energy<'a> {
         } else {
             self.active.clear();
             self.reference = Some((*r, c));
-            for (i, p) in self.pts.iter().enumerate() {
+            let samples = self.pts.chunks(RUN).zip(&self.runs).enumerate();
+            let near = samples
+                .filter(|(_, (_, sphere))| !run_clear(self.jig, self.d, sphere, r, t, self.band));
+            let indexed = near.flat_map(|(k, (run, _))| (k * RUN..).zip(run));
+            for (i, p) in indexed {
                 let q = r * p.coords + t;
                 // Above every point of the surface (the part's upper side): no lookup.
                 if q.z >= self.top {
