@@ -456,7 +456,7 @@ pub fn settle(
             if u1 < u0 {
                 (r, t, u0, g, h, accepted) = (r1, t1, u1, g1, h1, true);
                 damping = (damping * 0.3).max(1e-6);
-                if step.norm() < 1e-6 {
+                if step.norm() < 1e-8 {
                     return (r, t);
                 }
                 break;
