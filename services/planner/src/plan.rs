@@ -49,11 +49,11 @@ pub struct Profile {
     pub grasps_ms: f64,
     /// The most promising orientations' seats at every shallower depth.
     pub shallow_seats_ms: f64,
-    /// The Ferrari-Canny margins of the wrench-capable seats.
-    pub margins_ms: f64,
-    /// The choice per depth, with its tilt checks.
+    /// The choice per depth (both cores), with the margins and tilt checks it needs.
     pub choose_ms: f64,
-    /// ... of which the tilt checks (re-settles after a tilt).
+    /// ... of which the Ferrari-Canny margins, summed over the threads.
+    pub margins_ms: f64,
+    /// ... and the tilt checks (re-settles after a tilt), summed over the threads.
     pub tilt_ms: f64,
     /// Collision-free grasps (N_g) per depth.
     pub feasible_grasps_ms: f64,
@@ -75,8 +75,8 @@ impl Profile {
             ("deep seats", self.deep_seats_ms),
             ("grasp candidates", self.grasps_ms),
             ("shallow seats", self.shallow_seats_ms),
-            ("wrench margins", self.margins_ms),
-            ("choice (with tilt)", self.choose_ms),
+            ("choice", self.choose_ms),
+            ("  wrench margins", self.margins_ms),
             ("  tilt checks", self.tilt_ms),
             ("feasible grasps", self.feasible_grasps_ms),
             ("drop check", self.drop_check_ms),
@@ -94,6 +94,26 @@ impl Stages {
         let ms = (now - self.0).as_secs_f64() * 1e3;
         self.0 = now;
         ms
+    }
+}
+
+/// Time spent in one kind of work, summed over the threads doing it.
+#[derive(Debug, Default)]
+struct Clock(std::sync::atomic::AtomicU64);
+
+impl Clock {
+    /// `f`, timed.
+    fn time<R>(&self, f: impl FnOnce() -> R) -> R {
+        let t0 = std::time::Instant::now();
+        let out = f();
+        let ns = u64::try_from(t0.elapsed().as_nanos()).unwrap_or(u64::MAX);
+        self.0.fetch_add(ns, std::sync::atomic::Ordering::Relaxed);
+        out
+    }
+
+    /// The time so far, ms.
+    fn ms(&self) -> f64 {
+        self.0.load(std::sync::atomic::Ordering::Relaxed) as f64 * 1e-6
     }
 }
 
@@ -321,20 +341,33 @@ impl Candidate {
 fn choose<'a>(
     cands: impl Iterator<Item = &'a Candidate>,
     returns: impl Fn(&Candidate) -> bool,
+    margins: &Clock,
 ) -> Option<(&'a Candidate, Verdict)> {
     let all: Vec<&Candidate> = cands.filter(|c| c.on_jig).collect();
-    let mut wrench: Vec<(&Candidate, f64)> = all
-        .iter()
-        .filter(|c| c.inside && c.bound > MARGIN_FLOOR)
-        .map(|c| (*c, c.wrench_margin()))
-        .filter(|(_, m)| *m > MARGIN_FLOOR)
+    // The wrench-capable seats by their margins' upper bounds, highest first (ties: in order).
+    let mut wrench: Vec<(usize, &Candidate)> = (all.iter().copied().enumerate())
+        .filter(|(_, c)| c.inside && c.bound > MARGIN_FLOOR)
         .collect();
-    wrench.sort_by(|a, b| b.1.total_cmp(&a.1));
+    wrench.sort_by(|a, b| b.1.bound.total_cmp(&a.1.bound));
     let mut polygon: Vec<&Candidate> = all.iter().copied().filter(|c| c.polygon > 0.0).collect();
     polygon.sort_by(|a, b| b.polygon.total_cmp(&a.polygon));
     for tier in [SeatTier::Returns, SeatTier::Settled, SeatTier::Friction] {
         let within = |c: &Candidate| c.tier(&returns) <= tier;
-        if let Some(&(c, margin)) = wrench.iter().find(|(c, _)| within(c)) {
+        // The largest exact margin within the tier (a tie to the earlier seat), by branch and
+        // bound: a seat whose bound is below the best margin found cannot win, and neither its
+        // margin nor its tilt check is computed; nor is the tilt check of one that would lose.
+        let mut best: Option<(f64, usize, &Candidate)> = None;
+        for &(i, c) in &wrench {
+            if best.is_some_and(|(m, _, _)| c.bound < m) {
+                break;
+            }
+            let m = margins.time(|| c.wrench_margin());
+            let beats = best.is_none_or(|(bm, bi, _)| m > bm || (m == bm && i < bi));
+            if m > MARGIN_FLOOR && beats && within(c) {
+                best = Some((m, i, c));
+            }
+        }
+        if let Some((margin, _, c)) = best {
             let verdict = Verdict {
                 inside: true,
                 method: Method::Wrench,
@@ -373,20 +406,32 @@ impl Planner {
         }
     }
 
-    /// `f` over `items` on [`threads`](Self::threads) (1 or 2), in order.
+    /// `f` over `items` on [`threads`](Self::threads) (1 or 2), results in order. The items
+    /// are handed out one at a time (their costs differ by 10× and more: a static split left a
+    /// core idle).
     fn par_map<T: Sync, R: Send>(&self, items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
         if self.threads < 2 || items.len() < 2 {
             return items.iter().map(f).collect();
         }
-        let half = items.len().div_ceil(2);
-        let (a, b) = items.split_at(half);
-        std::thread::scope(|s| {
-            let first = s.spawn(|| a.iter().map(&f).collect::<Vec<R>>());
-            let mut second: Vec<R> = b.iter().map(&f).collect();
-            let mut out = first.join().expect("planner worker panicked");
-            out.append(&mut second);
-            out
-        })
+        let next = std::sync::atomic::AtomicUsize::new(0);
+        let work = || {
+            let mut done = Vec::new();
+            loop {
+                let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                let Some(item) = items.get(i) else {
+                    return done;
+                };
+                done.push((i, f(item)));
+            }
+        };
+        let (mut a, b) = std::thread::scope(|s| {
+            let other = s.spawn(work);
+            let mine = work();
+            (mine, other.join().expect("planner worker panicked"))
+        });
+        a.extend(b);
+        a.sort_unstable_by_key(|(i, _)| *i);
+        a.into_iter().map(|(_, r)| r).collect()
     }
 
     /// The scanned depths, m.
@@ -545,47 +590,34 @@ impl Planner {
             out
         });
         profile.shallow_seats_ms = stages.lap();
-        // Exact margins of every wrench-capable seat, on both cores (choose() reads them).
-        let capable: Vec<&Candidate> = deep
-            .iter()
-            .chain(sweeps.iter().flatten().flatten())
-            .filter(|c| c.inside && c.bound > MARGIN_FLOOR)
-            .collect();
-        self.par_map(&capable, |c| c.wrench_margin());
-        profile.margins_ms = stages.lap();
-        let tilt_time = std::cell::Cell::new(0.0);
-        let chosen: Vec<Option<(&Candidate, Verdict)>> = depths
-            .iter()
-            .enumerate()
-            .map(|(k, &d)| {
-                let valid = deep.iter().filter(|c| c.seat.valid_from_depth <= d);
-                let shallow = sweeps.iter().filter_map(|s| s[k].as_ref());
-                choose(valid.chain(shallow), |c| {
-                    let t0 = std::time::Instant::now();
-                    let back = tilt <= 0.0
-                        || seat::returns_after_tilt(&self.jig, c.depth, &seatable, &c.seat, tilt);
-                    tilt_time.set(tilt_time.get() + t0.elapsed().as_secs_f64() * 1e3);
-                    back
+        // The depths on both cores; their seats' margins and tilt checks are computed once,
+        // by whichever depth needs them first.
+        let (tilt_clock, margin_clock) = (Clock::default(), Clock::default());
+        let rows: Vec<(usize, f64)> = depths.iter().copied().enumerate().collect();
+        let chosen: Vec<Option<(&Candidate, Verdict)>> = self.par_map(&rows, |&(k, d)| {
+            let valid = deep.iter().filter(|c| c.seat.valid_from_depth <= d);
+            let shallow = sweeps.iter().filter_map(|s| s[k].as_ref());
+            let returns = |c: &Candidate| {
+                tilt_clock.time(|| {
+                    tilt <= 0.0
+                        || seat::returns_after_tilt(&self.jig, c.depth, &seatable, &c.seat, tilt)
                 })
-            })
-            .collect();
-        profile.choose_ms = stages.lap();
-        profile.tilt_ms = tilt_time.get();
-
-        // N_g per depth for the chosen seat.
-        let mut feasible: Vec<Vec<Option<usize>>> = Vec::with_capacity(depths.len());
-        for (k, &d) in depths.iter().enumerate() {
-            let f = match &chosen[k] {
-                Some((c, v)) if v.method != Method::None => {
-                    let place = part_to_cf(&c.seat);
-                    let shape = &self.shapes()[k];
-                    debug_assert_eq!(shape.depth(), d);
-                    grasp::feasible(&grasps, &self.gripper, &self.jig, shape, &place)
-                }
-                _ => vec![None; grasps.len()],
             };
-            feasible.push(f);
-        }
+            choose(valid.chain(shallow), returns, &margin_clock)
+        });
+        profile.choose_ms = stages.lap();
+        (profile.tilt_ms, profile.margins_ms) = (tilt_clock.ms(), margin_clock.ms());
+
+        // N_g per depth for the chosen seat, on both cores.
+        let shapes = self.shapes();
+        let feasible: Vec<Vec<Option<usize>>> = self.par_map(&rows, |&(k, d)| match &chosen[k] {
+            Some((c, v)) if v.method != Method::None => {
+                let place = part_to_cf(&c.seat);
+                debug_assert_eq!(shapes[k].depth(), d);
+                grasp::feasible(&grasps, &self.gripper, &self.jig, &shapes[k], &place)
+            }
+            _ => vec![None; grasps.len()],
+        });
         let n_g: Vec<usize> = feasible
             .iter()
             .map(|f| f.iter().filter(|x| x.is_some()).count())
