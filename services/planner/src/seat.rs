@@ -569,6 +569,12 @@ impl<'a> Energy<'a> {
                 self.add(&mut out, &q, &c, h);
             }
         }
+        let hess = &mut out.2;
+        for b in 0..6 {
+            for a in b + 1..6 {
+                hess[(a, b)] = hess[(b, a)];
+            }
+        }
         out
     }
 
@@ -585,7 +591,12 @@ impl<'a> Energy<'a> {
         let arm = (q - c).cross(&n) / self.rho;
         let j = nalgebra::Vector6::new(n.x, n.y, n.z, arm.x, arm.y, arm.z);
         *g -= j * (self.kappa * pen);
-        *hess += j * j.transpose() * self.kappa;
+        // The upper triangle only (eval mirrors it): j_a·j_b is j_b·j_a, bit for bit.
+        for b in 0..6 {
+            for a in 0..=b {
+                hess[(a, b)] += j[a] * j[b] * self.kappa;
+            }
+        }
     }
 }
 
