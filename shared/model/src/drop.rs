@@ -23,8 +23,9 @@
 //! once; an impulse solver stops all those contacts in one step and its answer to that
 //! ill-posed rigid impact was a spin of 10–15 rad/s, which threw 7 of the 10 parts out of their
 //! cavity even when dropped from 1 mm (rapier3d, with every tolerance and iteration count tried).
-//! The membrane's compliance spreads the impact over a few milliseconds, as it does in the cell;
-//! the results converge with the step (0.05–0.5 ms give the same outcome).
+//! The membrane's compliance spreads the impact over a few milliseconds, as it does in the cell.
+//! A single drop's outcome is chaotic in the step (0.2 and 0.4 ms can end in and out of the
+//! seat); drops of the seats were alike from 0.05 to 0.5 ms.
 //!
 //! **Limits.** The layer does not bottom out (indentations beyond its 1 mm thickness are as soft
 //! as within; they reach ~1 mm only at the impact's peak); no bead flow, no permanent nest; the

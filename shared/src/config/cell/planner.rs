@@ -46,9 +46,10 @@ pub struct PlannerConfig {
     pub drop_check_sigma_mm: f64,
     /// ... and orientation sigma, deg.
     pub drop_check_sigma_deg: f64,
-    /// The time step of the check's drops, ms (the twin's is `twin.physics_step_ms`): a drop's
-    /// outcome is the same from 0.05 to 0.5 ms, and the check's cost is inversely
-    /// proportional to it.
+    /// The time step of the check's drops, ms (the twin's is `twin.physics_step_ms`). The
+    /// check's cost is about inversely proportional to it, but a single drop's outcome is
+    /// chaotic in it (0.4 ms: 20 % faster, and D* of part d moves to a depth where one of three
+    /// drops lands).
     pub drop_check_step_ms: f64,
     /// Seed of every random choice, so a plan is repeatable.
     pub seed: u64,
