@@ -345,10 +345,7 @@ fn calibrate(args: CalibrateArgs) -> Result<(), String> {
             "calibrate"
         },
     )?;
-    let cell_path = args
-        .config
-        .clone()
-        .unwrap_or_else(|| topology.cell_config_path());
+    let cell_path = topology.cell_path(args.config.as_deref());
     let written = cell.calibration_path(&cell_path);
     if !check && written.is_none() {
         return Err(format!(

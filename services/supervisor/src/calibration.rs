@@ -36,8 +36,9 @@ pub struct View {
 /// One view as made: the measured TCP and what the camera saw, or why nothing.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Observation {
-    /// The measured TCP when the frame was asked for, world.
-    pub tcp: Isometry3<f64>,
+    /// The measured TCP when the frame was asked for, world; None when no robot state had
+    /// come (the view is then skipped, and the file says so instead of recording a TCP).
+    pub tcp: Option<Isometry3<f64>>,
     /// The stamp's apex frame in the camera frame, or why the grader found none.
     pub seen: Result<Isometry3<f64>, String>,
 }
@@ -200,8 +201,12 @@ fn residual(x: &Isometry3<f64>, world: &Isometry3<f64>, seen: &Isometry3<f64>) -
 pub fn fit_camera(cell: &CellConfig, obs: &[Observation]) -> Result<CameraFit, String> {
     let k = &cell.calibration;
     let tcp_to_apex = cell.stamp.tcp_to_apex();
-    let world: Vec<Isometry3<f64>> = obs.iter().map(|o| o.tcp * tcp_to_apex).collect();
-    let mut used: Vec<bool> = obs.iter().map(|o| o.seen.is_ok()).collect();
+    // Each view's apex frame as the robot put it (world) and as the camera saw it.
+    let sighted: Vec<Option<(Isometry3<f64>, Isometry3<f64>)>> = obs
+        .iter()
+        .map(|o| Some((o.tcp? * tcp_to_apex, *o.seen.as_ref().ok()?)))
+        .collect();
+    let mut used: Vec<bool> = sighted.iter().map(Option::is_some).collect();
     let skipped: Vec<String> = obs
         .iter()
         .enumerate()
@@ -229,21 +234,14 @@ pub fn fit_camera(cell: &CellConfig, obs: &[Observation]) -> Result<CameraFit, S
         if n_used < k.min_views as usize {
             return Err(too_few(n_used, ""));
         }
-        let pairs: Vec<(Point3<f64>, Point3<f64>)> = obs
-            .iter()
-            .zip(&world)
-            .zip(&used)
+        let pairs: Vec<(Point3<f64>, Point3<f64>)> = (sighted.iter().zip(&used))
             .filter(|(_, u)| **u)
-            .flat_map(|((o, w), _)| {
-                let seen = *o.seen.as_ref().expect("used views were seen");
-                probes(&seen).zip(probes(w)).collect::<Vec<_>>().into_iter()
-            })
+            .filter_map(|(s, _)| s.as_ref())
+            .flat_map(|(w, seen)| probes(seen).zip(probes(w)).collect::<Vec<_>>())
             .collect();
         let x = kabsch(&pairs);
-        let residuals: Vec<Option<f64>> = obs
-            .iter()
-            .zip(&world)
-            .map(|(o, w)| o.seen.as_ref().ok().map(|s| residual(&x, w, s)))
+        let residuals: Vec<Option<f64>> = (sighted.iter())
+            .map(|s| s.as_ref().map(|(w, seen)| residual(&x, w, seen)))
             .collect();
         let worst = residuals
             .iter()
@@ -318,8 +316,8 @@ pub fn calibration(
                 _ => "used".into(),
             };
             CalibrationView {
-                tcp_mm: mm(&o.tcp.translation.vector),
-                tcp_wxyz: wxyz(&o.tcp.rotation),
+                tcp_mm: o.tcp.map(|t| mm(&t.translation.vector)),
+                tcp_wxyz: o.tcp.map(|t| wxyz(&t.rotation)),
                 seen_mm: o.seen.as_ref().ok().map(|s| mm(&s.translation.vector)),
                 seen_wxyz: o.seen.as_ref().ok().map(|s| wxyz(&s.rotation)),
                 residual_mm: r.map(|(r, _)| r * 1e3),
@@ -388,7 +386,7 @@ mod tests {
         views
             .iter()
             .map(|v| Observation {
-                tcp: v.tcp,
+                tcp: Some(v.tcp),
                 seen: Ok(truth.inverse() * v.tcp * tcp_to_apex),
             })
             .collect()

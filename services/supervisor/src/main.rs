@@ -75,11 +75,7 @@ fn calibration_note(
 
 fn cycle_options(cli: &Cli) -> Result<CycleOptions, String> {
     let (topology, cell) = cli.common.load_configs().map_err(|e| e.to_string())?;
-    let cell_path = cli
-        .common
-        .config
-        .clone()
-        .unwrap_or_else(|| topology.cell_config_path());
+    let cell_path = topology.cell_path(cli.common.config.as_deref());
     if matches!(cli.mode, Mode::Calibrate | Mode::CalibrateCheck) {
         let secs = softjig_shared::time::unix_secs();
         return Ok(CycleOptions {

@@ -160,7 +160,7 @@ impl Topology {
     /// `cell_config`) with its `cell_overrides` applied, validated. An error in the file names
     /// the file; an error an override brings names this topology and the override.
     pub fn load_cell(&self, path: Option<&Path>) -> Result<CellConfig, ConfigError> {
-        let path = path.map_or_else(|| self.cell_config_path(), Path::to_path_buf);
+        let path = self.cell_path(path);
         let cell = CellConfig::load(&path)?;
         if self.cell_overrides.is_empty() {
             return Ok(cell);
@@ -218,6 +218,13 @@ impl Topology {
     /// The cell config's path, resolved against this file's folder.
     pub fn cell_config_path(&self) -> PathBuf {
         self.resolve(&self.cell_config)
+    }
+
+    /// The cell config file a process of this topology runs with: `path` (a `--config`
+    /// override) or the topology's own. What [`load_cell`](Self::load_cell) reads, and what a
+    /// relative `[calibration] file` is resolved against.
+    pub fn cell_path(&self, path: Option<&Path>) -> PathBuf {
+        path.map_or_else(|| self.cell_config_path(), Path::to_path_buf)
     }
 
     /// The part catalog's folder, resolved against this file's folder.

@@ -530,7 +530,7 @@ impl Cycle {
                     GradeKind::Stamp => {
                         let tcp = cal.pending_tcp.take();
                         cal.observations.push(Observation {
-                            tcp: tcp.unwrap_or_else(Isometry3::identity),
+                            tcp,
                             seen: if tcp.is_some() {
                                 seen
                             } else {

@@ -128,10 +128,11 @@ impl CalibrationConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CalibrationView {
-    /// The measured TCP, world frame, mm and unit quaternion (w, x, y, z).
-    pub tcp_mm: [f64; 3],
+    /// The measured TCP, world frame, mm and unit quaternion (w, x, y, z); absent when no
+    /// robot state had come when the view was asked for (the view is then skipped).
+    pub tcp_mm: Option<[f64; 3]>,
     /// See `tcp_mm`.
-    pub tcp_wxyz: [f64; 4],
+    pub tcp_wxyz: Option<[f64; 4]>,
     /// The stamp's apex frame as the camera saw it, optical frame, mm and (w, x, y, z); absent
     /// when the view was skipped.
     pub seen_mm: Option<[f64; 3]>,
