@@ -18,9 +18,13 @@
 //! tangential length of vᵢ, hᵢ(u) = max(0, aᵢ + μ βᵢ) (for a pyramid: max(0, maxₖ vᵢ·gᵢₖ)).
 //! The minimum over the 5-sphere is found by multi-start Nelder–Mead on h_W(u)/‖u‖ − u·q/‖u‖;
 //! every evaluated direction bounds M from above, so the result is an upper bound on M. Nelder–
-//! Mead is a local search: the starts make a missed basin unlikely, not impossible, and no
-//! convergence to the global minimum is guaranteed. On the cases tested it finds it (a
-//! brute-force facet enumeration on pyramid cones agrees to 1e-6).
+//! Mead is a local search: no convergence to the global minimum is guaranteed. Against a
+//! brute-force facet enumeration on pyramid cones it agrees to 1e-6 on the test tripods; on
+//! seats of the catalog parts (five contacts, three-sided pyramids) it finds the minimum on
+//! most and stops in another basin on some, overestimating M by up to a sixth (the test
+//! `margin_matches_brute_force_facets_on_catalog_seats` prints it). An exact M is a facet
+//! enumeration of the Minkowski sum (exponential in the contacts): minimising a convex
+//! function over the sphere is not a convex problem.
 //! A flat (rank-deficient) W has a direction with h_W(u) = u·q, so its margin is 0.
 //!
 //! **Fallback.** When the wrench test fails: the COM's vertical projection against the
@@ -627,6 +631,73 @@ mod tests {
                 "mu {mu} sides {sides}: {ours} vs {exact}"
             );
         }
+    }
+
+    /// What the multi-start Nelder–Mead guarantees on the contact sets the planner meets: on
+    /// seats of every catalog part (five of each seat's contacts, one per face first;
+    /// three-sided pyramids, so that the facet enumeration stays small), wherever the hold is
+    /// inside the wrench set it is never below the exact margin (every direction it tries
+    /// bounds it from above). It is a local search: on most seats it finds the minimum, on
+    /// some it stops in another basin; its worst excess is printed and held under a fifth.
+    #[test]
+    fn margin_matches_brute_force_facets_on_catalog_seats() {
+        use crate::seat::{self, Seatable};
+        use softjig_model::jig::Jig;
+        use softjig_model::part::Part;
+        use softjig_shared::config::{CellConfig, PartCatalog};
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let cell = CellConfig::default();
+        let catalog = PartCatalog::load_dir(&root.join("config/parts")).expect("config/parts");
+        let jig = Jig::from_config(&cell, 1e-3);
+        let (mut worst, mut checked) = (0.0f64, 0);
+        for cfg in &catalog.parts {
+            let part = Part::build(cfg, 2.0 * jig.ring_radius).expect("part");
+            let seatable = Seatable::new(&part.mesh, part.com, 2e-3, 0.5e-3);
+            let rotations = seat::orientations(&part.mesh, &jig, 2, 1, 0, 1);
+            for r in &rotations {
+                let s = seat::seat(&jig, None, r, &seatable, None);
+                // Five contacts, one per face (normals 15° apart) before a second from any.
+                let mut picked: Vec<Contact> = Vec::new();
+                for round in 0..s.contacts.len() {
+                    for c in &s.contacts {
+                        let same = picked
+                            .iter()
+                            .filter(|p| p.normal.dot(&c.normal) > 15f64.to_radians().cos())
+                            .count();
+                        let taken = picked.iter().any(|p| p.point == c.point);
+                        if same == round && !taken && picked.len() < 5 {
+                            picked.push(Contact {
+                                point: c.point,
+                                normal: c.normal,
+                            });
+                        }
+                    }
+                }
+                let contacts = picked;
+                let m = WrenchModel {
+                    contacts,
+                    com: s.com,
+                    mu: cell.jig.membrane_friction,
+                    rho: part.radius_about_com(),
+                };
+                let gens = m.pyramid(3, 1.0);
+                let (exact, ours) = (brute_force_margin(&gens), pyramid_margin(&gens));
+                if exact > 0.0 {
+                    assert!(ours >= exact - 1e-12, "{}: {ours} below {exact}", cfg.id);
+                    if ours - exact > 1e-6 {
+                        println!("part {}: exact {exact:.4}, found {ours:.4}", cfg.id);
+                    }
+                    worst = worst.max((ours - exact) / exact);
+                    checked += 1;
+                }
+            }
+        }
+        println!(
+            "{checked} catalog seats with a margin; worst excess {:.1} %",
+            worst * 1e2
+        );
+        assert!(checked >= 20, "only {checked} seats had a margin");
+        assert!(worst < 0.2, "worst excess {:.1} %", worst * 1e2);
     }
 
     #[test]
