@@ -356,6 +356,12 @@ impl Cycle {
         let sv = &self.cell.supervisor;
         match (state, outcome) {
             (_, Outcome::Unsafe(_)) => Safe,
+            // A calibration is not retried: it ends, with what failed in its result.
+            (_, Outcome::CycleFailed(_) | Outcome::GradeFailed(_))
+                if self.calibration.is_some() =>
+            {
+                Done
+            }
             (_, Outcome::CycleFailed(_)) => Idle,
             (GradeCavity, Outcome::GradeFailed(_)) if self.restamps < sv.max_restamps => {
                 ResetMembrane
@@ -755,51 +761,8 @@ impl Cycle {
     }
 
     fn finish_state(&mut self, outcome: Outcome, cmds: &mut Vec<Command>, recs: &mut Vec<Record>) {
-        if let Some(cal) = self.calibration.as_mut() {
-            match (&outcome, self.state) {
-                (Outcome::CycleFailed(why) | Outcome::GradeFailed(why), _) => {
-                    let why = format!("calibration failed in {:?}: {why}", self.state);
-                    cal.result = Some(Err(why.clone()));
-                    return self.enter(CellState::Done, &why, cmds, recs);
-                }
-                (Outcome::Done, CellState::LocateJig) => {
-                    let why = match &cal.result {
-                        Some(Ok(c)) => format!(
-                            "calibration{}: camera fit over {} of {} views, RMS residual {:.2} mm; jig at {:.1?} mm (inlier RMSE {:.2} mm)",
-                            if cal.check { " check" } else { "" },
-                            c.views_used,
-                            c.views_made,
-                            c.camera_rmse_mm,
-                            c.jig_position_mm,
-                            c.jig_rmse_mm
-                        ),
-                        Some(Err(e)) => e.clone(),
-                        None => "calibration: no result".into(),
-                    };
-                    return self.enter(CellState::Done, &why, cmds, recs);
-                }
-                // Every view made: the camera fit, before the jig is looked for with it.
-                (Outcome::Done, CellState::ReturnStamp) => {
-                    match calibration::fit_camera(&self.cell, &cal.observations) {
-                        Ok(fit) if fit.rmse * 1e3 > self.cell.calibration.max_camera_rmse_mm => {
-                            let why = format!(
-                                "calibration refused: the camera fit's RMS residual {:.2} mm is above calibration.max_camera_rmse_mm {}",
-                                fit.rmse * 1e3,
-                                self.cell.calibration.max_camera_rmse_mm
-                            );
-                            cal.result = Some(Err(why.clone()));
-                            return self.enter(CellState::Done, &why, cmds, recs);
-                        }
-                        Ok(fit) => cal.fit = Some(fit),
-                        Err(why) => {
-                            let why = format!("calibration failed: {why}");
-                            cal.result = Some(Err(why.clone()));
-                            return self.enter(CellState::Done, &why, cmds, recs);
-                        }
-                    }
-                }
-                _ => {}
-            }
+        if self.calibration.is_some() && !matches!(outcome, Outcome::Unsafe(_)) {
+            return self.finish_calibration_state(outcome, cmds, recs);
         }
         let next = self.next_state(self.state, &outcome);
         match (&outcome, self.state, next) {
@@ -835,6 +798,69 @@ impl Cycle {
             }
             (Outcome::Done, _, next) => self.enter(next, "", cmds, recs),
         }
+    }
+
+    /// A calibration's state ends: its results are kept (the camera fit once every view is
+    /// made, before the jig is looked for with it; the summary at the end), a failure or a
+    /// refused fit ends the routine, and [`next_state`](Self::next_state) says where it goes.
+    fn finish_calibration_state(
+        &mut self,
+        outcome: Outcome,
+        cmds: &mut Vec<Command>,
+        recs: &mut Vec<Record>,
+    ) {
+        let state = self.state;
+        let Some(cal) = self.calibration.as_mut() else {
+            return;
+        };
+        let (outcome, why) = match (outcome, state) {
+            (Outcome::CycleFailed(why) | Outcome::GradeFailed(why), _) => {
+                let why = format!("calibration failed in {state:?}: {why}");
+                cal.result = Some(Err(why.clone()));
+                (Outcome::CycleFailed(why.clone()), why)
+            }
+            (Outcome::Done, CellState::ReturnStamp) => {
+                let limit = self.cell.calibration.max_camera_rmse_mm;
+                match calibration::fit_camera(&self.cell, &cal.observations) {
+                    Ok(fit) if fit.rmse * 1e3 > limit => {
+                        let why = format!(
+                            "calibration refused: the camera fit's RMS residual {:.2} mm is above calibration.max_camera_rmse_mm {limit}",
+                            fit.rmse * 1e3,
+                        );
+                        cal.result = Some(Err(why.clone()));
+                        (Outcome::CycleFailed(why.clone()), why)
+                    }
+                    Ok(fit) => {
+                        cal.fit = Some(fit);
+                        (Outcome::Done, String::new())
+                    }
+                    Err(why) => {
+                        let why = format!("calibration failed: {why}");
+                        cal.result = Some(Err(why.clone()));
+                        (Outcome::CycleFailed(why.clone()), why)
+                    }
+                }
+            }
+            (Outcome::Done, CellState::LocateJig) => {
+                let why = match &cal.result {
+                    Some(Ok(c)) => format!(
+                        "calibration{}: camera fit over {} of {} views, RMS residual {:.2} mm; jig at {:.1?} mm (inlier RMSE {:.2} mm)",
+                        if cal.check { " check" } else { "" },
+                        c.views_used,
+                        c.views_made,
+                        c.camera_rmse_mm,
+                        c.jig_position_mm,
+                        c.jig_rmse_mm
+                    ),
+                    Some(Err(e)) => e.clone(),
+                    None => "calibration: no result".into(),
+                };
+                (Outcome::Done, why)
+            }
+            (outcome, _) => (outcome, String::new()),
+        };
+        let next = self.next_state(state, &outcome);
+        self.enter(next, &why, cmds, recs);
     }
 
     fn end_cycle(&mut self, success: bool, reason: &str, recs: &mut Vec<Record>) {

@@ -524,8 +524,21 @@ fn a_calibration_shows_the_stamp_fits_the_camera_then_finds_the_jig() {
     f.unseen = (0..8).collect();
     let mut cycle = Cycle::calibrate(&cell, false).unwrap();
     let states = f.run(&mut cycle);
-    assert_eq!(*states.last().unwrap(), Done);
+    assert_eq!(
+        states,
+        [ResetMembrane, PickStamp, ShowStamp, ReturnStamp, Done],
+        "a refused fit ends it before the jig is looked for"
+    );
     let (ok, why) = cycle.ended().unwrap();
     assert!(!ok);
     assert!(why.contains("too few good views: 4 of 12"), "{why}");
+    // The one transition function says so: a calibration is not retried.
+    for state in [PickStamp, ShowStamp, ReturnStamp, LocateJig] {
+        for failed in [
+            Outcome::CycleFailed("x".into()),
+            Outcome::GradeFailed("x".into()),
+        ] {
+            assert_eq!(cycle.next_state(state, &failed), Done);
+        }
+    }
 }
