@@ -493,3 +493,30 @@ fn the_grader_process_grades_a_placement_by_registering_the_part_model() {
     ipc::remove_instance(&instance).expect("cleanup");
     assert!(ipc::leftovers(&instance).expect("scan").is_empty());
 }
+
+/// A size derived from input is bounded before it is allocated: a micrometre spacing (1.8e9
+/// points) is an error naming the flag and the limit, and writes nothing.
+#[test]
+fn sample_cavity_refuses_a_spacing_that_would_take_gigabytes() {
+    let dir = softjig_tests::TempDir::new("sample-cavity");
+    let out_file = dir.path().join("cavity.ply");
+    let out = Command::new(bin_dir().join("grader"))
+        .args([
+            "sample-cavity",
+            "--depth-mm",
+            "20",
+            "--spacing-mm",
+            "0.001",
+            "--out",
+        ])
+        .arg(&out_file)
+        .output()
+        .expect("run grader sample-cavity");
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--spacing-mm 0.001") && err.contains("5000000"),
+        "{err}"
+    );
+    assert!(!out_file.exists());
+}

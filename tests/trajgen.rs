@@ -301,3 +301,30 @@ fn an_offline_command_whose_reader_stops_ends_quietly() {
         out.status
     );
 }
+
+/// A sample period that would be gigabytes of samples is an error naming `--dt` and the limit
+/// (it aborted allocating 84 GB).
+#[test]
+fn trajgen_plan_refuses_a_sample_period_that_would_take_gigabytes() {
+    let out = std::process::Command::new(softjig_tests::bin_dir().join("trajgen"))
+        .current_dir(softjig_tests::workspace_root())
+        .args([
+            "plan",
+            "--from",
+            r#"{"position": [0, 0, 0, 0, 0, 0]}"#,
+            "--to",
+            r#"{"position": [0.1, 0, 0, 0, 0, 0]}"#,
+            "--dt",
+            "1e-9",
+            "--json",
+        ])
+        .output()
+        .expect("run trajgen plan");
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--dt 1e-9 s") && err.contains("100000"),
+        "{err}"
+    );
+    assert!(out.stdout.is_empty());
+}

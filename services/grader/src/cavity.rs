@@ -43,13 +43,25 @@ impl CavityModel {
         softjig_model::jig::Stamp::new(self.corner_angle, 0.0, 0.0)
     }
 
+    /// How many points [`sample`](Self::sample) makes at `spacing` (m), as a float: what a
+    /// caller bounds before asking for them.
+    pub fn sample_count(&self, spacing: f64) -> f64 {
+        let n = self.steps(spacing);
+        3.0 * (n + 1.0) * (n + 2.0) / 2.0
+    }
+
+    /// Steps along an edge at `spacing`: along an edge the height grows with cos β; a face
+    /// point s·e_k + u·e_{k+1} is at height (s + u)·cos β ≤ D.
+    fn steps(&self, spacing: f64) -> f64 {
+        (self.depth / self.edges()[0].z / spacing).ceil().max(1.0)
+    }
+
+    /// Points on the three faces every `spacing` (m), with their normals.
     pub fn sample(&self, spacing: f64) -> Cloud {
         let e = self.edges();
         let normals = self.normals();
-        // Along an edge the height grows with cos β; a face point s·e_k + u·e_{k+1} is at height
-        // (s + u)·cos β ≤ D.
         let len = self.depth / e[0].z;
-        let n = (len / spacing).ceil().max(1.0) as usize;
+        let n = self.steps(spacing) as usize;
         let mut cloud = Cloud::default();
         let mut ns = Vec::new();
         for k in 0..3 {

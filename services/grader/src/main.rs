@@ -11,6 +11,9 @@ use softjig_shared::service::{self, CommonArgs};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+/// Points `grader sample-cavity` writes at most (about 120 MB of PLY).
+const MAX_CAVITY_SAMPLES: f64 = 5e6;
+
 /// Grades the cavity and the placement from depth-camera clouds.
 #[derive(Debug, Parser)]
 #[command(name = "grader", version)]
@@ -203,8 +206,16 @@ fn main() -> ExitCode {
                     corner_angle: corner_angle_deg.to_radians(),
                     depth: depth_mm * 1e-3,
                 };
-                ply::write(&out, &model.sample(spacing_mm * 1e-3).points)
-                    .map_err(|e| Failure::Runtime(format!("{}: {e}", out.display())))
+                // Bounded before anything is allocated: a spacing of a micrometre is gigabytes.
+                let count = model.sample_count(spacing_mm * 1e-3);
+                if count > MAX_CAVITY_SAMPLES {
+                    Err(Failure::Input(format!(
+                        "--spacing-mm {spacing_mm}: {count:.3e} points, at most {MAX_CAVITY_SAMPLES:.0} (a coarser --spacing-mm)"
+                    )))
+                } else {
+                    ply::write(&out, &model.sample(spacing_mm * 1e-3).points)
+                        .map_err(|e| Failure::Runtime(format!("{}: {e}", out.display())))
+                }
             }
         }
         None => {

@@ -58,8 +58,12 @@ pub struct Profile {
     pub samples: Vec<Sample>,
 }
 
+/// Samples an offline plan may have (about 40 MB of JSON): a `--dt` that asks for more is an
+/// error, not an allocation of gigabytes.
+pub const MAX_SAMPLES: usize = 100_000;
+
 /// Plans from `from` to `to` within `limits`, synchronised across the DoF (time-optimal for the
-/// slowest DoF), and samples it every `dt` s.
+/// slowest DoF), and samples it every `dt` s (at most [`MAX_SAMPLES`]).
 pub fn plan(from: &State, to: &State, limits: &Limits, dt: f64) -> Result<Profile, String> {
     from.validate("--from")?;
     to.validate("--to")?;
@@ -88,7 +92,15 @@ pub fn plan(from: &State, to: &State, limits: &Limits, dt: f64) -> Result<Profil
         return Err(format!("no trajectory: {result:?}"));
     }
     let duration_s = trajectory.get_duration();
-    let n = (duration_s / dt).floor() as usize;
+    // The samples are bounded before anything is allocated for them.
+    let steps = (duration_s / dt).floor();
+    if steps >= MAX_SAMPLES as f64 {
+        return Err(format!(
+            "--dt {dt:e} s: the {duration_s:.3} s motion would be {steps:.0} samples, at most {MAX_SAMPLES} (--dt ≥ {:.3e} s)",
+            duration_s / MAX_SAMPLES as f64
+        ));
+    }
+    let n = steps as usize;
     let mut samples = Vec::with_capacity(n + 2);
     let mut at = |t: f64| {
         let mut p = DataArrayOrVec::<f64, DOF>::new(None, 0.0);

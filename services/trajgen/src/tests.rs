@@ -416,3 +416,28 @@ fn a_move_from_rest_along_a_tilted_axis_stays_on_that_axis() {
     }
     assert!((travelled - 0.05).abs() < 1e-9, "pressed {travelled} m");
 }
+
+/// A sample period that would ask for gigabytes is an error naming the flag and the limit,
+/// before anything is allocated; the largest allowed plan still plans.
+#[test]
+fn an_offline_plan_too_finely_sampled_is_refused_before_allocating() {
+    let from = State {
+        position: [0.0; 6],
+        velocity: [0.0; 6],
+        acceleration: [0.0; 6],
+    };
+    let mut to = from;
+    to.position[0] = 0.1;
+    let l = limits();
+    let err = offline::plan(&from, &to, &l, 1e-9).expect_err("84 GB of samples");
+    assert!(
+        err.contains("--dt") && err.contains(&offline::MAX_SAMPLES.to_string()),
+        "{err}"
+    );
+    let duration = offline::plan(&from, &to, &l, 0.01)
+        .expect("plan")
+        .duration_s;
+    let finest = duration / (offline::MAX_SAMPLES as f64 - 2.0);
+    let p = offline::plan(&from, &to, &l, finest).expect("the finest allowed");
+    assert!(p.samples.len() <= offline::MAX_SAMPLES + 1);
+}
