@@ -290,8 +290,9 @@ fn stability_cli_evaluates_a_contact_set_and_names_bad_fields() {
         String::from_utf8_lossy(&out.stderr)
     );
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(v["inside"], true);
-    assert_eq!(v["method"], "wrench");
+    assert_eq!(v["wrench_holds"], true);
+    assert_eq!(v["accepted_by"], "wrench");
+    assert_eq!(v["margin_unit"], "weight");
     assert!(v["margin"].as_f64().unwrap() > 0.0);
     // A tall part on a tiny tripod, COM off its support: not stable by either test.
     let tip = serde_json::json!({"contacts": [
@@ -302,8 +303,38 @@ fn stability_cli_evaluates_a_contact_set_and_names_bad_fields() {
     std::fs::write(&file, tip.to_string()).unwrap();
     let out = planner(&["stability", "--contacts", file.to_str().unwrap(), "--json"]);
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(v["inside"], false);
-    assert_eq!(v["method"], "none");
+    assert_eq!(v["wrench_holds"], false);
+    assert_eq!(v["accepted_by"], "none");
+    // Without friction the tripod cannot hold the weight; the COM over its support polygon
+    // passes the fallback, its margin in mm as in a plan.
+    let flat = serde_json::json!({"contacts": [
+            {"point": [0.01, 0.0, 0.0], "normal": [0, 0, 1]},
+            {"point": [-0.005, 0.0087, 0.0], "normal": [0, 0, 1]},
+            {"point": [-0.005, -0.0087, 0.0], "normal": [0, 0, 1]}],
+        "com": [0.0, 0.0, 0.01], "mass_kg": 0.05, "mu": 0.0, "torque_scale_m": 0.02});
+    std::fs::write(&file, flat.to_string()).unwrap();
+    let out = planner(&["stability", "--contacts", file.to_str().unwrap(), "--json"]);
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(
+        (v["accepted_by"].as_str(), v["margin_unit"].as_str()),
+        (Some("polygon"), Some("mm")),
+        "{v}"
+    );
+    assert!(
+        (v["margin"].as_f64().unwrap() - 5.0).abs() < 0.01,
+        "the inradius, 5 mm: {v}"
+    );
+    // A contact a metre off (a typo, or millimetres) is an error naming it.
+    let mut far = flat.clone();
+    far["contacts"][0]["point"] = serde_json::json!([1e308, 0.0, 0.0]);
+    std::fs::write(&file, far.to_string()).unwrap();
+    let out = planner(&["stability", "--contacts", file.to_str().unwrap(), "--json"]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("contacts[0].point") && err.contains("1 m from the COM"),
+        "{err}"
+    );
     // Malformed: a missing field, a zero normal.
     std::fs::write(
         &file,

@@ -204,6 +204,9 @@ struct ContactSetIn {
     torque_scale_m: f64,
 }
 
+/// How far a contact may be from the COM, m.
+const MAX_CONTACT_REACH_M: f64 = 1.0;
+
 /// Parses and checks a contact-set file.
 pub fn load_contact_set(path: &Path) -> Result<WrenchModel, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
@@ -233,12 +236,21 @@ pub fn load_contact_set(path: &Path) -> Result<WrenchModel, String> {
         return bad("com".into(), format!("{:?}", set.com), "must be finite");
     }
     let mut contacts = Vec::with_capacity(set.contacts.len());
+    let com = Point3::from(set.com);
     for (i, c) in set.contacts.iter().enumerate() {
         if !c.point.iter().all(|v| v.is_finite()) {
             return bad(
                 format!("contacts[{i}].point"),
                 format!("{:?}", c.point),
                 "must be finite",
+            );
+        }
+        // No part on the jig is a metre across: such a point is a typo or millimetres.
+        if (Point3::from(c.point) - com).norm() > MAX_CONTACT_REACH_M {
+            return bad(
+                format!("contacts[{i}].point"),
+                format!("{:?}", c.point),
+                "is more than 1 m from the COM (the file is in metres)",
             );
         }
         let n = Vector3::from(c.normal);
@@ -267,21 +279,30 @@ pub fn stability(path: &Path, json: bool) -> Result<(), String> {
     let model = load_contact_set(path)?;
     let v = model.evaluate();
     let method = format!("{:?}", v.method).to_lowercase();
+    // The plan's convention: a polygon margin in mm, a wrench margin in units of the weight.
+    let (margin, unit) = match v.method {
+        crate::stability::Method::Polygon => (v.margin * 1e3, "mm"),
+        _ => (v.margin, "weight"),
+    };
     if json {
         println!(
             "{}",
-            serde_json::json!({"inside": v.inside, "margin": v.margin, "method": method})
+            serde_json::json!({"accepted_by": method, "margin": margin, "margin_unit": unit,
+                "wrench_holds": v.inside})
         );
     } else {
-        println!(
-            "inside: {}, accepted by: {method}, margin: {:.6} ({})",
-            v.inside,
-            v.margin,
-            match v.method {
-                crate::stability::Method::Polygon => "m",
-                _ => "weight units",
-            }
-        );
+        let wrench = if v.inside {
+            "the contacts can hold the weight"
+        } else {
+            "the contacts cannot hold the weight"
+        };
+        match v.method {
+            crate::stability::Method::None => println!("not stable ({wrench})"),
+            _ => println!(
+                "accepted by the {method} test ({wrench}); margin {margin:.6} {}",
+                if unit == "mm" { "mm" } else { "× the weight" }
+            ),
+        }
     }
     Ok(())
 }

@@ -58,7 +58,8 @@ enum Command {
         /// The contact-set file.
         #[arg(long)]
         contacts: PathBuf,
-        /// Print {"inside", "margin", "method"} as JSON.
+        /// Print {"accepted_by", "margin", "margin_unit", "wrench_holds"} as JSON (the margin in
+        /// mm for `polygon`, in units of the weight for `wrench`, as in a plan).
         #[arg(long)]
         json: bool,
     },
