@@ -289,3 +289,38 @@ fn topology_errors_are_named() {
     let err = Topology::load(&path).expect_err("instance");
     assert_eq!(err.field(), "instance", "{err}");
 }
+
+/// Run from outside the repository, a binary's default topology is not there: the error says
+/// where it looked and which flag or variable names it; the variable does.
+#[test]
+fn a_default_topology_missing_from_elsewhere_says_how_to_name_it() {
+    let dir = TempDir::new("elsewhere");
+    let planner = softjig_tests::bin_dir().join("planner");
+    let out = std::process::Command::new(&planner)
+        .current_dir(dir.path())
+        .env_remove("SOFTJIG_TOPOLOGY")
+        .args(["plan", "--part", "j"])
+        .output()
+        .expect("run planner");
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("config/topologies/sim.toml")
+            && err.contains(&dir.path().display().to_string())
+            && err.contains("--topology FILE or SOFTJIG_TOPOLOGY"),
+        "{err}"
+    );
+    // The topology named by the variable: it gets past the topology (its relative cell
+    // config is resolved against the topology's folder).
+    let out = std::process::Command::new(&planner)
+        .current_dir(dir.path())
+        .env(
+            "SOFTJIG_TOPOLOGY",
+            workspace_root().join("config/topologies/sim.toml"),
+        )
+        .args(["plan", "--part", "zz"])
+        .output()
+        .expect("run planner");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("sim.toml"), "{err}");
+}

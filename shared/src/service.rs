@@ -22,6 +22,9 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
+/// The environment variable that names the topology file (the `--topology` default).
+pub const TOPOLOGY_ENV: &str = "SOFTJIG_TOPOLOGY";
+
 /// Flags every service binary takes (the launcher passes all three).
 #[derive(Debug, Clone, clap::Args)]
 pub struct CommonArgs {
@@ -29,6 +32,7 @@ pub struct CommonArgs {
     #[arg(
         long,
         value_name = "FILE",
+        env = TOPOLOGY_ENV,
         default_value = "config/topologies/sim.toml"
     )]
     pub topology: PathBuf,
@@ -47,7 +51,11 @@ pub struct CommonArgs {
 impl CommonArgs {
     /// The topology and its cell config (or the `--config` override), validated.
     pub fn load_configs(&self) -> Result<(Topology, CellConfig), ConfigError> {
-        let topology = Topology::load(&self.topology)?;
+        let topology = Topology::load(&self.topology).map_err(|e| {
+            e.hint(&format!(
+                "run from the repository root, or give --topology FILE or {TOPOLOGY_ENV}"
+            ))
+        })?;
         let cell = topology.load_cell(self.config.as_deref())?;
         Ok((topology, cell))
     }

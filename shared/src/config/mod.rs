@@ -21,10 +21,8 @@ use std::path::Path;
 
 /// Reads and parses one TOML file into `T` (no validation beyond the types).
 pub fn load_toml<T: DeserializeOwned>(path: &Path) -> Result<T, ConfigError> {
-    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
-        file: path.to_path_buf(),
-        source,
-    })?;
+    let text = std::fs::read_to_string(path)
+        .map_err(|source| ConfigError::read(path, source, "run from the repository root"))?;
     parse_toml(path, &text)
 }
 

@@ -232,10 +232,8 @@ pub struct PartCatalog {
 impl PartCatalog {
     /// Loads every `*.toml` in `dir`; ids must be unique.
     pub fn load_dir(dir: &Path) -> Result<Self, ConfigError> {
-        let entries = std::fs::read_dir(dir).map_err(|source| ConfigError::Read {
-            file: dir.to_path_buf(),
-            source,
-        })?;
+        let entries = std::fs::read_dir(dir)
+            .map_err(|source| ConfigError::read(dir, source, "run from the repository root"))?;
         let mut files: Vec<PathBuf> = entries
             .filter_map(|e| e.ok().map(|e| e.path()))
             .filter(|p| p.extension().is_some_and(|e| e == "toml"))
