@@ -426,7 +426,9 @@ fn camera_list_and_snapshot_go_through_librealsense() {
     let dir = TempDir::new("camcli");
     let cfg = rs::cell_config_with_wheel(&dir);
     let out = Command::new(bin_dir().join("camera"))
-        .args(["list", "--json", "--config"])
+        .args(["list", "--json", "--topology"])
+        .arg(sim_topology_file())
+        .arg("--config")
         .arg(&cfg)
         .output()
         .expect("camera list");
@@ -450,7 +452,9 @@ fn camera_list_and_snapshot_go_through_librealsense() {
     let rec = rs::record(&dir, "three.db3", k, UNITS_M, Stream::Depth, &[frame]);
     let ply = dir.path().join("snap.ply");
     let out = Command::new(bin_dir().join("camera"))
-        .args(["snapshot", "--config"])
+        .args(["snapshot", "--topology"])
+        .arg(sim_topology_file())
+        .arg("--config")
         .arg(&cfg)
         .arg("--from")
         .arg(&rec)

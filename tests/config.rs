@@ -324,3 +324,66 @@ fn a_default_topology_missing_from_elsewhere_says_how_to_name_it() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!err.contains("sim.toml"), "{err}");
 }
+
+/// The shared flags mean the same in every binary: each takes `--topology`, `--config`,
+/// `--instance` and `--rerun`, also after an offline subcommand, and every offline command
+/// that reads the cell config reads the one `--config` names: a bad one is bad input (exit 2),
+/// named, before anything is connected to.
+#[test]
+fn every_binary_takes_the_shared_flags_and_its_offline_commands_honour_config() {
+    let bins = [
+        "planner",
+        "trajgen",
+        "vacuum",
+        "grader",
+        "supervisor",
+        "robot",
+        "camera",
+        "simcell",
+    ];
+    for bin in bins {
+        let out = std::process::Command::new(softjig_tests::bin_dir().join(bin))
+            .arg("--help")
+            .output()
+            .expect("run --help");
+        let help = String::from_utf8_lossy(&out.stdout);
+        for flag in ["--topology", "--config", "--instance", "--rerun"] {
+            assert!(help.contains(flag), "{bin} --help has no {flag}:\n{help}");
+        }
+    }
+    let dir = TempDir::new("bad-config");
+    let bad = dir.write("cell.toml", "[jig]\ndome_radius_mm = -1\n");
+    let topology = softjig_tests::sim_topology_file();
+    let offline: [(&str, &[&str]); 5] = [
+        ("planner", &["plan", "--part", "j"]),
+        (
+            "trajgen",
+            &[
+                "plan",
+                "--from",
+                r#"{"position": [0, 0, 0, 0, 0, 0]}"#,
+                "--to",
+                r#"{"position": [0.1, 0, 0, 0, 0, 0]}"#,
+            ],
+        ),
+        ("vacuum", &["probe"]),
+        ("robot", &["probe"]),
+        ("camera", &["list"]),
+    ];
+    for (bin, args) in offline {
+        let out = std::process::Command::new(softjig_tests::bin_dir().join(bin))
+            .args(args)
+            .arg("--topology")
+            .arg(&topology)
+            .arg("--config")
+            .arg(&bad)
+            .output()
+            .expect("run");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{bin} {args:?}: {err}");
+        assert!(
+            err.contains(&bad.display().to_string()) && err.contains("dome_radius_mm"),
+            "{bin} {args:?}: {err}"
+        );
+    }
+}

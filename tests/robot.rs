@@ -16,6 +16,8 @@ use std::time::{Duration, Instant};
 fn robot_cli(args: &[&str], config: &std::path::Path) -> (bool, String, String) {
     let out = std::process::Command::new(bin_dir().join("robot"))
         .args(args)
+        .arg("--topology")
+        .arg(sim_topology_file())
         .arg("--config")
         .arg(config)
         .output()

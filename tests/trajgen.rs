@@ -281,9 +281,9 @@ fn an_offline_command_whose_reader_stops_ends_quietly() {
             "--dt",
             "0.0005",
             "--json",
-            "--cell-config",
+            "--topology",
         ])
-        .arg(softjig_tests::workspace_root().join("config/cell.toml"))
+        .arg(softjig_tests::sim_topology_file())
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()

@@ -387,10 +387,12 @@ fn the_driver_and_probe_interoperate_with_pymodbus() {
             "127.0.0.1",
             "--port",
             &port.to_string(),
-            "--unit",
+            "--unit-id",
             "1",
             "--json",
         ])
+        .arg("--topology")
+        .arg(sim_topology_file())
         .arg("--config")
         .arg(&config)
         .output()

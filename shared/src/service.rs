@@ -31,20 +31,27 @@ pub struct CommonArgs {
     /// The topology this process runs in (gives the cell config, the parts and the instance).
     #[arg(
         long,
+        global = true,
         value_name = "FILE",
         env = TOPOLOGY_ENV,
         default_value = "config/topologies/sim.toml"
     )]
     pub topology: PathBuf,
     /// Override the topology's cell config.
-    #[arg(long, value_name = "FILE")]
+    #[arg(long, global = true, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Override the topology's iceoryx2 instance.
-    #[arg(long, env = ipc::INSTANCE_ENV, value_name = "NAME")]
+    #[arg(long, global = true, env = ipc::INSTANCE_ENV, value_name = "NAME")]
     pub instance: Option<String>,
     /// Live monitoring: off, save:PATH (.rrd), connect[:HOST:PORT] (default 127.0.0.1:9876) or
     /// spawn (a local viewer).
-    #[arg(long, env = crate::telemetry::RERUN_ENV, value_name = "SINK", default_value = "off")]
+    #[arg(
+        long,
+        global = true,
+        env = crate::telemetry::RERUN_ENV,
+        value_name = "SINK",
+        default_value = "off"
+    )]
     pub rerun: crate::telemetry::Sink,
 }
 

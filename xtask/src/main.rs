@@ -47,9 +47,12 @@ enum Task {
     Report {
         /// The run directory.
         run_dir: PathBuf,
+        /// Print the report as JSON on stdout instead of the table.
+        #[arg(long)]
+        json: bool,
         /// Also write the report as JSON to this file.
         #[arg(long, value_name = "FILE")]
-        json: Option<PathBuf>,
+        out: Option<PathBuf>,
     },
     /// The ten-part sim under load (a busy loop per core) and with a process frozen for a
     /// moment; prints the report and what was injected, writes target/bench/soak-<label>.json.
@@ -262,7 +265,7 @@ fn main() -> ExitCode {
                 )
             })
         }
-        Task::Report { run_dir, json } => report(&run_dir, json.as_deref()).map(|_| ()),
+        Task::Report { run_dir, json, out } => report(&run_dir, out.as_deref(), json).map(|_| ()),
         Task::Soak(args) => soak(args),
         Task::Topics => {
             print!("{}", softjig_shared::topics::markdown_table());
@@ -482,7 +485,7 @@ fn run_topology(default: &str, args: RunArgs) -> Result<(), String> {
         println!("[launcher] left behind: {}", path.display());
     }
     let safe = if run_dir.join(softjig_shared::runlog::FILE).exists() {
-        let r = report(&run_dir, Some(&run_dir.join("report.json")))?;
+        let r = report(&run_dir, Some(&run_dir.join("report.json")), false)?;
         println!("[launcher] run directory: {}", run_dir.display());
         r.end_state == "Safe"
     } else {
@@ -502,18 +505,27 @@ fn run_topology(default: &str, args: RunArgs) -> Result<(), String> {
 }
 
 /// Prints the run's report and writes it as JSON when asked.
+/// The run's report: printed as the table (or, with `json`, as JSON on stdout), and written
+/// as JSON to `out`.
 fn report(
     run_dir: &std::path::Path,
-    json: Option<&std::path::Path>,
+    out: Option<&std::path::Path>,
+    json: bool,
 ) -> Result<softjig_shared::runlog::Report, String> {
     use softjig_shared::runlog;
     let (records, cut) = runlog::read(&run_dir.join(runlog::FILE))?;
     let r = runlog::report(&records, cut);
-    print!("{}", runlog::table(&r));
-    if let Some(path) = json {
-        let text = serde_json::to_string_pretty(&r).map_err(|e| e.to_string())?;
-        std::fs::write(path, text).map_err(|e| format!("{}: {e}", path.display()))?;
-        println!("wrote {}", path.display());
+    let text = serde_json::to_string_pretty(&r).map_err(|e| e.to_string())?;
+    if json {
+        println!("{text}");
+    } else {
+        print!("{}", runlog::table(&r));
+    }
+    if let Some(path) = out {
+        std::fs::write(path, &text).map_err(|e| format!("{}: {e}", path.display()))?;
+        if !json {
+            println!("wrote {}", path.display());
+        }
     }
     Ok(r)
 }

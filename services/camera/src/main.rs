@@ -33,9 +33,6 @@ struct Cli {
 enum Command {
     /// The RealSense devices connected: name, serial, firmware, product line.
     List {
-        /// The cell config (its [camera.realsense] names the library).
-        #[arg(long, value_name = "FILE", default_value = "config/cell.toml")]
-        config: PathBuf,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -49,9 +46,6 @@ enum Command {
         /// The recording (.db3).
         #[arg(long, value_name = "FILE")]
         out: PathBuf,
-        /// The cell config.
-        #[arg(long, value_name = "FILE", default_value = "config/cell.toml")]
-        config: PathBuf,
     },
     /// One frame, filtered and deprojected as the bridge does, to a PLY (m, optical frame).
     Snapshot {
@@ -64,24 +58,23 @@ enum Command {
         /// Frames to skip first (a live camera's auto-exposure settles in about 15).
         #[arg(long, default_value_t = 0)]
         skip: u32,
-        /// The cell config.
-        #[arg(long, value_name = "FILE", default_value = "config/cell.toml")]
-        config: PathBuf,
     },
 }
 
 /// Exit status of bad input: a config, a library or a recording that cannot be used.
 const BAD_INPUT: u8 = 2;
 
-fn load(config: &std::path::Path) -> Result<(CellConfig, Arc<Api>), String> {
-    let cell = CellConfig::load(config).map_err(|e| e.to_string())?;
+/// The cell config (`--topology`, `--config`; its `[camera.realsense]` names the library) and
+/// the library.
+fn load(common: &CommonArgs) -> Result<(CellConfig, Arc<Api>), String> {
+    let (_, cell) = common.load_configs().map_err(|e| e.to_string())?;
     let rs = &cell.camera.realsense;
     let api = Api::load(&rs.library, &rs.preload)?;
     Ok((cell, api))
 }
 
-fn list(config: &std::path::Path, json: bool) -> Result<(), String> {
-    let (_, api) = load(config)?;
+fn list(common: &CommonArgs, json: bool) -> Result<(), String> {
+    let (_, api) = load(common)?;
     let version = api.version().map_err(|e| e.to_string())?;
     let ctx = rs2::Context::new(&api).map_err(|e| e.to_string())?;
     let devices = ctx.devices().map_err(|e| e.to_string())?;
@@ -105,7 +98,7 @@ fn list(config: &std::path::Path, json: bool) -> Result<(), String> {
     Ok(())
 }
 
-fn record(config: &std::path::Path, seconds: f64, out: PathBuf) -> Result<(), String> {
+fn record(common: &CommonArgs, seconds: f64, out: PathBuf) -> Result<(), String> {
     if !(seconds.is_finite() && seconds > 0.0) {
         return Err(format!("--seconds {seconds}: must be a positive duration"));
     }
@@ -115,7 +108,7 @@ fn record(config: &std::path::Path, seconds: f64, out: PathBuf) -> Result<(), St
             out.display()
         ));
     }
-    let (cell, api) = load(config)?;
+    let (cell, api) = load(common)?;
     let serial = cell.camera.realsense.serial.clone();
     let mut src = Source::open(
         &api,
@@ -137,12 +130,12 @@ fn record(config: &std::path::Path, seconds: f64, out: PathBuf) -> Result<(), St
 }
 
 fn snapshot(
-    config: &std::path::Path,
+    common: &CommonArgs,
     from: Option<PathBuf>,
     skip: u32,
     out: &std::path::Path,
 ) -> Result<(), String> {
-    let (cell, api) = load(config)?;
+    let (cell, api) = load(common)?;
     let origin = match from {
         Some(path) => Origin::File {
             path,
@@ -208,18 +201,11 @@ fn main() -> ExitCode {
         }
     };
     match cli.command {
-        Some(Command::List { config, json }) => done(list(&config, json)),
-        Some(Command::Record {
-            seconds,
-            out,
-            config,
-        }) => done(record(&config, seconds, out)),
-        Some(Command::Snapshot {
-            out,
-            from,
-            skip,
-            config,
-        }) => done(snapshot(&config, from, skip, &out)),
+        Some(Command::List { json }) => done(list(&cli.common, json)),
+        Some(Command::Record { seconds, out }) => done(record(&cli.common, seconds, out)),
+        Some(Command::Snapshot { out, from, skip }) => {
+            done(snapshot(&cli.common, from, skip, &out))
+        }
         None => {
             service::init_logging();
             // What can be checked before the process joins the cell is checked here, with exit

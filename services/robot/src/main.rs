@@ -9,7 +9,6 @@ use softjig_shared::config::{CellConfig, RobotConfig};
 use softjig_shared::service::{self, CommonArgs};
 use softjig_ur::dashboard::{self, Command as DashCommand};
 use softjig_ur::robotiq;
-use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -32,9 +31,6 @@ enum Command {
         /// The controller's host (default: [robot] host of the config).
         #[arg(long)]
         host: Option<String>,
-        /// The cell config.
-        #[arg(long, value_name = "FILE", default_value = "config/cell.toml")]
-        config: PathBuf,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -46,9 +42,6 @@ enum Command {
         /// The controller's host (default: [robot] host of the config).
         #[arg(long)]
         host: Option<String>,
-        /// The cell config.
-        #[arg(long, value_name = "FILE", default_value = "config/cell.toml")]
-        config: PathBuf,
     },
 }
 
@@ -61,13 +54,13 @@ enum Action {
     Status,
 }
 
-fn robot_config(config: &Path, host: Option<String>) -> Result<RobotConfig, String> {
-    let cell = CellConfig::load(config).map_err(|e| e.to_string())?;
-    let mut r = cell.robot;
+/// The `[robot]` section of the cell config (`--topology`, `--config`), with `--host`.
+fn robot_config(cell: &CellConfig, host: Option<String>) -> RobotConfig {
+    let mut r = cell.robot.clone();
     if let Some(h) = host {
         r.host = h;
     }
-    Ok(r)
+    r
 }
 
 fn probe(cfg: &RobotConfig, stroke_mm: f64, json: bool) -> Result<(), String> {
@@ -190,17 +183,29 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     };
+    // An offline command's config is bad input (exit 2); what the controller says is not.
+    let cell = || {
+        cli.common
+            .load_configs()
+            .map(|(_, cell)| cell)
+            .map_err(|e| {
+                eprintln!("error: {e}");
+                ExitCode::from(2)
+            })
+    };
     match cli.command {
-        Some(Command::Probe { host, config, json }) => done((|| {
-            let cell = CellConfig::load(&config).map_err(|e| e.to_string())?;
-            let cfg = robot_config(&config, host)?;
-            probe(&cfg, cell.gripper.stroke_mm, json)
-        })()),
-        Some(Command::Dashboard {
-            action,
-            host,
-            config,
-        }) => done(robot_config(&config, host).and_then(|cfg| dashboard_action(&cfg, action))),
+        Some(Command::Probe { host, json }) => match cell() {
+            Ok(cell) => done(probe(
+                &robot_config(&cell, host),
+                cell.gripper.stroke_mm,
+                json,
+            )),
+            Err(code) => code,
+        },
+        Some(Command::Dashboard { action, host }) => match cell() {
+            Ok(cell) => done(dashboard_action(&robot_config(&cell, host), action)),
+            Err(code) => code,
+        },
         None => {
             service::init_logging();
             service::exit_code(SERVICE, softjig_robot::service::run(&cli.common))

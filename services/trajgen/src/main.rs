@@ -1,11 +1,9 @@
 //! `trajgen`: the trajectory-generator service, and `trajgen plan` for offline checks.
 
 use clap::{Parser, Subcommand};
-use softjig_shared::config::CellConfig;
 use softjig_shared::service::{self, CommonArgs};
 use softjig_trajgen::limits::Limits;
 use softjig_trajgen::offline::{self, State};
-use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 /// Turns motion commands into a jerk-limited 1 kHz TCP setpoint stream.
@@ -30,12 +28,9 @@ enum Command {
         #[arg(long, value_name = "JSON")]
         to: String,
         /// Limits: '{"max_velocity": [6], "max_acceleration": [6], "max_jerk": [6]}' (SI);
-        /// default: the [motion] section of --cell-config.
+        /// default: the [motion] section of the cell config (`--topology`, `--config`).
         #[arg(long, value_name = "JSON")]
         limits: Option<String>,
-        /// The cell config whose motion limits are the default.
-        #[arg(long, value_name = "FILE", default_value = "config/cell.toml")]
-        cell_config: PathBuf,
         /// Sample period, s.
         #[arg(long, default_value_t = 0.01)]
         dt: f64,
@@ -53,7 +48,7 @@ fn plan(
     from: &str,
     to: &str,
     limits: Option<&str>,
-    cell: &Path,
+    common: &CommonArgs,
     dt: f64,
     json: bool,
 ) -> Result<(), String> {
@@ -61,7 +56,10 @@ fn plan(
     let to: State = parse("--to", to)?;
     let limits = match limits {
         Some(text) => parse::<Limits>("--limits", text)?,
-        None => Limits::from_config(&CellConfig::load(cell).map_err(|e| e.to_string())?.motion),
+        None => {
+            let (_, cell) = common.load_configs().map_err(|e| e.to_string())?;
+            Limits::from_config(&cell.motion)
+        }
     };
     let profile = offline::plan(&from, &to, &limits, dt)?;
     if json {
@@ -92,10 +90,9 @@ fn main() -> ExitCode {
             from,
             to,
             limits,
-            cell_config,
             dt,
             json,
-        }) => match plan(&from, &to, limits.as_deref(), &cell_config, dt, json) {
+        }) => match plan(&from, &to, limits.as_deref(), &cli.common, dt, json) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
                 eprintln!("error: {e}");

@@ -1,10 +1,8 @@
 //! `vacuum`: the vacuum I/O driver, and `vacuum probe` for commissioning.
 
 use clap::{Parser, Subcommand};
-use softjig_shared::config::CellConfig;
 use softjig_shared::service::{self, CommonArgs};
 use softjig_vacuum::modbus::{IoModule, ModbusIo, ModbusTarget};
-use std::path::PathBuf;
 use std::process::ExitCode;
 
 /// The jig's pneumatics over Modbus TCP: reset, jam, release, with leak supervision.
@@ -27,29 +25,19 @@ enum Command {
         /// Its Modbus TCP port (default: [io] port).
         #[arg(long)]
         port: Option<u16>,
-        /// The Modbus unit id (default: [io] unit_id).
-        #[arg(long)]
+        /// The Modbus unit id (default: [io] unit_id). `--unit` is a length unit in every
+        /// other tool, so this one is `--unit-id`.
+        #[arg(long = "unit-id", value_name = "ID")]
         unit: Option<u8>,
-        /// The cell config with the register map.
-        #[arg(long, value_name = "FILE", default_value = "config/cell.toml")]
-        config: PathBuf,
         /// Print `{"pressure_pa":…, "vacuum_valve":…, "reset_valve":…}`.
         #[arg(long)]
         json: bool,
     },
 }
 
-fn probe(
-    host: Option<&str>,
-    port: Option<u16>,
-    unit: Option<u8>,
-    config: &std::path::Path,
-    json: bool,
-) -> Result<(), String> {
-    let cell = CellConfig::load(config).map_err(|e| e.to_string())?;
-    let target =
-        ModbusTarget::from_config(&cell.io, host, port, unit).map_err(|e| e.to_string())?;
-    let mut io = ModbusIo::connect(&target).map_err(|e| e.to_string())?;
+/// One read of the I/O module `target`.
+fn probe(target: &ModbusTarget, json: bool) -> Result<(), String> {
+    let mut io = ModbusIo::connect(target).map_err(|e| e.to_string())?;
     let pressure = io.read_pressure_pa().map_err(|e| e.to_string())?;
     let valves = io.read_valves().map_err(|e| e.to_string())?;
     if json {
@@ -79,15 +67,28 @@ fn main() -> ExitCode {
             host,
             port,
             unit,
-            config,
             json,
-        }) => match probe(host.as_deref(), port, unit, &config, json) {
-            Ok(()) => ExitCode::SUCCESS,
-            Err(e) => {
+        }) => {
+            // The config and the flags are input (exit 2); the module's answer is not (exit 1).
+            let target = cli
+                .common
+                .load_configs()
+                .map_err(|e| e.to_string())
+                .and_then(|(_, cell)| {
+                    ModbusTarget::from_config(&cell.io, host.as_deref(), port, unit)
+                        .map_err(|e| e.to_string())
+                });
+            let fail = |e: String, code: u8| {
                 eprintln!("error: {e}");
-                ExitCode::FAILURE
+                ExitCode::from(code)
+            };
+            match target {
+                Err(e) => fail(e, 2),
+                Ok(target) => {
+                    probe(&target, json).map_or_else(|e| fail(e, 1), |()| ExitCode::SUCCESS)
+                }
             }
-        },
+        }
         None => {
             service::init_logging();
             service::exit_code(
