@@ -370,6 +370,29 @@ fn every_binary_takes_the_shared_flags_and_its_offline_commands_honour_config() 
         ("robot", &["probe"]),
         ("camera", &["list"]),
     ];
+    // The commands that read no cell config refuse one rather than ignore it.
+    for (bin, args) in [
+        ("planner", &["stability", "--contacts", "c.json"][..]),
+        (
+            "grader",
+            &["sample-cavity", "--depth-mm", "20", "--out", "x.ply"][..],
+        ),
+    ] {
+        let out = std::process::Command::new(softjig_tests::bin_dir().join(bin))
+            .current_dir(dir.path())
+            .args(args)
+            .arg("--config")
+            .arg(&bad)
+            .output()
+            .expect("run");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{bin} {args:?}: {err}");
+        assert!(
+            err.contains("reads no cell config"),
+            "{bin} {args:?}: {err}"
+        );
+        assert!(!dir.path().join("x.ply").exists());
+    }
     for (bin, args) in offline {
         let out = std::process::Command::new(softjig_tests::bin_dir().join(bin))
             .args(args)

@@ -56,6 +56,18 @@ pub struct CommonArgs {
 }
 
 impl CommonArgs {
+    /// For an offline command that reads no cell config: a given `--config` is refused rather
+    /// than silently ignored (the user meant it to count).
+    pub fn refuse_config(&self, command: &str) -> Result<(), String> {
+        match &self.config {
+            Some(path) => Err(format!(
+                "--config {}: `{command}` reads no cell config",
+                path.display()
+            )),
+            None => Ok(()),
+        }
+    }
+
     /// The topology and its cell config (or the `--config` override), validated.
     pub fn load_configs(&self) -> Result<(Topology, CellConfig), ConfigError> {
         let topology = Topology::load(&self.topology).map_err(|e| {

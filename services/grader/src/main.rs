@@ -178,6 +178,14 @@ fn main() -> ExitCode {
         service::quiet_broken_pipe();
     }
     let result = match cli.command {
+        // The offline commands read no cell config: a given --config is refused.
+        Some(Command::Register { .. } | Command::SampleCavity { .. })
+            if cli.common.config.is_some() =>
+        {
+            (cli.common)
+                .refuse_config("grader register|sample-cavity")
+                .map_err(Failure::Input)
+        }
         Some(Command::Register {
             source,
             target,

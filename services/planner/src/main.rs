@@ -114,7 +114,10 @@ fn main() -> ExitCode {
             };
             cli::plan(&cli.common, what, lambda, json, profile)
         }
-        Some(Command::Stability { contacts, json }) => cli::stability(&contacts, json),
+        Some(Command::Stability { contacts, json }) => cli
+            .common
+            .refuse_config("planner stability (the contact set carries μ and ρ)")
+            .and_then(|()| cli::stability(&contacts, json)),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
