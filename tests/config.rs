@@ -370,6 +370,22 @@ fn every_binary_takes_the_shared_flags_and_its_offline_commands_honour_config() 
         ("robot", &["probe"]),
         ("camera", &["list"]),
     ];
+    // Each run from the temporary folder with the topology and the bad config after its args:
+    // the exit status and stderr.
+    let run = |bin: &str, args: &[&str]| {
+        let out = std::process::Command::new(softjig_tests::bin_dir().join(bin))
+            .current_dir(dir.path())
+            .args(args)
+            .arg("--topology")
+            .arg(&topology)
+            .arg("--config")
+            .arg(&bad)
+            .output()
+            .expect("run");
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert_eq!(out.status.code(), Some(2), "{bin} {args:?}: {err}");
+        err
+    };
     // The commands that read no cell config refuse one rather than ignore it.
     for (bin, args) in [
         ("planner", &["stability", "--contacts", "c.json"][..]),
@@ -378,15 +394,7 @@ fn every_binary_takes_the_shared_flags_and_its_offline_commands_honour_config() 
             &["sample-cavity", "--depth-mm", "20", "--out", "x.ply"][..],
         ),
     ] {
-        let out = std::process::Command::new(softjig_tests::bin_dir().join(bin))
-            .current_dir(dir.path())
-            .args(args)
-            .arg("--config")
-            .arg(&bad)
-            .output()
-            .expect("run");
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{bin} {args:?}: {err}");
+        let err = run(bin, args);
         assert!(
             err.contains("reads no cell config"),
             "{bin} {args:?}: {err}"
@@ -394,16 +402,7 @@ fn every_binary_takes_the_shared_flags_and_its_offline_commands_honour_config() 
         assert!(!dir.path().join("x.ply").exists());
     }
     for (bin, args) in offline {
-        let out = std::process::Command::new(softjig_tests::bin_dir().join(bin))
-            .args(args)
-            .arg("--topology")
-            .arg(&topology)
-            .arg("--config")
-            .arg(&bad)
-            .output()
-            .expect("run");
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{bin} {args:?}: {err}");
+        let err = run(bin, args);
         assert!(
             err.contains(&bad.display().to_string()) && err.contains("dome_radius_mm"),
             "{bin} {args:?}: {err}"

@@ -97,6 +97,15 @@ impl Stages {
     }
 }
 
+/// A depth the drop check drops onto: its scan row, D (m), the ideal jammed surface and the
+/// seat's SPP (jig frame).
+struct CheckedDepth {
+    k: usize,
+    d: f64,
+    grid: Grid,
+    spp: Isometry3<f64>,
+}
+
 /// Time spent in one kind of work, summed over the threads doing it.
 #[derive(Debug, Default)]
 struct Clock(std::sync::atomic::AtomicU64);
@@ -458,28 +467,24 @@ impl Planner {
         }
     }
 
-    /// One drop of the check at depth `d` (scan row `k` and `trial` seed the draws) onto the
-    /// ideal jammed surface `grid`: whether it lands within the grader's placement limits of
-    /// `spp`. Trial 0 is exactly from the DDP; the others add the release uncertainty
-    /// `planner.drop_check_sigma_mm` / `_deg`.
-    #[allow(clippy::too_many_arguments)]
+    /// One drop of the check at `depth` (its scan row and `trial` seed the draws): whether it
+    /// lands within the grader's placement limits of the depth's SPP. Trial 0 is exactly from
+    /// the DDP; the others add the release uncertainty `planner.drop_check_sigma_mm` / `_deg`.
     fn drop_lands(
         &self,
         part: &Part,
         surface: &PartSurface,
-        grid: &Grid,
-        d: f64,
-        spp: &Isometry3<f64>,
-        k: usize,
+        depth: &CheckedDepth,
         trial: u32,
         work: &std::sync::Mutex<(u32, f64)>,
     ) -> bool {
+        let CheckedDepth { k, d, grid, spp } = depth;
         let (pc, gr) = (&self.cell.planner, &self.cell.grader);
         let mut params = DropParams::from_config(&self.cell, WhatIf::None);
         params.give_up_m = DROP_GIVE_UP_M;
         params.dt = pc.drop_check_step_ms * 1e-3;
         let ddp = Translation3::new(0.0, 0.0, 2.0 * d) * spp;
-        let mut rng = Rng::new(pc.seed ^ ((k as u64) << 32) ^ u64::from(trial));
+        let mut rng = Rng::new(pc.seed ^ ((*k as u64) << 32) ^ u64::from(trial));
         let release = if trial == 0 {
             ddp
         } else {
@@ -696,25 +701,25 @@ impl Planner {
             let surface =
                 PartSurface::new(part).map_err(|_| PlanError::BadMesh(part.id.clone()))?;
             let trials = pc.drop_check_trials;
-            let rows: Vec<usize> = order
-                .iter()
-                .copied()
-                .take(pc.drop_check_depths as usize)
+            let checked: Vec<CheckedDepth> = (order.iter().take(pc.drop_check_depths as usize))
+                .map(|&k| CheckedDepth {
+                    k,
+                    d: depths[k],
+                    grid: self.jig.jammed(depths[k]),
+                    spp: spp_at(k),
+                })
                 .collect();
-            let grids: Vec<Grid> = rows.iter().map(|&k| self.jig.jammed(depths[k])).collect();
-            let spps: Vec<Isometry3<f64>> = rows.iter().map(|&k| spp_at(k)).collect();
             let work = std::sync::Mutex::new((0, 0.0));
             // On both cores, in the order that gives the sequential check's answer.
-            let mut outcomes: dropcheck::Outcomes = vec![vec![None; trials as usize]; rows.len()];
+            let mut outcomes: dropcheck::Outcomes =
+                vec![vec![None; trials as usize]; checked.len()];
             loop {
                 let batch = dropcheck::next(&outcomes, self.threads);
                 if batch.is_empty() {
                     break;
                 }
                 let landed = self.par_map(&batch, |&(c, t)| {
-                    let k = rows[c];
-                    let (grid, spp) = (&grids[c], &spps[c]);
-                    self.drop_lands(part, &surface, grid, depths[k], spp, k, t as u32, &work)
+                    self.drop_lands(part, &surface, &checked[c], t as u32, &work)
                 });
                 for (&(c, t), l) in batch.iter().zip(landed) {
                     outcomes[c][t] = Some(l);
@@ -722,7 +727,7 @@ impl Planner {
             }
             let mut best: Option<(usize, u32)> = None;
             let counts = dropcheck::reported(&outcomes).unwrap_or_default();
-            for (&k, n) in rows.iter().zip(counts) {
+            for (&CheckedDepth { k, .. }, n) in checked.iter().zip(counts) {
                 scan[k].drops_landed = Some(n);
                 if best.is_none_or(|(_, b)| n > b) {
                     best = Some((k, n));
