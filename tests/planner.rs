@@ -300,9 +300,13 @@ fn stability_cli_evaluates_a_contact_set_and_names_bad_fields() {
             {"point": [-0.0005, 0.00087, 0.0], "normal": [0, 0, 1]},
             {"point": [-0.0005, -0.00087, 0.0], "normal": [0, 0, 1]}],
         "com": [0.003, 0.0, 0.05], "mass_kg": 0.05, "mu": 1.97, "torque_scale_m": 0.05});
-    std::fs::write(&file, tip.to_string()).unwrap();
-    let out = planner(&["stability", "--contacts", file.to_str().unwrap(), "--json"]);
-    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    // The verdict on a contact set, as JSON.
+    let verdict = |set: &Value| -> Value {
+        std::fs::write(&file, set.to_string()).unwrap();
+        let out = planner(&["stability", "--contacts", file.to_str().unwrap(), "--json"]);
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let v = verdict(&tip);
     assert_eq!(v["wrench_holds"], false);
     assert_eq!(v["accepted_by"], "none");
     // Without friction the tripod cannot hold the weight; the COM over its support polygon
@@ -312,9 +316,7 @@ fn stability_cli_evaluates_a_contact_set_and_names_bad_fields() {
             {"point": [-0.005, 0.0087, 0.0], "normal": [0, 0, 1]},
             {"point": [-0.005, -0.0087, 0.0], "normal": [0, 0, 1]}],
         "com": [0.0, 0.0, 0.01], "mass_kg": 0.05, "mu": 0.0, "torque_scale_m": 0.02});
-    std::fs::write(&file, flat.to_string()).unwrap();
-    let out = planner(&["stability", "--contacts", file.to_str().unwrap(), "--json"]);
-    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = verdict(&flat);
     assert_eq!(
         (v["accepted_by"].as_str(), v["margin_unit"].as_str()),
         (Some("polygon"), Some("mm")),
