@@ -144,6 +144,14 @@ fn inconsistent_values_are_rejected() {
             "planner.drop_check_depths",
         ),
         (
+            "[planner]\ndrop_check_min_landed = 4\n",
+            "planner.drop_check_min_landed",
+        ),
+        (
+            "[planner]\ndrop_check_alternatives = 500\n",
+            "planner.drop_check_alternatives",
+        ),
+        (
             "[planner]\ndrop_check_sigma_deg = -1.0\n",
             "planner.drop_check_sigma_deg",
         ),

@@ -49,6 +49,8 @@ fn check_plan(p: &Value, stroke_mm: f64) {
         "settled",
         "returns_after_tilt",
         "drop_check",
+        "feasible",
+        "reasons",
         "drop_height_mm",
         "spp",
         "ddp",
@@ -106,19 +108,41 @@ fn check_plan(p: &Value, stroke_mm: f64) {
         .map_while(|r| r["drops_landed"].as_u64())
         .collect();
     let n_checked = scan.iter().filter(|r| r["drops_landed"].is_u64()).count();
-    assert!(
-        (1..=6).contains(&checked.len()) && checked.len() == n_checked,
-        "the drop check ran on a prefix of the order: {checked:?} of {n_checked}"
-    );
-    let most = *checked.iter().max().unwrap();
-    assert!(
-        checked[..checked.len() - 1].iter().all(|&n| n < 3),
-        "{checked:?}"
-    );
-    let at = checked.iter().position(|&n| n == most).unwrap();
-    assert_eq!(order[at]["depth_mm"].as_f64(), Some(d), "{checked:?}");
-    assert_eq!(p["drop_check"]["trials"].as_u64(), Some(3));
-    assert_eq!(p["drop_check"]["landed"].as_u64(), Some(most));
+    let check = &p["drop_check"];
+    assert_eq!(check["trials"].as_u64(), Some(3));
+    assert_eq!(check["needed"].as_u64(), Some(2));
+    let landed = check["landed"].as_u64().unwrap();
+    let seats = check["seats_dropped"].as_u64().unwrap() as usize;
+    let at_d = scan
+        .iter()
+        .find(|r| r["depth_mm"].as_f64() == Some(d))
+        .unwrap();
+    assert_eq!(at_d["drops_landed"].as_u64(), Some(landed));
+    if seats == n_checked {
+        // Only the chosen seats were dropped.
+        assert!(
+            (1..=6).contains(&checked.len()) && checked.len() == n_checked,
+            "the drop check ran on a prefix of the order: {checked:?} of {n_checked}"
+        );
+        let most = *checked.iter().max().unwrap();
+        assert!(
+            checked[..checked.len() - 1].iter().all(|&n| n < 3),
+            "{checked:?}"
+        );
+        let at = checked.iter().position(|&n| n == most).unwrap();
+        assert_eq!(order[at]["depth_mm"].as_f64(), Some(d), "{checked:?}");
+        assert_eq!(landed, most);
+    } else {
+        // No chosen seat landed 2 of 3, so other seats were dropped: D*'s row is the one that
+        // landed most, and every other dropped row fell short.
+        assert!(seats > n_checked && n_checked <= 6 + 1, "{check}");
+        for r in scan.iter().filter(|r| r["drops_landed"].is_u64()) {
+            if r["depth_mm"].as_f64() != Some(d) {
+                assert!(r["drops_landed"].as_u64().unwrap() < 2, "{r}");
+            }
+        }
+    }
+    assert_eq!(p["feasible"].as_bool(), Some(landed >= 2), "{p}");
     if let Some(g) = p["regrasp"].as_object() {
         assert!(g["width_mm"].as_f64().unwrap() <= stroke_mm);
     }
@@ -153,33 +177,38 @@ fn every_catalog_part_plans_without_failure() {
 }
 
 #[test]
-fn every_real_cad_mesh_plans_with_its_repairs_named() {
-    let dir = repo().join("tests/data/o2ac-meshes");
+fn every_real_cad_mesh_plans_a_seat_that_lands_with_its_repairs_named() {
+    // tests/data/o2ac-meshes/parts: the six meshes as exported, each with the mass of its
+    // counterpart in the paper's table. Each plan's seat lands at least 2 of its 3 simulated
+    // drops (feasible); the multi-body ones (07, 11, 13) and the shaft land only with seats
+    // other than the most stable one at their depths, which the drop check tries when no
+    // chosen seat lands.
+    let dir = repo().join("tests/data/o2ac-meshes/parts");
     let cases = [
-        (
-            "04_37D-GEARMOTOR-50-70.stl",
-            "190",
-            Some("reversed the winding"),
-        ),
-        ("05_MBRFA30-2-P6.stl", "19", None),
-        ("07_SBARB6200ZZ_30.stl", "119", Some("5 bodies")),
-        ("08_KZAF1075NA4WA55GA20AA0.stl", "45", None),
-        ("11_MBRAC60-2-10.stl", "84", Some("not watertight")),
-        ("13_MBGA30-2.stl", "32", Some("3 bodies")),
+        ("o2ac-04", Some("reversed the winding"), false),
+        ("o2ac-05", None, false),
+        ("o2ac-07", Some("5 bodies"), true),
+        ("o2ac-08", None, true),
+        ("o2ac-11", Some("not watertight"), true),
+        ("o2ac-13", Some("3 bodies"), true),
     ];
-    for (file, mass, warning) in cases {
-        let path = dir.join(file);
-        let p = plan_json(&[
-            "plan",
-            "--mesh",
-            path.to_str().unwrap(),
-            "--mass-g",
-            mass,
-            "--unit",
-            "mm",
-            "--json",
-        ]);
+    for (id, warning, other_seat) in cases {
+        let path = dir.join(format!("{id}.toml"));
+        let p = plan_json(&["plan", "--part", path.to_str().unwrap(), "--json"]);
+        assert_eq!(p["part"], id);
         check_plan(&p, 85.0);
+        assert_eq!(p["feasible"], true, "{id}: {}", p["reasons"]);
+        assert!(p["reasons"].as_array().unwrap().is_empty());
+        let landed = p["drop_check"]["landed"].as_u64().unwrap();
+        assert!(landed >= 2, "{id}: {landed} of 3 simulated drops landed");
+        let seats = p["drop_check"]["seats_dropped"].as_u64().unwrap();
+        let rows = p["scan"].as_array().unwrap();
+        let chosen = rows.iter().filter(|r| r["drops_landed"].is_u64()).count() as u64;
+        assert_eq!(
+            seats > chosen,
+            other_seat,
+            "{id}: {seats} seats dropped, {chosen} chosen"
+        );
         let warnings: Vec<&str> = p["warnings"]
             .as_array()
             .unwrap()
@@ -189,10 +218,82 @@ fn every_real_cad_mesh_plans_with_its_repairs_named() {
         if let Some(w) = warning {
             assert!(
                 warnings.iter().any(|x| x.contains(w)),
-                "{file}: expected a warning with {w:?}, got {warnings:?}"
+                "{id}: expected a warning with {w:?}, got {warnings:?}"
             );
         }
     }
+}
+
+#[test]
+fn an_infeasible_plan_says_why_on_stderr_and_exits_3() {
+    let dir = TempDir::new("planner-infeasible");
+    let run = |extra: &str, part: &str| {
+        let cfg = dir.path().join("cell.toml");
+        let base = std::fs::read_to_string(repo().join("config/cell.toml")).unwrap();
+        let mut doc: toml::Table = base.parse().unwrap();
+        for (section, key, value) in toml::from_str::<toml::Table>(extra)
+            .unwrap()
+            .into_iter()
+            .flat_map(|(s, t)| {
+                let t = t.as_table().unwrap().clone();
+                t.into_iter().map(move |(k, v)| (s.clone(), k, v))
+            })
+        {
+            doc[&section].as_table_mut().unwrap().insert(key, value);
+        }
+        std::fs::write(&cfg, toml::to_string(&doc).unwrap()).unwrap();
+        planner(&[
+            "--config",
+            cfg.to_str().unwrap(),
+            "plan",
+            "--part",
+            part,
+            "--json",
+        ])
+    };
+    // Part d's best seat lands 2 of 3: asked for 3, with no other seat to try, it is infeasible.
+    let out = run(
+        "[planner]\ndrop_check_min_landed = 3\ndrop_check_alternatives = 0\n",
+        "d",
+    );
+    assert_eq!(
+        out.status.code(),
+        Some(3),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let p: Value = serde_json::from_slice(&out.stdout).expect("the plan is still printed");
+    assert_eq!(p["feasible"], false);
+    assert_eq!(p["reasons"][0]["code"], "no_landing_seat");
+    let msg = p["reasons"][0]["message"].as_str().unwrap();
+    assert!(
+        msg.contains("no seat lands 3 of 3 drops (best 2 at"),
+        "{msg}"
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("part d is infeasible on this jig: no seat lands 3 of 3"),
+        "{err}"
+    );
+    // A gripper that opens 2 mm (and a stamp handle it can still hold): no grasp of the 10 mm
+    // shaft is free at any depth.
+    let out = run(
+        "[gripper]\nstroke_mm = 2.0\n[stamp]\nhandle_width_mm = 1.5\n",
+        "g",
+    );
+    assert_eq!(
+        out.status.code(),
+        Some(3),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let p: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(p["n_grasps"], 0);
+    let codes: Vec<&str> = (p["reasons"].as_array().unwrap().iter())
+        .map(|r| r["code"].as_str().unwrap())
+        .collect();
+    assert!(codes.contains(&"no_free_grasp"), "{codes:?}");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no free grasp at"));
 }
 
 #[test]

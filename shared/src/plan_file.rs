@@ -53,6 +53,25 @@ pub struct PlanSummary {
     pub spp: PoseMm,
     /// The deterministic dropping pose (the SPP raised by 2·D*), jig frame.
     pub ddp: PoseMm,
+    /// Whether the planner expects the plan to work (true in files from before the field).
+    #[serde(default = "yes")]
+    pub feasible: bool,
+    /// Why not, when not.
+    #[serde(default)]
+    pub reasons: Vec<ReasonSummary>,
+}
+
+fn yes() -> bool {
+    true
+}
+
+/// An infeasibility reason as a plan file gives it (`code`, `message`; the rest is not read).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct ReasonSummary {
+    /// The kind, e.g. `no_landing_seat`.
+    pub code: String,
+    /// What was found.
+    pub message: String,
 }
 
 impl PlanSummary {

@@ -157,8 +157,9 @@ enum Bench {
     /// played through librealsense from target/venv), the points alone against the producer's
     /// path; writes target/bench/camera.json.
     Camera,
-    /// The twin's drop campaign, plain, lubricated and with vibration (20 trials, seed 1;
-    /// release); writes target/bench/campaign.json.
+    /// The twin's drop campaign, plain, lubricated and with vibration, and over the real CAD
+    /// meshes (20 trials, seed 1; release); writes target/bench/campaign.json and the plots
+    /// docs/campaign-catalog.svg, docs/campaign-meshes.svg.
     Campaign,
     /// Every benchmark in turn, then the figures against their targets.
     All {
@@ -740,27 +741,34 @@ fn bench_harness(package: &str, name: &str) -> Result<(), String> {
     stamp_bench(name, &format!("cargo xtask bench {name}"))
 }
 
-/// The three drop campaigns of seed 1 in the release twin, into target/bench/campaign.json:
-/// `{"none" | "lubricated" | "vibration": {campaign.json, "rate": landed / dropped}}`.
+/// The drop campaigns of seed 1 in the release twin, into target/bench/campaign.json: the
+/// catalog plain, lubricated and with vibration, and the real CAD meshes of
+/// tests/data/o2ac-meshes/parts plain, as `{"none" | "lubricated" | "vibration" | "meshes":
+/// {campaign.json, "rate": landed / dropped}}`. The plain ones' plots go to
+/// docs/campaign-catalog.svg and docs/campaign-meshes.svg.
 fn bench_campaign() -> Result<(), String> {
     let out = bench_dir()?;
     build_services(true)?;
     let mut doc = serde_json::Map::new();
-    for what_if in ["none", "lubricated", "vibration"] {
-        let run_dir = out.join(format!("campaign-{what_if}"));
+    let runs = [
+        ("none", "none", "all", Some("campaign-catalog.svg")),
+        ("lubricated", "lubricated", "all", None),
+        ("vibration", "vibration", "all", None),
+        (
+            "meshes",
+            "none",
+            "tests/data/o2ac-meshes/parts",
+            Some("campaign-meshes.svg"),
+        ),
+    ];
+    for (key, what_if, parts, plot) in runs {
+        let run_dir = out.join(format!("campaign-{key}"));
         run_step(
-            &format!("campaign benchmark, what-if {what_if} (release)"),
+            &format!("campaign benchmark, {key} (release)"),
             Command::new(paths::bin_dir(true).join("simcell"))
                 .current_dir(paths::workspace_root())
-                .args([
-                    "campaign",
-                    "--trials",
-                    "20",
-                    "--seed",
-                    "1",
-                    "--what-if",
-                    what_if,
-                ])
+                .args(["campaign", "--trials", "20", "--seed", "1"])
+                .args(["--what-if", what_if, "--parts", parts])
                 .arg("--run-dir")
                 .arg(&run_dir),
         )?;
@@ -773,7 +781,15 @@ fn bench_campaign() -> Result<(), String> {
         let sum = |k: &str| parts.iter().filter_map(|p| p[k].as_f64()).sum::<f64>();
         let rate = sum("successes") / sum("trials").max(1.0);
         c["rate"] = rate.into();
-        doc.insert(what_if.into(), c);
+        doc.insert(key.into(), c);
+        if let Some(name) = plot {
+            let (from, to) = (
+                run_dir.join("campaign.svg"),
+                paths::workspace_root().join("docs").join(name),
+            );
+            std::fs::copy(&from, &to)
+                .map_err(|e| format!("{} -> {}: {e}", from.display(), to.display()))?;
+        }
     }
     let path = out.join("campaign.json");
     let text = serde_json::to_string_pretty(&doc).map_err(|e| e.to_string())?;

@@ -5,7 +5,7 @@ use crate::stability::{Contact, WrenchModel};
 use nalgebra::{Point3, Vector3};
 use serde::Deserialize;
 use softjig_model::part::Part;
-use softjig_shared::config::{LengthUnit, PartCatalog, PartConfig, PartModel};
+use softjig_shared::config::{LengthUnit, PartCatalog, PartConfig};
 use softjig_shared::service::CommonArgs;
 use std::path::{Path, PathBuf};
 
@@ -45,36 +45,8 @@ pub fn part_config(args: &CommonArgs, what: &What) -> Result<PartConfig, String>
             })
         }
         What::Mesh { file, mass_g, unit } => {
-            let cfg = PartConfig {
-                id: file
-                    .file_stem()
-                    .and_then(|s| s.to_str())
-                    .map(|s| {
-                        s.chars()
-                            .map(|c| {
-                                if c.is_ascii_alphanumeric() || c == '-' {
-                                    c
-                                } else {
-                                    '_'
-                                }
-                            })
-                            .take(32)
-                            .collect()
-                    })
-                    .unwrap_or_else(|| "mesh".into()),
-                name: file.display().to_string(),
-                mass_g: *mass_g,
-                size_mm: None,
-                com_override_mm: None,
-                model: PartModel::Mesh {
-                    file: file.clone(),
-                    unit: *unit,
-                },
-                source: file.clone(),
-            };
-            cfg.validate(Path::new("--mass-g"))
-                .map_err(|e| e.to_string())?;
-            Ok(cfg)
+            PartConfig::from_mesh(file, *mass_g, *unit, Path::new("--mass-g"))
+                .map_err(|e| e.to_string())
         }
     }
 }
@@ -112,14 +84,14 @@ pub fn profile_table(p: &crate::plan::Profile) -> String {
     out
 }
 
-/// `planner plan`.
+/// `planner plan`: Ok(whether the plan is feasible).
 pub fn plan(
     args: &CommonArgs,
     what: What,
     lambda: Option<f64>,
     json: bool,
     profile: bool,
-) -> Result<(), String> {
+) -> Result<bool, String> {
     let (_, cell) = args.load_configs().map_err(|e| e.to_string())?;
     let lambda = lambda.unwrap_or(cell.planner.lambda);
     if !(0.0..=1.0).contains(&lambda) {
@@ -132,15 +104,12 @@ pub fn plan(
         eprint!("{}", profile_table(&stages));
     }
     let plan = plan?;
-    // A plan none of whose simulated drops landed is not expected to work: said on stderr in
-    // either output mode (the plan is still printed: it is the best the planner found).
-    if let Some(c) = plan.drop_check
-        && c.landed == 0
-    {
+    // An infeasible plan is said on stderr in either output mode (the plan is still printed:
+    // it is the best the planner found, and its scan shows why).
+    for r in &plan.reasons {
         eprintln!(
-            "warning: none of the {} simulated drops landed in the seat at D* = {:.1} mm: the \
-             plan is not expected to work",
-            c.trials, plan.d_star_mm
+            "warning: part {} is infeasible on this jig: {}; {}",
+            plan.part, r.message, r.advice
         );
     }
     if json {
@@ -148,7 +117,7 @@ pub fn plan(
             "{}",
             serde_json::to_string_pretty(&plan).map_err(|e| e.to_string())?
         );
-        return Ok(());
+        return Ok(plan.feasible);
     }
     for w in &plan.warnings {
         println!("warning: {w}");
@@ -166,9 +135,12 @@ pub fn plan(
     );
     if let Some(c) = plan.drop_check {
         println!(
-            "  drop check: {} of {} simulated drops landed",
-            c.landed, c.trials
+            "  drop check: {} of {} simulated drops landed ({} needed; {} seats dropped)",
+            c.landed, c.trials, c.needed, c.seats_dropped
         );
+    }
+    if !plan.feasible {
+        println!("  INFEASIBLE on this jig (reasons on stderr)");
     }
     println!("  SPP {:?}", plan.spp);
     println!("  DDP {:?}", plan.ddp);
@@ -184,7 +156,7 @@ pub fn plan(
             r.drops_landed.map_or("-".into(), |n| n.to_string())
         );
     }
-    Ok(())
+    Ok(plan.feasible)
 }
 
 #[derive(Debug, Deserialize)]

@@ -112,7 +112,11 @@ fn main() -> ExitCode {
                     return ExitCode::from(2);
                 }
             };
-            cli::plan(&cli.common, what, lambda, json, profile)
+            match cli::plan(&cli.common, what, lambda, json, profile) {
+                // Printed, but not expected to work on this jig (the reasons are on stderr).
+                Ok(false) => return ExitCode::from(3),
+                other => other.map(|_| ()),
+            }
         }
         Some(Command::Stability { contacts, json }) => cli
             .common

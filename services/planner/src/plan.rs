@@ -97,13 +97,24 @@ impl Stages {
     }
 }
 
-/// A depth the drop check drops onto: its scan row, D (m), the ideal jammed surface and the
-/// seat's SPP (jig frame).
-struct CheckedDepth {
+/// A seat the drop check drops: its depth's scan row, D (m), the ideal jammed surface, the
+/// seat's SPP (jig frame) and which seat of the depth it is (0: the chosen one, then the
+/// alternatives in the order they are tried; with the row and the trial it seeds the draws).
+struct CheckedDepth<'a> {
     k: usize,
     d: f64,
-    grid: Grid,
+    grid: &'a Grid,
     spp: Isometry3<f64>,
+    seat: u32,
+}
+
+/// Another seat than a depth's chosen one, for the drop check to try when no chosen seat
+/// lands: the seat, its verdict, and its free grasps (as [`grasp::feasible`]).
+struct Alternative<'a> {
+    k: usize,
+    cand: &'a Candidate,
+    verdict: Verdict,
+    feasible: Vec<Option<usize>>,
 }
 
 /// Time spent in one kind of work, summed over the threads doing it.
@@ -154,6 +165,66 @@ pub struct DropCheck {
     pub trials: u32,
     /// Drops that ended within the grader's placement limits.
     pub landed: u32,
+    /// Landings a feasible plan needs (`planner.drop_check_min_landed`).
+    pub needed: u32,
+    /// Seats the check dropped, over all depths (the chosen seats of up to
+    /// `planner.drop_check_depths` depths, then any alternatives).
+    pub seats_dropped: u32,
+}
+
+/// Why a plan is not expected to work on this jig.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Infeasible {
+    /// No seat the drop check tried lands `planner.drop_check_min_landed` of its drops.
+    NoLandingSeat,
+    /// The gripper cannot close on the part in its seat: no grasp is free of the jig.
+    NoFreeGrasp,
+}
+
+/// An [`Infeasible`] with what a cell engineer can act on.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Reason {
+    /// The kind.
+    pub code: Infeasible,
+    /// What was found, in one line (the cell's logs carry it).
+    pub message: String,
+    /// What could be changed.
+    pub advice: String,
+}
+
+/// The reasons a plan at D = `d` (m) with `n_grasps` free grasps and `check` is infeasible;
+/// empty when it is feasible.
+fn infeasibility(check: Option<&DropCheck>, n_grasps: usize, d: f64) -> Vec<Reason> {
+    let mut out = Vec::new();
+    if let Some(c) = check
+        && c.landed < c.needed
+    {
+        out.push(Reason {
+            code: Infeasible::NoLandingSeat,
+            message: format!(
+                "no seat lands {} of {} drops (best {} at {:.1} mm, {} seats dropped)",
+                c.needed,
+                c.trials,
+                c.landed,
+                d * 1e3,
+                c.seats_dropped
+            ),
+            advice: "the part leaves every cavity this stamp makes when dropped: a stamp shaped \
+                     for it, or placing it instead of dropping it"
+                .into(),
+        });
+    }
+    if n_grasps == 0 {
+        out.push(Reason {
+            code: Infeasible::NoFreeGrasp,
+            message: format!("no free grasp at {:.1} mm", d * 1e3),
+            advice: "every grasp's fingers hit the jig, or the part is outside the gripper's \
+                     stroke ([gripper] in the cell config)"
+                .into(),
+        });
+    }
+    out
 }
 
 /// The regrasp: the TCP pose at closing, jig frame, and the opening before closing.
@@ -185,6 +256,12 @@ pub struct Plan {
     pub d_star_mm: f64,
     /// λ.
     pub lambda: f64,
+    /// Whether the plan is expected to work: its seat lands the drop check's
+    /// `needed` drops and has a free regrasp. False: `reasons` says why, and the cell does not
+    /// stamp for it.
+    pub feasible: bool,
+    /// Why the plan is infeasible; empty when feasible.
+    pub reasons: Vec<Reason>,
     /// The test that accepted the SPP.
     pub accepted_by: Method,
     /// M(D*).
@@ -478,13 +555,20 @@ impl Planner {
         trial: u32,
         work: &std::sync::Mutex<(u32, f64)>,
     ) -> bool {
-        let CheckedDepth { k, d, grid, spp } = depth;
+        let CheckedDepth {
+            k,
+            d,
+            grid,
+            spp,
+            seat,
+        } = depth;
         let (pc, gr) = (&self.cell.planner, &self.cell.grader);
         let mut params = DropParams::from_config(&self.cell, WhatIf::None);
         params.give_up_m = DROP_GIVE_UP_M;
         params.dt = pc.drop_check_step_ms * 1e-3;
         let ddp = Translation3::new(0.0, 0.0, 2.0 * d) * spp;
-        let mut rng = Rng::new(pc.seed ^ ((*k as u64) << 32) ^ u64::from(trial));
+        let mut rng =
+            Rng::new(pc.seed ^ ((*k as u64) << 32) ^ (u64::from(*seat) << 16) ^ u64::from(trial));
         let release = if trial == 0 {
             ddp
         } else {
@@ -501,6 +585,141 @@ impl Planner {
                 && pe * 1e3 <= gr.placement_position_mm
                 && ae.to_degrees() <= gr.placement_angle_deg
         })
+    }
+
+    /// The counts the sequential drop check reports for `checked` ([`dropcheck`]), its drops
+    /// run on both cores.
+    fn drop_counts(
+        &self,
+        part: &Part,
+        surface: &PartSurface,
+        checked: &[CheckedDepth],
+        work: &std::sync::Mutex<(u32, f64)>,
+    ) -> Vec<u32> {
+        let trials = self.cell.planner.drop_check_trials as usize;
+        let mut outcomes: dropcheck::Outcomes = vec![vec![None; trials]; checked.len()];
+        loop {
+            let batch = dropcheck::next(&outcomes, self.threads);
+            if batch.is_empty() {
+                break;
+            }
+            let landed = self.par_map(&batch, |&(c, t)| {
+                self.drop_lands(part, surface, &checked[c], t as u32, work)
+            });
+            for (&(c, t), l) in batch.iter().zip(landed) {
+                outcomes[c][t] = Some(l);
+            }
+        }
+        dropcheck::reported(&outcomes).unwrap_or_default()
+    }
+
+    /// Up to `planner.drop_check_alternatives` seats besides the chosen ones, for the drop
+    /// check to try when no chosen seat lands. At each eligible depth (best first, `order`):
+    /// its other seats that rest in the jig and that a test may accept, settled ones first,
+    /// then by the cheap bound of the wrench margin (or the polygon margin). A seat within the
+    /// grader's placement limits of one already taken at its depth is that seat again and is
+    /// skipped. The depths take turns, so that each gets its second seat before any gets a
+    /// third, the settled seats of every depth before any held only by friction (those rarely
+    /// land); seats with a free grasp go first.
+    #[allow(clippy::too_many_arguments)]
+    fn alternatives<'a>(
+        &self,
+        part: &Part,
+        order: &[usize],
+        depths: &[f64],
+        chosen: &[Option<(&'a Candidate, Verdict)>],
+        deep: &'a [Candidate],
+        sweeps: &'a [Vec<Option<Candidate>>],
+        fresh: &'a [(usize, Candidate)],
+        cf_at: &dyn Fn(f64) -> Isometry3<f64>,
+        grasps: &[GraspCandidate],
+        shapes: &[JigShape],
+    ) -> Vec<Alternative<'a>> {
+        let gr = &self.cell.grader;
+        let same = |a: &Isometry3<f64>, b: &Isometry3<f64>| {
+            let (pe, ae) = part.pose_error(a, b);
+            pe * 1e3 <= gr.placement_position_mm && ae.to_degrees() <= gr.placement_angle_deg
+        };
+        let per_depth: Vec<(usize, Vec<&'a Candidate>)> = (order.iter())
+            .map(|&k| {
+                let d = depths[k];
+                let first = chosen[k].map(|(c, _)| c);
+                let shallow = sweeps.iter().filter_map(|s| s[k].as_ref());
+                let fresh = fresh.iter().filter(|(f, _)| *f == k).map(|(_, c)| c);
+                let mut cands: Vec<&Candidate> = (deep.iter())
+                    .filter(|c| c.seat.valid_from_depth <= d)
+                    .chain(shallow)
+                    .chain(fresh)
+                    .filter(|c| c.on_jig && c.promise().0 > 0)
+                    .filter(|c| !first.is_some_and(|f| std::ptr::eq(f, *c)))
+                    .collect();
+                cands.sort_by(|a, b| {
+                    let (pa, pb) = (a.promise(), b.promise());
+                    (b.seat.settled.cmp(&a.seat.settled))
+                        .then(pb.0.cmp(&pa.0))
+                        .then(pb.1.total_cmp(&pa.1))
+                });
+                let cf = cf_at(d);
+                let mut taken: Vec<Isometry3<f64>> = first
+                    .map(|c| cf * part_to_cf(&c.seat))
+                    .into_iter()
+                    .collect();
+                cands.retain(|c| {
+                    let spp = cf * part_to_cf(&c.seat);
+                    let new = !taken.iter().any(|t| same(t, &spp));
+                    if new {
+                        taken.push(spp);
+                    }
+                    new
+                });
+                (k, cands)
+            })
+            .collect();
+        let cap = self.cell.planner.drop_check_alternatives as usize;
+        let mut picked: Vec<(usize, &Candidate)> = Vec::new();
+        for settled in [true, false] {
+            for rank in 0.. {
+                let round: Vec<(usize, &Candidate)> = (per_depth.iter())
+                    .filter_map(|(k, c)| {
+                        let mut of_kind = c.iter().filter(|c| c.seat.settled == settled);
+                        of_kind.nth(rank).map(|c| (*k, *c))
+                    })
+                    .collect();
+                if round.is_empty() || picked.len() >= cap {
+                    break;
+                }
+                picked.extend(round);
+            }
+        }
+        picked.truncate(cap);
+        let mut alts: Vec<Alternative> = self.par_map(&picked, |&(k, c)| {
+            let wrench = c.inside && c.bound > MARGIN_FLOOR && c.wrench_margin() > MARGIN_FLOOR;
+            let verdict = if wrench {
+                Verdict {
+                    inside: true,
+                    method: Method::Wrench,
+                    margin: c.wrench_margin(),
+                }
+            } else {
+                Verdict {
+                    inside: c.inside,
+                    method: Method::Polygon,
+                    margin: c.polygon,
+                }
+            };
+            let place = part_to_cf(&c.seat);
+            let feasible = grasp::feasible(grasps, &self.gripper, &self.jig, &shapes[k], &place);
+            Alternative {
+                k,
+                cand: c,
+                verdict,
+                feasible,
+            }
+        });
+        alts.retain(|a| a.verdict.margin > 0.0);
+        // Stable: within each group, the order above.
+        alts.sort_by_key(|a| a.feasible.iter().all(Option::is_none));
+        alts
     }
 
     fn candidate(&self, seat: Seat, depth: Option<f64>, rho: f64) -> Candidate {
@@ -645,35 +864,44 @@ impl Planner {
                     .map_or(SeatTier::Friction, |(c, _)| c.known_tier())
             })
             .collect();
-        let mut scan = Vec::with_capacity(depths.len());
-        for (k, &d) in depths.iter().enumerate() {
-            let v = chosen[k].as_ref().map(|(_, v)| *v);
-            let (method, margin) = v.map_or((Method::None, 0.0), |v| (v.method, v.margin));
-            let m_hat = match method {
-                Method::Wrench => Some(0.5 + 0.5 * margin / mw),
-                Method::Polygon => Some(0.5 * margin / mp),
-                Method::None => None,
+        let score_of = |v: &Verdict, n_g: usize| {
+            let m_hat = match v.method {
+                Method::Wrench => 0.5 + 0.5 * v.margin / mw,
+                Method::Polygon => 0.5 * v.margin / mp,
+                Method::None => return None,
             };
-            let n_hat = if max_n > 0.0 {
-                n_g[k] as f64 / max_n
-            } else {
-                0.0
+            let n_hat = if max_n > 0.0 { n_g as f64 / max_n } else { 0.0 };
+            Some(lambda * n_hat + (1.0 - lambda) * m_hat)
+        };
+        // A scan row for depth `d`'s seat `c` (None: no seat) with its verdict and N_g.
+        let row = |d: f64, c: Option<(&Candidate, &Verdict)>, n_g: usize, tier: SeatTier| {
+            let none = Verdict {
+                inside: false,
+                method: Method::None,
+                margin: 0.0,
             };
-            scan.push(ScanRow {
+            let v = c.map_or(&none, |(_, v)| v);
+            ScanRow {
                 depth_mm: d * 1e3,
-                accepted_by: method,
-                margin: if method == Method::Polygon {
-                    margin * 1e3
+                accepted_by: v.method,
+                margin: if v.method == Method::Polygon {
+                    v.margin * 1e3
                 } else {
-                    margin
+                    v.margin
                 },
-                n_grasps: n_g[k],
-                settled: tiers[k] <= SeatTier::Settled,
-                returns_after_tilt: tiers[k] == SeatTier::Returns,
-                score: m_hat.map(|m| lambda * n_hat + (1.0 - lambda) * m),
+                n_grasps: n_g,
+                settled: tier <= SeatTier::Settled,
+                returns_after_tilt: tier == SeatTier::Returns,
+                score: score_of(v, n_g),
                 drops_landed: None,
-            });
-        }
+            }
+        };
+        let mut scan: Vec<ScanRow> = (depths.iter().enumerate())
+            .map(|(k, &d)| {
+                let c = chosen[k].as_ref().map(|(c, v)| (*c, v));
+                row(d, c, n_g[k], tiers[k])
+            })
+            .collect();
         // The depths of the best tier present compete (see `choose`): a depth with a free
         // grasp outranks one without (the part must be regrasped); then a seat that passes the
         // tilt check outranks one that does not, which outranks one held only by friction.
@@ -695,45 +923,118 @@ impl Planner {
             cf_at(depths[k]) * part_to_cf(&c.seat)
         };
         let mut drop_check = None;
+        let fresh: Vec<(usize, Candidate)>;
+        let mut alternative: Option<Alternative> = None;
         let best = if pc.drop_check_trials == 0 {
             order.first().copied()
         } else {
             let surface =
                 PartSurface::new(part).map_err(|_| PlanError::BadMesh(part.id.clone()))?;
             let trials = pc.drop_check_trials;
+            let needed = pc.drop_check_min_landed.min(trials);
+            let grids: Vec<std::sync::OnceLock<Grid>> =
+                depths.iter().map(|_| std::sync::OnceLock::new()).collect();
+            let grid = |k: usize| grids[k].get_or_init(|| self.jig.jammed(depths[k]));
             let checked: Vec<CheckedDepth> = (order.iter().take(pc.drop_check_depths as usize))
                 .map(|&k| CheckedDepth {
                     k,
                     d: depths[k],
-                    grid: self.jig.jammed(depths[k]),
+                    grid: grid(k),
                     spp: spp_at(k),
+                    seat: 0,
                 })
                 .collect();
             let work = std::sync::Mutex::new((0, 0.0));
-            // On both cores, in the order that gives the sequential check's answer.
-            let mut outcomes: dropcheck::Outcomes =
-                vec![vec![None; trials as usize]; checked.len()];
-            loop {
-                let batch = dropcheck::next(&outcomes, self.threads);
-                if batch.is_empty() {
-                    break;
-                }
-                let landed = self.par_map(&batch, |&(c, t)| {
-                    self.drop_lands(part, &surface, &checked[c], t as u32, &work)
-                });
-                for (&(c, t), l) in batch.iter().zip(landed) {
-                    outcomes[c][t] = Some(l);
-                }
-            }
+            let counts = self.drop_counts(part, &surface, &checked, &work);
             let mut best: Option<(usize, u32)> = None;
-            let counts = dropcheck::reported(&outcomes).unwrap_or_default();
-            for (&CheckedDepth { k, .. }, n) in checked.iter().zip(counts) {
+            for (&CheckedDepth { k, .. }, &n) in checked.iter().zip(&counts) {
                 scan[k].drops_landed = Some(n);
                 if best.is_none_or(|(_, b)| n > b) {
                     best = Some((k, n));
                 }
             }
-            drop_check = best.map(|(_, landed)| DropCheck { trials, landed });
+            let mut dropped = counts.len() as u32;
+            // No chosen seat lands: the other seats, the next most stable at each depth in turn.
+            if best.is_none_or(|(_, n)| n < needed) && pc.drop_check_alternatives > 0 {
+                // Every orientation seated afresh at the depths the check looked at (the
+                // scan seats only the most promising ones at depths the part does not fit in).
+                let jobs: Vec<(usize, usize)> = (order.iter().take(pc.drop_check_depths as usize))
+                    .flat_map(|&k| {
+                        let pool = &shallow_pool;
+                        (0..rotations.len())
+                            .filter(move |i| !pool.contains(i))
+                            .map(move |i| (k, i))
+                    })
+                    .collect();
+                fresh = self.par_map(&jobs, |&(k, i)| {
+                    let d = depths[k];
+                    let s = seat::seat(&self.jig, Some(d), &rotations[i], &seatable, None);
+                    (k, self.candidate(s, Some(d), rho))
+                });
+                let alts = self.alternatives(
+                    part, &order, &depths, &chosen, &deep, &sweeps, &fresh, &cf_at, &grasps, shapes,
+                );
+                let checked: Vec<CheckedDepth> = (alts.iter().enumerate())
+                    .map(|(i, a)| CheckedDepth {
+                        k: a.k,
+                        d: depths[a.k],
+                        grid: grid(a.k),
+                        spp: cf_at(depths[a.k]) * part_to_cf(&a.cand.seat),
+                        seat: i as u32 + 1,
+                    })
+                    .collect();
+                let counts = self.drop_counts(part, &surface, &checked, &work);
+                for (a, n) in alts.iter().zip(&counts) {
+                    tracing::debug!(
+                        part = %part.id,
+                        depth_mm = depths[a.k] * 1e3,
+                        settled = a.cand.seat.settled,
+                        margin = a.verdict.margin,
+                        landed = n,
+                        "drop check: an alternative seat"
+                    );
+                }
+                dropped += counts.len() as u32;
+                let top =
+                    (counts.iter().enumerate()).fold(None, |b: Option<(usize, u32)>, (i, &n)| {
+                        if b.is_none_or(|(_, bn)| n > bn) {
+                            Some((i, n))
+                        } else {
+                            b
+                        }
+                    });
+                if let Some((i, n)) = top
+                    && best.is_none_or(|(_, b)| n > b)
+                {
+                    let a = alts.into_iter().nth(i).expect("a counted alternative");
+                    let n_g = a.feasible.iter().filter(|f| f.is_some()).count();
+                    let returns = tilt <= 0.0
+                        || seat::returns_after_tilt(
+                            &self.jig,
+                            a.cand.depth,
+                            &seatable,
+                            &a.cand.seat,
+                            tilt,
+                        );
+                    let tier = match (a.cand.seat.settled, returns) {
+                        (false, _) => SeatTier::Friction,
+                        (true, false) => SeatTier::Settled,
+                        (true, true) => SeatTier::Returns,
+                    };
+                    scan[a.k] = ScanRow {
+                        drops_landed: Some(n),
+                        ..row(depths[a.k], Some((a.cand, &a.verdict)), n_g, tier)
+                    };
+                    best = Some((a.k, n));
+                    alternative = Some(a);
+                }
+            }
+            drop_check = best.map(|(_, landed)| DropCheck {
+                trials,
+                landed,
+                needed,
+                seats_dropped: dropped,
+            });
             (profile.drops, profile.simulated_s) = work.into_inner().unwrap_or_default();
             best.map(|(k, _)| k)
         };
@@ -746,22 +1047,31 @@ impl Planner {
             });
         };
         let d = depths[k];
-        let (c, verdict) = chosen[k].expect("an eligible depth has a seat");
+        let (c, free) = match &alternative {
+            Some(a) => (a.cand, &a.feasible),
+            None => (
+                chosen[k].expect("an eligible depth has a seat").0,
+                &feasible[k],
+            ),
+        };
         let cf = cf_at(d);
-        let spp = spp_at(k);
+        let spp = cf * part_to_cf(&c.seat);
         let drop = 2.0 * d;
         let ddp = Translation3::new(0.0, 0.0, drop) * spp;
-        let regrasp = pick_regrasp(&grasps, &feasible[k], &spp);
+        let regrasp = pick_regrasp(&grasps, free, &spp);
+        let reasons = infeasibility(drop_check.as_ref(), scan[k].n_grasps, d);
         Ok(Plan {
             part: part.id.clone(),
             d_star_mm: d * 1e3,
             lambda,
-            accepted_by: verdict.method,
+            feasible: reasons.is_empty(),
+            reasons,
+            accepted_by: scan[k].accepted_by,
             margin: scan[k].margin,
             settled: scan[k].settled,
             returns_after_tilt: scan[k].returns_after_tilt,
             drop_check,
-            n_grasps: n_g[k],
+            n_grasps: scan[k].n_grasps,
             drop_height_mm: drop * 1e3,
             cavity_frame: PoseMm::from_iso(&cf),
             spp: PoseMm::from_iso(&spp),
@@ -790,7 +1100,7 @@ impl Planner {
             scan,
             free_grasps_mm: grasps
                 .iter()
-                .zip(&feasible[k])
+                .zip(free)
                 .filter(|(_, f)| f.is_some())
                 .map(|(g, _)| {
                     let (a, b) = (spp * g.a, spp * g.b);

@@ -24,6 +24,15 @@ use softjig_shared::topics::{PlanRequests, Plans};
 use std::collections::HashMap;
 use std::sync::mpsc;
 
+/// Why `plan` is infeasible, in one line; empty when it is feasible.
+pub fn infeasible_reason(plan: &Plan) -> String {
+    if plan.feasible {
+        return String::new();
+    }
+    let why: Vec<&str> = plan.reasons.iter().map(|r| r.message.as_str()).collect();
+    format!("infeasible: {}", why.join("; "))
+}
+
 /// The wire form of a plan (or of a failure).
 pub fn to_wire(request: &PlanRequest, result: &Result<Plan, String>) -> CavityPlan {
     let jig = |p: &PoseMm| convert::isometry_to_pose(&p.to_iso(), FrameId::Jig);
@@ -31,8 +40,10 @@ pub fn to_wire(request: &PlanRequest, result: &Result<Plan, String>) -> CavityPl
         Ok(plan) => CavityPlan {
             request_id: request.request_id,
             part: request.part,
-            ok: true,
-            reason: Text::new(""),
+            // An infeasible plan is no plan for the cell: the supervisor fails the cycle
+            // before stamping, with the reasons.
+            ok: plan.feasible,
+            reason: Text::new(&infeasible_reason(plan)),
             d_star_m: plan.d_star_mm * 1e-3,
             lambda: plan.lambda,
             accepted_by: match plan.accepted_by {
@@ -344,4 +355,49 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
         }
     }
     Ok(result?.into())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use softjig_model::part::Part;
+    use softjig_shared::config::{CellConfig, PartCatalog};
+
+    #[test]
+    fn an_infeasible_plan_goes_out_as_no_plan_with_its_reasons() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let mut cell = CellConfig::load(&root.join("config/cell.toml")).unwrap();
+        // Part d's best seat lands 2 of its 3 drops: asked for 3, with no other seat tried.
+        cell.planner.drop_check_min_landed = 3;
+        cell.planner.drop_check_alternatives = 0;
+        let catalog = PartCatalog::load_dir(&root.join("config/parts")).unwrap();
+        let planner = Planner::new(&cell);
+        let part = Part::build(catalog.get("d").unwrap(), 2.0 * planner.jig.ring_radius).unwrap();
+        let plan = planner.plan(&part, 0.5).unwrap();
+        assert!(!plan.feasible);
+        let request = PlanRequest {
+            request_id: 7,
+            part: Text::new("d"),
+            lambda: 0.5,
+            ahead: false,
+        };
+        let wire = to_wire(&request, &Ok(plan.clone()));
+        assert!(!wire.ok, "the supervisor must not stamp for it");
+        let reason = wire.reason.as_str();
+        assert!(
+            reason.starts_with("infeasible: no seat lands 3 of 3 drops (best 2 at"),
+            "{reason}"
+        );
+        assert!(
+            reason.len() < 120,
+            "not cut to the wire's 120 bytes: {reason}"
+        );
+        // The plan's numbers still go out, for the record.
+        assert_eq!(wire.d_star_m, plan.d_star_mm * 1e-3);
+        let mut ok = plan;
+        ok.feasible = true;
+        ok.reasons.clear();
+        let wire = to_wire(&request, &Ok(ok));
+        assert!(wire.ok && wire.reason.as_str().is_empty());
+    }
 }

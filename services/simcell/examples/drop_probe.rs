@@ -9,13 +9,14 @@
 //! `membrane_stiffness_kpa_per_mm`, `restitution`, `surface_noise_correlation_mm`,
 //! `jig.membrane_friction`), `SPACING` (`planner.surface_spacing_mm`), `TILT` (`planner.tilt_check_deg`), `PEN=1` (instead of dropping, how deep the SPP's mesh cuts into the
 //! jammed surface), `TRIALS=n` (after the exact release, n − 1 more with the grasp uncertainty), `SLIP`
-//! (mm along +x, as the twin's failed-drop fault).
+//! (mm along +x, as the twin's failed-drop fault), `MESH=FILE@GRAMS` (a mesh in mm instead of
+//! the catalog parts).
 
 use nalgebra::{Isometry3, Translation3, Vector3};
 use softjig_model::drop::{DropParams, PartSurface, WhatIf, drop_part, perturbed};
 use softjig_model::part::Part;
 use softjig_planner::plan::Planner;
-use softjig_shared::config::{CellConfig, PartCatalog};
+use softjig_shared::config::{CellConfig, LengthUnit, PartCatalog, PartConfig, PartModel};
 use softjig_shared::rng::Rng;
 use softjig_simcell::jig::JigModel;
 
@@ -60,8 +61,33 @@ fn main() {
     let hfac = env("HFAC").unwrap_or(1.0);
     let trials = env("TRIALS").unwrap_or(1.0) as usize;
     let only = std::env::var("ONLY").unwrap_or("abcdefghij".into());
-    for id in only.chars().map(|c| c.to_string()) {
-        let part = Part::build(catalog.get(&id).unwrap(), 2.0 * planner.jig.ring_radius).unwrap();
+    let mut parts: Vec<PartConfig> = only
+        .chars()
+        .map(|c| catalog.get(&c.to_string()).unwrap().clone())
+        .collect();
+    if let Ok(m) = std::env::var("MESH") {
+        let (file, grams) = m.rsplit_once('@').expect("MESH=FILE@GRAMS");
+        let file = std::path::PathBuf::from(file);
+        parts = vec![PartConfig {
+            id: file.file_stem().unwrap().to_string_lossy()[..2].to_string(),
+            name: m.clone(),
+            mass_g: grams.parse().expect("MESH=FILE@GRAMS"),
+            size_mm: None,
+            com_override_mm: None,
+            model: PartModel::Mesh {
+                file: file.clone(),
+                unit: LengthUnit::Millimetre,
+            },
+            source: file,
+        }];
+    }
+    for cfg in &parts {
+        let id = &cfg.id;
+        let part = Part::build(cfg, 2.0 * planner.jig.ring_radius).unwrap();
+        println!(
+            "{id}: symmetry axis {:?}",
+            part.symmetry_axis().map(|a| [a.x, a.y, a.z])
+        );
         let plan = planner.plan(&part, cell.planner.lambda).unwrap();
         let mut jig = JigModel::new(&cell);
         let apex = jig.jig.apex(plan.d_star_mm * 1e-3);
@@ -111,10 +137,15 @@ fn main() {
             let t0 = std::time::Instant::now();
             let out = drop_part(&jig.surface, &part, &sp, &release, &params, &mut rng).unwrap();
             let (pe, ae) = part.pose_error(&spp, &out.pose);
+            let (c0, c1) = (spp * part.com, out.pose * part.com);
+            let full = (spp.rotation.inverse() * out.pose.rotation)
+                .angle()
+                .to_degrees();
             println!(
-                "{id}#{trial}: {:.2} mm {:.2} deg settled {} t {:.2} wall {:.2}s margin {:.2} patches {}",
+                "{id}#{trial}: {:.2} mm {:.2} deg (full turn {full:.1} deg, COM moved {:.1?} mm) settled {} t {:.2} wall {:.2}s margin {:.2} patches {}",
                 pe * 1e3,
                 ae.to_degrees(),
+                ((c1 - c0) * 1e3).as_slice(),
                 out.settled,
                 out.time_s,
                 t0.elapsed().as_secs_f64(),

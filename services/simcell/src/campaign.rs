@@ -16,7 +16,7 @@ use nalgebra::Isometry3;
 use serde::Serialize;
 use softjig_model::drop::{DropParams, PartSurface, WhatIf, drop_part, perturbed};
 use softjig_model::part::Part;
-use softjig_shared::config::{CellConfig, PartCatalog};
+use softjig_shared::config::{CellConfig, PartConfig};
 use softjig_shared::plan_file::PlanSummary;
 use softjig_shared::rng::Rng;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -40,6 +40,9 @@ pub struct PartResult {
     pub mean_angle_error_deg: f64,
     /// Trials that had not settled after the time limit.
     pub unsettled: usize,
+    /// The planner's reasons when it found the part infeasible on this jig (then nothing is
+    /// dropped: the cell would not stamp for it); null otherwise.
+    pub infeasible: Option<String>,
 }
 
 /// The campaign's result (campaign.json).
@@ -76,12 +79,13 @@ fn part_key(id: &str) -> u64 {
     })
 }
 
-/// Runs the campaign over `plans` (one per part, in order) on `threads` threads;
-/// `progress(done, total)` after each trial.
+/// Runs the campaign over `plans` (one per part of `parts`, in order) on `threads` threads;
+/// `progress(done, total)` after each trial. A plan the planner found infeasible is reported,
+/// not dropped.
 #[allow(clippy::too_many_arguments)] // one call site per front end; a struct would only rename them
 pub fn run(
     cell: &CellConfig,
-    catalog: &PartCatalog,
+    parts: &[PartConfig],
     plans: &[PlanSummary],
     trials: usize,
     seed: u64,
@@ -90,12 +94,20 @@ pub fn run(
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Campaign, String> {
     let ring_diameter = 2.0 * cell.jig.ring_radius_mm * 1e-3;
+    if parts.len() != plans.len() {
+        return Err(format!("{} parts, {} plans", parts.len(), plans.len()));
+    }
     let mut prepared = Vec::with_capacity(plans.len());
-    for plan in plans {
+    let mut infeasible: Vec<(usize, &PlanSummary)> = Vec::new();
+    for (i, (cfg, plan)) in parts.iter().zip(plans).enumerate() {
         let id = &plan.part;
-        let cfg = catalog
-            .get(id)
-            .ok_or_else(|| format!("no part {id:?} in the catalog"))?;
+        if *id != cfg.id {
+            return Err(format!("the plan is for part {id:?}, not {:?}", cfg.id));
+        }
+        if !plan.feasible {
+            infeasible.push((i, plan));
+            continue;
+        }
         let part = Part::build(cfg, ring_diameter).map_err(|e| e.to_string())?;
         let mut tw = cell.clone();
         tw.twin.seed = seed ^ part_key(id);
@@ -190,7 +202,26 @@ pub fn run(
             mean_position_error_mm: mine.iter().map(|r| r.1).sum::<f64>() / n * 1e3,
             mean_angle_error_deg: mine.iter().map(|r| r.2.to_degrees()).sum::<f64>() / n,
             unsettled: mine.iter().filter(|r| !r.3).count(),
+            infeasible: None,
         });
+    }
+    // The infeasible ones in their places, with nothing dropped.
+    for (i, plan) in infeasible {
+        let why: Vec<&str> = plan.reasons.iter().map(|r| r.message.as_str()).collect();
+        parts.insert(
+            i,
+            PartResult {
+                part: plan.part.clone(),
+                trials: 0,
+                successes: 0,
+                rate: 0.0,
+                d_star_mm: plan.d_star_mm,
+                mean_position_error_mm: 0.0,
+                mean_angle_error_deg: 0.0,
+                unsettled: 0,
+                infeasible: Some(why.join("; ")),
+            },
+        );
     }
     Ok(Campaign {
         parts,
@@ -202,13 +233,18 @@ pub fn run(
 
 /// The table printed on stdout.
 pub fn table(c: &Campaign) -> String {
+    let w = c.parts.iter().map(|p| p.part.len()).fold(6, usize::max);
     let mut s = format!(
-        "{:<6} {:>7} {:>10} {:>6} {:>8} {:>12} {:>12} {:>10}\n",
+        "{:<w$} {:>7} {:>10} {:>6} {:>8} {:>12} {:>12} {:>10}\n",
         "part", "trials", "successes", "rate", "D*_mm", "pos_err_mm", "ang_err_deg", "unsettled"
     );
     for p in &c.parts {
+        if let Some(why) = &p.infeasible {
+            s += &format!("{:<w$} infeasible: {why}\n", p.part);
+            continue;
+        }
         s += &format!(
-            "{:<6} {:>7} {:>10} {:>5.0}% {:>8.1} {:>12.2} {:>12.2} {:>10}\n",
+            "{:<w$} {:>7} {:>10} {:>5.0}% {:>8.1} {:>12.2} {:>12.2} {:>10}\n",
             p.part,
             p.trials,
             p.successes,
@@ -220,6 +256,14 @@ pub fn table(c: &Campaign) -> String {
         );
     }
     s
+}
+
+/// A part's label under its bar: a catalog letter as it is, a mesh's id up to its first '_'.
+fn label(id: &str) -> &str {
+    match id.split_once('_') {
+        Some((head, _)) if id.len() > 6 => head,
+        _ => id,
+    }
 }
 
 /// A bar plot of the success rates (SVG), like the paper's placement-performance figure.
@@ -250,14 +294,17 @@ pub fn svg(c: &Campaign) -> String {
         s += &format!(
             "<rect x=\"{x}\" y=\"{}\" width=\"40\" height=\"{bh}\" fill=\"#4a7ab5\"/>\
              <text x=\"{}\" y=\"{}\" text-anchor=\"middle\">({})</text>\
-             <text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{:.0}%</text>\n",
+             <text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{}</text>\n",
             top + plot_h - bh,
             x + 20.0,
             h - bottom + 16.0,
-            p.part,
+            label(&p.part),
             x + 20.0,
             top + plot_h - bh - 4.0,
-            p.rate * 100.0
+            match p.infeasible {
+                Some(_) => "infeasible".to_string(),
+                None => format!("{:.0}%", p.rate * 100.0),
+            }
         );
     }
     s + "</svg>\n"
@@ -266,6 +313,7 @@ pub fn svg(c: &Campaign) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use softjig_shared::config::PartCatalog;
 
     #[test]
     fn same_seed_same_campaign() {
@@ -281,11 +329,14 @@ mod tests {
             d_star_mm: plan.d_star_mm,
             spp: plan.spp,
             ddp: plan.ddp,
+            feasible: true,
+            reasons: Vec::new(),
         }];
+        let parts = [catalog.get("g").unwrap().clone()];
         let run_once = |threads| {
             run(
                 &cell,
-                &catalog,
+                &parts,
                 &plans,
                 3,
                 11,
@@ -298,11 +349,45 @@ mod tests {
         let (a, b) = (run_once(2), run_once(1));
         assert_eq!(a, b, "same seed, same result on 1 or 2 threads");
         assert_eq!(a.parts[0].trials, 3);
-        let other = run(&cell, &catalog, &plans, 3, 12, WhatIf::None, 2, &|_, _| {}).unwrap();
+        let other = run(&cell, &parts, &plans, 3, 12, WhatIf::None, 2, &|_, _| {}).unwrap();
         assert_ne!(
             a.parts[0].mean_position_error_mm,
             other.parts[0].mean_position_error_mm
         );
         assert!(svg(&a).contains("<rect") && table(&a).contains("g "));
+        // A plan the planner called infeasible is reported in its place, and nothing dropped.
+        let mut no = plans[0].clone();
+        no.feasible = false;
+        no.reasons = vec![softjig_shared::plan_file::ReasonSummary {
+            code: "no_landing_seat".into(),
+            message: "no seat lands 2 of 3 drops".into(),
+        }];
+        no.part = "g2".into();
+        let both = [no, plans[0].clone()];
+        let mut first = catalog.get("g").unwrap().clone();
+        first.id = "g2".into();
+        assert!(run(&cell, &parts, &both, 3, 11, WhatIf::None, 2, &|_, _| {}).is_err());
+        let c = run(
+            &cell,
+            &[first, parts[0].clone()],
+            &both,
+            3,
+            11,
+            WhatIf::None,
+            2,
+            &|_, _| {},
+        )
+        .unwrap();
+        assert_eq!(c.parts[0].trials, 0);
+        assert_eq!(
+            c.parts[0].infeasible.as_deref(),
+            Some("no seat lands 2 of 3 drops")
+        );
+        assert_eq!(
+            c.parts[1], a.parts[0],
+            "the feasible part's trials are unchanged"
+        );
+        assert!(table(&c).contains("g2     infeasible: no seat lands"));
+        assert!(svg(&c).contains(">infeasible<"));
     }
 }

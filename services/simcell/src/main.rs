@@ -2,6 +2,7 @@
 
 use clap::{Parser, Subcommand, ValueEnum};
 use softjig_model::drop::WhatIf;
+use softjig_shared::config::{PartConfig, PartSpec};
 use softjig_shared::plan_file::PlanSummary;
 use softjig_shared::service::{self, CommonArgs};
 use softjig_simcell::campaign;
@@ -30,7 +31,8 @@ enum Remedy {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Drop trials of catalog parts into cavities stamped at their planned D*.
+    /// Drop trials of parts (catalog ids, part TOMLs, meshes) into cavities stamped at their
+    /// planned D*.
     Campaign {
         /// A folder of plan files, `<part>.json` as `planner plan --json` writes them. Without
         /// it, each part is planned first by the planner binary (`--planner`) into
@@ -43,7 +45,8 @@ enum Command {
         /// Trials per part.
         #[arg(long, default_value_t = 20)]
         trials: usize,
-        /// `all` or a comma-separated list of catalog ids.
+        /// `all` (the catalog) or a comma-separated list of catalog ids, part TOML files and
+        /// meshes as `mesh:FILE@MASSg` (millimetres).
         #[arg(long, default_value = "all")]
         parts: String,
         /// Seed of the trials.
@@ -134,18 +137,20 @@ fn run_campaign(
     let (topology, cell) = common.load_configs().map_err(|e| e.to_string())?;
     let catalog = softjig_shared::config::PartCatalog::load_dir(&topology.parts_dir_path())
         .map_err(|e| e.to_string())?;
-    let ids = catalog.select(parts)?;
+    let selected = catalog.select_specs(parts)?;
     std::fs::create_dir_all(run_dir).map_err(|e| format!("{}: {e}", run_dir.display()))?;
     let plan_dir = match plans.dir {
         Some(dir) => dir,
         None => {
             let dir = run_dir.join("plans");
-            plan_parts(common, plans.planner, &ids, &dir)?;
+            plan_parts(common, plans.planner, &selected, &dir)?;
             dir
         }
     };
-    let plans = ids
+    let parts: Vec<PartConfig> = selected.into_iter().map(|(_, c)| c).collect();
+    let plans = parts
         .iter()
+        .map(|p| &p.id)
         .map(|id| {
             let plan = PlanSummary::load(&plan_dir.join(format!("{id}.json")))?;
             if plan.part != *id {
@@ -171,7 +176,7 @@ fn run_campaign(
         }
     };
     let c = campaign::run(
-        &cell, &catalog, &plans, trials, seed, what_if, threads, &progress,
+        &cell, &parts, &plans, trials, seed, what_if, threads, &progress,
     )?;
     let table = campaign::table(&c);
     print!("{table}");
@@ -189,12 +194,14 @@ fn run_campaign(
     Ok(())
 }
 
-/// Plans each part with the planner binary (`planner plan --part ID --json`, the same topology
-/// and cell config) into `dir/<id>.json`: the plans the campaign then drops are on disk with it.
+/// Plans each part with the planner binary (`planner plan --part ID|FILE --json` or `--mesh`,
+/// the same topology and cell config) into `dir/<id>.json`: the plans the campaign then drops
+/// are on disk with it. An infeasible plan (the planner's exit code 3) is kept: the campaign
+/// reports it.
 fn plan_parts(
     common: &CommonArgs,
     planner: Option<PathBuf>,
-    ids: &[String],
+    parts: &[(PartSpec, PartConfig)],
     dir: &Path,
 ) -> Result<(), String> {
     let planner = match planner {
@@ -211,19 +218,20 @@ fn plan_parts(
         ));
     }
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    for id in ids {
+    for (spec, cfg) in parts {
+        let id = &cfg.id;
         eprintln!("planning part {id} ({})", planner.display());
         let mut cmd = std::process::Command::new(&planner);
         cmd.arg("--topology").arg(&common.topology);
         if let Some(cfg) = &common.config {
             cmd.arg("--config").arg(cfg);
         }
-        cmd.args(["plan", "--part", id, "--json"]);
+        cmd.arg("plan").args(spec.planner_args()).arg("--json");
         let out = cmd
             .stderr(std::process::Stdio::inherit())
             .output()
             .map_err(|e| format!("{}: cannot run: {e}", planner.display()))?;
-        if !out.status.success() {
+        if !out.status.success() && out.status.code() != Some(3) {
             return Err(format!("planning part {id} failed ({})", out.status));
         }
         let path = dir.join(format!("{id}.json"));

@@ -282,3 +282,251 @@ impl PartCatalog {
         Ok(ids)
     }
 }
+
+/// One part named on a command line (`--parts`): a catalog id, a part's TOML file, or a bare
+/// mesh with its mass, `mesh:FILE@MASSg` (millimetres; a TOML gives other units).
+#[derive(Debug, Clone, PartialEq)]
+pub enum PartSpec {
+    /// A catalog id.
+    Catalog(String),
+    /// A part file.
+    Toml(PathBuf),
+    /// A mesh file, its mass (g) and unit.
+    Mesh {
+        /// The file.
+        file: PathBuf,
+        /// Mass, g.
+        mass_g: f64,
+        /// Length unit.
+        unit: LengthUnit,
+    },
+}
+
+impl PartSpec {
+    /// Parses one item of `--parts`.
+    pub fn parse(item: &str) -> Result<Self, String> {
+        let item = item.trim();
+        if let Some(rest) = item.strip_prefix("mesh:") {
+            let bad = || {
+                format!(
+                    "--parts {item:?}: a mesh is mesh:FILE@MASSg (e.g. \
+                     mesh:tests/data/o2ac-meshes/13_MBGA30-2.stl@32g, millimetres)"
+                )
+            };
+            let (file, mass) = rest.rsplit_once('@').ok_or_else(bad)?;
+            let mass_g: f64 = mass
+                .strip_suffix('g')
+                .ok_or_else(bad)?
+                .parse()
+                .map_err(|_| bad())?;
+            if file.is_empty() {
+                return Err(bad());
+            }
+            return Ok(Self::Mesh {
+                file: file.into(),
+                mass_g,
+                unit: LengthUnit::Millimetre,
+            });
+        }
+        if item.ends_with(".toml") {
+            return Ok(Self::Toml(item.into()));
+        }
+        Ok(Self::Catalog(item.to_string()))
+    }
+
+    /// The validated part entry, a catalog id looked up in `catalog`.
+    pub fn config(&self, catalog: &PartCatalog) -> Result<PartConfig, String> {
+        match self {
+            Self::Catalog(id) => catalog.get(id).cloned().ok_or_else(|| {
+                let known: Vec<&str> = catalog.parts.iter().map(|p| p.id.as_str()).collect();
+                format!(
+                    "--parts: no part {id:?} in the catalog (known: {}; or a part's TOML file, \
+                     or mesh:FILE@MASSg)",
+                    known.join(", ")
+                )
+            }),
+            Self::Toml(path) => PartConfig::load(path).map_err(|e| e.to_string()),
+            Self::Mesh { file, mass_g, unit } => {
+                PartConfig::from_mesh(file, *mass_g, *unit, Path::new("--mass-g"))
+                    .map_err(|e| e.to_string())
+            }
+        }
+    }
+
+    /// How `planner plan` is told this part.
+    pub fn planner_args(&self) -> Vec<String> {
+        match self {
+            Self::Catalog(id) => vec!["--part".into(), id.clone()],
+            Self::Toml(path) => vec!["--part".into(), path.display().to_string()],
+            Self::Mesh { file, mass_g, unit } => vec![
+                "--mesh".into(),
+                file.display().to_string(),
+                "--mass-g".into(),
+                mass_g.to_string(),
+                "--unit".into(),
+                unit.abbreviation().into(),
+            ],
+        }
+    }
+}
+
+impl LengthUnit {
+    /// As in a part file and on the command line: m, cm, mm or in.
+    pub fn abbreviation(self) -> &'static str {
+        match self {
+            LengthUnit::Metre => "m",
+            LengthUnit::Centimetre => "cm",
+            LengthUnit::Millimetre => "mm",
+            LengthUnit::Inch => "in",
+        }
+    }
+}
+
+impl PartConfig {
+    /// A bare mesh as a part: its id from the file's name (characters other than a-z, A-Z,
+    /// 0-9 and '-' as '_', at most 32), its mass and unit; `origin` (the flag that gave the
+    /// mass) is named in errors.
+    pub fn from_mesh(
+        file: &Path,
+        mass_g: f64,
+        unit: LengthUnit,
+        origin: &Path,
+    ) -> Result<Self, ConfigError> {
+        let id: String = file
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .map(|s| {
+                s.chars()
+                    .map(|c| {
+                        if c.is_ascii_alphanumeric() || c == '-' {
+                            c
+                        } else {
+                            '_'
+                        }
+                    })
+                    .take(32)
+                    .collect()
+            })
+            .unwrap_or_else(|| "mesh".into());
+        let cfg = PartConfig {
+            id,
+            name: file.display().to_string(),
+            mass_g,
+            size_mm: None,
+            com_override_mm: None,
+            model: PartModel::Mesh {
+                file: file.to_path_buf(),
+                unit,
+            },
+            source: file.to_path_buf(),
+        };
+        cfg.validate(origin)?;
+        Ok(cfg)
+    }
+}
+
+impl PartCatalog {
+    /// The parts `--parts` names: `all` (the catalog), or a comma-separated list of catalog
+    /// ids, part TOMLs, folders of part TOMLs and `mesh:FILE@MASSg`; each with its entry, no
+    /// id twice.
+    pub fn select_specs(&self, spec: &str) -> Result<Vec<(PartSpec, PartConfig)>, String> {
+        let mut specs: Vec<PartSpec> = Vec::new();
+        if spec.trim() == "all" {
+            specs.extend((self.parts.iter()).map(|p| PartSpec::Catalog(p.id.clone())));
+        } else {
+            for item in spec.split(',').filter(|s| !s.trim().is_empty()) {
+                let dir = Path::new(item.trim());
+                if dir.is_dir() {
+                    let parts = PartCatalog::load_dir(dir).map_err(|e| e.to_string())?;
+                    specs.extend(parts.parts.into_iter().map(|p| PartSpec::Toml(p.source)));
+                } else {
+                    specs.push(PartSpec::parse(item)?);
+                }
+            }
+        }
+        if specs.is_empty() {
+            return Err("--parts: no part named".into());
+        }
+        let mut out: Vec<(PartSpec, PartConfig)> = Vec::with_capacity(specs.len());
+        for s in specs {
+            let cfg = s.config(self)?;
+            if out.iter().any(|(_, c)| c.id == cfg.id) {
+                return Err(format!("--parts: part {:?} named twice", cfg.id));
+            }
+            out.push((s, cfg));
+        }
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn root() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+    }
+
+    #[test]
+    fn parts_are_named_by_id_toml_folder_or_mesh_and_bad_names_say_how() {
+        let catalog = PartCatalog::load_dir(&root().join("config/parts")).unwrap();
+        let meshes = root().join("tests/data/o2ac-meshes");
+        let spec = format!(
+            "g, {}, mesh:{}@45g",
+            meshes.join("parts").display(),
+            meshes.join("08_KZAF1075NA4WA55GA20AA0.stl").display()
+        );
+        let got = catalog.select_specs(&spec).unwrap();
+        let ids: Vec<&str> = got.iter().map(|(_, c)| c.id.as_str()).collect();
+        assert_eq!(
+            ids,
+            [
+                "g",
+                "o2ac-04",
+                "o2ac-05",
+                "o2ac-07",
+                "o2ac-08",
+                "o2ac-11",
+                "o2ac-13",
+                "08_KZAF1075NA4WA55GA20AA0"
+            ]
+        );
+        let (mesh, cfg) = &got[7];
+        assert_eq!(cfg.mass_g, 45.0);
+        assert_eq!(
+            mesh.planner_args()[..2],
+            [
+                "--mesh".to_string(),
+                meshes
+                    .join("08_KZAF1075NA4WA55GA20AA0.stl")
+                    .display()
+                    .to_string()
+            ]
+        );
+        assert_eq!(got[0].0.planner_args(), ["--part", "g"]);
+        assert_eq!(
+            catalog.select_specs("all").unwrap().len(),
+            catalog.parts.len()
+        );
+        for (bad, says) in [
+            ("z", "no part \"z\" in the catalog"),
+            ("mesh:x.stl", "mesh:FILE@MASSg"),
+            ("mesh:x.stl@12", "mesh:FILE@MASSg"),
+            ("mesh:@12g", "mesh:FILE@MASSg"),
+            ("g,g", "named twice"),
+            ("", "no part named"),
+        ] {
+            let e = catalog.select_specs(bad).unwrap_err();
+            assert!(e.contains(says), "{bad:?}: {e}");
+        }
+        let e = catalog.select_specs("mesh:no/such.stl@12g").unwrap_err();
+        assert!(e.contains("no/such.stl") && e.contains("model.file"), "{e}");
+        let e = catalog
+            .select_specs(&format!(
+                "mesh:{}@-3g",
+                meshes.join("08_KZAF1075NA4WA55GA20AA0.stl").display()
+            ))
+            .unwrap_err();
+        assert!(e.contains("--mass-g") && e.contains("mass_g"), "{e}");
+    }
+}

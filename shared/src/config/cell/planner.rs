@@ -42,6 +42,13 @@ pub struct PlannerConfig {
     pub drop_check_trials: u32,
     /// ... for at most this many depths, best first, until one lands.
     pub drop_check_depths: u32,
+    /// A plan is feasible only when its seat lands at least this many of the check's drops
+    /// (at most `drop_check_trials`); fewer, and the plan says `feasible: false`.
+    pub drop_check_min_landed: u32,
+    /// When no depth's chosen seat lands `drop_check_min_landed`, the check drops up to this
+    /// many other seats (the next most stable at each eligible depth, in turn) before it calls
+    /// the part infeasible; 0 = never.
+    pub drop_check_alternatives: u32,
     /// The release uncertainty the check draws: position sigma, mm ...
     pub drop_check_sigma_mm: f64,
     /// ... and orientation sigma, deg.
@@ -73,6 +80,8 @@ impl Default for PlannerConfig {
             tilt_check_deg: 15.0,
             drop_check_trials: 3,
             drop_check_depths: 6,
+            drop_check_min_landed: 2,
+            drop_check_alternatives: 24,
             drop_check_sigma_mm: 1.0,
             drop_check_sigma_deg: 2.0,
             drop_check_step_ms: 0.2,
@@ -116,6 +125,18 @@ impl PlannerConfig {
             "planner.drop_check_depths",
             p.drop_check_depths,
             "must be in [1, 64]",
+        )?;
+        c.that(
+            (1..=p.drop_check_trials.max(1)).contains(&p.drop_check_min_landed),
+            "planner.drop_check_min_landed",
+            p.drop_check_min_landed,
+            "must be in [1, planner.drop_check_trials]",
+        )?;
+        c.that(
+            p.drop_check_alternatives <= 200,
+            "planner.drop_check_alternatives",
+            p.drop_check_alternatives,
+            "must be at most 200 (0: never)",
         )?;
         c.that(
             p.drop_check_sigma_mm.is_finite() && (0.0..=10.0).contains(&p.drop_check_sigma_mm),
