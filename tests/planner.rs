@@ -580,7 +580,7 @@ fn campaign_cli_writes_its_json_table_and_plot() {
             "--trials",
             "2",
             "--parts",
-            "g",
+            "g,mesh:tests/data/o2ac-meshes/05_MBRFA30-2-P6.stl@19g",
             "--seed",
             "5",
             "--run-dir",
@@ -603,9 +603,21 @@ fn campaign_cli_writes_its_json_table_and_plot() {
         p["rate"].as_f64().unwrap(),
     );
     assert!((rate - s as f64 / 2.0).abs() < 1e-12);
-    assert!(String::from_utf8_lossy(&out.stdout).contains("successes"));
+    // A bare mesh, planned by its file and mass, named by its file's stem.
+    assert_eq!(doc["parts"][1]["part"], "05_MBRFA30-2-P6");
+    assert_eq!(doc["parts"][1]["trials"], 2);
+    assert!(doc["parts"][1]["infeasible"].is_null());
+    let plan: Value = serde_json::from_slice(
+        &std::fs::read(dir.path().join("plans/05_MBRFA30-2-P6.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(plan["mass_g"], 19.0);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("successes") && stdout.contains("05_MBRFA30-2-P6"));
+    // Not a terminal: no progress bar in the captured stderr.
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("/4 drops"));
     let svg = std::fs::read_to_string(dir.path().join("campaign.svg")).unwrap();
-    assert!(svg.starts_with("<svg") && svg.contains("(g)"));
+    assert!(svg.starts_with("<svg") && svg.contains("(g)") && svg.contains("(05)"));
     // A bad part id is refused before any drop.
     let out = Command::new(bin_dir().join("simcell"))
         .current_dir(repo())

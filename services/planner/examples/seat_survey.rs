@@ -46,6 +46,19 @@ fn main() {
     };
     let planner = Planner::new(&cell);
     let part = Part::build(&cfg, 2.0 * planner.jig.ring_radius).unwrap();
+    let (lo, hi) = part.mesh.bounds();
+    println!(
+        "{}: {:.1} x {:.1} x {:.1} mm, {:.2} cm³, {:.0} kg/m³, COM {:.1?} mm, {} triangles; {}",
+        part.id,
+        (hi.x - lo.x) * 1e3,
+        (hi.y - lo.y) * 1e3,
+        (hi.z - lo.z) * 1e3,
+        part.volume_m3 * 1e6,
+        part.density(),
+        (part.com.coords * 1e3).as_slice(),
+        part.mesh.triangles.len(),
+        part.warnings.join("; ")
+    );
     let pc = &cell.planner;
     let seatable = Seatable::new(
         &part.mesh,

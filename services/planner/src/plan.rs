@@ -98,14 +98,26 @@ impl Stages {
 }
 
 /// A seat the drop check drops: its depth's scan row, D (m), the ideal jammed surface, the
-/// seat's SPP (jig frame) and which seat of the depth it is (0: the chosen one, then the
-/// alternatives in the order they are tried; with the row and the trial it seeds the draws).
+/// seat's SPP (jig frame) and which seat it is (0: the depth's chosen one; another seat: a hash
+/// of its SPP, so that a seat's draws do not depend on which others are tried). With the row
+/// and the trial, `seat` seeds the draws.
 struct CheckedDepth<'a> {
     k: usize,
     d: f64,
     grid: &'a Grid,
     spp: Isometry3<f64>,
-    seat: u32,
+    seat: u64,
+}
+
+/// A seed for another seat than the chosen one: FNV-1a over its SPP's bits (never 0).
+fn seat_key(spp: &Isometry3<f64>) -> u64 {
+    let q = spp.rotation.quaternion();
+    let t = spp.translation.vector;
+    let bits = [q.w, q.i, q.j, q.k, t.x, t.y, t.z].map(f64::to_bits);
+    let h = (bits.iter()).fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ b).wrapping_mul(0x100_0000_01b3)
+    });
+    h.max(1)
 }
 
 /// Another seat than a depth's chosen one, for the drop check to try when no chosen seat
@@ -567,8 +579,7 @@ impl Planner {
         params.give_up_m = DROP_GIVE_UP_M;
         params.dt = pc.drop_check_step_ms * 1e-3;
         let ddp = Translation3::new(0.0, 0.0, 2.0 * d) * spp;
-        let mut rng =
-            Rng::new(pc.seed ^ ((*k as u64) << 32) ^ (u64::from(*seat) << 16) ^ u64::from(trial));
+        let mut rng = Rng::new(pc.seed ^ ((*k as u64) << 32) ^ seat ^ u64::from(trial));
         let release = if trial == 0 {
             ddp
         } else {
@@ -620,7 +631,7 @@ impl Planner {
     /// grader's placement limits of one already taken at its depth is that seat again and is
     /// skipped. The depths take turns, so that each gets its second seat before any gets a
     /// third, the settled seats of every depth before any held only by friction (those rarely
-    /// land); seats with a free grasp go first.
+    /// land). A seat without a free grasp is not offered: it could not be regrasped.
     #[allow(clippy::too_many_arguments)]
     fn alternatives<'a>(
         &self,
@@ -716,9 +727,8 @@ impl Planner {
                 feasible,
             }
         });
-        alts.retain(|a| a.verdict.margin > 0.0);
-        // Stable: within each group, the order above.
-        alts.sort_by_key(|a| a.feasible.iter().all(Option::is_none));
+        // A seat without a free grasp cannot be regrasped: not worth a drop.
+        alts.retain(|a| a.verdict.margin > 0.0 && a.feasible.iter().any(Option::is_some));
         alts
     }
 
@@ -974,13 +984,16 @@ impl Planner {
                 let alts = self.alternatives(
                     part, &order, &depths, &chosen, &deep, &sweeps, &fresh, &cf_at, &grasps, shapes,
                 );
-                let checked: Vec<CheckedDepth> = (alts.iter().enumerate())
-                    .map(|(i, a)| CheckedDepth {
-                        k: a.k,
-                        d: depths[a.k],
-                        grid: grid(a.k),
-                        spp: cf_at(depths[a.k]) * part_to_cf(&a.cand.seat),
-                        seat: i as u32 + 1,
+                let checked: Vec<CheckedDepth> = (alts.iter())
+                    .map(|a| {
+                        let spp = cf_at(depths[a.k]) * part_to_cf(&a.cand.seat);
+                        CheckedDepth {
+                            k: a.k,
+                            d: depths[a.k],
+                            grid: grid(a.k),
+                            spp,
+                            seat: seat_key(&spp),
+                        }
                     })
                     .collect();
                 let counts = self.drop_counts(part, &surface, &checked, &work);
@@ -1008,14 +1021,15 @@ impl Planner {
                 {
                     let a = alts.into_iter().nth(i).expect("a counted alternative");
                     let n_g = a.feasible.iter().filter(|f| f.is_some()).count();
-                    let returns = tilt <= 0.0
-                        || seat::returns_after_tilt(
-                            &self.jig,
-                            a.cand.depth,
-                            &seatable,
-                            &a.cand.seat,
-                            tilt,
-                        );
+                    let returns = a.cand.seat.settled
+                        && (tilt <= 0.0
+                            || seat::returns_after_tilt(
+                                &self.jig,
+                                a.cand.depth,
+                                &seatable,
+                                &a.cand.seat,
+                                tilt,
+                            ));
                     let tier = match (a.cand.seat.settled, returns) {
                         (false, _) => SeatTier::Friction,
                         (true, false) => SeatTier::Settled,

@@ -268,7 +268,9 @@ fn label(id: &str) -> &str {
 
 /// A bar plot of the success rates (SVG), like the paper's placement-performance figure.
 pub fn svg(c: &Campaign) -> String {
-    let (w, h, left, bottom, top) = (60.0 * c.parts.len() as f64 + 80.0, 320.0, 50.0, 40.0, 30.0);
+    // At least as wide as the title.
+    let w = (60.0 * c.parts.len() as f64 + 80.0).max(520.0);
+    let (h, left, bottom, top) = (320.0, 50.0, 40.0, 30.0);
     let plot_h = h - bottom - top;
     let mut s = format!(
         "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"12\">\n\

@@ -163,7 +163,12 @@ fn run_campaign(
             Ok(plan)
         })
         .collect::<Result<Vec<_>, String>>()?;
+    // A bar on a terminal; piped or logged, nothing (a log would hold every redraw).
+    let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let progress = |done: usize, total: usize| {
+        if !tty {
+            return;
+        }
         let width = 40;
         let filled = done * width / total.max(1);
         eprint!(
