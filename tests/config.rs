@@ -417,3 +417,53 @@ fn every_binary_takes_the_shared_flags_and_its_offline_commands_honour_config() 
         );
     }
 }
+
+/// `cargo xtask` exits as the services do: 2 for bad input or usage, named, before anything is
+/// built or started; 1 for a failure while running.
+#[test]
+fn xtask_exits_2_on_bad_input_before_building_anything() {
+    let dir = TempDir::new("xtask-exit");
+    let xtask = |args: &[&str]| {
+        std::process::Command::new(softjig_tests::bin_dir().join("xtask"))
+            .current_dir(workspace_root())
+            .args(args)
+            .output()
+            .expect("run xtask")
+    };
+    let missing = dir.path().join("no-run");
+    let missing = missing.to_str().unwrap();
+    let bad_config = dir.path().join("bad.toml");
+    std::fs::write(&bad_config, "[planner]\nlambda = 3.0\n").unwrap();
+    let bad_topology = dir.path().join("topology.toml");
+    let sim = std::fs::read_to_string(workspace_root().join("config/topologies/sim.toml")).unwrap();
+    std::fs::write(
+        &bad_topology,
+        sim.replace("../cell.toml", bad_config.to_str().unwrap())
+            .replace(
+                "\"../parts\"",
+                &format!("{:?}", workspace_root().join("config/parts")),
+            ),
+    )
+    .unwrap();
+    for (args, says) in [
+        (vec!["sim", "--no-build", "--parts", "zz"], "no part \"zz\""),
+        (vec!["sim", "--no-build", "--cycles", "0"], "--cycles 0"),
+        (
+            vec![
+                "sim",
+                "--no-build",
+                "--topology",
+                bad_topology.to_str().unwrap(),
+            ],
+            "planner.lambda",
+        ),
+        (vec!["report", missing], "no-run"),
+        (vec!["sim", "--no-such-flag"], "--no-such-flag"),
+    ] {
+        let out = xtask(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "xtask {args:?}: {err}");
+        assert!(err.contains(says), "xtask {args:?}: {err}");
+        assert!(!err.contains("==> building"), "xtask {args:?} built: {err}");
+    }
+}

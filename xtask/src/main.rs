@@ -239,12 +239,12 @@ fn main() -> ExitCode {
     if matches!(cli.task, Task::Report { .. } | Task::Topics) {
         softjig_shared::service::quiet_broken_pipe();
     }
-    let result = match cli.task {
+    let result: Result<(), Failure> = match cli.task {
         Task::Sim(args) => run_topology("sim", args),
         Task::Cell(args) => run_topology("cell", args),
         Task::Calibrate(args) => calibrate(args),
-        Task::Test => test(),
-        Task::Bench { which } => bench(which),
+        Task::Test => test().map_err(Failure::from),
+        Task::Bench { which } => bench(which).map_err(Failure::from),
         Task::Campaign { mut args } => {
             if !args
                 .iter()
@@ -256,8 +256,8 @@ fn main() -> ExitCode {
             }
             // The twin drops what the planner planned: simcell runs the planner binary beside it
             // for each part (RUN_DIR/plans/<id>.json) unless `--plans DIR` names plans already made.
-            build_services(false).and_then(|()| {
-                run_step(
+            build_services(false).map_err(Failure::from).and_then(|()| {
+                run_child(
                     "campaign (simcell campaign)",
                     Command::new(paths::bin_dir(false).join("simcell"))
                         .current_dir(paths::workspace_root())
@@ -266,27 +266,73 @@ fn main() -> ExitCode {
                 )
             })
         }
-        Task::Report { run_dir, json, out } => report(&run_dir, out.as_deref(), json).map(|_| ()),
+        // Everything a report can trip over is the run directory it was given.
+        Task::Report { run_dir, json, out } => report(&run_dir, out.as_deref(), json)
+            .map(|_| ())
+            .map_err(Failure::Input),
         Task::Soak(args) => soak(args),
         Task::Topics => {
             print!("{}", softjig_shared::topics::markdown_table());
             Ok(())
         }
-        Task::Install(args) => install(args),
+        Task::Install(args) => install(args).map_err(Failure::from),
         Task::Uninstall { prefix, topology } => xtask::install::uninstall(&prefix, &topology)
             .map(|removed| {
                 for p in &removed {
                     println!("removed {}", p.display());
                 }
             })
-            .map_err(|e| e.to_string()),
+            .map_err(|e| Failure::Runtime(e.to_string())),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e}");
-            ExitCode::FAILURE
+        Err(f) => {
+            eprintln!("error: {}", f.message());
+            ExitCode::from(f.code())
         }
+    }
+}
+
+/// Why a task failed, with the exit status every softjig binary uses: 2 for bad input or usage
+/// (a config, a flag, a file named on the command line), 1 for a failure while running (a
+/// build, a process, a peer).
+#[derive(Debug)]
+enum Failure {
+    Input(String),
+    Runtime(String),
+}
+
+impl From<String> for Failure {
+    fn from(e: String) -> Self {
+        Failure::Runtime(e)
+    }
+}
+
+impl Failure {
+    fn code(&self) -> u8 {
+        match self {
+            Failure::Input(_) => 2,
+            Failure::Runtime(_) => 1,
+        }
+    }
+
+    fn message(&self) -> &str {
+        match self {
+            Failure::Input(m) | Failure::Runtime(m) => m,
+        }
+    }
+}
+
+/// `what`, as a child process; its exit status 2 (bad input) stays bad input.
+fn run_child(what: &str, cmd: &mut Command) -> Result<(), Failure> {
+    eprintln!("==> {what}");
+    let status = cmd
+        .status()
+        .map_err(|e| format!("{what}: cannot run: {e}"))?;
+    match status.code() {
+        Some(0) => Ok(()),
+        Some(2) => Err(Failure::Input(format!("{what}: bad input ({status})"))),
+        _ => Err(Failure::Runtime(format!("{what} failed ({status})"))),
     }
 }
 
@@ -335,11 +381,12 @@ fn build_services(release: bool) -> Result<(), String> {
     run_step("building the services", &mut cmd)
 }
 
-fn calibrate(args: CalibrateArgs) -> Result<(), String> {
+fn calibrate(args: CalibrateArgs) -> Result<(), Failure> {
     let file = args
         .topology
         .unwrap_or_else(|| paths::topology_file(if args.sim { "sim" } else { "cell" }));
-    let (topology, cell, _) = launch::preflight(&file, args.config.as_deref())?;
+    let (topology, cell, _) =
+        launch::preflight(&file, args.config.as_deref()).map_err(Failure::Input)?;
     let check = args.what == Some(CalibrateWhat::Check);
     let topology = launch::with_supervisor_mode(
         &topology,
@@ -352,10 +399,10 @@ fn calibrate(args: CalibrateArgs) -> Result<(), String> {
     let cell_path = topology.cell_path(args.config.as_deref());
     let written = cell.calibration_path(&cell_path);
     if !check && written.is_none() {
-        return Err(format!(
+        return Err(Failure::Input(format!(
             "{}: [calibration] file is \"\": name the file the calibration is written to",
             cell_path.display()
-        ));
+        )));
     }
     if !args.no_build {
         build_services(false)?;
@@ -385,9 +432,9 @@ fn calibrate(args: CalibrateArgs) -> Result<(), String> {
     })
     .map_err(|e| e.to_string())?;
     if !outcome.success() {
-        return Err(outcome
-            .failure
-            .unwrap_or_else(|| "a process exited non-zero (its log says why)".into()));
+        return Err(Failure::Runtime(outcome.failure.unwrap_or_else(|| {
+            "a process exited non-zero (its log says why)".into()
+        })));
     }
     if let (false, Some(f)) = (check, written) {
         println!("[launcher] calibration: {}", f.display());
@@ -395,15 +442,15 @@ fn calibrate(args: CalibrateArgs) -> Result<(), String> {
     Ok(())
 }
 
-fn run_topology(default: &str, args: RunArgs) -> Result<(), String> {
+fn run_topology(default: &str, args: RunArgs) -> Result<(), Failure> {
     let file = args
         .topology
         .unwrap_or_else(|| paths::topology_file(default));
     // Every config is checked before any process starts: a bad file stops the launch here.
-    let (topology, _, catalog) = launch::preflight(&file, None)?;
-    catalog.select(&args.parts)?;
+    let (topology, _, catalog) = launch::preflight(&file, None).map_err(Failure::Input)?;
+    catalog.select(&args.parts).map_err(Failure::Input)?;
     if args.cycles == 0 {
-        return Err("--cycles 0: at least one cycle".into());
+        return Err(Failure::Input("--cycles 0: at least one cycle".into()));
     }
     let run_dir = args.run_dir.clone().unwrap_or_else(|| {
         let secs = softjig_shared::time::unix_secs();
@@ -452,7 +499,10 @@ fn run_topology(default: &str, args: RunArgs) -> Result<(), String> {
         rerun,
     };
     if opts.rerun == softjig_shared::telemetry::Sink::Spawn {
-        return Err("--rerun spawn would start one viewer per process: start `rerun` and use --rerun connect".into());
+        return Err(Failure::Input(
+            "--rerun spawn would start one viewer per process: start `rerun` and use --rerun connect"
+                .into(),
+        ));
     }
     println!(
         "[launcher] topology {} ({}), {} processes",
@@ -493,15 +543,15 @@ fn run_topology(default: &str, args: RunArgs) -> Result<(), String> {
         false
     };
     if safe {
-        return Err("the run ended in the safe state".into());
+        return Err(Failure::Runtime("the run ended in the safe state".into()));
     }
     match (&outcome.failure, outcome.success()) {
         (_, true) => Ok(()),
-        (Some(f), _) => Err(f.clone()),
-        (None, false) if !outcome.leftovers.is_empty() => {
-            Err("iceoryx2 resources were left behind".into())
-        }
-        (None, false) => Err("a process exited with a failure".into()),
+        (Some(f), _) => Err(Failure::Runtime(f.clone())),
+        (None, false) if !outcome.leftovers.is_empty() => Err(Failure::Runtime(
+            "iceoryx2 resources were left behind".into(),
+        )),
+        (None, false) => Err(Failure::Runtime("a process exited with a failure".into())),
     }
 }
 
@@ -596,10 +646,10 @@ fn ctrl_c_stop() -> Result<StopHandle, String> {
     Ok(STOP.get_or_init(|| stop).clone())
 }
 
-fn soak(args: SoakArgs) -> Result<(), String> {
+fn soak(args: SoakArgs) -> Result<(), Failure> {
     let file = paths::topology_file("sim");
-    let (_, _, catalog) = launch::preflight(&file, None)?;
-    catalog.select(&args.parts)?;
+    let (_, _, catalog) = launch::preflight(&file, None).map_err(Failure::Input)?;
+    catalog.select(&args.parts).map_err(Failure::Input)?;
     if !args.no_build {
         build_services(false)?;
     }
@@ -686,7 +736,8 @@ fn bench(which: Bench) -> Result<(), String> {
                     parts: "all".into(),
                     seed: 1,
                     no_build: false,
-                })?;
+                })
+                .map_err(|f| f.message().to_string())?;
             }
             bench_report(markdown, check)
         }
