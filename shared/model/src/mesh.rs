@@ -222,6 +222,7 @@ pub fn parse_stl(path: &Path, bytes: &[u8]) -> Result<Mesh, MeshError> {
     }
     let mut mesh = Mesh::default();
     let mut pending: Vec<u32> = Vec::new();
+    let mut ended = false;
     for (i, line) in text.lines().enumerate() {
         let mut words = line.split_whitespace();
         match words.next() {
@@ -249,8 +250,23 @@ pub fn parse_stl(path: &Path, bytes: &[u8]) -> Result<Mesh, MeshError> {
                 mesh.triangles.push([pending[0], pending[1], pending[2]]);
                 pending.clear();
             }
+            Some("endsolid") => ended = true,
             _ => {}
         }
+    }
+    // A file cut short would otherwise pass as an open mesh with a warning.
+    let lines = text.lines().count();
+    if !pending.is_empty() {
+        return Err(err(
+            lines,
+            format!(
+                "the file ends inside a facet ({} of its 3 vertices): cut short?",
+                pending.len()
+            ),
+        ));
+    }
+    if !ended {
+        return Err(err(lines, "no `endsolid`: the file is cut short".into()));
     }
     Ok(mesh)
 }
