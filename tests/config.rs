@@ -458,6 +458,10 @@ fn xtask_exits_2_on_bad_input_before_building_anything() {
             "planner.lambda",
         ),
         (vec!["report", missing], "no-run"),
+        (
+            vec!["config", "--config", bad_config.to_str().unwrap()],
+            "planner.lambda",
+        ),
         (vec!["sim", "--no-such-flag"], "--no-such-flag"),
     ] {
         let out = xtask(&args);
@@ -466,4 +470,28 @@ fn xtask_exits_2_on_bad_input_before_building_anything() {
         assert!(err.contains(says), "xtask {args:?}: {err}");
         assert!(!err.contains("==> building"), "xtask {args:?} built: {err}");
     }
+}
+
+/// `cargo xtask config` prints the cell config a topology's processes run with: the
+/// topology's cell config with its overrides, which reads back as the same config.
+#[test]
+fn xtask_config_prints_the_merged_config_that_reads_back() {
+    let out = std::process::Command::new(softjig_tests::bin_dir().join("xtask"))
+        .current_dir(workspace_root())
+        .arg("config")
+        .output()
+        .expect("run xtask config");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let printed: CellConfig =
+        softjig_shared::config::parse_toml(std::path::Path::new("(stdout)"), &text).unwrap();
+    let topology = Topology::load(&workspace_root().join("config/topologies/sim.toml")).unwrap();
+    let merged = topology.load_cell(None).unwrap();
+    assert_eq!(printed, merged);
+    // The sim's override, not cell.toml's value.
+    assert_eq!(printed.supervisor.max_overrun_fraction, 0.6);
 }

@@ -298,3 +298,102 @@ fn sim_processes() -> usize {
         .processes
         .len()
 }
+
+/// `cargo xtask nodes` and `topics list|echo|hz` look into a running instance (here a planner
+/// on its own): they see its node and pid, its topics with their ends, its heartbeats as JSON
+/// and their rate; a command topic and an unknown one are refused as bad usage; and once the
+/// service is gone nothing of the instance is left.
+#[test]
+fn the_inspector_sees_a_running_instance_and_leaves_nothing() {
+    let instance = unique_instance("inspect");
+    let _files = softjig_tests::InstanceGuard(instance.clone());
+    let topology = softjig_tests::sim_topology_file();
+    let mut planner = softjig_tests::spawn_service("planner", &topology, &instance, &[]);
+    let xtask = |args: &[&str]| {
+        let out = std::process::Command::new(bin_dir().join("xtask"))
+            .current_dir(workspace_root())
+            .args(args)
+            .args(["--instance", &instance])
+            .output()
+            .expect("run xtask");
+        let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
+        (out.status.code(), text(&out.stdout), text(&out.stderr))
+    };
+    // The first heartbeat says the planner is up (no sleep: echo waits for it).
+    let (code, out, err) = xtask(&[
+        "topics",
+        "echo",
+        "softjig/heartbeat",
+        "--once",
+        "--timeout",
+        "60",
+    ]);
+    assert_eq!(code, Some(0), "{err}");
+    let line: serde_json::Value = serde_json::from_str(out.trim()).expect("a JSON line");
+    assert_eq!(line["topic"], "softjig/heartbeat");
+    assert_eq!(line["sample"]["service"], "Planner");
+    let pid = planner.0.id();
+    assert_eq!(line["sample"]["pid"].as_u64(), Some(u64::from(pid)));
+    let (code, out, err) = xtask(&["nodes"]);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(
+        out.lines().any(|l| l.starts_with("planner")
+            && l.contains(&pid.to_string())
+            && l.ends_with("alive")),
+        "{out}"
+    );
+    let (code, out, err) = xtask(&["topics", "list"]);
+    assert_eq!(code, Some(0), "{err}");
+    let row = |topic: &str| {
+        out.lines()
+            .find(|l| l.starts_with(&format!("{topic} ")))
+            .unwrap_or("")
+    };
+    assert!(row("softjig/heartbeat").contains("planner"), "{out}");
+    assert!(row("softjig/plan/request").contains("planner"), "{out}");
+    assert!(
+        !out.contains("inspect"),
+        "the inspector lists itself: {out}"
+    );
+    let (code, out, err) = xtask(&["topics", "hz", "Heartbeats", "--seconds", "1.5"]);
+    assert_eq!(code, Some(0), "{err}");
+    let hz: f64 = out
+        .split(", ")
+        .nth(1)
+        .and_then(|s| s.strip_suffix(" Hz"))
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0.0);
+    assert!(hz > 0.0, "{out}");
+    for (args, says) in [
+        (
+            vec!["topics", "echo", "softjig/plan/request", "--once"],
+            "command topic",
+        ),
+        (vec!["topics", "echo", "softjig/nope", "--once"], "no topic"),
+        (
+            vec!["topics", "hz", "Heartbeats", "--seconds", "0"],
+            "--seconds 0",
+        ),
+    ] {
+        let (code, _, err) = xtask(&args);
+        assert_eq!(code, Some(2), "xtask {args:?}: {err}");
+        assert!(err.contains(says), "xtask {args:?}: {err}");
+    }
+    // SAFETY: signalling our own child.
+    unsafe { libc::kill(pid as i32, libc::SIGINT) };
+    assert!(planner.0.wait().expect("planner exits").success());
+    let (code, _, err) = xtask(&[
+        "topics",
+        "echo",
+        "softjig/heartbeat",
+        "--once",
+        "--timeout",
+        "1",
+    ]);
+    assert_eq!(code, Some(1), "nothing runs any more: {err}");
+    assert!(err.contains("not live"), "{err}");
+    assert_eq!(
+        ipc::leftovers(&instance).unwrap(),
+        Vec::<std::path::PathBuf>::new()
+    );
+}

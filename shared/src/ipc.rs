@@ -426,6 +426,77 @@ impl Sub<Clouds> {
     }
 }
 
+/// The nodes with a publisher and with a subscriber of `T`, as iceoryx2 node ids. Call it for a
+/// service that exists ([`service_names`]): opening its factory adds no port, but would create a
+/// missing one.
+pub fn ports<T: Topic>(node: &Node<Ipc>) -> Result<(Vec<u128>, Vec<u128>), IpcError>
+where
+    T::Payload: Payload,
+{
+    let factory = open_service::<T>(node)?;
+    let (mut pubs, mut subs) = (Vec::new(), Vec::new());
+    use iceoryx2::service::port_factory::PortFactory as _;
+    let dynamic = factory.dynamic_config();
+    dynamic.list_publishers(|p| {
+        pubs.push(p.node_id.value());
+        CallbackProgression::Continue
+    });
+    dynamic.list_subscribers(|s| {
+        subs.push(s.node_id.value());
+        CallbackProgression::Continue
+    });
+    Ok((pubs, subs))
+}
+
+/// The names of the instance's live iceoryx2 services.
+pub fn service_names(instance: &str) -> Result<Vec<String>, IpcError> {
+    let config = instance_config(instance)?;
+    let mut out = Vec::new();
+    iceoryx2::service::ipc::Service::list(&config, |d| {
+        out.push(d.static_details.name().to_string());
+        CallbackProgression::Continue
+    })
+    .map_err(|e| IpcError::Node {
+        node: "(service list)".into(),
+        detail: format!("{e:?}"),
+    })?;
+    Ok(out)
+}
+
+/// A node as the inspector shows it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct NodeInfo {
+    /// iceoryx2's node id.
+    pub id: u128,
+    /// Its name (the process's, e.g. `planner`), empty when unknown.
+    pub name: String,
+    /// The process that made it, when known.
+    pub pid: Option<i32>,
+    /// `alive`, `dead` (its process died without removing it), `inaccessible` or `undefined`.
+    pub state: &'static str,
+}
+
+/// Every node of the instance.
+pub fn nodes(instance: &str) -> Result<Vec<NodeInfo>, IpcError> {
+    let mut out = Vec::new();
+    for_each_node(instance, |state| {
+        let (id, name, state) = match &state {
+            NodeState::Alive(v) => (*v.id(), node_name(v), "alive"),
+            NodeState::Dead(v) => (*v.id(), node_name(v), "dead"),
+            NodeState::Inaccessible(id) => (*id, String::new(), "inaccessible"),
+            NodeState::Undefined(id) => (*id, String::new(), "undefined"),
+        };
+        out.push(NodeInfo {
+            id: id.value(),
+            name,
+            pid: id.pid::<Ipc>().ok().map(|p| p.value()),
+            state,
+        });
+    })?;
+    out.sort_by(|a, b| a.name.cmp(&b.name).then(a.id.cmp(&b.id)));
+    Ok(out)
+}
+
 /// Calls `f` with the state of every node of the instance (iceoryx2's `Node::list`).
 fn for_each_node(instance: &str, mut f: impl FnMut(NodeState<Ipc>)) -> Result<(), IpcError> {
     let config = instance_config(instance)?;

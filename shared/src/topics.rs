@@ -68,9 +68,9 @@ pub struct TopicInfo {
 /// A topic of the cell: implemented only by the marker types of [`TOPICS`].
 pub trait Topic: 'static {
     /// The payload: a fixed-size message, or `[T]` for a slice topic.
-    type Payload: core::fmt::Debug + IceoryxSend + ?Sized + 'static;
+    type Payload: core::fmt::Debug + IceoryxSend + serde::Serialize + ?Sized + 'static;
     /// The user header (`()` for none).
-    type Header: core::fmt::Debug + ZeroCopySend + Default + 'static;
+    type Header: core::fmt::Debug + ZeroCopySend + Default + serde::Serialize + 'static;
     /// The row of the table.
     const INFO: TopicInfo;
 }
@@ -114,7 +114,29 @@ macro_rules! topics {
 
         /// Every topic of the cell, in the order of the table.
         pub const TOPICS: &[TopicInfo] = &[$(<$marker as Topic>::INFO),*];
+
+        /// Calls `v` with the type of every fixed-size topic, in the order of the table (the
+        /// slice topic, [`Clouds`], is not visited).
+        pub fn visit_fixed(v: &mut impl FixedTopicVisitor) {
+            $( visit_one!(v, $marker $(, $slice)?); )*
+        }
     };
+}
+
+macro_rules! visit_one {
+    ($v:ident, $marker:ident) => {
+        $v.visit::<$marker>()
+    };
+    ($v:ident, $marker:ident, $slice:expr) => {};
+}
+
+/// Work done with the types of each fixed-size topic ([`visit_fixed`]): what the inspector
+/// (`cargo xtask topics list|echo|hz`) needs to open a topic named at run time.
+pub trait FixedTopicVisitor {
+    /// Called once per fixed-size topic.
+    fn visit<T: Topic>(&mut self)
+    where
+        T::Payload: Sized + Copy + ZeroCopySend;
 }
 
 topics! {

@@ -378,7 +378,13 @@ pub fn launch(
     if !cleaned.is_empty() {
         on_event(&Event::CleanedUp { nodes: cleaned });
     }
-    let leftovers = ipc::leftovers(&instance)?;
+    // Every child is gone; a node still alive is someone else's (an inspector, `cargo xtask
+    // topics echo`): the files are in use, not left behind, and go when it leaves.
+    let leftovers = if ipc::alive_nodes(&instance)? > 0 {
+        Vec::new()
+    } else {
+        ipc::leftovers(&instance)?
+    };
     let exits = run
         .procs
         .iter()

@@ -3,6 +3,8 @@
 //! * [`launch`]: runs a topology file's processes (start order, readiness by first heartbeat,
 //!   restart policy, critical processes, teardown, iceoryx2 cleanup).
 //! * [`bench`]: the benchmarks' figures against their targets, and `docs/benchmarks.md`.
+//! * [`inspect`]: a read-only look into a running instance (`cargo xtask nodes`, `topics
+//!   list|echo|hz`).
 //! * [`install`]: the topology as systemd units on the cell PC (install, uninstall).
 //! * [`paths`]: where the workspace, the target folder and the binaries are.
 //! * [`realsense`]: librealsense from PyPI and recordings of depth frames, without a camera.
@@ -12,6 +14,7 @@
 //! iceoryx2 cleanup) but none of the services' heavy dependencies.
 
 pub mod bench;
+pub mod inspect;
 pub mod install;
 pub mod launch;
 pub mod paths;

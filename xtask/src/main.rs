@@ -32,7 +32,8 @@ enum Task {
         #[command(subcommand)]
         which: Bench,
     },
-    /// Drop trials of catalog parts into cavities stamped at their planned D*, in the twin:
+    /// Drop trials of parts (catalog ids, part TOMLs, meshes) into cavities stamped at their
+    /// planned D*, in the twin:
     /// `simcell campaign` with these arguments (`--trials`, `--parts`, `--seed`, `--run-dir`,
     /// `--what-if`, `--plans`; see `target/debug/simcell campaign --help`). Each part is planned
     /// first by the planner binary into RUN_DIR/plans/. The run directory defaults to
@@ -57,8 +58,28 @@ enum Task {
     /// The ten-part sim under load (a busy loop per core) and with a process frozen for a
     /// moment; prints the report and what was injected, writes target/bench/soak-<label>.json.
     Soak(SoakArgs),
-    /// Print the topic table (as embedded in ARCHITECTURE.md).
-    Topics,
+    /// Print the topic table (as embedded in ARCHITECTURE.md); or look into a running
+    /// instance: `list` its live topics with their publishers and subscribers, `echo` one as
+    /// JSON lines, `hz` its rate.
+    Topics {
+        #[command(subcommand)]
+        what: Option<TopicsWhat>,
+    },
+    /// The nodes of a running instance: name, pid, alive or dead.
+    Nodes {
+        #[command(flatten)]
+        instance: InstanceArg,
+    },
+    /// The cell config a topology's processes run with (the topology's cell config, its
+    /// overrides and a `--config` file merged), as TOML.
+    Config {
+        /// The topology.
+        #[arg(long, value_name = "FILE")]
+        topology: Option<PathBuf>,
+        /// A cell config file instead of the topology's.
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
+    },
     /// Install a topology on this machine as systemd services (release build, config, units).
     Install(InstallArgs),
     /// Remove exactly what `install` wrote for a topology.
@@ -234,9 +255,128 @@ struct RunArgs {
     record: Option<PathBuf>,
 }
 
+/// Which running instance to look into.
+#[derive(Debug, clap::Args)]
+struct InstanceArg {
+    /// The iceoryx2 instance (default: the sim topology's).
+    #[arg(long, env = "SOFTJIG_INSTANCE")]
+    instance: Option<String>,
+}
+
+impl InstanceArg {
+    fn name(&self) -> Result<String, Failure> {
+        match &self.instance {
+            Some(i) => Ok(i.clone()),
+            None => softjig_shared::config::Topology::load(&paths::topology_file("sim"))
+                .map(|t| t.instance)
+                .map_err(|e| Failure::Input(e.to_string())),
+        }
+    }
+}
+
+#[derive(Debug, Subcommand)]
+enum TopicsWhat {
+    /// The table's topics that are live in the instance, with the nodes that publish and
+    /// subscribe.
+    List {
+        #[command(flatten)]
+        instance: InstanceArg,
+    },
+    /// Print a state topic's samples as JSON lines (`{"topic", "t_s", "sample"}`; a cloud as
+    /// its header and point counts) until Ctrl-C, `--count` samples or `--timeout`.
+    Echo {
+        /// The topic: its service name (`softjig/heartbeat`) or marker (`Heartbeats`).
+        topic: String,
+        /// Stop after this many samples.
+        #[arg(long)]
+        count: Option<usize>,
+        /// The same as `--count 1`.
+        #[arg(long, conflicts_with = "count")]
+        once: bool,
+        /// Give up (exit 1) after this many seconds without the samples asked for.
+        #[arg(long, value_name = "S")]
+        timeout: Option<f64>,
+        #[command(flatten)]
+        instance: InstanceArg,
+    },
+    /// A state topic's rate: samples counted for `--seconds`.
+    Hz {
+        /// The topic.
+        topic: String,
+        /// How long to count, s.
+        #[arg(long, default_value_t = 5.0)]
+        seconds: f64,
+        #[command(flatten)]
+        instance: InstanceArg,
+    },
+}
+
+fn topics(what: Option<TopicsWhat>) -> Result<(), Failure> {
+    use xtask::inspect::{self, Watch};
+    let seconds = |flag: &str, s: f64| {
+        if s.is_finite() && s > 0.0 && s <= 86_400.0 {
+            Ok(std::time::Duration::from_secs_f64(s))
+        } else {
+            Err(Failure::Input(format!(
+                "{flag} {s}: must be in (0, 86400] s"
+            )))
+        }
+    };
+    match what {
+        None => {
+            print!("{}", softjig_shared::topics::markdown_table());
+            Ok(())
+        }
+        Some(TopicsWhat::List { instance }) => {
+            let rows = inspect::topics(&instance.name()?)?;
+            print!("{}", inspect::topics_table(&rows));
+            Ok(())
+        }
+        Some(TopicsWhat::Echo {
+            topic,
+            count,
+            once,
+            timeout,
+            instance,
+        }) => {
+            let count = if once { Some(1) } else { count };
+            if count == Some(0) {
+                return Err(Failure::Input("--count 0: at least one sample".into()));
+            }
+            let timeout = timeout.map(|t| seconds("--timeout", t)).transpose()?;
+            inspect::watch(
+                &instance.name()?,
+                &topic,
+                Watch::Echo { count, timeout },
+                &mut |line| println!("{line}"),
+            )
+            .map_err(Failure::from)?;
+            Ok(())
+        }
+        Some(TopicsWhat::Hz {
+            topic,
+            seconds: s,
+            instance,
+        }) => {
+            let d = seconds("--seconds", s)?;
+            let r = inspect::watch(&instance.name()?, &topic, Watch::Rate(d), &mut |_| {})
+                .map_err(Failure::from)?
+                .ok_or_else(|| Failure::Runtime("no rate measured".into()))?;
+            println!(
+                "{topic}: {} samples in {:.1} s, {:.2} Hz, longest gap {:.3} s",
+                r.samples, r.seconds, r.hz, r.max_gap_s
+            );
+            Ok(())
+        }
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    if matches!(cli.task, Task::Report { .. } | Task::Topics) {
+    if matches!(
+        cli.task,
+        Task::Report { .. } | Task::Topics { .. } | Task::Nodes { .. } | Task::Config { .. }
+    ) {
         softjig_shared::service::quiet_broken_pipe();
     }
     let result: Result<(), Failure> = match cli.task {
@@ -271,9 +411,19 @@ fn main() -> ExitCode {
             .map(|_| ())
             .map_err(Failure::Input),
         Task::Soak(args) => soak(args),
-        Task::Topics => {
-            print!("{}", softjig_shared::topics::markdown_table());
+        Task::Topics { what } => topics(what),
+        Task::Nodes { instance } => instance.name().and_then(|i| {
+            print!("{}", xtask::inspect::nodes_table(&i)?);
             Ok(())
+        }),
+        Task::Config { topology, config } => {
+            let file = topology.unwrap_or_else(|| paths::topology_file("sim"));
+            launch::preflight(&file, config.as_deref())
+                .map_err(Failure::Input)
+                .and_then(|(_, cell, _)| {
+                    print!("{}", softjig_shared::config::to_toml(&cell)?);
+                    Ok(())
+                })
         }
         Task::Install(args) => install(args).map_err(Failure::from),
         Task::Uninstall { prefix, topology } => xtask::install::uninstall(&prefix, &topology)
@@ -319,6 +469,15 @@ impl Failure {
     fn message(&self) -> &str {
         match self {
             Failure::Input(m) | Failure::Runtime(m) => m,
+        }
+    }
+}
+
+impl From<xtask::inspect::WatchError> for Failure {
+    fn from(e: xtask::inspect::WatchError) -> Self {
+        match e {
+            xtask::inspect::WatchError::Usage(m) => Failure::Input(m),
+            xtask::inspect::WatchError::Runtime(m) => Failure::Runtime(m),
         }
     }
 }

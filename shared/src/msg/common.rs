@@ -4,7 +4,7 @@ use iceoryx2::prelude::ZeroCopySend;
 
 /// A named coordinate frame (REP-105 style). All frames are right-handed, z up, metres.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, serde::Serialize)]
 pub enum FrameId {
     /// The cell's fixed frame: origin on the table under the jig centre, z up.
     World,
@@ -22,7 +22,7 @@ pub enum FrameId {
 
 /// A rigid pose: where `frame`'s child sits, expressed in `frame`.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
 pub struct Pose {
     /// The frame the pose is expressed in.
     pub frame: FrameId,
@@ -61,6 +61,13 @@ impl Pose {
 pub struct Text<const N: usize> {
     len: u32,
     bytes: [u8; N],
+}
+
+/// As the string it holds (`topics echo`, the JSON of a message).
+impl<const N: usize> serde::Serialize for Text<N> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.as_str())
+    }
 }
 
 impl<const N: usize> Text<N> {
@@ -126,7 +133,9 @@ pub type PartId = Text<32>;
 
 /// The processes of a cell. Their names are the iceoryx2 node names and the binary names.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, ZeroCopySend, serde::Serialize,
+)]
 pub enum ServiceId {
     /// Plans the cavity depth D*, the SPP/DDP and the regrasp.
     Planner,
@@ -147,6 +156,9 @@ pub enum ServiceId {
     Camera,
     /// `cargo xtask sim|cell`: starts, watches and stops the others.
     Launcher,
+    /// `cargo xtask topics|nodes`: a read-only look into a running instance (never part of a
+    /// topology).
+    Inspector,
 }
 
 impl ServiceId {
@@ -175,6 +187,7 @@ impl ServiceId {
             ServiceId::Robot => "robot",
             ServiceId::Camera => "camera",
             ServiceId::Launcher => "launcher",
+            ServiceId::Inspector => "inspect",
         }
     }
 

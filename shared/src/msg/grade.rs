@@ -5,7 +5,7 @@ use iceoryx2::prelude::ZeroCopySend;
 
 /// What to grade.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, serde::Serialize)]
 pub enum GradeKind {
     /// The stamped cavity against the planned one.
     Cavity,
@@ -19,7 +19,7 @@ pub enum GradeKind {
 
 /// Asks the grader to grade the next camera frame against the plan `plan_request_id`.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
 pub struct GradeRequest {
     /// Echoed in the grade.
     pub request_id: u64,
@@ -34,7 +34,7 @@ pub struct GradeRequest {
 
 /// A grade's verdict.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, serde::Serialize)]
 pub enum GradeOutcome {
     /// Within the configured limits.
     Pass,
@@ -46,7 +46,7 @@ pub enum GradeOutcome {
 
 /// The cavity grade: the observed cavity registered to the planned surface.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
 pub struct CavityGrade {
     /// The request this answers.
     pub request_id: u64,
@@ -68,7 +68,7 @@ pub struct CavityGrade {
 
 /// The placement grade: the dropped part's estimated pose against the planned SPP.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
 pub struct PlacementGrade {
     /// The request this answers.
     pub request_id: u64,
@@ -93,7 +93,7 @@ pub struct PlacementGrade {
 /// A calibration sighting: the stamp or the jig located in one camera frame, in the camera's
 /// optical frame (so that a wrong camera pose in the config does not enter it).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
 pub struct Sighting {
     /// The request this answers.
     pub request_id: u64,

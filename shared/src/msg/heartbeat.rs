@@ -5,7 +5,7 @@ use iceoryx2::prelude::ZeroCopySend;
 
 /// Where a process is in its lifecycle (`configure` → `run` → `shutdown`).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, serde::Serialize)]
 pub enum Lifecycle {
     /// Configured and serving.
     Running,
@@ -18,7 +18,7 @@ pub enum Lifecycle {
 /// Sent by every process at its configured heartbeat period. The launcher takes a process's first
 /// heartbeat as "ready"; the supervisor watches them with a deadline.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
 pub struct Heartbeat {
     /// Who beats.
     pub service: ServiceId,
@@ -34,7 +34,7 @@ pub struct Heartbeat {
 
 /// A request that every process answers with a [`StatusReport`].
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, serde::Serialize)]
 pub struct StatusRequest {
     /// Echoed in every report, so answers to an old request are told apart.
     pub request_id: u64,
@@ -46,7 +46,7 @@ pub struct StatusRequest {
 
 /// A process's answer to a [`StatusRequest`].
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
 pub struct StatusReport {
     /// The request this answers.
     pub request_id: u64,
