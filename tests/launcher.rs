@@ -397,3 +397,71 @@ fn the_inspector_sees_a_running_instance_and_leaves_nothing() {
         Vec::<std::path::PathBuf>::new()
     );
 }
+
+/// `cargo xtask report RUN_DIR --follow` waits for a run's log, prints the report each time a
+/// cycle ends and stops at the run's end record (a real run's log, written out as it was).
+#[test]
+fn report_follow_tails_a_run_until_its_end() {
+    use std::io::{BufRead, BufReader, Write};
+    let dir = TempDir::new("follow");
+    let sample = std::fs::read_to_string(workspace_root().join("tests/data/run-sample.jsonl"))
+        .expect("run-sample.jsonl");
+    let lines: Vec<&str> = sample.lines().collect();
+    let first_cycle = lines
+        .iter()
+        .position(|l| l.contains("\"kind\":\"cycle\""))
+        .expect("a cycle record");
+    let mut follow = softjig_tests::ChildGuard(
+        std::process::Command::new(bin_dir().join("xtask"))
+            .args(["report", "--follow"])
+            .arg(dir.path())
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("xtask report --follow"),
+    );
+    let mut out = BufReader::new(follow.0.stdout.take().expect("stdout")).lines();
+    let mut until = |wanted: &str| -> Vec<String> {
+        let mut seen = Vec::new();
+        for line in out.by_ref() {
+            let line = line.expect("a line");
+            let done = line.contains(wanted);
+            seen.push(line);
+            if done {
+                return seen;
+            }
+        }
+        panic!("the follower ended before {wanted:?}: {seen:?}");
+    };
+    // The log appears, whole, with the run's first cycle (renamed into place, so that the
+    // follower cannot see it empty).
+    let log = dir.path().join(softjig_shared::runlog::FILE);
+    let part = dir.path().join("run.jsonl.part");
+    std::fs::write(&part, lines[..=first_cycle].join("\n") + "\n").unwrap();
+    std::fs::rename(&part, &log).unwrap();
+    let mut file = std::fs::OpenOptions::new().append(true).open(&log).unwrap();
+    let first = until("cycles succeeded");
+    assert!(
+        first
+            .iter()
+            .any(|l| l.contains("1 of 1 cycles succeeded; the run ended running")),
+        "{first:?}"
+    );
+    // The rest of the run, its end record last: the final report, and the follower exits.
+    for l in &lines[first_cycle + 1..] {
+        writeln!(file, "{l}").unwrap();
+    }
+    drop(file);
+    let last = until("the run ended Done");
+    assert!(
+        last.iter().any(|l| l.contains("4 of 4 cycles succeeded")),
+        "{last:?}"
+    );
+    assert!(
+        last.iter()
+            .any(|l| l.starts_with("f ") && l.contains("100%")),
+        "{last:?}"
+    );
+    let status = follow.0.wait().expect("the follower exits");
+    assert!(status.success(), "{status}");
+}

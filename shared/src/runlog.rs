@@ -231,6 +231,23 @@ pub struct PartRow {
     pub mean_position_error_mm: Option<f64>,
     /// Mean of the cycles' last placement angle error, deg.
     pub mean_angle_error_deg: Option<f64>,
+    /// Cavities stamped again after a failed grade, over its cycles.
+    #[serde(default)]
+    pub restamps: u32,
+    /// Drops repeated after a failed placement, over its cycles.
+    #[serde(default)]
+    pub redrops: u32,
+}
+
+/// A cycle that failed, and why.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FailedCycle {
+    /// Cycle number, from 0.
+    pub cycle: u32,
+    /// The part.
+    pub part: String,
+    /// Why (the supervisor's reason).
+    pub reason: String,
 }
 
 /// The run's report.
@@ -257,6 +274,9 @@ pub struct Report {
     /// The run's duration, s (from the end record).
     #[serde(default)]
     pub duration_s: f64,
+    /// The cycles that failed, in order, with their reasons.
+    #[serde(default)]
+    pub failed: Vec<FailedCycle>,
     /// The worst motion's fraction of late control cycles (from the end record).
     #[serde(default)]
     pub worst_motion_late: f64,
@@ -273,13 +293,27 @@ pub fn report(records: &[Record], truncated: bool) -> Report {
     let (mut end_state, mut end_reason) = ("running".to_string(), String::new());
     let (mut control_overruns, mut control_cycles, mut duration_s, mut worst_motion_late) =
         (0, 0, 0.0, 0.0);
+    let mut failed = Vec::new();
     for r in records {
         match r {
-            Record::Cycle { part, .. } => {
+            Record::Cycle {
+                part,
+                cycle,
+                success,
+                reason,
+                ..
+            } => {
                 if !by.contains_key(part) {
                     order.push(part.clone());
                 }
                 by.entry(part.clone()).or_default().push(r);
+                if !success {
+                    failed.push(FailedCycle {
+                        cycle: *cycle,
+                        part: part.clone(),
+                        reason: reason.clone(),
+                    });
+                }
             }
             Record::End {
                 state,
@@ -306,16 +340,21 @@ pub fn report(records: &[Record], truncated: bool) -> Report {
         .iter()
         .map(|p| {
             let (mut ok, mut rmse, mut pe, mut ae) = (0, Vec::new(), Vec::new(), Vec::new());
+            let (mut restamped, mut redropped) = (0, 0);
             for r in &by[p] {
                 if let Record::Cycle {
                     success,
                     cavity_rmse_mm,
                     position_error_mm,
                     angle_error_deg,
+                    restamps,
+                    redrops,
                     ..
                 } = r
                 {
                     ok += u32::from(*success);
+                    restamped += *restamps;
+                    redropped += *redrops;
                     rmse.extend(*cavity_rmse_mm);
                     pe.extend(*position_error_mm);
                     ae.extend(*angle_error_deg);
@@ -330,6 +369,8 @@ pub fn report(records: &[Record], truncated: bool) -> Report {
                 mean_cavity_rmse_mm: mean(&rmse),
                 mean_position_error_mm: mean(&pe),
                 mean_angle_error_deg: mean(&ae),
+                restamps: restamped,
+                redrops: redropped,
             }
         })
         .collect();
@@ -344,6 +385,7 @@ pub fn report(records: &[Record], truncated: bool) -> Report {
         control_cycles,
         duration_s,
         worst_motion_late,
+        failed,
     }
 }
 
@@ -351,19 +393,41 @@ pub fn report(records: &[Record], truncated: bool) -> Report {
 pub fn table(r: &Report) -> String {
     let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
     let mut out = format!(
-        "{:<10} {:>6} {:>9} {:>6} {:>15} {:>12} {:>13}\n",
-        "part", "trials", "successes", "rate", "cavity_rmse_mm", "pos_err_mm", "ang_err_deg"
+        "{:<10} {:>6} {:>9} {:>6} {:>15} {:>12} {:>13} {:>8} {:>7}\n",
+        "part",
+        "trials",
+        "successes",
+        "rate",
+        "cavity_rmse_mm",
+        "pos_err_mm",
+        "ang_err_deg",
+        "restamps",
+        "redrops"
     );
     for p in &r.parts {
         out.push_str(&format!(
-            "{:<10} {:>6} {:>9} {:>5.0}% {:>15} {:>12} {:>13}\n",
+            "{:<10} {:>6} {:>9} {:>5.0}% {:>15} {:>12} {:>13} {:>8} {:>7}\n",
             p.part,
             p.trials,
             p.successes,
             p.rate * 100.0,
             f(p.mean_cavity_rmse_mm),
             f(p.mean_position_error_mm),
-            f(p.mean_angle_error_deg)
+            f(p.mean_angle_error_deg),
+            p.restamps,
+            p.redrops
+        ));
+    }
+    for c in &r.failed {
+        out.push_str(&format!(
+            "cycle {} ({}) failed: {}\n",
+            c.cycle + 1,
+            c.part,
+            if c.reason.is_empty() {
+                "(no reason logged)"
+            } else {
+                &c.reason
+            }
         ));
     }
     out.push_str(&format!(
@@ -415,9 +479,21 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("softjig-runlog-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         let mut log = RunLog::create(&dir).unwrap();
+        let mut restamped = cycle("a", false, Some(4.0));
+        if let Record::Cycle {
+            restamps,
+            redrops,
+            reason,
+            cycle,
+            ..
+        } = &mut restamped
+        {
+            (*restamps, *redrops, *cycle) = (1, 2, 1);
+            *reason = "placement failed after 2 re-drops".into();
+        }
         let recs = [
             cycle("a", true, Some(2.0)),
-            cycle("a", false, Some(4.0)),
+            restamped,
             cycle("b", false, None),
         ];
         for r in &recs {
@@ -440,7 +516,22 @@ mod tests {
         assert_eq!(r.parts[0].rate, 0.5);
         assert_eq!(r.parts[0].mean_position_error_mm, Some(3.0));
         assert_eq!(r.parts[1].mean_position_error_mm, None);
-        assert!(table(&r).contains("cut short"));
+        assert_eq!((r.parts[0].restamps, r.parts[0].redrops), (1, 2));
+        // The failed cycles with their reasons, in order.
+        let failed: Vec<(u32, &str, &str)> = (r.failed.iter())
+            .map(|c| (c.cycle, c.part.as_str(), c.reason.as_str()))
+            .collect();
+        assert_eq!(
+            failed,
+            [(1, "a", "placement failed after 2 re-drops"), (0, "b", "")]
+        );
+        let t = table(&r);
+        assert!(t.contains("cut short"));
+        assert!(
+            t.contains("cycle 2 (a) failed: placement failed after 2 re-drops"),
+            "{t}"
+        );
+        assert!(t.contains("cycle 1 (b) failed: (no reason logged)"), "{t}");
         // A bad line in the middle is an error with its line number.
         std::fs::write(log.path(), "{\"kind\":\"nope\"}\n{}\n").unwrap();
         let e = read(log.path()).unwrap_err();

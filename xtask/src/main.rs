@@ -44,7 +44,8 @@ enum Task {
         args: Vec<String>,
     },
     /// Print the per-part table of a run (trials, successes, rate, mean cavity RMSE, mean
-    /// placement errors) from RUN_DIR/run.jsonl.
+    /// placement errors, re-stamps and re-drops) and its failed cycles with their reasons, from
+    /// RUN_DIR/run.jsonl.
     Report {
         /// The run directory.
         run_dir: PathBuf,
@@ -52,8 +53,12 @@ enum Task {
         #[arg(long)]
         json: bool,
         /// Also write the report as JSON to this file.
-        #[arg(long, value_name = "FILE")]
+        #[arg(long, value_name = "FILE", conflicts_with = "follow")]
         out: Option<PathBuf>,
+        /// Follow a running run: the report again each time a cycle ends (waiting for the log
+        /// to appear), until the run's end record or Ctrl-C.
+        #[arg(long)]
+        follow: bool,
     },
     /// The ten-part sim under load (a busy loop per core) and with a process frozen for a
     /// moment; prints the report and what was injected, writes target/bench/soak-<label>.json.
@@ -407,7 +412,15 @@ fn main() -> ExitCode {
             })
         }
         // Everything a report can trip over is the run directory it was given.
-        Task::Report { run_dir, json, out } => report(&run_dir, out.as_deref(), json)
+        Task::Report {
+            run_dir,
+            json,
+            follow: true,
+            ..
+        } => follow_report(&run_dir, json),
+        Task::Report {
+            run_dir, json, out, ..
+        } => report(&run_dir, out.as_deref(), json)
             .map(|_| ())
             .map_err(Failure::Input),
         Task::Soak(args) => soak(args),
@@ -738,6 +751,41 @@ fn report(
         }
     }
     Ok(r)
+}
+
+/// `report --follow`: the report each time the log's cycles or end change, until its end
+/// record or Ctrl-C. The log is looked at every 250 ms (a file, not a topic: the report works
+/// on a run of another host's, or one already over).
+fn follow_report(run_dir: &std::path::Path, json: bool) -> Result<(), Failure> {
+    use softjig_shared::runlog;
+    let stop = ctrl_c_stop()?;
+    let path = run_dir.join(runlog::FILE);
+    let mut shown: Option<(u32, String)> = None;
+    let mut told = false;
+    while stop.requests() == 0 {
+        if path.exists() {
+            let (records, cut) = runlog::read(&path).map_err(Failure::Input)?;
+            let r = runlog::report(&records, cut);
+            let now = (r.cycles, r.end_state.clone());
+            if shown.as_ref() != Some(&now) {
+                if json {
+                    println!("{}", serde_json::to_string(&r).map_err(|e| e.to_string())?);
+                } else {
+                    println!("--- {}", path.display());
+                    print!("{}", runlog::table(&r));
+                }
+                shown = Some(now);
+            }
+            if r.end_state != "running" {
+                return Ok(());
+            }
+        } else if !told {
+            eprintln!("waiting for {}", path.display());
+            told = true;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(250));
+    }
+    Ok(())
 }
 
 fn test() -> Result<(), String> {
