@@ -308,7 +308,16 @@ fn the_inspector_sees_a_running_instance_and_leaves_nothing() {
     let instance = unique_instance("inspect");
     let _files = softjig_tests::InstanceGuard(instance.clone());
     let topology = softjig_tests::sim_topology_file();
-    let mut planner = softjig_tests::spawn_service("planner", &topology, &instance, &[]);
+    let mut planner = softjig_tests::ChildGuard(
+        std::process::Command::new(bin_dir().join("planner"))
+            .arg("--topology")
+            .arg(&topology)
+            .args(["--instance", &instance])
+            .env_remove("SOFTJIG_LOG")
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("start planner"),
+    );
     let xtask = |args: &[&str]| {
         let out = std::process::Command::new(bin_dir().join("xtask"))
             .current_dir(workspace_root())
@@ -382,6 +391,13 @@ fn the_inspector_sees_a_running_instance_and_leaves_nothing() {
     // SAFETY: signalling our own child.
     unsafe { libc::kill(pid as i32, libc::SIGINT) };
     assert!(planner.0.wait().expect("planner exits").success());
+    // Its log, piped: plain text, no terminal colours.
+    let mut log = String::new();
+    std::io::Read::read_to_string(&mut planner.0.stderr.take().unwrap(), &mut log).unwrap();
+    assert!(
+        log.contains("planner: configured") && !log.contains('\u{1b}'),
+        "{log:?}"
+    );
     let (code, _, err) = xtask(&[
         "topics",
         "echo",

@@ -142,9 +142,11 @@ pub fn quiet_broken_pipe() {
 pub fn init_logging() {
     let filter = tracing_subscriber::EnvFilter::try_from_env("SOFTJIG_LOG")
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    // Colour only on a terminal: a log file or the launcher's pipe gets plain text.
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_target(false)
         .try_init();
 }
