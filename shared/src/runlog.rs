@@ -277,6 +277,10 @@ pub struct Report {
     /// The cycles that failed, in order, with their reasons.
     #[serde(default)]
     pub failed: Vec<FailedCycle>,
+    /// How long the first cycle waited for its plan, s (from its `RequestPlan` to the plan):
+    /// the one plan a run waits for, the later ones being asked ahead.
+    #[serde(default)]
+    pub first_plan_wait_s: Option<f64>,
     /// The worst motion's fraction of late control cycles (from the end record).
     #[serde(default)]
     pub worst_motion_late: f64,
@@ -294,8 +298,15 @@ pub fn report(records: &[Record], truncated: bool) -> Report {
     let (mut control_overruns, mut control_cycles, mut duration_s, mut worst_motion_late) =
         (0, 0, 0.0, 0.0);
     let mut failed = Vec::new();
+    let (mut asked, mut first_plan_wait_s) = (None, None);
     for r in records {
         match r {
+            Record::Transition {
+                t_s, cycle, state, ..
+            } if *cycle == 0 && state == "RequestPlan" && asked.is_none() => asked = Some(*t_s),
+            Record::Plan { t_s, cycle, .. } if *cycle == 0 && first_plan_wait_s.is_none() => {
+                first_plan_wait_s = asked.map(|a| t_s - a);
+            }
             Record::Cycle {
                 part,
                 cycle,
@@ -386,6 +397,7 @@ pub fn report(records: &[Record], truncated: bool) -> Report {
         duration_s,
         worst_motion_late,
         failed,
+        first_plan_wait_s,
     }
 }
 
@@ -438,6 +450,9 @@ pub fn table(r: &Report) -> String {
         if r.end_reason.is_empty() { "" } else { ": " },
         r.end_reason
     ));
+    if let Some(w) = r.first_plan_wait_s {
+        out.push_str(&format!("the first cycle waited {w:.2} s for its plan\n"));
+    }
     if r.control_cycles > 0 {
         out.push_str(&format!(
             "control loop: {} of {} cycles late ({:.1} %; the worst motion {:.1} %), {:.1} s of cycles\n",
@@ -537,5 +552,21 @@ mod tests {
         let e = read(log.path()).unwrap_err();
         assert!(e.contains("line 1"), "{e}");
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_real_runs_report_has_its_first_plan_wait() {
+        let sample =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/run-sample.jsonl");
+        let (records, cut) = read(&sample).unwrap();
+        let r = report(&records, cut);
+        assert_eq!(
+            (r.cycles, r.successes, r.end_state.as_str()),
+            (4, 4, "Done")
+        );
+        // RequestPlan at 0.009 s, the plan at 1.507 s.
+        let w = r.first_plan_wait_s.unwrap();
+        assert!((w - 1.498).abs() < 1e-9, "{w}");
+        assert!(table(&r).contains("the first cycle waited 1.50 s for its plan"));
     }
 }

@@ -90,7 +90,12 @@ pub fn to_wire(request: &PlanRequest, result: &Result<Plan, String>) -> CavityPl
     }
 }
 
-/// Plans requests as they come, caching built parts.
+/// Finished plans by (part, λ's bits), shared by the workers. A plan depends only on the cell
+/// config, the part and λ (seeded draws; the same on one thread or two), all fixed for a
+/// process: a part planned once, ahead or at start-up, is answered at once the next time.
+pub type PlanCache = std::sync::Arc<std::sync::Mutex<HashMap<(String, u64), Plan>>>;
+
+/// Plans requests as they come, caching built parts and finished plans.
 #[derive(Debug)]
 pub struct Worker {
     planner: Planner,
@@ -98,17 +103,19 @@ pub struct Worker {
     threads: usize,
     catalog: PartCatalog,
     parts: HashMap<String, Result<Part, String>>,
+    plans: PlanCache,
 }
 
 impl Worker {
-    /// A worker for `cell` and its catalog.
-    pub fn new(cell: &CellConfig, catalog: PartCatalog) -> Self {
+    /// A worker for `cell` and its catalog, sharing `plans` with the other workers.
+    pub fn new(cell: &CellConfig, catalog: PartCatalog, plans: PlanCache) -> Self {
         let planner = Planner::new(cell);
         Self {
             threads: planner.threads,
             planner,
             catalog,
             parts: HashMap::new(),
+            plans,
         }
     }
 
@@ -131,6 +138,10 @@ impl Worker {
         if !(0.0..=1.0).contains(&lambda) {
             return Err(format!("lambda {lambda} outside [0, 1]"));
         }
+        let key = (id.clone(), lambda.to_bits());
+        if let Some(plan) = self.plans.lock().ok().and_then(|c| c.get(&key).cloned()) {
+            return Ok(plan);
+        }
         let diameter = 2.0 * self.planner.jig.ring_radius;
         let catalog = &self.catalog;
         let part = self.parts.entry(id.clone()).or_insert_with(|| {
@@ -141,6 +152,9 @@ impl Worker {
         });
         let part = part.as_ref().map_err(|e| e.clone())?;
         let plan = self.planner.plan(part, lambda).map_err(|e| e.to_string())?;
+        if let Ok(mut c) = self.plans.lock() {
+            c.insert(key, plan.clone());
+        }
         if let Some(rec) = rec
             && let Err(e) =
                 crate::telemetry::log_plan(rec, &self.planner.cell, &self.planner.jig, part, &plan)
@@ -150,6 +164,10 @@ impl Worker {
         Ok(plan)
     }
 }
+
+/// The request id of the start-up plan of the run's first part (never a supervisor's: its ids
+/// count up from 1).
+const PREFETCH: u64 = u64::MAX;
 
 /// How long a stop waits for a plan in progress before it abandons it.
 const SHUTDOWN_GRACE: std::time::Duration = std::time::Duration::from_millis(500);
@@ -250,11 +268,20 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     let rec =
         softjig_shared::telemetry::open(SERVICE, &args.rerun).map_err(RuntimeError::Service)?;
     let main_rec = rec.clone();
+    let cache = PlanCache::default();
+    // The run's first part (the launcher tells every process the run's parts in
+    // SOFTJIG_PARTS): planned as soon as the planner is up, so that the supervisor's first
+    // request, the one plan the cell waits for, finds it done or under way. Its answer is only
+    // cached, not sent.
+    let first = std::env::var("SOFTJIG_PARTS")
+        .ok()
+        .and_then(|spec| catalog.select(&spec).ok())
+        .and_then(|ids| ids.into_iter().next());
     let threads = [
         spawn_worker(
             "planner-now",
             false,
-            Worker::new(&rt.cell, catalog.clone()),
+            Worker::new(&rt.cell, catalog.clone(), cache.clone()),
             now_jobs,
             done.clone(),
             answered.clone(),
@@ -263,7 +290,7 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
         spawn_worker(
             "planner-ahead",
             true,
-            Worker::new(&rt.cell, catalog),
+            Worker::new(&rt.cell, catalog, cache),
             ahead_jobs,
             done,
             answered.clone(),
@@ -278,6 +305,17 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     let req_guard = waitset
         .attach_notification(requests.listener())
         .map_err(ipc::waitset_error)?;
+    if let Some(part) = first {
+        let prefetch = PlanRequest {
+            request_id: PREFETCH,
+            part: Text::new(&part),
+            lambda: f64::NAN,
+            ahead: false,
+        };
+        to_now
+            .send(prefetch)
+            .map_err(|_| RuntimeError::Service("a planning thread stopped".into()))?;
+    }
     if let Some(how) = live.start()? {
         drop((to_now, to_ahead));
         for t in threads {
@@ -313,7 +351,7 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
                 .map_err(|_| RuntimeError::Service("a planning thread stopped".into()))?;
         }
         while let Ok((r, result)) = results.try_recv() {
-            if sent.iter().any(|p| p.request_id == r.request_id) {
+            if r.request_id == PREFETCH || sent.iter().any(|p| p.request_id == r.request_id) {
                 continue;
             }
             let wire = to_wire(&r, &result);
