@@ -101,54 +101,40 @@ fn config_from(bytes: &[u8], kind: &str) {
     }
 }
 
-/// An ASCII STL of a 20 mm cube (12 facets).
+/// A 20 mm cube (12 triangles), coordinates in mm.
+fn cube_mm() -> softjig_model::mesh::Mesh {
+    let mut m = softjig_model::mesh::Mesh::cube(20.0);
+    m.vertices
+        .iter_mut()
+        .for_each(|v| *v = v.map(|c| c.round()));
+    m
+}
+
+/// The cube as an ASCII STL.
 fn ascii_cube() -> Vec<u8> {
-    let v = |i: usize| {
-        [
-            ((i & 1) as f64) * 20.0,
-            ((i >> 1 & 1) as f64) * 20.0,
-            ((i >> 2 & 1) as f64) * 20.0,
-        ]
-    };
-    let quads = [
-        [0, 2, 3, 1],
-        [4, 5, 7, 6],
-        [0, 1, 5, 4],
-        [2, 6, 7, 3],
-        [0, 4, 6, 2],
-        [1, 3, 7, 5],
-    ];
+    let m = cube_mm();
     let mut s = String::from("solid cube\n");
-    for q in quads {
-        for t in [[q[0], q[1], q[2]], [q[0], q[2], q[3]]] {
-            s += "  facet normal 0 0 0\n    outer loop\n";
-            for i in t {
-                let [x, y, z] = v(i);
-                s += &format!("      vertex {x} {y} {z}\n");
-            }
-            s += "    endloop\n  endfacet\n";
+    for t in &m.triangles {
+        s += "  facet normal 0 0 0\n    outer loop\n";
+        for &i in t {
+            let v = m.vertices[i as usize];
+            s += &format!("      vertex {} {} {}\n", v.x, v.y, v.z);
         }
+        s += "    endloop\n  endfacet\n";
     }
     s += "endsolid cube\n";
     s.into_bytes()
 }
 
-/// An OBJ of the same cube, with a comment, normals and faces as v//vn and quads.
+/// The cube as an OBJ, with a comment, a normal and faces as v//vn.
 fn obj_cube() -> Vec<u8> {
-    let mut s = String::from("# cube\no cube\n");
-    for i in 0..8usize {
-        s += &format!(
-            "v {} {} {}\n",
-            (i & 1) * 20,
-            (i >> 1 & 1) * 20,
-            (i >> 2 & 1) * 20
-        );
+    let m = cube_mm();
+    let mut s = String::from("# cube\no cube\nvn 0 0 1\n");
+    for v in &m.vertices {
+        s += &format!("v {} {} {}\n", v.x, v.y, v.z);
     }
-    s += "vn 0 0 1\n";
-    for f in [
-        "1 3 4 2", "5 6 8 7", "1 2 6 5", "3 7 8 4", "1 5 7 3", "2 4 8 6",
-    ] {
-        let f: Vec<String> = f.split(' ').map(|i| format!("{i}//1")).collect();
+    for t in &m.triangles {
+        let f: Vec<String> = t.iter().map(|i| format!("{}//1", i + 1)).collect();
         s += &format!("f {}\n", f.join(" "));
     }
     s.into_bytes()

@@ -9,7 +9,7 @@ use softjig_model::drop::{DropParams, PartSurface, WhatIf, drop_part};
 use softjig_model::part::Part;
 use softjig_planner::cli::{What, part_config};
 use softjig_planner::plan::{Planner, part_to_cf};
-use softjig_planner::seat::{self, Seatable};
+use softjig_planner::seat;
 use softjig_shared::config::{CellConfig, LengthUnit, PartCatalog};
 use softjig_shared::rng::Rng;
 use softjig_shared::service::CommonArgs;
@@ -60,20 +60,8 @@ fn main() {
         part.warnings.join("; ")
     );
     let pc = &cell.planner;
-    let seatable = Seatable::new(
-        &part.mesh,
-        part.com,
-        pc.surface_spacing_mm * 1e-3,
-        pc.contact_tolerance_mm * 1e-3,
-    );
-    let rotations = seat::orientations(
-        &part.mesh,
-        &planner.jig,
-        pc.hull_faces as usize,
-        pc.spins as usize,
-        pc.random_orientations as usize,
-        pc.seed,
-    );
+    let seatable = planner.seatable(&part);
+    let rotations = planner.orientations(&part);
     let d = depth_mm * 1e-3;
     let grid = planner.jig.jammed(d);
     let surface = PartSurface::new(&part).unwrap();

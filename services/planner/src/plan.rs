@@ -532,6 +532,30 @@ impl Planner {
         a.into_iter().map(|(_, r)| r).collect()
     }
 
+    /// What seating `part` needs, at the config's sample spacing and contact tolerance.
+    pub fn seatable(&self, part: &Part) -> Seatable {
+        let pc = &self.cell.planner;
+        Seatable::new(
+            &part.mesh,
+            part.com,
+            pc.surface_spacing_mm * 1e-3,
+            pc.contact_tolerance_mm * 1e-3,
+        )
+    }
+
+    /// `part`'s candidate orientations ([`seat::orientations`] with the config's counts).
+    pub fn orientations(&self, part: &Part) -> Vec<UnitQuaternion<f64>> {
+        let pc = &self.cell.planner;
+        seat::orientations(
+            &part.mesh,
+            &self.jig,
+            pc.hull_faces as usize,
+            pc.spins as usize,
+            pc.random_orientations as usize,
+            pc.seed,
+        )
+    }
+
     /// The scanned depths, m.
     pub fn depths(&self) -> Vec<f64> {
         let s = &self.cell.stamp;
@@ -773,20 +797,8 @@ impl Planner {
     ) -> Result<Plan, PlanError> {
         let pc = &self.cell.planner;
         let rho = self.rho(part);
-        let seatable = Seatable::new(
-            &part.mesh,
-            part.com,
-            pc.surface_spacing_mm * 1e-3,
-            pc.contact_tolerance_mm * 1e-3,
-        );
-        let rotations = seat::orientations(
-            &part.mesh,
-            &self.jig,
-            pc.hull_faces as usize,
-            pc.spins as usize,
-            pc.random_orientations as usize,
-            pc.seed,
-        );
+        let seatable = self.seatable(part);
+        let rotations = self.orientations(part);
         profile.orientations_ms = stages.lap();
         let deep: Vec<Candidate> = self.par_map(&rotations, |r| {
             self.candidate(seat::seat(&self.jig, None, r, &seatable, None), None, rho)
