@@ -495,3 +495,58 @@ fn xtask_config_prints_the_merged_config_that_reads_back() {
     // The sim's override, not cell.toml's value.
     assert_eq!(printed.supervisor.max_overrun_fraction, 0.6);
 }
+
+/// With `--json`, a failing offline command says so on stdout too: one JSON object with the
+/// error and the exit status, beside `error: …` on stderr, in every tool that has `--json`.
+#[test]
+fn with_json_every_failure_is_a_json_object_on_stdout() {
+    let dir = TempDir::new("json-errors");
+    let missing = dir.path().join("missing.ply");
+    let missing = missing.to_str().unwrap();
+    let closed = softjig_tests::free_port().to_string();
+    let cases: Vec<(&str, Vec<&str>, u8)> = vec![
+        ("planner", vec!["plan", "--part", "zz", "--json"], 2),
+        (
+            "planner",
+            vec!["stability", "--contacts", missing, "--json"],
+            2,
+        ),
+        (
+            "trajgen",
+            vec!["plan", "--from", "{", "--to", "{}", "--json"],
+            2,
+        ),
+        (
+            "grader",
+            vec![
+                "register", "--source", missing, "--target", missing, "--json",
+            ],
+            2,
+        ),
+        (
+            "vacuum",
+            vec!["probe", "--host", "127.0.0.1", "--port", &closed, "--json"],
+            1,
+        ),
+        ("xtask", vec!["report", missing, "--json"], 2),
+    ];
+    for (bin, args, code) in cases {
+        let out = std::process::Command::new(softjig_tests::bin_dir().join(bin))
+            .current_dir(workspace_root())
+            .args(&args)
+            .output()
+            .expect("run");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(
+            out.status.code(),
+            Some(i32::from(code)),
+            "{bin} {args:?}: {err}"
+        );
+        assert!(err.starts_with("error: "), "{bin} {args:?}: {err}");
+        let doc: serde_json::Value = serde_json::from_slice(&out.stdout)
+            .unwrap_or_else(|e| panic!("{bin} {args:?}: stdout is not JSON ({e}): {out:?}"));
+        assert_eq!(doc["exit_code"], code, "{bin} {args:?}");
+        let msg = doc["error"].as_str().unwrap();
+        assert!(err.contains(msg), "{bin} {args:?}: {msg:?} vs {err:?}");
+    }
+}

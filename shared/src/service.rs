@@ -138,6 +138,20 @@ pub fn quiet_broken_pipe() {
     }
 }
 
+/// How every offline command fails: `error: <message>` on stderr and, with `--json`, also
+/// `{"error": <message>, "exit_code": <code>}` on stdout (a script that reads stdout sees the
+/// failure, not an empty document); exit status `code` (2 bad input, 1 a runtime failure).
+pub fn fail(message: &str, json: bool, code: u8) -> ExitCode {
+    eprintln!("error: {message}");
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({ "error": message, "exit_code": code })
+        );
+    }
+    ExitCode::from(code)
+}
+
 /// Sets up `tracing` on stderr; `SOFTJIG_LOG` filters (default `info`).
 pub fn init_logging() {
     let filter = tracing_subscriber::EnvFilter::try_from_env("SOFTJIG_LOG")

@@ -384,6 +384,7 @@ fn main() -> ExitCode {
     ) {
         softjig_shared::service::quiet_broken_pipe();
     }
+    let json = matches!(cli.task, Task::Report { json: true, .. });
     let result: Result<(), Failure> = match cli.task {
         Task::Sim(args) => run_topology("sim", args),
         Task::Cell(args) => run_topology("cell", args),
@@ -449,10 +450,7 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
-        Err(f) => {
-            eprintln!("error: {}", f.message());
-            ExitCode::from(f.code())
-        }
+        Err(f) => softjig_shared::service::fail(f.message(), json, f.code()),
     }
 }
 

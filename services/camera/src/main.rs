@@ -193,12 +193,10 @@ fn main() -> ExitCode {
     if cli.command.is_some() {
         service::quiet_broken_pipe();
     }
+    let json = matches!(cli.command, Some(Command::List { json: true }));
     let done = |r: Result<(), String>| match r {
         Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e}");
-            ExitCode::from(BAD_INPUT)
-        }
+        Err(e) => service::fail(&e, json, BAD_INPUT),
     };
     match cli.command {
         Some(Command::List { json }) => done(list(&cli.common, json)),

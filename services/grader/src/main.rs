@@ -142,22 +142,25 @@ fn register(
             println!("  {row:?}");
         }
     }
-    match failed {
-        Some(why) => Err(Failure::Runtime(format!(
-            "registration did not converge: {why}"
-        ))),
-        None => Ok(()),
+    let why = failed.map(|why| format!("registration did not converge: {why}"));
+    match (why, json) {
+        // The JSON above says so already (`converged: false`, its reason).
+        (Some(why), true) => Err(Failure::Reported(why)),
+        (Some(why), false) => Err(Failure::Runtime(why)),
+        (None, _) => Ok(()),
     }
 }
 
 /// The fewest correspondences a registration must end with to report a fit.
 const MIN_CORRESPONDENCES: usize = 10;
 
-/// How a command failed: bad input (exit 2) or a run that could not succeed (exit 1).
+/// How a command failed: bad input (exit 2) or a run that could not succeed (exit 1), the
+/// latter possibly with its JSON answer printed already.
 #[derive(Debug)]
 enum Failure {
     Input(String),
     Runtime(String),
+    Reported(String),
 }
 
 impl From<String> for Failure {
@@ -177,6 +180,7 @@ fn main() -> ExitCode {
     if cli.command.is_some() {
         service::quiet_broken_pipe();
     }
+    let json = matches!(cli.command, Some(Command::Register { json: true, .. }));
     let result = match cli.command {
         // The offline commands read no cell config: a given --config is refused.
         Some(Command::Register { .. } | Command::SampleCavity { .. })
@@ -236,13 +240,8 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
-        Err(Failure::Input(e)) => {
-            eprintln!("error: {e}");
-            ExitCode::from(2)
-        }
-        Err(Failure::Runtime(e)) => {
-            eprintln!("error: {e}");
-            ExitCode::FAILURE
-        }
+        Err(Failure::Input(e)) => service::fail(&e, json, 2),
+        Err(Failure::Runtime(e)) => service::fail(&e, json, 1),
+        Err(Failure::Reported(e)) => service::fail(&e, false, 1),
     }
 }

@@ -71,6 +71,10 @@ fn main() -> ExitCode {
     if cli.command.is_some() {
         service::quiet_broken_pipe();
     }
+    let json = matches!(
+        cli.command,
+        Some(Command::Plan { json: true, .. } | Command::Stability { json: true, .. })
+    );
     let result = match cli.command {
         None => {
             return service::exit_code(
@@ -95,11 +99,12 @@ fn main() -> ExitCode {
             };
             let what = match (part, mesh) {
                 (Some(_), None) if mass_g.is_some() => {
-                    eprintln!(
+                    return service::fail(
                         "planner plan: --mass-g applies to --mesh only (a part's mass is its \
-                         TOML's mass_g)"
+                         TOML's mass_g)",
+                        json,
+                        2,
                     );
-                    return ExitCode::from(2);
                 }
                 (Some(p), None) => cli::What::Part(p),
                 (None, Some(m)) => cli::What::Mesh {
@@ -108,8 +113,11 @@ fn main() -> ExitCode {
                     unit,
                 },
                 _ => {
-                    eprintln!("planner plan: give --part ID|FILE.toml or --mesh FILE --mass-g M");
-                    return ExitCode::from(2);
+                    return service::fail(
+                        "planner plan: give --part ID|FILE.toml or --mesh FILE --mass-g M",
+                        json,
+                        2,
+                    );
                 }
             };
             match cli::plan(&cli.common, what, lambda, json, profile) {
@@ -125,9 +133,6 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("planner: {e}");
-            ExitCode::from(2)
-        }
+        Err(e) => service::fail(&e, json, 2),
     }
 }

@@ -176,22 +176,17 @@ fn main() -> ExitCode {
     if cli.command.is_some() {
         service::quiet_broken_pipe();
     }
+    let json = matches!(cli.command, Some(Command::Probe { json: true, .. }));
     let done = |r: Result<(), String>| match r {
         Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e}");
-            ExitCode::FAILURE
-        }
+        Err(e) => service::fail(&e, json, 1),
     };
     // An offline command's config is bad input (exit 2); what the controller says is not.
     let cell = || {
         cli.common
             .load_configs()
             .map(|(_, cell)| cell)
-            .map_err(|e| {
-                eprintln!("error: {e}");
-                ExitCode::from(2)
-            })
+            .map_err(|e| service::fail(&e.to_string(), json, 2))
     };
     match cli.command {
         Some(Command::Probe { host, json }) => match cell() {

@@ -105,10 +105,7 @@ fn main() -> ExitCode {
         threads,
     ) {
         Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("simcell campaign: {e}");
-            ExitCode::from(2)
-        }
+        Err(e) => service::fail(&format!("simcell campaign: {e}"), false, 2),
     }
 }
 

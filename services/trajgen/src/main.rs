@@ -94,10 +94,7 @@ fn main() -> ExitCode {
             json,
         }) => match plan(&from, &to, limits.as_deref(), &cli.common, dt, json) {
             Ok(()) => ExitCode::SUCCESS,
-            Err(e) => {
-                eprintln!("error: {e}");
-                ExitCode::from(2)
-            }
+            Err(e) => service::fail(&e, json, 2),
         },
         None => {
             service::init_logging();

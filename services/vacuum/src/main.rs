@@ -78,10 +78,7 @@ fn main() -> ExitCode {
                     ModbusTarget::from_config(&cell.io, host.as_deref(), port, unit)
                         .map_err(|e| e.to_string())
                 });
-            let fail = |e: String, code: u8| {
-                eprintln!("error: {e}");
-                ExitCode::from(code)
-            };
+            let fail = |e: String, code: u8| service::fail(&e, json, code);
             match target {
                 Err(e) => fail(e, 2),
                 Ok(target) => {
