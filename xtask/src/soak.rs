@@ -108,6 +108,8 @@ pub struct SoakResult {
     pub worst_motion_late: f64,
     /// What was injected, and when.
     pub injected: Vec<String>,
+    /// How long the first cycle waited for its plan, s (the run log's).
+    pub first_plan_wait_s: Option<f64>,
 }
 
 /// Busy loops at normal priority, one thread per core asked, until dropped.
@@ -273,6 +275,7 @@ pub fn run(
         },
         worst_motion_late: r.worst_motion_late,
         injected,
+        first_plan_wait_s: r.first_plan_wait_s,
     })
 }
 
