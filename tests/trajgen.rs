@@ -326,5 +326,11 @@ fn trajgen_plan_refuses_a_sample_period_that_would_take_gigabytes() {
         err.contains("--dt 1e-9 s") && err.contains("100000"),
         "{err}"
     );
-    assert!(out.stdout.is_empty());
+    // No samples: with --json, stdout holds the error alone.
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).expect("a JSON error");
+    assert!(
+        doc["error"].as_str().unwrap().contains("--dt 1e-9 s"),
+        "{doc}"
+    );
+    assert!(doc.get("samples").is_none(), "{doc}");
 }
