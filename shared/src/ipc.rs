@@ -540,24 +540,19 @@ pub fn cleanup_dead_nodes(instance: &str) -> Result<Vec<String>, IpcError> {
 /// `(node id, node name)`, nothing removed. iceoryx2 sees a node dead as soon as the OS has
 /// released its process's lock, so this is how a watcher learns of a death at once.
 pub fn dead_nodes(instance: &str) -> Result<Vec<(String, String)>, IpcError> {
-    let mut dead = Vec::new();
-    for_each_node(instance, |state| {
-        if let NodeState::Dead(view) = state {
-            dead.push((format!("{:?}", view.id()), node_name(&view)));
-        }
-    })?;
-    Ok(dead)
+    Ok(nodes(instance)?
+        .into_iter()
+        .filter(|n| n.state == "dead")
+        .map(|n| (n.id.to_string(), n.name))
+        .collect())
 }
 
 /// Counts the live nodes of an instance.
 pub fn alive_nodes(instance: &str) -> Result<usize, IpcError> {
-    let mut alive = 0;
-    for_each_node(instance, |state| {
-        if matches!(state, NodeState::Alive(_)) {
-            alive += 1;
-        }
-    })?;
-    Ok(alive)
+    Ok(nodes(instance)?
+        .iter()
+        .filter(|n| n.state == "alive")
+        .count())
 }
 
 /// Tears an instance down once its last process is gone: removes dead nodes' resources and then

@@ -493,12 +493,15 @@ impl From<xtask::inspect::WatchError> for Failure {
     }
 }
 
+/// Runs `what` as a child process, announced, and gives its exit status.
+fn run_status(what: &str, cmd: &mut Command) -> Result<std::process::ExitStatus, String> {
+    eprintln!("==> {what}");
+    cmd.status().map_err(|e| format!("{what}: cannot run: {e}"))
+}
+
 /// `what`, as a child process; its exit status 2 (bad input) stays bad input.
 fn run_child(what: &str, cmd: &mut Command) -> Result<(), Failure> {
-    eprintln!("==> {what}");
-    let status = cmd
-        .status()
-        .map_err(|e| format!("{what}: cannot run: {e}"))?;
+    let status = run_status(what, cmd)?;
     match status.code() {
         Some(0) => Ok(()),
         Some(2) => Err(Failure::Input(format!("{what}: bad input ({status})"))),
@@ -531,10 +534,7 @@ fn cargo() -> Command {
 }
 
 fn run_step(what: &str, cmd: &mut Command) -> Result<(), String> {
-    eprintln!("==> {what}");
-    let status = cmd
-        .status()
-        .map_err(|e| format!("{what}: cannot run: {e}"))?;
+    let status = run_status(what, cmd)?;
     if status.success() {
         Ok(())
     } else {

@@ -7,10 +7,10 @@
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use softjig_model::drop::{DropParams, PartSurface, WhatIf, drop_part};
 use softjig_model::part::Part;
-use softjig_planner::cli::{What, part_config};
+use softjig_planner::cli::part_config;
 use softjig_planner::plan::{Planner, part_to_cf};
 use softjig_planner::seat;
-use softjig_shared::config::{CellConfig, LengthUnit, PartCatalog};
+use softjig_shared::config::{CellConfig, LengthUnit, PartCatalog, PartSpec};
 use softjig_shared::rng::Rng;
 use softjig_shared::service::CommonArgs;
 
@@ -26,15 +26,15 @@ fn main() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let cell = CellConfig::load(&root.join("config/cell.toml")).unwrap();
     let what = match what.rsplit_once('@') {
-        Some((file, g)) => What::Mesh {
+        Some((file, g)) => PartSpec::Mesh {
             file: file.into(),
             mass_g: g.parse().unwrap(),
             unit: LengthUnit::Millimetre,
         },
-        None => What::Part(what.clone()),
+        None => PartSpec::Catalog(what.clone()),
     };
     let cfg = match &what {
-        What::Part(id) => PartCatalog::load_dir(&root.join("config/parts"))
+        PartSpec::Catalog(id) => PartCatalog::load_dir(&root.join("config/parts"))
             .unwrap()
             .get(id)
             .unwrap()

@@ -5,33 +5,15 @@ use crate::stability::{Contact, WrenchModel};
 use nalgebra::{Point3, Vector3};
 use serde::Deserialize;
 use softjig_model::part::Part;
-use softjig_shared::config::{LengthUnit, PartCatalog, PartConfig};
+use softjig_shared::config::{PartCatalog, PartConfig, PartSpec};
 use softjig_shared::service::CommonArgs;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-/// What to plan.
-#[derive(Debug, Clone)]
-pub enum What {
-    /// A catalog id or a part TOML.
-    Part(String),
-    /// A bare mesh with its mass and unit.
-    Mesh {
-        /// The file.
-        file: PathBuf,
-        /// Mass, g.
-        mass_g: f64,
-        /// Length unit.
-        unit: LengthUnit,
-    },
-}
-
-/// Resolves `what` to a validated part entry, against the topology's catalog.
-pub fn part_config(args: &CommonArgs, what: &What) -> Result<PartConfig, String> {
+/// Resolves `what` to a validated part entry, a catalog id against the topology's catalog.
+pub fn part_config(args: &CommonArgs, what: &PartSpec) -> Result<PartConfig, String> {
     match what {
-        What::Part(p) if p.ends_with(".toml") => {
-            PartConfig::load(Path::new(p)).map_err(|e| e.to_string())
-        }
-        What::Part(id) => {
+        PartSpec::Toml(p) => PartConfig::load(p).map_err(|e| e.to_string()),
+        PartSpec::Catalog(id) => {
             let (topology, _) = args.load_configs().map_err(|e| e.to_string())?;
             let dir = topology.parts_dir_path();
             let cat = PartCatalog::load_dir(&dir).map_err(|e| e.to_string())?;
@@ -44,7 +26,7 @@ pub fn part_config(args: &CommonArgs, what: &What) -> Result<PartConfig, String>
                 )
             })
         }
-        What::Mesh { file, mass_g, unit } => {
+        PartSpec::Mesh { file, mass_g, unit } => {
             PartConfig::from_mesh(file, *mass_g, *unit, Path::new("--mass-g"))
                 .map_err(|e| e.to_string())
         }
@@ -87,7 +69,7 @@ pub fn profile_table(p: &crate::plan::Profile) -> String {
 /// `planner plan`: Ok(whether the plan is feasible).
 pub fn plan(
     args: &CommonArgs,
-    what: What,
+    what: PartSpec,
     lambda: Option<f64>,
     json: bool,
     profile: bool,

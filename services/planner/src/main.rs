@@ -2,7 +2,7 @@
 
 use clap::{Parser, Subcommand, ValueEnum};
 use softjig_planner::cli;
-use softjig_shared::config::LengthUnit;
+use softjig_shared::config::{LengthUnit, PartSpec};
 use softjig_shared::service::{self, CommonArgs};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -106,8 +106,9 @@ fn main() -> ExitCode {
                         2,
                     );
                 }
-                (Some(p), None) => cli::What::Part(p),
-                (None, Some(m)) => cli::What::Mesh {
+                (Some(p), None) if p.ends_with(".toml") => PartSpec::Toml(p.into()),
+                (Some(p), None) => PartSpec::Catalog(p),
+                (None, Some(m)) => PartSpec::Mesh {
                     file: m,
                     mass_g: mass_g.unwrap_or(f64::NAN),
                     unit,
