@@ -31,13 +31,14 @@
 //! as within; they reach ~1 mm only at the impact's peak); no bead flow, no permanent nest; the
 //! damping is viscous, so a slowly rocking disc sees little rolling resistance (a real membrane's
 //! hysteresis gives more); the normal is the height field's, so undercuts cannot be touched;
-//! patches are merged samples, so a convex edge is rounded by up to half the spacing.
+//! the patches sample the surface evenly (about one per spacing² of area, each with an equal
+//! share), so a sharp edge or corner is touched only where a patch lies on it.
 
 use crate::jig::Grid;
 use crate::part::Part;
+use crate::sampling;
 use nalgebra::{Isometry3, Matrix3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use softjig_shared::rng::Rng;
-use std::collections::HashMap;
 
 /// The paper's remedies, as what-if options of the twin.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -138,60 +139,28 @@ pub struct PartSurface {
 }
 
 impl PartSurface {
-    /// Samples `part`'s surface: area-weighted random points (seeded, so the same part gets the
-    /// same patches), merged per cube of side [`SAMPLE_SPACING_M`]; a patch is the mean of a
-    /// cube's points and carries their share of the area. Independent of how the mesh is
-    /// triangulated (a fan of slivers is covered like one face).
+    /// Samples `part`'s surface at [`SAMPLE_SPACING_M`]: the lattice points of
+    /// [`sampling::lattice_samples`] (about one per spacing² anywhere on the surface, defined by
+    /// its shape, so a finer triangulation gives the same patches), each with an equal share
+    /// of the area.
     pub fn new(part: &Part) -> Result<Self, String> {
-        let tris: Vec<[Vector3<f64>; 3]> = part
-            .mesh
-            .triangles
-            .iter()
-            .map(|t| t.map(|i| part.mesh.vertices[i as usize].coords))
-            .collect();
-        let areas: Vec<f64> = tris
-            .iter()
-            .map(|[a, b, c]| 0.5 * (b - a).cross(&(c - a)).norm())
-            .collect();
-        let total: f64 = areas.iter().sum();
+        let total: f64 = (0..part.mesh.triangles.len())
+            .map(|t| part.mesh.scaled_normal(t).norm() / 2.0)
+            .sum();
         if !total.is_finite() || total <= 0.0 {
             return Err(format!("part {}: no surface area", part.id));
         }
-        let s = SAMPLE_SPACING_M;
-        let n_raw = ((8.0 * total / (s * s)).ceil() as usize).max(64);
-        let mut cells: HashMap<[i64; 3], (Vector3<f64>, usize)> = HashMap::new();
-        let mut rng = Rng::new(0x5047_4348);
-        let mut cum = Vec::with_capacity(areas.len());
-        let mut acc = 0.0;
-        for a in &areas {
-            acc += a;
-            cum.push(acc);
+        let samples = sampling::lattice_samples(&part.mesh, SAMPLE_SPACING_M);
+        if samples.is_empty() {
+            return Err(format!("part {}: no surface samples", part.id));
         }
-        for _ in 0..n_raw {
-            let pick = rng.uniform() * total;
-            let t = cum.partition_point(|&c| c < pick).min(tris.len() - 1);
-            let [a, b, c] = tris[t];
-            let (mut u, mut v) = (rng.uniform(), rng.uniform());
-            if u + v > 1.0 {
-                (u, v) = (1.0 - u, 1.0 - v);
-            }
-            let p = a + (b - a) * u + (c - a) * v;
-            let key = [0, 1, 2].map(|i| (p[i] / s).floor() as i64);
-            let e = cells.entry(key).or_insert((Vector3::zeros(), 0));
-            e.0 += p;
-            e.1 += 1;
-        }
-        let per_point = total / n_raw as f64;
-        let mut keys: Vec<_> = cells.keys().copied().collect();
-        keys.sort_unstable(); // a stable order: same part, same simulation
-        let patches: Vec<Patch> = keys
+        // On a 1e-12 m² grid: the sum over another triangulation differs in its last bits.
+        let area = (total * 1e12).round() / 1e12 / samples.len() as f64;
+        let patches: Vec<Patch> = samples
             .iter()
-            .map(|k| {
-                let (sum, n) = cells[k];
-                Patch {
-                    p: sum / n as f64 - part.com.coords,
-                    area: per_point * n as f64,
-                }
+            .map(|x| Patch {
+                p: x.point - part.com,
+                area,
             })
             .collect();
         let radius = patches.iter().map(|q| q.p.norm()).fold(0.0, f64::max);
