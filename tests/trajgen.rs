@@ -334,3 +334,72 @@ fn trajgen_plan_refuses_a_sample_period_that_would_take_gigabytes() {
     );
     assert!(doc.get("samples").is_none(), "{doc}");
 }
+
+/// Runs `trajgen plan ARGS --json` from the repository root (its default topology's config).
+fn offline(args: &[&str]) -> (Option<i32>, serde_json::Value, String) {
+    let out = std::process::Command::new(softjig_tests::bin_dir().join("trajgen"))
+        .current_dir(softjig_tests::workspace_root())
+        .arg("plan")
+        .args(args)
+        .args(["--dt", "0.05", "--json"])
+        .output()
+        .expect("run trajgen plan");
+    let doc = serde_json::from_slice(&out.stdout).unwrap_or(serde_json::Value::Null);
+    (
+        out.status.code(),
+        doc,
+        String::from_utf8_lossy(&out.stderr).into(),
+    )
+}
+
+/// A plan's regrasp (jig frame, mm, wxyz) is a target as it stands: `--to-plan` places it in
+/// the world by the config's [jig] position_mm (450, 0, 0 mm), and a pose in mm is a start.
+/// An infeasible plan and a target outside the workspace are refused, exit 2, named.
+#[test]
+fn trajgen_plans_to_a_plans_regrasp_and_applies_the_workspace() {
+    let dir = TempDir::new("trajgen-to-plan");
+    let pose = r#"{"position_mm": [0, 0, 40], "quat_wxyz": [1, 0, 0, 0]}"#;
+    // The TCP 60 mm above the apex, pointing down (turned π about x).
+    let plan = format!(
+        r#"{{"part": "g", "d_star_mm": 20, "spp": {pose}, "ddp": {pose}, "feasible": true,
+            "regrasp": {{"tcp": {{"position_mm": [0, 0, 60], "quat_wxyz": [0, 1, 0, 0]}}, "width_mm": 12}}}}"#
+    );
+    let file = dir.path().join("g.json");
+    std::fs::write(&file, plan).unwrap();
+    let from = r#"{"position_mm": [400, 0, 300], "quat_wxyz": [0, 1, 0, 0]}"#;
+    let (code, doc, err) = offline(&["--from", from, "--to-plan", file.to_str().unwrap()]);
+    assert_eq!(code, Some(0), "{err}");
+    let last = doc["samples"].as_array().unwrap().last().unwrap()["position"].clone();
+    let p: Vec<f64> = serde_json::from_value(last).unwrap();
+    let want = [0.45, 0.0, 0.06];
+    assert!(
+        p.iter().zip(&want).all(|(a, b)| (a - b).abs() < 1e-9),
+        "{p:?}"
+    );
+    // Start and target both point down: no turn on the way.
+    let rz = (p[3].powi(2) + p[4].powi(2) + p[5].powi(2)).sqrt();
+    assert!((rz - std::f64::consts::PI).abs() < 1e-9, "{p:?}");
+
+    let infeasible = std::fs::read_to_string(&file)
+        .unwrap()
+        .replace(r#""feasible": true"#, r#""feasible": false, "reasons": [{"code": "no_free_grasp", "message": "no free grasp at 20.0 mm"}]"#);
+    std::fs::write(&file, infeasible).unwrap();
+    let (code, doc, err) = offline(&["--from", from, "--to-plan", file.to_str().unwrap()]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("infeasible (no free grasp at 20.0 mm)"),
+        "{err}"
+    );
+    assert!(
+        doc["error"].as_str().unwrap().contains("infeasible"),
+        "{doc}"
+    );
+
+    let outside = r#"{"position_mm": [900, 0, 300], "quat_wxyz": [1, 0, 0, 0]}"#;
+    let (code, _, err) = offline(&["--from", from, "--to", outside]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("x = 0.9000 m is outside the workspace"),
+        "{err}"
+    );
+}

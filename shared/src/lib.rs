@@ -25,6 +25,7 @@ pub mod convert;
 pub mod ipc;
 pub mod msg;
 pub mod plan_file;
+pub mod progress;
 pub mod realtime;
 pub mod rng;
 pub mod runlog;

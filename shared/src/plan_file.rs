@@ -59,6 +59,18 @@ pub struct PlanSummary {
     /// Why not, when not.
     #[serde(default)]
     pub reasons: Vec<ReasonSummary>,
+    /// The regrasp at D*: the TCP at closing, jig frame (null when no grasp is free).
+    #[serde(default)]
+    pub regrasp: Option<RegraspSummary>,
+}
+
+/// The regrasp as a plan file gives it.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+pub struct RegraspSummary {
+    /// The TCP at closing (z = approach direction), jig frame.
+    pub tcp: PoseMm,
+    /// The opening before closing, mm.
+    pub width_mm: f64,
 }
 
 fn yes() -> bool {

@@ -5,7 +5,9 @@ use crate::stability::{Contact, WrenchModel};
 use nalgebra::{Point3, Vector3};
 use serde::Deserialize;
 use softjig_model::part::Part;
-use softjig_shared::config::{PartCatalog, PartConfig, PartSpec};
+use softjig_shared::config::{PartCatalog, PartConfig, PartModel, PartSpec};
+use softjig_shared::plan_file::PoseMm;
+use softjig_shared::progress::Progress;
 use softjig_shared::service::CommonArgs;
 use std::path::Path;
 
@@ -44,9 +46,23 @@ pub fn plan_part_profiled(
     cfg: &PartConfig,
     lambda: f64,
 ) -> (Result<Plan, String>, crate::plan::Profile) {
+    plan_part_observed(planner, cfg, lambda, &Progress::with_terminal("", false))
+}
+
+/// [`plan_part_profiled`], showing the mesh import and the plan's stages on `progress`.
+pub fn plan_part_observed(
+    planner: &Planner,
+    cfg: &PartConfig,
+    lambda: f64,
+    progress: &Progress,
+) -> (Result<Plan, String>, crate::plan::Profile) {
+    if let PartModel::Mesh { file, .. } = &cfg.model {
+        let mb = std::fs::metadata(file).map_or(0.0, |m| m.len() as f64 / 1e6);
+        progress.update(&format!("importing {} ({mb:.1} MB)", file.display()), 0, 1);
+    }
     match Part::build(cfg, 2.0 * planner.jig.ring_radius) {
         Ok(part) => {
-            let (plan, profile) = planner.plan_profiled(&part, lambda);
+            let (plan, profile) = planner.plan_observed(&part, lambda, progress);
             (plan.map_err(|e| e.to_string()), profile)
         }
         Err(e) => (Err(e.to_string()), Default::default()),
@@ -81,7 +97,9 @@ pub fn plan(
     }
     let cfg = part_config(args, &what)?;
     let planner = Planner::new(&cell);
-    let (plan, stages) = plan_part_profiled(&planner, &cfg, lambda);
+    let progress = Progress::new(format!("part {}", cfg.id));
+    let (plan, stages) = plan_part_observed(&planner, &cfg, lambda, &progress);
+    progress.finish();
     if profile {
         eprint!("{}", profile_table(&stages));
     }
@@ -124,8 +142,13 @@ pub fn plan(
     if !plan.feasible {
         println!("  INFEASIBLE on this jig (reasons on stderr)");
     }
-    println!("  SPP {:?}", plan.spp);
-    println!("  DDP {:?}", plan.ddp);
+    let pose = |p: &PoseMm| {
+        let [x, y, z] = p.position_mm;
+        let [qw, qx, qy, qz] = p.quat_wxyz;
+        format!("({x:.2}, {y:.2}, {z:.2}) mm, quaternion wxyz ({qw:.4}, {qx:.4}, {qy:.4}, {qz:.4})")
+    };
+    println!("  SPP {} (jig frame)", pose(&plan.spp));
+    println!("  DDP {} (jig frame)", pose(&plan.ddp));
     println!("  depth_mm  accepted_by  margin     n_grasps  score  drops_landed");
     for r in &plan.scan {
         println!(

@@ -27,7 +27,9 @@ use softjig_model::jig::{Grid, Jig, SurfaceKind};
 use softjig_model::part::Part;
 use softjig_shared::config::CellConfig;
 use softjig_shared::plan_file::PoseMm;
+use softjig_shared::progress::Progress;
 use softjig_shared::rng::Rng;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Orientations whose cavity-only seat is most stable get a seat searched at every depth where
 /// the part does not fit inside the cavity.
@@ -780,10 +782,21 @@ impl Planner {
 
     /// [`plan`](Self::plan), with where its time went.
     pub fn plan_profiled(&self, part: &Part, lambda: f64) -> (Result<Plan, PlanError>, Profile) {
+        self.plan_observed(part, lambda, &Progress::with_terminal("", false))
+    }
+
+    /// [`plan_profiled`](Self::plan_profiled), showing its stages on `progress` (the depths
+    /// one by one where a stage goes by depth).
+    pub fn plan_observed(
+        &self,
+        part: &Part,
+        lambda: f64,
+        progress: &Progress,
+    ) -> (Result<Plan, PlanError>, Profile) {
         let started = std::time::Instant::now();
         let mut profile = Profile::default();
         let mut stages = Stages(started);
-        let plan = self.plan_stages(part, lambda, &mut profile, &mut stages);
+        let plan = self.plan_stages(part, lambda, &mut profile, &mut stages, progress);
         profile.total_ms = started.elapsed().as_secs_f64() * 1e3;
         (plan, profile)
     }
@@ -794,6 +807,7 @@ impl Planner {
         lambda: f64,
         profile: &mut Profile,
         stages: &mut Stages,
+        progress: &Progress,
     ) -> Result<Plan, PlanError> {
         let pc = &self.cell.planner;
         let rho = self.rho(part);
@@ -822,6 +836,8 @@ impl Planner {
         let tilt = pc.tilt_check_deg.to_radians();
         // Each shallow candidate sweeps the depths deepest first, so that each seat
         // warm-starts from its deeper neighbour; the candidates run in parallel.
+        progress.update("seats at the shallow depths", 0, shallow_pool.len());
+        let swept = AtomicUsize::new(0);
         let sweeps: Vec<Vec<Option<Candidate>>> = self.par_map(&shallow_pool, |&i| {
             let mut warm = deep[i].seat.translation;
             let mut out: Vec<Option<Candidate>> = (0..depths.len()).map(|_| None).collect();
@@ -833,6 +849,8 @@ impl Planner {
                 warm = seat.translation;
                 out[k] = Some(self.candidate(seat, Some(d), rho));
             }
+            let n = swept.fetch_add(1, Ordering::Relaxed) + 1;
+            progress.update("seats at the shallow depths", n, shallow_pool.len());
             out
         });
         profile.shallow_seats_ms = stages.lap();
@@ -840,6 +858,7 @@ impl Planner {
         // by whichever depth needs them first.
         let (tilt_clock, margin_clock) = (Clock::default(), Clock::default());
         let rows: Vec<(usize, f64)> = depths.iter().copied().enumerate().collect();
+        let chosen_n = AtomicUsize::new(0);
         let chosen: Vec<Option<(&Candidate, Verdict)>> = self.par_map(&rows, |&(k, d)| {
             let valid = deep.iter().filter(|c| c.seat.valid_from_depth <= d);
             let shallow = sweeps.iter().filter_map(|s| s[k].as_ref());
@@ -849,20 +868,29 @@ impl Planner {
                         || seat::returns_after_tilt(&self.jig, c.depth, &seatable, &c.seat, tilt)
                 })
             };
-            choose(valid.chain(shallow), returns, &margin_clock)
+            let choice = choose(valid.chain(shallow), returns, &margin_clock);
+            let n = chosen_n.fetch_add(1, Ordering::Relaxed) + 1;
+            progress.update("depths: seat and margin", n, rows.len());
+            choice
         });
         profile.choose_ms = stages.lap();
         (profile.tilt_ms, profile.margins_ms) = (tilt_clock.ms(), margin_clock.ms());
 
         // N_g per depth for the chosen seat, on both cores.
         let shapes = self.shapes();
-        let feasible: Vec<Vec<Option<usize>>> = self.par_map(&rows, |&(k, d)| match &chosen[k] {
-            Some((c, v)) if v.method != Method::None => {
-                let place = part_to_cf(&c.seat);
-                debug_assert_eq!(shapes[k].depth(), d);
-                grasp::feasible(&grasps, &self.gripper, &self.jig, &shapes[k], &place)
-            }
-            _ => vec![None; grasps.len()],
+        let graspable_n = AtomicUsize::new(0);
+        let feasible: Vec<Vec<Option<usize>>> = self.par_map(&rows, |&(k, d)| {
+            let free = match &chosen[k] {
+                Some((c, v)) if v.method != Method::None => {
+                    let place = part_to_cf(&c.seat);
+                    debug_assert_eq!(shapes[k].depth(), d);
+                    grasp::feasible(&grasps, &self.gripper, &self.jig, &shapes[k], &place)
+                }
+                _ => vec![None; grasps.len()],
+            };
+            let n = graspable_n.fetch_add(1, Ordering::Relaxed) + 1;
+            progress.update("depths: free grasps", n, rows.len());
+            free
         });
         let n_g: Vec<usize> = feasible
             .iter()
@@ -966,6 +994,7 @@ impl Planner {
                     seat: 0,
                 })
                 .collect();
+            progress.update("drop check", 0, 1);
             let work = std::sync::Mutex::new((0, 0.0));
             let counts = self.drop_counts(part, &surface, &checked, &work);
             // A depth with a free grasp beats one without however many drops land there (a

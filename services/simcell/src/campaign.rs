@@ -333,6 +333,7 @@ mod tests {
             ddp: plan.ddp,
             feasible: true,
             reasons: Vec::new(),
+            regrasp: None,
         }];
         let parts = [catalog.get("g").unwrap().clone()];
         let run_once = |threads| {

@@ -161,25 +161,12 @@ fn run_campaign(
         })
         .collect::<Result<Vec<_>, String>>()?;
     // A bar on a terminal; piped or logged, nothing (a log would hold every redraw).
-    let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
-    let progress = |done: usize, total: usize| {
-        if !tty {
-            return;
-        }
-        let width = 40;
-        let filled = done * width / total.max(1);
-        eprint!(
-            "\r[{}{}] {done}/{total} drops",
-            "#".repeat(filled),
-            ".".repeat(width - filled)
-        );
-        if done == total {
-            eprintln!();
-        }
-    };
+    let bar = softjig_shared::progress::Progress::new("campaign");
+    let progress = |done: usize, total: usize| bar.update("drops", done, total);
     let c = campaign::run(
         &cell, &parts, &plans, trials, seed, what_if, threads, &progress,
     )?;
+    bar.finish();
     let table = campaign::table(&c);
     print!("{table}");
     let write = |name: &str, text: &str| {

@@ -274,6 +274,7 @@ fn round_trip(rt: &Runtime, states: &StatePublisher, last: bool) -> Result<Shutd
     }
 
     let mut outcome: Option<Result<(), RuntimeError>> = None;
+    let mut noted = Instant::now();
     let mut step = |id: WaitSetAttachmentId<Ipc>| -> Result<bool, RuntimeError> {
         let mut next = Next::Wait;
         live.handle(&id)?;
@@ -282,13 +283,31 @@ fn round_trip(rt: &Runtime, states: &StatePublisher, last: bool) -> Result<Shutd
                 None => ("heartbeat", wait_alive, started),
                 Some(t) => ("status report", wait_answers, t),
             };
+            let missing: Vec<_> = trip.missing().iter().map(|s| s.name()).collect();
             if since.elapsed() > limit {
-                let missing: Vec<_> = trip.missing().iter().map(|s| s.name()).collect();
                 return Err(RuntimeError::Service(format!(
                     "no {phase} within {} ms from: {}",
                     limit.as_millis(),
                     missing.join(", ")
                 )));
+            }
+            // Once a second, who is still awaited: in the log and in the cell's state text.
+            if !missing.is_empty() && noted.elapsed() >= Duration::from_secs(1) {
+                noted = Instant::now();
+                let waited = since.elapsed().as_secs_f64();
+                tracing::info!(waiting_for = %missing.join(", "), waited_s = waited, "no {phase} yet");
+                let state = if asked_at.is_none() {
+                    CellState::Startup
+                } else {
+                    CellState::StatusRoundTrip
+                };
+                ports.publish_state(
+                    state,
+                    &format!(
+                        "waiting {waited:.0} s for the {phase} of {}",
+                        missing.join(", ")
+                    ),
+                )?;
             }
         }
         if id.has_event_from(&hb_guard) {

@@ -1,8 +1,11 @@
 //! `trajgen`: the trajectory-generator service, and `trajgen plan` for offline checks.
 
 use clap::{Parser, Subcommand};
+use nalgebra::Isometry3;
+use softjig_shared::config::CellConfig;
+use softjig_shared::plan_file::{PlanSummary, PoseMm};
 use softjig_shared::service::{self, CommonArgs};
-use softjig_trajgen::limits::Limits;
+use softjig_trajgen::limits::{Limits, Workspace};
 use softjig_trajgen::offline::{self, State};
 use std::process::ExitCode;
 
@@ -21,12 +24,17 @@ enum Command {
     /// Plan one time-optimal, synchronised 6-DoF motion offline and print it.
     Plan {
         /// Start state: '{"position": [x, y, z, rx, ry, rz], "velocity": [...], "acceleration": [...]}'
-        /// in m, rad, s (velocity and acceleration default to 0).
+        /// in m, rad, s (velocity and acceleration default to 0), world frame; or a pose at rest,
+        /// '{"position_mm": [x, y, z], "quat_wxyz": [w, x, y, z]}' (world frame).
         #[arg(long, value_name = "JSON")]
         from: String,
-        /// Target state, same form.
-        #[arg(long, value_name = "JSON")]
-        to: String,
+        /// Target state or pose, same forms.
+        #[arg(long, value_name = "JSON", required_unless_present = "to_plan")]
+        to: Option<String>,
+        /// Target: the regrasp TCP of a plan (`planner plan --json` output; jig frame, placed
+        /// in the world by [jig] position_mm of the cell config).
+        #[arg(long, value_name = "PLAN.json", conflicts_with = "to")]
+        to_plan: Option<std::path::PathBuf>,
         /// Limits: '{"max_velocity": [6], "max_acceleration": [6], "max_jerk": [6]}' (SI);
         /// default: the [motion] section of the cell config (`--topology`, `--config`).
         #[arg(long, value_name = "JSON")]
@@ -44,37 +52,85 @@ fn parse<T: serde::de::DeserializeOwned>(what: &str, text: &str) -> Result<T, St
     serde_json::from_str(text).map_err(|e| format!("{what}: {e}"))
 }
 
-fn plan(
-    from: &str,
-    to: &str,
-    limits: Option<&str>,
-    common: &CommonArgs,
+/// A state, or a pose at rest (it has `position_mm`), world frame.
+fn state(what: &str, text: &str) -> Result<State, String> {
+    let value: serde_json::Value = parse(what, text)?;
+    if value.get("position_mm").is_some() {
+        let pose: PoseMm = parse(what, text)?;
+        State::at_pose(&pose, &Isometry3::identity()).map_err(|e| format!("{what}: {e}"))
+    } else {
+        parse(what, text)
+    }
+}
+
+/// The regrasp TCP of the plan in `path`, world frame.
+fn plan_target(path: &std::path::Path, cell: &CellConfig) -> Result<State, String> {
+    let plan = PlanSummary::load(path)?;
+    if !plan.feasible {
+        let why: Vec<&str> = plan.reasons.iter().map(|r| r.message.as_str()).collect();
+        return Err(format!(
+            "{}: the plan of part {} is infeasible ({})",
+            path.display(),
+            plan.part,
+            why.join("; ")
+        ));
+    }
+    let regrasp = plan.regrasp.ok_or_else(|| {
+        format!(
+            "{}: the plan of part {} has no regrasp",
+            path.display(),
+            plan.part
+        )
+    })?;
+    let jig = Isometry3::translation(
+        cell.jig.position_mm[0] * 1e-3,
+        cell.jig.position_mm[1] * 1e-3,
+        cell.jig.position_mm[2] * 1e-3,
+    );
+    State::at_pose(&regrasp.tcp, &jig).map_err(|e| format!("{}: regrasp.tcp: {e}", path.display()))
+}
+
+struct Request<'a> {
+    from: &'a str,
+    to: Option<&'a str>,
+    to_plan: Option<&'a std::path::Path>,
+    limits: Option<&'a str>,
     dt: f64,
     json: bool,
-) -> Result<(), String> {
-    let from: State = parse("--from", from)?;
-    let to: State = parse("--to", to)?;
-    let limits = match limits {
-        Some(text) => parse::<Limits>("--limits", text)?,
-        None => {
-            let (_, cell) = common.load_configs().map_err(|e| e.to_string())?;
-            Limits::from_config(&cell.motion)
-        }
+}
+
+fn plan(r: &Request, common: &CommonArgs) -> Result<(), String> {
+    // The cell config is read always: its workspace bounds every offline plan as the service's.
+    let (_, cell) = common.load_configs().map_err(|e| e.to_string())?;
+    let from = state("--from", r.from)?;
+    let to = match (r.to, r.to_plan) {
+        (Some(text), _) => state("--to", text)?,
+        (None, Some(path)) => plan_target(path, &cell)?,
+        (None, None) => return Err("--to or --to-plan is needed".into()),
     };
-    let profile = offline::plan(&from, &to, &limits, dt)?;
-    if json {
+    let limits = match r.limits {
+        Some(text) => parse::<Limits>("--limits", text)?,
+        None => Limits::from_config(&cell.motion),
+    };
+    let workspace = Workspace::from_config(&cell.motion);
+    let profile = offline::plan(&from, &to, &limits, &workspace, r.dt)?;
+    if r.json {
         println!(
             "{}",
             serde_json::to_string(&profile).map_err(|e| e.to_string())?
         );
     } else {
         println!(
-            "duration {:.6} s, {} samples",
+            "duration {:.6} s, {} samples (t s; x y z m; rx ry rz rad)",
             profile.duration_s,
             profile.samples.len()
         );
         for s in &profile.samples {
-            println!("t {:8.4}  p {:?}", s.t, s.position);
+            let p = s.position;
+            println!(
+                "t {:8.4}  {:9.5} {:9.5} {:9.5}  {:8.5} {:8.5} {:8.5}",
+                s.t, p[0], p[1], p[2], p[3], p[4], p[5]
+            );
         }
     }
     Ok(())
@@ -89,10 +145,21 @@ fn main() -> ExitCode {
         Some(Command::Plan {
             from,
             to,
+            to_plan,
             limits,
             dt,
             json,
-        }) => match plan(&from, &to, limits.as_deref(), &cli.common, dt, json) {
+        }) => match plan(
+            &Request {
+                from: &from,
+                to: to.as_deref(),
+                to_plan: to_plan.as_deref(),
+                limits: limits.as_deref(),
+                dt,
+                json,
+            },
+            &cli.common,
+        ) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => service::fail(&e, json, 2),
         },

@@ -121,7 +121,7 @@ fn single_dof_rest_to_rest_durations_equal_the_analytic_optimum() {
         };
         let mut to = from;
         to.position[0] = d;
-        let p = offline::plan(&from, &to, &l, 0.01).expect("plan");
+        let p = offline::plan(&from, &to, &l, &Workspace::unbounded(), 0.01).expect("plan");
         assert!(
             (p.duration_s - expected).abs() < 1e-9,
             "d {d} v {v} a {a} j {j}: {} s, analytic {expected} s",
@@ -429,15 +429,78 @@ fn an_offline_plan_too_finely_sampled_is_refused_before_allocating() {
     let mut to = from;
     to.position[0] = 0.1;
     let l = limits();
-    let err = offline::plan(&from, &to, &l, 1e-9).expect_err("84 GB of samples");
+    let err =
+        offline::plan(&from, &to, &l, &Workspace::unbounded(), 1e-9).expect_err("84 GB of samples");
     assert!(
         err.contains("--dt") && err.contains(&offline::MAX_SAMPLES.to_string()),
         "{err}"
     );
-    let duration = offline::plan(&from, &to, &l, 0.01)
+    let duration = offline::plan(&from, &to, &l, &Workspace::unbounded(), 0.01)
         .expect("plan")
         .duration_s;
     let finest = duration / (offline::MAX_SAMPLES as f64 - 2.0);
-    let p = offline::plan(&from, &to, &l, finest).expect("the finest allowed");
+    let p =
+        offline::plan(&from, &to, &l, &Workspace::unbounded(), finest).expect("the finest allowed");
     assert!(p.samples.len() <= offline::MAX_SAMPLES + 1);
+}
+
+/// The offline plan refuses a target outside the workspace, as the service does, naming the
+/// axis and the config keys.
+#[test]
+fn an_offline_plan_outside_the_workspace_is_refused() {
+    let from = State {
+        position: [0.4, 0.0, 0.3, 0.0, 0.0, 0.0],
+        velocity: [0.0; 6],
+        acceleration: [0.0; 6],
+    };
+    let mut to = from;
+    to.position[1] = 0.5;
+    let box_ = Workspace {
+        min_m: [0.1, -0.4, -0.05],
+        max_m: [0.8, 0.4, 0.6],
+    };
+    let err = offline::plan(&from, &to, &limits(), &box_, 0.01).expect_err("y beyond 0.4 m");
+    assert!(
+        err.contains("y = 0.5000 m") && err.contains("workspace_max_mm"),
+        "{err}"
+    );
+    to.position[1] = 0.3;
+    let p = offline::plan(&from, &to, &limits(), &box_, 0.01).expect("inside");
+    assert!(p.samples.iter().all(|s| {
+        box_.violation(&[s.position[0], s.position[1], s.position[2]])
+            .is_none()
+    }));
+}
+
+/// From rz = 3 rad to rz = −3 rad is 0.28 rad the short way round, not 6 rad back: the offline
+/// plan turns as the service does, and its samples are the rotation vectors along the way.
+#[test]
+fn an_offline_rotation_takes_the_short_way() {
+    let from = State {
+        position: [0.4, 0.0, 0.3, 0.0, 0.0, 3.0],
+        velocity: [0.0; 6],
+        acceleration: [0.0; 6],
+    };
+    let mut to = from;
+    to.position[5] = -3.0;
+    let p = offline::plan(&from, &to, &limits(), &Workspace::unbounded(), 0.001).expect("plan");
+    let angle = |s: &offline::Sample| {
+        let r = nalgebra::Vector3::new(s.position[3], s.position[4], s.position[5]);
+        nalgebra::UnitQuaternion::from_scaled_axis(r)
+    };
+    let (first, last) = (p.samples.first().unwrap(), p.samples.last().unwrap());
+    let turned = angle(first).angle_to(&angle(last));
+    assert!(
+        (turned - (std::f64::consts::TAU - 6.0)).abs() < 1e-9,
+        "turned {turned} rad"
+    );
+    assert!(
+        (last.position[5] + 3.0).abs() < 1e-9,
+        "ends at rz {}",
+        last.position[5]
+    );
+    // No sample is farther from the start than the end is.
+    for s in &p.samples {
+        assert!(angle(first).angle_to(&angle(s)) <= turned + 1e-9);
+    }
 }
