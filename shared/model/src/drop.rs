@@ -31,8 +31,8 @@
 //! as within; they reach ~1 mm only at the impact's peak); no bead flow, no permanent nest; the
 //! damping is viscous, so a slowly rocking disc sees little rolling resistance (a real membrane's
 //! hysteresis gives more); the normal is the height field's, so undercuts cannot be touched;
-//! the patches sample the surface evenly (about one per spacing² of area, each with an equal
-//! share), so a sharp edge or corner is touched only where a patch lies on it.
+//! a patch is the centroid of the surface in its cube, so a convex edge is rounded by up to
+//! half the spacing.
 
 use crate::jig::Grid;
 use crate::part::Part;
@@ -139,30 +139,21 @@ pub struct PartSurface {
 }
 
 impl PartSurface {
-    /// Samples `part`'s surface at [`SAMPLE_SPACING_M`]: the lattice points of
-    /// [`sampling::lattice_samples`] (about one per spacing² anywhere on the surface, defined by
-    /// its shape, so a finer triangulation gives the same patches), each with an equal share
-    /// of the area.
+    /// Cuts `part`'s surface by a lattice of cubes of side [`SAMPLE_SPACING_M`]: a patch is the
+    /// surface inside one cube, at its centroid with its area ([`sampling::cell_patches`],
+    /// exact, so a finer triangulation gives the same patches).
     pub fn new(part: &Part) -> Result<Self, String> {
-        let total: f64 = (0..part.mesh.triangles.len())
-            .map(|t| part.mesh.scaled_normal(t).norm() / 2.0)
-            .sum();
-        if !total.is_finite() || total <= 0.0 {
-            return Err(format!("part {}: no surface area", part.id));
-        }
-        let samples = sampling::lattice_samples(&part.mesh, SAMPLE_SPACING_M);
-        if samples.is_empty() {
-            return Err(format!("part {}: no surface samples", part.id));
-        }
-        // On a 1e-12 m² grid: the sum over another triangulation differs in its last bits.
-        let area = (total * 1e12).round() / 1e12 / samples.len() as f64;
-        let patches: Vec<Patch> = samples
-            .iter()
-            .map(|x| Patch {
-                p: x.point - part.com,
+        let patches: Vec<Patch> = sampling::cell_patches(&part.mesh, SAMPLE_SPACING_M)
+            .into_iter()
+            .map(|(p, area)| Patch {
+                p: p - part.com,
                 area,
             })
             .collect();
+        let total: f64 = patches.iter().map(|p| p.area).sum();
+        if patches.is_empty() || !total.is_finite() || total <= 0.0 {
+            return Err(format!("part {}: no surface area", part.id));
+        }
         let radius = patches.iter().map(|q| q.p.norm()).fold(0.0, f64::max);
         let mut patches = patches;
         let mut clusters = Vec::new();

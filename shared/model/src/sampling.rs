@@ -52,13 +52,6 @@ pub fn samples(mesh: &Mesh, s: f64) -> Vec<Sample> {
     canonical(out, s)
 }
 
-/// The lattice points alone: about one per s² of surface anywhere (edges and corners get no
-/// more than their share), for models that give each sample an equal area. Same order and
-/// rounding as [`samples`].
-pub fn lattice_samples(mesh: &Mesh, s: f64) -> Vec<Sample> {
-    canonical(lattice(mesh, s), s)
-}
-
 /// Coordinates a computation would round differently for another triangulation (1e-17 m
 /// apart) would steer the planner's searches apart; on this grid they are equal.
 pub const ROUND_M: f64 = 1e-9;
@@ -356,6 +349,119 @@ pub fn shape_vertices(mesh: &Mesh) -> Vec<Point3<f64>> {
     }
 }
 
+/// The surface cut by a cubic lattice of spacing `s` (cells `[k s, (k+1) s)`): each cell the
+/// surface passes through, with the area of the surface inside it (m²) and that area's
+/// centroid (m, inside the solid for a curved or edged patch). Each triangle is clipped to each
+/// cell exactly, so another triangulation of the same surface gives the same patches (rounded
+/// to [`ROUND_M`] and 1e-15 m²); sorted by cell.
+pub fn cell_patches(mesh: &Mesh, s: f64) -> Vec<(Point3<f64>, f64)> {
+    let mut cells: HashMap<[i64; 3], (Vector3<f64>, f64)> = HashMap::new();
+    let key = |v: f64| (v / s).floor() as i64;
+    for t in 0..mesh.triangles.len() {
+        let [a, b, c] = mesh.corners(t);
+        let n = mesh.scaled_normal(t);
+        if !(n.norm() > 0.0) {
+            continue;
+        }
+        let lo = a.coords.inf(&b.coords).inf(&c.coords);
+        let hi = a.coords.sup(&b.coords).sup(&c.coords);
+        let k = n.iamax();
+        let (i, j) = ((k + 1) % 3, (k + 2) % 3);
+        let offset = n.dot(&a.coords);
+        // The plane's height along axis k over a point of axes i, j.
+        let height = |u: f64, v: f64| (offset - n[i] * u - n[j] * v) / n[k];
+        for ki in key(lo[i])..=key(hi[i]) {
+            for kj in key(lo[j])..=key(hi[j]) {
+                let (u0, v0) = (ki as f64 * s, kj as f64 * s);
+                let corners = [
+                    height(u0, v0),
+                    height(u0 + s, v0),
+                    height(u0, v0 + s),
+                    height(u0 + s, v0 + s),
+                ];
+                let zlo = corners
+                    .iter()
+                    .copied()
+                    .fold(f64::INFINITY, f64::min)
+                    .max(lo[k]);
+                let zhi = corners
+                    .iter()
+                    .copied()
+                    .fold(f64::NEG_INFINITY, f64::max)
+                    .min(hi[k]);
+                for kk in key(zlo)..=key(zhi) {
+                    let mut cell = [0; 3];
+                    (cell[i], cell[j], cell[k]) = (ki, kj, kk);
+                    let box_lo = Vector3::new(cell[0] as f64, cell[1] as f64, cell[2] as f64) * s;
+                    let poly = clip(&[a.coords, b.coords, c.coords], &box_lo, s);
+                    let (area, moment) = polygon_area(&poly);
+                    if area > 0.0 {
+                        let e = cells.entry(cell).or_insert((Vector3::zeros(), 0.0));
+                        e.0 += moment;
+                        e.1 += area;
+                    }
+                }
+            }
+        }
+    }
+    let mut keys: Vec<[i64; 3]> = cells.keys().copied().collect();
+    keys.sort_unstable();
+    keys.into_iter()
+        .filter_map(|k| {
+            let (moment, area) = cells[&k];
+            let area = (area * 1e15).round() / 1e15;
+            (area > 0.0).then(|| (round(&Point3::from(moment / cells[&k].1)), area))
+        })
+        .collect()
+}
+
+/// `poly` clipped to the cube `[lo, lo + s]` (Sutherland–Hodgman, one axis-aligned plane at
+/// a time).
+fn clip(poly: &[Vector3<f64>], lo: &Vector3<f64>, s: f64) -> Vec<Vector3<f64>> {
+    let mut out: Vec<Vector3<f64>> = poly.to_vec();
+    for axis in 0..3 {
+        for (bound, keep_below) in [(lo[axis], false), (lo[axis] + s, true)] {
+            if out.is_empty() {
+                return out;
+            }
+            let inside = |p: &Vector3<f64>| {
+                if keep_below {
+                    p[axis] <= bound
+                } else {
+                    p[axis] >= bound
+                }
+            };
+            let input = std::mem::take(&mut out);
+            for (m, p) in input.iter().enumerate() {
+                let q = &input[(m + 1) % input.len()];
+                let (pin, qin) = (inside(p), inside(q));
+                if pin {
+                    out.push(*p);
+                }
+                if pin != qin {
+                    let w = (bound - p[axis]) / (q[axis] - p[axis]);
+                    let mut x = p + (q - p) * w;
+                    x[axis] = bound;
+                    out.push(x);
+                }
+            }
+        }
+    }
+    out
+}
+
+/// A planar polygon's area and its first moment (area × centroid).
+fn polygon_area(poly: &[Vector3<f64>]) -> (f64, Vector3<f64>) {
+    let (mut area, mut moment) = (0.0, Vector3::zeros());
+    for m in 1..poly.len().saturating_sub(1) {
+        let (a, b, c) = (poly[0], poly[m], poly[m + 1]);
+        let t = 0.5 * (b - a).cross(&(c - a)).norm();
+        area += t;
+        moment += (a + b + c) * (t / 3.0);
+    }
+    (area, moment)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -394,6 +500,28 @@ mod tests {
             .filter(|x| x.point.coords.iter().all(|&c| c == 0.0 || c == 0.02))
             .count();
         assert_eq!(corners, 8);
+    }
+
+    #[test]
+    fn cell_patches_hold_the_area_and_do_not_depend_on_the_triangulation() {
+        let mut cube = Mesh::cube(0.02);
+        let r = nalgebra::Rotation3::from_euler_angles(0.3, 0.5, 0.7);
+        for v in &mut cube.vertices {
+            *v = r * *v;
+        }
+        let want = cell_patches(&cube, 0.0015);
+        let total: f64 = want.iter().map(|p| p.1).sum();
+        assert!((total - 6.0 * 0.02 * 0.02).abs() < 1e-12, "area {total}");
+        for other in [cube.subdivided().subdivided(), cube.fanned().fanned()] {
+            let got = cell_patches(&other, 0.0015);
+            assert_eq!(got.len(), want.len());
+            for (g, w) in got.iter().zip(&want) {
+                assert!(
+                    (g.0 - w.0).norm() < 2e-9 && (g.1 - w.1).abs() < 2e-15,
+                    "{g:?} {w:?}"
+                );
+            }
+        }
     }
 
     #[test]
