@@ -360,7 +360,8 @@ pub fn cell_patches(mesh: &Mesh, s: f64) -> Vec<(Point3<f64>, f64)> {
     for t in 0..mesh.triangles.len() {
         let [a, b, c] = mesh.corners(t);
         let n = mesh.scaled_normal(t);
-        if !(n.norm() > 0.0) {
+        let len = n.norm();
+        if len <= 0.0 || !len.is_finite() {
             continue;
         }
         let lo = a.coords.inf(&b.coords).inf(&c.coords);
