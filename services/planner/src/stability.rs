@@ -21,8 +21,9 @@
 //! Mead is a local search: no convergence to the global minimum is guaranteed. Against a
 //! brute-force facet enumeration on pyramid cones it agrees to 1e-6 on the test tripods; on
 //! seats of the catalog parts (five contacts, three-sided pyramids) it finds the minimum on
-//! most and stops in another basin on some, overestimating M by up to a sixth (the test
-//! `margin_matches_brute_force_facets_on_catalog_seats` prints it). An exact M is a facet
+//! most and stops in another basin on some, overestimating M by up to a fifth (the test
+//! `margin_matches_brute_force_facets_on_catalog_seats` prints it and holds it under a
+//! quarter). An exact M is a facet
 //! enumeration of the Minkowski sum (exponential in the contacts): minimising a convex
 //! function over the sphere is not a convex problem.
 //! A flat (rank-deficient) W has a direction with h_W(u) = u·q, so its margin is 0.
