@@ -4,7 +4,7 @@
 //! **The check** (see [`crate::plan`]): the eligible depths, best first, each dropped
 //! `trials` times: trial 0 from the exact DDP, and only when it lands the others, with the
 //! release uncertainty; a depth's count is 0 when trial 0 misses, else the landings. The check
-//! stops at the first depth where every drop lands; D* is the first depth with the most (among those with a free grasp, if any).
+//! stops at the first depth where every drop lands; D* is the first depth with the most.
 //!
 //! **Scheduling.** Run one after the other, a trial 0 leaves the second core idle, and so does
 //! the last odd trial. [`next`] hands out the drops the sequential check certainly runs next

@@ -1,7 +1,6 @@
 //! Antipodal two-finger grasps on the part and their collision checks (parry3d).
 //!
-//! Sampling follows WRS-style antipodal planning: a surface point p with outward normal n (the
-//! shape's face samples, [`softjig_model::sampling`], independent of its triangulation), and
+//! Sampling follows WRS-style antipodal planning: a surface point p with outward normal n, and
 //! the opposite contact q where a finger closing along +n from outside first meets the part
 //! (a ray from beyond the stroke back toward p), accepted when q's outward normal is
 //! within `antipodal_tolerance_deg` of −n and the width fits the stroke; then approach
@@ -22,7 +21,6 @@ use parry3d::query;
 use parry3d::shape::{CompositeShapeRef, Cuboid, TriMesh};
 use softjig_model::jig::Jig;
 use softjig_model::mesh::Mesh;
-use softjig_model::sampling::{self, Sample};
 use softjig_shared::config::{GripperConfig, PlannerConfig};
 use softjig_shared::rng::Rng;
 
@@ -130,32 +128,34 @@ pub fn sample(
     gripper: &Gripper,
     cfg: &PlannerConfig,
 ) -> Vec<GraspCandidate> {
-    // The first finger's contacts: the shape's own face samples at half the seat spacing, in
-    // an order seeded per sample cell (so a finer triangulation offers the same contacts in
-    // the same order).
-    let mut contacts: Vec<Sample> = sampling::samples(mesh, cfg.surface_spacing_mm * 0.5e-3)
-        .into_iter()
-        .filter(|x| x.on_face)
+    let mut rng = Rng::new(cfg.seed ^ 0x6AA5);
+    let areas: Vec<f64> = (0..mesh.triangles.len())
+        .map(|t| mesh.scaled_normal(t).norm() / 2.0)
         .collect();
-    contacts.sort_by_cached_key(|x| {
-        let [i, j, k] = x.cell.map(|c| c as u64);
-        Rng::new(
-            cfg.seed
-                ^ 0x6AA5
-                ^ i.wrapping_mul(0x9E37_79B9_7F4A_7C15)
-                ^ j.wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
-                ^ k.wrapping_mul(0x1656_67B1_9E37_79F9),
-        )
-        .next_u64()
-    });
+    let total: f64 = areas.iter().sum();
     let cos_tol = cfg.antipodal_tolerance_deg.to_radians().cos();
     let want = cfg.grasp_candidates as usize;
     let mut out: Vec<GraspCandidate> = Vec::new();
-    for contact in contacts.iter().take(want * 40) {
+    for _ in 0..want * 40 {
         if out.len() >= want {
             break;
         }
-        let (a, n) = (contact.point, contact.normal);
+        // Area-weighted triangle, uniform point in it.
+        let mut x = rng.uniform() * total;
+        let t = areas
+            .iter()
+            .position(|a| {
+                x -= a;
+                x <= 0.0
+            })
+            .unwrap_or(areas.len() - 1);
+        let [p0, p1, p2] = mesh.corners(t);
+        let (mut u, mut v) = (rng.uniform(), rng.uniform());
+        if u + v > 1.0 {
+            (u, v) = (1.0 - u, 1.0 - v);
+        }
+        let a = p0 + (p1 - p0) * u + (p2 - p0) * v;
+        let n = mesh.scaled_normal(t).normalize();
         // The opposite finger closes from outside: the outermost surface along −n, found by a
         // ray from beyond the stroke back toward p.
         let origin = a - n * gripper.stroke;
@@ -174,16 +174,7 @@ pub fn sample(
         if nb.dot(&-n) < cos_tol {
             continue;
         }
-        // Where the ray meets the hit triangle's plane, in f64: parry's f32 hit point would
-        // differ between two triangulations of one face.
-        let [p0, ..] = mesh.corners(tri as usize);
-        let along = n.dot(&nb);
-        let toi = if along.abs() > 1e-9 {
-            (p0 - origin).dot(&nb) / along
-        } else {
-            hit.time_of_impact as f64
-        };
-        let b = sampling::round(&(origin + n * toi));
+        let b = origin + n * hit.time_of_impact as f64;
         let width = (b - a).norm();
         if width < 1e-3 || width + 2.0 * gripper.clearance > gripper.stroke {
             continue;

@@ -14,7 +14,7 @@
 //!
 //! **Drop check** (ours): the eligible depths, best first, have their seat dropped in
 //! simulation ([`softjig_model::drop`]) until one lands every drop; D* is the first depth with the most
-//! landings among those with a free grasp (a depth without one only when none has). A seat at rest is not always one a drop from the DDP reaches.
+//! landings. A seat at rest is not always one a drop from the DDP reaches.
 
 use crate::dropcheck;
 use crate::grasp::{self, GraspCandidate, Gripper, JigShape};
@@ -997,22 +997,16 @@ impl Planner {
             progress.update("drop check", 0, 1);
             let work = std::sync::Mutex::new((0, 0.0));
             let counts = self.drop_counts(part, &surface, &checked, &work);
-            // A depth with a free grasp beats one without however many drops land there (a
-            // part that cannot be regrasped is no plan); then the landings; ties go to the
-            // earlier depth in the check's order.
-            let rank = |k: usize, n: u32| (n_g[k] > 0, n);
             let mut best: Option<(usize, u32)> = None;
             for (&CheckedDepth { k, .. }, &n) in checked.iter().zip(&counts) {
                 scan[k].drops_landed = Some(n);
-                if best.is_none_or(|(bk, b)| rank(k, n) > rank(bk, b)) {
+                if best.is_none_or(|(_, b)| n > b) {
                     best = Some((k, n));
                 }
             }
             let mut dropped = counts.len() as u32;
-            // No chosen seat with a free grasp lands: the other seats, the next most stable at
-            // each depth in turn.
-            if best.is_none_or(|(k, n)| n < needed || n_g[k] == 0) && pc.drop_check_alternatives > 0
-            {
+            // No chosen seat lands: the other seats, the next most stable at each depth in turn.
+            if best.is_none_or(|(_, n)| n < needed) && pc.drop_check_alternatives > 0 {
                 // Every orientation seated afresh at the depths the check looked at (the
                 // scan seats only the most promising ones at depths the part does not fit in).
                 let jobs: Vec<(usize, usize)> = (order.iter().take(pc.drop_check_depths as usize))
@@ -1063,9 +1057,8 @@ impl Planner {
                             b
                         }
                     });
-                // Every alternative has a free grasp.
                 if let Some((i, n)) = top
-                    && best.is_none_or(|(bk, b)| (true, n) > rank(bk, b))
+                    && best.is_none_or(|(_, b)| n > b)
                 {
                     let a = alts.into_iter().nth(i).expect("a counted alternative");
                     let n_g = a.feasible.iter().filter(|f| f.is_some()).count();

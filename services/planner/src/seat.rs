@@ -17,17 +17,22 @@
 use nalgebra::{Matrix3, Point3, Unit, UnitQuaternion, Vector3};
 use softjig_model::jig::{Jig, SurfaceKind};
 use softjig_model::mesh::Mesh;
-use softjig_model::sampling;
 use softjig_shared::rng::Rng;
-use std::collections::{HashMap, HashSet};
+use std::collections::HashSet;
 
-/// Points on the part's surface, part frame, about `spacing` apart: the shape's own samples
-/// ([`softjig_model::sampling`]), so a seat does not depend on how the mesh is triangulated.
+/// Points on the part's surface, part frame: vertices and samples inside large triangles.
 pub fn surface_samples(mesh: &Mesh, spacing: f64) -> Vec<Point3<f64>> {
-    sampling::samples(mesh, spacing)
-        .into_iter()
-        .map(|x| x.point)
-        .collect()
+    let mut pts: Vec<Point3<f64>> = mesh.vertices.clone();
+    for t in 0..mesh.triangles.len() {
+        let [a, b, c] = mesh.corners(t);
+        let longest = (b - a).norm().max((c - b).norm()).max((a - c).norm());
+        let m = (longest / spacing).ceil() as usize;
+        if m < 2 {
+            continue;
+        }
+        pts.extend(mesh.triangle_grid(t, m));
+    }
+    thin(&pts, spacing)
 }
 
 /// One point per cell of edge `cell`.
@@ -48,43 +53,16 @@ pub fn orientations(
     random: usize,
     seed: u64,
 ) -> Vec<UnitQuaternion<f64>> {
-    // The hull of the vertices a refinement does not add (parry's f32 hull of a refined mesh's
-    // collinear midpoints has slivers of its own).
-    let hull = softjig_model::mesh::convex_hull(&sampling::shape_vertices(mesh));
-    // The hull's faces as planes (its triangles merged by normal and offset), so that they
-    // are the shape's faces, not the hull algorithm's triangles: key → (area, Σ scaled normal).
-    let mut planes: HashMap<([i64; 3], i64), (f64, Vector3<f64>)> = HashMap::new();
+    let hull = softjig_model::mesh::convex_hull(&mesh.vertices);
+    // Hull facets grouped by normal (within 2°), by area.
+    let mut faces: Vec<(Vector3<f64>, f64)> = Vec::new();
     for t in 0..hull.triangles.len() {
         let n2 = hull.scaled_normal(t);
         let area = n2.norm() / 2.0;
         if area <= 0.0 {
             continue;
         }
-        let n = n2 / (2.0 * area);
-        let offset = n.dot(&hull.corners(t)[0].coords);
-        let key = (
-            n.map(|c| (c * 1e6).round() as i64).into(),
-            (offset * 1e7).round() as i64,
-        );
-        let e = planes.entry(key).or_insert((0.0, Vector3::zeros()));
-        e.0 += area;
-        e.1 += n2;
-    }
-    // Largest first; planes of equal area (a cube's six) by their normal. Each normal is its
-    // plane's mean on a 1e-9 grid: another triangulation's sum differs in its last bits, and
-    // the seat search would amplify that.
-    let total: f64 = planes.values().map(|p| p.0).sum();
-    let mut planes: Vec<(i64, [i64; 3], f64, Vector3<f64>)> = planes
-        .into_iter()
-        .map(|((key, _), (area, sum))| {
-            let n = sum.normalize().map(|c| (c * 1e9).round()).normalize();
-            (-(area / total * 1e6).round() as i64, key, area, n)
-        })
-        .collect();
-    planes.sort_unstable_by(|a, b| a.0.cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.total_cmp(&b.2)));
-    // Planes grouped by normal (within 2°), largest first.
-    let mut faces: Vec<(Vector3<f64>, f64)> = Vec::new();
-    for (_, _, area, n) in planes {
+        let n = n2.normalize();
         match faces
             .iter_mut()
             .find(|(m, _)| m.dot(&n) > 2f64.to_radians().cos())
@@ -93,14 +71,7 @@ pub fn orientations(
             None => faces.push((n, area)),
         }
     }
-    // Largest first again (a group may have outgrown its predecessors), ties by normal.
-    let key = |(n, area): &(Vector3<f64>, f64)| {
-        (
-            -(area / total * 1e6).round() as i64,
-            n.map(|c| (c * 1e6).round() as i64).data.0[0],
-        )
-    };
-    faces.sort_by_key(key);
+    faces.sort_by(|a, b| b.1.total_cmp(&a.1));
     let targets = [-jig.stamp.normals[0], -Vector3::z()];
     let mut out = Vec::new();
     for (n, _) in faces.iter().take(hull_faces) {

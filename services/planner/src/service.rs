@@ -405,12 +405,9 @@ mod tests {
     fn an_infeasible_plan_goes_out_as_no_plan_with_its_reasons() {
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
         let mut cell = CellConfig::load(&root.join("config/cell.toml")).unwrap();
-        // Released 10 mm / 20° off (σ) and asked to land all 3 drops, with no other seat
-        // tried: part d's seat cannot.
+        // Part d's best seat lands 2 of its 3 drops: asked for 3, with no other seat tried.
         cell.planner.drop_check_min_landed = 3;
         cell.planner.drop_check_alternatives = 0;
-        cell.planner.drop_check_sigma_mm = 10.0;
-        cell.planner.drop_check_sigma_deg = 20.0;
         let catalog = PartCatalog::load_dir(&root.join("config/parts")).unwrap();
         let planner = Planner::new(&cell);
         let part = Part::build(catalog.get("d").unwrap(), 2.0 * planner.jig.ring_radius).unwrap();
@@ -426,7 +423,7 @@ mod tests {
         assert!(!wire.ok, "the supervisor must not stamp for it");
         let reason = wire.reason.as_str();
         assert!(
-            reason.starts_with("infeasible: no seat lands 3 of 3 drops (best "),
+            reason.starts_with("infeasible: no seat lands 3 of 3 drops (best 2 at"),
             "{reason}"
         );
         assert!(

@@ -21,9 +21,8 @@
 //! Mead is a local search: no convergence to the global minimum is guaranteed. Against a
 //! brute-force facet enumeration on pyramid cones it agrees to 1e-6 on the test tripods; on
 //! seats of the catalog parts (five contacts, three-sided pyramids) it finds the minimum on
-//! most and stops in another basin on some, overestimating M by up to a fifth (the test
-//! `margin_matches_brute_force_facets_on_catalog_seats` prints it and holds it under a
-//! quarter). An exact M is a facet
+//! most and stops in another basin on some, overestimating M by up to a sixth (the test
+//! `margin_matches_brute_force_facets_on_catalog_seats` prints it). An exact M is a facet
 //! enumeration of the Minkowski sum (exponential in the contacts): minimising a convex
 //! function over the sphere is not a convex problem.
 //! A flat (rank-deficient) W has a direction with h_W(u) = u·q, so its margin is 0.
@@ -639,8 +638,7 @@ mod tests {
     /// three-sided pyramids, so that the facet enumeration stays small), wherever the hold is
     /// inside the wrench set it is never below the exact margin (every direction it tries
     /// bounds it from above). It is a local search: on most seats it finds the minimum, on
-    /// some it stops in another basin; its worst excess is printed and held under a quarter
-    /// (20.3 % on the seats of the shape's own samples, 2026-12-20).
+    /// some it stops in another basin; its worst excess is printed and held under a fifth.
     #[test]
     fn margin_matches_brute_force_facets_on_catalog_seats() {
         use crate::seat::{self, Seatable};
@@ -699,7 +697,7 @@ mod tests {
             worst * 1e2
         );
         assert!(checked >= 20, "only {checked} seats had a margin");
-        assert!(worst < 0.25, "worst excess {:.1} %", worst * 1e2);
+        assert!(worst < 0.2, "worst excess {:.1} %", worst * 1e2);
     }
 
     #[test]

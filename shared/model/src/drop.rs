@@ -31,14 +31,13 @@
 //! as within; they reach ~1 mm only at the impact's peak); no bead flow, no permanent nest; the
 //! damping is viscous, so a slowly rocking disc sees little rolling resistance (a real membrane's
 //! hysteresis gives more); the normal is the height field's, so undercuts cannot be touched;
-//! a patch is the centroid of the surface in its cube, so a convex edge is rounded by up to
-//! half the spacing.
+//! patches are merged samples, so a convex edge is rounded by up to half the spacing.
 
 use crate::jig::Grid;
 use crate::part::Part;
-use crate::sampling;
 use nalgebra::{Isometry3, Matrix3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use softjig_shared::rng::Rng;
+use std::collections::HashMap;
 
 /// The paper's remedies, as what-if options of the twin.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -139,21 +138,62 @@ pub struct PartSurface {
 }
 
 impl PartSurface {
-    /// Cuts `part`'s surface by a lattice of cubes of side [`SAMPLE_SPACING_M`]: a patch is the
-    /// surface inside one cube, at its centroid with its area ([`sampling::cell_patches`],
-    /// exact, so a finer triangulation gives the same patches).
+    /// Samples `part`'s surface: area-weighted random points (seeded, so the same part gets the
+    /// same patches), merged per cube of side [`SAMPLE_SPACING_M`]; a patch is the mean of a
+    /// cube's points and carries their share of the area. Independent of how the mesh is
+    /// triangulated (a fan of slivers is covered like one face).
     pub fn new(part: &Part) -> Result<Self, String> {
-        let patches: Vec<Patch> = sampling::cell_patches(&part.mesh, SAMPLE_SPACING_M)
-            .into_iter()
-            .map(|(p, area)| Patch {
-                p: p - part.com,
-                area,
-            })
+        let tris: Vec<[Vector3<f64>; 3]> = part
+            .mesh
+            .triangles
+            .iter()
+            .map(|t| t.map(|i| part.mesh.vertices[i as usize].coords))
             .collect();
-        let total: f64 = patches.iter().map(|p| p.area).sum();
-        if patches.is_empty() || !total.is_finite() || total <= 0.0 {
+        let areas: Vec<f64> = tris
+            .iter()
+            .map(|[a, b, c]| 0.5 * (b - a).cross(&(c - a)).norm())
+            .collect();
+        let total: f64 = areas.iter().sum();
+        if !total.is_finite() || total <= 0.0 {
             return Err(format!("part {}: no surface area", part.id));
         }
+        let s = SAMPLE_SPACING_M;
+        let n_raw = ((8.0 * total / (s * s)).ceil() as usize).max(64);
+        let mut cells: HashMap<[i64; 3], (Vector3<f64>, usize)> = HashMap::new();
+        let mut rng = Rng::new(0x5047_4348);
+        let mut cum = Vec::with_capacity(areas.len());
+        let mut acc = 0.0;
+        for a in &areas {
+            acc += a;
+            cum.push(acc);
+        }
+        for _ in 0..n_raw {
+            let pick = rng.uniform() * total;
+            let t = cum.partition_point(|&c| c < pick).min(tris.len() - 1);
+            let [a, b, c] = tris[t];
+            let (mut u, mut v) = (rng.uniform(), rng.uniform());
+            if u + v > 1.0 {
+                (u, v) = (1.0 - u, 1.0 - v);
+            }
+            let p = a + (b - a) * u + (c - a) * v;
+            let key = [0, 1, 2].map(|i| (p[i] / s).floor() as i64);
+            let e = cells.entry(key).or_insert((Vector3::zeros(), 0));
+            e.0 += p;
+            e.1 += 1;
+        }
+        let per_point = total / n_raw as f64;
+        let mut keys: Vec<_> = cells.keys().copied().collect();
+        keys.sort_unstable(); // a stable order: same part, same simulation
+        let patches: Vec<Patch> = keys
+            .iter()
+            .map(|k| {
+                let (sum, n) = cells[k];
+                Patch {
+                    p: sum / n as f64 - part.com.coords,
+                    area: per_point * n as f64,
+                }
+            })
+            .collect();
         let radius = patches.iter().map(|q| q.p.norm()).fold(0.0, f64::max);
         let mut patches = patches;
         let mut clusters = Vec::new();

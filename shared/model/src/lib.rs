@@ -10,7 +10,6 @@
 //!   paper's Table I, or a user mesh) with its mass, COM and inertia.
 //! * [`jig`]: the membrane's dome, the filleted triangular-pyramid stamp, the cavity it leaves,
 //!   C_f, and the height fields ([`jig::Grid`]) the jammed surface is tabulated on.
-//! * [`sampling`]: points on a part's surface defined by its shape, not its triangulation.
 //! * [`drop`](mod@drop): a rigid part falling onto the compliant jammed membrane and settling;
 //!   the planner's drop check and the twin's drops run this same model.
 //!
@@ -20,4 +19,3 @@ pub mod drop;
 pub mod jig;
 pub mod mesh;
 pub mod part;
-pub mod sampling;

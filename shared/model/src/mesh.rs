@@ -150,53 +150,6 @@ impl Mesh {
         m
     }
 
-    /// The same surface with every triangle split in four at its edges' midpoints (shared
-    /// between neighbours, so a closed mesh stays closed): a finer tessellation of one shape.
-    pub fn subdivided(&self) -> Self {
-        let mut vertices = self.vertices.clone();
-        let mut mid: HashMap<(u32, u32), u32> = HashMap::new();
-        let mut at = |a: u32, b: u32, vertices: &mut Vec<Point3<f64>>| {
-            *mid.entry((a.min(b), a.max(b))).or_insert_with(|| {
-                vertices.push(nalgebra::center(
-                    &vertices[a as usize],
-                    &vertices[b as usize],
-                ));
-                (vertices.len() - 1) as u32
-            })
-        };
-        let mut triangles = Vec::with_capacity(self.triangles.len() * 4);
-        for &[a, b, c] in &self.triangles {
-            let (ab, bc, ca) = (
-                at(a, b, &mut vertices),
-                at(b, c, &mut vertices),
-                at(c, a, &mut vertices),
-            );
-            triangles.extend([[a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca]]);
-        }
-        Self {
-            vertices,
-            triangles,
-        }
-    }
-
-    /// The same surface with every triangle split in three at its centroid: a tessellation of
-    /// slivers (each split makes the triangles thinner).
-    pub fn fanned(&self) -> Self {
-        let mut vertices = self.vertices.clone();
-        let mut triangles = Vec::with_capacity(self.triangles.len() * 3);
-        for t in 0..self.triangles.len() {
-            let [a, b, c] = self.triangles[t];
-            let [pa, pb, pc] = self.corners(t);
-            vertices.push(Point3::from((pa.coords + pb.coords + pc.coords) / 3.0));
-            let m = (vertices.len() - 1) as u32;
-            triangles.extend([[a, b, m], [b, c, m], [c, a, m]]);
-        }
-        Self {
-            vertices,
-            triangles,
-        }
-    }
-
     /// Reverses the winding of triangle `t`.
     fn flip(&mut self, t: usize) {
         self.triangles[t].swap(1, 2);
