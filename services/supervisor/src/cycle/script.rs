@@ -5,6 +5,7 @@
 use super::{Cycle, Step};
 use crate::moves::{self, MoveSpeeds, Waypoint};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use softjig_shared::config::RegraspAt;
 use softjig_shared::convert::{isometry_to_pose, mm_to_m, pose_to_isometry, vec3};
 use softjig_shared::{
     CellState, FrameId, GradeKind, GripperAction, GripperCommand, Holding, Pose, Segment,
@@ -181,7 +182,14 @@ impl Cycle {
                 GradeKind::Placement,
                 Pose::identity(FrameId::World),
             )],
-            Regrasp => grasp(self.world(&regrasp), open, Holding::Part),
+            Regrasp => {
+                // The planned grasp in the part's frame, moved with the part where it was seen.
+                let at = match (sv.regrasp_at, self.seen) {
+                    (RegraspAt::Seen, Some(seen)) => seen * spp.inverse() * regrasp,
+                    _ => regrasp,
+                };
+                grasp(self.world(&at), open, Holding::Part)
+            }
             HandOff => {
                 let at = Isometry3::from_parts(
                     Translation3::from(vec3(mm_to_m(sv.handoff_position_mm))),

@@ -2,6 +2,7 @@
 //! safe-state edge.
 
 use super::*;
+use softjig_shared::config::RegraspAt;
 use softjig_shared::{Grasp, GripperAction, Pose, StabilityTest};
 use std::collections::VecDeque;
 
@@ -32,6 +33,10 @@ struct Fake {
     unseen: Vec<usize>,
     sightings: usize,
     last_tcp: Isometry3<f64>,
+    /// Where the placement grade sees the part: this times the SPP (jig frame).
+    placed: Isometry3<f64>,
+    /// The state and the TCP of every close of the gripper.
+    closes: Vec<(CellState, Isometry3<f64>)>,
 }
 
 impl Fake {
@@ -56,6 +61,8 @@ impl Fake {
             unseen: Vec::new(),
             sightings: 0,
             last_tcp: Isometry3::identity(),
+            placed: Isometry3::identity(),
+            closes: Vec::new(),
         }
     }
 
@@ -169,6 +176,9 @@ impl Fake {
                             GripperAction::Keep => self.holding,
                         };
                         self.last_tcp = pose_to_isometry(&m.target);
+                        if m.gripper.action == GripperAction::Close {
+                            self.closes.push((cycle.state, self.last_tcp));
+                        }
                         events.push(Event::Robot(RobotState {
                             stamp_ns: 0,
                             tcp: m.target,
@@ -237,7 +247,10 @@ impl Fake {
                         events.push(Event::Placement(PlacementGrade {
                             request_id: g.request_id,
                             outcome,
-                            estimated: p.spp,
+                            estimated: isometry_to_pose(
+                                &(self.placed * pose_to_isometry(&p.spp)),
+                                FrameId::Jig,
+                            ),
                             planned: p.spp,
                             position_error_m: 0.001,
                             angle_error_rad: 0.01,
@@ -393,6 +406,40 @@ fn a_failed_placement_is_picked_where_it_lies_and_dropped_again() {
     let states = f.run(&mut c);
     assert_eq!(states.iter().filter(|s| **s == PickPart).count(), 1);
     assert_eq!(c.successes, 0);
+}
+
+#[test]
+fn the_regrasp_grasps_the_part_where_the_placement_grade_saw_it() {
+    // Seen 3 mm and 4° off its SPP (a passing placement).
+    let placed = Isometry3::from_parts(
+        nalgebra::Translation3::new(0.003, -0.001, 0.0),
+        nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::z_axis(), 4f64.to_radians()),
+    );
+    let regrasp_close = |at: RegraspAt| {
+        let mut cell = CellConfig::default();
+        cell.supervisor.regrasp_at = at;
+        let mut c = Cycle::new(&cell, vec!["a".into()]);
+        let mut f = Fake::new();
+        f.placed = placed;
+        f.run(&mut c);
+        assert_eq!(c.successes, 1);
+        let regrasps: Vec<_> = f.closes.iter().filter(|(s, _)| *s == Regrasp).collect();
+        assert_eq!(regrasps.len(), 1, "{:?}", f.closes);
+        regrasps[0].1
+    };
+    let (planned, seen) = (
+        regrasp_close(RegraspAt::Plan),
+        regrasp_close(RegraspAt::Seen),
+    );
+    // The planned grasp in the part's frame is kept: seen = W·placed·R where planned = W·R.
+    let regrasp = pose_to_isometry(&Fake::new().plan(0).regrasp.tcp);
+    let expected = planned * regrasp.inverse() * placed * regrasp;
+    assert!(
+        (seen.translation.vector - expected.translation.vector).norm() < 1e-9
+            && seen.rotation.angle_to(&expected.rotation) < 1e-9,
+        "{seen:?} vs {expected:?}"
+    );
+    assert!((seen.translation.vector - planned.translation.vector).norm() > 2e-3);
 }
 
 #[test]

@@ -14,6 +14,17 @@ pub enum OnCycleFailure {
     Stop,
 }
 
+/// Where the regrasp grasps a placed part.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RegraspAt {
+    /// Where the placement grade saw the part: the planned grasp, in the part's frame, moved
+    /// with the part's measured pose (within the grader's placement limits of the SPP).
+    Seen,
+    /// At the planned regrasp, trusting the jig alone (the paper's open loop).
+    Plan,
+}
+
 /// The supervisor's regrasp cycle.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -49,6 +60,10 @@ pub struct SupervisorConfig {
     pub max_restamps: u32,
     /// A placement that fails its grade is picked and dropped again at most this often.
     pub max_redrops: u32,
+    /// Where the regrasp grasps the placed part: `seen` (the placement grade's pose) or `plan`.
+    /// Why `seen` by default: a passing placement may lie up to `grader.placement_position_mm`
+    /// off its SPP, and a grasp on a 4 mm flange planned at the SPP closes beside it.
+    pub regrasp_at: RegraspAt,
     /// What a cycle that failed after its retries does to the run.
     pub on_cycle_failure: OnCycleFailure,
     /// A motion in which more than this fraction of the 1 kHz loop's cycles missed their
@@ -72,6 +87,7 @@ impl Default for SupervisorConfig {
             grade_timeout_ms: 30_000,
             max_restamps: 1,
             max_redrops: 2,
+            regrasp_at: RegraspAt::Seen,
             on_cycle_failure: OnCycleFailure::Continue,
             max_overrun_fraction: 0.25,
         }
