@@ -491,8 +491,11 @@ const ACTIVE_BUDGET: f64 = 1.5e-3;
 /// stays clear of it for any pose whose points have moved at most `ACTIVE_BUDGET` (the
 /// surface's slope bounds how much its height changes under a moving point; the COM's move
 /// plus the turn's chord at `rho` bounds how far any point moves). Beyond that the set is
-/// taken again. The sums run over the samples in their order either way, so U and its
-/// derivatives are bit for bit those of the full sum.
+/// taken again. Within the budget a sample is not even placed while its gap at the reference
+/// exceeds `(1 + slope)` times how far the points have moved since: most evaluations of a
+/// settle are steps of micrometres, and most of the active set cannot have touched. The sums
+/// run over the samples in their order either way, and a sample that does not touch adds
+/// nothing, so U and its derivatives are bit for bit those of the full sum.
 struct Energy<'a> {
     jig: &'a Jig,
     d: f64,
@@ -507,8 +510,13 @@ struct Energy<'a> {
     band: f64,
     /// The reference pose: rotation and COM; None before the first evaluation.
     reference: Option<(UnitQuaternion<f64>, Vector3<f64>)>,
-    /// Indices of the samples that may touch while the pose stays within the budget.
+    /// Indices of the samples that may touch while the pose stays within the budget ...
     active: Vec<u32>,
+    /// ... and their vertical gaps to the surface at the reference (a lower bound, over the
+    /// surface's bound), m.
+    gaps: Vec<f64>,
+    /// `1 + slope` of the surface: a point moved by δ changes its gap by at most this times δ.
+    reach: f64,
     /// The samples' bounding spheres in runs ([`runs`]): a run clear of the band is skipped
     /// whole when the set is taken.
     runs: Vec<Sphere>,
@@ -529,6 +537,8 @@ impl<'a> Energy<'a> {
             band: (1.0 + jig.surface_slope()) * ACTIVE_BUDGET + 1e-9,
             reference: None,
             active: Vec::with_capacity(pts.len()),
+            gaps: Vec::with_capacity(pts.len()),
+            reach: 1.0 + jig.surface_slope(),
             runs: runs(pts),
         }
     }
@@ -536,17 +546,23 @@ impl<'a> Energy<'a> {
     /// U, its gradient and its Hessian at the pose (`r`, `t`).
     fn eval(&mut self, r: &UnitQuaternion<f64>, t: &Vector3<f64>) -> Derivatives {
         let c = r * self.com.coords + t;
-        let within = self.reference.is_some_and(|(r0, c0)| {
+        // How far any sample may have moved since the reference.
+        let moved = self.reference.map(|(r0, c0)| {
             let chord = 2.0 * (0.5 * r.angle_to(&r0)).sin() * self.rho;
-            (c - c0).norm() + chord <= ACTIVE_BUDGET
+            (c - c0).norm() + chord
         });
+        let within = moved.filter(|m| *m <= ACTIVE_BUDGET);
         let mut out = (
             c.z,
             nalgebra::Vector6::new(0.0, 0.0, 1.0, 0.0, 0.0, 0.0),
             nalgebra::Matrix6::<f64>::zeros(),
         );
-        if within {
-            for &i in &self.active {
+        if let Some(moved) = within {
+            let closing = self.reach * moved + 1e-12;
+            for (&i, &gap) in self.active.iter().zip(&self.gaps) {
+                if gap > closing {
+                    continue; // still clear of the surface: it adds nothing
+                }
                 let p = self.pts[i as usize];
                 let q = r * p.coords + t;
                 if q.z < self.top {
@@ -556,6 +572,7 @@ impl<'a> Energy<'a> {
             }
         } else {
             self.active.clear();
+            self.gaps.clear();
             self.reference = Some((*r, c));
             let samples = self.pts.chunks(RUN).zip(&self.runs).enumerate();
             let near = samples
@@ -567,12 +584,14 @@ impl<'a> Energy<'a> {
                 if q.z >= self.top {
                     if q.z - self.top <= self.band {
                         self.active.push(i as u32);
+                        self.gaps.push(q.z - self.top);
                     }
                     continue;
                 }
                 let h = self.jig.surface_cf(self.d, q.x, q.y).0;
                 if q.z - h <= self.band {
                     self.active.push(i as u32);
+                    self.gaps.push(q.z - h);
                 }
                 self.add(&mut out, &q, &c, h);
             }
