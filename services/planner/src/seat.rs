@@ -421,7 +421,7 @@ const SETTLE_SINK: f64 = 0.02e-3;
 /// included. The surface is a penalty on the samples' penetration pᵢ along the normal: the
 /// energy U = z_com + Σ pᵢ² / (2 s), in units of the weight with s = `SETTLE_SINK`, is
 /// minimised by Levenberg–Marquardt over the six rigid-body motions about the COM, each step at
-/// most 1 mm, until the next step is shorter than [`SETTLE_TOLERANCE`].
+/// most 1 mm, until a step it takes is shorter than [`SETTLE_TOLERANCE`].
 pub fn settle(
     jig: &Jig,
     d: f64,
@@ -444,9 +444,6 @@ pub fn settle(
                 continue;
             };
             let len = step.norm();
-            if len < SETTLE_TOLERANCE {
-                return (r, t);
-            }
             if len > 1e-3 {
                 step *= 1e-3 / len;
             }
@@ -459,6 +456,9 @@ pub fn settle(
             if u1 < u0 {
                 (r, t, u0, g, h, accepted) = (r1, t1, u1, g1, h1, true);
                 damping = (damping * 0.3).max(1e-6);
+                if step.norm() < SETTLE_TOLERANCE {
+                    return (r, t);
+                }
                 break;
             }
             damping *= 10.0;
@@ -470,13 +470,12 @@ pub fn settle(
     (r, t)
 }
 
-/// The settle has converged when its next step, taken or refused, is shorter than this, m
-/// (translation and rotation at `rho`, so no sample moves much farther). Before, only a taken
-/// step under 10 nm ended it: where no step lowers the energy (a kink of the penalty surface)
-/// the damping first rose tenfold up to 10¹², a dozen more evaluations with hundreds of dense
-/// samples in contact, and those crawls were most of the seats' time. 1 µm moved seats enough
-/// to lose drops in the campaign (141 of 200 against 146).
-const SETTLE_TOLERANCE: f64 = 1e-7;
+/// The settle has converged when a step it took was shorter than this, m (translation and
+/// rotation at `rho`). Why so small, when the crawl down to it is a third of the seats' time:
+/// ending it sooner moves seats along their flat directions (a roller's roll), and the plans
+/// with them. Ending at 0.1 µm, or also at a refused step that short, sped the seats up 40 %
+/// but seated the o2ac shaft where 11 of 20 drops rolled away (20 of 20 land from this one).
+const SETTLE_TOLERANCE: f64 = 1e-8;
 
 /// How far the part may move from where [`Energy`]'s active set was taken before it is taken
 /// again, m.

@@ -55,8 +55,8 @@ pub struct PlannerConfig {
     pub drop_check_sigma_deg: f64,
     /// The time step of the check's drops, ms (the twin's is `twin.physics_step_ms`). The
     /// check's cost is about inversely proportional to it, but a single drop's outcome is
-    /// chaotic in it: 0.4 ms halves the check's time and the catalog campaign held (153 of 200
-    /// drops land, 155 at 0.2 ms).
+    /// chaotic in it: 0.4 ms halves the check's time and the catalog campaign held (150 of 200
+    /// drops land, 152 at 0.2 ms).
     pub drop_check_step_ms: f64,
     /// Seed of every random choice, so a plan is repeatable.
     pub seed: u64,
