@@ -15,8 +15,7 @@
 //! through a tangential spring per patch (Cundall–Strack: it sticks up to μ·F_n, then slides),
 //! so a part held by friction on a face stays put instead of creeping. Gravity −z; semi-implicit
 //! Euler on the momentum and the angular momentum, step `twin.physics_step_ms`. The part has
-//! settled when its speed stays below 2 mm/s and 0.02 rad/s for 0.2 s, or its pose within
-//! 0.5 mm and 0.5° of where those 0.2 s began (or after 4 s).
+//! settled when its speed stays below 2 mm/s and 0.02 rad/s for 0.2 s (or after 4 s).
 //! **What-if remedies** (the paper's Discussion): `lubricated` lowers μ to 0.4; `vibration`
 //! shakes the jig (±3 m/s² at 40 Hz in a random direction) for the first 1.5 s after impact.
 //!
@@ -100,25 +99,6 @@ pub struct DropResult {
     /// False when it still moved after the time limit.
     pub settled: bool,
 }
-
-/// How long the part must be calm to be at rest, s: its speed below [`CALM_SPEED_M_PER_S`] and
-/// its spin below [`CALM_SPIN_RAD_PER_S`] all along, or its COM within [`STILL_M`] and its
-/// orientation within [`STILL_RAD`] of where that time began.
-///
-/// Why the pose test: a part in its seat rocks on the membrane's springs (tens of Hz, a tenth
-/// of a degree) long after it has stopped going anywhere: the damping grows with the
-/// indentation, and at rest the indentation is a tenth of a millimetre. Waiting for that
-/// ringing to die down was two thirds of a drop's simulated time; the pose test ends the drop
-/// once its pose is decided, to a tenth of the grader's placement limits.
-const CALM_S: f64 = 0.2;
-/// See [`CALM_S`], m/s.
-const CALM_SPEED_M_PER_S: f64 = 2e-3;
-/// See [`CALM_S`], rad/s.
-const CALM_SPIN_RAD_PER_S: f64 = 0.02;
-/// See [`CALM_S`], m.
-const STILL_M: f64 = 0.5e-3;
-/// See [`CALM_S`], rad (0.5°).
-const STILL_RAD: f64 = 0.5 * std::f64::consts::PI / 180.0;
 
 /// Largest spacing of the surface patches, m.
 pub const SAMPLE_SPACING_M: f64 = 1.5e-3;
@@ -405,7 +385,6 @@ pub fn drop_part(
     let top = grid.z.iter().copied().fold(f64::MIN, f64::max);
     let max_time = 4.0;
     let (mut t, mut calm, mut impact) = (0.0, 0.0, None::<f64>);
-    let mut still = (b.x, b.q, 0.0);
     let mut settled = false;
     while t < max_time {
         let r = b.q.to_rotation_matrix();
@@ -486,19 +465,14 @@ pub fn drop_part(
         b.q = UnitQuaternion::from_scaled_axis(w * dt) * b.q;
         t += dt;
         let restless = impact.is_none_or(|t0| shake(t - t0).is_some()); // falling or shaken
-        if !restless && v.norm() < CALM_SPEED_M_PER_S && w.norm() < CALM_SPIN_RAD_PER_S {
+        if !restless && v.norm() < 2e-3 && w.norm() < 0.02 {
             calm += dt;
+            if calm >= 0.2 {
+                settled = true;
+                break;
+            }
         } else {
             calm = 0.0;
-        }
-        // The pose's window restarts where the part last left its band (or while falling).
-        let left = (b.x - still.0).norm() > STILL_M || b.q.angle_to(&still.1) > STILL_RAD;
-        if restless || left {
-            still = (b.x, b.q, t);
-        }
-        if calm >= CALM_S || t - still.2 >= CALM_S {
-            settled = true;
-            break;
         }
         if !b.x.iter().all(|x| x.is_finite()) || b.x.z < -0.5 {
             break; // fell off the table (or blew up): reported as not settled
@@ -653,8 +627,6 @@ mod tests {
             p.friction = mu;
             let out = drop_part(&surface, &cube, &patches, &release, &p, &mut Rng::new(2)).unwrap();
             assert!(out.settled, "{out:?}");
-            // It ends once its pose is decided (the speed test alone: 0.44 and 0.49 s).
-            assert!(out.time_s < 0.4, "mu {mu}: {} s", out.time_s);
             let c = out.pose.translation.vector;
             assert!(c.x.hypot(c.y) < tol_m, "mu {mu}: off the axis: {c:?}");
             // Its corner in the (rounded) apex: the COM half a diagonal up.

@@ -55,8 +55,8 @@ pub struct PlannerConfig {
     pub drop_check_sigma_deg: f64,
     /// The time step of the check's drops, ms (the twin's is `twin.physics_step_ms`). The
     /// check's cost is about inversely proportional to it, but a single drop's outcome is
-    /// chaotic in it: 0.4 ms halves the check's time and the catalog campaign held (150 of 200
-    /// drops land, 152 at 0.2 ms).
+    /// chaotic in it (0.4 ms: 20 % faster, and D* of part d moves to a depth where one of three
+    /// drops lands).
     pub drop_check_step_ms: f64,
     /// Seed of every random choice, so a plan is repeatable.
     pub seed: u64,
@@ -84,7 +84,7 @@ impl Default for PlannerConfig {
             drop_check_alternatives: 24,
             drop_check_sigma_mm: 1.0,
             drop_check_sigma_deg: 2.0,
-            drop_check_step_ms: 0.4,
+            drop_check_step_ms: 0.2,
             seed: 1,
         }
     }
