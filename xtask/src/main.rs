@@ -534,7 +534,10 @@ fn cargo() -> Command {
 }
 
 fn run_step(what: &str, cmd: &mut Command) -> Result<(), String> {
+    let started = std::time::Instant::now();
     let status = run_status(what, cmd)?;
+    // Where a long command's time went (CI's log keeps it).
+    eprintln!("<== {what}: {:.0} s", started.elapsed().as_secs_f64());
     if status.success() {
         Ok(())
     } else {
