@@ -7,8 +7,8 @@
 use nalgebra::Vector3;
 use softjig_shared::config::{Calibration, CellConfig};
 use softjig_tests::{
-    MISTYPED_CELL, TempDir, cell_config_with_port, free_port, run_calibration, unique_instance,
-    with_keys,
+    MISTYPED_CELL, TempDir, cell_config_with_port, free_port, launch_report, run_calibration,
+    unique_instance, with_keys,
 };
 
 fn log(dir: &TempDir, name: &str) -> String {
@@ -26,12 +26,7 @@ fn calibration_recovers_the_twins_true_cell_and_its_check_sees_a_moved_camera() 
     assert!(nominal.calibrated.is_none());
 
     let outcome = run_calibration(&dir, &cell_path, &instance, "calibrate");
-    assert!(
-        outcome.success(),
-        "{:?}\n{}",
-        outcome.failure,
-        log(&dir, "supervisor")
-    );
+    assert!(outcome.success(), "{}", launch_report(&dir, &outcome));
     let file = dir.path().join("calibration.toml");
     let cal = Calibration::load(&file).expect("the calibration file");
     let truth = nominal.twin.true_camera_frame(&nominal.camera);
@@ -61,7 +56,7 @@ fn calibration_recovers_the_twins_true_cell_and_its_check_sees_a_moved_camera() 
     // Nothing changed: the check passes and writes nothing.
     let outcome = run_calibration(&dir, &cell_path, &instance, "calibrate-check");
     let sv = log(&dir, "supervisor");
-    assert!(outcome.success(), "{:?}\n{sv}", outcome.failure);
+    assert!(outcome.success(), "{}", launch_report(&dir, &outcome));
     assert!(sv.contains("calibration check: within"), "{sv}");
     assert_eq!(
         Calibration::load(&file).expect("kept"),
@@ -79,7 +74,11 @@ fn calibration_recovers_the_twins_true_cell_and_its_check_sees_a_moved_camera() 
         !outcome.success(),
         "a drifted camera must fail the check:\n{sv}"
     );
-    assert!(sv.contains("drifted beyond"), "{sv}");
+    assert!(
+        sv.contains("drifted beyond"),
+        "{}",
+        launch_report(&dir, &outcome)
+    );
     // The drift it reports is the 3 mm the camera moved (within the fit's noise).
     let moved_mm: f64 = sv
         .rsplit("camera moved ")
@@ -99,7 +98,11 @@ fn calibration_recovers_the_twins_true_cell_and_its_check_sees_a_moved_camera() 
     let outcome = run_calibration(&dir, &cell_path, &instance, "calibrate");
     let sv = log(&dir, "supervisor");
     assert!(!outcome.success(), "too few views must fail:\n{sv}");
-    assert!(sv.contains("too few good views"), "{sv}");
+    assert!(
+        sv.contains("too few good views"),
+        "{}",
+        launch_report(&dir, &outcome)
+    );
     assert!(sv.contains("skipped: view 1: no stamp found"), "{sv}");
     assert_eq!(
         Calibration::load(&file).expect("kept"),

@@ -154,12 +154,10 @@ impl Drop for ChildGuard {
     }
 }
 
-/// A TCP port on loopback that was free a moment ago (the OS picked it).
+/// A TCP port on loopback that was free a moment ago, outside the ephemeral range so that no
+/// connection takes it meanwhile (see [`xtask::ports`]).
 pub fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .expect("a free port")
+    xtask::ports::free_loopback_port().expect("a free port")
 }
 
 /// `config/cell.toml` with its Modbus port replaced, and the twin's robot controller on ports
@@ -420,4 +418,31 @@ pub fn run_calibration(
         "iceoryx2 files left behind"
     );
     outcome
+}
+
+/// Everything a failed launch leaves to read: why it failed, how each process ended, and the
+/// last lines of every process's log in `dir` (the logs go with the temp dir once the test ends).
+pub fn launch_report(dir: &TempDir, outcome: &xtask::launch::Outcome) -> String {
+    use std::fmt::Write as _;
+    let mut out = format!("failure: {:?}\n", outcome.failure);
+    for e in &outcome.exits {
+        let _ = writeln!(out, "  {} (pid {}): {:?}", e.name, e.pid, e.exit);
+    }
+    let mut logs: Vec<PathBuf> = std::fs::read_dir(dir.path())
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "log"))
+        .collect();
+    logs.sort();
+    for path in logs {
+        let text = std::fs::read_to_string(&path).unwrap_or_default();
+        let lines: Vec<&str> = text.lines().collect();
+        let _ = writeln!(out, "--- {} (last 15 lines)", path.display());
+        for l in &lines[lines.len().saturating_sub(15)..] {
+            let _ = writeln!(out, "{l}");
+        }
+    }
+    out
 }

@@ -7,6 +7,7 @@
 //!   list|echo|hz`).
 //! * [`install`]: the topology as systemd units on the cell PC (install, uninstall).
 //! * [`paths`]: where the workspace, the target folder and the binaries are.
+//! * [`ports`]: loopback ports for peers we start, outside the kernel's ephemeral range.
 //! * [`realsense`]: librealsense from PyPI and recordings of depth frames, without a camera.
 //! * [`soak`]: the sim under load and with a peer frozen for a moment (`cargo xtask soak`).
 //!
@@ -18,6 +19,7 @@ pub mod inspect;
 pub mod install;
 pub mod launch;
 pub mod paths;
+pub mod ports;
 pub mod realsense;
 pub mod rerun_peer;
 pub mod soak;

@@ -6,7 +6,7 @@
 //! launcher stops it when the run ends (a recorder) or when Ctrl-C is pressed (a viewer).
 
 use std::io::ErrorKind;
-use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::net::{SocketAddr, TcpStream};
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -45,10 +45,8 @@ impl RerunPeer {
     /// Starts a recorder saving to `save`, or a viewer when `save` is `None`; returns once it
     /// accepts connections (within 30 s).
     pub fn start(save: Option<&Path>) -> Result<Self, String> {
-        let port = TcpListener::bind("127.0.0.1:0")
-            .and_then(|l| l.local_addr())
-            .map_err(|e| format!("no free port on loopback: {e}"))?
-            .port();
+        let port = crate::ports::free_loopback_port()
+            .map_err(|e| format!("no free port on loopback: {e}"))?;
         let bin = cli();
         let mut cmd = Command::new(&bin);
         cmd.args(["--bind", "127.0.0.1", "--port", &port.to_string()])
