@@ -17,8 +17,11 @@
 //! * [`plan_file`]: the plan as `planner plan --json` writes it, read back by the twin's campaign.
 //! * [`realtime`]: scheduling policy, CPU affinity, memory locking for real-time threads.
 //! * [`telemetry`]: the rerun stream of a process (with the `rerun` feature), entity paths.
+//! * [`wire`]: each message type's wire layout (fields, units, offsets): a bag's schemas.
+//! * [`bag`]: the bag recorder's settings (which clouds it keeps).
 //! * [`bench`]: the benchmark binaries' arguments (`--json FILE`).
 
+pub mod bag;
 pub mod bench;
 pub mod config;
 pub mod convert;
@@ -33,5 +36,6 @@ pub mod service;
 pub mod telemetry;
 pub mod time;
 pub mod topics;
+pub mod wire;
 
 pub use msg::*;

@@ -9,6 +9,9 @@
 //! The table is data: this module names no iceoryx2 port or node. The IPC layer reads it (one
 //! way: `ipc` uses `topics`, never the reverse).
 //!
+//! The recorder (`cargo xtask sim --bag`) subscribes every topic; it is not listed among the
+//! consumers.
+//!
 //! [`TOPICS`] lists them for people: ARCHITECTURE.md embeds [`markdown_table`] and a test fails
 //! when the two differ (`cargo xtask topics` prints the current table).
 
@@ -136,21 +139,21 @@ pub trait FixedTopicVisitor {
     /// Called once per fixed-size topic.
     fn visit<T: Topic>(&mut self)
     where
-        T::Payload: Sized + Copy + ZeroCopySend;
+        T::Payload: Sized + Copy + ZeroCopySend + crate::wire::WireLayout;
 }
 
 topics! {
     /// Liveness of every process; readiness for the launcher, deadlines for the supervisor.
     Heartbeats: "softjig/heartbeat" => Heartbeat, header (),
-        from [Planner, Trajgen, Vacuum, Grader, Supervisor, Simcell, Robot, Camera] to [Supervisor, Launcher],
+        from [Planner, Trajgen, Vacuum, Grader, Supervisor, Simcell, Robot, Camera, Recorder] to [Supervisor, Launcher],
         history 0, buffer 64, publishers 10, subscribers 6, DropOldest;
     /// "Report your status": one request, answered by every process.
     StatusRequests: "softjig/status/request" => StatusRequest, header (),
-        from [Supervisor, Launcher] to [Planner, Trajgen, Vacuum, Grader, Supervisor, Simcell, Robot, Camera],
+        from [Supervisor, Launcher] to [Planner, Trajgen, Vacuum, Grader, Supervisor, Simcell, Robot, Camera, Recorder],
         history 0, buffer 8, publishers 4, subscribers 10, DropOldest;
     /// The answers to [`StatusRequests`].
     StatusReports: "softjig/status/report" => StatusReport, header (),
-        from [Planner, Trajgen, Vacuum, Grader, Supervisor, Simcell, Robot, Camera] to [Supervisor, Launcher],
+        from [Planner, Trajgen, Vacuum, Grader, Supervisor, Simcell, Robot, Camera, Recorder] to [Supervisor, Launcher],
         history 0, buffer 32, publishers 10, subscribers 6, DropOldest;
     /// The supervisor asks for a cavity plan.
     PlanRequests: "softjig/plan/request" => PlanRequest, header (),

@@ -34,6 +34,7 @@ pub fn bin_dir() -> PathBuf {
         "simcell",
         "robot",
         "camera",
+        "recorder",
         "xtask",
     ] {
         assert!(

@@ -47,7 +47,7 @@ pub fn topics(instance: &str) -> Result<Vec<TopicRow>, String> {
     impl FixedTopicVisitor for Lister<'_> {
         fn visit<T: Topic>(&mut self)
         where
-            T::Payload: Sized + Copy + ZeroCopySend,
+            T::Payload: Sized + Copy + ZeroCopySend + softjig_shared::wire::WireLayout,
         {
             if self.live.iter().any(|l| l == T::INFO.name) {
                 let ports = ipc::ports::<T>(self.node).map_err(|e| e.to_string());
@@ -260,7 +260,7 @@ pub fn watch(
         impl FixedTopicVisitor for Echo<'_> {
             fn visit<T: Topic>(&mut self)
             where
-                T::Payload: Sized + Copy + ZeroCopySend,
+                T::Payload: Sized + Copy + ZeroCopySend + softjig_shared::wire::WireLayout,
             {
                 if T::INFO.name != self.info.name {
                     return;

@@ -23,7 +23,7 @@ use softjig_shared::telemetry::{self, Sink};
 use softjig_shared::topics::Heartbeats;
 use std::fs::File;
 use std::os::unix::process::{CommandExt, ExitStatusExt};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -309,6 +309,80 @@ pub fn with_supervisor_mode(topology: &Topology, mode: &str) -> Result<Topology,
     }
     args.extend(["--mode".to_string(), mode.to_string()]);
     sv.args = args;
+    Ok(t)
+}
+
+/// `topology` with the bag recorder added (`cargo xtask sim|cell --bag`): started first, and
+/// every other process after its first heartbeat, so the bag holds the run from its first
+/// message; not critical (a recorder that fails leaves the run going, short of its bag).
+pub fn with_recorder(
+    topology: &Topology,
+    bag: &Path,
+    clouds: softjig_shared::bag::CloudPolicy,
+) -> Result<Topology, String> {
+    if topology.processes.iter().any(|p| p.name == "recorder") {
+        return Err(format!(
+            "topology {} already runs a recorder: drop --bag, or the recorder process",
+            topology.name
+        ));
+    }
+    let mut t = topology.clone();
+    for p in &mut t.processes {
+        p.after.push("recorder".into());
+    }
+    t.processes.insert(
+        0,
+        ProcessConfig {
+            name: "recorder".into(),
+            args: vec![
+                "--bag".into(),
+                bag.display().to_string(),
+                "--clouds".into(),
+                clouds.to_string(),
+            ],
+            env: Default::default(),
+            after: Vec::new(),
+            critical: false,
+            ends_run: false,
+            restart: Default::default(),
+            realtime: Default::default(),
+        },
+    );
+    Ok(t)
+}
+
+/// The replay topology of `topology` (`cargo xtask replay`): only the processes `only` (as
+/// the topology configures them, waiting on nothing outside the replay), then the player
+/// (`recorder play`, critical, ends the run) with `play_args`, started once they are ready.
+pub fn replay_topology(
+    topology: &Topology,
+    only: &[String],
+    play_args: Vec<String>,
+) -> Result<Topology, String> {
+    let mut t = topology.clone();
+    for name in only {
+        if !t.processes.iter().any(|p| &p.name == name) {
+            return Err(format!(
+                "--only {name}: topology {} has no such process",
+                topology.name
+            ));
+        }
+    }
+    t.processes.retain(|p| only.contains(&p.name));
+    for p in &mut t.processes {
+        p.after.retain(|a| only.contains(a));
+        p.ends_run = false;
+    }
+    t.processes.push(ProcessConfig {
+        name: "recorder".into(),
+        args: play_args,
+        env: Default::default(),
+        after: only.to_vec(),
+        critical: true,
+        ends_run: true,
+        restart: Default::default(),
+        realtime: Default::default(),
+    });
     Ok(t)
 }
 

@@ -70,6 +70,17 @@ enum Task {
         #[command(subcommand)]
         what: Option<TopicsWhat>,
     },
+    /// MCAP bags (`sim|cell --bag`): `info BAG` prints topics, counts, rates, duration and size
+    /// (also of a bag whose recorder was killed).
+    Bag {
+        #[command(subcommand)]
+        what: BagWhat,
+    },
+    /// Replay a bag through live services: the grader and/or the planner get the topics they
+    /// consumed, as recorded; what they publish is compared with the bag (exit 0 identical,
+    /// 1 with each difference by field). Runs them with the topology's config (change it to
+    /// re-grade with new settings).
+    Replay(ReplayArgs),
     /// The nodes of a running instance: name, pid, alive or dead.
     Nodes {
         #[command(flatten)]
@@ -95,6 +106,48 @@ enum Task {
         /// The topology.
         #[arg(long, default_value = "cell")]
         topology: String,
+    },
+}
+
+#[derive(Debug, Args)]
+struct ReplayArgs {
+    /// The bag (`sim|cell --bag`).
+    bag: PathBuf,
+    /// The services to run live: grader, planner, or both.
+    #[arg(long, default_value = "grader,planner")]
+    only: String,
+    /// max (as fast as they answer, in lock-step) or a factor of the recorded pace (1).
+    #[arg(long, default_value = "max")]
+    speed: String,
+    /// Also write what they published into this bag.
+    #[arg(long, value_name = "OUT.mcap")]
+    bag_out: Option<PathBuf>,
+    /// Write the comparison as JSON here (default: target/replay/<bag name>.json).
+    #[arg(long, value_name = "FILE")]
+    report: Option<PathBuf>,
+    /// The topology whose processes and configs run (default: config/topologies/sim.toml).
+    #[arg(long, value_name = "FILE")]
+    topology: Option<PathBuf>,
+    /// A cell config instead of the topology's (a changed grader setting, say).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// The iceoryx2 instance (default: `replay`).
+    #[arg(long, value_name = "NAME", default_value = "replay")]
+    instance: String,
+    /// Write each process's output to DIR/<name>.log.
+    #[arg(long, value_name = "DIR")]
+    log_dir: Option<PathBuf>,
+}
+
+#[derive(Debug, Subcommand)]
+enum BagWhat {
+    /// Topics, message counts, rates, duration and size (`recorder info`).
+    Info {
+        /// The bag.
+        bag: PathBuf,
+        /// As JSON.
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -258,6 +311,18 @@ struct RunArgs {
     /// that every process streams to).
     #[arg(long, value_name = "PATH.rrd", conflicts_with = "rerun")]
     record: Option<PathBuf>,
+    /// Record every topic into an MCAP bag (the recorder process; `cargo xtask bag info BAG`).
+    #[arg(long, value_name = "PATH.mcap")]
+    bag: Option<PathBuf>,
+    /// Which point clouds the bag keeps: graded (those a grade can have used, and one a
+    /// second), all, off, or a rate in Hz (5, 5_hz).
+    #[arg(
+        long,
+        value_name = "POLICY",
+        default_value = "graded",
+        requires = "bag"
+    )]
+    bag_clouds: softjig_shared::bag::CloudPolicy,
 }
 
 /// Which running instance to look into.
@@ -380,7 +445,11 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     if matches!(
         cli.task,
-        Task::Report { .. } | Task::Topics { .. } | Task::Nodes { .. } | Task::Config { .. }
+        Task::Report { .. }
+            | Task::Topics { .. }
+            | Task::Nodes { .. }
+            | Task::Config { .. }
+            | Task::Bag { .. }
     ) {
         softjig_shared::service::quiet_broken_pipe();
     }
@@ -426,6 +495,27 @@ fn main() -> ExitCode {
             .map_err(Failure::Input),
         Task::Soak(args) => soak(args),
         Task::Topics { what } => topics(what),
+        Task::Bag {
+            what: BagWhat::Info { bag, json },
+        } => {
+            // The reader is the recorder's (xtask links no MCAP code); its exit status is kept.
+            let mut cmd = Command::new(paths::bin_dir(false).join("recorder"));
+            cmd.arg("info").arg(&bag);
+            if json {
+                cmd.arg("--json");
+            }
+            build_services(false).map_err(Failure::from).and_then(|()| {
+                let status = cmd
+                    .status()
+                    .map_err(|e| Failure::Runtime(format!("recorder: {e}")))?;
+                match status.code() {
+                    Some(0) => Ok(()),
+                    Some(2) => Err(Failure::Input(format!("bag info {}", bag.display()))),
+                    _ => Err(Failure::Runtime(format!("bag info {}", bag.display()))),
+                }
+            })
+        }
+        Task::Replay(args) => replay(args),
         Task::Nodes { instance } => instance.name().and_then(|i| {
             print!("{}", xtask::inspect::nodes_table(&i)?);
             Ok(())
@@ -554,6 +644,70 @@ fn build_services(release: bool) -> Result<(), String> {
     run_step("building the services", &mut cmd)
 }
 
+/// `cargo xtask replay`: the chosen services and the player, on a fresh instance.
+fn replay(args: ReplayArgs) -> Result<(), Failure> {
+    let file = args.topology.unwrap_or_else(|| paths::topology_file("sim"));
+    let (topology, _, _) =
+        launch::preflight(&file, args.config.as_deref()).map_err(Failure::Input)?;
+    let bag = std::path::absolute(&args.bag).map_err(|e| format!("{}: {e}", args.bag.display()))?;
+    if !bag.is_file() {
+        return Err(Failure::Input(format!("{}: no such bag", bag.display())));
+    }
+    let only: Vec<String> = softjig_shared::bag::parse_only(&args.only)
+        .map_err(Failure::Input)?
+        .iter()
+        .map(|s| s.name().to_string())
+        .collect();
+    args.speed
+        .parse::<softjig_shared::bag::Speed>()
+        .map_err(Failure::Input)?;
+    let report = args.report.unwrap_or_else(|| {
+        let stem = bag.file_stem().unwrap_or_default().to_string_lossy();
+        paths::target_dir().join(format!("replay/{stem}.json"))
+    });
+    let report = std::path::absolute(&report).map_err(|e| format!("{}: {e}", report.display()))?;
+    if let Some(dir) = report.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
+    let mut play = vec![
+        "play".to_string(),
+        bag.display().to_string(),
+        "--only".into(),
+        args.only.clone(),
+        "--speed".into(),
+        args.speed.clone(),
+        "--report".into(),
+        report.display().to_string(),
+    ];
+    if let Some(out) = &args.bag_out {
+        let out = std::path::absolute(out).map_err(|e| format!("{}: {e}", out.display()))?;
+        play.extend(["--bag-out".to_string(), out.display().to_string()]);
+    }
+    let topology = launch::replay_topology(&topology, &only, play).map_err(Failure::Input)?;
+    build_services(false)?;
+    let stop = ctrl_c_stop()?;
+    let opts = LaunchOptions {
+        bin_dir: paths::bin_dir(false),
+        instance: Some(args.instance),
+        log_dir: args.log_dir,
+        env: Vec::new(),
+        cell_config: args.config,
+        rerun: softjig_shared::telemetry::Sink::Off,
+    };
+    let outcome = launch::launch(&topology, &opts, &stop, &mut |e| {
+        println!("{}", launch::describe(e))
+    })
+    .map_err(|e| e.to_string())?;
+    println!("[replay] the comparison: {}", report.display());
+    if outcome.success() {
+        Ok(())
+    } else {
+        Err(Failure::Runtime(outcome.failure.unwrap_or_else(|| {
+            "the replay differs from the bag".into()
+        })))
+    }
+}
+
 fn calibrate(args: CalibrateArgs) -> Result<(), Failure> {
     let file = args
         .topology
@@ -622,6 +776,14 @@ fn run_topology(default: &str, args: RunArgs) -> Result<(), Failure> {
     // Every config is checked before any process starts: a bad file stops the launch here.
     let (topology, _, catalog) = launch::preflight(&file, None).map_err(Failure::Input)?;
     catalog.select(&args.parts).map_err(Failure::Input)?;
+    let topology = match &args.bag {
+        Some(bag) => {
+            let bag = std::path::absolute(bag).map_err(|e| format!("{}: {e}", bag.display()))?;
+            println!("[launcher] recording every topic to {}", bag.display());
+            launch::with_recorder(&topology, &bag, args.bag_clouds).map_err(Failure::Input)?
+        }
+        None => topology,
+    };
     if args.cycles == 0 {
         return Err(Failure::Input("--cycles 0: at least one cycle".into()));
     }

@@ -36,6 +36,7 @@ pub fn cavity_grade(
     let limit_m = g.cavity_rmse_limit_mm * 1e-3;
     let invalid = |reason: String| CavityGrade {
         request_id,
+        cloud_seq: 0,
         outcome: GradeOutcome::Invalid,
         transformation: Pose::identity(FrameId::Jig),
         fitness: 0.0,
@@ -79,6 +80,7 @@ pub fn cavity_grade(
     let pass = r.inlier_rmse <= limit_m && r.fitness >= g.cavity_min_fitness && offset_ok;
     CavityGrade {
         request_id,
+        cloud_seq: 0,
         outcome: if pass {
             GradeOutcome::Pass
         } else {
@@ -109,6 +111,7 @@ pub fn cavity_grade(
 fn invalid_placement(request_id: u64, planned: Pose, reason: &str) -> PlacementGrade {
     PlacementGrade {
         request_id,
+        cloud_seq: 0,
         outcome: GradeOutcome::Invalid,
         estimated: Pose::identity(FrameId::Jig),
         planned,
@@ -184,6 +187,7 @@ pub fn placement_grade(
         && p.angle_error <= g.placement_angle_deg.to_radians();
     let grade = PlacementGrade {
         request_id,
+        cloud_seq: 0,
         outcome: if pass {
             GradeOutcome::Pass
         } else {
@@ -300,6 +304,17 @@ pub enum Graded {
     Sighting(Sighting),
 }
 
+impl Graded {
+    /// Names the cloud it was measured on.
+    pub fn set_cloud_seq(&mut self, seq: u64) {
+        match self {
+            Graded::Cavity(g) => g.cloud_seq = seq,
+            Graded::Placement(g) => g.cloud_seq = seq,
+            Graded::Sighting(g) => g.cloud_seq = seq,
+        }
+    }
+}
+
 /// A calibration sighting of `r` (its `expected` already in the camera frame) in `observed`
 /// (camera frame, cropped around it); pure, for the service and the tests.
 pub fn sighting(
@@ -319,6 +334,7 @@ pub fn sighting(
             let t = l.registration.transformation;
             Sighting {
                 request_id: r.request_id,
+                cloud_seq: 0,
                 kind: r.kind,
                 outcome: GradeOutcome::Pass,
                 estimated: isometry_to_pose(&t, FrameId::Camera),
@@ -336,6 +352,7 @@ pub fn sighting(
         }
         Err(why) => Sighting {
             request_id: r.request_id,
+            cloud_seq: 0,
             kind: r.kind,
             outcome: GradeOutcome::Invalid,
             estimated: r.expected,
@@ -372,6 +389,7 @@ impl GradeWorker {
                 Some(plan) => cavity_grade(&self.cell, &self.jig, plan, observed, r.request_id),
                 None => CavityGrade {
                     request_id: r.request_id,
+                    cloud_seq: 0,
                     outcome: GradeOutcome::Invalid,
                     transformation: Pose::identity(FrameId::Jig),
                     fitness: 0.0,
@@ -447,17 +465,17 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
         rec: telemetry::open(SERVICE, &args.rerun).map_err(RuntimeError::Service)?,
     };
     let over_jig = OverJig::new(&worker.jig);
-    type Job = (GradeRequest, Option<CavityPlan>, std::sync::Arc<Cloud>);
+    /// A request, its plan, the cloud and that cloud's `seq` (echoed in the grade).
+    type Job = (GradeRequest, Option<CavityPlan>, std::sync::Arc<Cloud>, u64);
     let (to_worker, jobs) = std::sync::mpsc::channel::<Job>();
     let (done, results) = std::sync::mpsc::channel::<Graded>();
     let thread = std::thread::Builder::new()
         .name("grader-worker".into())
         .spawn(move || {
-            for (r, plan, observed) in jobs {
-                if done
-                    .send(worker.grade(&r, plan.as_ref(), &observed))
-                    .is_err()
-                {
+            for (r, plan, observed, seq) in jobs {
+                let mut graded = worker.grade(&r, plan.as_ref(), &observed);
+                graded.set_cloud_seq(seq);
+                if done.send(graded).is_err() {
                     break;
                 }
             }
@@ -491,7 +509,10 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
                 latest_plans.remove(0);
             }
         }
-        if id.has_event_from(&req_guard) {
+        // Requests first, whichever event woke us: a request sent before a cloud is pending
+        // when that cloud is taken, so the frame graded is the first one sent after the request
+        // (what a replay of a bag relies on to feed the same frame).
+        if id.has_event_from(&req_guard) || id.has_event_from(&cloud_guard) {
             requests.clear_events();
             while let Some(r) = requests.take()? {
                 pending.push(r);
@@ -541,7 +562,7 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
                 drop(sample);
                 for (r, crop) in sightings {
                     to_worker
-                        .send((r, None, crop))
+                        .send((r, None, crop, header.seq))
                         .map_err(|_| RuntimeError::Service("the grading thread stopped".into()))?;
                 }
                 for r in pending.drain(..) {
@@ -550,7 +571,7 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
                         .find(|p| p.request_id == r.plan_request_id)
                         .copied();
                     to_worker
-                        .send((r, plan, observed.clone()))
+                        .send((r, plan, observed.clone(), header.seq))
                         .map_err(|_| RuntimeError::Service("the grading thread stopped".into()))?;
                 }
             }

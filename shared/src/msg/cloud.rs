@@ -5,6 +5,7 @@
 //! 848x480 depth frame, 4.9 MB), so a cropped cloud costs only what it holds.
 
 use super::{FrameId, Pose};
+use crate::wire::WireLayout;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Width of a full depth frame, pixels (Intel RealSense D455 at 848x480).
@@ -17,7 +18,7 @@ pub const MAX_CLOUD_POINTS: usize = (DEPTH_WIDTH * DEPTH_HEIGHT) as usize;
 /// One 3-D point, in the frame the header names, m. f32 keeps a full frame at 4.9 MB; its
 /// resolution (~0.1 µm at 1 m) is far below the camera's noise.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, WireLayout, serde::Serialize)]
 pub struct CloudPoint {
     /// x, y, z in metres. A dropped pixel (no depth) is NaN.
     pub xyz_m: [f32; 3],
@@ -25,7 +26,7 @@ pub struct CloudPoint {
 
 /// Pinhole intrinsics of the depth image the cloud came from.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub struct CameraIntrinsics {
     /// Image width, pixels.
     pub width: u32,
@@ -43,7 +44,7 @@ pub struct CameraIntrinsics {
 
 /// The header of a cloud sample.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub struct CloudHeader {
     /// Exposure time, `CLOCK_MONOTONIC` ns.
     pub stamp_ns: u64,

@@ -1,10 +1,11 @@
 //! Types every message uses: frames, poses, bounded text and the names of the processes.
 
+use crate::wire::WireLayout;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// A named coordinate frame (REP-105 style). All frames are right-handed, z up, metres.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub enum FrameId {
     /// The cell's fixed frame: origin on the table under the jig centre, z up.
     World,
@@ -22,7 +23,7 @@ pub enum FrameId {
 
 /// A rigid pose: where `frame`'s child sits, expressed in `frame`.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub struct Pose {
     /// The frame the pose is expressed in.
     pub frame: FrameId,
@@ -108,6 +109,15 @@ impl<const N: usize> Text<N> {
     }
 }
 
+impl<const N: usize> WireLayout for Text<N> {
+    fn wire_type() -> crate::wire::WireType {
+        crate::wire::WireType::Text {
+            capacity: N,
+            size: core::mem::size_of::<Self>(),
+        }
+    }
+}
+
 impl<const N: usize> Default for Text<N> {
     fn default() -> Self {
         Self::empty()
@@ -134,7 +144,17 @@ pub type PartId = Text<32>;
 /// The processes of a cell. Their names are the iceoryx2 node names and the binary names.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, ZeroCopySend, serde::Serialize,
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    PartialOrd,
+    Ord,
+    ZeroCopySend,
+    WireLayout,
+    serde::Serialize,
 )]
 pub enum ServiceId {
     /// Plans the cavity depth D*, the SPP/DDP and the regrasp.
@@ -154,6 +174,8 @@ pub enum ServiceId {
     Robot,
     /// The camera bridge: a RealSense depth camera's frames (live or a recording) as clouds.
     Camera,
+    /// The bag recorder (optional in every topology): every topic into an MCAP file.
+    Recorder,
     /// `cargo xtask sim|cell`: starts, watches and stops the others.
     Launcher,
     /// `cargo xtask topics|nodes`: a read-only look into a running instance (never part of a
@@ -163,7 +185,8 @@ pub enum ServiceId {
 
 impl ServiceId {
     /// Every process that can appear in a topology, in the order a cell starts them.
-    pub const ALL: [ServiceId; 9] = [
+    pub const ALL: [ServiceId; 10] = [
+        ServiceId::Recorder,
         ServiceId::Simcell,
         ServiceId::Vacuum,
         ServiceId::Robot,
@@ -186,6 +209,7 @@ impl ServiceId {
             ServiceId::Simcell => "simcell",
             ServiceId::Robot => "robot",
             ServiceId::Camera => "camera",
+            ServiceId::Recorder => "recorder",
             ServiceId::Launcher => "launcher",
             ServiceId::Inspector => "inspect",
         }

@@ -1,11 +1,12 @@
 //! The camera grader's requests and results (the paper's Experiments 1 and 2).
 
 use super::{Pose, Reason};
+use crate::wire::WireLayout;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// What to grade.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub enum GradeKind {
     /// The stamped cavity against the planned one.
     Cavity,
@@ -19,7 +20,7 @@ pub enum GradeKind {
 
 /// Asks the grader to grade the next camera frame against the plan `plan_request_id`.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub struct GradeRequest {
     /// Echoed in the grade.
     pub request_id: u64,
@@ -34,7 +35,7 @@ pub struct GradeRequest {
 
 /// A grade's verdict.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub enum GradeOutcome {
     /// Within the configured limits.
     Pass,
@@ -46,10 +47,13 @@ pub enum GradeOutcome {
 
 /// The cavity grade: the observed cavity registered to the planned surface.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub struct CavityGrade {
     /// The request this answers.
     pub request_id: u64,
+    /// The `seq` of the cloud this was measured on (its [`CloudHeader`](super::CloudHeader)'s):
+    /// a replay feeds the same frame again; 0 when no cloud was used.
+    pub cloud_seq: u64,
     /// The verdict.
     pub outcome: GradeOutcome,
     /// The registration: the observed cloud onto the planned surface, jig frame.
@@ -68,10 +72,13 @@ pub struct CavityGrade {
 
 /// The placement grade: the dropped part's estimated pose against the planned SPP.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub struct PlacementGrade {
     /// The request this answers.
     pub request_id: u64,
+    /// The `seq` of the cloud this was measured on (its [`CloudHeader`](super::CloudHeader)'s):
+    /// a replay feeds the same frame again; 0 when no cloud was used.
+    pub cloud_seq: u64,
     /// The verdict.
     pub outcome: GradeOutcome,
     /// The part's estimated pose, jig frame.
@@ -93,10 +100,13 @@ pub struct PlacementGrade {
 /// A calibration sighting: the stamp or the jig located in one camera frame, in the camera's
 /// optical frame (so that a wrong camera pose in the config does not enter it).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub struct Sighting {
     /// The request this answers.
     pub request_id: u64,
+    /// The `seq` of the cloud this was measured on (its [`CloudHeader`](super::CloudHeader)'s):
+    /// a replay feeds the same frame again; 0 when no cloud was used.
+    pub cloud_seq: u64,
     /// Stamp or jig.
     pub kind: GradeKind,
     /// `Pass`: located; `Invalid`: not (`reason` says why: out of view, occluded, no fit).

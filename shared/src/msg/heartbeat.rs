@@ -1,11 +1,12 @@
 //! Liveness and the status round trip.
 
 use super::{Reason, ServiceId};
+use crate::wire::WireLayout;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Where a process is in its lifecycle (`configure` → `run` → `shutdown`).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub enum Lifecycle {
     /// Configured and serving.
     Running,
@@ -18,7 +19,7 @@ pub enum Lifecycle {
 /// Sent by every process at its configured heartbeat period. The launcher takes a process's first
 /// heartbeat as "ready"; the supervisor watches them with a deadline.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub struct Heartbeat {
     /// Who beats.
     pub service: ServiceId,
@@ -34,7 +35,7 @@ pub struct Heartbeat {
 
 /// A request that every process answers with a [`StatusReport`].
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub struct StatusRequest {
     /// Echoed in every report, so answers to an old request are told apart.
     pub request_id: u64,
@@ -46,7 +47,7 @@ pub struct StatusRequest {
 
 /// A process's answer to a [`StatusRequest`].
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub struct StatusReport {
     /// The request this answers.
     pub request_id: u64,

@@ -2,7 +2,8 @@
 //!
 //! Rules for everything in here, so that a sample can live in shared memory and be read by another
 //! process without a copy or a parse:
-//! * `#[repr(C)]` and `ZeroCopySend`; plain arrays, no `Vec`, `String`, `Box`, or references.
+//! * `#[repr(C)]`, `ZeroCopySend` and [`WireLayout`](crate::wire::WireLayout) (what a bag's
+//!   schema says of it); plain arrays, no `Vec`, `String`, `Box`, or references.
 //! * SI units on the wire (m, rad, s, kg, Pa; time in `CLOCK_MONOTONIC` ns), and each field's
 //!   doc says which. Field names carry the unit where it is not obvious (`_m`, `_pa`, `_ns`).
 //! * Every pose says in which [`FrameId`] it is expressed.

@@ -1,11 +1,12 @@
 //! Motion commands from the supervisor to the trajectory generator, and its status.
 
 use super::{Holding, Pose, Reason};
+use crate::wire::WireLayout;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// What the gripper does with a setpoint.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub enum GripperAction {
     /// Keep the current state.
     Keep,
@@ -17,7 +18,7 @@ pub enum GripperAction {
 
 /// A gripper command that travels with a motion or a setpoint.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub struct GripperCommand {
     /// Open, close or keep.
     pub action: GripperAction,
@@ -57,7 +58,7 @@ impl GripperCommand {
 
 /// The regrasp move a command belongs to (for status, logs and per-segment limits).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub enum Segment {
     /// Free move above the target.
     Approach,
@@ -77,7 +78,7 @@ pub enum Segment {
 
 /// What a motion command asks for.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub enum MotionKind {
     /// Move the TCP to `target` (re-targets from the current state when a motion is running).
     MoveTo,
@@ -87,7 +88,7 @@ pub enum MotionKind {
 
 /// A motion command from the supervisor.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub struct MotionCommand {
     /// Unique per command; the status names it.
     pub command_id: u64,
@@ -105,7 +106,7 @@ pub struct MotionCommand {
 
 /// Where the current motion is.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub enum MotionState {
     /// No command yet.
     Idle,
@@ -119,7 +120,7 @@ pub enum MotionState {
 
 /// Published by the trajectory generator at its status rate.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub struct MotionStatus {
     /// The command this reports on.
     pub command_id: u64,

@@ -1,11 +1,12 @@
 //! The planner's request and answer: the cavity plan (D*, C_f, SPP, DDP, the regrasp).
 
 use super::{PartId, Pose, Reason};
+use crate::wire::WireLayout;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Asks the planner for a cavity plan for one part.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub struct PlanRequest {
     /// Echoed in the plan.
     pub request_id: u64,
@@ -20,7 +21,7 @@ pub struct PlanRequest {
 
 /// Which test accepted the stable placement pose (the paper's two-stage criterion).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub enum StabilityTest {
     /// The gravity wrench lies inside the Ferrari–Canny wrench space.
     Wrench,
@@ -32,7 +33,7 @@ pub enum StabilityTest {
 
 /// A two-finger grasp: the TCP pose that closes on the part, and the opening.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub struct Grasp {
     /// The TCP pose at closing, in the frame it names.
     pub tcp: Pose,
@@ -42,7 +43,7 @@ pub struct Grasp {
 
 /// The planner's answer for one part: where and how deep to stamp, where to drop, how to regrasp.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub struct CavityPlan {
     /// The request this answers.
     pub request_id: u64,

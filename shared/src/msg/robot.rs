@@ -1,11 +1,12 @@
 //! The robot interface: setpoints from the trajectory generator, state from the robot (or twin).
 
 use super::{GripperCommand, Pose};
+use crate::wire::WireLayout;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// One control-cycle setpoint for the robot (1 kHz by default).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub struct RobotSetpoint {
     /// Counts cycles from trajgen's start.
     pub seq: u64,
@@ -23,7 +24,7 @@ pub struct RobotSetpoint {
 
 /// What the gripper holds, as the robot (or the twin) knows it.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub enum Holding {
     /// Nothing between the fingers.
     Nothing,
@@ -35,7 +36,7 @@ pub enum Holding {
 
 /// The robot's measured state.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub struct RobotState {
     /// Measurement time, `CLOCK_MONOTONIC` ns.
     pub stamp_ns: u64,

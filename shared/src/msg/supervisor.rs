@@ -1,11 +1,12 @@
 //! The supervisor's published state and the E-stop event.
 
 use super::{PartId, Reason};
+use crate::wire::WireLayout;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// The states of the regrasp cycle (see ARCHITECTURE.md for the transitions).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub enum CellState {
     /// Waiting for the services' first heartbeats.
     Startup,
@@ -53,7 +54,7 @@ pub enum CellState {
 
 /// Published on every transition.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub struct SupervisorState {
     /// Transition time, `CLOCK_MONOTONIC` ns.
     pub stamp_ns: u64,
@@ -71,7 +72,7 @@ pub struct SupervisorState {
 
 /// An emergency stop from any source. Engaged → the supervisor enters the safe state.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub struct EStop {
     /// Event time, `CLOCK_MONOTONIC` ns.
     pub stamp_ns: u64,

@@ -1,11 +1,12 @@
 //! The jig's pneumatics: commands to the vacuum driver and its state.
 
 use super::Reason;
+use crate::wire::WireLayout;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// What the supervisor asks of the jig.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub enum VacuumAction {
     /// Positive-pressure pulse of the configured length, then vent: restores the membrane's dome.
     Reset,
@@ -19,7 +20,7 @@ pub enum VacuumAction {
 
 /// A command to the vacuum driver.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub struct VacuumCommand {
     /// Unique per command; the state names the last one accepted.
     pub command_id: u64,
@@ -29,7 +30,7 @@ pub struct VacuumCommand {
 
 /// The driver's phase.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub enum VacuumPhase {
     /// Both valves closed, the jig at atmosphere.
     Vented,
@@ -47,7 +48,7 @@ pub enum VacuumPhase {
 
 /// Which supervision check fired.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub enum VacuumFault {
     /// No fault.
     None,
@@ -63,7 +64,7 @@ pub enum VacuumFault {
 
 /// Published by the vacuum driver at a fixed rate.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub struct VacuumState {
     /// Measurement time, `CLOCK_MONOTONIC` ns.
     pub stamp_ns: u64,

@@ -205,6 +205,7 @@ impl Fake {
                         let outcome = self.cavity.pop_front().unwrap_or(GradeOutcome::Pass);
                         events.push(Event::Cavity(CavityGrade {
                             request_id: g.request_id,
+                            cloud_seq: 0,
                             outcome,
                             transformation: Pose::identity(FrameId::Jig),
                             fitness: 0.9,
@@ -228,6 +229,7 @@ impl Fake {
                         };
                         events.push(Event::Sighting(Sighting {
                             request_id: g.request_id,
+                            cloud_seq: 0,
                             kind: g.kind,
                             outcome: if outcome {
                                 GradeOutcome::Pass
@@ -246,6 +248,7 @@ impl Fake {
                         let p = self.plan(0);
                         events.push(Event::Placement(PlacementGrade {
                             request_id: g.request_id,
+                            cloud_seq: 0,
                             outcome,
                             estimated: isometry_to_pose(
                                 &(self.placed * pose_to_isometry(&p.spp)),

@@ -1,0 +1,349 @@
+//! Reading a bag back: its topics, counts, rates and sizes (`cargo xtask bag info`), also of a
+//! bag whose recorder was killed (read up to its last complete chunk, and said so).
+
+use mcap::read::{MessageStream, Options};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// One channel of a bag.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct TopicSummary {
+    /// The channel's topic (the iceoryx2 service name).
+    pub topic: String,
+    /// Its schema's name (the payload type).
+    pub schema: String,
+    /// Its schema's encoding.
+    pub schema_encoding: String,
+    /// Its messages' encoding.
+    pub message_encoding: String,
+    /// Messages read.
+    pub messages: u64,
+    /// Bytes of message data (uncompressed).
+    pub bytes: u64,
+    /// First and last log time, `CLOCK_MONOTONIC` ns (0 when it has no message).
+    pub first_ns: u64,
+    /// The last log time.
+    pub last_ns: u64,
+}
+
+impl TopicSummary {
+    /// Messages per second between its first and last message (0 for fewer than two).
+    pub fn rate_hz(&self) -> f64 {
+        if self.messages < 2 || self.last_ns <= self.first_ns {
+            return 0.0;
+        }
+        (self.messages - 1) as f64 / ((self.last_ns - self.first_ns) as f64 * 1e-9)
+    }
+}
+
+/// What a bag holds.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct BagInfo {
+    /// The file.
+    pub path: PathBuf,
+    /// Its size on disk, bytes.
+    pub file_bytes: u64,
+    /// Why reading stopped before the end, for a bag that was not finished (its recorder was
+    /// killed, or its disk filled); `None` for a complete bag.
+    pub truncated: Option<String>,
+    /// The `softjig` metadata record.
+    pub metadata: BTreeMap<String, String>,
+    /// Every channel, in the order they were added (the topic table's).
+    pub topics: Vec<TopicSummary>,
+}
+
+impl BagInfo {
+    /// Messages in all channels.
+    pub fn messages(&self) -> u64 {
+        self.topics.iter().map(|t| t.messages).sum()
+    }
+
+    /// From the first message to the last, s.
+    pub fn duration_s(&self) -> f64 {
+        let first = self
+            .topics
+            .iter()
+            .filter(|t| t.messages > 0)
+            .map(|t| t.first_ns)
+            .min();
+        let last = self.topics.iter().map(|t| t.last_ns).max();
+        match (first, last) {
+            (Some(f), Some(l)) if l > f => (l - f) as f64 * 1e-9,
+            _ => 0.0,
+        }
+    }
+
+    /// The table `bag info` prints.
+    pub fn table(&self) -> String {
+        use std::fmt::Write as _;
+        let mut out = format!(
+            "{}: {} messages over {:.1} s, {:.1} MB on disk{}\n",
+            self.path.display(),
+            self.messages(),
+            self.duration_s(),
+            self.file_bytes as f64 / 1e6,
+            match &self.truncated {
+                Some(why) => format!(" (not finished: read up to the last complete chunk; {why})"),
+                None => String::new(),
+            }
+        );
+        let _ = writeln!(
+            out,
+            "{:<28} {:<16} {:>9} {:>10} {:>12}",
+            "topic", "type", "messages", "rate Hz", "MB (raw)"
+        );
+        for t in &self.topics {
+            let _ = writeln!(
+                out,
+                "{:<28} {:<16} {:>9} {:>10.1} {:>12.3}",
+                t.topic,
+                t.schema,
+                t.messages,
+                t.rate_hz(),
+                t.bytes as f64 / 1e6
+            );
+        }
+        out
+    }
+}
+
+/// One message read back.
+#[derive(Debug, Clone)]
+pub struct BagMessage {
+    /// Its channel's topic.
+    pub topic: String,
+    /// Its log time, ns.
+    pub log_ns: u64,
+    /// Its publish time, ns.
+    pub publish_ns: u64,
+    /// Its bytes.
+    pub data: Vec<u8>,
+}
+
+/// Reads every message of `path` in file order, calling `each` for each; stops at the end or
+/// at a truncated tail, whose error is returned as `Ok(Some(why))`.
+pub fn for_each_message(
+    path: &Path,
+    mut each: impl FnMut(&mcap::Message<'_>),
+) -> Result<Option<String>, String> {
+    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    if !bytes.starts_with(mcap::MAGIC) {
+        return Err(format!(
+            "{}: not an MCAP file (it does not start with the MCAP magic)",
+            path.display()
+        ));
+    }
+    let stream = MessageStream::new_with_options(&bytes, Options::IgnoreEndMagic.into())
+        .map_err(|e| format!("{}: not an MCAP file: {e}", path.display()))?;
+    for m in stream {
+        match m {
+            Ok(m) => each(&m),
+            Err(e) => return Ok(Some(e.to_string())),
+        }
+    }
+    // A complete file ends with its footer and magic.
+    Ok((!bytes.ends_with(mcap::MAGIC)).then(|| "no footer: the recorder did not finish".into()))
+}
+
+/// Reads `path`.
+pub fn read(path: &Path) -> Result<BagInfo, String> {
+    let file_bytes = std::fs::metadata(path)
+        .map_err(|e| format!("{}: {e}", path.display()))?
+        .len();
+    let mut topics: Vec<TopicSummary> = Vec::new();
+    let truncated = for_each_message(path, |m| {
+        let i = match topics.iter().position(|t| t.topic == m.channel.topic) {
+            Some(i) => i,
+            None => {
+                let (schema, schema_encoding) = m
+                    .channel
+                    .schema
+                    .as_ref()
+                    .map(|s| (s.name.clone(), s.encoding.clone()))
+                    .unwrap_or_default();
+                topics.push(TopicSummary {
+                    topic: m.channel.topic.clone(),
+                    schema,
+                    schema_encoding,
+                    message_encoding: m.channel.message_encoding.clone(),
+                    first_ns: m.log_time,
+                    ..TopicSummary::default()
+                });
+                topics.len() - 1
+            }
+        };
+        let t = &mut topics[i];
+        t.messages += 1;
+        t.bytes += m.data.len() as u64;
+        t.first_ns = t.first_ns.min(m.log_time);
+        t.last_ns = t.last_ns.max(m.log_time);
+    })?;
+    let metadata = read_metadata(path).unwrap_or_default();
+    // Channels with no message still belong in the table, with their schema.
+    for (topic, schema) in read_channels(path).unwrap_or_default() {
+        if !topics.iter().any(|t| t.topic == topic) {
+            topics.push(TopicSummary {
+                topic,
+                schema,
+                ..TopicSummary::default()
+            });
+        }
+    }
+    let order = |name: &str| {
+        softjig_shared::topics::TOPICS
+            .iter()
+            .position(|t| t.name == name)
+            .unwrap_or(usize::MAX)
+    };
+    topics.sort_by_key(|t| order(&t.topic));
+    Ok(BagInfo {
+        path: path.to_path_buf(),
+        file_bytes,
+        truncated,
+        metadata,
+        topics,
+    })
+}
+
+/// The records of the data section, up to the first error.
+fn records(path: &Path, mut each: impl FnMut(mcap::records::Record<'_>)) -> Result<(), String> {
+    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let reader = mcap::read::LinearReader::new_with_options(&bytes, Options::IgnoreEndMagic.into())
+        .map_err(|e| e.to_string())?;
+    for r in reader {
+        match r {
+            Ok(r) => each(r),
+            Err(_) => break,
+        }
+    }
+    Ok(())
+}
+
+fn read_metadata(path: &Path) -> Result<BTreeMap<String, String>, String> {
+    let mut out = BTreeMap::new();
+    records(path, |r| {
+        if let mcap::records::Record::Metadata(m) = r
+            && m.name == "softjig"
+        {
+            out = m.metadata;
+        }
+    })?;
+    Ok(out)
+}
+
+/// Every channel's topic and schema name (channels are written outside chunks too).
+fn read_channels(path: &Path) -> Result<Vec<(String, String)>, String> {
+    let mut schemas: BTreeMap<u16, String> = BTreeMap::new();
+    let mut out = Vec::new();
+    records(path, |r| match r {
+        mcap::records::Record::Schema { header, .. } => {
+            schemas.insert(header.id, header.name);
+        }
+        mcap::records::Record::Channel(c) => {
+            let name = schemas.get(&c.schema_id).cloned().unwrap_or_default();
+            if !out.iter().any(|(t, _): &(String, String)| *t == c.topic) {
+                out.push((c.topic, name));
+            }
+        }
+        _ => {}
+    })?;
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bag::BagWriter;
+    use softjig_shared::msg::{CellState, PartId, Reason, SupervisorState};
+    use softjig_shared::topics::{SupervisorStates, Topic, VacuumCommands};
+    use softjig_shared::wire::{self, WireLayout};
+
+    fn state(cycle: u32) -> SupervisorState {
+        SupervisorState {
+            stamp_ns: 1_000 + u64::from(cycle),
+            state: CellState::Press,
+            cycle,
+            part: PartId::new("a"),
+            attempt: 1,
+            reason: Reason::new("unit test"),
+        }
+    }
+
+    #[test]
+    fn a_finished_bag_reads_back_with_its_counts_and_an_unflushed_chunk_is_lost_not_garbled() {
+        let dir = std::env::temp_dir().join(format!("sj_bag_unit_{}", std::process::id()));
+        let path = dir.join("unit.mcap");
+        let meta = BTreeMap::from([("instance".to_string(), "unit".to_string())]);
+        let mut bag = BagWriter::create(&path, &meta).expect("create");
+        let layout = SupervisorState::wire_type();
+        let states = bag
+            .add_topic(&SupervisorStates::INFO, &layout)
+            .expect("add");
+        bag.add_topic(
+            &VacuumCommands::INFO,
+            &softjig_shared::msg::VacuumCommand::wire_type(),
+        )
+        .expect("add");
+        let mut data = Vec::new();
+        for c in 0..5 {
+            data.clear();
+            wire::encode_into(&state(c), &mut data);
+            bag.write(states, 10 + u64::from(c), 1_000 + u64::from(c), &data);
+        }
+        bag.flush(100);
+        // What a SIGKILL here would leave: five messages in a closed chunk, three in an open one.
+        for c in 5..8 {
+            data.clear();
+            wire::encode_into(&state(c), &mut data);
+            bag.write(states, 20 + u64::from(c), 0, &data);
+        }
+        let killed = dir.join("killed.mcap");
+        std::fs::copy(&path, &killed).expect("copy");
+        let stats = bag.finish().expect("finish");
+        assert_eq!(stats[0].messages, 8);
+
+        let full = read(&path).expect("read");
+        assert_eq!(full.truncated, None);
+        assert_eq!(
+            full.metadata.get("instance").map(String::as_str),
+            Some("unit")
+        );
+        let named = |i: &BagInfo, topic: &str| {
+            i.topics
+                .iter()
+                .find(|t| t.topic == topic)
+                .cloned()
+                .unwrap_or_else(|| panic!("no {topic}: {}", i.table()))
+        };
+        let t = named(&full, "softjig/supervisor/state");
+        assert_eq!(t.messages, 8);
+        assert_eq!(t.schema, "SupervisorState");
+        assert_eq!(t.bytes, 8 * core::mem::size_of::<SupervisorState>() as u64);
+        // The empty channel is listed too.
+        assert!(
+            full.topics
+                .iter()
+                .any(|t| t.topic == "softjig/vacuum/command" && t.messages == 0)
+        );
+        let mut decoded = Vec::new();
+        for_each_message(&path, |m| {
+            decoded.push(wire::decode(&layout, &m.data).expect("decode")["cycle"].clone());
+        })
+        .expect("read");
+        assert_eq!(decoded, (0..8).collect::<Vec<u32>>());
+
+        let cut = read(&killed).expect("read the killed bag");
+        assert!(cut.truncated.is_some(), "{}", cut.table());
+        assert_eq!(
+            named(&cut, "softjig/supervisor/state").messages,
+            5,
+            "{}",
+            cut.table()
+        );
+        assert!(read(&dir.join("missing.mcap")).is_err());
+        std::fs::write(dir.join("text.mcap"), "not a bag").expect("write");
+        let e = read(&dir.join("text.mcap")).expect_err("not MCAP");
+        assert!(e.contains("text.mcap"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

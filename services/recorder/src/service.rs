@@ -1,0 +1,481 @@
+//! The recorder process: every topic of the table, subscribed with its own buffers, into a bag.
+//!
+//! The main thread only takes samples and copies their bytes (padding zeroed); a writer thread
+//! compresses and writes them. Between the two is a queue bounded in bytes ([`QUEUE_BYTES`]): when
+//! the disk or the compressor falls behind, samples are dropped and counted, and no publisher
+//! ever waits for the recorder longer than the recorder takes to copy a sample out.
+
+use crate::bag::{BagWriter, ChannelStats};
+use crate::clouds::{CloudFilter, CloudPolicy};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::*;
+use softjig_shared::ipc::{self, Ipc, IpcError, Sub};
+use softjig_shared::msg::{CloudPoint, ServiceId};
+use softjig_shared::service::{CommonArgs, Runtime, RuntimeError, Shutdown};
+use softjig_shared::time::monotonic_ns;
+use softjig_shared::topics::{
+    CavityGrades, Clouds, FixedTopicVisitor, GradeRequests, PlacementGrades, Sightings, TOPICS,
+    Topic, TopicInfo, visit_fixed,
+};
+use softjig_shared::wire::{self, Encoder, WireLayout, WireType};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex, mpsc};
+
+/// This process.
+pub const SERVICE: ServiceId = ServiceId::Recorder;
+/// The most bytes waiting for the writer thread (about 13 full clouds).
+pub const QUEUE_BYTES: usize = 64 << 20;
+/// After SIGTERM, how long the writer keeps writing what is queued before it counts the rest
+/// as dropped and finishes the file: well inside the launcher's stop timeout, so that a
+/// recorder behind on a loaded host still finishes its bag instead of being killed.
+pub const SHUTDOWN_BUDGET_NS: u64 = 2_000_000_000;
+
+/// What to record, and where.
+#[derive(Debug, Clone)]
+pub struct Options {
+    /// The bag's path.
+    pub bag: PathBuf,
+    /// Which clouds.
+    pub clouds: CloudPolicy,
+}
+
+/// Counters the main thread keeps per channel and the writer thread merges into the bag's.
+#[derive(Debug, Default)]
+struct Counters {
+    dropped: AtomicU64,
+    skipped: AtomicU64,
+    full_buffers: AtomicU64,
+    missed: AtomicU64,
+}
+
+/// One sample on its way to the writer thread.
+struct Item {
+    channel: usize,
+    log_ns: u64,
+    publish_ns: u64,
+    data: Vec<u8>,
+}
+
+/// What the main thread shares with the writer thread.
+struct Queue {
+    tx: mpsc::Sender<Item>,
+    queued: Arc<AtomicUsize>,
+    counters: Arc<Vec<Counters>>,
+}
+
+impl Queue {
+    /// Hands `data` to the writer, or drops it (counted) when the queue is full. Only clouds
+    /// (`bulky`) count against [`QUEUE_BYTES`]: a writer behind on 4.9 MB frames must not cost
+    /// the small messages (a few hundred bytes each, bounded by the topics' rates).
+    fn push(&self, channel: usize, log_ns: u64, publish_ns: u64, data: Vec<u8>, bulky: bool) {
+        let len = data.len();
+        if bulky && self.queued.load(Ordering::Relaxed) + len > QUEUE_BYTES {
+            self.counters[channel]
+                .dropped
+                .fetch_add(1, Ordering::Relaxed);
+            return;
+        }
+        self.queued.fetch_add(len, Ordering::Relaxed);
+        let item = Item {
+            channel,
+            log_ns,
+            publish_ns,
+            data,
+        };
+        if self.tx.send(item).is_err() {
+            self.counters[channel]
+                .dropped
+                .fetch_add(1, Ordering::Relaxed);
+        }
+    }
+}
+
+/// What one drain pass shares between the topics: grade requests open a window for clouds.
+struct Pass<'a> {
+    queue: &'a Queue,
+    filter: &'a mut CloudFilter,
+    now_ns: u64,
+}
+
+/// A subscribed topic.
+trait Recorded {
+    fn listener(&self) -> &Listener<Ipc>;
+    /// Takes every pending sample.
+    fn drain(&self, pass: &mut Pass<'_>) -> Result<(), IpcError>;
+}
+
+/// A fixed-size topic.
+struct Fixed<T: Topic> {
+    sub: Sub<T>,
+    channel: usize,
+    encoder: Encoder,
+    stamp: Option<usize>,
+    request_id: Option<usize>,
+    buffer: usize,
+}
+
+fn u64_at(data: &[u8], offset: Option<usize>) -> Option<u64> {
+    let o = offset?;
+    Some(u64::from_le_bytes(data.get(o..o + 8)?.try_into().ok()?))
+}
+
+impl<T: Topic> Recorded for Fixed<T>
+where
+    T::Payload: Sized + Copy + ZeroCopySend + WireLayout,
+{
+    fn listener(&self) -> &Listener<Ipc> {
+        self.sub.listener()
+    }
+
+    fn drain(&self, pass: &mut Pass<'_>) -> Result<(), IpcError> {
+        self.sub.clear_events();
+        let mut taken = 0;
+        while let Some(value) = self.sub.take()? {
+            taken += 1;
+            let mut data = Vec::with_capacity(core::mem::size_of::<T::Payload>());
+            self.encoder.encode_into(&value, &mut data);
+            let name = T::INFO.name;
+            if let Some(id) = u64_at(&data, self.request_id) {
+                if name == GradeRequests::INFO.name {
+                    pass.filter.requested(id);
+                } else if [
+                    CavityGrades::INFO.name,
+                    PlacementGrades::INFO.name,
+                    Sightings::INFO.name,
+                ]
+                .contains(&name)
+                {
+                    pass.filter.answered(id);
+                }
+            }
+            let publish = u64_at(&data, self.stamp).unwrap_or(pass.now_ns);
+            pass.queue
+                .push(self.channel, pass.now_ns, publish, data, false);
+        }
+        if taken >= self.buffer {
+            pass.queue.counters[self.channel]
+                .full_buffers
+                .fetch_add(1, Ordering::Relaxed);
+        }
+        Ok(())
+    }
+}
+
+/// The cloud topic.
+struct CloudTopic {
+    sub: Sub<Clouds>,
+    channel: usize,
+    header: Encoder,
+    points: Encoder,
+    /// The last cloud's `seq` (a cell: drains take `&self`, the waitset holds the listeners).
+    last_seq: std::cell::Cell<Option<u64>>,
+}
+
+impl Recorded for CloudTopic {
+    fn listener(&self) -> &Listener<Ipc> {
+        self.sub.listener()
+    }
+
+    fn drain(&self, pass: &mut Pass<'_>) -> Result<(), IpcError> {
+        self.sub.clear_events();
+        let counters = &pass.queue.counters[self.channel];
+        while let Some(sample) = self.sub.take_cloud()? {
+            let header = *sample.user_header();
+            // A new camera (or a restart) numbers from 0 again: only forward gaps are misses.
+            if let Some(last) = self.last_seq.get()
+                && header.seq > last + 1
+            {
+                counters
+                    .missed
+                    .fetch_add(header.seq - last - 1, Ordering::Relaxed);
+            }
+            self.last_seq.set(Some(header.seq));
+            if !pass.filter.keep(pass.now_ns) {
+                counters.skipped.fetch_add(1, Ordering::Relaxed);
+                continue;
+            }
+            let points: &[CloudPoint] = sample.payload();
+            let mut data = Vec::with_capacity(
+                core::mem::size_of_val(&header) + core::mem::size_of_val(points),
+            );
+            self.header.encode_into(&header, &mut data);
+            self.points.encode_slice_into(points, &mut data);
+            drop(sample);
+            pass.queue
+                .push(self.channel, pass.now_ns, header.stamp_ns, data, true);
+        }
+        Ok(())
+    }
+}
+
+/// Opens a subscriber for every fixed-size topic and registers its channel.
+struct Opener<'a> {
+    node: &'a iceoryx2::node::Node<Ipc>,
+    bag: &'a mut BagWriter,
+    out: Vec<Box<dyn Recorded>>,
+    error: Option<RuntimeError>,
+}
+
+impl FixedTopicVisitor for Opener<'_> {
+    fn visit<T: Topic>(&mut self)
+    where
+        T::Payload: Sized + Copy + ZeroCopySend + WireLayout,
+    {
+        if self.error.is_some() {
+            return;
+        }
+        let layout = T::Payload::wire_type();
+        let opened = Sub::<T>::open(self.node)
+            .map_err(RuntimeError::from)
+            .and_then(|sub| {
+                let channel = self
+                    .bag
+                    .add_topic(&T::INFO, &layout)
+                    .map_err(|e| RuntimeError::Service(e.to_string()))?;
+                Ok(Fixed::<T> {
+                    sub,
+                    channel,
+                    encoder: Encoder::of::<T::Payload>(),
+                    stamp: layout.u64_field("stamp_ns"),
+                    request_id: layout.u64_field("request_id"),
+                    buffer: T::INFO.qos.buffer,
+                })
+            });
+        match opened {
+            Ok(f) => self.out.push(Box::new(f)),
+            Err(e) => self.error = Some(e),
+        }
+    }
+}
+
+/// The metadata record of a bag.
+fn metadata(rt: &Runtime, opts: &Options) -> BTreeMap<String, String> {
+    BTreeMap::from([
+        ("instance".into(), rt.instance.clone()),
+        ("topology".into(), rt.topology.name.clone()),
+        (
+            "started_unix_s".into(),
+            softjig_shared::time::unix_secs().to_string(),
+        ),
+        ("started_monotonic_ns".into(), monotonic_ns().to_string()),
+        ("clouds".into(), opts.clouds.to_string()),
+        ("softjig_version".into(), env!("CARGO_PKG_VERSION").into()),
+        (
+            "times".into(),
+            "log_time: when the recorder took the sample; publish_time: the message's stamp_ns \
+             (else the log time); both CLOCK_MONOTONIC ns"
+                .into(),
+        ),
+    ])
+}
+
+/// configure → record until SIGINT/SIGTERM → finish the bag.
+pub fn run(args: &CommonArgs, opts: &Options) -> Result<Shutdown, RuntimeError> {
+    let rt = Runtime::configure(SERVICE, args)?;
+    let mut bag = BagWriter::create(&opts.bag, &metadata(&rt, opts))
+        .map_err(|e| RuntimeError::Service(format!("cannot open the bag: {e}")))?;
+    let mut opener = Opener {
+        node: &rt.node,
+        bag: &mut bag,
+        out: Vec::new(),
+        error: None,
+    };
+    visit_fixed(&mut opener);
+    let Opener { mut out, error, .. } = opener;
+    if let Some(e) = error {
+        return Err(e);
+    }
+    // The cloud topic last: a grade request taken in the same pass opens the window first.
+    let cloud_channel = bag
+        .add_topic(&Clouds::INFO, &wire::cloud_layout())
+        .map_err(|e| RuntimeError::Service(e.to_string()))?;
+    out.push(Box::new(CloudTopic {
+        sub: Sub::<Clouds>::open(&rt.node)?,
+        channel: cloud_channel,
+        header: Encoder::of::<softjig_shared::msg::CloudHeader>(),
+        points: Encoder::of::<CloudPoint>(),
+        last_seq: std::cell::Cell::new(None),
+    }));
+    debug_assert_eq!(out.len(), TOPICS.len());
+
+    let counters: Arc<Vec<Counters>> =
+        Arc::new((0..out.len()).map(|_| Counters::default()).collect());
+    let queued = Arc::new(AtomicUsize::new(0));
+    let status = Arc::new(Mutex::new(String::new()));
+    let stopped_at = Arc::new(AtomicU64::new(0));
+    let (tx, rx) = mpsc::channel::<Item>();
+    let writer = {
+        let (counters, queued, status, stopped_at) = (
+            counters.clone(),
+            queued.clone(),
+            status.clone(),
+            stopped_at.clone(),
+        );
+        std::thread::Builder::new()
+            .name("bag-writer".into())
+            .spawn(move || write_loop(bag, &rx, &counters, &queued, &status, &stopped_at))
+            .map_err(|e| RuntimeError::Service(format!("writer thread: {e}")))?
+    };
+    let queue = Queue {
+        tx,
+        queued,
+        counters,
+    };
+    rt.set_detail(&format!("recording {} topics", out.len()));
+
+    let waitset = WaitSetBuilder::new()
+        .create::<Ipc>()
+        .map_err(ipc::waitset_error)?;
+    let live = rt.attach(&waitset)?;
+    let guards = out
+        .iter()
+        .map(|r| waitset.attach_notification(r.listener()))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(ipc::waitset_error)?;
+    let mut filter = CloudFilter::new(opts.clouds);
+    let result = match live.start()? {
+        Some(how) => Ok(how),
+        None => ipc::process(&waitset, |id| {
+            live.handle(&id)?;
+            if live.is_beat(&id) {
+                if let Ok(s) = status.lock() {
+                    rt.set_detail(&s);
+                }
+                return Ok::<_, RuntimeError>(true);
+            }
+            let mut pass = Pass {
+                queue: &queue,
+                filter: &mut filter,
+                now_ns: monotonic_ns(),
+            };
+            for r in &out {
+                r.drain(&mut pass)?;
+            }
+            Ok(true)
+        })
+        .map(Shutdown::from),
+    };
+    // What arrived before the stop is still recorded: a last pass over every topic.
+    let mut pass = Pass {
+        queue: &queue,
+        filter: &mut filter,
+        now_ns: monotonic_ns(),
+    };
+    for r in &out {
+        if let Err(e) = r.drain(&mut pass) {
+            tracing::warn!("the last pass: {e}");
+        }
+    }
+    drop(guards);
+    stopped_at.store(monotonic_ns(), Ordering::Relaxed);
+    drop(queue);
+    let finished = writer
+        .join()
+        .map_err(|_| RuntimeError::Service("the writer thread panicked".into()))?;
+    match finished {
+        Ok(stats) => report(&opts.bag, &stats),
+        Err(e) => tracing::error!("the bag is short: {e}"),
+    }
+    result
+}
+
+/// The writer thread: writes what comes, then merges the counters and finishes the bag.
+fn write_loop(
+    mut bag: BagWriter,
+    rx: &mpsc::Receiver<Item>,
+    counters: &[Counters],
+    queued: &AtomicUsize,
+    status: &Mutex<String>,
+    stopped_at: &AtomicU64,
+) -> Result<Vec<ChannelStats>, String> {
+    let mut last_status = 0u64;
+    for item in rx {
+        let stop = stopped_at.load(Ordering::Relaxed);
+        if stop != 0 && monotonic_ns() > stop + SHUTDOWN_BUDGET_NS {
+            counters[item.channel]
+                .dropped
+                .fetch_add(1, Ordering::Relaxed);
+            continue;
+        }
+        bag.write(item.channel, item.log_ns, item.publish_ns, &item.data);
+        queued.fetch_sub(item.data.len(), Ordering::Relaxed);
+        if item.log_ns >= last_status + 1_000_000_000 {
+            last_status = item.log_ns;
+            let written: u64 = bag.stats.iter().map(|s| s.messages).sum();
+            let dropped: u64 = counters
+                .iter()
+                .map(|c| c.dropped.load(Ordering::Relaxed))
+                .sum();
+            if let Ok(mut s) = status.lock() {
+                *s = match bag.error() {
+                    Some(e) => format!("bag failed ({e}): the run goes on unrecorded"),
+                    None => format!(
+                        "recording to {}: {written} messages, {dropped} dropped",
+                        bag.path().display()
+                    ),
+                };
+            }
+        }
+    }
+    bag.flush(monotonic_ns());
+    for (s, c) in bag.stats.iter_mut().zip(counters) {
+        s.dropped += c.dropped.load(Ordering::Relaxed);
+        s.skipped += c.skipped.load(Ordering::Relaxed);
+        s.full_buffers += c.full_buffers.load(Ordering::Relaxed);
+        s.missed += c.missed.load(Ordering::Relaxed);
+    }
+    bag.finish()
+}
+
+/// The closing summary in the recorder's log, one line per topic that saw anything.
+fn report(path: &std::path::Path, stats: &[ChannelStats]) {
+    let total: u64 = stats.iter().map(|s| s.messages).sum();
+    let dropped: u64 = stats.iter().map(|s| s.dropped).sum();
+    tracing::info!(
+        "bag {} closed: {total} messages, {dropped} dropped",
+        path.display()
+    );
+    for s in stats
+        .iter()
+        .filter(|s| s.messages + s.dropped + s.skipped + s.missed > 0)
+    {
+        tracing::info!(
+            "  {}: {} messages, {} bytes, {} dropped, {} skipped by policy, {} full buffers, {} missed",
+            s.topic,
+            s.messages,
+            s.bytes,
+            s.dropped,
+            s.skipped,
+            s.full_buffers,
+            s.missed
+        );
+    }
+}
+
+/// The topic row of a channel name (for readers).
+pub fn topic_info(name: &str) -> Option<&'static TopicInfo> {
+    TOPICS.iter().find(|t| t.name == name)
+}
+
+/// The layout of a topic by name: what a channel of this build's bags has as its schema.
+pub fn layout_of(name: &str) -> Option<WireType> {
+    struct Find<'a>(&'a str, Option<WireType>);
+    impl FixedTopicVisitor for Find<'_> {
+        fn visit<T: Topic>(&mut self)
+        where
+            T::Payload: Sized + Copy + ZeroCopySend + WireLayout,
+        {
+            if T::INFO.name == self.0 {
+                self.1 = Some(T::Payload::wire_type());
+            }
+        }
+    }
+    if name == Clouds::INFO.name {
+        return Some(wire::cloud_layout());
+    }
+    let mut f = Find(name, None);
+    visit_fixed(&mut f);
+    f.1
+}

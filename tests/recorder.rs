@@ -1,0 +1,344 @@
+//! Bags end to end: a sim run recorded to MCAP (every topic, its layout as the schema), read
+//! back by the recorder's `info` and by PyPI's `mcap` reader with no softjig code (counts and
+//! decoded messages agree with ours), replayed through the live grader and planner (plans and
+//! grades bit-identical; a changed grader limit named in each grade's diff); and a SIGKILLed
+//! recorder's bag read up to its last complete chunk.
+
+use softjig_recorder::info;
+use softjig_shared::topics::TOPICS;
+use softjig_shared::wire;
+use softjig_tests::{
+    InstanceGuard, TempDir, bin_dir, cell_config_with_port, free_port, launch_report,
+    sim_topology_with_cell, unique_instance, workspace_root,
+};
+use std::collections::BTreeMap;
+use std::path::Path;
+use xtask::launch::{self, LaunchOptions, StopHandle};
+
+/// `recorder info --json BAG`.
+fn bag_info(bag: &Path) -> serde_json::Value {
+    let out = std::process::Command::new(bin_dir().join("recorder"))
+        .arg("info")
+        .arg(bag)
+        .arg("--json")
+        .output()
+        .expect("recorder info");
+    assert!(
+        out.status.success(),
+        "recorder info: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("JSON")
+}
+
+fn count(info: &serde_json::Value, topic: &str) -> u64 {
+    info["topics"]
+        .as_array()
+        .and_then(|t| t.iter().find(|t| t["topic"] == topic))
+        .and_then(|t| t["messages"].as_u64())
+        .unwrap_or(0)
+}
+
+#[test]
+fn a_recorded_run_holds_every_topic_reads_in_python_and_replays_bit_identical_through_grader_and_planner()
+ {
+    let dir = TempDir::new("bag");
+    let instance = unique_instance("bag");
+    let cell = cell_config_with_port(&dir, free_port());
+    let cell_path = cell.clone();
+    let bag = dir.path().join("run.mcap");
+    let topology = softjig_shared::config::Topology::load(
+        &workspace_root().join("config/topologies/sim.toml"),
+    )
+    .expect("sim.toml");
+    let recording =
+        launch::with_recorder(&topology, &bag, softjig_shared::bag::CloudPolicy::Graded)
+            .expect("recorder");
+    assert_eq!(recording.processes[0].name, "recorder");
+    let opts = LaunchOptions {
+        bin_dir: bin_dir(),
+        instance: Some(instance.clone()),
+        log_dir: Some(dir.path().to_path_buf()),
+        env: vec![
+            ("SOFTJIG_LOG".into(), "info".into()),
+            ("SOFTJIG_PARTS".into(), "a".into()),
+            ("SOFTJIG_CYCLES".into(), "1".into()),
+            ("SOFTJIG_SEED".into(), "1".into()),
+            (
+                "SOFTJIG_RUN_DIR".into(),
+                dir.path().join("run").display().to_string(),
+            ),
+        ],
+        cell_config: Some(cell),
+        rerun: softjig_shared::telemetry::Sink::Off,
+    };
+    let outcome =
+        launch::launch(&recording, &opts, &StopHandle::new(), &mut |_| {}).expect("launch");
+    assert!(outcome.success(), "{}", launch_report(&dir, &outcome));
+    let recorder_log =
+        std::fs::read_to_string(dir.path().join("recorder.log")).expect("recorder.log");
+    assert!(
+        recorder_log.contains(" dropped") && recorder_log.contains("closed: "),
+        "{recorder_log}"
+    );
+
+    // Ours: a finished bag, every topic a channel, the cycle's traffic in it.
+    let ours = bag_info(&bag);
+    assert!(ours["truncated"].is_null(), "{ours}");
+    for t in TOPICS {
+        assert!(
+            ours["topics"]
+                .as_array()
+                .is_some_and(|a| a.iter().any(|c| c["topic"] == t.name)),
+            "{} has no channel: {ours}",
+            t.name
+        );
+    }
+    for topic in [
+        "softjig/heartbeat",
+        "softjig/plan/request",
+        "softjig/plan",
+        "softjig/motion/command",
+        "softjig/robot/setpoint",
+        "softjig/robot/state",
+        "softjig/vacuum/command",
+        "softjig/vacuum/state",
+        "softjig/grade/request",
+        "softjig/grade/cavity",
+        "softjig/grade/placement",
+        "softjig/supervisor/state",
+        "softjig/camera/cloud",
+    ] {
+        assert!(count(&ours, topic) > 0, "{topic}: nothing recorded: {ours}");
+    }
+    // Each grade request's frame is in the bag: at least as many clouds as requests.
+    assert!(count(&ours, "softjig/camera/cloud") >= count(&ours, "softjig/grade/request"));
+    // Nothing was dropped at the default settings.
+    assert!(recorder_log.contains(" 0 dropped"), "{recorder_log}");
+
+    // PyPI's reader: the same channels, schemas and counts; the small topics decode by the
+    // schema alone to what our decoder reads.
+    let python = workspace_root().join("target/venv/bin/python");
+    let out = std::process::Command::new(&python)
+        .arg(workspace_root().join("tests/support/mcap_read.py"))
+        .arg(&bag)
+        .output()
+        .unwrap_or_else(|e| panic!("{}: {e} (`cargo xtask test` installs it)", python.display()));
+    assert!(
+        out.status.success(),
+        "mcap_read.py: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let theirs: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    for t in TOPICS {
+        let c = &theirs["channels"][t.name];
+        assert_eq!(c["schema"], t.payload, "{}", t.name);
+        assert_eq!(c["schema_encoding"], wire::SCHEMA_ENCODING);
+        assert_eq!(c["message_encoding"], wire::MESSAGE_ENCODING);
+        assert_eq!(
+            c["statistics"].as_u64(),
+            Some(count(&ours, t.name)),
+            "{}",
+            t.name
+        );
+        assert_eq!(
+            c["iterated"].as_u64(),
+            Some(count(&ours, t.name)),
+            "{}",
+            t.name
+        );
+    }
+    let mut last: BTreeMap<String, Vec<u8>> = BTreeMap::new();
+    info::for_each_message(&bag, |m| {
+        last.insert(m.channel.topic.clone(), m.data.to_vec());
+    })
+    .expect("read");
+    let mut compared = 0;
+    for (topic, data) in &last {
+        if topic == "softjig/camera/cloud" {
+            continue;
+        }
+        let layout = softjig_recorder::service::layout_of(topic).expect("a topic of the table");
+        let ours = wire::decode(&layout, data).expect("decodes");
+        assert_eq!(theirs["last"][topic], ours, "{topic}");
+        compared += 1;
+    }
+    assert!(compared >= 12, "{compared} topics compared");
+    // The run ended Done, and the bag's last supervisor state says so.
+    assert_eq!(theirs["last"]["softjig/supervisor/state"]["state"], "Done");
+
+    // Replay through the grader and the planner, live: bit-identical plans and grades.
+    let report = replay(
+        &dir,
+        &topology,
+        &cell_path,
+        &bag,
+        "grader,planner",
+        "identical",
+    );
+    assert!(report.0, "{}", report.1);
+    let c: serde_json::Value = report.2;
+    assert!(
+        c["differences"].as_array().is_some_and(Vec::is_empty),
+        "{c}"
+    );
+    let compared = c["compared"].as_u64().unwrap_or(0);
+    let answers = count(&ours, "softjig/plan")
+        + count(&ours, "softjig/grade/cavity")
+        + count(&ours, "softjig/grade/placement");
+    assert!(
+        compared >= 3 && compared == answers,
+        "{compared} of {answers}: {c}"
+    );
+    assert_eq!(c["identical"].as_u64(), Some(compared));
+
+    // Re-grade with a changed limit: the grader alone, and each cavity grade names the field.
+    let text = std::fs::read_to_string(&cell_path).expect("cell");
+    let changed = dir.write(
+        "changed.toml",
+        &softjig_tests::with_keys(&text, &[("cavity_rmse_limit_mm", "3.0")]),
+    );
+    let report = replay(&dir, &topology, &changed, &bag, "grader", "changed");
+    assert!(!report.0, "a changed limit must differ: {}", report.1);
+    let diffs = report.2["differences"]
+        .as_array()
+        .cloned()
+        .unwrap_or_default();
+    assert!(!diffs.is_empty(), "{}", report.2);
+    for d in &diffs {
+        assert_eq!(d["topic"], "softjig/grade/cavity", "{d}");
+        assert!(
+            d["fields"].as_array().is_some_and(|f| f
+                .iter()
+                .any(|f| f.as_str().is_some_and(|f| f.starts_with("limit_m: ")))),
+            "{d}"
+        );
+    }
+}
+
+/// Replays `bag` through `only` with `cell` as the cell config: whether it succeeded, the
+/// launch's report, and the comparison's JSON.
+fn replay(
+    dir: &TempDir,
+    topology: &softjig_shared::config::Topology,
+    cell: &Path,
+    bag: &Path,
+    only: &str,
+    tag: &str,
+) -> (bool, String, serde_json::Value) {
+    let report = dir.path().join(format!("replay-{tag}.json"));
+    let names: Vec<String> = only.split(',').map(str::to_string).collect();
+    let play = vec![
+        "play".to_string(),
+        bag.display().to_string(),
+        "--only".into(),
+        only.into(),
+        "--speed".into(),
+        "max".into(),
+        "--report".into(),
+        report.display().to_string(),
+    ];
+    let t = launch::replay_topology(topology, &names, play).expect("replay topology");
+    let logs = TempDir::new(&format!("replay_{tag}"));
+    let opts = LaunchOptions {
+        bin_dir: bin_dir(),
+        instance: Some(unique_instance("replay")),
+        log_dir: Some(logs.path().to_path_buf()),
+        env: vec![("SOFTJIG_LOG".into(), "info".into())],
+        cell_config: Some(cell.to_path_buf()),
+        rerun: softjig_shared::telemetry::Sink::Off,
+    };
+    let outcome = launch::launch(&t, &opts, &StopHandle::new(), &mut |_| {}).expect("launch");
+    let json = std::fs::read_to_string(&report)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or(serde_json::Value::Null);
+    (outcome.success(), launch_report(&logs, &outcome), json)
+}
+
+#[test]
+fn a_killed_recorder_leaves_a_bag_that_reads_up_to_its_last_complete_chunk() {
+    use softjig_shared::ipc::{self, Pub};
+    use softjig_shared::msg::{CellState, PartId, Reason, SupervisorState};
+    use softjig_shared::topics::SupervisorStates;
+    let dir = TempDir::new("bag_kill");
+    let instance = unique_instance("bag_kill");
+    let _cleanup = InstanceGuard(instance.clone());
+    let cell = cell_config_with_port(&dir, free_port());
+    let topology = sim_topology_with_cell(&dir, &cell);
+    let bag = dir.path().join("killed.mcap");
+    let mut recorder = std::process::Command::new(bin_dir().join("recorder"))
+        .arg("--topology")
+        .arg(&topology)
+        .args(["--instance", &instance, "--clouds", "off"])
+        .arg("--bag")
+        .arg(&bag)
+        .env("SOFTJIG_LOG", "warn")
+        .spawn()
+        .expect("recorder");
+    let node = ipc::node(&instance, softjig_shared::ServiceId::Supervisor, false).expect("node");
+    let states = Pub::<SupervisorStates>::open(&node).expect("publisher");
+    // Wait until the recorder subscribes, then publish 20 states.
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    loop {
+        let (_, subscribers) = ipc::ports::<SupervisorStates>(&node).expect("ports");
+        if !subscribers.is_empty() {
+            states.update_connections().expect("connections");
+            break;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the recorder never subscribed"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    for cycle in 0..20 {
+        states
+            .send(SupervisorState {
+                stamp_ns: softjig_shared::time::monotonic_ns(),
+                state: CellState::Idle,
+                cycle,
+                part: PartId::new("a"),
+                attempt: 0,
+                reason: Reason::new("recorded before the kill"),
+            })
+            .expect("send");
+    }
+    // The recorder's own heartbeats keep it writing, and it closes a chunk every second: poll
+    // the unfinished file until all 20 are in a complete chunk.
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    loop {
+        let read = info::read(&bag).expect("an unfinished bag reads");
+        if read
+            .topics
+            .iter()
+            .any(|t| t.topic == "softjig/supervisor/state" && t.messages == 20)
+        {
+            break;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "never flushed: {}",
+            read.table()
+        );
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    // SIGKILL: no summary, no footer.
+    recorder.kill().expect("kill");
+    recorder.wait().expect("wait");
+    drop(states);
+    drop(node);
+    let _ = ipc::cleanup_dead_nodes(&instance);
+    let read = info::read(&bag).expect("a killed recorder's bag reads");
+    assert!(read.truncated.is_some(), "{}", read.table());
+    let states = read
+        .topics
+        .iter()
+        .find(|t| t.topic == "softjig/supervisor/state")
+        .expect("the channel");
+    assert_eq!(states.messages, 20, "{}", read.table());
+    assert!(read.table().contains("not finished"), "{}", read.table());
+    // The CLI says the same and exits 0.
+    let out = bag_info(&bag);
+    assert!(out["truncated"].is_string(), "{out}");
+}
