@@ -967,8 +967,14 @@ fn test() -> Result<(), String> {
             "warnings",
         ]),
     )?;
-    // The end-to-end tests launch the real service binaries, and talk to peers from PyPI.
-    build_services(false)?;
+    // The end-to-end tests launch the real service binaries, and talk to peers from PyPI. The
+    // binaries are built with the tests in one build: `cargo test` turns the dev-dependencies'
+    // features on, and a `build --bins` without them resolves other features for the shared
+    // dependencies (rerun and arrow among them), which `cargo test` then compiled a second time.
+    run_step(
+        "building the services and the tests",
+        cargo().args(["build", "--workspace", "--bins", "--tests"]),
+    )?;
     python_venv()?;
     run_step("cargo test", cargo().args(["test", "--workspace"]))
 }
