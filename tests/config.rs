@@ -348,6 +348,7 @@ fn every_binary_takes_the_shared_flags_and_its_offline_commands_honour_config() 
         "robot",
         "camera",
         "simcell",
+        "recorder",
     ];
     for bin in bins {
         let out = std::process::Command::new(softjig_tests::bin_dir().join(bin))
@@ -401,6 +402,8 @@ fn every_binary_takes_the_shared_flags_and_its_offline_commands_honour_config() 
             "grader",
             &["sample-cavity", "--depth-mm", "20", "--out", "x.ply"][..],
         ),
+        ("recorder", &["info", "x.mcap"][..]),
+        ("recorder", &["rerun", "x.mcap", "x.rrd"][..]),
     ] {
         let err = run(bin, args);
         assert!(

@@ -1,6 +1,6 @@
 //! Bags end to end: a sim run recorded to MCAP (every topic, its layout as the schema), read
 //! back by the recorder's `info` and by PyPI's `mcap` reader with no softjig code (counts and
-//! decoded messages agree with ours), replayed through the live grader and planner (plans and
+//! decoded messages agree with ours), converted to a rerun recording, replayed through the live grader and planner (plans and
 //! grades bit-identical; a changed grader limit named in each grade's diff); and a SIGKILLed
 //! recorder's bag read up to its last complete chunk.
 
@@ -51,9 +51,13 @@ fn a_recorded_run_holds_every_topic_reads_in_python_and_replays_bit_identical_th
         &workspace_root().join("config/topologies/sim.toml"),
     )
     .expect("sim.toml");
-    let recording =
-        launch::with_recorder(&topology, &bag, softjig_shared::bag::CloudPolicy::Graded)
-            .expect("recorder");
+    let recording = launch::with_recorder(
+        &topology,
+        &bag,
+        softjig_shared::bag::CloudPolicy::Graded,
+        None,
+    )
+    .expect("recorder");
     assert_eq!(recording.processes[0].name, "recorder");
     let opts = LaunchOptions {
         bin_dir: bin_dir(),
@@ -166,6 +170,34 @@ fn a_recorded_run_holds_every_topic_reads_in_python_and_replays_bit_identical_th
     assert!(compared >= 12, "{compared} topics compared");
     // The run ended Done, and the bag's last supervisor state says so.
     assert_eq!(theirs["last"]["softjig/supervisor/state"]["state"], "Done");
+
+    // The bag as a rerun recording, read back by rerun-sdk: one row per state, per pressure
+    // reading, per cloud, on the live run's entity paths.
+    let rrd = dir.path().join("run.rrd");
+    let out = std::process::Command::new(bin_dir().join("recorder"))
+        .arg("rerun")
+        .arg(&bag)
+        .arg(&rrd)
+        .output()
+        .expect("recorder rerun");
+    assert!(
+        out.status.success(),
+        "recorder rerun: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rrd = softjig_tests::rrd_rows(&rrd);
+    for (entity, topic) in [
+        ("/supervisor/state", "softjig/supervisor/state"),
+        ("/plots/vacuum/pressure", "softjig/vacuum/state"),
+        ("/camera/cloud", "softjig/camera/cloud"),
+        ("/world/robot/tcp", "softjig/robot/state"),
+    ] {
+        assert_eq!(
+            rrd["entities"][entity]["rows"].as_u64(),
+            Some(count(&ours, topic)),
+            "{entity}"
+        );
+    }
 
     // Replay through the grader and the planner, live: bit-identical plans and grades.
     let report = replay(

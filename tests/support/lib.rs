@@ -277,6 +277,15 @@ pub fn rerun(args: &[&str], file: &Path) -> (bool, String) {
 /// What an .rrd holds, read back with rerun-sdk's own reader (`tests/support/rrd_dump.py` in
 /// target/venv): `{"entities": {"/path": {"rows": n, "columns": {"Archetype:component": [...]}}}}`.
 pub fn rrd_contents(file: &Path) -> serde_json::Value {
+    rrd_dump(file, &[])
+}
+
+/// The rows per entity of an .rrd (no values: quick on a recording of many clouds).
+pub fn rrd_rows(file: &Path) -> serde_json::Value {
+    rrd_dump(file, &["--rows-only"])
+}
+
+fn rrd_dump(file: &Path, extra: &[&str]) -> serde_json::Value {
     let python = workspace_root().join("target/venv/bin/python");
     assert!(
         python.exists(),
@@ -286,6 +295,7 @@ pub fn rrd_contents(file: &Path) -> serde_json::Value {
     let out = std::process::Command::new(python)
         .arg(workspace_root().join("tests/support/rrd_dump.py"))
         .arg(file)
+        .args(extra)
         .env("RERUN_ANALYTICS", "off")
         .output()
         .expect("run rrd_dump.py");

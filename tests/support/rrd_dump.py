@@ -1,6 +1,6 @@
 """Reads an .rrd back with rerun-sdk's own reader and prints what it holds as JSON.
 
-`python rrd_dump.py FILE` prints `{"entities": {"/path": {"rows": n, "columns": {"Archetype:component":
+`python rrd_dump.py FILE [--rows-only]` prints `{"entities": {"/path": {"rows": n, "columns": {"Archetype:component":
 [value per row, ...]}}}}` over every chunk of the first recording, in file order. Times are integers
 (ns); a list value longer than 16 elements is summarised as `{"len": n, "first": [...]}`, so a point
 cloud shows its size without printing every point. Used by the end-to-end tests to check the
@@ -31,12 +31,14 @@ def column_values(column):
     return column.to_pylist()
 
 
-def main(path):
+def main(path, rows_only=False):
     entities = {}
     for chunk in rx.RrdReader(path).stream():
-        batch = chunk.to_record_batch()
         entry = entities.setdefault(chunk.entity_path, {"rows": 0, "columns": {}})
         entry["rows"] += chunk.num_rows
+        if rows_only:
+            continue
+        batch = chunk.to_record_batch()
         for name, column in zip(batch.schema.names, batch.columns):
             if name.startswith("rerun.controls"):
                 continue
@@ -46,4 +48,4 @@ def main(path):
 
 
 if __name__ == "__main__":
-    main(sys.argv[1])
+    main(sys.argv[1], rows_only="--rows-only" in sys.argv[2:])

@@ -319,6 +319,7 @@ pub fn with_recorder(
     topology: &Topology,
     bag: &Path,
     clouds: softjig_shared::bag::CloudPolicy,
+    stats: Option<&Path>,
 ) -> Result<Topology, String> {
     if topology.processes.iter().any(|p| p.name == "recorder") {
         return Err(format!(
@@ -334,12 +335,19 @@ pub fn with_recorder(
         0,
         ProcessConfig {
             name: "recorder".into(),
-            args: vec![
+            args: [
                 "--bag".into(),
                 bag.display().to_string(),
                 "--clouds".into(),
                 clouds.to_string(),
-            ],
+            ]
+            .into_iter()
+            .chain(
+                stats
+                    .into_iter()
+                    .flat_map(|s| ["--stats".into(), s.display().to_string()]),
+            )
+            .collect(),
             env: Default::default(),
             after: Vec::new(),
             critical: false,

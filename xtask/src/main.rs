@@ -71,7 +71,7 @@ enum Task {
         what: Option<TopicsWhat>,
     },
     /// MCAP bags (`sim|cell --bag`): `info BAG` prints topics, counts, rates, duration and size
-    /// (also of a bag whose recorder was killed).
+    /// (also of a bag whose recorder was killed); `rerun BAG OUT.rrd` converts one for the viewer.
     Bag {
         #[command(subcommand)]
         what: BagWhat,
@@ -141,6 +141,13 @@ struct ReplayArgs {
 
 #[derive(Debug, Subcommand)]
 enum BagWhat {
+    /// A bag as a rerun recording (.rrd), to look at with the viewer (`recorder rerun`).
+    Rerun {
+        /// The bag.
+        bag: PathBuf,
+        /// The .rrd to write.
+        out: PathBuf,
+    },
     /// Topics, message counts, rates, duration and size (`recorder info`).
     Info {
         /// The bag.
@@ -240,6 +247,10 @@ enum Bench {
     /// meshes (20 trials, seed 1; release); writes target/bench/campaign.json and the plots
     /// docs/campaign-catalog.svg, docs/campaign-meshes.svg.
     Campaign,
+    /// The bag recorder on a one-part sim run (release), at the default cloud policy and with
+    /// every cloud: its CPU and bytes per second, drops; then a replay of the every-cloud bag
+    /// through the grader at --speed max; writes target/bench/recorder.json.
+    Recorder,
     /// Every benchmark in turn, then the figures against their targets.
     All {
         /// Write docs/benchmarks.md from the results.
@@ -495,23 +506,30 @@ fn main() -> ExitCode {
             .map_err(Failure::Input),
         Task::Soak(args) => soak(args),
         Task::Topics { what } => topics(what),
-        Task::Bag {
-            what: BagWhat::Info { bag, json },
-        } => {
+        Task::Bag { what } => {
             // The reader is the recorder's (xtask links no MCAP code); its exit status is kept.
             let mut cmd = Command::new(paths::bin_dir(false).join("recorder"));
-            cmd.arg("info").arg(&bag);
-            if json {
-                cmd.arg("--json");
-            }
+            let bag = match what {
+                BagWhat::Info { bag, json } => {
+                    cmd.arg("info").arg(&bag);
+                    if json {
+                        cmd.arg("--json");
+                    }
+                    bag
+                }
+                BagWhat::Rerun { bag, out } => {
+                    cmd.arg("rerun").arg(&bag).arg(&out);
+                    bag
+                }
+            };
             build_services(false).map_err(Failure::from).and_then(|()| {
                 let status = cmd
                     .status()
                     .map_err(|e| Failure::Runtime(format!("recorder: {e}")))?;
                 match status.code() {
                     Some(0) => Ok(()),
-                    Some(2) => Err(Failure::Input(format!("bag info {}", bag.display()))),
-                    _ => Err(Failure::Runtime(format!("bag info {}", bag.display()))),
+                    Some(2) => Err(Failure::Input(format!("bag {}", bag.display()))),
+                    _ => Err(Failure::Runtime(format!("bag {}", bag.display()))),
                 }
             })
         }
@@ -780,7 +798,7 @@ fn run_topology(default: &str, args: RunArgs) -> Result<(), Failure> {
         Some(bag) => {
             let bag = std::path::absolute(bag).map_err(|e| format!("{}: {e}", bag.display()))?;
             println!("[launcher] recording every topic to {}", bag.display());
-            launch::with_recorder(&topology, &bag, args.bag_clouds).map_err(Failure::Input)?
+            launch::with_recorder(&topology, &bag, args.bag_clouds, None).map_err(Failure::Input)?
         }
         None => topology,
     };
@@ -1090,6 +1108,7 @@ fn bench(which: Bench) -> Result<(), String> {
             bench_harness("softjig-camera", "camera")
         }
         Bench::Campaign => bench_campaign(),
+        Bench::Recorder => bench_recorder(),
         Bench::All { markdown, check } => {
             bench_ipc(1000)?;
             bench_trajgen(10, false)?;
@@ -1100,6 +1119,7 @@ fn bench(which: Bench) -> Result<(), String> {
             python_venv()?;
             bench_harness("softjig-camera", "camera")?;
             bench_campaign()?;
+            bench_recorder()?;
             for (load, stall) in [
                 (0, None),
                 (2, None),
@@ -1222,6 +1242,144 @@ fn bench_campaign() -> Result<(), String> {
     let text = serde_json::to_string_pretty(&doc).map_err(|e| e.to_string())?;
     std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
     stamp_bench("campaign", "cargo xtask bench campaign")
+}
+
+/// `cargo xtask bench recorder`: a one-part sim run (release) recorded at the default cloud
+/// policy and with every cloud, the recorder's own figures (`recorder --stats`), and a replay of
+/// the every-cloud bag through the grader at `--speed max`.
+fn bench_recorder() -> Result<(), String> {
+    use softjig_shared::bag::CloudPolicy;
+    let out = bench_dir()?;
+    build_services(true)?;
+    let sim = softjig_shared::config::Topology::load(&paths::topology_file("sim"))
+        .map_err(|e| e.to_string())?;
+    let read = |path: &std::path::Path| -> Result<serde_json::Value, String> {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))
+    };
+    let launch_quiet = |topology: &softjig_shared::config::Topology,
+                        name: &str,
+                        env: Vec<(String, String)>|
+     -> Result<(), String> {
+        let dir = out.join(format!("recorder-{name}"));
+        std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        let opts = LaunchOptions {
+            bin_dir: paths::bin_dir(true),
+            instance: Some(format!("bench_rec_{name}")),
+            log_dir: Some(dir.clone()),
+            env,
+            cell_config: None,
+            rerun: softjig_shared::telemetry::Sink::Off,
+        };
+        eprintln!("==> recorder benchmark: {name} (logs in {})", dir.display());
+        let outcome = launch::launch(topology, &opts, &StopHandle::new(), &mut |_| {})
+            .map_err(|e| e.to_string())?;
+        if outcome.success() {
+            Ok(())
+        } else {
+            Err(format!("recorder benchmark {name}: {:?}", outcome.failure))
+        }
+    };
+    let mut doc = serde_json::Map::new();
+    for (key, policy) in [("default", CloudPolicy::Graded), ("all", CloudPolicy::All)] {
+        let bag = out.join(format!("recorder-{key}.mcap"));
+        let stats = out.join(format!("recorder-{key}.stats.json"));
+        let t = launch::with_recorder(&sim, &bag, policy, Some(&stats))?;
+        let run_dir = out.join(format!("recorder-{key}/run"));
+        launch_quiet(
+            &t,
+            key,
+            vec![
+                ("SOFTJIG_PARTS".into(), "a".into()),
+                ("SOFTJIG_CYCLES".into(), "1".into()),
+                ("SOFTJIG_SEED".into(), "1".into()),
+                ("SOFTJIG_RUN_DIR".into(), run_dir.display().to_string()),
+            ],
+        )?;
+        let s = read(&stats)?;
+        let clouds = s["topics"]
+            .as_array()
+            .and_then(|t| t.iter().find(|t| t["topic"] == "softjig/camera/cloud"))
+            .cloned()
+            .unwrap_or_default();
+        doc.insert(
+            key.into(),
+            serde_json::json!({
+                "policy": policy.to_string(),
+                "cpu_percent": s["cpu_percent"],
+                "wall_s": s["wall_s"],
+                "messages": s["messages"],
+                "dropped": s["dropped"],
+                "file_mb_per_s": s["file_bytes_per_s"].as_f64().unwrap_or(0.0) / 1e6,
+                "file_mb": s["file_bytes"].as_f64().unwrap_or(0.0) / 1e6,
+                "clouds": clouds["messages"],
+                "clouds_dropped": clouds["dropped"],
+                "clouds_missed": clouds["missed"],
+                // Drains that found a buffer full: samples of a state topic may have been
+                // overwritten before the recorder took them.
+                "full_buffers": s["topics"]
+                    .as_array()
+                    .map_or(0, |t| t.iter().filter_map(|t| t["full_buffers"].as_u64()).sum::<u64>()),
+            }),
+        );
+    }
+    // Replay the every-cloud bag through the grader, lock-step.
+    let report = out.join("recorder-replay.json");
+    let play = vec![
+        "play".to_string(),
+        out.join("recorder-all.mcap").display().to_string(),
+        "--only".into(),
+        "grader".into(),
+        "--speed".into(),
+        "max".into(),
+        "--report".into(),
+        report.display().to_string(),
+    ];
+    let t = launch::replay_topology(&sim, &["grader".to_string()], play)?;
+    launch_quiet(&t, "replay", Vec::new())?;
+    let r = read(&report)?;
+    let elapsed = r["elapsed_s"].as_f64().unwrap_or(f64::NAN);
+    let fed = r["clouds_fed"].as_f64().unwrap_or(0.0);
+    doc.insert(
+        "replay".into(),
+        serde_json::json!({
+            "elapsed_s": elapsed,
+            "clouds_fed": r["clouds_fed"],
+            "clouds_per_s": fed / elapsed,
+            "compared": r["compared"],
+            "identical": r["identical"],
+        }),
+    );
+    let json = serde_json::Value::Object(doc);
+    println!(
+        "{:<10} {:>8} {:>10} {:>9} {:>8} {:>8}",
+        "recorder", "CPU %", "MB/s disk", "messages", "clouds", "dropped"
+    );
+    for key in ["default", "all"] {
+        let v = &json[key];
+        println!(
+            "{key:<10} {:>8.1} {:>10.2} {:>9} {:>8} {:>8}",
+            v["cpu_percent"].as_f64().unwrap_or(f64::NAN),
+            v["file_mb_per_s"].as_f64().unwrap_or(f64::NAN),
+            v["messages"],
+            v["clouds"],
+            v["dropped"]
+        );
+    }
+    println!(
+        "replay through the grader at --speed max: {} clouds in {elapsed:.1} s ({:.2} clouds/s), {} of {} answers identical",
+        r["clouds_fed"],
+        fed / elapsed,
+        r["identical"],
+        r["compared"]
+    );
+    let path = out.join("recorder.json");
+    std::fs::write(
+        &path,
+        serde_json::to_string_pretty(&json).unwrap_or_default(),
+    )
+    .map_err(|e| format!("{}: {e}", path.display()))?;
+    stamp_bench("recorder", "cargo xtask bench recorder")
 }
 
 fn bench_dir() -> Result<PathBuf, String> {

@@ -104,7 +104,7 @@ impl BagWriter {
         let mut writer = mcap::WriteOptions::new()
             .profile(PROFILE)
             .library(concat!("softjig-recorder ", env!("CARGO_PKG_VERSION")))
-            .compression(Some(mcap::Compression::Zstd))
+            .compression(Some(mcap::Compression::Lz4))
             .chunk_size(Some(CHUNK_BYTES))
             .create(BufWriter::new(file))
             .map_err(mc)?;

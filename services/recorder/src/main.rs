@@ -26,6 +26,9 @@ struct Cli {
         default_value = "graded"
     )]
     clouds: CloudPolicy,
+    /// Write the closing figures (CPU, bytes, drops per topic) as JSON here.
+    #[arg(long, value_name = "FILE")]
+    stats: Option<PathBuf>,
     #[command(subcommand)]
     command: Option<Command>,
 }
@@ -54,6 +57,13 @@ enum Command {
         #[arg(long, default_value_t = 120.0)]
         answer_timeout_s: f64,
     },
+    /// A bag as a rerun recording (.rrd), on the entity paths of a live run.
+    Rerun {
+        /// The bag.
+        bag: PathBuf,
+        /// The recording to write.
+        out: PathBuf,
+    },
     /// Topics, message counts, rates, duration and size of a bag (also of an unfinished one).
     Info {
         /// The bag.
@@ -66,6 +76,17 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // The offline commands read a bag, never the cell config: a given --config is refused.
+    let offline = match &cli.command {
+        Some(Command::Info { .. }) => Some("recorder info"),
+        Some(Command::Rerun { .. }) => Some("recorder rerun"),
+        _ => None,
+    };
+    if let Some(command) = offline
+        && let Err(e) = cli.common.refuse_config(command)
+    {
+        return runtime::fail(&e, false, 2);
+    }
     match cli.command {
         Some(Command::Play {
             bag,
@@ -97,6 +118,26 @@ fn main() -> ExitCode {
             };
             runtime::exit_code(service::SERVICE, replay::run(&cli.common, &opts))
         }
+        Some(Command::Rerun { bag, out }) => {
+            match softjig_recorder::to_rerun::convert(&bag, &out) {
+                Ok(c) => {
+                    println!(
+                        "{}: {} messages into {}{}",
+                        bag.display(),
+                        c.messages,
+                        out.display(),
+                        c.truncated
+                            .map(|t| format!(" (the bag was not finished: {t})"))
+                            .unwrap_or_default()
+                    );
+                    for (path, n) in &c.entities {
+                        println!("  {path}: {n}");
+                    }
+                    ExitCode::SUCCESS
+                }
+                Err(e) => runtime::fail(&e, false, 1),
+            }
+        }
         Some(Command::Info { bag, json }) => {
             runtime::quiet_broken_pipe();
             match info::read(&bag) {
@@ -119,6 +160,7 @@ fn main() -> ExitCode {
             let opts = service::Options {
                 bag,
                 clouds: cli.clouds,
+                stats: cli.stats,
             };
             runtime::exit_code(service::SERVICE, service::run(&cli.common, &opts))
         }

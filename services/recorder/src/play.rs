@@ -72,6 +72,14 @@ fn answers_to(topic: &str) -> &'static [&'static str] {
 pub enum Step {
     /// Publish the bag's message `index`.
     Publish(usize),
+    /// Request `request_id` cannot be replayed as recorded (`why`: the cloud its answer used
+    /// is not in the bag); it is not published, and the comparison says why.
+    Unreplayable {
+        /// The request.
+        request_id: u64,
+        /// Why.
+        why: String,
+    },
     /// Wait for the answer to request `request_id` on one of `topics`.
     Await {
         /// The request.
@@ -116,12 +124,27 @@ pub fn schedule(bag: &[BagMessage], only: &[ServiceId], speed: Speed) -> Vec<(u6
                 let Some(answer) = answer else { continue };
                 if let Some(seq) = u64_field(&answer.topic, "cloud_seq", &answer.data)
                     && is_input(Clouds::INFO.name)
-                    && let Some(c) = bag.iter().position(|c| {
+                {
+                    match bag.iter().position(|c| {
                         c.topic == Clouds::INFO.name
                             && u64_field(&c.topic, "seq", &c.data) == Some(seq)
-                    })
-                {
-                    steps.push((0, Step::Publish(c)));
+                    }) {
+                        Some(c) => steps.push((0, Step::Publish(c))),
+                        None => {
+                            // Without its frame the grader would grade the next request's.
+                            steps.pop();
+                            steps.push((
+                                0,
+                                Step::Unreplayable {
+                                    request_id: id,
+                                    why: format!(
+                                        "the cloud its grade used (seq {seq}) is not in the bag"
+                                    ),
+                                },
+                            ));
+                            continue;
+                        }
+                    }
                 }
                 steps.push((
                     0,
@@ -156,6 +179,10 @@ pub struct Comparison {
     pub identical: usize,
     /// Every difference.
     pub differences: Vec<Difference>,
+    /// From the first input published to the last answer, s (0 before a replay).
+    pub elapsed_s: f64,
+    /// Clouds published.
+    pub clouds_fed: u64,
 }
 
 impl Comparison {
@@ -192,6 +219,17 @@ fn diff_json(path: &str, a: &serde_json::Value, b: &serde_json::Value, out: &mut
 /// Compares the answers on `only`'s output topics: the bag's (`recorded`) against the
 /// replay's (`replayed`), matched by topic and `request_id`.
 pub fn compare(recorded: &[BagMessage], replayed: &[BagMessage], only: &[ServiceId]) -> Comparison {
+    compare_skipping(recorded, replayed, only, &[])
+}
+
+/// [`compare`], with the requests the replay could not replay and why: their answers are
+/// differences with that reason, not "no answer".
+pub fn compare_skipping(
+    recorded: &[BagMessage],
+    replayed: &[BagMessage],
+    only: &[ServiceId],
+    skipped: &[(u64, String)],
+) -> Comparison {
     let outs = outputs(only);
     let keyed = |m: &BagMessage| {
         outs.iter()
@@ -235,7 +273,14 @@ pub fn compare(recorded: &[BagMessage], replayed: &[BagMessage], only: &[Service
             None => c.differences.push(Difference {
                 topic: r.topic.clone(),
                 request_id: id,
-                fields: vec!["no answer in the replay".into()],
+                fields: vec![
+                    skipped
+                        .iter()
+                        .find(|(s, _)| *s == id)
+                        .map_or("no answer in the replay".into(), |(_, why)| {
+                            format!("not replayed: {why}")
+                        }),
+                ],
             }),
         }
     }
@@ -361,6 +406,19 @@ mod tests {
                 }
             ]
         );
+        // A grade whose cloud the bag lost is not replayed, and says why.
+        let lost = vec![
+            msg(GradeRequests::INFO.name, 20, &request(7)),
+            cloud(2, 30),
+            msg(CavityGrades::INFO.name, 50, &grade(7, 3, 1e-4)),
+        ];
+        let steps = schedule(&lost, &only, Speed::Max);
+        assert!(
+            matches!(&steps[..], [(0, Step::Unreplayable { request_id: 7, why })] if why.contains("seq 3")),
+            "{steps:?}"
+        );
+        let c = compare_skipping(&lost, &[], &only, &[(7, "seq 3 lost".into())]);
+        assert_eq!(c.differences[0].fields, ["not replayed: seq 3 lost"]);
         // As recorded: every input at its time (from the first message), here twice as fast.
         let timed = schedule(&bag, &only, Speed::Factor(2.0));
         assert_eq!(timed.len(), 4);

@@ -213,7 +213,6 @@ fn load(path: &std::path::Path, inputs: &[&TopicInfo]) -> Result<Vec<BagMessage>
 pub fn run(args: &CommonArgs, opts: &Options) -> Result<Shutdown, RuntimeError> {
     let inputs = play::inputs(&opts.only);
     let outputs = play::outputs(&opts.only);
-    let bag = load(&opts.bag, &inputs).map_err(RuntimeError::Service)?;
     let rt = Runtime::configure(SERVICE, args)?;
     let mut ports = Ports {
         node: &rt.node,
@@ -238,6 +237,20 @@ pub fn run(args: &CommonArgs, opts: &Options) -> Result<Shutdown, RuntimeError> 
             Box::new(CloudFeed(Pub::open_clouds(&rt.node)?)),
         );
     }
+    let waitset = WaitSetBuilder::new()
+        .create::<Ipc>()
+        .map_err(ipc::waitset_error)?;
+    let live = rt.attach(&waitset)?;
+    let _guards = collects
+        .iter()
+        .map(|c| waitset.attach_notification(c.listener()))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(ipc::waitset_error)?;
+    // Ready (the first beat) before the bag is read: a bag of every cloud is gigabytes.
+    if let Some(how) = live.start()? {
+        return Ok(how);
+    }
+    let bag = load(&opts.bag, &inputs).map_err(RuntimeError::Service)?;
     let steps = play::schedule(&bag, &opts.only, opts.speed);
     rt.set_detail(&format!(
         "replaying {} messages of {} to {}",
@@ -250,18 +263,6 @@ pub fn run(args: &CommonArgs, opts: &Options) -> Result<Shutdown, RuntimeError> 
             .join(", ")
     ));
 
-    let waitset = WaitSetBuilder::new()
-        .create::<Ipc>()
-        .map_err(ipc::waitset_error)?;
-    let live = rt.attach(&waitset)?;
-    let _guards = collects
-        .iter()
-        .map(|c| waitset.attach_notification(c.listener()))
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(ipc::waitset_error)?;
-    if let Some(how) = live.start()? {
-        return Ok(how);
-    }
     let mut replayed: Vec<BagMessage> = Vec::new();
     let collect = |replayed: &mut Vec<BagMessage>| -> Result<(), IpcError> {
         let now = monotonic_ns();
@@ -303,6 +304,8 @@ pub fn run(args: &CommonArgs, opts: &Options) -> Result<Shutdown, RuntimeError> 
         }
     };
     let start = monotonic_ns();
+    let mut clouds_fed = 0u64;
+    let mut skipped: Vec<(u64, String)> = Vec::new();
     for (due, step) in &steps {
         if let Some(how) = rt.stop_requested() {
             return Ok(how);
@@ -317,7 +320,12 @@ pub fn run(args: &CommonArgs, opts: &Options) -> Result<Shutdown, RuntimeError> 
                     Some(feed) => feed.publish(&m.data)?,
                     None => tracing::warn!("no feed for {}", m.topic),
                 }
+                clouds_fed += u64::from(m.topic == Clouds::INFO.name);
                 collect(&mut replayed)?;
+            }
+            Step::Unreplayable { request_id, why } => {
+                tracing::warn!("request {request_id} not replayed: {why}");
+                skipped.push((*request_id, why.clone()));
             }
             Step::Await { request_id, topics } => {
                 if !wait_until(
@@ -334,7 +342,7 @@ pub fn run(args: &CommonArgs, opts: &Options) -> Result<Shutdown, RuntimeError> 
         }
     }
     // At a finite speed the answers come as they come: wait for those the bag has.
-    let expected = play::compare(&bag, &[], &opts.only).compared;
+    let expected = play::compare(&bag, &[], &opts.only).compared - skipped.len();
     let outputs_named = outputs.iter().map(|t| t.name).collect::<Vec<_>>();
     let counted = |r: &[BagMessage]| {
         r.iter()
@@ -346,7 +354,9 @@ pub fn run(args: &CommonArgs, opts: &Options) -> Result<Shutdown, RuntimeError> 
             >= expected
     };
     wait_until(&mut replayed, opts.answer_timeout, &counted)?;
-    let comparison = play::compare(&bag, &replayed, &opts.only);
+    let mut comparison = play::compare_skipping(&bag, &replayed, &opts.only, &skipped);
+    comparison.elapsed_s = (monotonic_ns() - start) as f64 * 1e-9;
+    comparison.clouds_fed = clouds_fed;
     if let Some(out) = &opts.bag_out {
         write_bag(out, &replayed, &outputs).map_err(RuntimeError::Service)?;
     }

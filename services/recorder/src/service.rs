@@ -25,6 +25,9 @@ use std::sync::{Arc, Mutex, mpsc};
 
 /// This process.
 pub const SERVICE: ServiceId = ServiceId::Recorder;
+/// How often the stream topics are taken: within the smallest of their buffers (16 samples of
+/// the 1 kHz setpoints).
+pub const STREAM_TICK: std::time::Duration = std::time::Duration::from_millis(5);
 /// The most bytes waiting for the writer thread (about 13 full clouds).
 pub const QUEUE_BYTES: usize = 64 << 20;
 /// After SIGTERM, how long the writer keeps writing what is queued before it counts the rest
@@ -39,6 +42,43 @@ pub struct Options {
     pub bag: PathBuf,
     /// Which clouds.
     pub clouds: CloudPolicy,
+    /// Where to write the closing figures as JSON (the benchmark reads them).
+    pub stats: Option<PathBuf>,
+}
+
+/// The recorder's closing figures (`--stats FILE`).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Stats {
+    /// From the recorder's start to its bag's finish, s.
+    pub wall_s: f64,
+    /// CPU time the recorder used (all threads, user + system), s.
+    pub cpu_s: f64,
+    /// `cpu_s / wall_s`, per cent of one core.
+    pub cpu_percent: f64,
+    /// Messages written.
+    pub messages: u64,
+    /// Samples dropped (queue full, or the bag failed).
+    pub dropped: u64,
+    /// Bytes of message data written, before compression.
+    pub bytes_raw: u64,
+    /// The bag's size on disk, bytes.
+    pub file_bytes: u64,
+    /// `file_bytes / wall_s`.
+    pub file_bytes_per_s: f64,
+    /// Per topic.
+    pub topics: Vec<ChannelStats>,
+}
+
+/// This process's CPU time (user + system, every thread), s.
+fn cpu_seconds() -> f64 {
+    // SAFETY: getrusage writes into the zeroed struct it is given.
+    let mut usage: libc::rusage = unsafe { core::mem::zeroed() };
+    // SAFETY: RUSAGE_SELF with a valid, writable rusage.
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut usage) } != 0 {
+        return f64::NAN;
+    }
+    let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
+    t(usage.ru_utime) + t(usage.ru_stime)
 }
 
 /// Counters the main thread keeps per channel and the writer thread merges into the bag's.
@@ -101,6 +141,7 @@ struct Pass<'a> {
 
 /// A subscribed topic.
 trait Recorded {
+    fn topic(&self) -> &'static str;
     fn listener(&self) -> &Listener<Ipc>;
     /// Takes every pending sample.
     fn drain(&self, pass: &mut Pass<'_>) -> Result<(), IpcError>;
@@ -125,6 +166,10 @@ impl<T: Topic> Recorded for Fixed<T>
 where
     T::Payload: Sized + Copy + ZeroCopySend + WireLayout,
 {
+    fn topic(&self) -> &'static str {
+        T::INFO.name
+    }
+
     fn listener(&self) -> &Listener<Ipc> {
         self.sub.listener()
     }
@@ -174,6 +219,10 @@ struct CloudTopic {
 }
 
 impl Recorded for CloudTopic {
+    fn topic(&self) -> &'static str {
+        Clouds::INFO.name
+    }
+
     fn listener(&self) -> &Listener<Ipc> {
         self.sub.listener()
     }
@@ -273,6 +322,7 @@ fn metadata(rt: &Runtime, opts: &Options) -> BTreeMap<String, String> {
 
 /// configure → record until SIGINT/SIGTERM → finish the bag.
 pub fn run(args: &CommonArgs, opts: &Options) -> Result<Shutdown, RuntimeError> {
+    let started = std::time::Instant::now();
     let rt = Runtime::configure(SERVICE, args)?;
     let mut bag = BagWriter::create(&opts.bag, &metadata(&rt, opts))
         .map_err(|e| RuntimeError::Service(format!("cannot open the bag: {e}")))?;
@@ -329,10 +379,37 @@ pub fn run(args: &CommonArgs, opts: &Options) -> Result<Shutdown, RuntimeError> 
         .create::<Ipc>()
         .map_err(ipc::waitset_error)?;
     let live = rt.attach(&waitset)?;
+    let index_of = |name: &str| out.iter().position(|r| r.topic() == name).unwrap_or(0);
+    let (cloud_index, requests_index) = (
+        index_of(Clouds::INFO.name),
+        index_of(GradeRequests::INFO.name),
+    );
+    // The streams (state topics that drop their oldest, with room for a tick of samples) are
+    // taken every STREAM_TICK instead of on each sample: the 1 kHz setpoints alone woke the
+    // recorder 1000 times a second. Commands, grades, plans and clouds wake it as they come.
+    let streamed: Vec<bool> = out
+        .iter()
+        .map(|r| {
+            TOPICS.iter().any(|t| {
+                t.name == r.topic()
+                    && t.qos.overflow == softjig_shared::topics::Overflow::DropOldest
+                    && t.qos.buffer >= 16
+            })
+        })
+        .collect();
     let guards = out
         .iter()
-        .map(|r| waitset.attach_notification(r.listener()))
+        .zip(&streamed)
+        .filter(|(_, s)| !**s)
+        .map(|(r, _)| {
+            waitset
+                .attach_notification(r.listener())
+                .map(|g| (r.topic(), g))
+        })
         .collect::<Result<Vec<_>, _>>()
+        .map_err(ipc::waitset_error)?;
+    let tick = waitset
+        .attach_interval(STREAM_TICK)
         .map_err(ipc::waitset_error)?;
     let mut filter = CloudFilter::new(opts.clouds);
     let result = match live.start()? {
@@ -350,8 +427,19 @@ pub fn run(args: &CommonArgs, opts: &Options) -> Result<Shutdown, RuntimeError> 
                 filter: &mut filter,
                 now_ns: monotonic_ns(),
             };
-            for r in &out {
-                r.drain(&mut pass)?;
+            // Only the topic that woke us (a drain per topic per wake-up cost a quarter of a
+            // core at the setpoints' 1 kHz); a cloud takes the pending grade requests first,
+            // so that the request opens its window before the frame is judged.
+            if id.has_event_from(&tick) {
+                for (r, _) in out.iter().zip(&streamed).filter(|(_, s)| **s) {
+                    r.drain(&mut pass)?;
+                }
+            } else if let Some((topic, _)) = guards.iter().find(|(_, g)| id.has_event_from(g)) {
+                let i = index_of(topic);
+                if i == cloud_index {
+                    out[requests_index].drain(&mut pass)?;
+                }
+                out[i].drain(&mut pass)?;
             }
             Ok(true)
         })
@@ -368,6 +456,7 @@ pub fn run(args: &CommonArgs, opts: &Options) -> Result<Shutdown, RuntimeError> 
             tracing::warn!("the last pass: {e}");
         }
     }
+    drop(tick);
     drop(guards);
     stopped_at.store(monotonic_ns(), Ordering::Relaxed);
     drop(queue);
@@ -375,7 +464,29 @@ pub fn run(args: &CommonArgs, opts: &Options) -> Result<Shutdown, RuntimeError> 
         .join()
         .map_err(|_| RuntimeError::Service("the writer thread panicked".into()))?;
     match finished {
-        Ok(stats) => report(&opts.bag, &stats),
+        Ok(topics) => {
+            report(&opts.bag, &topics);
+            if let Some(path) = &opts.stats {
+                let wall_s = started.elapsed().as_secs_f64();
+                let cpu_s = cpu_seconds();
+                let file_bytes = std::fs::metadata(&opts.bag).map(|m| m.len()).unwrap_or(0);
+                let stats = Stats {
+                    wall_s,
+                    cpu_s,
+                    cpu_percent: 100.0 * cpu_s / wall_s,
+                    messages: topics.iter().map(|t| t.messages).sum(),
+                    dropped: topics.iter().map(|t| t.dropped).sum(),
+                    bytes_raw: topics.iter().map(|t| t.bytes).sum(),
+                    file_bytes,
+                    file_bytes_per_s: file_bytes as f64 / wall_s,
+                    topics,
+                };
+                let text = serde_json::to_string_pretty(&stats).unwrap_or_default();
+                if let Err(e) = std::fs::write(path, text) {
+                    tracing::error!("{}: {e}", path.display());
+                }
+            }
+        }
         Err(e) => tracing::error!("the bag is short: {e}"),
     }
     result
