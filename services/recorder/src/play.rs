@@ -48,8 +48,7 @@ pub fn outputs(only: &[ServiceId]) -> Vec<&'static TopicInfo> {
 
 /// A topic's `u64` field of a message's bytes.
 pub fn u64_field(topic: &str, field: &str, data: &[u8]) -> Option<u64> {
-    let o = crate::service::layout_of(topic)?.u64_field(field)?;
-    Some(u64::from_le_bytes(data.get(o..o + 8)?.try_into().ok()?))
+    crate::service::u64_at(data, crate::service::layout_of(topic)?.u64_field(field))
 }
 
 /// The answer topics of a request topic.

@@ -13,7 +13,7 @@ use softjig_shared::msg::{CloudHeader, CloudPoint, ServiceId};
 use softjig_shared::service::{CommonArgs, Runtime, RuntimeError, Shutdown};
 use softjig_shared::time::{monotonic_ns, sleep_until_ns};
 use softjig_shared::topics::{Clouds, FixedTopicVisitor, Topic, TopicInfo, visit_fixed};
-use softjig_shared::wire::{self, Encoder, WireLayout};
+use softjig_shared::wire::{self, Encoder, WireLayout, WireType};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -40,21 +40,22 @@ trait Feed {
     fn publish(&self, data: &[u8]) -> Result<(), RuntimeError>;
 }
 
-struct FixedFeed<T: Topic>(Pub<T>);
+/// A fixed topic's publisher and its layout (computed once, checked against every message).
+struct FixedFeed<T: Topic>(Pub<T>, WireType);
 
 impl<T: Topic> Feed for FixedFeed<T>
 where
     T::Payload: Sized + Copy + ZeroCopySend + WireLayout,
 {
     fn publish(&self, data: &[u8]) -> Result<(), RuntimeError> {
-        let ty = T::Payload::wire_type();
+        let ty = &self.1;
         if data.len() != ty.size() {
             return Err(bad(
                 T::INFO.name,
                 &format!("{} bytes, not {}", data.len(), ty.size()),
             ));
         }
-        wire::validate(&ty, data).map_err(|e| bad(T::INFO.name, &e))?;
+        wire::validate(ty, data).map_err(|e| bad(T::INFO.name, &e))?;
         // SAFETY: `data` holds `size_of::<T::Payload>()` bytes that `validate` found a valid value
         // of the type's layout (enums name variants, bools are 0 or 1, texts fit); the read is
         // unaligned-safe.
@@ -64,12 +65,13 @@ where
     }
 }
 
-struct CloudFeed(Pub<Clouds>);
+/// The cloud publisher and its header's layout.
+struct CloudFeed(Pub<Clouds>, WireType);
 
 impl Feed for CloudFeed {
     fn publish(&self, data: &[u8]) -> Result<(), RuntimeError> {
-        let ty = CloudHeader::wire_type();
-        wire::validate(&ty, data).map_err(|e| bad(Clouds::INFO.name, &e))?;
+        let ty = &self.1;
+        wire::validate(ty, data).map_err(|e| bad(Clouds::INFO.name, &e))?;
         // SAFETY: as for a fixed topic: `validate` checked the header's bytes.
         let header: CloudHeader = unsafe { core::ptr::read_unaligned(data.as_ptr().cast()) };
         let points = &data[ty.size()..];
@@ -156,7 +158,8 @@ impl FixedTopicVisitor for Ports<'_> {
         if self.inputs.iter().any(|t| t.name == name) {
             match Pub::<T>::open(self.node) {
                 Ok(p) => {
-                    self.feeds.insert(name, Box::new(FixedFeed(p)));
+                    self.feeds
+                        .insert(name, Box::new(FixedFeed(p, T::Payload::wire_type())));
                 }
                 Err(e) => self.error = Some(e),
             }
@@ -234,7 +237,10 @@ pub fn run(args: &CommonArgs, opts: &Options) -> Result<Shutdown, RuntimeError> 
     if inputs.iter().any(|t| t.name == Clouds::INFO.name) {
         feeds.insert(
             Clouds::INFO.name,
-            Box::new(CloudFeed(Pub::open_clouds(&rt.node)?)),
+            Box::new(CloudFeed(
+                Pub::open_clouds(&rt.node)?,
+                CloudHeader::wire_type(),
+            )),
         );
     }
     let waitset = WaitSetBuilder::new()

@@ -15,7 +15,7 @@ use softjig_shared::service::{CommonArgs, Runtime, RuntimeError, Shutdown};
 use softjig_shared::time::monotonic_ns;
 use softjig_shared::topics::{
     CavityGrades, Clouds, FixedTopicVisitor, GradeRequests, PlacementGrades, Sightings, TOPICS,
-    Topic, TopicInfo, visit_fixed,
+    Topic, visit_fixed,
 };
 use softjig_shared::wire::{self, Encoder, WireLayout, WireType};
 use std::collections::BTreeMap;
@@ -157,7 +157,8 @@ struct Fixed<T: Topic> {
     buffer: usize,
 }
 
-fn u64_at(data: &[u8], offset: Option<usize>) -> Option<u64> {
+/// The little-endian `u64` at `offset` of a message's bytes (a layout's `u64_field`).
+pub fn u64_at(data: &[u8], offset: Option<usize>) -> Option<u64> {
     let o = offset?;
     Some(u64::from_le_bytes(data.get(o..o + 8)?.try_into().ok()?))
 }
@@ -563,11 +564,6 @@ fn report(path: &std::path::Path, stats: &[ChannelStats]) {
             s.missed
         );
     }
-}
-
-/// The topic row of a channel name (for readers).
-pub fn topic_info(name: &str) -> Option<&'static TopicInfo> {
-    TOPICS.iter().find(|t| t.name == name)
 }
 
 /// The layout of a topic by name: what a channel of this build's bags has as its schema.
