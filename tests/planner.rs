@@ -176,6 +176,78 @@ fn every_catalog_part_plans_without_failure() {
     }
 }
 
+/// `planner plan --export DIR` writes a scene that trimesh (PyPI, no softjig code) loads as it
+/// is: the part mesh is closed with the plan's volume and COM, the surface mesh is its grid,
+/// and the part placed at its SPP rests on that surface at the plan's contacts.
+#[test]
+fn an_exported_scene_loads_in_trimesh_and_agrees_with_its_plan() {
+    let dir = TempDir::new("planner-export");
+    let out = dir.path().join("scene");
+    let p = plan_json(&[
+        "plan",
+        "--part",
+        "g",
+        "--json",
+        "--export",
+        out.to_str().unwrap(),
+    ]);
+    let check = Command::new(softjig_tests::workspace_root().join("target/venv/bin/python"))
+        .arg(softjig_tests::workspace_root().join("tests/support/scene_check.py"))
+        .arg(&out)
+        .output()
+        .expect("run target/venv/bin/python (cargo xtask test installs it)");
+    assert!(
+        check.status.success(),
+        "scene_check.py: {}",
+        String::from_utf8_lossy(&check.stderr)
+    );
+    let got: Value = serde_json::from_slice(&check.stdout).expect("scene_check JSON");
+    let scene: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("scene.json")).unwrap()).unwrap();
+    let f = |v: &Value, k: &str| v[k].as_f64().unwrap_or_else(|| panic!("{k}: {v}"));
+    assert_eq!(scene["part"], "g");
+    assert!((f(&scene, "d_star_m") * 1e3 - f(&p, "d_star_mm")).abs() < 1e-9);
+    assert_eq!(got["part_watertight"], true, "{got}");
+    let volume = f(&scene, "volume_m3");
+    assert!(
+        (f(&got, "part_volume_m3") - volume).abs() < 1e-4 * volume,
+        "trimesh's volume {got} vs the plan's {volume}"
+    );
+    for k in 0..3 {
+        let (a, b) = (
+            got["part_com_m"][k].as_f64().unwrap(),
+            scene["com_part_m"][k].as_f64().unwrap(),
+        );
+        assert!((a - b).abs() < 1e-5, "COM[{k}]: trimesh {a}, plan {b}");
+    }
+    let n = scene_grid_n(&out);
+    assert_eq!(
+        got["surface_triangles"].as_u64().unwrap(),
+        (2 * (n - 1) * (n - 1)) as u64
+    );
+    assert!(f(&got, "surface_z_error_m") < 1e-6, "{got}");
+    // The part at its SPP: on the surface, not in it (the grid's cells follow the seat's
+    // exact surface to a fraction of a mm), touching it where the plan says.
+    assert!(got["contacts"].as_u64().unwrap() >= 3, "{got}");
+    assert!(f(&got, "min_clearance_m") > -0.3e-3, "{got}");
+    assert!(f(&got, "contact_to_surface_m") < 0.5e-3, "{got}");
+    // A contact is a surface point the part is within the band of along the normal; the
+    // cavity's faces are at 54.7°, so up to twice the band straight down.
+    assert!(
+        f(&got, "contact_to_part_m") < 2.0 * f(&scene, "contact_band_m"),
+        "{got}"
+    );
+    assert!((f(&got, "ddp_above_spp_m") - f(&scene, "drop_height_m")).abs() < 1e-9);
+}
+
+fn scene_grid_n(dir: &Path) -> usize {
+    let grid: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("surface.json")).unwrap()).unwrap();
+    let n = grid["n"].as_u64().unwrap() as usize;
+    assert_eq!(grid["z_m"].as_array().unwrap().len(), n);
+    n
+}
+
 #[test]
 fn every_real_cad_mesh_plans_a_seat_that_lands_with_its_repairs_named() {
     // tests/data/o2ac-meshes/parts: the six meshes as exported, each with the mass of its

@@ -56,17 +56,26 @@ pub fn plan_part_observed(
     lambda: f64,
     progress: &Progress,
 ) -> (Result<Plan, String>, crate::plan::Profile) {
-    if let PartModel::Mesh { file, .. } = &cfg.model {
-        let mb = std::fs::metadata(file).map_or(0.0, |m| m.len() as f64 / 1e6);
-        progress.update(&format!("importing {} ({mb:.1} MB)", file.display()), 0, 1);
-    }
-    match Part::build(cfg, 2.0 * planner.jig.ring_radius) {
+    match build_part(planner, cfg, progress) {
         Ok(part) => {
             let (plan, profile) = planner.plan_observed(&part, lambda, progress);
             (plan.map_err(|e| e.to_string()), profile)
         }
-        Err(e) => (Err(e.to_string()), Default::default()),
+        Err(e) => (Err(e), Default::default()),
     }
+}
+
+/// Builds the part of `cfg` for `planner`'s jig, showing a mesh import on `progress`.
+pub fn build_part(
+    planner: &Planner,
+    cfg: &PartConfig,
+    progress: &Progress,
+) -> Result<Part, String> {
+    if let PartModel::Mesh { file, .. } = &cfg.model {
+        let mb = std::fs::metadata(file).map_or(0.0, |m| m.len() as f64 / 1e6);
+        progress.update(&format!("importing {} ({mb:.1} MB)", file.display()), 0, 1);
+    }
+    Part::build(cfg, 2.0 * planner.jig.ring_radius).map_err(|e| e.to_string())
 }
 
 /// The profile as a table, for the terminal.
@@ -89,6 +98,7 @@ pub fn plan(
     lambda: Option<f64>,
     json: bool,
     profile: bool,
+    export: Option<&Path>,
 ) -> Result<bool, String> {
     let (_, cell) = args.load_configs().map_err(|e| e.to_string())?;
     let lambda = lambda.unwrap_or(cell.planner.lambda);
@@ -98,12 +108,18 @@ pub fn plan(
     let cfg = part_config(args, &what)?;
     let planner = Planner::new(&cell);
     let progress = Progress::new(format!("part {}", cfg.id));
-    let (plan, stages) = plan_part_observed(&planner, &cfg, lambda, &progress);
+    let part = build_part(&planner, &cfg, &progress)?;
+    let (plan, stages) = planner.plan_observed(&part, lambda, &progress);
     progress.finish();
     if profile {
         eprint!("{}", profile_table(&stages));
     }
-    let plan = plan?;
+    let plan = plan.map_err(|e| e.to_string())?;
+    if let Some(dir) = export {
+        for f in crate::export::export(dir, &planner, &part, &plan)? {
+            eprintln!("wrote {}", f.display());
+        }
+    }
     // An infeasible plan is said on stderr in either output mode (the plan is still printed:
     // it is the best the planner found, and its scan shows why).
     for r in &plan.reasons {

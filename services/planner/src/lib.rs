@@ -11,10 +11,11 @@
 //! support-polygon fallback); [`grasp`] samples antipodal grasps and checks them with parry3d;
 //! [`plan`] scans the depths and picks D*, checking the candidates by simulated drops (the
 //! model the twin drops parts with), on both cores in the order [`dropcheck`] gives. [`service`] answers plan requests over iceoryx2; [`cli`] is
-//! `planner plan|stability`; [`telemetry`] logs a plan to rerun.
+//! `planner plan|stability`, and [`export`] writes a plan's scene for other tools; [`telemetry`] logs a plan to rerun.
 
 pub mod cli;
 pub mod dropcheck;
+pub mod export;
 pub mod grasp;
 pub mod plan;
 pub mod seat;

@@ -51,6 +51,10 @@ enum Command {
         /// Print where the plan's time went, per stage, on stderr.
         #[arg(long)]
         profile: bool,
+        /// Also write the plan's scene into DIR (created): the part's mesh, the jammed
+        /// surface at D* (mesh and grid) and the poses and contacts, in metres, for other tools.
+        #[arg(long, value_name = "DIR")]
+        export: Option<PathBuf>,
     },
     /// Evaluate a given contact set (JSON, metres): {"contacts": [{"point", "normal"}], "com",
     /// "mass_kg", "mu", "torque_scale_m"}; normals point into the part, gravity is −z.
@@ -90,6 +94,7 @@ fn main() -> ExitCode {
             lambda,
             json,
             profile,
+            export,
         }) => {
             let unit = match unit {
                 Unit::M => LengthUnit::Metre,
@@ -121,7 +126,7 @@ fn main() -> ExitCode {
                     );
                 }
             };
-            match cli::plan(&cli.common, what, lambda, json, profile) {
+            match cli::plan(&cli.common, what, lambda, json, profile, export.as_deref()) {
                 // Printed, but not expected to work on this jig (the reasons are on stderr).
                 Ok(false) => return ExitCode::from(3),
                 other => other.map(|_| ()),

@@ -82,8 +82,10 @@ impl DropParams {
         }
     }
 
-    /// Hunt–Crossley damping for the restitution (Flores et al.), s/m at a 1 m/s impact.
-    fn damping(&self) -> f64 {
+    /// The Hunt–Crossley damping `c` for the restitution (Flores et al.'s closed form), s/m.
+    /// Flores' form approximates the law's own restitution at 1 m/s: for `c` the exact one is
+    /// 0.069 at e = 0.1 and 0.47 at e = 0.5 (docs/twin.md, `tests/drop_physics.rs`).
+    pub fn damping(&self) -> f64 {
         let e = self.restitution.clamp(0.01, 1.0);
         8.0 * (1.0 - e) / (5.0 * e)
     }
@@ -99,6 +101,11 @@ pub struct DropResult {
     /// False when it still moved after the time limit.
     pub settled: bool,
 }
+
+/// How much energy a drop may seem to gain off the membrane before it is an error, as a height
+/// of the COM, m: rounding and the rotation update stay far below it (`tests/drop_physics.rs`
+/// finds under 10 µm); an unstable step gains tens of mm.
+const ENERGY_SLACK_M: f64 = 1e-3;
 
 /// Largest spacing of the surface patches, m.
 pub const SAMPLE_SPACING_M: f64 = 1.5e-3;
@@ -340,6 +347,23 @@ fn normal_at(grid: &Grid, x: f64, y: f64) -> Vector3<f64> {
     Vector3::new(-hx, -hy, 1.0).normalize()
 }
 
+/// The body after one step of a drop, for an observer of [`drop_part_observed`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DropState {
+    /// Simulated time, s.
+    pub t: f64,
+    /// The COM, jig frame, m.
+    pub com: Vector3<f64>,
+    /// The part frame's orientation in the jig frame.
+    pub rotation: UnitQuaternion<f64>,
+    /// The COM's velocity, m/s.
+    pub velocity: Vector3<f64>,
+    /// The angular velocity, jig frame, rad/s.
+    pub angular_velocity: Vector3<f64>,
+    /// Whether any patch was in the membrane during the step.
+    pub touching: bool,
+}
+
 /// Drops `part` (its patches `surface`, from [`PartSurface::new`]) at rest from `release` (part
 /// frame → jig frame) onto the jammed height field `grid` (jig frame, m).
 pub fn drop_part(
@@ -349,6 +373,21 @@ pub fn drop_part(
     release: &Isometry3<f64>,
     params: &DropParams,
     rng: &mut Rng,
+) -> Result<DropResult, String> {
+    drop_part_observed(grid, part, surface, release, params, rng, |_| {})
+}
+
+/// [`drop_part`], showing `observe` the body after every step: the physics checks
+/// (`shared/model/tests/drop_physics.rs`) follow a slide, a roll or a rebound with it. The
+/// steps are the same as without an observer.
+pub fn drop_part_observed(
+    grid: &Grid,
+    part: &Part,
+    surface: &PartSurface,
+    release: &Isometry3<f64>,
+    params: &DropParams,
+    rng: &mut Rng,
+    mut observe: impl FnMut(&DropState),
 ) -> Result<DropResult, String> {
     let friction = match params.what_if {
         WhatIf::Lubricated => 0.4,
@@ -384,6 +423,7 @@ pub fn drop_part(
     let weight = Vector3::new(0.0, 0.0, -9.81 * m);
     let top = grid.z.iter().copied().fold(f64::MIN, f64::max);
     let max_time = 4.0;
+    let released = m * 9.81 * start.z;
     let (mut t, mut calm, mut impact) = (0.0, 0.0, None::<f64>);
     let mut settled = false;
     while t < max_time {
@@ -464,6 +504,31 @@ pub fn drop_part(
         b.x += v * dt;
         b.q = UnitQuaternion::from_scaled_axis(w * dt) * b.q;
         t += dt;
+        // Off the membrane, with nothing shaking it, the part's energy can only have been lost:
+        // more than its release's means the step is too coarse for this part on this membrane
+        // (a light part hitting fast), and the outcome is numerical, not physical.
+        if !touching && params.what_if != WhatIf::Vibration {
+            let energy = 0.5 * (b.p.dot(&v) + b.l.dot(&w)) + m * 9.81 * b.x.z;
+            if energy > released + m * 9.81 * ENERGY_SLACK_M {
+                return Err(format!(
+                    "part {}: the drop gained {:.3} mJ after {:.1} ms: a step of {} ms is too \
+                     coarse for a {:.1} g part on this membrane (twin.physics_step_ms)",
+                    part.id,
+                    (energy - released) * 1e3,
+                    t * 1e3,
+                    dt * 1e3,
+                    m * 1e3
+                ));
+            }
+        }
+        observe(&DropState {
+            t,
+            com: b.x,
+            rotation: b.q,
+            velocity: v,
+            angular_velocity: w,
+            touching,
+        });
         let restless = impact.is_none_or(|t0| shake(t - t0).is_some()); // falling or shaken
         if !restless && v.norm() < 2e-3 && w.norm() < 0.02 {
             calm += dt;

@@ -180,6 +180,18 @@ impl Grid {
             + v * ((1.0 - u) * z(i + 1, j) + u * z(i + 1, j + 1))
     }
 
+    /// The height field as a triangle mesh, two triangles per cell wound up (+z), m: the
+    /// surface the bilinear [`Grid::at`] interpolates, up to each cell's twist.
+    pub fn to_mesh(&self) -> crate::mesh::Mesh {
+        let vertices = (0..self.n * self.n)
+            .map(|k| Point3::new(self.coord(k % self.n), self.coord(k / self.n), self.z[k]))
+            .collect();
+        crate::mesh::Mesh {
+            vertices,
+            triangles: grid_triangles(self.n),
+        }
+    }
+
     /// A Lipschitz constant of [`Grid::at`]: the largest gradient of any cell's bilinear
     /// patch (each partial derivative is a blend of the cell's two edge differences), 0 for a
     /// grid too small to have a cell. Outside the grid the clamped surface is flatter.

@@ -150,6 +150,30 @@ impl Mesh {
         m
     }
 
+    /// The mesh as binary STL: an 80-byte header (`header`, cut to fit), f32 coordinates in
+    /// the mesh's unit (m), each facet's normal from its winding. What `planner plan --export`
+    /// writes for other tools; [`parse_stl`] reads it back.
+    pub fn to_binary_stl(&self, header: &str) -> Vec<u8> {
+        let mut out = Vec::with_capacity(84 + 50 * self.triangles.len());
+        let mut head = [b' '; 80];
+        let text = header.as_bytes();
+        head[..text.len().min(80)].copy_from_slice(&text[..text.len().min(80)]);
+        out.extend_from_slice(&head);
+        out.extend_from_slice(&(self.triangles.len() as u32).to_le_bytes());
+        for t in 0..self.triangles.len() {
+            let n = self.scaled_normal(t);
+            let n = if n.norm() > 0.0 { n.normalize() } else { n };
+            let corners = self.corners(t);
+            for v in std::iter::once(n).chain(corners.iter().map(|c| c.coords)) {
+                for c in v.iter() {
+                    out.extend_from_slice(&(*c as f32).to_le_bytes());
+                }
+            }
+            out.extend_from_slice(&[0, 0]);
+        }
+        out
+    }
+
     /// Reverses the winding of triangle `t`.
     fn flip(&mut self, t: usize) {
         self.triangles[t].swap(1, 2);
@@ -642,6 +666,15 @@ mod tests {
         bin.extend([0u8; 2]);
         let b = parse_stl(Path::new("t.stl"), &bin).unwrap();
         assert_eq!(a, b);
+        // What we write reads back, with the facet's normal from its winding.
+        let written = a.to_binary_stl("softjig test");
+        assert!(written.starts_with(b"softjig test "));
+        let normal: Vec<u8> = [0f32, 0., 1.]
+            .iter()
+            .flat_map(|f| f.to_le_bytes())
+            .collect();
+        assert_eq!(&written[84..96], &normal[..]);
+        assert_eq!(parse_stl(Path::new("t.stl"), &written).unwrap(), a);
         let o = parse_obj(Path::new("t.obj"), b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n").unwrap();
         assert_eq!(a, o);
         let e = parse_stl(Path::new("bad.stl"), b"solid x\nvertex 0 zero 0\n").unwrap_err();
