@@ -701,6 +701,82 @@ fn campaign_cli_writes_its_json_table_and_plot() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("zz"));
 }
 
+/// `simcell campaign --lambda` plans and drops at each λ into its own folder, the planner
+/// reading the changed config; `--sweep-plan` changes what the planner believes and not the
+/// twin; a field that does not exist or a value it refuses is named before anything runs.
+#[test]
+fn a_campaign_sweep_runs_a_campaign_per_value_and_compares_them() {
+    let dir = TempDir::new("sweep");
+    let campaign = |args: &[&str]| {
+        Command::new(bin_dir().join("simcell"))
+            .current_dir(repo())
+            .args(["campaign", "--trials", "2", "--parts", "g", "--run-dir"])
+            .arg(dir.path())
+            .args(args)
+            .output()
+            .expect("run simcell campaign")
+    };
+    let out = campaign(&["--lambda", "0.2,0.9"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let doc: Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("sweep.json")).unwrap()).unwrap();
+    assert_eq!(doc["field"], "planner.lambda");
+    assert_eq!(doc["applies_to"], "planner");
+    assert_eq!(doc["values"], serde_json::json!(["0.2", "0.9"]));
+    for (k, lambda) in [0.2, 0.9].into_iter().enumerate() {
+        let sub = dir.path().join(format!("planner.lambda={lambda}"));
+        let plan: Value =
+            serde_json::from_slice(&std::fs::read(sub.join("plans/g.json")).unwrap()).unwrap();
+        assert_eq!(
+            plan["lambda"], lambda,
+            "the planner planned with the swept λ"
+        );
+        assert!(sub.join("campaign.json").is_file());
+        let c = &doc["campaigns"][k]["parts"][0];
+        assert_eq!(
+            (c["part"].as_str(), c["trials"].as_u64()),
+            (Some("g"), Some(2))
+        );
+        assert_eq!(c["d_star_mm"], plan["d_star_mm"]);
+    }
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(table.contains("planner.lambda") && table.contains("0.9") && table.contains("all"));
+    let svg = std::fs::read_to_string(dir.path().join("sweep.svg")).unwrap();
+    assert_eq!(svg.matches("<polyline").count(), 2, "g and all: {svg}");
+    // What the drop check believes, not what the twin is: the planner's config file has the
+    // value, and the sweep says it applied to the planner only.
+    let out = campaign(&["--sweep-plan", "twin.membrane_stiffness_kpa_per_mm=42"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let cfg = std::fs::read_to_string(
+        dir.path()
+            .join("twin.membrane_stiffness_kpa_per_mm=42/planner-cell.toml"),
+    )
+    .unwrap();
+    assert!(cfg.contains("membrane_stiffness_kpa_per_mm = 42"), "{cfg}");
+    for (args, says) in [
+        (["--sweep", "planner.nope=1"], "planner.nope"),
+        (["--sweep", "planner.lambda=0.5,7"], "planner.lambda"),
+        (["--sweep", "planner.lambda"], "FIELD=V1,V2"),
+    ] {
+        let out = campaign(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+        assert!(
+            !err.contains("planning part"),
+            "{args:?}: refused before planning: {err}"
+        );
+    }
+}
+
 #[test]
 fn a_stop_during_a_plan_does_not_wait_for_it() {
     let instance = unique_instance("planstop");

@@ -35,7 +35,8 @@ enum Task {
     /// Drop trials of parts (catalog ids, part TOMLs, meshes) into cavities stamped at their
     /// planned D*, in the twin:
     /// `simcell campaign` with these arguments (`--trials`, `--parts`, `--seed`, `--run-dir`,
-    /// `--what-if`, `--plans`; see `target/debug/simcell campaign --help`). Each part is planned
+    /// `--what-if`, `--plans`, `--sweep`, `--sweep-plan`, `--lambda`; see `target/debug/simcell
+    /// campaign --help`). Each part is planned
     /// first by the planner binary into RUN_DIR/plans/. The run directory defaults to
     /// target/runs/campaign-<unix time>.
     Campaign {
@@ -994,7 +995,74 @@ fn test() -> Result<(), String> {
         cargo().args(["build", "--workspace", "--bins", "--tests"]),
     )?;
     python_venv()?;
-    run_step("cargo test", cargo().args(["test", "--workspace"]))
+    // The cycle tests spend their five minutes mostly waiting on the sim's real-time motions
+    // (0.9 of a core): they run beside the other tests instead of after them, into a log that
+    // is printed when they end.
+    let (beside, rest) = split_tests()?;
+    let log_path = paths::target_dir().join("test-logs/cycle.log");
+    std::fs::create_dir_all(log_path.parent().unwrap()).map_err(|e| e.to_string())?;
+    let log =
+        std::fs::File::create(&log_path).map_err(|e| format!("{}: {e}", log_path.display()))?;
+    let started = std::time::Instant::now();
+    eprintln!(
+        "==> cargo test -p softjig-tests --test {beside}, beside the rest (log: {})",
+        log_path.display()
+    );
+    let mut cycle = cargo()
+        .args(["test", "-p", "softjig-tests", "--test", &beside])
+        .stdout(log.try_clone().map_err(|e| e.to_string())?)
+        .stderr(log)
+        .spawn()
+        .map_err(|e| format!("cargo test --test {beside}: cannot run: {e}"))?;
+    let others = run_step(
+        "cargo test (the crates)",
+        cargo().args(["test", "--workspace", "--exclude", "softjig-tests"]),
+    )
+    .and_then(|()| {
+        let mut cmd = cargo();
+        cmd.args(["test", "-p", "softjig-tests", "--lib", "--bins"]);
+        for t in &rest {
+            cmd.args(["--test", t]);
+        }
+        run_step("cargo test (the end-to-end tests)", &mut cmd)
+    });
+    // Waited for whatever the others did: no child outlives the test command.
+    let status = cycle.wait().map_err(|e| e.to_string())?;
+    let text = std::fs::read_to_string(&log_path).unwrap_or_default();
+    eprintln!("==> the {beside} tests' log\n{text}");
+    eprintln!(
+        "<== cargo test --test {beside} (beside the rest): {:.0} s",
+        started.elapsed().as_secs_f64()
+    );
+    others?;
+    if status.success() {
+        Ok(())
+    } else {
+        Err(format!("cargo test --test {beside} failed ({status})"))
+    }
+}
+
+/// The end-to-end test targets of `tests/Cargo.toml`: the cycle tests, and the others.
+fn split_tests() -> Result<(String, Vec<String>), String> {
+    let path = paths::workspace_root().join("tests/Cargo.toml");
+    let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let manifest: toml::Value =
+        toml::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    let names: Vec<String> = manifest
+        .get("test")
+        .and_then(|t| t.as_array())
+        .into_iter()
+        .flatten()
+        .filter_map(|t| t.get("name")?.as_str().map(str::to_owned))
+        .collect();
+    let beside = "cycle".to_string();
+    if !names.contains(&beside) {
+        return Err(format!("{}: no [[test]] named {beside}", path.display()));
+    }
+    Ok((
+        beside.clone(),
+        names.into_iter().filter(|n| *n != beside).collect(),
+    ))
 }
 
 /// Creates `target/venv` with the pinned test peers of `tests/requirements.txt` (pymodbus), once

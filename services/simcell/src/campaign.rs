@@ -312,6 +312,121 @@ pub fn svg(c: &Campaign) -> String {
     s + "</svg>\n"
 }
 
+/// Landed and dropped over all parts of a campaign.
+pub fn totals(c: &Campaign) -> (usize, usize) {
+    c.parts
+        .iter()
+        .fold((0, 0), |(ok, n), p| (ok + p.successes, n + p.trials))
+}
+
+/// The table of a sweep: per part and value, the rate and D*; then all parts.
+pub fn sweep_table(field: &str, values: &[String], campaigns: &[Campaign]) -> String {
+    let parts = campaigns.first().map_or(&[][..], |c| &c.parts[..]);
+    let w = parts.iter().map(|p| p.part.len()).fold(6, usize::max);
+    let mut s = format!("{field}: success rate (D*, mm) per value\n{:<w$}", "part");
+    for v in values {
+        s += &format!(" {v:>16}");
+    }
+    s += "\n";
+    for (i, p) in parts.iter().enumerate() {
+        s += &format!("{:<w$}", p.part);
+        for c in campaigns {
+            let r = &c.parts[i];
+            let text = match r.infeasible {
+                Some(_) => "infeasible".to_string(),
+                None => format!("{:.0}% ({:.1})", r.rate * 100.0, r.d_star_mm),
+            };
+            s += &format!(" {text:>16}");
+        }
+        s += "\n";
+    }
+    s += &format!("{:<w$}", "all");
+    for c in campaigns {
+        let (ok, n) = totals(c);
+        let text = format!("{ok}/{n} ({:.0}%)", 100.0 * ok as f64 / n.max(1) as f64);
+        s += &format!(" {text:>16}");
+    }
+    s + "\n"
+}
+
+/// A line plot of a sweep (SVG): the success rate against the values, a line per part and the
+/// rate over all parts in black.
+pub fn sweep_svg(field: &str, values: &[String], campaigns: &[Campaign]) -> String {
+    const COLOURS: [&str; 10] = [
+        "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f",
+        "#bcbd22", "#17becf",
+    ];
+    let (w, h, left, right, bottom, top) = (640.0, 360.0, 50.0, 90.0, 40.0, 30.0);
+    let (plot_w, plot_h) = (w - left - right, h - bottom - top);
+    let x = |k: usize| left + plot_w * (k as f64 + 0.5) / values.len().max(1) as f64;
+    let y = |rate: f64| top + plot_h * (1.0 - rate);
+    let (trials, seed) = campaigns.first().map_or((0, 0), |c| (c.trials, c.seed));
+    let mut s = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"12\">\n\
+         <text x=\"{}\" y=\"18\" text-anchor=\"middle\">placement success against {field} ({trials} trials per part, seed {seed})</text>\n",
+        w / 2.0
+    );
+    for k in 0..=5 {
+        let yy = y(k as f64 / 5.0);
+        s += &format!(
+            "<line x1=\"{left}\" y1=\"{yy}\" x2=\"{}\" y2=\"{yy}\" stroke=\"#ddd\"/><text x=\"{}\" y=\"{}\" text-anchor=\"end\">{}%</text>\n",
+            left + plot_w,
+            left - 6.0,
+            yy + 4.0,
+            k * 20
+        );
+    }
+    for (k, v) in values.iter().enumerate() {
+        s += &format!(
+            "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{v}</text>\n",
+            x(k),
+            h - bottom + 16.0
+        );
+    }
+    let parts = campaigns.first().map_or(0, |c| c.parts.len());
+    let line = |points: Vec<(f64, f64)>, colour: &str, width: f64, label: &str| {
+        let Some(&(lx, ly)) = points.last() else {
+            return String::new();
+        };
+        let path: Vec<String> = points
+            .iter()
+            .map(|(a, b)| format!("{a:.1},{b:.1}"))
+            .collect();
+        format!(
+            "<polyline points=\"{}\" fill=\"none\" stroke=\"{colour}\" stroke-width=\"{width}\"/>\
+             <text x=\"{}\" y=\"{}\" fill=\"{colour}\">{label}</text>\n",
+            path.join(" "),
+            lx + 6.0,
+            ly + 4.0
+        )
+    };
+    for i in 0..parts {
+        // A value where the part is infeasible has no point: nothing was dropped.
+        let points = campaigns
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| c.parts[i].infeasible.is_none())
+            .map(|(k, c)| (x(k), y(c.parts[i].rate)))
+            .collect();
+        s += &line(
+            points,
+            COLOURS[i % COLOURS.len()],
+            1.5,
+            &format!("({})", label(&campaigns[0].parts[i].part)),
+        );
+    }
+    let all = campaigns
+        .iter()
+        .enumerate()
+        .map(|(k, c)| {
+            let (ok, n) = totals(c);
+            (x(k), y(ok as f64 / n.max(1) as f64))
+        })
+        .collect();
+    s += &line(all, "#000", 3.0, "all");
+    s + "</svg>\n"
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -392,5 +507,20 @@ mod tests {
         );
         assert!(table(&c).contains("g2     infeasible: no seat lands"));
         assert!(svg(&c).contains(">infeasible<"));
+        // A sweep's table and plot: a column and a point per value, the infeasible part's
+        // cells said and left out of its line.
+        let values = ["0.3".to_string(), "0.7".to_string()];
+        let mut two = c.clone();
+        two.parts.remove(0);
+        let t = sweep_table("planner.lambda", &values, &[a.clone(), two]);
+        assert_eq!(t.lines().count(), 4, "{t}");
+        assert!(t.contains("0.3") && t.contains("all "), "{t}");
+        let plot = sweep_svg("planner.lambda", &values, &[c.clone(), c]);
+        assert_eq!(
+            plot.matches("<polyline").count(),
+            2,
+            "g and all: g2 was infeasible at every value"
+        );
+        assert!(plot.contains(">0.7<"));
     }
 }

@@ -2,7 +2,7 @@
 
 use clap::{Parser, Subcommand, ValueEnum};
 use softjig_model::drop::WhatIf;
-use softjig_shared::config::{PartConfig, PartSpec};
+use softjig_shared::config::{CellConfig, PartConfig, PartSpec};
 use softjig_shared::plan_file::PlanSummary;
 use softjig_shared::service::{self, CommonArgs};
 use softjig_simcell::campaign;
@@ -61,6 +61,20 @@ enum Command {
         /// Worker threads.
         #[arg(long, default_value_t = 2)]
         threads: usize,
+        /// A campaign per value of one cell-config field, for the planner and the twin alike:
+        /// `section.field=V1,V2,…` (e.g. `stamp.corner_angle_deg=75.52,90,101.54`). Each value's
+        /// campaign goes to RUN_DIR/<field>=<value>/; sweep.json, sweep.txt and sweep.svg
+        /// compare them.
+        #[arg(long, value_name = "FIELD=V1,V2,…", conflicts_with_all = ["plans", "sweep_plan", "lambda"])]
+        sweep: Option<String>,
+        /// As `--sweep`, for the planner's config only: the twin drops with the cell config as
+        /// it is (what the drop check believes against what happens, e.g.
+        /// `twin.membrane_stiffness_kpa_per_mm=42,60,78` or `planner.drop_check_trials=0,3`).
+        #[arg(long, value_name = "FIELD=V1,V2,…", conflicts_with_all = ["plans", "lambda"])]
+        sweep_plan: Option<String>,
+        /// λ values to plan with: `--sweep-plan planner.lambda=L1,L2,…`.
+        #[arg(long, value_name = "L1,L2,…", conflicts_with = "plans")]
+        lambda: Option<String>,
     },
 }
 
@@ -79,6 +93,9 @@ fn main() -> ExitCode {
         run_dir,
         what_if,
         threads,
+        sweep,
+        sweep_plan,
+        lambda,
     }) = cli.command
     else {
         return service::exit_code(
@@ -90,6 +107,18 @@ fn main() -> ExitCode {
         Remedy::None => WhatIf::None,
         Remedy::Lubricated => WhatIf::Lubricated,
         Remedy::Vibration => WhatIf::Vibration,
+    };
+    let sweep = match (sweep, sweep_plan, lambda) {
+        (Some(s), _, _) => Sweep::parse("--sweep", &s, true).map(Some),
+        (_, Some(s), _) => Sweep::parse("--sweep-plan", &s, false).map(Some),
+        (_, _, Some(l)) => {
+            Sweep::parse("--lambda", &format!("planner.lambda={l}"), false).map(Some)
+        }
+        _ => Ok(None),
+    };
+    let sweep = match sweep {
+        Ok(s) => s,
+        Err(e) => return service::fail(&format!("simcell campaign: {e}"), false, 2),
     };
     match run_campaign(
         &cli.common,
@@ -103,6 +132,7 @@ fn main() -> ExitCode {
         &run_dir,
         what_if,
         threads,
+        sweep,
     ) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => service::fail(&format!("simcell campaign: {e}"), false, 2),
@@ -117,6 +147,49 @@ struct Plans {
     planner: Option<PathBuf>,
 }
 
+/// One cell-config field and the values a campaign is run at.
+struct Sweep {
+    /// The flag it came from, for errors.
+    flag: &'static str,
+    /// `section.field`.
+    field: String,
+    /// Its values, as given (TOML).
+    values: Vec<String>,
+    /// Whether the twin drops with the changed config too (else only the planner plans with it).
+    whole_cell: bool,
+}
+
+impl Sweep {
+    fn parse(flag: &'static str, text: &str, whole_cell: bool) -> Result<Self, String> {
+        let (field, values) = text.split_once('=').ok_or_else(|| {
+            format!("{flag} {text:?}: must be FIELD=V1,V2,… (planner.lambda=0.3,0.5)")
+        })?;
+        let values: Vec<String> = values.split(',').map(|v| v.trim().to_string()).collect();
+        if values.iter().any(String::is_empty) {
+            return Err(format!("{flag} {text:?}: an empty value"));
+        }
+        Ok(Self {
+            flag,
+            field: field.trim().to_string(),
+            values,
+            whole_cell,
+        })
+    }
+}
+
+/// `sweep.json`: the campaigns of a sweep, one per value.
+#[derive(serde::Serialize)]
+struct SweepResult<'a> {
+    /// The swept cell-config field.
+    field: &'a str,
+    /// `cell` (planner and twin) or `planner` (the planner's config only).
+    applies_to: &'static str,
+    /// The values, as given.
+    values: &'a [String],
+    /// One campaign per value, in order (each also in RUN_DIR/<field>=<value>/).
+    campaigns: &'a [campaign::Campaign],
+}
+
 #[allow(clippy::too_many_arguments)] // the subcommand's flags, once
 fn run_campaign(
     common: &CommonArgs,
@@ -127,6 +200,7 @@ fn run_campaign(
     run_dir: &Path,
     what_if: WhatIf,
     threads: usize,
+    sweep: Option<Sweep>,
 ) -> Result<(), String> {
     if trials == 0 {
         return Err("--trials 0: at least one trial per part".into());
@@ -136,15 +210,109 @@ fn run_campaign(
         .map_err(|e| e.to_string())?;
     let selected = catalog.select_specs(parts)?;
     std::fs::create_dir_all(run_dir).map_err(|e| format!("{}: {e}", run_dir.display()))?;
+    let Some(sweep) = sweep else {
+        let c = one_campaign(
+            common, plans, &cell, &selected, trials, seed, run_dir, what_if, threads,
+        )?;
+        print!("{}", campaign::table(&c));
+        println!("wrote {}/campaign.json, campaign.svg", run_dir.display());
+        return Ok(());
+    };
+    // Every value checked before the first campaign starts.
+    let changed: Vec<CellConfig> = sweep
+        .values
+        .iter()
+        .map(|v| cell.with_field(&sweep.field, v, Path::new(sweep.flag)))
+        .collect::<Result<_, _>>()
+        .map_err(|e| e.to_string())?;
+    let mut campaigns = Vec::new();
+    for (value, changed) in sweep.values.iter().zip(&changed) {
+        let dir = run_dir.join(format!("{}={value}", sweep.field));
+        std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        // The planner is another process: it reads the changed config from a file, which the
+        // topology's own overrides must leave as it is.
+        let file = dir.join("planner-cell.toml");
+        let text = softjig_shared::config::to_toml(changed)?;
+        std::fs::write(&file, &text).map_err(|e| format!("{}: {e}", file.display()))?;
+        let read = topology.load_cell(Some(&file)).map_err(|e| e.to_string())?;
+        if softjig_shared::config::to_toml(&read)? != text {
+            return Err(format!(
+                "{} {}={value}: the topology {} overrides it (cell_overrides)",
+                sweep.flag,
+                sweep.field,
+                common.topology.display()
+            ));
+        }
+        eprintln!("campaign at {}={value}", sweep.field);
+        let mut planner_args = common.clone();
+        planner_args.config = Some(file);
+        let twin = if sweep.whole_cell { changed } else { &cell };
+        campaigns.push(one_campaign(
+            &planner_args,
+            Plans {
+                dir: None,
+                planner: plans.planner.clone(),
+            },
+            twin,
+            &selected,
+            trials,
+            seed,
+            &dir,
+            what_if,
+            threads,
+        )?);
+    }
+    let table = campaign::sweep_table(&sweep.field, &sweep.values, &campaigns);
+    print!("{table}");
+    let result = SweepResult {
+        field: &sweep.field,
+        applies_to: if sweep.whole_cell { "cell" } else { "planner" },
+        values: &sweep.values,
+        campaigns: &campaigns,
+    };
+    let write = |name: &str, text: &str| {
+        let p = run_dir.join(name);
+        std::fs::write(&p, text).map_err(|e| format!("{}: {e}", p.display()))
+    };
+    write(
+        "sweep.json",
+        &serde_json::to_string_pretty(&result).map_err(|e| e.to_string())?,
+    )?;
+    write("sweep.txt", &table)?;
+    write(
+        "sweep.svg",
+        &campaign::sweep_svg(&sweep.field, &sweep.values, &campaigns),
+    )?;
+    println!(
+        "wrote {}/sweep.json, sweep.txt, sweep.svg",
+        run_dir.display()
+    );
+    Ok(())
+}
+
+/// Plans `selected` (unless `plans.dir` holds the plans) and drops them in the twin of `cell`
+/// into `run_dir` (campaign.json, .svg, .txt).
+#[allow(clippy::too_many_arguments)] // the subcommand's flags, once
+fn one_campaign(
+    common: &CommonArgs,
+    plans: Plans,
+    cell: &CellConfig,
+    selected: &[(PartSpec, PartConfig)],
+    trials: usize,
+    seed: u64,
+    run_dir: &Path,
+    what_if: WhatIf,
+    threads: usize,
+) -> Result<campaign::Campaign, String> {
     let plan_dir = match plans.dir {
         Some(dir) => dir,
         None => {
             let dir = run_dir.join("plans");
-            plan_parts(common, plans.planner, &selected, &dir)?;
+            plan_parts(common, plans.planner, selected, &dir)?;
             dir
         }
     };
-    let parts: Vec<PartConfig> = selected.into_iter().map(|(_, c)| c).collect();
+    let parts: Vec<PartConfig> = selected.iter().map(|(_, c)| c.clone()).collect();
     let plans = parts
         .iter()
         .map(|p| &p.id)
@@ -164,11 +332,10 @@ fn run_campaign(
     let bar = softjig_shared::progress::Progress::new("campaign");
     let progress = |done: usize, total: usize| bar.update("drops", done, total);
     let c = campaign::run(
-        &cell, &parts, &plans, trials, seed, what_if, threads, &progress,
+        cell, &parts, &plans, trials, seed, what_if, threads, &progress,
     )?;
     bar.finish();
     let table = campaign::table(&c);
-    print!("{table}");
     let write = |name: &str, text: &str| {
         let p = run_dir.join(name);
         std::fs::write(&p, text).map_err(|e| format!("{}: {e}", p.display()))
@@ -179,8 +346,7 @@ fn run_campaign(
     )?;
     write("campaign.svg", &campaign::svg(&c))?;
     write("campaign.txt", &table)?;
-    println!("wrote {}/campaign.json, campaign.svg", run_dir.display());
-    Ok(())
+    Ok(c)
 }
 
 /// Plans each part with the planner binary (`planner plan --part ID|FILE --json` or `--mesh`,

@@ -82,6 +82,41 @@ impl CellConfig {
         Ok(cfg)
     }
 
+    /// This config with one field changed from a command line: `key` is `section.field`
+    /// (`planner.lambda`), `raw` its value as TOML (`0.3`, `true`; a bare word is a string).
+    /// Checked as the file's own field would be, with `origin` (the flag) named in the error;
+    /// the calibration loaded with the config is kept.
+    pub fn with_field(&self, key: &str, raw: &str, origin: &Path) -> Result<Self, ConfigError> {
+        let invalid = |reason: String| ConfigError::Invalid {
+            file: origin.to_path_buf(),
+            field: key.to_string(),
+            value: raw.to_string(),
+            reason,
+        };
+        let (section, field) = key
+            .split_once('.')
+            .ok_or_else(|| invalid("must be section.field, e.g. planner.lambda".into()))?;
+        let mut table = toml::Table::try_from(self).map_err(|e| invalid(e.to_string()))?;
+        let value = toml::from_str::<toml::Table>(&format!("v = {raw}"))
+            .ok()
+            .and_then(|mut t| t.remove("v"))
+            .unwrap_or_else(|| toml::Value::String(raw.to_string()));
+        let Some(toml::Value::Table(into)) = table.get_mut(section) else {
+            return Err(invalid(format!(
+                "the cell config has no section [{section}]"
+            )));
+        };
+        if !into.contains_key(field) {
+            return Err(invalid(format!("is not a field of [{section}]")));
+        }
+        into.insert(field.to_string(), value);
+        let mut cell: CellConfig = serde_path_to_error::deserialize(toml::Value::Table(table))
+            .map_err(|e| invalid(e.inner().message().trim().to_string()))?;
+        cell.validate(origin)?;
+        cell.calibrated = self.calibrated.clone();
+        Ok(cell)
+    }
+
     /// Checks every value against its physical meaning; `file` is named in the error.
     pub fn validate(&self, file: &Path) -> Result<(), ConfigError> {
         let c = Check::new(file);
@@ -99,5 +134,36 @@ impl CellConfig {
         self.timing.validate(&c, self)?;
         self.calibration.validate(&c, self)?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn one_field_changes_as_the_file_would_change_it() {
+        let cell = CellConfig::default();
+        let flag = Path::new("--sweep");
+        let c = cell.with_field("planner.lambda", "0.3", flag).unwrap();
+        assert_eq!(c.planner.lambda, 0.3);
+        assert_eq!(c.twin, cell.twin, "nothing else changed");
+        let c = cell
+            .with_field("supervisor.regrasp_at", "plan", flag)
+            .unwrap();
+        assert_eq!(format!("{:?}", c.supervisor.regrasp_at), "Plan");
+        for (key, raw, says) in [
+            ("planner.lambda", "1.5", "planner.lambda"),
+            ("planner.nope", "1", "is not a field of [planner]"),
+            ("nope.lambda", "1", "no section [nope]"),
+            ("lambda", "1", "section.field"),
+            ("planner.lambda", "fast", "planner.lambda"),
+        ] {
+            let e = cell.with_field(key, raw, flag).unwrap_err().to_string();
+            assert!(
+                e.contains(says) && e.contains("--sweep"),
+                "{key}={raw}: {e}"
+            );
+        }
     }
 }
