@@ -51,11 +51,12 @@ fn a_recorded_run_holds_every_topic_reads_in_python_and_replays_bit_identical_th
         &workspace_root().join("config/topologies/sim.toml"),
     )
     .expect("sim.toml");
+    let stats = dir.path().join("bag-stats.json");
     let recording = launch::with_recorder(
         &topology,
         &bag,
         softjig_shared::bag::CloudPolicy::Graded,
-        None,
+        Some(&stats),
     )
     .expect("recorder");
     assert_eq!(recording.processes[0].name, "recorder");
@@ -119,6 +120,20 @@ fn a_recorded_run_holds_every_topic_reads_in_python_and_replays_bit_identical_th
     assert!(count(&ours, "softjig/camera/cloud") >= count(&ours, "softjig/grade/request"));
     // Nothing was dropped at the default settings.
     assert!(recorder_log.contains(" 0 dropped"), "{recorder_log}");
+    // The run log says so, with what the bag holds (what `cargo xtask sim --bag` appends).
+    let log = dir.path().join("run").join(softjig_shared::runlog::FILE);
+    launch::note_bag(&log, &bag, &stats, "exit status: 0").expect("note the bag");
+    let (records, _) = softjig_shared::runlog::read(&log).expect("run log");
+    let report = softjig_shared::runlog::report(&records, false);
+    let row = report.bag.expect("a bag record");
+    let written: u64 = ours["topics"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["messages"].as_u64().unwrap())
+        .sum();
+    assert!(row.whole && row.dropped == 0, "{row:?}");
+    assert_eq!(row.messages, written, "the log's count is the bag's");
 
     // PyPI's reader: the same channels, schemas and counts; the small topics decode by the
     // schema alone to what our decoder reads.
@@ -373,4 +388,22 @@ fn a_killed_recorder_leaves_a_bag_that_reads_up_to_its_last_complete_chunk() {
     // The CLI says the same and exits 0.
     let out = bag_info(&bag);
     assert!(out["truncated"].is_string(), "{out}");
+    // With no closing figures, the run log calls the bag short and says why.
+    let run = dir.path().join("run");
+    softjig_shared::runlog::RunLog::create(&run).expect("run log");
+    let log = run.join(softjig_shared::runlog::FILE);
+    launch::note_bag(
+        &log,
+        &bag,
+        &dir.path().join("none.json"),
+        "killed by signal 9",
+    )
+    .expect("note the bag");
+    let (records, _) = softjig_shared::runlog::read(&log).expect("run log");
+    let report = softjig_shared::runlog::report(&records, false);
+    let text = softjig_shared::runlog::table(&report);
+    assert!(
+        text.contains("SHORT") && text.contains("killed by signal 9"),
+        "{text}"
+    );
 }

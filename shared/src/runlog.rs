@@ -120,6 +120,27 @@ pub enum Record {
         /// Why it failed; empty on success.
         reason: String,
     },
+    /// The bag the run was recorded to (`--bag`), as the recorder closed it: appended by the
+    /// launcher once every process has exited, so that the log says when its bag is short.
+    Bag {
+        /// Seconds since the run started (the log's last record's).
+        t_s: f64,
+        /// The bag file.
+        file: String,
+        /// Whether the recorder finished the file and said what it holds; false when it was
+        /// killed or its bag failed (the file then reads up to its last complete chunk).
+        finished: bool,
+        /// Messages written.
+        messages: u64,
+        /// Samples the recorder took but did not write (its queue full, or the bag failed).
+        dropped: u64,
+        /// Clouds the camera numbered that the recorder never saw (gaps in `seq`).
+        missed: u64,
+        /// Drains that found a subscriber's buffer full (samples may have been overwritten).
+        full_buffers: u64,
+        /// What the launcher found; empty when the bag is whole.
+        note: String,
+    },
     /// The run ended.
     End {
         /// Seconds since the run started.
@@ -141,6 +162,22 @@ pub enum Record {
         #[serde(default)]
         worst_motion_late: f64,
     },
+}
+
+impl Record {
+    /// Seconds since the run started.
+    pub fn t_s(&self) -> f64 {
+        match self {
+            Record::Start { t_s, .. }
+            | Record::Calibration { t_s, .. }
+            | Record::Transition { t_s, .. }
+            | Record::Plan { t_s, .. }
+            | Record::Grade { t_s, .. }
+            | Record::Cycle { t_s, .. }
+            | Record::Bag { t_s, .. }
+            | Record::End { t_s, .. } => *t_s,
+        }
+    }
 }
 
 /// fsyncs a directory, so the entries created in it survive a crash.
@@ -284,6 +321,27 @@ pub struct Report {
     /// The worst motion's fraction of late control cycles (from the end record).
     #[serde(default)]
     pub worst_motion_late: f64,
+    /// The run's bag, when it was recorded (`--bag`): (file, whether it is whole, what the
+    /// launcher said of it).
+    #[serde(default)]
+    pub bag: Option<BagRow>,
+}
+
+/// The bag line of a report.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BagRow {
+    /// The bag file.
+    pub file: String,
+    /// Finished, nothing dropped and no cloud missed.
+    pub whole: bool,
+    /// Messages written.
+    pub messages: u64,
+    /// Samples dropped.
+    pub dropped: u64,
+    /// Clouds missed.
+    pub missed: u64,
+    /// The launcher's note.
+    pub note: String,
 }
 
 fn mean(v: &[f64]) -> Option<f64> {
@@ -299,8 +357,27 @@ pub fn report(records: &[Record], truncated: bool) -> Report {
         (0, 0, 0.0, 0.0);
     let mut failed = Vec::new();
     let (mut asked, mut first_plan_wait_s) = (None, None);
+    let mut bag = None;
     for r in records {
         match r {
+            Record::Bag {
+                file,
+                finished,
+                messages,
+                dropped,
+                missed,
+                note,
+                ..
+            } => {
+                bag = Some(BagRow {
+                    file: file.clone(),
+                    whole: *finished && *dropped == 0 && *missed == 0,
+                    messages: *messages,
+                    dropped: *dropped,
+                    missed: *missed,
+                    note: note.clone(),
+                });
+            }
             Record::Transition {
                 t_s, cycle, state, ..
             } if *cycle == 0 && state == "RequestPlan" && asked.is_none() => asked = Some(*t_s),
@@ -398,6 +475,7 @@ pub fn report(records: &[Record], truncated: bool) -> Report {
         worst_motion_late,
         failed,
         first_plan_wait_s,
+        bag,
     }
 }
 
@@ -463,15 +541,113 @@ pub fn table(r: &Report) -> String {
             r.duration_s
         ));
     }
+    if let Some(b) = &r.bag {
+        out.push_str(&format!(
+            "bag {}: {} messages, {} dropped, {} clouds missed{}{}\n",
+            b.file,
+            b.messages,
+            b.dropped,
+            b.missed,
+            if b.whole { "" } else { "; SHORT: " },
+            if b.whole { "" } else { b.note.as_str() }
+        ));
+    }
     if r.truncated {
         out.push_str("(the log's last line was cut short and is not counted)\n");
     }
     out
 }
 
+/// The record the launcher appends for a run's bag: from the recorder's closing figures
+/// (`recorder --stats`, JSON), or, without them, what the recorder's exit says.
+pub fn bag_record(t_s: f64, bag: &Path, stats: Option<&str>, exit: &str) -> Record {
+    let file = bag.display().to_string();
+    let figures = stats.and_then(|text| serde_json::from_str::<serde_json::Value>(text).ok());
+    let Some(s) = figures else {
+        return Record::Bag {
+            t_s,
+            file,
+            finished: false,
+            messages: 0,
+            dropped: 0,
+            missed: 0,
+            full_buffers: 0,
+            note: format!(
+                "the recorder did not finish it ({exit}): it reads up to its last complete \
+                 chunk (`cargo xtask bag info`); the recorder's log says why"
+            ),
+        };
+    };
+    let count = |key: &str| s[key].as_u64().unwrap_or(0);
+    let per_topic = |key: &str| -> u64 {
+        s["topics"]
+            .as_array()
+            .map_or(0, |t| t.iter().filter_map(|t| t[key].as_u64()).sum())
+    };
+    let (dropped, missed) = (count("dropped"), per_topic("missed"));
+    let mut note = Vec::new();
+    if dropped > 0 {
+        note.push(format!(
+            "{dropped} samples dropped (the recorder's queue was full or the disk failed)"
+        ));
+    }
+    if missed > 0 {
+        note.push(format!("{missed} clouds never reached the recorder"));
+    }
+    Record::Bag {
+        t_s,
+        file,
+        finished: true,
+        messages: count("messages"),
+        dropped,
+        missed,
+        full_buffers: per_topic("full_buffers"),
+        note: note.join("; "),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A bag record says what the recorder's figures say, or that it did not finish; the
+    /// report calls a bag short when anything is missing, and a log with one reads back.
+    #[test]
+    fn a_bag_record_says_when_the_bag_is_short() {
+        let whole =
+            r#"{"messages": 120, "dropped": 0, "topics": [{"missed": 0, "full_buffers": 2}]}"#;
+        let short =
+            r#"{"messages": 90, "dropped": 3, "topics": [{"missed": 1, "full_buffers": 0}]}"#;
+        let bag = Path::new("/runs/a.mcap");
+        let cases = [
+            (Some(whole), true, ""),
+            (Some(short), false, "3 samples dropped"),
+            (None, false, "did not finish it (killed by signal 9)"),
+            (Some("{not json"), false, "did not finish"),
+        ];
+        for (stats, is_whole, says) in cases {
+            let r = bag_record(12.5, bag, stats, "killed by signal 9");
+            assert_eq!(r.t_s(), 12.5);
+            let report = report(&[cycle("a", true, Some(1.0)), r.clone()], false);
+            let row = report.bag.as_ref().expect("a bag row");
+            assert_eq!(row.whole, is_whole, "{r:?}");
+            assert!(row.note.contains(says), "{}", row.note);
+            let text = table(&report);
+            assert!(text.contains("bag /runs/a.mcap: "), "{text}");
+            assert_eq!(text.contains("SHORT"), !is_whole, "{text}");
+            let line = serde_json::to_string(&r).unwrap();
+            assert_eq!(serde_json::from_str::<Record>(&line).unwrap(), r);
+        }
+        let Record::Bag {
+            messages,
+            full_buffers,
+            ..
+        } = bag_record(0.0, bag, Some(whole), "")
+        else {
+            panic!("not a bag record");
+        };
+        assert_eq!((messages, full_buffers), (120, 2));
+    }
 
     fn cycle(part: &str, success: bool, pe: Option<f64>) -> Record {
         Record::Cycle {

@@ -359,6 +359,18 @@ pub fn with_recorder(
     Ok(t)
 }
 
+/// Appends the run's bag record to its log (`log`) once every process has exited: from the
+/// recorder's closing figures (`stats`, what [`with_recorder`] asked for) or, without them, its
+/// `exit` (`cargo xtask sim|cell --bag`).
+pub fn note_bag(log: &Path, bag: &Path, stats: &Path, exit: &str) -> Result<(), String> {
+    let (records, _) = softjig_shared::runlog::read(log)?;
+    let t_s = records.last().map_or(0.0, |r| r.t_s());
+    let text = std::fs::read_to_string(stats).ok();
+    let record = softjig_shared::runlog::bag_record(t_s, bag, text.as_deref(), exit);
+    let dir = log.parent().unwrap_or(Path::new("."));
+    softjig_shared::runlog::RunLog::create(dir)?.append(&record)
+}
+
 /// The replay topology of `topology` (`cargo xtask replay`): only the processes `only` (as
 /// the topology configures them, waiting on nothing outside the replay), then the player
 /// (`recorder play`, critical, ends the run) with `play_args`, started once they are ready.

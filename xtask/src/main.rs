@@ -795,14 +795,6 @@ fn run_topology(default: &str, args: RunArgs) -> Result<(), Failure> {
     // Every config is checked before any process starts: a bad file stops the launch here.
     let (topology, _, catalog) = launch::preflight(&file, None).map_err(Failure::Input)?;
     catalog.select(&args.parts).map_err(Failure::Input)?;
-    let topology = match &args.bag {
-        Some(bag) => {
-            let bag = std::path::absolute(bag).map_err(|e| format!("{}: {e}", bag.display()))?;
-            println!("[launcher] recording every topic to {}", bag.display());
-            launch::with_recorder(&topology, &bag, args.bag_clouds, None).map_err(Failure::Input)?
-        }
-        None => topology,
-    };
     if args.cycles == 0 {
         return Err(Failure::Input("--cycles 0: at least one cycle".into()));
     }
@@ -812,6 +804,23 @@ fn run_topology(default: &str, args: RunArgs) -> Result<(), Failure> {
     });
     let run_dir =
         std::path::absolute(&run_dir).map_err(|e| format!("{}: {e}", run_dir.display()))?;
+    // The recorder's closing figures go beside the run log, which then says what the bag holds.
+    let bag_stats = run_dir.join("bag-stats.json");
+    let bag = args
+        .bag
+        .as_deref()
+        .map(|b| std::path::absolute(b).map_err(|e| format!("{}: {e}", b.display())))
+        .transpose()?;
+    let topology = match &bag {
+        Some(bag) => {
+            println!("[launcher] recording every topic to {}", bag.display());
+            // A stale file from an earlier run in this directory must not speak for this bag.
+            let _ = std::fs::remove_file(&bag_stats);
+            launch::with_recorder(&topology, bag, args.bag_clouds, Some(&bag_stats))
+                .map_err(Failure::Input)?
+        }
+        None => topology,
+    };
     if !args.no_build {
         build_services(args.release)?;
     }
@@ -889,7 +898,16 @@ fn run_topology(default: &str, args: RunArgs) -> Result<(), Failure> {
     for path in &outcome.leftovers {
         println!("[launcher] left behind: {}", path.display());
     }
-    let safe = if run_dir.join(softjig_shared::runlog::FILE).exists() {
+    let log = run_dir.join(softjig_shared::runlog::FILE);
+    if let (Some(bag), true) = (&bag, log.exists()) {
+        let exit = outcome
+            .exits
+            .iter()
+            .find(|e| e.name == "recorder")
+            .map_or("it never started".to_string(), |e| e.exit.to_string());
+        launch::note_bag(&log, bag, &bag_stats, &exit)?;
+    }
+    let safe = if log.exists() {
         let r = report(&run_dir, Some(&run_dir.join("report.json")), false)?;
         println!("[launcher] run directory: {}", run_dir.display());
         r.end_state == "Safe"

@@ -152,6 +152,11 @@ mod tests {
             .with_field("supervisor.regrasp_at", "plan", flag)
             .unwrap();
         assert_eq!(format!("{:?}", c.supervisor.regrasp_at), "Plan");
+        // The drop check off: the count of landings it would need is not held against it.
+        let off = cell
+            .with_field("planner.drop_check_trials", "0", flag)
+            .unwrap();
+        assert_eq!(off.planner.drop_check_trials, 0);
         for (key, raw, says) in [
             ("planner.lambda", "1.5", "planner.lambda"),
             ("planner.nope", "1", "is not a field of [planner]"),

@@ -43,7 +43,8 @@ pub struct PlannerConfig {
     /// ... for at most this many depths, best first, until one lands.
     pub drop_check_depths: u32,
     /// A plan is feasible only when its seat lands at least this many of the check's drops
-    /// (at most `drop_check_trials`); fewer, and the plan says `feasible: false`.
+    /// (at most `drop_check_trials`; not used with the check off); fewer, and the plan says
+    /// `feasible: false`.
     pub drop_check_min_landed: u32,
     /// When no depth's chosen seat lands `drop_check_min_landed`, the check drops up to this
     /// many other seats (the next most stable at each eligible depth, in turn) before it calls
@@ -126,8 +127,10 @@ impl PlannerConfig {
             p.drop_check_depths,
             "must be in [1, 64]",
         )?;
+        // With the check off (0 trials) nothing is dropped and the count is not used.
         c.that(
-            (1..=p.drop_check_trials.max(1)).contains(&p.drop_check_min_landed),
+            p.drop_check_trials == 0
+                || (1..=p.drop_check_trials).contains(&p.drop_check_min_landed),
             "planner.drop_check_min_landed",
             p.drop_check_min_landed,
             "must be in [1, planner.drop_check_trials]",
