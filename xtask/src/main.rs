@@ -252,6 +252,10 @@ enum Bench {
     /// every cloud: its CPU and bytes per second, drops; then a replay of the every-cloud bag
     /// through the grader at --speed max; writes target/bench/recorder.json.
     Recorder,
+    /// The campaign sweeps of the paper's studies and the drop check's (20 trials, seed 1,
+    /// release): λ, the stamp's reading of C_f, the check off, the check's model ±30 %, the
+    /// restitution the config says; writes target/bench/studies.json and docs/study-*.svg.
+    Studies,
     /// Every benchmark in turn, then the figures against their targets.
     All {
         /// Write docs/benchmarks.md from the results.
@@ -1195,6 +1199,7 @@ fn bench(which: Bench) -> Result<(), String> {
         }
         Bench::Campaign => bench_campaign(),
         Bench::Recorder => bench_recorder(),
+        Bench::Studies => bench_studies(),
         Bench::All { markdown, check } => {
             bench_ipc(1000)?;
             bench_trajgen(10, false)?;
@@ -1205,6 +1210,7 @@ fn bench(which: Bench) -> Result<(), String> {
             python_venv()?;
             bench_harness("softjig-camera", "camera")?;
             bench_campaign()?;
+            bench_studies()?;
             bench_recorder()?;
             for (load, stall) in [
                 (0, None),
@@ -1279,6 +1285,91 @@ fn bench_harness(package: &str, name: &str) -> Result<(), String> {
 /// tests/data/o2ac-meshes/parts plain, as `{"none" | "lubricated" | "vibration" | "meshes":
 /// {campaign.json, "rate": landed / dropped}}`. The plain ones' plots go to
 /// docs/campaign-catalog.svg and docs/campaign-meshes.svg.
+/// The studies' sweeps (`simcell campaign --sweep|--sweep-plan|--lambda`, 20 trials, seed 1,
+/// release) into target/bench/studies.json: `{key: {"flag", "spec", "field", "applies_to",
+/// "values", "rates": [landed / dropped per value], "sweep": sweep.json}}`; their plots go to
+/// docs/study-<key>.svg.
+fn bench_studies() -> Result<(), String> {
+    let out = bench_dir()?;
+    build_services(true)?;
+    let studies = [
+        ("lambda", "--lambda", "0.3,0.5,0.7"),
+        (
+            "stamp",
+            "--sweep",
+            "stamp.corner_angle_deg=75.52,90.0,101.54",
+        ),
+        ("check-off", "--sweep-plan", "planner.drop_check_trials=0,3"),
+        (
+            "check-stiffness",
+            "--sweep-plan",
+            "twin.membrane_stiffness_kpa_per_mm=42.0,60.0,78.0",
+        ),
+        (
+            "check-restitution",
+            "--sweep-plan",
+            "twin.restitution=0.07,0.1,0.13",
+        ),
+        (
+            "check-friction",
+            "--sweep-plan",
+            "jig.membrane_friction=1.38,1.97,2.56",
+        ),
+        ("restitution-exact", "--sweep", "twin.restitution=0.138"),
+    ];
+    let mut doc = serde_json::Map::new();
+    for (key, flag, spec) in studies {
+        let run_dir = out.join(format!("study-{key}"));
+        run_step(
+            &format!("study {key}: {flag} {spec} (release)"),
+            Command::new(paths::bin_dir(true).join("simcell"))
+                .current_dir(paths::workspace_root())
+                .args(["campaign", "--trials", "20", "--seed", "1", flag, spec])
+                .arg("--run-dir")
+                .arg(&run_dir),
+        )?;
+        let path = run_dir.join("sweep.json");
+        let text =
+            std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let sweep: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+        let rates: Vec<f64> = sweep["campaigns"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .map(|c| {
+                let parts = c["parts"].as_array().cloned().unwrap_or_default();
+                let sum = |k: &str| parts.iter().filter_map(|p| p[k].as_f64()).sum::<f64>();
+                sum("successes") / sum("trials").max(1.0)
+            })
+            .collect();
+        doc.insert(
+            key.into(),
+            serde_json::json!({
+                "flag": flag,
+                "spec": spec,
+                "field": sweep["field"],
+                "applies_to": sweep["applies_to"],
+                "values": sweep["values"],
+                "rates": rates,
+                "sweep": sweep,
+            }),
+        );
+        let (from, to) = (
+            run_dir.join("sweep.svg"),
+            paths::workspace_root()
+                .join("docs")
+                .join(format!("study-{key}.svg")),
+        );
+        std::fs::copy(&from, &to)
+            .map_err(|e| format!("{} -> {}: {e}", from.display(), to.display()))?;
+    }
+    let path = out.join("studies.json");
+    let text = serde_json::to_string_pretty(&doc).map_err(|e| e.to_string())?;
+    std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
+    stamp_bench("studies", "cargo xtask bench studies")
+}
+
 fn bench_campaign() -> Result<(), String> {
     let out = bench_dir()?;
     build_services(true)?;
