@@ -21,6 +21,13 @@ pub struct PoseMm {
     pub quat_wxyz: [f64; 4],
 }
 
+/// The norm of the (w, x, y, z) quaternion `q` when it is not a unit one (within 1e-6, or not
+/// finite); `None` when it is. One check for every file and flag that carries an orientation.
+pub fn not_unit(q: &[f64; 4]) -> Option<f64> {
+    let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+    (!(n.is_finite() && (n - 1.0).abs() <= 1e-6)).then_some(n)
+}
+
 impl PoseMm {
     /// From an isometry in metres.
     pub fn from_iso(iso: &Isometry3<f64>) -> Self {
@@ -108,8 +115,7 @@ impl PlanSummary {
             ));
         }
         for (field, p) in [("spp", &plan.spp), ("ddp", &plan.ddp)] {
-            let n = p.quat_wxyz.iter().map(|v| v * v).sum::<f64>().sqrt();
-            if (n - 1.0).abs() > 1e-6 {
+            if let Some(n) = not_unit(&p.quat_wxyz) {
                 return Err(format!(
                     "{}: field `{field}.quat_wxyz` = {:?}: not a unit quaternion (norm {n})",
                     path.display(),

@@ -1337,11 +1337,7 @@ fn bench_studies() -> Result<(), String> {
             .as_array()
             .into_iter()
             .flatten()
-            .map(|c| {
-                let parts = c["parts"].as_array().cloned().unwrap_or_default();
-                let sum = |k: &str| parts.iter().filter_map(|p| p[k].as_f64()).sum::<f64>();
-                sum("successes") / sum("trials").max(1.0)
-            })
+            .map(campaign_rate)
             .collect();
         doc.insert(
             key.into(),
@@ -1355,19 +1351,36 @@ fn bench_studies() -> Result<(), String> {
                 "sweep": sweep,
             }),
         );
-        let (from, to) = (
-            run_dir.join("sweep.svg"),
-            paths::workspace_root()
-                .join("docs")
-                .join(format!("study-{key}.svg")),
-        );
-        std::fs::copy(&from, &to)
-            .map_err(|e| format!("{} -> {}: {e}", from.display(), to.display()))?;
+        plot_to_docs(&run_dir.join("sweep.svg"), &format!("study-{key}.svg"))?;
     }
-    let path = out.join("studies.json");
+    finish_bench(&out, "studies", doc)
+}
+
+/// Landed over dropped, all parts of a campaign.json.
+fn campaign_rate(c: &serde_json::Value) -> f64 {
+    let parts = c["parts"].as_array().cloned().unwrap_or_default();
+    let sum = |k: &str| parts.iter().filter_map(|p| p[k].as_f64()).sum::<f64>();
+    sum("successes") / sum("trials").max(1.0)
+}
+
+/// Copies a benchmark's plot into docs/ as `name`.
+fn plot_to_docs(from: &std::path::Path, name: &str) -> Result<(), String> {
+    let to = paths::workspace_root().join("docs").join(name);
+    std::fs::copy(from, &to)
+        .map(|_| ())
+        .map_err(|e| format!("{} -> {}: {e}", from.display(), to.display()))
+}
+
+/// Writes target/bench/<name>.json and stamps it with `cargo xtask bench <name>`.
+fn finish_bench(
+    out: &std::path::Path,
+    name: &str,
+    doc: serde_json::Map<String, serde_json::Value>,
+) -> Result<(), String> {
+    let path = out.join(format!("{name}.json"));
     let text = serde_json::to_string_pretty(&doc).map_err(|e| e.to_string())?;
     std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
-    stamp_bench("studies", "cargo xtask bench studies")
+    stamp_bench(name, &format!("cargo xtask bench {name}"))
 }
 
 fn bench_campaign() -> Result<(), String> {
@@ -1401,24 +1414,13 @@ fn bench_campaign() -> Result<(), String> {
             std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
         let mut c: serde_json::Value =
             serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-        let parts = c["parts"].as_array().cloned().unwrap_or_default();
-        let sum = |k: &str| parts.iter().filter_map(|p| p[k].as_f64()).sum::<f64>();
-        let rate = sum("successes") / sum("trials").max(1.0);
-        c["rate"] = rate.into();
+        c["rate"] = campaign_rate(&c).into();
         doc.insert(key.into(), c);
         if let Some(name) = plot {
-            let (from, to) = (
-                run_dir.join("campaign.svg"),
-                paths::workspace_root().join("docs").join(name),
-            );
-            std::fs::copy(&from, &to)
-                .map_err(|e| format!("{} -> {}: {e}", from.display(), to.display()))?;
+            plot_to_docs(&run_dir.join("campaign.svg"), name)?;
         }
     }
-    let path = out.join("campaign.json");
-    let text = serde_json::to_string_pretty(&doc).map_err(|e| e.to_string())?;
-    std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
-    stamp_bench("campaign", "cargo xtask bench campaign")
+    finish_bench(&out, "campaign", doc)
 }
 
 /// `cargo xtask bench recorder`: a one-part sim run (release) recorded at the default cloud

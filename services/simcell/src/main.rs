@@ -270,18 +270,16 @@ fn run_campaign(
         values: &sweep.values,
         campaigns: &campaigns,
     };
-    let write = |name: &str, text: &str| {
-        let p = run_dir.join(name);
-        std::fs::write(&p, text).map_err(|e| format!("{}: {e}", p.display()))
-    };
-    write(
-        "sweep.json",
-        &serde_json::to_string_pretty(&result).map_err(|e| e.to_string())?,
-    )?;
-    write("sweep.txt", &table)?;
-    write(
-        "sweep.svg",
-        &campaign::sweep_svg(&sweep.field, &sweep.values, &campaigns),
+    write_files(
+        run_dir,
+        [
+            ("sweep.json", json(&result)?),
+            ("sweep.txt", table),
+            (
+                "sweep.svg",
+                campaign::sweep_svg(&sweep.field, &sweep.values, &campaigns),
+            ),
+        ],
     )?;
     println!(
         "wrote {}/sweep.json, sweep.txt, sweep.svg",
@@ -335,18 +333,28 @@ fn one_campaign(
         cell, &parts, &plans, trials, seed, what_if, threads, &progress,
     )?;
     bar.finish();
-    let table = campaign::table(&c);
-    let write = |name: &str, text: &str| {
-        let p = run_dir.join(name);
-        std::fs::write(&p, text).map_err(|e| format!("{}: {e}", p.display()))
-    };
-    write(
-        "campaign.json",
-        &serde_json::to_string_pretty(&c).map_err(|e| e.to_string())?,
+    write_files(
+        run_dir,
+        [
+            ("campaign.json", json(&c)?),
+            ("campaign.svg", campaign::svg(&c)),
+            ("campaign.txt", campaign::table(&c)),
+        ],
     )?;
-    write("campaign.svg", &campaign::svg(&c))?;
-    write("campaign.txt", &table)?;
     Ok(c)
+}
+
+fn json(value: &impl serde::Serialize) -> Result<String, String> {
+    serde_json::to_string_pretty(value).map_err(|e| e.to_string())
+}
+
+/// Writes each (name, text) into `dir`.
+fn write_files<const N: usize>(dir: &Path, files: [(&str, String); N]) -> Result<(), String> {
+    for (name, text) in files {
+        let p = dir.join(name);
+        std::fs::write(&p, text).map_err(|e| format!("{}: {e}", p.display()))?;
+    }
+    Ok(())
 }
 
 /// Plans each part with the planner binary (`planner plan --part ID|FILE --json` or `--mesh`,

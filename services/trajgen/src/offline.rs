@@ -12,7 +12,7 @@ use crate::limits::{DOF, Limits, Vec6, Workspace};
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use rsruckig::prelude::*;
 use serde::{Deserialize, Serialize};
-use softjig_shared::plan_file::PoseMm;
+use softjig_shared::plan_file::{PoseMm, not_unit};
 
 /// A six-DoF kinematic state. Omitted velocity or acceleration is zero.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -31,9 +31,7 @@ pub struct State {
 impl State {
     /// At rest at `pose` (mm, wxyz quaternion) of a frame placed by `frame_in_world` (m).
     pub fn at_pose(pose: &PoseMm, frame_in_world: &Isometry3<f64>) -> Result<Self, String> {
-        let [w, x, y, z] = pose.quat_wxyz;
-        let norm = (w * w + x * x + y * y + z * z).sqrt();
-        if !(norm.is_finite() && (norm - 1.0).abs() < 1e-6) {
+        if let Some(norm) = not_unit(&pose.quat_wxyz) {
             return Err(format!(
                 "quat_wxyz {:?}: not a unit quaternion (norm {norm})",
                 pose.quat_wxyz

@@ -199,9 +199,8 @@ impl Calibration {
         c.finite_all("camera_position_mm", &cal.camera_position_mm)?;
         c.finite_all("jig_position_mm", &cal.jig_position_mm)?;
         let q = cal.camera_wxyz;
-        let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
         c.that(
-            (norm - 1.0).abs() < 1e-6,
+            crate::plan_file::not_unit(&q).is_none(),
             "camera_wxyz",
             format!("{q:?}"),
             "must be a unit quaternion (w, x, y, z)",
