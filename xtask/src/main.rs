@@ -254,7 +254,8 @@ enum Bench {
     Recorder,
     /// The campaign sweeps of the paper's studies and the drop check's (20 trials, seed 1,
     /// release): λ, the stamp's reading of C_f, the check off, the check's model ±30 %, the
-    /// restitution the config says; writes target/bench/studies.json and docs/study-*.svg.
+    /// restitution the config says, the release uncertainty the jig absorbs; writes
+    /// target/bench/studies.json and docs/study-*.svg.
     Studies,
     /// Every benchmark in turn, then the figures against their targets.
     All {
@@ -1316,6 +1317,18 @@ fn bench_studies() -> Result<(), String> {
             "jig.membrane_friction=1.38,1.97,2.56",
         ),
         ("restitution-exact", "--sweep", "twin.restitution=0.138"),
+        // How much release uncertainty the jig absorbs: the twin's grasp error at release, the
+        // plans as they are.
+        (
+            "release-position",
+            "--sweep",
+            "twin.release_sigma_mm=1.0,3.0,5.0,10.0",
+        ),
+        (
+            "release-angle",
+            "--sweep",
+            "twin.release_sigma_deg=2.0,5.0,10.0,20.0",
+        ),
     ];
     let mut doc = serde_json::Map::new();
     for (key, flag, spec) in studies {
