@@ -1300,21 +1300,21 @@ fn bench_studies() -> Result<(), String> {
             "--sweep",
             "stamp.corner_angle_deg=75.52,90.0,101.54",
         ),
-        ("check-off", "--sweep-plan", "planner.drop_check_trials=0,3"),
+        ("check-off", "--sweep-plan", "planner.drop_check_trials=0"),
         (
             "check-stiffness",
             "--sweep-plan",
-            "twin.membrane_stiffness_kpa_per_mm=42.0,60.0,78.0",
+            "twin.membrane_stiffness_kpa_per_mm=42.0,78.0",
         ),
         (
             "check-restitution",
             "--sweep-plan",
-            "twin.restitution=0.07,0.1,0.13",
+            "twin.restitution=0.07,0.13",
         ),
         (
             "check-friction",
             "--sweep-plan",
-            "jig.membrane_friction=1.38,1.97,2.56",
+            "jig.membrane_friction=1.38,2.56",
         ),
         ("restitution-exact", "--sweep", "twin.restitution=0.138"),
         // How much release uncertainty the jig absorbs: the twin's grasp error at release, the
@@ -1322,14 +1322,16 @@ fn bench_studies() -> Result<(), String> {
         (
             "release-position",
             "--sweep",
-            "twin.release_sigma_mm=1.0,3.0,5.0,10.0",
+            "twin.release_sigma_mm=3.0,5.0,10.0",
         ),
         (
             "release-angle",
             "--sweep",
-            "twin.release_sigma_deg=2.0,5.0,10.0,20.0",
+            "twin.release_sigma_deg=5.0,10.0,20.0",
         ),
     ];
+    // The config's own values (the 146 of `bench campaign`) are the λ study's 0.5 and the
+    // stamp's 90°: the other sweeps leave them out.
     let mut doc = serde_json::Map::new();
     for (key, flag, spec) in studies {
         let run_dir = out.join(format!("study-{key}"));
