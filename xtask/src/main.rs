@@ -1021,6 +1021,9 @@ fn test() -> Result<(), String> {
     // The cycle tests spend their five minutes mostly waiting on the sim's real-time motions
     // (0.9 of a core): they run beside the other tests instead of after them, into a log that
     // is printed when they end.
+    // Every run below selects from the whole workspace, as the build above did: a run with
+    // `--exclude` resolves other features for the shared dependencies and compiles rerun and
+    // arrow again (5 minutes on 2 cores).
     let (beside, rest) = split_tests()?;
     let log_path = paths::target_dir().join("test-logs/cycle.log");
     std::fs::create_dir_all(log_path.parent().unwrap()).map_err(|e| e.to_string())?;
@@ -1028,26 +1031,25 @@ fn test() -> Result<(), String> {
         std::fs::File::create(&log_path).map_err(|e| format!("{}: {e}", log_path.display()))?;
     let started = std::time::Instant::now();
     eprintln!(
-        "==> cargo test -p softjig-tests --test {beside}, beside the rest (log: {})",
+        "==> cargo test --workspace --test {beside}, beside the rest (log: {})",
         log_path.display()
     );
     let mut cycle = cargo()
-        .args(["test", "-p", "softjig-tests", "--test", &beside])
+        .args(["test", "--workspace", "--test", &beside])
         .stdout(log.try_clone().map_err(|e| e.to_string())?)
         .stderr(log)
         .spawn()
         .map_err(|e| format!("cargo test --test {beside}: cannot run: {e}"))?;
-    let others = run_step(
-        "cargo test (the crates)",
-        cargo().args(["test", "--workspace", "--exclude", "softjig-tests"]),
-    )
-    .and_then(|()| {
-        let mut cmd = cargo();
-        cmd.args(["test", "-p", "softjig-tests", "--lib", "--bins"]);
-        for t in &rest {
-            cmd.args(["--test", t]);
-        }
-        run_step("cargo test (the end-to-end tests)", &mut cmd)
+    let mut cmd = cargo();
+    cmd.args(["test", "--workspace", "--lib", "--bins"]);
+    for t in &rest {
+        cmd.args(["--test", t]);
+    }
+    let others = run_step("cargo test (all but the cycle tests)", &mut cmd).and_then(|()| {
+        run_step(
+            "cargo test --doc",
+            cargo().args(["test", "--workspace", "--doc"]),
+        )
     });
     // Waited for whatever the others did: no child outlives the test command.
     let status = cycle.wait().map_err(|e| e.to_string())?;
@@ -1065,27 +1067,41 @@ fn test() -> Result<(), String> {
     }
 }
 
-/// The end-to-end test targets of `tests/Cargo.toml`: the cycle tests, and the others.
+/// The workspace's integration-test targets (`cargo metadata`): the cycle tests, and the
+/// others by name.
 fn split_tests() -> Result<(String, Vec<String>), String> {
-    let path = paths::workspace_root().join("tests/Cargo.toml");
-    let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let manifest: toml::Value =
-        toml::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-    let names: Vec<String> = manifest
-        .get("test")
-        .and_then(|t| t.as_array())
+    let out = cargo()
+        .args(["metadata", "--format-version", "1", "--no-deps"])
+        .output()
+        .map_err(|e| format!("cargo metadata: cannot run: {e}"))?;
+    if !out.status.success() {
+        return Err(format!(
+            "cargo metadata: {}",
+            String::from_utf8_lossy(&out.stderr)
+        ));
+    }
+    let meta: serde_json::Value =
+        serde_json::from_slice(&out.stdout).map_err(|e| format!("cargo metadata: {e}"))?;
+    let mut names: Vec<String> = meta["packages"]
+        .as_array()
         .into_iter()
         .flatten()
-        .filter_map(|t| t.get("name")?.as_str().map(str::to_owned))
+        .flat_map(|p| p["targets"].as_array().cloned().unwrap_or_default())
+        .filter(|t| {
+            t["kind"]
+                .as_array()
+                .is_some_and(|k| k.iter().any(|k| k == "test"))
+        })
+        .filter_map(|t| t["name"].as_str().map(str::to_owned))
         .collect();
+    names.sort();
+    names.dedup();
     let beside = "cycle".to_string();
     if !names.contains(&beside) {
-        return Err(format!("{}: no [[test]] named {beside}", path.display()));
+        return Err(format!("the workspace has no test target named {beside}"));
     }
-    Ok((
-        beside.clone(),
-        names.into_iter().filter(|n| *n != beside).collect(),
-    ))
+    names.retain(|n| *n != beside);
+    Ok((beside, names))
 }
 
 /// Creates `target/venv` with the pinned test peers of `tests/requirements.txt` (pymodbus), once
