@@ -191,17 +191,7 @@ fn an_exported_scene_loads_in_trimesh_and_agrees_with_its_plan() {
         "--export",
         out.to_str().unwrap(),
     ]);
-    let check = Command::new(softjig_tests::workspace_root().join("target/venv/bin/python"))
-        .arg(softjig_tests::workspace_root().join("tests/support/scene_check.py"))
-        .arg(&out)
-        .output()
-        .expect("run target/venv/bin/python (cargo xtask test installs it)");
-    assert!(
-        check.status.success(),
-        "scene_check.py: {}",
-        String::from_utf8_lossy(&check.stderr)
-    );
-    let got: Value = serde_json::from_slice(&check.stdout).expect("scene_check JSON");
+    let got = softjig_tests::venv_json("scene_check.py", &[out.as_os_str()]);
     let scene: Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("scene.json")).unwrap()).unwrap();
     let f = |v: &Value, k: &str| v[k].as_f64().unwrap_or_else(|| panic!("{k}: {v}"));

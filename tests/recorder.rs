@@ -137,18 +137,7 @@ fn a_recorded_run_holds_every_topic_reads_in_python_and_replays_bit_identical_th
 
     // PyPI's reader: the same channels, schemas and counts; the small topics decode by the
     // schema alone to what our decoder reads.
-    let python = workspace_root().join("target/venv/bin/python");
-    let out = std::process::Command::new(&python)
-        .arg(workspace_root().join("tests/support/mcap_read.py"))
-        .arg(&bag)
-        .output()
-        .unwrap_or_else(|e| panic!("{}: {e} (`cargo xtask test` installs it)", python.display()));
-    assert!(
-        out.status.success(),
-        "mcap_read.py: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let theirs: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    let theirs = softjig_tests::venv_json("mcap_read.py", &[bag.as_os_str()]);
     for t in TOPICS {
         let c = &theirs["channels"][t.name];
         assert_eq!(c["schema"], t.payload, "{}", t.name);

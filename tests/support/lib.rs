@@ -286,6 +286,14 @@ pub fn rrd_rows(file: &Path) -> serde_json::Value {
 }
 
 fn rrd_dump(file: &Path, extra: &[&str]) -> serde_json::Value {
+    let mut args = vec![file.as_os_str()];
+    args.extend(extra.iter().map(std::ffi::OsStr::new));
+    venv_json("rrd_dump.py", &args)
+}
+
+/// Runs `tests/support/<script>` with `args` in target/venv's Python (which `cargo xtask test`
+/// installs), asserts that it succeeded, and parses the JSON it prints.
+pub fn venv_json(script: &str, args: &[&std::ffi::OsStr]) -> serde_json::Value {
     let python = workspace_root().join("target/venv/bin/python");
     assert!(
         python.exists(),
@@ -293,19 +301,17 @@ fn rrd_dump(file: &Path, extra: &[&str]) -> serde_json::Value {
         python.display()
     );
     let out = std::process::Command::new(python)
-        .arg(workspace_root().join("tests/support/rrd_dump.py"))
-        .arg(file)
-        .args(extra)
+        .arg(workspace_root().join("tests/support").join(script))
+        .args(args)
         .env("RERUN_ANALYTICS", "off")
         .output()
-        .expect("run rrd_dump.py");
+        .unwrap_or_else(|e| panic!("run {script}: {e}"));
     assert!(
         out.status.success(),
-        "rrd_dump.py {}: {}",
-        file.display(),
+        "{script} {args:?}: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    serde_json::from_slice(&out.stdout).expect("rrd_dump.py prints JSON")
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{script} prints JSON: {e}"))
 }
 
 /// The values of `column` at `entity` in [`rrd_contents`]' output (empty when absent).
