@@ -1018,90 +1018,9 @@ fn test() -> Result<(), String> {
         cargo().args(["build", "--workspace", "--bins", "--tests"]),
     )?;
     python_venv()?;
-    // The cycle tests spend their five minutes mostly waiting on the sim's real-time motions
-    // (0.9 of a core): they run beside the other tests instead of after them, into a log that
-    // is printed when they end.
-    // Every run below selects from the whole workspace, as the build above did: a run with
-    // `--exclude` resolves other features for the shared dependencies and compiles rerun and
-    // arrow again (5 minutes on 2 cores).
-    let (beside, rest) = split_tests()?;
-    let log_path = paths::target_dir().join("test-logs/cycle.log");
-    std::fs::create_dir_all(log_path.parent().unwrap()).map_err(|e| e.to_string())?;
-    let log =
-        std::fs::File::create(&log_path).map_err(|e| format!("{}: {e}", log_path.display()))?;
-    let started = std::time::Instant::now();
-    eprintln!(
-        "==> cargo test --workspace --test {beside}, beside the rest (log: {})",
-        log_path.display()
-    );
-    let mut cycle = cargo()
-        .args(["test", "--workspace", "--test", &beside])
-        .stdout(log.try_clone().map_err(|e| e.to_string())?)
-        .stderr(log)
-        .spawn()
-        .map_err(|e| format!("cargo test --test {beside}: cannot run: {e}"))?;
-    let mut cmd = cargo();
-    cmd.args(["test", "--workspace", "--lib", "--bins"]);
-    for t in &rest {
-        cmd.args(["--test", t]);
-    }
-    let others = run_step("cargo test (all but the cycle tests)", &mut cmd).and_then(|()| {
-        run_step(
-            "cargo test --doc",
-            cargo().args(["test", "--workspace", "--doc"]),
-        )
-    });
-    // Waited for whatever the others did: no child outlives the test command.
-    let status = cycle.wait().map_err(|e| e.to_string())?;
-    let text = std::fs::read_to_string(&log_path).unwrap_or_default();
-    eprintln!("==> the {beside} tests' log\n{text}");
-    eprintln!(
-        "<== cargo test --test {beside} (beside the rest): {:.0} s",
-        started.elapsed().as_secs_f64()
-    );
-    others?;
-    if status.success() {
-        Ok(())
-    } else {
-        Err(format!("cargo test --test {beside} failed ({status})"))
-    }
-}
-
-/// The workspace's integration-test targets (`cargo metadata`): the cycle tests, and the
-/// others by name.
-fn split_tests() -> Result<(String, Vec<String>), String> {
-    let out = cargo()
-        .args(["metadata", "--format-version", "1", "--no-deps"])
-        .output()
-        .map_err(|e| format!("cargo metadata: cannot run: {e}"))?;
-    if !out.status.success() {
-        return Err(format!(
-            "cargo metadata: {}",
-            String::from_utf8_lossy(&out.stderr)
-        ));
-    }
-    let meta: serde_json::Value =
-        serde_json::from_slice(&out.stdout).map_err(|e| format!("cargo metadata: {e}"))?;
-    let mut names: Vec<String> = meta["packages"]
-        .as_array()
-        .into_iter()
-        .flatten()
-        .flat_map(|p| p["targets"].as_array().cloned().unwrap_or_default())
-        .filter(|t| {
-            t["kind"]
-                .as_array()
-                .is_some_and(|k| k.iter().any(|k| k == "test"))
-        })
-        .filter_map(|t| t["name"].as_str().map(str::to_owned))
-        .collect();
-    names.sort();
-    names.dedup();
-    let beside = "cycle".to_string();
-    if !names.contains(&beside) {
-        return Err(format!("the workspace has no test target named {beside}"));
-    }
-    names.retain(|n| *n != beside);
-    Ok((beside, names))
+    // One run over the whole workspace: the cycle tests beside the others made a launcher
+    // test's process miss its stop timeout under the load (a CI run on 2026-12-21).
+    run_step("cargo test", cargo().args(["test", "--workspace"]))
 }
 
 /// Creates `target/venv` with the pinned test peers of `tests/requirements.txt` (pymodbus), once
