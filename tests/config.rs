@@ -41,11 +41,13 @@ fn shipped_configs_load() {
     for name in ["sim", "cell"] {
         let t = Topology::load(&root.join(format!("config/topologies/{name}.toml"))).expect(name);
         let mut with_overrides = t.load_cell(None).expect("the topology's cell config");
-        // The sim tolerates a shared machine's scheduling (the control loop's late cycles, the
-        // twin's controller's RTDE stream and program cycle); the cell requires a calibration;
-        // nothing else differs.
-        let overrun = with_overrides.supervisor.max_overrun_fraction;
-        assert_eq!(overrun, if name == "sim" { 0.6 } else { 0.25 }, "{name}");
+        // The sim tolerates the twin's controller's scheduling (its RTDE stream and program
+        // cycle, ordinary threads); the cell requires a calibration; nothing else differs (the
+        // overrun flood limit included).
+        assert_eq!(
+            with_overrides.supervisor.max_overrun_fraction, 0.25,
+            "{name}"
+        );
         let r = &with_overrides.robot;
         let expected = if name == "sim" { (50, 50) } else { (3, 10) };
         assert_eq!((r.stale_periods, r.watchdog_cycles), expected, "{name}");
@@ -56,7 +58,6 @@ fn shipped_configs_load() {
             "{name}"
         );
         with_overrides.calibration.required = cell.calibration.required;
-        with_overrides.supervisor.max_overrun_fraction = cell.supervisor.max_overrun_fraction;
         with_overrides.robot.stale_periods = cell.robot.stale_periods;
         with_overrides.robot.watchdog_cycles = cell.robot.watchdog_cycles;
         assert_eq!(with_overrides, cell, "{name}");
@@ -496,7 +497,7 @@ fn xtask_config_prints_the_merged_config_that_reads_back() {
     let merged = topology.load_cell(None).unwrap();
     assert_eq!(printed, merged);
     // The sim's override, not cell.toml's value.
-    assert_eq!(printed.supervisor.max_overrun_fraction, 0.6);
+    assert_eq!(printed.robot.watchdog_cycles, 50);
 }
 
 /// With `--json`, a failing offline command says so on stdout too: one JSON object with the

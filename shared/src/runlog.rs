@@ -151,9 +151,13 @@ pub enum Record {
         state: String,
         /// Why.
         reason: String,
-        /// Control-loop cycles that missed their deadline during the run.
+        /// Deadlines the control loop missed during the run.
         #[serde(default)]
         control_overruns: u64,
+        /// Control-loop cycles that ran late during the run (each once, however many deadlines
+        /// it missed); absent in logs before 2026-12-21.
+        #[serde(default)]
+        control_late_cycles: u64,
         /// Control-loop cycles run during the run.
         #[serde(default)]
         control_cycles: u64,
@@ -302,10 +306,13 @@ pub struct Report {
     pub end_reason: String,
     /// The log's last line was cut short.
     pub truncated: bool,
-    /// Control-loop cycles that missed their deadline, and cycles run (from the end record).
+    /// Deadlines the control loop missed (from the end record).
     #[serde(default)]
     pub control_overruns: u64,
-    /// See `control_overruns`.
+    /// Control-loop cycles that ran late, and cycles run (from the end record).
+    #[serde(default)]
+    pub control_late_cycles: u64,
+    /// See `control_late_cycles`.
     #[serde(default)]
     pub control_cycles: u64,
     /// The run's duration, s (from the end record).
@@ -353,8 +360,8 @@ pub fn report(records: &[Record], truncated: bool) -> Report {
     let mut order: Vec<String> = Vec::new();
     let mut by: BTreeMap<String, Vec<&Record>> = BTreeMap::new();
     let (mut end_state, mut end_reason) = ("running".to_string(), String::new());
-    let (mut control_overruns, mut control_cycles, mut duration_s, mut worst_motion_late) =
-        (0, 0, 0.0, 0.0);
+    let (mut control_overruns, mut control_late_cycles, mut control_cycles) = (0, 0, 0);
+    let (mut duration_s, mut worst_motion_late) = (0.0, 0.0);
     let mut failed = Vec::new();
     let (mut asked, mut first_plan_wait_s) = (None, None);
     let mut bag = None;
@@ -408,18 +415,15 @@ pub fn report(records: &[Record], truncated: bool) -> Report {
                 reason,
                 t_s,
                 control_overruns: o,
+                control_late_cycles: l,
                 control_cycles: c,
                 worst_motion_late: w,
                 ..
             } => {
                 end_state = state.clone();
                 end_reason = reason.clone();
-                (
-                    control_overruns,
-                    control_cycles,
-                    duration_s,
-                    worst_motion_late,
-                ) = (*o, *c, *t_s, *w);
+                (control_overruns, control_late_cycles, control_cycles) = (*o, *l, *c);
+                (duration_s, worst_motion_late) = (*t_s, *w);
             }
             _ => {}
         }
@@ -470,6 +474,7 @@ pub fn report(records: &[Record], truncated: bool) -> Report {
         end_reason,
         truncated,
         control_overruns,
+        control_late_cycles,
         control_cycles,
         duration_s,
         worst_motion_late,
@@ -533,11 +538,12 @@ pub fn table(r: &Report) -> String {
     }
     if r.control_cycles > 0 {
         out.push_str(&format!(
-            "control loop: {} of {} cycles late ({:.1} %; the worst motion {:.1} %), {:.1} s of cycles\n",
-            r.control_overruns,
+            "control loop: {} of {} cycles late ({:.1} %; the worst motion {:.1} %), {} deadlines missed, {:.1} s of cycles\n",
+            r.control_late_cycles,
             r.control_cycles,
-            100.0 * r.control_overruns as f64 / r.control_cycles as f64,
+            100.0 * r.control_late_cycles as f64 / r.control_cycles as f64,
             100.0 * r.worst_motion_late,
+            r.control_overruns,
             r.duration_s
         ));
     }

@@ -1095,16 +1095,17 @@ fn soak(args: SoakArgs) -> Result<(), Failure> {
         println!("[soak] injected: {what}");
     }
     println!(
-        "[soak] {} of {} cycles, ended {}{}{}; {:.0} s wall; control loop {} of {} cycles late ({:.1} %)",
+        "[soak] {} of {} cycles, ended {}{}{}; {:.0} s wall; control loop {} of {} cycles late ({:.1} %), {} deadlines missed",
         r.successes,
         r.cycles,
         r.end_state,
         if r.end_reason.is_empty() { "" } else { ": " },
         r.end_reason,
         r.wall_s,
-        r.control_overruns,
+        r.control_late_cycles,
         r.control_cycles,
-        100.0 * r.late_fraction
+        100.0 * r.late_fraction,
+        r.control_overruns
     );
     let name = format!("soak-{}", r.label);
     let path = bench_dir()?.join(format!("{name}.json"));

@@ -11,7 +11,7 @@
 //!
 //! It prints the run's report and what was injected, and writes `target/bench/soak-<label>.json`
 //! (`{"label", "cycles", "successes", "end_state", "end_reason", "wall_s", "control_overruns",
-//! "control_cycles", "late_fraction", "worst_motion_late", "injected"}`) for the benchmark
+//! "control_late_cycles", "control_cycles", "late_fraction", "worst_motion_late", "injected"}`) for the benchmark
 //! table.
 
 use crate::launch::{self, Event, LaunchOptions, StopHandle};
@@ -97,11 +97,13 @@ pub struct SoakResult {
     pub end_reason: String,
     /// The launch, start to teardown, s.
     pub wall_s: f64,
-    /// Control-loop cycles late, and run.
+    /// Deadlines the control loop missed.
     pub control_overruns: u64,
-    /// See `control_overruns`.
+    /// Control-loop cycles that ran late, and run.
+    pub control_late_cycles: u64,
+    /// See `control_late_cycles`.
     pub control_cycles: u64,
-    /// `control_overruns / control_cycles`.
+    /// `control_late_cycles / control_cycles`.
     pub late_fraction: f64,
     /// The worst motion's fraction of late cycles (what `supervisor.max_overrun_fraction`
     /// guards).
@@ -267,9 +269,10 @@ pub fn run(
         end_reason: r.end_reason,
         wall_s,
         control_overruns: r.control_overruns,
+        control_late_cycles: r.control_late_cycles,
         control_cycles: r.control_cycles,
         late_fraction: if r.control_cycles > 0 {
-            r.control_overruns as f64 / r.control_cycles as f64
+            r.control_late_cycles as f64 / r.control_cycles as f64
         } else {
             0.0
         },

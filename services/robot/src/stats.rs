@@ -1,61 +1,7 @@
-//! The bridge's cycle timing, kept without allocating per cycle: histograms of 1 µs bins up to
-//! 20 ms (allocated once), for the log at exit and for `cargo xtask bench robot`.
+//! The bridge's cycle timing, kept without allocating per cycle (histograms allocated once), for
+//! the log at exit and for `cargo xtask bench robot`.
 
-/// A histogram of durations in 1 µs bins; longer ones land in the last bin and in `max`.
-#[derive(Debug, Clone)]
-pub struct Histogram {
-    bins: Vec<u32>,
-    count: u64,
-    max_ns: u64,
-}
-
-const BINS: usize = 20_001;
-
-impl Default for Histogram {
-    fn default() -> Self {
-        Self {
-            bins: vec![0; BINS],
-            count: 0,
-            max_ns: 0,
-        }
-    }
-}
-
-impl Histogram {
-    /// Records one duration.
-    pub fn record(&mut self, ns: u64) {
-        let bin = ((ns / 1000) as usize).min(BINS - 1);
-        self.bins[bin] = self.bins[bin].saturating_add(1);
-        self.count += 1;
-        self.max_ns = self.max_ns.max(ns);
-    }
-
-    /// Durations recorded.
-    pub fn count(&self) -> u64 {
-        self.count
-    }
-
-    /// The `q` quantile (0..=1), µs (the upper edge of its bin); 0 when empty.
-    pub fn quantile_us(&self, q: f64) -> f64 {
-        if self.count == 0 {
-            return 0.0;
-        }
-        let want = ((q.clamp(0.0, 1.0) * self.count as f64).ceil() as u64).max(1);
-        let mut seen = 0u64;
-        for (i, n) in self.bins.iter().enumerate() {
-            seen += u64::from(*n);
-            if seen >= want {
-                return (i + 1) as f64;
-            }
-        }
-        self.max_ns as f64 * 1e-3
-    }
-
-    /// The longest, µs.
-    pub fn max_us(&self) -> f64 {
-        self.max_ns as f64 * 1e-3
-    }
-}
+pub use softjig_shared::time::Histogram;
 
 /// The bridge's timing per controller cycle.
 #[derive(Debug, Clone, Default)]

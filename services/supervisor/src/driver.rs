@@ -306,8 +306,9 @@ pub fn run_cycles(
             ok,
             state: state.clone(),
             reason: reason.clone(),
-            control_overruns: cycle.control_loop().0,
-            control_cycles: cycle.control_loop().1,
+            control_overruns: cycle.control_loop().overruns,
+            control_late_cycles: cycle.control_loop().late_cycles,
+            control_cycles: cycle.control_loop().cycles,
             worst_motion_late: cycle.worst_motion_late(),
         })
         .map_err(RuntimeError::Service)?;

@@ -5,7 +5,7 @@
 //! behind [`LoopIo`] must keep that promise too (iceoryx2 loans and copies into shared memory).
 
 use crate::motion::Generator;
-use softjig_shared::time::{monotonic_ns, sleep_until_ns};
+use softjig_shared::time::{Histogram, monotonic_ns, sleep_until_ns};
 use softjig_shared::{MotionStatus, RobotSetpoint};
 
 /// What the I/O says at the start of a cycle.
@@ -60,6 +60,38 @@ pub struct CycleTiming {
     pub compute_ns: u64,
 }
 
+/// The loop's timing over a run, for the log at exit: how late each cycle woke (the scheduler
+/// and the host) apart from how long it ran (this code), so an overrun names its cause.
+#[derive(Debug, Clone, Default)]
+pub struct LoopTiming {
+    /// Wake-up time − deadline.
+    pub wake_late: Histogram,
+    /// poll + step + publish.
+    pub compute: Histogram,
+}
+
+impl LoopTiming {
+    /// Records one cycle (no allocation).
+    pub fn record(&mut self, t: &CycleTiming) {
+        self.wake_late
+            .record(t.woke_ns.saturating_sub(t.deadline_ns));
+        self.compute.record(t.compute_ns);
+    }
+
+    /// One line for the log.
+    pub fn summary(&self) -> String {
+        format!(
+            "woke late p50 {:.0} µs p99 {:.0} µs max {:.0} µs; compute p50 {:.0} µs p99 {:.0} µs max {:.0} µs",
+            self.wake_late.quantile_us(0.5),
+            self.wake_late.quantile_us(0.99),
+            self.wake_late.max_us(),
+            self.compute.quantile_us(0.5),
+            self.compute.quantile_us(0.99),
+            self.compute.max_us(),
+        )
+    }
+}
+
 /// What a finished loop reports.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct LoopReport {
@@ -67,6 +99,10 @@ pub struct LoopReport {
     pub cycles: u64,
     /// Deadlines missed (cycles that started a full period or more late).
     pub overruns: u64,
+    /// Cycles that ran past their deadline, each counted once however many deadlines it
+    /// missed: a loop that cannot keep up raises this with `overruns`; one stall of the whole
+    /// machine raises `overruns` by its length and this by one.
+    pub late_cycles: u64,
 }
 
 /// Sets this thread's timer slack to 1 ns (Linux's default for normal threads is 50 µs, which
@@ -79,7 +115,7 @@ fn reduce_timer_slack() {
 }
 
 /// Runs the loop until the I/O asks for shutdown and the TCP is at rest (or `max_cycles`).
-/// `observe` sees each cycle's timing (the benchmark records it; the service passes a no-op).
+/// `observe` sees each cycle's timing (the benchmark and the service record it).
 pub fn run(
     generator: &mut Generator,
     io: &mut impl LoopIo,
@@ -104,7 +140,7 @@ pub fn run(
         report.cycles += 1;
         let done = shutting_down && !generator.is_moving();
         if report.cycles.is_multiple_of(cfg.status_every) || done {
-            io.publish_status(&generator.status(report.overruns, report.cycles, woke));
+            io.publish_status(&generator.status(&report, woke));
         }
         let end = monotonic_ns();
         observe(&CycleTiming {
@@ -121,6 +157,7 @@ pub fn run(
             // a stall does not turn into a burst of catch-up cycles.
             let missed = (end - deadline) / cfg.period_ns + 1;
             report.overruns += missed;
+            report.late_cycles += 1;
             deadline += missed * cfg.period_ns;
         }
     }

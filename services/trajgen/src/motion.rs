@@ -18,6 +18,7 @@
 //! Angular limits apply per rotation-vector component (a box, as Ruckig's per-DoF limits are):
 //! the angular speed about a diagonal axis can reach √3 × the configured limit.
 
+use crate::control::LoopReport;
 use crate::limits::{DOF, Limits, Vec6, Workspace};
 use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
 use rsruckig::prelude::*;
@@ -391,8 +392,8 @@ impl Generator {
         self.hold_here();
     }
 
-    /// The motion status now, with the loop's deadline misses and cycles so far.
-    pub fn status(&self, overruns: u64, cycles: u64, stamp_ns: u64) -> MotionStatus {
+    /// The motion status now, with the loop's timing so far.
+    pub fn status(&self, timing: &LoopReport, stamp_ns: u64) -> MotionStatus {
         let (progress, time_left_s) = match self.mode {
             Mode::Hold => (
                 if self.state == MotionState::Done {
@@ -417,8 +418,9 @@ impl Generator {
             state: self.state,
             progress,
             time_left_s,
-            overruns,
-            cycles,
+            overruns: timing.overruns,
+            late_cycles: timing.late_cycles,
+            cycles: timing.cycles,
             reason: self.reason,
             stamp_ns,
         }

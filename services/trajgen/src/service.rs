@@ -258,11 +258,14 @@ fn control_thread(
         cell.motion.rate_hz
     );
     shared.phase.store(RUNNING, Ordering::Relaxed);
-    let report = control::run(&mut generator, &mut io, &cfg, |_| {});
+    let mut timing = control::LoopTiming::default();
+    let report = control::run(&mut generator, &mut io, &cfg, |t| timing.record(t));
     tracing::info!(
-        "trajgen: control loop ended after {} cycles, {} overruns",
+        "trajgen: control loop ended after {} cycles, {} overruns in {} late cycles; {}",
         report.cycles,
-        report.overruns
+        report.overruns,
+        report.late_cycles,
+        timing.summary()
     );
     Ok(())
 }

@@ -1,6 +1,6 @@
 //! Unit tests of the motion model and the loop, without IPC.
 
-use crate::control::{self, LoopConfig, LoopIo, Poll};
+use crate::control::{self, LoopConfig, LoopIo, LoopReport, Poll};
 use crate::limits::{Limits, Workspace};
 use crate::motion::{Generator, Rejection};
 use crate::offline::{self, State};
@@ -146,7 +146,7 @@ fn every_sample_is_within_limits_and_the_target_is_reached_exactly() {
     let reached = g.pose();
     assert!((reached.translation.vector - target.translation.vector).norm() < 1e-9);
     assert!(reached.rotation.angle_to(&target.rotation) < 1e-9);
-    let status = g.status(0, 0, 0);
+    let status = g.status(&LoopReport::default(), 0);
     assert_eq!(
         (status.state, status.command_id, status.progress),
         (MotionState::Done, 1, 1.0)
@@ -267,7 +267,7 @@ fn a_stop_from_full_speed_respects_jerk_and_acceleration_limits() {
         v.iter().chain(&a).all(|x| x.abs() < 1e-9),
         "not at rest: {v:?} {a:?}"
     );
-    let status = g.status(0, 0, 0);
+    let status = g.status(&LoopReport::default(), 0);
     assert_eq!(status.state, MotionState::Failed);
     assert_eq!(status.reason.as_str(), "stop command");
 }
@@ -300,7 +300,7 @@ fn invalid_commands_are_rejected_without_moving() {
         }
         assert!(!g.is_moving());
         assert_eq!(g.pose(), before, "a refused command moved the TCP");
-        let status = g.status(0, 0, 0);
+        let status = g.status(&LoopReport::default(), 0);
         assert_eq!(
             (status.state, status.command_id),
             (MotionState::Failed, cmd.command_id)
@@ -326,13 +326,19 @@ fn an_invalid_target_in_motion_brakes_within_limits() {
     assert!(g.is_moving(), "must brake, not freeze");
     let states = run_to_end(&mut g, 5_000);
     assert_within_limits(&states, &limits());
-    assert_eq!(g.status(0, 0, 0).state, MotionState::Failed);
+    assert_eq!(
+        g.status(&LoopReport::default(), 0).state,
+        MotionState::Failed
+    );
 }
 
-/// A fake I/O: one command at the first cycle, shutdown after `shutdown_at` cycles.
+/// A fake I/O: one command at the first cycle, shutdown after `shutdown_at` cycles, and the
+/// cycle `stall_at` held up for `stall` (a host that takes the CPU away).
 struct FakeIo {
     cycle: u64,
     shutdown_at: u64,
+    stall_at: u64,
+    stall: std::time::Duration,
     command: Option<MotionCommand>,
     setpoints: Vec<RobotSetpoint>,
     statuses: Vec<MotionStatus>,
@@ -341,6 +347,9 @@ struct FakeIo {
 impl LoopIo for FakeIo {
     fn poll(&mut self, g: &mut Generator, _now: u64) -> Poll {
         self.cycle += 1;
+        if self.cycle == self.stall_at {
+            std::thread::sleep(self.stall);
+        }
         if let Some(cmd) = self.command.take() {
             g.command(&cmd).expect("valid");
         }
@@ -364,6 +373,8 @@ fn the_loop_brakes_to_rest_on_shutdown_and_reports_status() {
     let mut io = FakeIo {
         cycle: 0,
         shutdown_at: 200,
+        stall_at: 0,
+        stall: std::time::Duration::ZERO,
         command: Some(move_to(
             7,
             &Isometry3::from_parts(Vector3::new(-0.5, 0.0, 0.3).into(), home().rotation),
@@ -503,4 +514,33 @@ fn an_offline_rotation_takes_the_short_way() {
     for s in &p.samples {
         assert!(angle(first).angle_to(&angle(s)) <= turned + 1e-9);
     }
+}
+
+#[test]
+fn a_stall_misses_many_deadlines_in_one_late_cycle() {
+    // 5 ms held up in one cycle: at least 5 deadlines missed, by that one cycle. Whatever else
+    // the machine does only adds late cycles of at least one missed deadline each.
+    let mut g = Generator::new(home(), limits(), workspace(), DT).expect("generator");
+    let mut io = FakeIo {
+        cycle: 0,
+        shutdown_at: 50,
+        stall_at: 20,
+        stall: std::time::Duration::from_millis(5),
+        command: None,
+        setpoints: Vec::new(),
+        statuses: Vec::new(),
+    };
+    let report = control::run(
+        &mut g,
+        &mut io,
+        &LoopConfig::from_rates(1000.0, 50.0),
+        |_| {},
+    );
+    assert!(report.late_cycles >= 1, "{report:?}");
+    assert!(report.overruns >= report.late_cycles + 4, "{report:?}");
+    let last = io.statuses.last().expect("final status");
+    assert_eq!(
+        (last.overruns, last.late_cycles, last.cycles),
+        (report.overruns, report.late_cycles, report.cycles)
+    );
 }

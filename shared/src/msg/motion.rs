@@ -130,9 +130,12 @@ pub struct MotionStatus {
     pub progress: f64,
     /// Time left to the target, s.
     pub time_left_s: f64,
-    /// Control cycles that missed their deadline since start.
+    /// Deadlines the control loop missed since start.
     pub overruns: u64,
-    /// Control cycles run since start (the late fraction is `overruns / cycles`).
+    /// Control cycles that ran past their deadline since start, each counted once however
+    /// many deadlines it missed (the late fraction is `late_cycles / cycles`).
+    pub late_cycles: u64,
+    /// Control cycles run since start.
     pub cycles: u64,
     /// Why it failed; empty otherwise.
     pub reason: Reason,

@@ -148,6 +148,36 @@ pub struct CalibrationRun {
     pub result: Option<Result<softjig_shared::config::Calibration, String>>,
 }
 
+/// The control loop's counters in trajgen's motion status (each since trajgen started).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LoopCount {
+    /// Deadlines missed.
+    pub overruns: u64,
+    /// Cycles that ran late (each once, however many deadlines it missed).
+    pub late_cycles: u64,
+    /// Cycles run.
+    pub cycles: u64,
+}
+
+impl LoopCount {
+    fn of(m: &MotionStatus) -> Self {
+        Self {
+            overruns: m.overruns,
+            late_cycles: m.late_cycles,
+            cycles: m.cycles,
+        }
+    }
+
+    /// The counts since `earlier`.
+    pub fn since(&self, earlier: &Self) -> Self {
+        Self {
+            overruns: self.overruns.saturating_sub(earlier.overruns),
+            late_cycles: self.late_cycles.saturating_sub(earlier.late_cycles),
+            cycles: self.cycles.saturating_sub(earlier.cycles),
+        }
+    }
+}
+
 /// The supervisor's cycle over a list of parts.
 #[derive(Debug)]
 pub struct Cycle {
@@ -172,10 +202,11 @@ pub struct Cycle {
     cycle_start_ms: u64,
     cavity_rmse_mm: Option<f64>,
     placement: Option<(f64, f64)>,
-    overruns_at_start: u64,
-    last_overruns: u64,
-    /// The control loop's (overruns, cycles) at its first status and at its last.
-    control: Option<((u64, u64), (u64, u64))>,
+    /// The control loop's counters when the current motion was commanded, and the latest.
+    loop_at_start: LoopCount,
+    last_loop: LoopCount,
+    /// The control loop's counters at its first status and at its last.
+    control: Option<(LoopCount, LoopCount)>,
     /// The largest fraction of late control cycles in one motion of 250 cycles or more (what
     /// `supervisor.max_overrun_fraction` is compared with).
     worst_motion_late: f64,
@@ -215,8 +246,8 @@ impl Cycle {
             cycle_start_ms: 0,
             cavity_rmse_mm: None,
             placement: None,
-            overruns_at_start: 0,
-            last_overruns: 0,
+            loop_at_start: LoopCount::default(),
+            last_loop: LoopCount::default(),
             control: None,
             worst_motion_late: 0.0,
             robot: None,
@@ -257,12 +288,10 @@ impl Cycle {
         self.restamps + self.redrops
     }
 
-    /// The control loop's deadline misses and cycles during the run (from trajgen's statuses):
-    /// `(overruns, cycles)`.
-    pub fn control_loop(&self) -> (u64, u64) {
-        self.control.map_or((0, 0), |((o0, c0), (o1, c1))| {
-            (o1.saturating_sub(o0), c1.saturating_sub(c0))
-        })
+    /// The control loop's counters over the run (from trajgen's statuses).
+    pub fn control_loop(&self) -> LoopCount {
+        self.control
+            .map_or(LoopCount::default(), |(first, last)| last.since(&first))
     }
 
     /// The largest fraction of late control cycles seen in one motion (of 250 cycles or more).
@@ -403,8 +432,10 @@ impl Cycle {
             self.robot = Some(*r);
         }
         if let Event::Motion(m) = ev {
-            self.last_overruns = self.last_overruns.max(m.overruns);
-            let now = (m.overruns, m.cycles);
+            let now = LoopCount::of(m);
+            if now.cycles >= self.last_loop.cycles {
+                self.last_loop = now;
+            }
             self.control = Some(self.control.map_or((now, now), |(first, _)| (first, now)));
         }
         let outcome = match (self.wait, ev) {
@@ -419,16 +450,18 @@ impl Cycle {
                 return;
             }
             (Wait::Motion(id), Event::Motion(s)) if s.command_id == id => {
-                let late = s.overruns.saturating_sub(self.overruns_at_start);
-                let cycles = (now_ms.saturating_sub(self.step_start_ms)) as f64
-                    * self.cell.motion.rate_hz
-                    * 1e-3;
-                if cycles >= 250.0 {
-                    self.worst_motion_late = self.worst_motion_late.max(late as f64 / cycles);
+                // Late cycles of the cycles run, not missed deadlines of the time passed: a
+                // loop that cannot keep up runs late cycle after cycle; one stall of the whole
+                // host (a VM's CPU taken away) is one late cycle, however long.
+                let d = LoopCount::of(s).since(&self.loop_at_start);
+                let fraction = d.late_cycles as f64 / d.cycles.max(1) as f64;
+                if d.cycles >= 250 {
+                    self.worst_motion_late = self.worst_motion_late.max(fraction);
                 }
-                if late > 250 && late as f64 > self.cell.supervisor.max_overrun_fraction * cycles {
+                if d.cycles >= 250 && fraction > self.cell.supervisor.max_overrun_fraction {
                     Some(Outcome::Unsafe(format!(
-                        "overrun flood: {late} of {cycles:.0} control cycles missed their deadline in one motion"
+                        "overrun flood: {} of {} control cycles ran late in one motion ({} deadlines missed)",
+                        d.late_cycles, d.cycles, d.overruns
                     )))
                 } else {
                     match s.state {
@@ -713,7 +746,7 @@ impl Cycle {
             },
             Step::Move(w) => {
                 let id = self.id();
-                self.overruns_at_start = self.last_overruns;
+                self.loop_at_start = self.last_loop;
                 cmds.push(Command::Motion(MotionCommand {
                     command_id: id,
                     kind: MotionKind::MoveTo,

@@ -17,9 +17,11 @@ struct Fake {
     motion_silent: Option<usize>,
     /// A leak fault while the cavity is graded.
     leak: bool,
-    /// Deadline overruns the control loop reports, added at every motion.
+    /// What the control loop reports for each motion of 1000 cycles: deadlines missed, and
+    /// the cycles that ran late.
     overruns_per_motion: u64,
-    overruns: u64,
+    late_per_motion: u64,
+    control: (u64, u64, u64),
     motions: usize,
     stops: usize,
     holding: Holding,
@@ -50,7 +52,8 @@ impl Fake {
             motion_silent: None,
             leak: false,
             overruns_per_motion: 0,
-            overruns: 0,
+            late_per_motion: 0,
+            control: (0, 0, 0),
             motions: 0,
             stops: 0,
             holding: Holding::Nothing,
@@ -146,7 +149,9 @@ impl Fake {
                             continue;
                         }
                         let failed = self.motion_fails == Some(n);
-                        self.overruns += self.overruns_per_motion;
+                        self.control.0 += self.overruns_per_motion;
+                        self.control.1 += self.late_per_motion;
+                        self.control.2 += 1000;
                         events.push(Event::Motion(MotionStatus {
                             command_id: m.command_id,
                             state: if failed {
@@ -156,8 +161,9 @@ impl Fake {
                             },
                             progress: 1.0,
                             time_left_s: 0.0,
-                            overruns: self.overruns,
-                            cycles: 0,
+                            overruns: self.control.0,
+                            late_cycles: self.control.1,
+                            cycles: self.control.2,
                             reason: Text::new(if failed { "workspace" } else { "" }),
                             stamp_ns: 0,
                         }));
@@ -479,18 +485,31 @@ fn motion_failures_timeouts_leaks_and_faults_lead_to_the_safe_state() {
     assert_eq!(c.state, Safe);
     assert!(c.ended().unwrap().1.contains("timed out"));
     assert!(f.now >= CellConfig::default().supervisor.motion_timeout_ms);
-    // A stall of 100 cycles per motion is tolerated; a flood is not.
+    // A tenth of a motion's cycles late is tolerated, and so is one stall of 900 deadlines
+    // (a host that took the CPU away); three tenths late is a flood (the limit is a quarter).
+    for (overruns, late) in [(100, 100), (900, 1)] {
+        let mut c = machine(&["a"]);
+        let mut f = Fake::new();
+        (f.overruns_per_motion, f.late_per_motion) = (overruns, late);
+        f.run(&mut c);
+        assert_eq!(
+            c.successes, 1,
+            "{overruns} deadlines missed in {late} late cycles"
+        );
+        let control = c.control_loop();
+        assert_eq!(control.late_cycles * overruns, control.overruns * late);
+        assert!((c.worst_motion_late() - late as f64 / 1000.0).abs() < 1e-12);
+    }
     let mut c = machine(&["a"]);
     let mut f = Fake::new();
-    f.overruns_per_motion = 100;
-    f.run(&mut c);
-    assert_eq!(c.successes, 1);
-    let mut c = machine(&["a"]);
-    let mut f = Fake::new();
-    f.overruns_per_motion = 300;
+    (f.overruns_per_motion, f.late_per_motion) = (300, 300);
     f.run(&mut c);
     assert_eq!(c.state, Safe);
-    assert!(c.ended().unwrap().1.contains("overrun flood"));
+    let why = &c.ended().unwrap().1;
+    assert!(
+        why.contains("overrun flood: 300 of 1000 control cycles ran late"),
+        "{why}"
+    );
     // A leak while jammed.
     let mut c = machine(&["a"]);
     let mut f = Fake::new();
