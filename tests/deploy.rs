@@ -168,6 +168,10 @@ fn bad_realtime_settings_are_rejected_with_their_field() {
             "realtime = { policy = \"deadline\", priority = 80 }",
             "process[0].realtime.policy",
         ),
+        (
+            "realtime = { policy = \"fifo\", priority = 80, keep_awake = true }",
+            "process[0].realtime.keep_awake",
+        ),
     ] {
         let path = dir.write("t.toml", &format!("{base}{rt}\n"));
         let err = Topology::load(&path).expect_err(rt);
@@ -264,8 +268,8 @@ fn a_service_started_with_sched_fifo_reports_the_policy_read_back_from_the_os() 
             &format!("parts_dir = \"{}\"", root.join("config/parts").display()),
         )
         .replace(
-            "priority = 80, cpus = [1], lock_memory = true, fallback = true",
-            "priority = 10, lock_memory = true, fallback = false",
+            "priority = 80, cpus = [1], lock_memory = true, fallback = true, keep_awake = true",
+            "priority = 10, cpus = [0], lock_memory = true, fallback = false, keep_awake = true",
         );
     let topo = dir.write("sim.toml", &text);
     Topology::load(&topo).expect("valid topology");
@@ -276,6 +280,13 @@ fn a_service_started_with_sched_fifo_reports_the_policy_read_back_from_the_os() 
     if fifo_allowed(10) {
         let detail = status_detail(&node, ServiceId::Trajgen, |d| d.contains("control thread"));
         assert!(detail.contains("SCHED_FIFO/10"), "{detail}");
+        // CPU 0 kept awake: the PM QoS request, or why not, and the cpuidle driver or the
+        // idle-priority thread that stands in for it.
+        assert!(detail.contains("SCHED_FIFO/10; kept awake ("), "{detail}");
+        assert!(
+            detail.contains("CPU 0 polled)") || detail.contains("cpuidle "),
+            "{detail}"
+        );
         // SAFETY: signalling the child we started.
         unsafe { libc::kill(trajgen.0.id() as i32, libc::SIGINT) };
         assert!(trajgen.0.wait().expect("exit").success());

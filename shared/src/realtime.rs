@@ -127,21 +127,111 @@ pub fn apply_to_current_thread(cfg: &RealtimeConfig) -> Result<(), RtError> {
 }
 
 /// Applies `cfg`, honouring `fallback`: returns a line for the log/status saying what is in
-/// force (read back from the OS), or the refusal when no fallback is allowed.
+/// force (read back from the OS), or the refusal when no fallback is allowed. With
+/// `keep_awake`, also keeps `cfg.cpus` awake for the rest of the process ([`keep_awake`]).
 pub fn apply_or_fallback(service: &str, cfg: &RealtimeConfig) -> Result<String, RtError> {
     if *cfg == RealtimeConfig::default() {
         return Ok(describe(SchedPolicy::Other, 0));
     }
+    let awake = || {
+        if cfg.keep_awake {
+            format!("; {}", keep_awake(&cfg.cpus))
+        } else {
+            String::new()
+        }
+    };
     match apply_to_current_thread(cfg) {
         Ok(()) => {
             let (p, prio) = current_policy();
-            Ok(describe(p, prio))
+            Ok(format!("{}{}", describe(p, prio), awake()))
         }
         Err(e) if cfg.fallback => {
             tracing::warn!("{service}: real-time settings refused, running without them: {e}");
             let (p, prio) = current_policy();
-            Ok(format!("{} (fallback: {e})", describe(p, prio)))
+            Ok(format!("{} (fallback: {e}){}", describe(p, prio), awake()))
         }
         Err(e) => Err(e),
     }
+}
+
+/// Keeps `cpus` out of idle until the process exits, so a timer wakes a real-time thread
+/// there at once; returns what is in force, for the log. Where a cpuidle driver exists, the
+/// PM QoS CPU latency request of 0 µs keeps every CPU in its polling idle state; where none
+/// does (`/sys/devices/system/cpu/cpuidle/current_driver` is `none`: a VM, whose idle halts
+/// the virtual CPU), one SCHED_IDLE thread per CPU spins there instead, below every other
+/// thread. Nothing is left behind: the request ends when its file closes, the threads with
+/// the process. Called again in the same process, it does nothing more.
+pub fn keep_awake(cpus: &[usize]) -> String {
+    static STARTED: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    STARTED
+        .get_or_init(|| {
+            let qos = hold_cpu_latency_zero();
+            let driver = std::fs::read_to_string("/sys/devices/system/cpu/cpuidle/current_driver")
+                .map(|s| s.trim().to_string())
+                .unwrap_or_else(|_| "none".into());
+            let spin = if driver == "none" {
+                let started: Vec<String> = cpus
+                    .iter()
+                    .filter_map(|&cpu| spin_idle_on(cpu).map(|()| cpu.to_string()))
+                    .collect();
+                format!("CPU {} polled", started.join(","))
+            } else {
+                format!("cpuidle {driver}")
+            };
+            // Short: it is part of the status detail (`SCHED_FIFO/80; kept awake (PM QoS 0 µs,
+            // CPU 1 polled)`).
+            format!("kept awake ({qos}, {spin})")
+        })
+        .clone()
+}
+
+/// Opens `/dev/cpu_dma_latency` and writes 0 µs; the request holds while the file is open,
+/// which is until the process exits (the file is leaked on purpose).
+fn hold_cpu_latency_zero() -> String {
+    use std::io::Write;
+    match std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency")
+        .and_then(|mut f| f.write_all(&0i32.to_ne_bytes()).map(|()| f))
+    {
+        Ok(f) => {
+            std::mem::forget(f);
+            "PM QoS 0 µs".into()
+        }
+        Err(e) => {
+            tracing::warn!("keep-awake: no PM QoS request: /dev/cpu_dma_latency: {e}");
+            "no PM QoS".into()
+        }
+    }
+}
+
+/// Starts a thread pinned to `cpu` at SCHED_IDLE that spins until the process exits; `None`
+/// (and a warning) when it cannot be started or placed.
+fn spin_idle_on(cpu: usize) -> Option<()> {
+    let (tx, rx) = std::sync::mpsc::channel();
+    let spawned = std::thread::Builder::new()
+        .name(format!("keep-awake-{cpu}"))
+        .stack_size(64 * 1024)
+        .spawn(move || {
+            // SAFETY: a zeroed cpu_set_t is an empty set; sched_param is plain data.
+            let placed = unsafe {
+                let mut set: libc::cpu_set_t = std::mem::zeroed();
+                libc::CPU_SET(cpu, &mut set);
+                let param: libc::sched_param = std::mem::zeroed();
+                libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0
+                    && libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_IDLE, &param)
+                        == 0
+            };
+            let _ = tx.send(placed);
+            if placed {
+                loop {
+                    std::hint::spin_loop();
+                }
+            }
+        });
+    let placed = spawned.is_ok() && rx.recv().unwrap_or(false);
+    if !placed {
+        tracing::warn!("keep-awake: cannot start an idle-priority thread on CPU {cpu}");
+    }
+    placed.then_some(())
 }

@@ -143,6 +143,7 @@ fn realtime_under_load(seconds: u64, json_path: Option<String>) {
         cpus: Vec::new(),
         lock_memory: true,
         fallback: false,
+        keep_awake: false,
     };
     let applied = softjig_shared::realtime::apply_to_current_thread(&fifo_cfg);
     let fifo = applied.as_ref().ok().map(|_| {

@@ -55,6 +55,13 @@ pub struct RealtimeConfig {
     /// When the OS refuses (no privilege, rlimit), run on without the setting and say so;
     /// otherwise the service fails to start.
     pub fallback: bool,
+    /// Keep `cpus` from idling while the process runs, so that the thread's timer wakes it at
+    /// once: the kernel's PM QoS CPU latency held at 0 µs (`/dev/cpu_dma_latency`, as
+    /// cyclictest does: no deep C-state where a cpuidle driver exists) and, where the kernel
+    /// has none (a VM, whose idle is a halt the host can take milliseconds to come back from),
+    /// an idle-priority thread spinning on each of `cpus` (it runs only when nothing else
+    /// wants the CPU, which then shows 100 % busy). Needs `cpus`; best effort.
+    pub keep_awake: bool,
 }
 
 /// One process of the topology.
@@ -361,6 +368,12 @@ impl Topology {
                     "is listed twice",
                 )?;
             }
+            c.that(
+                !rt.keep_awake || !rt.cpus.is_empty(),
+                &field("realtime.keep_awake"),
+                rt.keep_awake,
+                "needs the CPUs to keep awake in realtime.cpus",
+            )?;
         }
         c.that(
             ends_run <= 1,
