@@ -161,8 +161,8 @@ pub enum Record {
         /// Control-loop cycles run during the run.
         #[serde(default)]
         control_cycles: u64,
-        /// The largest fraction of late control cycles in one motion (of at least 250 cycles):
-        /// what `supervisor.max_overrun_fraction` is compared with.
+        /// The largest fraction of late control cycles over a second of the loop's cycles while
+        /// a motion ran: what `supervisor.max_overrun_fraction` is compared with.
         #[serde(default)]
         worst_motion_late: f64,
     },
@@ -538,7 +538,7 @@ pub fn table(r: &Report) -> String {
     }
     if r.control_cycles > 0 {
         out.push_str(&format!(
-            "control loop: {} of {} cycles late ({:.1} %; the worst motion {:.1} %), {} deadlines missed, {:.1} s of cycles\n",
+            "control loop: {} of {} cycles late ({:.1} %; the worst second {:.1} %), {} deadlines missed, {:.1} s of cycles\n",
             r.control_late_cycles,
             r.control_cycles,
             100.0 * r.control_late_cycles as f64 / r.control_cycles as f64,

@@ -148,6 +148,9 @@ pub struct CalibrationRun {
     pub result: Option<Result<softjig_shared::config::Calibration, String>>,
 }
 
+/// Loop statuses kept for the flood's window: 5 s of trajgen's 50 Hz statuses.
+const LOOP_HISTORY: usize = 256;
+
 /// The control loop's counters in trajgen's motion status (each since trajgen started).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct LoopCount {
@@ -202,13 +205,13 @@ pub struct Cycle {
     cycle_start_ms: u64,
     cavity_rmse_mm: Option<f64>,
     placement: Option<(f64, f64)>,
-    /// The control loop's counters when the current motion was commanded, and the latest.
-    loop_at_start: LoopCount,
-    last_loop: LoopCount,
+    /// The control loop's counters of its last statuses, oldest first (a few seconds' worth:
+    /// the flood is judged over the last second of cycles).
+    loop_history: VecDeque<LoopCount>,
     /// The control loop's counters at its first status and at its last.
     control: Option<(LoopCount, LoopCount)>,
-    /// The largest fraction of late control cycles in one motion of 250 cycles or more (what
-    /// `supervisor.max_overrun_fraction` is compared with).
+    /// The largest fraction of late control cycles over a second of the loop's cycles while a
+    /// motion ran (what `supervisor.max_overrun_fraction` is compared with).
     worst_motion_late: f64,
     robot: Option<RobotState>,
     /// Cycles that succeeded.
@@ -246,8 +249,7 @@ impl Cycle {
             cycle_start_ms: 0,
             cavity_rmse_mm: None,
             placement: None,
-            loop_at_start: LoopCount::default(),
-            last_loop: LoopCount::default(),
+            loop_history: VecDeque::with_capacity(LOOP_HISTORY),
             control: None,
             worst_motion_late: 0.0,
             robot: None,
@@ -294,7 +296,20 @@ impl Cycle {
             .map_or(LoopCount::default(), |(first, last)| last.since(&first))
     }
 
-    /// The largest fraction of late control cycles seen in one motion (of 250 cycles or more).
+    /// The control loop's counts over its last second of cycles (at least `motion.rate_hz`
+    /// cycles) up to `status`; `None` before it has run that long.
+    fn loop_window(&self, status: &MotionStatus) -> Option<LoopCount> {
+        let now = LoopCount::of(status);
+        let span = self.cell.motion.rate_hz.round().max(1.0) as u64;
+        self.loop_history
+            .iter()
+            .rev()
+            .find(|old| now.cycles >= old.cycles + span)
+            .map(|old| now.since(old))
+    }
+
+    /// The largest fraction of late control cycles seen over a second of the loop's cycles
+    /// while a motion ran.
     pub fn worst_motion_late(&self) -> f64 {
         self.worst_motion_late
     }
@@ -433,8 +448,15 @@ impl Cycle {
         }
         if let Event::Motion(m) = ev {
             let now = LoopCount::of(m);
-            if now.cycles >= self.last_loop.cycles {
-                self.last_loop = now;
+            if self
+                .loop_history
+                .back()
+                .is_none_or(|b| now.cycles > b.cycles)
+            {
+                if self.loop_history.len() == LOOP_HISTORY {
+                    self.loop_history.pop_front();
+                }
+                self.loop_history.push_back(now);
             }
             self.control = Some(self.control.map_or((now, now), |(first, _)| (first, now)));
         }
@@ -452,15 +474,17 @@ impl Cycle {
             (Wait::Motion(id), Event::Motion(s)) if s.command_id == id => {
                 // Late cycles of the cycles run, not missed deadlines of the time passed: a
                 // loop that cannot keep up runs late cycle after cycle; one stall of the whole
-                // host (a VM's CPU taken away) is one late cycle, however long.
-                let d = LoopCount::of(s).since(&self.loop_at_start);
-                let fraction = d.late_cycles as f64 / d.cycles.max(1) as f64;
-                if d.cycles >= 250 {
-                    self.worst_motion_late = self.worst_motion_late.max(fraction);
-                }
-                if d.cycles >= 250 && fraction > self.cell.supervisor.max_overrun_fraction {
+                // host (a VM's CPU taken away) is one late cycle, however long. Over the last
+                // second of cycles, not the motion's: a short motion that meets a burst of the
+                // host's is not a loop that cannot keep up.
+                let window = self.loop_window(s);
+                let fraction = window.map_or(0.0, |d| d.late_cycles as f64 / d.cycles as f64);
+                self.worst_motion_late = self.worst_motion_late.max(fraction);
+                if let Some(d) = window
+                    && fraction > self.cell.supervisor.max_overrun_fraction
+                {
                     Some(Outcome::Unsafe(format!(
-                        "overrun flood: {} of {} control cycles ran late in one motion ({} deadlines missed)",
+                        "overrun flood: {} of the control loop's last {} cycles ran late ({} deadlines missed)",
                         d.late_cycles, d.cycles, d.overruns
                     )))
                 } else {
@@ -746,7 +770,6 @@ impl Cycle {
             },
             Step::Move(w) => {
                 let id = self.id();
-                self.loop_at_start = self.last_loop;
                 cmds.push(Command::Motion(MotionCommand {
                     command_id: id,
                     kind: MotionKind::MoveTo,

@@ -485,8 +485,10 @@ fn motion_failures_timeouts_leaks_and_faults_lead_to_the_safe_state() {
     assert_eq!(c.state, Safe);
     assert!(c.ended().unwrap().1.contains("timed out"));
     assert!(f.now >= CellConfig::default().supervisor.motion_timeout_ms);
-    // A tenth of a motion's cycles late is tolerated, and so is one stall of 900 deadlines
-    // (a host that took the CPU away); three tenths late is a flood (the limit is a quarter).
+    // A tenth of a second's cycles late is tolerated, and so is one stall of 900 deadlines a
+    // second (a host that took the CPU away); three tenths late is a flood (the limit is a
+    // quarter), judged from the second motion on (each motion here is 1000 cycles, and the
+    // first has no second of the loop's before it).
     for (overruns, late) in [(100, 100), (900, 1)] {
         let mut c = machine(&["a"]);
         let mut f = Fake::new();
@@ -507,7 +509,7 @@ fn motion_failures_timeouts_leaks_and_faults_lead_to_the_safe_state() {
     assert_eq!(c.state, Safe);
     let why = &c.ended().unwrap().1;
     assert!(
-        why.contains("overrun flood: 300 of 1000 control cycles ran late"),
+        why.contains("overrun flood: 300 of the control loop's last 1000 cycles ran late"),
         "{why}"
     );
     // A leak while jammed.

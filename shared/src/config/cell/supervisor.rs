@@ -66,8 +66,9 @@ pub struct SupervisorConfig {
     pub regrasp_at: RegraspAt,
     /// What a cycle that failed after its retries does to the run.
     pub on_cycle_failure: OnCycleFailure,
-    /// A motion in which more than this fraction of the 1 kHz loop's cycles missed their
-    /// deadline (counted once 250 cycles have passed) is an overrun flood → safe state.
+    /// More than this fraction of the control loop's last second of cycles late (each late
+    /// cycle counted once, however many deadlines it missed), while a motion runs, is an
+    /// overrun flood → safe state.
     pub max_overrun_fraction: f64,
 }
 
