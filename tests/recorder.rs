@@ -8,7 +8,7 @@ use softjig_recorder::info;
 use softjig_shared::topics::TOPICS;
 use softjig_shared::wire;
 use softjig_tests::{
-    InstanceGuard, TempDir, bin_dir, cell_config_with_port, free_port, launch_report,
+    ChildGuard, InstanceGuard, TempDir, bin_dir, cell_config_with_port, free_port, launch_report,
     sim_topology_with_cell, unique_instance, workspace_root,
 };
 use std::collections::BTreeMap;
@@ -292,32 +292,40 @@ fn replay(
     (outcome.success(), launch_report(&logs, &outcome), json)
 }
 
-#[test]
-fn a_killed_recorder_leaves_a_bag_that_reads_up_to_its_last_complete_chunk() {
+/// A recorder of its own on `instance`, recording `bag` (no clouds), and a supervisor-state
+/// publisher it has subscribed to; `extra` are more recorder arguments. The recorder is killed
+/// if the test fails.
+fn recorder_with_states(
+    dir: &TempDir,
+    instance: &str,
+    bag: &Path,
+    extra: &[&std::ffi::OsStr],
+) -> (
+    ChildGuard,
+    iceoryx2::node::Node<iceoryx2::service::ipc::Service>,
+    softjig_shared::ipc::Pub<softjig_shared::topics::SupervisorStates>,
+) {
     use softjig_shared::ipc::{self, Pub};
-    use softjig_shared::msg::{CellState, PartId, Reason, SupervisorState};
-    use softjig_shared::topics::SupervisorStates;
-    let dir = TempDir::new("bag_kill");
-    let instance = unique_instance("bag_kill");
-    let _cleanup = InstanceGuard(instance.clone());
-    let cell = cell_config_with_port(&dir, free_port());
-    let topology = sim_topology_with_cell(&dir, &cell);
-    let bag = dir.path().join("killed.mcap");
-    let mut recorder = std::process::Command::new(bin_dir().join("recorder"))
+    let cell = cell_config_with_port(dir, free_port());
+    let topology = sim_topology_with_cell(dir, &cell);
+    let recorder = std::process::Command::new(bin_dir().join("recorder"))
         .arg("--topology")
         .arg(&topology)
-        .args(["--instance", &instance, "--clouds", "off"])
+        .args(["--instance", instance, "--clouds", "off"])
         .arg("--bag")
-        .arg(&bag)
+        .arg(bag)
+        .args(extra)
         .env("SOFTJIG_LOG", "warn")
+        .stderr(std::fs::File::create(dir.path().join("recorder.log")).expect("log"))
         .spawn()
         .expect("recorder");
-    let node = ipc::node(&instance, softjig_shared::ServiceId::Supervisor, false).expect("node");
-    let states = Pub::<SupervisorStates>::open(&node).expect("publisher");
-    // Wait until the recorder subscribes, then publish 20 states.
+    let recorder = ChildGuard(recorder);
+    let node = ipc::node(instance, softjig_shared::ServiceId::Supervisor, false).expect("node");
+    let states = Pub::open(&node).expect("publisher");
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
     loop {
-        let (_, subscribers) = ipc::ports::<SupervisorStates>(&node).expect("ports");
+        let (_, subscribers) =
+            ipc::ports::<softjig_shared::topics::SupervisorStates>(&node).expect("ports");
         if !subscribers.is_empty() {
             states.update_connections().expect("connections");
             break;
@@ -328,7 +336,17 @@ fn a_killed_recorder_leaves_a_bag_that_reads_up_to_its_last_complete_chunk() {
         );
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
-    for cycle in 0..20 {
+    (recorder, node, states)
+}
+
+/// Publishes supervisor states `cycles` with `why` as their reason.
+fn send_states(
+    states: &softjig_shared::ipc::Pub<softjig_shared::topics::SupervisorStates>,
+    cycles: std::ops::Range<u32>,
+    why: &str,
+) {
+    use softjig_shared::msg::{CellState, PartId, Reason, SupervisorState};
+    for cycle in cycles {
         states
             .send(SupervisorState {
                 stamp_ns: softjig_shared::time::monotonic_ns(),
@@ -336,10 +354,30 @@ fn a_killed_recorder_leaves_a_bag_that_reads_up_to_its_last_complete_chunk() {
                 cycle,
                 part: PartId::new("a"),
                 attempt: 0,
-                reason: Reason::new("recorded before the kill"),
+                reason: Reason::new(why),
             })
             .expect("send");
     }
+}
+
+/// `launch::note_bag` into a fresh run log under `dir`: the report's text.
+fn noted(dir: &TempDir, bag: &Path, stats: &Path, exit: &str) -> String {
+    let run = dir.path().join("run");
+    softjig_shared::runlog::RunLog::create(&run).expect("run log");
+    let log = run.join(softjig_shared::runlog::FILE);
+    launch::note_bag(&log, bag, stats, exit).expect("note the bag");
+    let (records, _) = softjig_shared::runlog::read(&log).expect("run log");
+    softjig_shared::runlog::table(&softjig_shared::runlog::report(&records, false))
+}
+
+#[test]
+fn a_killed_recorder_leaves_a_bag_that_reads_up_to_its_last_complete_chunk() {
+    let dir = TempDir::new("bag_kill");
+    let instance = unique_instance("bag_kill");
+    let _cleanup = InstanceGuard(instance.clone());
+    let bag = dir.path().join("killed.mcap");
+    let (mut recorder, node, states) = recorder_with_states(&dir, &instance, &bag, &[]);
+    send_states(&states, 0..20, "recorded before the kill");
     // The recorder's own heartbeats keep it writing, and it closes a chunk every second: poll
     // the unfinished file until all 20 are in a complete chunk.
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
@@ -360,11 +398,11 @@ fn a_killed_recorder_leaves_a_bag_that_reads_up_to_its_last_complete_chunk() {
         std::thread::sleep(std::time::Duration::from_millis(100));
     }
     // SIGKILL: no summary, no footer.
-    recorder.kill().expect("kill");
-    recorder.wait().expect("wait");
+    recorder.0.kill().expect("kill");
+    recorder.0.wait().expect("wait");
     drop(states);
     drop(node);
-    let _ = ipc::cleanup_dead_nodes(&instance);
+    let _ = softjig_shared::ipc::cleanup_dead_nodes(&instance);
     let read = info::read(&bag).expect("a killed recorder's bag reads");
     assert!(read.truncated.is_some(), "{}", read.table());
     let states = read
@@ -378,21 +416,88 @@ fn a_killed_recorder_leaves_a_bag_that_reads_up_to_its_last_complete_chunk() {
     let out = bag_info(&bag);
     assert!(out["truncated"].is_string(), "{out}");
     // With no closing figures, the run log calls the bag short and says why.
-    let run = dir.path().join("run");
-    softjig_shared::runlog::RunLog::create(&run).expect("run log");
-    let log = run.join(softjig_shared::runlog::FILE);
-    launch::note_bag(
-        &log,
+    let text = noted(
+        &dir,
         &bag,
         &dir.path().join("none.json"),
         "killed by signal 9",
-    )
-    .expect("note the bag");
-    let (records, _) = softjig_shared::runlog::read(&log).expect("run log");
-    let report = softjig_shared::runlog::report(&records, false);
-    let text = softjig_shared::runlog::table(&report);
+    );
     assert!(
         text.contains("SHORT") && text.contains("killed by signal 9"),
+        "{text}"
+    );
+}
+
+/// A full disk, as the kernel reports it: the bag is `/dev/full`, which takes the header into
+/// the buffer and answers the first flush with ENOSPC. The recorder says so on its log and
+/// status and goes on (it is not critical), counts what it could not write, stops cleanly on
+/// SIGINT, and its closing figures carry the error into the run log's report.
+#[test]
+fn a_full_disk_fails_the_bag_not_the_recorder_and_the_report_says_why() {
+    let dir = TempDir::new("bag_full");
+    let instance = unique_instance("bag_full");
+    let _cleanup = InstanceGuard(instance.clone());
+    let bag = Path::new("/dev/full");
+    let stats = dir.path().join("stats.json");
+    let (mut recorder, node, states) = recorder_with_states(
+        &dir,
+        &instance,
+        bag,
+        &["--stats".as_ref(), stats.as_os_str()],
+    );
+    send_states(&states, 0..5, "before the first flush");
+    // The bag closes a chunk every second: wait for the failure in the recorder's log.
+    let log = dir.path().join("recorder.log");
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    loop {
+        let text = std::fs::read_to_string(&log).unwrap_or_default();
+        if text.contains("the bag ends here, the run goes on") {
+            assert!(text.contains("No space left on device"), "{text}");
+            break;
+        }
+        assert!(
+            recorder.0.try_wait().expect("wait").is_none(),
+            "the recorder ended: {text}"
+        );
+        assert!(std::time::Instant::now() < deadline, "never failed: {text}");
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    // It goes on: what comes now is taken and counted as dropped.
+    send_states(&states, 5..25, "after the disk filled");
+    assert!(
+        recorder.0.try_wait().expect("wait").is_none(),
+        "still running"
+    );
+    // SAFETY: a plain signal to the child we spawned.
+    unsafe { libc::kill(recorder.0.id() as i32, libc::SIGINT) };
+    let status = recorder.0.wait().expect("wait");
+    drop(states);
+    drop(node);
+    assert!(
+        status.success(),
+        "a failed bag is not a failed recorder: {status}"
+    );
+    let figures: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&stats).expect("the closing figures"))
+            .expect("JSON");
+    assert!(
+        figures["error"]
+            .as_str()
+            .is_some_and(|e| e.starts_with("/dev/full: ") && e.contains("No space left")),
+        "{figures}"
+    );
+    let states = figures["topics"]
+        .as_array()
+        .and_then(|t| t.iter().find(|t| t["topic"] == "softjig/supervisor/state"))
+        .cloned()
+        .expect("the states' channel");
+    assert!(
+        states["dropped"].as_u64() >= Some(20),
+        "the 20 after the failure are counted: {states}"
+    );
+    let text = noted(&dir, bag, &stats, "exit status: 0");
+    assert!(
+        text.contains("SHORT") && text.contains("No space left on device"),
         "{text}"
     );
 }

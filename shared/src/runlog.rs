@@ -591,7 +591,14 @@ pub fn bag_record(t_s: f64, bag: &Path, stats: Option<&str>, exit: &str) -> Reco
             .map_or(0, |t| t.iter().filter_map(|t| t[key].as_u64()).sum())
     };
     let (dropped, missed) = (count("dropped"), per_topic("missed"));
+    let error = s["error"].as_str();
     let mut note = Vec::new();
+    if let Some(e) = error {
+        note.push(format!(
+            "the bag failed ({e}): it reads up to its last complete chunk, the rest of the run \
+             is not in it"
+        ));
+    }
     if dropped > 0 {
         note.push(format!(
             "{dropped} samples dropped (the recorder's queue was full or the disk failed)"
@@ -603,7 +610,7 @@ pub fn bag_record(t_s: f64, bag: &Path, stats: Option<&str>, exit: &str) -> Reco
     Record::Bag {
         t_s,
         file,
-        finished: true,
+        finished: error.is_none(),
         messages: count("messages"),
         dropped,
         missed,
@@ -624,10 +631,16 @@ mod tests {
             r#"{"messages": 120, "dropped": 0, "topics": [{"missed": 0, "full_buffers": 2}]}"#;
         let short =
             r#"{"messages": 90, "dropped": 3, "topics": [{"missed": 1, "full_buffers": 0}]}"#;
+        let failed = r#"{"messages": 40, "dropped": 7, "topics": [], "error": "/runs/a.mcap: flushing: No space left on device (os error 28)"}"#;
         let bag = Path::new("/runs/a.mcap");
         let cases = [
             (Some(whole), true, ""),
             (Some(short), false, "3 samples dropped"),
+            (
+                Some(failed),
+                false,
+                "the bag failed (/runs/a.mcap: flushing: No space left on device (os error 28))",
+            ),
             (None, false, "did not finish it (killed by signal 9)"),
             (Some("{not json"), false, "did not finish"),
         ];

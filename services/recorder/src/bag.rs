@@ -15,8 +15,9 @@ use softjig_shared::topics::TopicInfo;
 use softjig_shared::wire::{MESSAGE_ENCODING, SCHEMA_ENCODING, WireType};
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::BufWriter;
+use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, OnceLock};
 
 /// How often the open chunk is closed and the file flushed, ns: what a killed recorder loses.
 pub const FLUSH_PERIOD_NS: u64 = 1_000_000_000;
@@ -66,10 +67,79 @@ pub enum BagError {
     },
 }
 
+/// The bag's file as the MCAP writer sees it: after the first I/O error (a full disk, a
+/// vanished file system) it takes every byte and every seek and discards them, and the error
+/// is kept for the bag. Why: mcap 0.25 leaves its writer empty when a chunk's write fails,
+/// and then panics at its next call or its drop (found with a full disk,
+/// `info::tests::a_disk_full_mid_run_…`). Before an error its positions are the file's.
+struct Disk {
+    file: BufWriter<File>,
+    /// The position the writer believes in, and the farthest it wrote, bytes.
+    pos: u64,
+    end: u64,
+    error: Arc<OnceLock<String>>,
+}
+
+impl Disk {
+    fn failed(&self) -> bool {
+        self.error.get().is_some()
+    }
+
+    fn keep<T>(&self, r: std::io::Result<T>) {
+        if let Err(e) = r {
+            let _ = self.error.set(e.to_string());
+        }
+    }
+}
+
+impl Write for Disk {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        if !self.failed() {
+            let r = self.file.write_all(buf);
+            self.keep(r);
+        }
+        self.pos += buf.len() as u64;
+        self.end = self.end.max(self.pos);
+        Ok(buf.len())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        if !self.failed() {
+            let r = self.file.flush();
+            self.keep(r);
+        }
+        Ok(())
+    }
+}
+
+impl Seek for Disk {
+    fn seek(&mut self, to: SeekFrom) -> std::io::Result<u64> {
+        let target = match to {
+            SeekFrom::Start(n) => Some(n),
+            SeekFrom::Current(k) => self.pos.checked_add_signed(k),
+            SeekFrom::End(k) => self.end.checked_add_signed(k),
+        };
+        let Some(target) = target else {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                "a seek before the start of the bag",
+            ));
+        };
+        if !self.failed() && target != self.pos {
+            let r = self.file.seek(SeekFrom::Start(target));
+            self.keep(r);
+        }
+        self.pos = target;
+        Ok(target)
+    }
+}
+
 /// An open bag.
 pub struct BagWriter {
     path: PathBuf,
-    writer: Option<mcap::Writer<BufWriter<File>>>,
+    writer: Option<mcap::Writer<Disk>>,
+    /// The file's first I/O error ([`Disk`]).
+    disk_error: Arc<OnceLock<String>>,
     channels: Vec<(u16, u32)>,
     /// Per channel, what was written and lost.
     pub stats: Vec<ChannelStats>,
@@ -101,12 +171,19 @@ impl BagWriter {
             std::fs::create_dir_all(dir).map_err(io)?;
         }
         let file = File::create(path).map_err(io)?;
+        let disk_error = Arc::new(OnceLock::new());
+        let disk = Disk {
+            file: BufWriter::new(file),
+            pos: 0,
+            end: 0,
+            error: disk_error.clone(),
+        };
         let mut writer = mcap::WriteOptions::new()
             .profile(PROFILE)
             .library(concat!("softjig-recorder ", env!("CARGO_PKG_VERSION")))
             .compression(Some(mcap::Compression::Lz4))
             .chunk_size(Some(CHUNK_BYTES))
-            .create(BufWriter::new(file))
+            .create(disk)
             .map_err(mc)?;
         writer
             .write_metadata(&mcap::records::Metadata {
@@ -114,14 +191,19 @@ impl BagWriter {
                 metadata: meta.clone(),
             })
             .map_err(mc)?;
-        Ok(Self {
+        let mut bag = Self {
             path: path.to_path_buf(),
             writer: Some(writer),
+            disk_error,
             channels: Vec::new(),
             stats: Vec::new(),
             error: None,
             last_flush_ns: 0,
-        })
+        };
+        // A bag that exists reads as MCAP from the start. A disk already full fails it here,
+        // as it would fail later: the recorder goes on without it and says why.
+        bag.flush(0);
+        Ok(bag)
     }
 
     /// Adds the channel of `topic`, whose messages have `layout`; returns its index.
@@ -130,10 +212,15 @@ impl BagWriter {
             path: self.path.clone(),
             source,
         };
-        let writer = self.writer.as_mut().ok_or_else(|| BagError::Io {
-            path: self.path.clone(),
-            source: std::io::Error::other("the bag is closed"),
-        })?;
+        let Some(writer) = self.writer.as_mut() else {
+            // A failed bag still counts what it is handed for the channel, as dropped.
+            self.channels.push((0, 0));
+            self.stats.push(ChannelStats {
+                topic: topic.name.to_string(),
+                ..ChannelStats::default()
+            });
+            return Ok(self.channels.len() - 1);
+        };
         let schema = writer
             .add_schema(
                 topic.payload,
@@ -192,6 +279,9 @@ impl BagWriter {
                 self.fail(why);
             }
         }
+        if let Some(e) = self.disk_error.get().cloned() {
+            self.fail(format!("writing {}: {e}", self.stats[index].topic));
+        }
         if log_time_ns >= self.last_flush_ns + FLUSH_PERIOD_NS {
             self.flush(log_time_ns);
         }
@@ -202,6 +292,11 @@ impl BagWriter {
         self.last_flush_ns = now_ns;
         if let Some(w) = self.writer.as_mut()
             && let Err(e) = w.flush()
+        {
+            self.fail(format!("flushing: {e}"));
+        }
+        if self.writer.is_some()
+            && let Some(e) = self.disk_error.get().cloned()
         {
             self.fail(format!("flushing: {e}"));
         }
@@ -223,20 +318,27 @@ impl BagWriter {
             self.path.display()
         );
         self.error.get_or_insert(why);
-        // Its drop tries to write the summary once more, and ignores a failure.
+        // Its drop writes the summary into the discarding [`Disk`].
         self.writer = None;
     }
 
-    /// Writes the summary (statistics, indexes) and closes the file.
-    pub fn finish(mut self) -> Result<Vec<ChannelStats>, String> {
-        if let Some(mut w) = self.writer.take()
-            && let Err(e) = w.finish()
-        {
-            self.error.get_or_insert(format!("finishing: {e}"));
+    /// Writes the summary (statistics, indexes) and closes the file: what was written and
+    /// lost per channel, and the first error (the file's path and what failed) if the bag
+    /// failed.
+    pub fn finish(mut self) -> (Vec<ChannelStats>, Option<String>) {
+        if let Some(mut w) = self.writer.take() {
+            if let Err(e) = w.finish() {
+                self.error.get_or_insert(format!("finishing: {e}"));
+            }
+            // The summary sits in the buffer: only this flush writes it (a dropped buffer
+            // would flush it too, and say nothing of a failure).
+            let mut disk = w.into_inner();
+            let _ = disk.flush();
+            if let Some(e) = self.disk_error.get() {
+                self.error.get_or_insert(format!("finishing: {e}"));
+            }
         }
-        match self.error {
-            Some(e) => Err(format!("{}: {e}", self.path.display())),
-            None => Ok(self.stats),
-        }
+        let error = (self.error.take()).map(|e| format!("{}: {e}", self.path.display()));
+        (std::mem::take(&mut self.stats), error)
     }
 }

@@ -269,6 +269,92 @@ mod tests {
         }
     }
 
+    /// A disk that fills mid-run, as the kernel reports it: the bag's file descriptor is
+    /// pointed at `/dev/full` (which answers every write with ENOSPC) after its first chunk.
+    /// The bag fails at its next flush and says why, counts what came after as dropped, and
+    /// the file reads up to the chunk written before the disk filled.
+    #[test]
+    fn a_disk_full_mid_run_fails_the_bag_with_the_reason_and_counts_the_rest_as_dropped() {
+        let dir = std::env::temp_dir().join(format!("sj_bag_full_{}", std::process::id()));
+        let path = dir.join("full.mcap");
+        let meta = BTreeMap::from([("instance".to_string(), "unit".to_string())]);
+        let mut bag = BagWriter::create(&path, &meta).expect("create");
+        let states = bag
+            .add_topic(&SupervisorStates::INFO, &SupervisorState::wire_type())
+            .expect("add");
+        let mut data = Vec::new();
+        wire::encode_into(&state(0), &mut data);
+        for c in 0..3 {
+            bag.write(states, 10 + c, 0, &data);
+        }
+        bag.flush(100);
+        assert_eq!(bag.error(), None);
+        // The disk fills: the bag's descriptor now writes to /dev/full.
+        let fd = std::fs::read_dir("/proc/self/fd")
+            .expect("/proc/self/fd")
+            .flatten()
+            .find(|e| std::fs::read_link(e.path()).is_ok_and(|l| l == path))
+            .and_then(|e| e.file_name().to_str()?.parse::<i32>().ok())
+            .expect("the bag's descriptor");
+        let device = std::fs::OpenOptions::new()
+            .write(true)
+            .open("/dev/full")
+            .expect("/dev/full");
+        // SAFETY: both descriptors are open; dup2 replaces the bag's with the device's.
+        assert!(unsafe { libc::dup2(std::os::fd::AsRawFd::as_raw_fd(&device), fd) } >= 0);
+        for c in 0..3 {
+            bag.write(states, 200 + c, 0, &data);
+        }
+        bag.flush(300);
+        let error = bag.error().expect("the flush failed").to_string();
+        assert!(error.contains("No space left on device"), "{error}");
+        for c in 0..4 {
+            bag.write(states, 400 + c, 0, &data);
+        }
+        let (stats, finished) = bag.finish();
+        assert_eq!(
+            (stats[0].messages, stats[0].dropped),
+            (6, 4),
+            "written into the buffer, then dropped: {stats:?}"
+        );
+        let finished = finished.expect("a failed bag reports it");
+        assert!(
+            finished.starts_with(&format!("{}: ", path.display()))
+                && finished.contains("No space left on device"),
+            "{finished}"
+        );
+        let read = read(&path).expect("the bag reads up to the full disk");
+        assert!(read.truncated.is_some(), "{}", read.table());
+        let t = read
+            .topics
+            .iter()
+            .find(|t| t.topic == "softjig/supervisor/state");
+        assert_eq!(t.map(|t| t.messages), Some(3), "{}", read.table());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// A disk already full when the recorder starts: the bag opens failed, says why, and
+    /// counts what the recorder hands it as dropped (the recorder goes on without it).
+    #[test]
+    fn a_full_disk_at_the_start_fails_the_bag_as_it_opens() {
+        let full = std::path::Path::new("/dev/full");
+        let mut bag = BagWriter::create(full, &BTreeMap::new()).expect("opens");
+        let error = bag
+            .error()
+            .expect("the header could not be written")
+            .to_string();
+        assert!(error.contains("No space left on device"), "{error}");
+        let states = bag
+            .add_topic(&SupervisorStates::INFO, &SupervisorState::wire_type())
+            .expect("a failed bag still takes its channels");
+        let mut data = Vec::new();
+        wire::encode_into(&state(0), &mut data);
+        bag.write(states, 10, 0, &data);
+        let (stats, finished) = bag.finish();
+        assert_eq!((stats[0].messages, stats[0].dropped), (0, 1), "{stats:?}");
+        assert!(finished.is_some_and(|e| e.starts_with("/dev/full: flushing: No space")));
+    }
+
     #[test]
     fn a_finished_bag_reads_back_with_its_counts_and_an_unflushed_chunk_is_lost_not_garbled() {
         let dir = std::env::temp_dir().join(format!("sj_bag_unit_{}", std::process::id()));
@@ -299,7 +385,8 @@ mod tests {
         }
         let killed = dir.join("killed.mcap");
         std::fs::copy(&path, &killed).expect("copy");
-        let stats = bag.finish().expect("finish");
+        let (stats, error) = bag.finish();
+        assert_eq!(error, None);
         assert_eq!(stats[0].messages, 8);
 
         let full = read(&path).expect("read");

@@ -410,7 +410,7 @@ fn write_bag(
             bag.write(c, m.log_ns, m.publish_ns, &m.data);
         }
     }
-    bag.finish().map(|_| ())
+    bag.finish().1.map_or(Ok(()), Err)
 }
 
 /// The comparison in the log, and as JSON where asked.

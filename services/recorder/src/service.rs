@@ -67,6 +67,9 @@ pub struct Stats {
     pub file_bytes_per_s: f64,
     /// Per topic.
     pub topics: Vec<ChannelStats>,
+    /// Why the bag ended early (a write error: the disk full, the file system gone); None
+    /// for a bag written whole. The file then reads up to its last complete chunk.
+    pub error: Option<String>,
 }
 
 /// This process's CPU time (user + system, every thread), s.
@@ -464,36 +467,39 @@ pub fn run(args: &CommonArgs, opts: &Options) -> Result<Shutdown, RuntimeError> 
     let finished = writer
         .join()
         .map_err(|_| RuntimeError::Service("the writer thread panicked".into()))?;
-    match finished {
-        Ok(topics) => {
-            report(&opts.bag, &topics);
-            if let Some(path) = &opts.stats {
-                let wall_s = started.elapsed().as_secs_f64();
-                let cpu_s = cpu_seconds();
-                let file_bytes = std::fs::metadata(&opts.bag).map(|m| m.len()).unwrap_or(0);
-                let stats = Stats {
-                    wall_s,
-                    cpu_s,
-                    cpu_percent: 100.0 * cpu_s / wall_s,
-                    messages: topics.iter().map(|t| t.messages).sum(),
-                    dropped: topics.iter().map(|t| t.dropped).sum(),
-                    bytes_raw: topics.iter().map(|t| t.bytes).sum(),
-                    file_bytes,
-                    file_bytes_per_s: file_bytes as f64 / wall_s,
-                    topics,
-                };
-                let text = serde_json::to_string_pretty(&stats).unwrap_or_default();
-                if let Err(e) = std::fs::write(path, text) {
-                    tracing::error!("{}: {e}", path.display());
-                }
-            }
+    // A failed bag still has its figures: how much was written before the error, and how
+    // much was dropped after it.
+    let (topics, error) = finished;
+    match &error {
+        None => report(&opts.bag, &topics),
+        Some(e) => tracing::error!("the bag is short: {e}"),
+    }
+    if let Some(path) = &opts.stats {
+        let wall_s = started.elapsed().as_secs_f64();
+        let cpu_s = cpu_seconds();
+        let file_bytes = std::fs::metadata(&opts.bag).map(|m| m.len()).unwrap_or(0);
+        let stats = Stats {
+            wall_s,
+            cpu_s,
+            cpu_percent: 100.0 * cpu_s / wall_s,
+            messages: topics.iter().map(|t| t.messages).sum(),
+            dropped: topics.iter().map(|t| t.dropped).sum(),
+            bytes_raw: topics.iter().map(|t| t.bytes).sum(),
+            file_bytes,
+            file_bytes_per_s: file_bytes as f64 / wall_s,
+            topics,
+            error,
+        };
+        let text = serde_json::to_string_pretty(&stats).unwrap_or_default();
+        if let Err(e) = std::fs::write(path, text) {
+            tracing::error!("{}: {e}", path.display());
         }
-        Err(e) => tracing::error!("the bag is short: {e}"),
     }
     result
 }
 
-/// The writer thread: writes what comes, then merges the counters and finishes the bag.
+/// The writer thread: writes what comes, then merges the counters and finishes the bag. Its
+/// figures per topic, and the bag's error if it failed.
 fn write_loop(
     mut bag: BagWriter,
     rx: &mpsc::Receiver<Item>,
@@ -501,7 +507,7 @@ fn write_loop(
     queued: &AtomicUsize,
     status: &Mutex<String>,
     stopped_at: &AtomicU64,
-) -> Result<Vec<ChannelStats>, String> {
+) -> (Vec<ChannelStats>, Option<String>) {
     let mut last_status = 0u64;
     for item in rx {
         let stop = stopped_at.load(Ordering::Relaxed);
