@@ -172,7 +172,8 @@ pub fn keep_awake(cpus: &[usize]) -> String {
             let spin = if driver == "none" {
                 let started: Vec<String> = cpus
                     .iter()
-                    .filter_map(|&cpu| spin_idle_on(cpu).map(|()| cpu.to_string()))
+                    .filter(|&&cpu| spin_idle_on(cpu))
+                    .map(|cpu| cpu.to_string())
                     .collect();
                 format!("CPU {} polled", started.join(","))
             } else {
@@ -205,9 +206,9 @@ fn hold_cpu_latency_zero() -> String {
     }
 }
 
-/// Starts a thread pinned to `cpu` at SCHED_IDLE that spins until the process exits; `None`
+/// Starts a thread pinned to `cpu` at SCHED_IDLE that spins until the process exits; false
 /// (and a warning) when it cannot be started or placed.
-fn spin_idle_on(cpu: usize) -> Option<()> {
+fn spin_idle_on(cpu: usize) -> bool {
     let (tx, rx) = std::sync::mpsc::channel();
     let spawned = std::thread::Builder::new()
         .name(format!("keep-awake-{cpu}"))
@@ -233,5 +234,5 @@ fn spin_idle_on(cpu: usize) -> Option<()> {
     if !placed {
         tracing::warn!("keep-awake: cannot start an idle-priority thread on CPU {cpu}");
     }
-    placed.then_some(())
+    placed
 }

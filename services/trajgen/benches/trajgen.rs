@@ -95,7 +95,7 @@ impl LoopIo for BenchIo {
 
 /// Runs the real loop for `seconds`; returns the sorted |period − 1 ms| in µs, the report and
 /// the heap allocations made while the loop ran.
-fn measure_jitter(m: &MotionConfig, seconds: u64) -> (Vec<f64>, control::LoopReport, u64) {
+fn measure_jitter(m: &MotionConfig, seconds: u64) -> (Vec<f64>, softjig_shared::LoopCount, u64) {
     let mut g = generator(m);
     let mut io = BenchIo {
         cycle: 0,
@@ -154,7 +154,7 @@ fn realtime_under_load(seconds: u64, json_path: Option<String>) {
     for t in load {
         let _ = t.join();
     }
-    let row = |name: &str, j: &[f64], r: &control::LoopReport| {
+    let row = |name: &str, j: &[f64], r: &softjig_shared::LoopCount| {
         println!(
             "{name:<12} {:>10.2} {:>10.2} {:>10.2} {:>9}",
             percentile(j, 0.5),

@@ -6,7 +6,7 @@
 
 use crate::motion::Generator;
 use softjig_shared::time::{Histogram, monotonic_ns, sleep_until_ns};
-use softjig_shared::{MotionStatus, RobotSetpoint};
+use softjig_shared::{LoopCount, MotionStatus, RobotSetpoint};
 
 /// What the I/O says at the start of a cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -92,19 +92,6 @@ impl LoopTiming {
     }
 }
 
-/// What a finished loop reports.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct LoopReport {
-    /// Cycles run.
-    pub cycles: u64,
-    /// Deadlines missed (cycles that started a full period or more late).
-    pub overruns: u64,
-    /// Cycles that ran past their deadline, each counted once however many deadlines it
-    /// missed: a loop that cannot keep up raises this with `overruns`; one stall of the whole
-    /// machine raises `overruns` by its length and this by one.
-    pub late_cycles: u64,
-}
-
 /// Sets this thread's timer slack to 1 ns (Linux's default for normal threads is 50 µs, which
 /// would let every `clock_nanosleep` wake up to 50 µs late).
 fn reduce_timer_slack() {
@@ -121,8 +108,8 @@ pub fn run(
     io: &mut impl LoopIo,
     cfg: &LoopConfig,
     mut observe: impl FnMut(&CycleTiming),
-) -> LoopReport {
-    let mut report = LoopReport::default();
+) -> LoopCount {
+    let mut report = LoopCount::default();
     reduce_timer_slack();
     let mut deadline = monotonic_ns() + cfg.period_ns;
     let mut shutting_down = false;

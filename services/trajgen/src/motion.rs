@@ -18,14 +18,13 @@
 //! Angular limits apply per rotation-vector component (a box, as Ruckig's per-DoF limits are):
 //! the angular speed about a diagonal axis can reach √3 × the configured limit.
 
-use crate::control::LoopReport;
 use crate::limits::{DOF, Limits, Vec6, Workspace};
 use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
 use rsruckig::prelude::*;
 use softjig_shared::convert::{isometry_to_pose, pose_to_isometry};
 use softjig_shared::{
-    FrameId, GripperCommand, MotionCommand, MotionKind, MotionState, MotionStatus, Reason,
-    RobotSetpoint, Text,
+    FrameId, GripperCommand, LoopCount, MotionCommand, MotionKind, MotionState, MotionStatus,
+    Reason, RobotSetpoint, Text,
 };
 
 /// Why a command was refused (nothing moved because of it).
@@ -393,7 +392,7 @@ impl Generator {
     }
 
     /// The motion status now, with the loop's timing so far.
-    pub fn status(&self, timing: &LoopReport, stamp_ns: u64) -> MotionStatus {
+    pub fn status(&self, timing: &LoopCount, stamp_ns: u64) -> MotionStatus {
         let (progress, time_left_s) = match self.mode {
             Mode::Hold => (
                 if self.state == MotionState::Done {
@@ -418,9 +417,7 @@ impl Generator {
             state: self.state,
             progress,
             time_left_s,
-            overruns: timing.overruns,
-            late_cycles: timing.late_cycles,
-            cycles: timing.cycles,
+            control: *timing,
             reason: self.reason,
             stamp_ns,
         }

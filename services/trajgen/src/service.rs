@@ -122,7 +122,7 @@ impl LoopIo for IpcIo<'_> {
     fn publish_status(&mut self, status: &MotionStatus) {
         self.shared
             .overruns
-            .store(status.overruns, Ordering::Relaxed);
+            .store(status.control.overruns, Ordering::Relaxed);
         let _ = self.statuses.send(*status);
     }
 }

@@ -1,10 +1,11 @@
 //! Unit tests of the motion model and the loop, without IPC.
 
-use crate::control::{self, LoopConfig, LoopIo, LoopReport, Poll};
+use crate::control::{self, LoopConfig, LoopIo, Poll};
 use crate::limits::{Limits, Workspace};
 use crate::motion::{Generator, Rejection};
 use crate::offline::{self, State};
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
+use softjig_shared::LoopCount;
 use softjig_shared::convert::pose_to_isometry;
 use softjig_shared::*;
 
@@ -146,7 +147,7 @@ fn every_sample_is_within_limits_and_the_target_is_reached_exactly() {
     let reached = g.pose();
     assert!((reached.translation.vector - target.translation.vector).norm() < 1e-9);
     assert!(reached.rotation.angle_to(&target.rotation) < 1e-9);
-    let status = g.status(&LoopReport::default(), 0);
+    let status = g.status(&LoopCount::default(), 0);
     assert_eq!(
         (status.state, status.command_id, status.progress),
         (MotionState::Done, 1, 1.0)
@@ -267,7 +268,7 @@ fn a_stop_from_full_speed_respects_jerk_and_acceleration_limits() {
         v.iter().chain(&a).all(|x| x.abs() < 1e-9),
         "not at rest: {v:?} {a:?}"
     );
-    let status = g.status(&LoopReport::default(), 0);
+    let status = g.status(&LoopCount::default(), 0);
     assert_eq!(status.state, MotionState::Failed);
     assert_eq!(status.reason.as_str(), "stop command");
 }
@@ -300,7 +301,7 @@ fn invalid_commands_are_rejected_without_moving() {
         }
         assert!(!g.is_moving());
         assert_eq!(g.pose(), before, "a refused command moved the TCP");
-        let status = g.status(&LoopReport::default(), 0);
+        let status = g.status(&LoopCount::default(), 0);
         assert_eq!(
             (status.state, status.command_id),
             (MotionState::Failed, cmd.command_id)
@@ -327,7 +328,7 @@ fn an_invalid_target_in_motion_brakes_within_limits() {
     let states = run_to_end(&mut g, 5_000);
     assert_within_limits(&states, &limits());
     assert_eq!(
-        g.status(&LoopReport::default(), 0).state,
+        g.status(&LoopCount::default(), 0).state,
         MotionState::Failed
     );
 }
@@ -342,6 +343,21 @@ struct FakeIo {
     command: Option<MotionCommand>,
     setpoints: Vec<RobotSetpoint>,
     statuses: Vec<MotionStatus>,
+}
+
+impl FakeIo {
+    /// Shuts down at cycle `shutdown_at`, after `command` if any; nothing stalls.
+    fn new(shutdown_at: u64, command: Option<MotionCommand>) -> Self {
+        Self {
+            cycle: 0,
+            shutdown_at,
+            stall_at: 0,
+            stall: std::time::Duration::ZERO,
+            command,
+            setpoints: Vec::new(),
+            statuses: Vec::new(),
+        }
+    }
 }
 
 impl LoopIo for FakeIo {
@@ -370,18 +386,8 @@ impl LoopIo for FakeIo {
 #[test]
 fn the_loop_brakes_to_rest_on_shutdown_and_reports_status() {
     let mut g = Generator::new(home(), limits(), workspace(), DT).expect("generator");
-    let mut io = FakeIo {
-        cycle: 0,
-        shutdown_at: 200,
-        stall_at: 0,
-        stall: std::time::Duration::ZERO,
-        command: Some(move_to(
-            7,
-            &Isometry3::from_parts(Vector3::new(-0.5, 0.0, 0.3).into(), home().rotation),
-        )),
-        setpoints: Vec::new(),
-        statuses: Vec::new(),
-    };
+    let target = Isometry3::from_parts(Vector3::new(-0.5, 0.0, 0.3).into(), home().rotation);
+    let mut io = FakeIo::new(200, Some(move_to(7, &target)));
     let cfg = LoopConfig::from_rates(1000.0, 50.0);
     let report = control::run(&mut g, &mut io, &cfg, |_| {});
     assert!(!g.is_moving());
@@ -522,13 +528,9 @@ fn a_stall_misses_many_deadlines_in_one_late_cycle() {
     // the machine does only adds late cycles of at least one missed deadline each.
     let mut g = Generator::new(home(), limits(), workspace(), DT).expect("generator");
     let mut io = FakeIo {
-        cycle: 0,
-        shutdown_at: 50,
         stall_at: 20,
         stall: std::time::Duration::from_millis(5),
-        command: None,
-        setpoints: Vec::new(),
-        statuses: Vec::new(),
+        ..FakeIo::new(50, None)
     };
     let report = control::run(
         &mut g,
@@ -539,8 +541,5 @@ fn a_stall_misses_many_deadlines_in_one_late_cycle() {
     assert!(report.late_cycles >= 1, "{report:?}");
     assert!(report.overruns >= report.late_cycles + 4, "{report:?}");
     let last = io.statuses.last().expect("final status");
-    assert_eq!(
-        (last.overruns, last.late_cycles, last.cycles),
-        (report.overruns, report.late_cycles, report.cycles)
-    );
+    assert_eq!(last.control, report);
 }

@@ -118,6 +118,35 @@ pub enum MotionState {
     Failed,
 }
 
+/// The control loop's counters (trajgen's 1 kHz loop): its report at exit, and in every
+/// motion status since it started; the supervisor judges a flood on their differences.
+#[repr(C)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, WireLayout, serde::Serialize,
+)]
+pub struct LoopCount {
+    /// Deadlines missed (cycles that started a full period or more late).
+    pub overruns: u64,
+    /// Cycles that ran past their deadline, each counted once however many deadlines it
+    /// missed: a loop that cannot keep up raises this with `overruns`; one stall of the whole
+    /// machine raises `overruns` by its length and this by one. The late fraction is
+    /// `late_cycles / cycles`.
+    pub late_cycles: u64,
+    /// Cycles run.
+    pub cycles: u64,
+}
+
+impl LoopCount {
+    /// The counts since `earlier`.
+    pub fn since(&self, earlier: &Self) -> Self {
+        Self {
+            overruns: self.overruns.saturating_sub(earlier.overruns),
+            late_cycles: self.late_cycles.saturating_sub(earlier.late_cycles),
+            cycles: self.cycles.saturating_sub(earlier.cycles),
+        }
+    }
+}
+
 /// Published by the trajectory generator at its status rate.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, WireLayout, serde::Serialize)]
@@ -130,13 +159,8 @@ pub struct MotionStatus {
     pub progress: f64,
     /// Time left to the target, s.
     pub time_left_s: f64,
-    /// Deadlines the control loop missed since start.
-    pub overruns: u64,
-    /// Control cycles that ran past their deadline since start, each counted once however
-    /// many deadlines it missed (the late fraction is `late_cycles / cycles`).
-    pub late_cycles: u64,
-    /// Control cycles run since start.
-    pub cycles: u64,
+    /// The control loop's counters since trajgen started.
+    pub control: LoopCount,
     /// Why it failed; empty otherwise.
     pub reason: Reason,
     /// Send time, `CLOCK_MONOTONIC` ns.

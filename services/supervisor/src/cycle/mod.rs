@@ -24,9 +24,9 @@ use softjig_shared::convert::{isometry_to_pose, pose_to_isometry};
 use softjig_shared::runlog::Record;
 use softjig_shared::{
     CavityGrade, CavityPlan, CellState, FrameId, GradeKind, GradeOutcome, GradeRequest,
-    GripperCommand, Holding, MotionCommand, MotionKind, MotionState, MotionStatus, PlacementGrade,
-    PlanRequest, Pose, RobotState, Segment, Sighting, SupervisorState, Text, VacuumAction,
-    VacuumCommand, VacuumFault, VacuumPhase, VacuumState,
+    GripperCommand, Holding, LoopCount, MotionCommand, MotionKind, MotionState, MotionStatus,
+    PlacementGrade, PlanRequest, Pose, RobotState, Segment, Sighting, SupervisorState, Text,
+    VacuumAction, VacuumCommand, VacuumFault, VacuumPhase, VacuumState,
 };
 use std::collections::VecDeque;
 
@@ -151,36 +151,6 @@ pub struct CalibrationRun {
 /// Loop statuses kept for the flood's window: 5 s of trajgen's 50 Hz statuses.
 const LOOP_HISTORY: usize = 256;
 
-/// The control loop's counters in trajgen's motion status (each since trajgen started).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct LoopCount {
-    /// Deadlines missed.
-    pub overruns: u64,
-    /// Cycles that ran late (each once, however many deadlines it missed).
-    pub late_cycles: u64,
-    /// Cycles run.
-    pub cycles: u64,
-}
-
-impl LoopCount {
-    fn of(m: &MotionStatus) -> Self {
-        Self {
-            overruns: m.overruns,
-            late_cycles: m.late_cycles,
-            cycles: m.cycles,
-        }
-    }
-
-    /// The counts since `earlier`.
-    pub fn since(&self, earlier: &Self) -> Self {
-        Self {
-            overruns: self.overruns.saturating_sub(earlier.overruns),
-            late_cycles: self.late_cycles.saturating_sub(earlier.late_cycles),
-            cycles: self.cycles.saturating_sub(earlier.cycles),
-        }
-    }
-}
-
 /// The supervisor's cycle over a list of parts.
 #[derive(Debug)]
 pub struct Cycle {
@@ -208,8 +178,8 @@ pub struct Cycle {
     /// The control loop's counters of its last statuses, oldest first (a few seconds' worth:
     /// the flood is judged over the last second of cycles).
     loop_history: VecDeque<LoopCount>,
-    /// The control loop's counters at its first status and at its last.
-    control: Option<(LoopCount, LoopCount)>,
+    /// The control loop's counters at its first status (its last is `loop_history`'s).
+    control_start: Option<LoopCount>,
     /// The largest fraction of late control cycles over a second of the loop's cycles while a
     /// motion ran (what `supervisor.max_overrun_fraction` is compared with).
     worst_motion_late: f64,
@@ -250,7 +220,7 @@ impl Cycle {
             cavity_rmse_mm: None,
             placement: None,
             loop_history: VecDeque::with_capacity(LOOP_HISTORY),
-            control: None,
+            control_start: None,
             worst_motion_late: 0.0,
             robot: None,
             successes: 0,
@@ -292,14 +262,16 @@ impl Cycle {
 
     /// The control loop's counters over the run (from trajgen's statuses).
     pub fn control_loop(&self) -> LoopCount {
-        self.control
-            .map_or(LoopCount::default(), |(first, last)| last.since(&first))
+        match (self.control_start, self.loop_history.back()) {
+            (Some(first), Some(last)) => last.since(&first),
+            _ => LoopCount::default(),
+        }
     }
 
     /// The control loop's counts over its last second of cycles (at least `motion.rate_hz`
     /// cycles) up to `status`; `None` before it has run that long.
     fn loop_window(&self, status: &MotionStatus) -> Option<LoopCount> {
-        let now = LoopCount::of(status);
+        let now = status.control;
         let span = self.cell.motion.rate_hz.round().max(1.0) as u64;
         self.loop_history
             .iter()
@@ -447,7 +419,7 @@ impl Cycle {
             self.robot = Some(*r);
         }
         if let Event::Motion(m) = ev {
-            let now = LoopCount::of(m);
+            let now = m.control;
             if self
                 .loop_history
                 .back()
@@ -458,7 +430,7 @@ impl Cycle {
                 }
                 self.loop_history.push_back(now);
             }
-            self.control = Some(self.control.map_or((now, now), |(first, _)| (first, now)));
+            self.control_start.get_or_insert(now);
         }
         let outcome = match (self.wait, ev) {
             (Wait::Plan(id), Event::Plan(p)) if p.request_id == id => {

@@ -161,9 +161,11 @@ impl Fake {
                             },
                             progress: 1.0,
                             time_left_s: 0.0,
-                            overruns: self.control.0,
-                            late_cycles: self.control.1,
-                            cycles: self.control.2,
+                            control: softjig_shared::LoopCount {
+                                overruns: self.control.0,
+                                late_cycles: self.control.1,
+                                cycles: self.control.2,
+                            },
                             reason: Text::new(if failed { "workspace" } else { "" }),
                             stamp_ns: 0,
                         }));
