@@ -283,8 +283,17 @@ fn round_trip(rt: &Runtime, states: &StatePublisher, last: bool) -> Result<Shutd
                 None => ("heartbeat", wait_alive, started),
                 Some(t) => ("status report", wait_answers, t),
             };
-            let missing: Vec<_> = trip.missing().iter().map(|s| s.name()).collect();
-            if since.elapsed() > limit {
+            let (overdue, due) = (
+                since.elapsed() > limit,
+                noted.elapsed() >= Duration::from_secs(1),
+            );
+            // Who is still awaited, named only when it is said (not on every beat).
+            let missing: Vec<_> = if overdue || due {
+                trip.missing().iter().map(|s| s.name()).collect()
+            } else {
+                Vec::new()
+            };
+            if overdue {
                 return Err(RuntimeError::Service(format!(
                     "no {phase} within {} ms from: {}",
                     limit.as_millis(),
@@ -292,7 +301,7 @@ fn round_trip(rt: &Runtime, states: &StatePublisher, last: bool) -> Result<Shutd
                 )));
             }
             // Once a second, who is still awaited: in the log and in the cell's state text.
-            if !missing.is_empty() && noted.elapsed() >= Duration::from_secs(1) {
+            if !missing.is_empty() && due {
                 noted = Instant::now();
                 let waited = since.elapsed().as_secs_f64();
                 tracing::info!(waiting_for = %missing.join(", "), waited_s = waited, "no {phase} yet");
