@@ -1229,53 +1229,79 @@ fn bench_harness(package: &str, name: &str) -> Result<(), String> {
 fn bench_studies() -> Result<(), String> {
     let out = bench_dir()?;
     build_services(true)?;
-    let studies = [
-        ("lambda", "--lambda", "0.3,0.5,0.7"),
+    const NONE: &[&str] = &[];
+    let studies: [(&str, &str, &str, &[&str]); 10] = [
+        ("lambda", "--lambda", "0.3,0.5,0.7", NONE),
         (
             "stamp",
             "--sweep",
             "stamp.corner_angle_deg=75.52,90.0,101.54",
+            NONE,
         ),
-        ("check-off", "--sweep-plan", "planner.drop_check_trials=0"),
+        (
+            "check-off",
+            "--sweep-plan",
+            "planner.drop_check_trials=0",
+            NONE,
+        ),
         (
             "check-stiffness",
             "--sweep-plan",
             "twin.membrane_stiffness_kpa_per_mm=42.0,78.0",
+            NONE,
         ),
         (
             "check-restitution",
             "--sweep-plan",
             "twin.restitution=0.07,0.13",
+            NONE,
         ),
         (
             "check-friction",
             "--sweep-plan",
             "jig.membrane_friction=1.38,2.56",
+            NONE,
         ),
-        ("restitution-exact", "--sweep", "twin.restitution=0.138"),
+        (
+            "restitution-exact",
+            "--sweep",
+            "twin.restitution=0.138",
+            NONE,
+        ),
         // How much release uncertainty the jig absorbs: the twin's grasp error at release, the
         // plans as they are.
         (
             "release-position",
             "--sweep",
             "twin.release_sigma_mm=3.0,5.0,10.0",
+            NONE,
         ),
         (
             "release-angle",
             "--sweep",
             "twin.release_sigma_deg=5.0,10.0,20.0",
+            NONE,
+        ),
+        // Vibration as the paper used it, a recovery for a part at rest outside its seat: how
+        // strong a shake the twin's membrane friction needs (the config's 3 m/s², then more).
+        (
+            "recovery",
+            "--sweep",
+            "twin.vibration_m_s2=3.0,10.0,20.0",
+            &["--what-if", "vibration-recovery"],
         ),
     ];
     // The config's own values (the 146 of `bench campaign`) are the λ study's 0.5 and the
     // stamp's 90°: the other sweeps leave them out.
     let mut doc = serde_json::Map::new();
-    for (key, flag, spec) in studies {
+    for (key, flag, spec, extra) in studies {
         let run_dir = out.join(format!("study-{key}"));
         run_step(
-            &format!("study {key}: {flag} {spec} (release)"),
+            &format!("study {key}: {flag} {spec} {} (release)", extra.join(" ")),
             Command::new(paths::bin_dir(true).join("simcell"))
                 .current_dir(paths::workspace_root())
                 .args(["campaign", "--trials", "20", "--seed", "1", flag, spec])
+                .args(extra)
                 .arg("--run-dir")
                 .arg(&run_dir),
         )?;

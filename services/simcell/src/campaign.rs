@@ -14,7 +14,7 @@
 use crate::jig::JigModel;
 use nalgebra::Isometry3;
 use serde::Serialize;
-use softjig_model::drop::{DropParams, PartSurface, WhatIf, drop_part, perturbed};
+use softjig_model::drop::{DropParams, PartSurface, WhatIf, drop_part, perturbed, shake_from_rest};
 use softjig_model::part::Part;
 use softjig_shared::config::{CellConfig, PartConfig};
 use softjig_shared::plan_file::PlanSummary;
@@ -40,6 +40,11 @@ pub struct PartResult {
     pub mean_angle_error_deg: f64,
     /// Trials that had not settled after the time limit.
     pub unsettled: usize,
+    /// With `--what-if vibration-recovery`: the trials that came to rest outside the limits and
+    /// were shaken from there ...
+    pub shaken: usize,
+    /// ... and of them, those that then landed (counted in `successes` too).
+    pub recovered: usize,
     /// The planner's reasons when it found the part infeasible on this jig (then nothing is
     /// dropped: the cell would not stamp for it); null otherwise.
     pub infeasible: Option<String>,
@@ -58,8 +63,8 @@ pub struct Campaign {
     pub what_if: String,
 }
 
-/// (success, position error m, angle error rad, settled) of one trial.
-type Outcome = (bool, f64, f64, bool);
+/// (success, position error m, angle error rad, settled, shaken) of one trial.
+type Outcome = (bool, f64, f64, bool, bool);
 /// One trial's job index, part index and outcome.
 type Trial = (usize, usize, Result<Outcome, String>);
 
@@ -152,23 +157,23 @@ pub fn run(
                                 ^ (t as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
                         );
                         let release = perturbed(&pr.ddp, sigma_m, sigma_rad, &mut rng);
-                        let r = drop_part(
-                            &pr.surface,
-                            &pr.part,
-                            &pr.patches,
-                            &release,
-                            &params,
-                            &mut rng,
-                        )
-                        .map(|out| {
+                        let judge = |out: &softjig_model::drop::DropResult, shaken: bool| {
                             let (pe, ae) = pr.part.pose_error(&pr.spp, &out.pose);
-                            (
-                                out.settled && pe <= lim_m && ae <= lim_rad,
-                                pe,
-                                ae,
-                                out.settled,
-                            )
-                        });
+                            let ok = out.settled && pe <= lim_m && ae <= lim_rad;
+                            (ok, pe, ae, out.settled, shaken)
+                        };
+                        let (surface, part, patches) = (&pr.surface, &pr.part, &pr.patches);
+                        let r = drop_part(surface, part, patches, &release, &params, &mut rng)
+                            .and_then(|out| match judge(&out, false) {
+                                // At rest outside its seat: the recovery shake.
+                                (false, _, _, true, _) if what_if == WhatIf::VibrationRecovery => {
+                                    let again = shake_from_rest(
+                                        surface, part, patches, &out.pose, &params, &mut rng,
+                                    )?;
+                                    Ok(judge(&again, true))
+                                }
+                                first => Ok(first),
+                            });
                         mine.push((k, p, r));
                         progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
                     }
@@ -202,6 +207,8 @@ pub fn run(
             mean_position_error_mm: mine.iter().map(|r| r.1).sum::<f64>() / n * 1e3,
             mean_angle_error_deg: mine.iter().map(|r| r.2.to_degrees()).sum::<f64>() / n,
             unsettled: mine.iter().filter(|r| !r.3).count(),
+            shaken: mine.iter().filter(|r| r.4).count(),
+            recovered: mine.iter().filter(|r| r.4 && r.0).count(),
             infeasible: None,
         });
     }
@@ -219,6 +226,8 @@ pub fn run(
                 mean_position_error_mm: 0.0,
                 mean_angle_error_deg: 0.0,
                 unsettled: 0,
+                shaken: 0,
+                recovered: 0,
                 infeasible: Some(why.join("; ")),
             },
         );
@@ -227,7 +236,7 @@ pub fn run(
         parts,
         trials,
         seed,
-        what_if: format!("{what_if:?}").to_lowercase(),
+        what_if: what_if.label().to_string(),
     })
 }
 
@@ -253,6 +262,14 @@ pub fn table(c: &Campaign) -> String {
             p.mean_position_error_mm,
             p.mean_angle_error_deg,
             p.unsettled
+        );
+    }
+    if c.what_if == WhatIf::VibrationRecovery.label() {
+        let (shaken, recovered) =
+            (c.parts.iter()).fold((0, 0), |(s, r), p| (s + p.shaken, r + p.recovered));
+        s += &format!(
+            "vibration recovery: {shaken} trials came to rest outside the limits and were \
+             shaken; {recovered} of them then landed\n"
         );
     }
     s

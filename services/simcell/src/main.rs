@@ -27,6 +27,8 @@ enum Remedy {
     None,
     Lubricated,
     Vibration,
+    /// The jig vibrated once a part has come to rest outside its seat (the paper's recovery).
+    VibrationRecovery,
 }
 
 #[derive(Debug, Subcommand)]
@@ -107,6 +109,7 @@ fn main() -> ExitCode {
         Remedy::None => WhatIf::None,
         Remedy::Lubricated => WhatIf::Lubricated,
         Remedy::Vibration => WhatIf::Vibration,
+        Remedy::VibrationRecovery => WhatIf::VibrationRecovery,
     };
     let sweep = match (sweep, sweep_plan, lambda) {
         (Some(s), _, _) => Sweep::parse("--sweep", &s, true).map(Some),

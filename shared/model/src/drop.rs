@@ -17,7 +17,9 @@
 //! Euler on the momentum and the angular momentum, step `twin.physics_step_ms`. The part has
 //! settled when its speed stays below 2 mm/s and 0.02 rad/s for 0.2 s (or after 4 s).
 //! **What-if remedies** (the paper's Discussion): `lubricated` lowers μ to 0.4; `vibration`
-//! shakes the jig (±3 m/s² at 40 Hz in a random direction) for the first 1.5 s after impact.
+//! shakes the jig (±`twin.vibration_m_s2`, 3 m/s², at 40 Hz in a random direction) for the first
+//! 1.5 s after impact; `vibration-recovery` shakes it the same way, but only once a part has come
+//! to rest outside its seat ([`shake_from_rest`], the paper's use).
 //!
 //! Why not an impulse-based engine: a part landing on its seat touches two or three faces at
 //! once; an impulse solver stops all those contacts in one step and its answer to that
@@ -49,6 +51,22 @@ pub enum WhatIf {
     Lubricated,
     /// The jig vibrated after impact.
     Vibration,
+    /// The jig vibrated as a recovery, as the paper used it: a part that came to rest outside
+    /// its seat (stuck midway on the slope, or on the rim) is shaken from where it rests
+    /// ([`shake_from_rest`]). The drop itself is as built.
+    VibrationRecovery,
+}
+
+impl WhatIf {
+    /// As the command line and the campaign's JSON name it.
+    pub fn label(self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::Lubricated => "lubricated",
+            Self::Vibration => "vibration",
+            Self::VibrationRecovery => "vibration-recovery",
+        }
+    }
 }
 
 /// Drop parameters.
@@ -67,6 +85,8 @@ pub struct DropParams {
     /// Stop early, unsettled, once the COM has moved this far sideways from the release, m
     /// (the drop check: the part has missed its seat); infinite for the twin.
     pub give_up_m: f64,
+    /// The vibration what-ifs' shake: its peak acceleration, m/s² (`twin.vibration_m_s2`).
+    pub shake_m_s2: f64,
 }
 
 impl DropParams {
@@ -79,6 +99,7 @@ impl DropParams {
             dt: cell.twin.physics_step_ms * 1e-3,
             what_if,
             give_up_m: f64::INFINITY,
+            shake_m_s2: cell.twin.vibration_m_s2,
         }
     }
 
@@ -377,6 +398,27 @@ pub fn drop_part(
     drop_part_observed(grid, part, surface, release, params, rng, |_| {})
 }
 
+/// The paper's recovery step: the jig vibrated under a part at rest at `rest` (part frame →
+/// jig frame) as [`WhatIf::Vibration`] shakes it after an impact (±`shake_m_s2` at 40 Hz in a
+/// random direction, 1.5 s), and the part left to settle again. A part resting on the slope
+/// is shaken loose wherever the shake's pseudo-force tips the friction cone; one held by more
+/// margin than the shake stays (the paper: a part that stopped midway was recovered, one that
+/// never engaged the cavity mostly not).
+pub fn shake_from_rest(
+    grid: &Grid,
+    part: &Part,
+    surface: &PartSurface,
+    rest: &Isometry3<f64>,
+    params: &DropParams,
+    rng: &mut Rng,
+) -> Result<DropResult, String> {
+    let shaken = DropParams {
+        what_if: WhatIf::Vibration,
+        ..*params
+    };
+    drop_part(grid, part, surface, rest, &shaken, rng)
+}
+
 /// [`drop_part`], showing `observe` the body after every step: the physics checks
 /// (`shared/model/tests/drop_physics.rs`) follow a slide, a roll or a rebound with it. The
 /// steps are the same as without an observer.
@@ -405,8 +447,10 @@ pub fn drop_part_observed(
     let shake_dir = Vector3::new(rng.normal(), rng.normal(), 0.5 * rng.normal()).normalize();
     let phase = rng.uniform() * std::f64::consts::TAU;
     let shake = |since: f64| -> Option<Vector3<f64>> {
-        (params.what_if == WhatIf::Vibration && since < 1.5)
-            .then(|| shake_dir * (3.0 * (std::f64::consts::TAU * 40.0 * since + phase).sin()))
+        (params.what_if == WhatIf::Vibration && since < 1.5).then(|| {
+            let wave = (std::f64::consts::TAU * 40.0 * since + phase).sin();
+            shake_dir * (params.shake_m_s2 * wave)
+        })
     };
     let start = (release * part.com).coords;
     let mut b = Body {
@@ -588,6 +632,7 @@ mod tests {
             dt: 0.0002,
             what_if: WhatIf::None,
             give_up_m: f64::INFINITY,
+            shake_m_s2: 3.0,
         }
     }
 

@@ -1,11 +1,14 @@
 //! The drop model against closed-form mechanics, independent of the planner: a block on an
 //! incline slides iff tan θ > μ (and then at g(sin θ − μ cos θ)), a cylinder rolls down an
 //! incline at (2/3)·g·sin θ, a sphere dropped on a flat rebounds to e²·h, and a part's energy
-//! never grows without input. Each case is a plane tabulated as the jig's height field, so the
+//! never grows without input; a block held by friction is shaken loose by the recovery's
+//! vibration once its friction margin is below the shake. Each case is a plane tabulated as the jig's height field, so the
 //! answer is known; docs/twin.md (the drop model, checked) gives the figures and what they say about the model.
 
 use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
-use softjig_model::drop::{DropParams, DropState, PartSurface, WhatIf, drop_part_observed};
+use softjig_model::drop::{
+    DropParams, DropState, PartSurface, WhatIf, drop_part, drop_part_observed, shake_from_rest,
+};
 use softjig_model::jig::{Grid, Jig};
 use softjig_model::mesh::{Mesh, VolumeMoments, repair};
 use softjig_model::part::Part;
@@ -189,6 +192,63 @@ fn a_block_on_an_incline_slides_iff_tan_theta_exceeds_mu() {
                 (got - want).abs() < 0.03 * want,
                 "{deg}°: slides at {got:.3} m/s², Coulomb says {want:.3}"
             );
+        }
+    }
+}
+
+/// The paper's recovery: a block at rest on an incline with a friction margin
+/// g·(μ cos θ − sin θ) below the shake's 3 m/s² is shaken loose and slides down, then rests
+/// again; left alone it stays; with a margin above the shake it stays, shaken or not.
+#[test]
+fn the_recovery_vibration_shakes_loose_a_block_held_by_less_friction_than_the_shake() {
+    let block = solid("block", Mesh::cuboid([0.02, 0.02, 0.01]), 2700.0);
+    let surface = PartSurface::new(&block).unwrap();
+    // μ = 0.5: at 24° the margin is 0.49 m/s², at 5° it is 4.03 m/s² (the shake also lifts
+    // the block by up to 1.5 m/s² of its weight: a margin just above 3 would not hold).
+    for (deg, loosened) in [(24.0, true), (5.0, false)] {
+        let theta = f64::to_radians(deg);
+        let margin = G * (0.5 * theta.cos() - theta.sin());
+        assert_eq!(margin < 3.0, loosened, "{deg}°: margin {margin:.2} m/s²");
+        let p = params(0.5, 0.1);
+        let grid = incline(theta);
+        let downhill = Vector3::new(-theta.cos(), 0.0, -theta.sin());
+        let normal = Vector3::new(-theta.sin(), 0.0, theta.cos());
+        let release = Isometry3::from_parts(
+            Translation3::from(normal * (0.005 + 2e-4)),
+            UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -theta),
+        );
+        let rest = drop_part(&grid, &block, &surface, &release, &p, &mut Rng::new(1)).unwrap();
+        assert!(rest.settled, "{deg}°: it comes to rest on the incline");
+        let along = |pose: &Isometry3<f64>| {
+            (pose.translation.vector - rest.pose.translation.vector).dot(&downhill)
+        };
+        let left = drop_part(&grid, &block, &surface, &rest.pose, &p, &mut Rng::new(1)).unwrap();
+        assert!(
+            left.settled && along(&left.pose).abs() < 1e-4,
+            "{deg}°: left alone, it stays"
+        );
+        for seed in 1..=3 {
+            let shaken =
+                shake_from_rest(&grid, &block, &surface, &rest.pose, &p, &mut Rng::new(seed))
+                    .unwrap();
+            let moved = along(&shaken.pose);
+            assert!(
+                shaken.settled,
+                "{deg}° seed {seed}: it rests again after the shake"
+            );
+            if loosened {
+                assert!(
+                    moved > 2e-3,
+                    "{deg}° seed {seed}: slid {:.2} mm downhill",
+                    moved * 1e3
+                );
+            } else {
+                assert!(
+                    moved.abs() < 5e-4,
+                    "{deg}° seed {seed}: moved {:.2} mm",
+                    moved * 1e3
+                );
+            }
         }
     }
 }

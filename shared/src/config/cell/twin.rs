@@ -34,6 +34,9 @@ pub struct TwinConfig {
     pub dropout_fraction: f64,
     /// Physics time step of the drop, ms.
     pub physics_step_ms: f64,
+    /// The jig's shake in the vibration what-ifs (`campaign --what-if vibration` and
+    /// `vibration-recovery`): its peak acceleration at 40 Hz in a random direction, m/s².
+    pub vibration_m_s2: f64,
     /// Seed of every random draw of the twin.
     pub seed: u64,
     /// Fault injection: in these cycles (from 0) the first stamping is spoiled (the jig
@@ -89,6 +92,7 @@ impl Default for TwinConfig {
             depth_noise_mm_per_m2: 2.0,
             dropout_fraction: 0.01,
             physics_step_ms: 0.2,
+            vibration_m_s2: 3.0,
             seed: 7,
             fault_bad_cavity_cycles: Vec::new(),
             fault_failed_drop_cycles: Vec::new(),
@@ -180,6 +184,12 @@ impl TwinConfig {
             "twin.physics_step_ms",
             tw.physics_step_ms,
             "must be in [0.01, 0.5] ms (the membrane contact is stiff)",
+        )?;
+        c.that(
+            tw.vibration_m_s2.is_finite() && (0.0..=50.0).contains(&tw.vibration_m_s2),
+            "twin.vibration_m_s2",
+            tw.vibration_m_s2,
+            "must be in [0, 50] m/s² (5 g)",
         )?;
         c.positive("twin.fault_leak_kpa_s", tw.fault_leak_kpa_s)?;
         c.that(
