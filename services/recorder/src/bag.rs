@@ -31,7 +31,7 @@ pub const PROFILE: &str = "softjig";
 pub struct ChannelStats {
     /// The iceoryx2 service name.
     pub topic: String,
-    /// Messages written.
+    /// Messages written (for a failed bag: those in chunks that reached the disk).
     pub messages: u64,
     /// Bytes of message data written (before compression).
     pub bytes: u64,
@@ -143,6 +143,9 @@ pub struct BagWriter {
     channels: Vec<(u16, u32)>,
     /// Per channel, what was written and lost.
     pub stats: Vec<ChannelStats>,
+    /// Per channel, the messages and bytes written at the last flush that reached the disk:
+    /// what a failed bag holds (the rest of its counts move to `dropped`).
+    flushed: Vec<(u64, u64)>,
     error: Option<String>,
     last_flush_ns: u64,
 }
@@ -197,6 +200,7 @@ impl BagWriter {
             disk_error,
             channels: Vec::new(),
             stats: Vec::new(),
+            flushed: Vec::new(),
             error: None,
             last_flush_ns: 0,
         };
@@ -215,6 +219,7 @@ impl BagWriter {
         let Some(writer) = self.writer.as_mut() else {
             // A failed bag still counts what it is handed for the channel, as dropped.
             self.channels.push((0, 0));
+            self.flushed.push((0, 0));
             self.stats.push(ChannelStats {
                 topic: topic.name.to_string(),
                 ..ChannelStats::default()
@@ -245,6 +250,7 @@ impl BagWriter {
             .add_channel(schema, topic.name, MESSAGE_ENCODING, &meta)
             .map_err(mc)?;
         self.channels.push((id, 0));
+        self.flushed.push((0, 0));
         self.stats.push(ChannelStats {
             topic: topic.name.to_string(),
             ..ChannelStats::default()
@@ -300,6 +306,11 @@ impl BagWriter {
         {
             self.fail(format!("flushing: {e}"));
         }
+        if self.writer.is_some() {
+            for (f, s) in self.flushed.iter_mut().zip(&self.stats) {
+                *f = (s.messages, s.bytes);
+            }
+        }
     }
 
     /// The first write error, if the bag failed.
@@ -317,9 +328,21 @@ impl BagWriter {
             "bag {}: {why}; the bag ends here, the run goes on",
             self.path.display()
         );
+        if self.error.is_none() {
+            self.unflushed_to_dropped();
+        }
         self.error.get_or_insert(why);
         // Its drop writes the summary into the discarding [`Disk`].
         self.writer = None;
+    }
+
+    /// A failed bag holds only what its last good flush wrote: the messages since then count
+    /// as dropped, not written.
+    fn unflushed_to_dropped(&mut self) {
+        for (s, &(messages, bytes)) in self.stats.iter_mut().zip(&self.flushed) {
+            s.dropped += s.messages - messages;
+            (s.messages, s.bytes) = (messages, bytes);
+        }
     }
 
     /// Writes the summary (statistics, indexes) and closes the file: what was written and
@@ -327,15 +350,17 @@ impl BagWriter {
     /// failed.
     pub fn finish(mut self) -> (Vec<ChannelStats>, Option<String>) {
         if let Some(mut w) = self.writer.take() {
-            if let Err(e) = w.finish() {
-                self.error.get_or_insert(format!("finishing: {e}"));
-            }
+            let finished = w.finish().err().map(|e| format!("finishing: {e}"));
             // The summary sits in the buffer: only this flush writes it (a dropped buffer
             // would flush it too, and say nothing of a failure).
             let mut disk = w.into_inner();
             let _ = disk.flush();
-            if let Some(e) = self.disk_error.get() {
-                self.error.get_or_insert(format!("finishing: {e}"));
+            let disk = self.disk_error.get().map(|e| format!("finishing: {e}"));
+            if let Some(why) = finished.or(disk)
+                && self.error.is_none()
+            {
+                self.unflushed_to_dropped();
+                self.error = Some(why);
             }
         }
         let error = (self.error.take()).map(|e| format!("{}: {e}", self.path.display()));

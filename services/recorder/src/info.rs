@@ -314,8 +314,9 @@ mod tests {
         let (stats, finished) = bag.finish();
         assert_eq!(
             (stats[0].messages, stats[0].dropped),
-            (6, 4),
-            "written into the buffer, then dropped: {stats:?}"
+            (3, 7),
+            "the three flushed are written; the three in the failed chunk and the four after \
+             it dropped: {stats:?}"
         );
         let finished = finished.expect("a failed bag reports it");
         assert!(
