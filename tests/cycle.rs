@@ -3,7 +3,7 @@
 //! take turns (one at a time): the sim topology is seven processes, and the machine has two
 //! cores.
 
-use softjig_shared::runlog::{self, Record};
+use softjig_shared::runlog::{self, GraspAt, Record, Truth};
 use softjig_tests::{MISTYPED_CELL, TempDir, bin_dir, cell_config_with_port, free_port};
 use softjig_tests::{process_exists, workspace_root};
 use softjig_tests::{run_calibration, unique_instance, with_keys};
@@ -17,6 +17,8 @@ static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 struct Run {
     outcome: Outcome,
     records: Vec<Record>,
+    /// The twin's ground truth of the run's grasps.
+    truth: Vec<Truth>,
     dir: TempDir,
 }
 
@@ -140,6 +142,7 @@ fn run_sim_with(
     let mut run = Run {
         outcome,
         records: Vec::new(),
+        truth: Vec::new(),
         dir,
     };
     if !run.outcome.success() {
@@ -153,6 +156,7 @@ fn run_sim_with(
     });
     assert!(!cut, "every record of the log is complete");
     run.records = records;
+    run.truth = runlog::read_truth(&run_dir).expect("the twin's truth log");
     run
 }
 
@@ -166,7 +170,8 @@ fn every_catalog_part_runs_a_full_cycle_through_the_real_processes() {
         ),
         "the run logs the calibration it runs on"
     );
-    let report = runlog::report(&run.records, false);
+    let mut report = runlog::report(&run.records, false);
+    runlog::add_truth(&mut report, &run.truth);
     println!("{}", runlog::table(&report));
     assert!(run.outcome.success(), "{:?}", run.outcome.failure);
     assert_eq!(report.end_state, "Done", "{}", report.end_reason);
@@ -225,8 +230,52 @@ fn every_catalog_part_runs_a_full_cycle_through_the_real_processes() {
                 states.ends_with(&["GradePlacement", "Regrasp", "HandOff", "Idle"]),
                 "{states:?}"
             );
+            // The twin saw the cycle's pick and its regrasp, and the part left the jig in
+            // the fingers within the placement limits of where the cell believes it holds it.
+            let grasps: Vec<(GraspAt, f64, f64)> = (run.truth.iter())
+                .map(
+                    |Truth::Grasp {
+                         cycle: c,
+                         at,
+                         position_error_mm: p,
+                         angle_error_deg: a,
+                         ..
+                     }| { (*c, (*at, *p, *a)) },
+                )
+                .filter(|(c, _)| c == cycle)
+                .map(|(_, g)| g)
+                .collect();
+            assert_eq!(
+                grasps.first().map(|g| g.0),
+                Some(GraspAt::Pick),
+                "{grasps:?}"
+            );
+            let last = grasps.last().filter(|g| g.0 == GraspAt::Regrasp);
+            assert!(
+                last.is_some_and(|g| g.1 <= 5.0 && g.2 <= 5.0),
+                "cycle {cycle}: {grasps:?}"
+            );
         }
     }
+    // What the jig is for: the cell knows the part in its fingers better after the regrasp
+    // than after the pick (the feeder's 1 mm / 2° and the fingers' slip), over all parts.
+    let mean = |at: GraspAt| {
+        let v: Vec<f64> = (run.truth.iter())
+            .filter_map(
+                |Truth::Grasp {
+                     at: a,
+                     position_error_mm,
+                     ..
+                 }| { (*a == at).then_some(*position_error_mm) },
+            )
+            .collect();
+        v.iter().sum::<f64>() / v.len().max(1) as f64
+    };
+    let (pick, regrasp) = (mean(GraspAt::Pick), mean(GraspAt::Regrasp));
+    assert!(
+        regrasp < pick,
+        "in hand: {pick:.2} mm after the pick, {regrasp:.2} mm after the regrasp"
+    );
 }
 
 #[test]

@@ -751,6 +751,68 @@ fn a_campaign_sweep_runs_a_campaign_per_value_and_compares_them() {
     )
     .unwrap();
     assert!(cfg.contains("membrane_stiffness_kpa_per_mm = 42"), "{cfg}");
+    // The pick's uncertainty reaches the twin alone: the plans are reused (here the λ 0.2
+    // ones), the levels are paired, and the in-hand error after the pick follows them (at 0 / 0
+    // only the fingers' 0.2 mm slip is left).
+    let plans = dir.path().join("planner.lambda=0.2/plans");
+    let pick = TempDir::new("pick-sigma");
+    let out = Command::new(bin_dir().join("simcell"))
+        .current_dir(repo())
+        .args(["campaign", "--trials", "2", "--parts", "g", "--plans"])
+        .arg(&plans)
+        .args([
+            "--pick-sigma-mm",
+            "0,4",
+            "--pick-sigma-deg",
+            "0,8",
+            "--run-dir",
+        ])
+        .arg(pick.path())
+        .output()
+        .expect("run simcell campaign");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        !err.contains("planning part"),
+        "the plans were reused: {err}"
+    );
+    let doc: Value =
+        serde_json::from_slice(&std::fs::read(pick.path().join("sweep.json")).unwrap()).unwrap();
+    assert_eq!(doc["applies_to"], "twin");
+    assert_eq!(doc["field"], "twin.release_sigma_mm+twin.release_sigma_deg");
+    assert_eq!(doc["values"], serde_json::json!(["0/0", "4/8"]));
+    assert_eq!(doc["levels"], serde_json::json!([["0", "0"], ["4", "8"]]));
+    let pick_mm = |k: usize| doc["campaigns"][k]["parts"][0]["pick_position_error_mm"].as_f64();
+    assert!(
+        pick_mm(0).is_some_and(|e| e > 0.0 && e < 1.0),
+        "{:?}",
+        pick_mm(0)
+    );
+    assert!(pick_mm(1).is_some_and(|e| e > 2.0), "{:?}", pick_mm(1));
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        table.contains("after the pick -> after the regrasp"),
+        "{table}"
+    );
+    assert!(pick.path().join("sweep-regrasp.svg").is_file());
+    for (args, says) in [
+        (["--pick-sigma-mm=1,2", "--pick-sigma-deg=2"], "paired"),
+        (
+            ["--pick-sigma-mm=1", "--pick-sigma-deg=-2"],
+            "twin.release_sigma_deg",
+        ),
+    ] {
+        let out = campaign(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+    }
+    let out = campaign(&["--pick-sigma-mm", "1"]);
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "--pick-sigma-mm needs --pick-sigma-deg"
+    );
     for (args, says) in [
         (["--sweep", "planner.nope=1"], "planner.nope"),
         (["--sweep", "planner.lambda=0.5,7"], "planner.lambda"),

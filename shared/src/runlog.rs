@@ -12,6 +12,45 @@ use std::path::{Path, PathBuf};
 
 /// The log's file name inside a run directory.
 pub const FILE: &str = "run.jsonl";
+/// The twin's log of ground truth beside it (sim only): [`Truth`] records, appended by the
+/// twin, which alone knows where the part really is.
+pub const TRUTH_FILE: &str = "twin.jsonl";
+
+/// Which grasp a [`Truth::Grasp`] was.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GraspAt {
+    /// The part taken from the pick station.
+    Pick,
+    /// The part taken again from the jig after a failed placement, to drop it again.
+    RePick,
+    /// The part taken from its seat on the jig: the regrasp the cycle is for.
+    Regrasp,
+}
+
+/// One line of the twin's truth log.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Truth {
+    /// The fingers closed on the part: how far its true pose in the fingers (after the slip of
+    /// the closing, `twin.grip_slip_*`) is from the one the cell believes it holds (the plan's
+    /// regrasp: the SPP in the TCP frame). The part's pose error as the grader judges a
+    /// placement: its COM's distance, and its turn (of its axis, for a part symmetric about it).
+    Grasp {
+        /// `CLOCK_MONOTONIC` when the fingers closed, ns (to line it up with the run log).
+        mono_ns: u64,
+        /// The supervisor's cycle number.
+        cycle: u32,
+        /// The part.
+        part: String,
+        /// Which grasp.
+        at: GraspAt,
+        /// The COM's distance from where the cell believes it is, mm.
+        position_error_mm: f64,
+        /// The turn from the believed orientation, deg.
+        angle_error_deg: f64,
+    },
+}
 
 /// One line of the log.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -191,7 +230,7 @@ fn sync_dir(dir: &Path) -> Result<(), String> {
         .map_err(|e| format!("run dir {}: sync: {e}", dir.display()))
 }
 
-/// Appends records to `RUN_DIR/run.jsonl`.
+/// Appends records to `RUN_DIR/run.jsonl` (or, [`RunLog::create_file`], the twin's truth log).
 #[derive(Debug)]
 pub struct RunLog {
     file: std::fs::File,
@@ -204,9 +243,14 @@ impl RunLog {
     /// record synced later always has its file. The run directory's parent is synced too when
     /// the directory was new.
     pub fn create(dir: &Path) -> Result<Self, String> {
+        Self::create_file(dir, FILE)
+    }
+
+    /// As [`RunLog::create`], for the log `name` in `dir`.
+    pub fn create_file(dir: &Path, name: &str) -> Result<Self, String> {
         let fresh = !dir.exists();
         std::fs::create_dir_all(dir).map_err(|e| format!("run dir {}: {e}", dir.display()))?;
-        let path = dir.join(FILE);
+        let path = dir.join(name);
         let file = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
@@ -220,7 +264,7 @@ impl RunLog {
     }
 
     /// Appends one record as one line and syncs it to disk before returning.
-    pub fn append(&mut self, record: &Record) -> Result<(), String> {
+    pub fn append(&mut self, record: &impl Serialize) -> Result<(), String> {
         let mut line = serde_json::to_string(record).map_err(|e| e.to_string())?;
         line.push('\n');
         self.file
@@ -238,6 +282,19 @@ impl RunLog {
 /// Reads a log. A last line cut short by a crash is skipped (`truncated` says so); any other bad
 /// line is an error naming the file and the line.
 pub fn read(path: &Path) -> Result<(Vec<Record>, bool), String> {
+    read_lines(path)
+}
+
+/// The twin's truth log of run directory `dir`: none when the run had no twin (a cell run).
+pub fn read_truth(dir: &Path) -> Result<Vec<Truth>, String> {
+    let path = dir.join(TRUTH_FILE);
+    if !path.exists() {
+        return Ok(Vec::new());
+    }
+    read_lines(&path).map(|(t, _)| t)
+}
+
+fn read_lines<T: serde::de::DeserializeOwned>(path: &Path) -> Result<(Vec<T>, bool), String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let mut out = Vec::new();
     let complete = text.ends_with('\n');
@@ -278,6 +335,24 @@ pub struct PartRow {
     /// Drops repeated after a failed placement, over its cycles.
     #[serde(default)]
     pub redrops: u32,
+    /// Sim only, from the twin's truth log: the mean in-hand error of the part's picks (and
+    /// re-picks), what it carried to the drop, mm and deg ...
+    #[serde(default)]
+    pub in_hand_after_pick: Option<InHand>,
+    /// ... and of its regrasps from the jig, what the jig left of it.
+    #[serde(default)]
+    pub in_hand_after_regrasp: Option<InHand>,
+}
+
+/// A mean in-hand error: the twin's truth against what the cell believes it holds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct InHand {
+    /// Grasps counted.
+    pub grasps: u32,
+    /// Mean COM distance, mm.
+    pub position_mm: f64,
+    /// Mean turn, deg.
+    pub angle_deg: f64,
 }
 
 /// A cycle that failed, and why.
@@ -463,6 +538,8 @@ pub fn report(records: &[Record], truncated: bool) -> Report {
                 mean_angle_error_deg: mean(&ae),
                 restamps: restamped,
                 redrops: redropped,
+                in_hand_after_pick: None,
+                in_hand_after_regrasp: None,
             }
         })
         .collect();
@@ -481,6 +558,43 @@ pub fn report(records: &[Record], truncated: bool) -> Report {
         failed,
         first_plan_wait_s,
         bag,
+    }
+}
+
+/// The report of run directory `dir`: its run log, and the twin's truth when it has one.
+pub fn report_dir(dir: &Path) -> Result<Report, String> {
+    let (records, cut) = read(&dir.join(FILE))?;
+    let mut r = report(&records, cut);
+    add_truth(&mut r, &read_truth(dir)?);
+    Ok(r)
+}
+
+/// Adds the twin's truth to a report: each part's mean in-hand errors after its picks and its
+/// regrasps.
+pub fn add_truth(report: &mut Report, truth: &[Truth]) {
+    for row in &mut report.parts {
+        let mean = |pick: bool| {
+            let (mut n, mut pe, mut ae) = (0u32, 0.0, 0.0);
+            for t in truth {
+                let Truth::Grasp {
+                    part,
+                    at,
+                    position_error_mm,
+                    angle_error_deg,
+                    ..
+                } = t;
+                if *part == row.part && (*at == GraspAt::Regrasp) != pick {
+                    (n, pe, ae) = (n + 1, pe + position_error_mm, ae + angle_error_deg);
+                }
+            }
+            (n > 0).then(|| InHand {
+                grasps: n,
+                position_mm: pe / f64::from(n),
+                angle_deg: ae / f64::from(n),
+            })
+        };
+        row.in_hand_after_pick = mean(true);
+        row.in_hand_after_regrasp = mean(false);
     }
 }
 
@@ -512,6 +626,22 @@ pub fn table(r: &Report) -> String {
             p.restamps,
             p.redrops
         ));
+    }
+    if r.parts.iter().any(|p| p.in_hand_after_pick.is_some()) {
+        let g = |v: Option<InHand>| {
+            v.map_or("-".to_string(), |h| {
+                format!("{:.2} mm {:.2}° ({})", h.position_mm, h.angle_deg, h.grasps)
+            })
+        };
+        out.push_str("in hand, the twin's truth against the cell's belief (grasps):\n");
+        for p in &r.parts {
+            out.push_str(&format!(
+                "{:<10} after the pick {:<24} after the regrasp {}\n",
+                p.part,
+                g(p.in_hand_after_pick),
+                g(p.in_hand_after_regrasp)
+            ));
+        }
     }
     for c in &r.failed {
         out.push_str(&format!(
@@ -682,6 +812,51 @@ mod tests {
             duration_s: 10.0,
             reason: String::new(),
         }
+    }
+
+    #[test]
+    fn the_twins_truth_gives_each_part_its_in_hand_errors_after_pick_and_regrasp() {
+        let dir = std::env::temp_dir().join(format!("sj_truth_{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        assert_eq!(read_truth(&dir), Ok(vec![]), "no twin, no truth");
+        let grasp = |part: &str, at, mm, deg| Truth::Grasp {
+            mono_ns: 1,
+            cycle: 0,
+            part: part.into(),
+            at,
+            position_error_mm: mm,
+            angle_error_deg: deg,
+        };
+        let mut log = RunLog::create_file(&dir, TRUTH_FILE).unwrap();
+        for t in [
+            grasp("a", GraspAt::Pick, 2.0, 4.0),
+            grasp("a", GraspAt::RePick, 4.0, 2.0),
+            grasp("a", GraspAt::Regrasp, 0.5, 1.0),
+            grasp("b", GraspAt::Pick, 1.0, 1.0),
+        ] {
+            log.append(&t).unwrap();
+        }
+        let truth = read_truth(&dir).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert_eq!(truth.len(), 4);
+        let mut r = report(&[cycle("a", true, None), cycle("b", false, None)], false);
+        add_truth(&mut r, &truth);
+        let hand = |mm, deg, n| {
+            Some(InHand {
+                grasps: n,
+                position_mm: mm,
+                angle_deg: deg,
+            })
+        };
+        assert_eq!(r.parts[0].in_hand_after_pick, hand(3.0, 3.0, 2));
+        assert_eq!(r.parts[0].in_hand_after_regrasp, hand(0.5, 1.0, 1));
+        assert_eq!(r.parts[1].in_hand_after_pick, hand(1.0, 1.0, 1));
+        assert_eq!(
+            r.parts[1].in_hand_after_regrasp, None,
+            "b was never regrasped"
+        );
+        let t = table(&r);
+        assert!(t.contains("after the regrasp 0.50 mm 1.00° (1)"), "{t}");
     }
 
     #[test]

@@ -941,8 +941,7 @@ fn report(
     json: bool,
 ) -> Result<softjig_shared::runlog::Report, String> {
     use softjig_shared::runlog;
-    let (records, cut) = runlog::read(&run_dir.join(runlog::FILE))?;
-    let r = runlog::report(&records, cut);
+    let r = runlog::report_dir(run_dir)?;
     let text = serde_json::to_string_pretty(&r).map_err(|e| e.to_string())?;
     if json {
         println!("{text}");
@@ -969,8 +968,7 @@ fn follow_report(run_dir: &std::path::Path, json: bool) -> Result<(), Failure> {
     let mut told = false;
     while stop.requests() == 0 {
         if path.exists() {
-            let (records, cut) = runlog::read(&path).map_err(Failure::Input)?;
-            let r = runlog::report(&records, cut);
+            let r = runlog::report_dir(run_dir).map_err(Failure::Input)?;
             let now = (r.cycles, r.end_state.clone());
             if shown.as_ref() != Some(&now) {
                 if json {
@@ -1230,7 +1228,7 @@ fn bench_studies() -> Result<(), String> {
     let out = bench_dir()?;
     build_services(true)?;
     const NONE: &[&str] = &[];
-    let studies: [(&str, &str, &str, &[&str]); 10] = [
+    let studies: [(&str, &str, &str, &[&str]); 9] = [
         ("lambda", "--lambda", "0.3,0.5,0.7", NONE),
         (
             "stamp",
@@ -1268,19 +1266,14 @@ fn bench_studies() -> Result<(), String> {
             "twin.restitution=0.138",
             NONE,
         ),
-        // How much release uncertainty the jig absorbs: the twin's grasp error at release, the
-        // plans as they are.
+        // How much pick uncertainty the jig absorbs: the twin's in-hand error at the pick,
+        // position and angle paired level by level, the plans made once; the rate and the
+        // in-hand error left after a blind regrasp.
         (
-            "release-position",
-            "--sweep",
-            "twin.release_sigma_mm=3.0,5.0,10.0",
-            NONE,
-        ),
-        (
-            "release-angle",
-            "--sweep",
-            "twin.release_sigma_deg=5.0,10.0,20.0",
-            NONE,
+            "pick-sigma",
+            "--pick-sigma-mm",
+            "1,3,5,10",
+            &["--pick-sigma-deg", "2,5,10,20"],
         ),
         // Vibration as the paper used it, a recovery for a part at rest outside its seat: how
         // strong a shake the twin's membrane friction needs (the config's 3 m/s², then more).
@@ -1310,11 +1303,23 @@ fn bench_studies() -> Result<(), String> {
             std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
         let sweep: serde_json::Value =
             serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-        let rates: Vec<f64> = sweep["campaigns"]
-            .as_array()
-            .into_iter()
-            .flatten()
-            .map(campaign_rate)
+        let campaigns = || sweep["campaigns"].as_array().into_iter().flatten();
+        let rates: Vec<f64> = campaigns().map(campaign_rate).collect();
+        // The in-hand errors over all parts, mm: after the pick (all trials) and after the
+        // regrasp (the landed ones).
+        let pooled = |c: &serde_json::Value, error: &str, weight: &str| {
+            let parts = c["parts"].as_array().cloned().unwrap_or_default();
+            let (sum, n) = parts.iter().fold((0.0, 0.0), |(s, n), p| {
+                let w = p[weight].as_f64().unwrap_or(0.0);
+                (s + p[error].as_f64().unwrap_or(0.0) * w, n + w)
+            });
+            sum / f64::max(n, 1.0)
+        };
+        let pick_mm: Vec<f64> = campaigns()
+            .map(|c| pooled(c, "pick_position_error_mm", "trials"))
+            .collect();
+        let regrasp_mm: Vec<f64> = campaigns()
+            .map(|c| pooled(c, "regrasp_position_error_mm", "successes"))
             .collect();
         doc.insert(
             key.into(),
@@ -1325,10 +1330,18 @@ fn bench_studies() -> Result<(), String> {
                 "applies_to": sweep["applies_to"],
                 "values": sweep["values"],
                 "rates": rates,
+                "pick_mm": pick_mm,
+                "regrasp_mm": regrasp_mm,
                 "sweep": sweep,
             }),
         );
         plot_to_docs(&run_dir.join("sweep.svg"), &format!("study-{key}.svg"))?;
+        if sweep["applies_to"] == "twin" {
+            plot_to_docs(
+                &run_dir.join("sweep-regrasp.svg"),
+                &format!("study-{key}-regrasp.svg"),
+            )?;
+        }
     }
     finish_bench(&out, "studies", doc)
 }

@@ -10,11 +10,21 @@
 //!
 //! Every trial draws from its own generator seeded by (seed, part, trial), so the result does not
 //! depend on how trials are spread over threads: same seed, same campaign.
+//!
+//! **What the jig removes.** Each trial also measures the part's in-hand error, the twin's truth
+//! against what the cell believes it holds: *after the pick*, the release's error from the DDP
+//! (the feeder's presentation, `twin.release_sigma_*`, and the fingers' slip as they close,
+//! `twin.grip_slip_*`); *after the regrasp*, for a trial that landed, the part taken from where
+//! it came to rest, with another slip, against its SPP: the paper's open loop, the planned
+//! regrasp trusting the jig alone (the cell's default regrasps where the camera saw the part,
+//! `supervisor.regrasp_at`; the sim's run log measures that).
 
 use crate::jig::JigModel;
 use nalgebra::Isometry3;
 use serde::Serialize;
-use softjig_model::drop::{DropParams, PartSurface, WhatIf, drop_part, perturbed, shake_from_rest};
+use softjig_model::drop::{
+    DropParams, PartSurface, WhatIf, drop_part, perturbed, shake_from_rest, slipped,
+};
 use softjig_model::part::Part;
 use softjig_shared::config::{CellConfig, PartConfig};
 use softjig_shared::plan_file::PlanSummary;
@@ -45,9 +55,38 @@ pub struct PartResult {
     pub shaken: usize,
     /// ... and of them, those that then landed (counted in `successes` too).
     pub recovered: usize,
+    /// The in-hand error after the pick (the release against the DDP), mean of all trials,
+    /// mm ...
+    pub pick_position_error_mm: f64,
+    /// ... and deg.
+    pub pick_angle_error_deg: f64,
+    /// The in-hand error after a blind regrasp of a landed part (against its SPP, with the
+    /// slip), mean of the landed trials, mm (null when none landed) ...
+    pub regrasp_position_error_mm: Option<f64>,
+    /// ... and deg.
+    pub regrasp_angle_error_deg: Option<f64>,
     /// The planner's reasons when it found the part infeasible on this jig (then nothing is
     /// dropped: the cell would not stamp for it); null otherwise.
     pub infeasible: Option<String>,
+    /// Each drop's in-hand errors, in trial order.
+    pub drops: Vec<DropErrors>,
+}
+
+/// One drop's in-hand errors: after the pick, and after a blind regrasp when it landed.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct DropErrors {
+    /// The trial, from 0.
+    pub trial: usize,
+    /// Within the limits.
+    pub landed: bool,
+    /// After the pick, mm ...
+    pub pick_mm: f64,
+    /// ... and deg.
+    pub pick_deg: f64,
+    /// After the regrasp, mm (null when it did not land) ...
+    pub regrasp_mm: Option<f64>,
+    /// ... and deg.
+    pub regrasp_deg: Option<f64>,
 }
 
 /// The campaign's result (campaign.json).
@@ -63,8 +102,20 @@ pub struct Campaign {
     pub what_if: String,
 }
 
-/// (success, position error m, angle error rad, settled, shaken) of one trial.
-type Outcome = (bool, f64, f64, bool, bool);
+/// One trial's outcome; errors in m and rad.
+#[derive(Debug, Clone, Copy)]
+struct Outcome {
+    /// Within the limits.
+    landed: bool,
+    /// The rest's error from the SPP.
+    error: (f64, f64),
+    settled: bool,
+    shaken: bool,
+    /// The release's from the DDP.
+    pick: (f64, f64),
+    /// The regrasped part's from the SPP, when it landed.
+    regrasp: Option<(f64, f64)>,
+}
 /// One trial's job index, part index and outcome.
 type Trial = (usize, usize, Result<Outcome, String>);
 
@@ -139,6 +190,10 @@ pub fn run(
         cell.twin.release_sigma_mm * 1e-3,
         cell.twin.release_sigma_deg.to_radians(),
     );
+    let (slip_m, slip_rad) = (
+        cell.twin.grip_slip_mm * 1e-3,
+        cell.twin.grip_slip_deg.to_radians(),
+    );
     let (lim_m, lim_rad) = (
         cell.grader.placement_position_mm * 1e-3,
         cell.grader.placement_angle_deg.to_radians(),
@@ -152,21 +207,41 @@ pub fn run(
                         let k = next.fetch_add(1, Ordering::Relaxed);
                         let Some(&(p, t)) = jobs.get(k) else { break };
                         let pr = &prepared[p];
-                        let mut rng = Rng::new(
-                            seed ^ part_key(&pr.part.id)
-                                ^ (t as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
-                        );
-                        let release = perturbed(&pr.ddp, sigma_m, sigma_rad, &mut rng);
-                        let judge = |out: &softjig_model::drop::DropResult, shaken: bool| {
-                            let (pe, ae) = pr.part.pose_error(&pr.spp, &out.pose);
-                            let ok = out.settled && pe <= lim_m && ae <= lim_rad;
-                            (ok, pe, ae, out.settled, shaken)
-                        };
+                        let key = seed
+                            ^ part_key(&pr.part.id)
+                            ^ (t as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+                        let mut rng = Rng::new(key);
+                        // The slips draw from their own stream: the drops' draws stay as they
+                        // were without them.
+                        let mut slip_rng = Rng::new(key ^ 0x511F);
                         let (surface, part, patches) = (&pr.surface, &pr.part, &pr.patches);
+                        let presented = perturbed(&pr.ddp, sigma_m, sigma_rad, &mut rng);
+                        let release = slipped(part, &presented, slip_m, slip_rad, &mut slip_rng);
+                        let pick = part.pose_error(&pr.ddp, &release);
+                        let mut judge = |out: &softjig_model::drop::DropResult, shaken: bool| {
+                            let error = part.pose_error(&pr.spp, &out.pose);
+                            let landed = out.settled && error.0 <= lim_m && error.1 <= lim_rad;
+                            let regrasp = landed.then(|| {
+                                let held =
+                                    slipped(part, &out.pose, slip_m, slip_rad, &mut slip_rng);
+                                part.pose_error(&pr.spp, &held)
+                            });
+                            Outcome {
+                                landed,
+                                error,
+                                settled: out.settled,
+                                shaken,
+                                pick,
+                                regrasp,
+                            }
+                        };
                         let r = drop_part(surface, part, patches, &release, &params, &mut rng)
                             .and_then(|out| match judge(&out, false) {
                                 // At rest outside its seat: the recovery shake.
-                                (false, _, _, true, _) if what_if == WhatIf::VibrationRecovery => {
+                                o if !o.landed
+                                    && o.settled
+                                    && what_if == WhatIf::VibrationRecovery =>
+                                {
                                     let again = shake_from_rest(
                                         surface, part, patches, &out.pose, &params, &mut rng,
                                     )?;
@@ -197,19 +272,41 @@ pub fn run(
             .map(|(_, _, r)| r.clone())
             .collect::<Result<_, _>>()?;
         let n = mine.len().max(1) as f64;
-        let successes = mine.iter().filter(|r| r.0).count();
+        let successes = mine.iter().filter(|r| r.landed).count();
+        let mean = |v: &[(f64, f64)]| {
+            let k = v.len().max(1) as f64;
+            let sum = v.iter().fold((0.0, 0.0), |(a, b), e| (a + e.0, b + e.1));
+            (sum.0 / k * 1e3, (sum.1 / k).to_degrees())
+        };
+        let (pick_mm, pick_deg) = mean(&mine.iter().map(|r| r.pick).collect::<Vec<_>>());
+        let regrasps: Vec<(f64, f64)> = mine.iter().filter_map(|r| r.regrasp).collect();
+        let regrasp = (!regrasps.is_empty()).then(|| mean(&regrasps));
         parts.push(PartResult {
             part: pr.part.id.clone(),
             trials: mine.len(),
             successes,
             rate: successes as f64 / n,
             d_star_mm: pr.d_star_mm,
-            mean_position_error_mm: mine.iter().map(|r| r.1).sum::<f64>() / n * 1e3,
-            mean_angle_error_deg: mine.iter().map(|r| r.2.to_degrees()).sum::<f64>() / n,
-            unsettled: mine.iter().filter(|r| !r.3).count(),
-            shaken: mine.iter().filter(|r| r.4).count(),
-            recovered: mine.iter().filter(|r| r.4 && r.0).count(),
+            mean_position_error_mm: mine.iter().map(|r| r.error.0).sum::<f64>() / n * 1e3,
+            mean_angle_error_deg: mine.iter().map(|r| r.error.1.to_degrees()).sum::<f64>() / n,
+            unsettled: mine.iter().filter(|r| !r.settled).count(),
+            shaken: mine.iter().filter(|r| r.shaken).count(),
+            recovered: mine.iter().filter(|r| r.shaken && r.landed).count(),
+            pick_position_error_mm: pick_mm,
+            pick_angle_error_deg: pick_deg,
+            regrasp_position_error_mm: regrasp.map(|r| r.0),
+            regrasp_angle_error_deg: regrasp.map(|r| r.1),
             infeasible: None,
+            drops: (mine.iter().enumerate())
+                .map(|(trial, r)| DropErrors {
+                    trial,
+                    landed: r.landed,
+                    pick_mm: r.pick.0 * 1e3,
+                    pick_deg: r.pick.1.to_degrees(),
+                    regrasp_mm: r.regrasp.map(|e| e.0 * 1e3),
+                    regrasp_deg: r.regrasp.map(|e| e.1.to_degrees()),
+                })
+                .collect(),
         });
     }
     // The infeasible ones in their places, with nothing dropped.
@@ -228,7 +325,12 @@ pub fn run(
                 unsettled: 0,
                 shaken: 0,
                 recovered: 0,
+                pick_position_error_mm: 0.0,
+                pick_angle_error_deg: 0.0,
+                regrasp_position_error_mm: None,
+                regrasp_angle_error_deg: None,
                 infeasible: Some(why.join("; ")),
+                drops: Vec::new(),
             },
         );
     }
@@ -244,16 +346,29 @@ pub fn run(
 pub fn table(c: &Campaign) -> String {
     let w = c.parts.iter().map(|p| p.part.len()).fold(6, usize::max);
     let mut s = format!(
-        "{:<w$} {:>7} {:>10} {:>6} {:>8} {:>12} {:>12} {:>10}\n",
-        "part", "trials", "successes", "rate", "D*_mm", "pos_err_mm", "ang_err_deg", "unsettled"
+        "{:<w$} {:>7} {:>10} {:>6} {:>8} {:>12} {:>12} {:>10} {:>16} {:>19}\n",
+        "part",
+        "trials",
+        "successes",
+        "rate",
+        "D*_mm",
+        "pos_err_mm",
+        "ang_err_deg",
+        "unsettled",
+        "pick_mm/deg",
+        "regrasp_mm/deg"
     );
     for p in &c.parts {
         if let Some(why) = &p.infeasible {
             s += &format!("{:<w$} infeasible: {why}\n", p.part);
             continue;
         }
+        let regrasp = match (p.regrasp_position_error_mm, p.regrasp_angle_error_deg) {
+            (Some(mm), Some(deg)) => format!("{mm:.2}/{deg:.2}"),
+            _ => "-".into(),
+        };
         s += &format!(
-            "{:<w$} {:>7} {:>10} {:>5.0}% {:>8.1} {:>12.2} {:>12.2} {:>10}\n",
+            "{:<w$} {:>7} {:>10} {:>5.0}% {:>8.1} {:>12.2} {:>12.2} {:>10} {:>16} {:>19}\n",
             p.part,
             p.trials,
             p.successes,
@@ -261,9 +376,16 @@ pub fn table(c: &Campaign) -> String {
             p.d_star_mm,
             p.mean_position_error_mm,
             p.mean_angle_error_deg,
-            p.unsettled
+            p.unsettled,
+            format!(
+                "{:.2}/{:.2}",
+                p.pick_position_error_mm, p.pick_angle_error_deg
+            ),
+            regrasp
         );
     }
+    s += "pick: the in-hand error carried to the drop; regrasp: what the jig left of it, for the \
+          landed trials (means; the twin's truth against the cell's belief)\n";
     if c.what_if == WhatIf::VibrationRecovery.label() {
         let (shaken, recovered) =
             (c.parts.iter()).fold((0, 0), |(s, r), p| (s + p.shaken, r + p.recovered));
@@ -366,42 +488,152 @@ pub fn sweep_table(field: &str, values: &[String], campaigns: &[Campaign]) -> St
     s + "\n"
 }
 
+/// The in-hand errors of a sweep: per part and level, after the pick and after the regrasp
+/// (the landed trials), mm; then all parts.
+pub fn sweep_regrasp_table(field: &str, values: &[String], campaigns: &[Campaign]) -> String {
+    let parts = campaigns.first().map_or(&[][..], |c| &c.parts[..]);
+    let w = parts.iter().map(|p| p.part.len()).fold(6, usize::max);
+    let mut s = format!(
+        "{field}: in-hand error after the pick -> after the regrasp, mm (landed trials)\n{:<w$}",
+        "part"
+    );
+    let cell = |pick: f64, regrasp: Option<f64>| {
+        regrasp.map_or(format!("{pick:.2} -> -"), |r| {
+            format!("{pick:.2} -> {r:.2}")
+        })
+    };
+    for v in values {
+        s += &format!(" {v:>16}");
+    }
+    s += "\n";
+    for (i, p) in parts.iter().enumerate() {
+        s += &format!("{:<w$}", p.part);
+        for c in campaigns {
+            let r = &c.parts[i];
+            let text = match r.infeasible {
+                Some(_) => "infeasible".to_string(),
+                None => cell(r.pick_position_error_mm, r.regrasp_position_error_mm),
+            };
+            s += &format!(" {text:>16}");
+        }
+        s += "\n";
+    }
+    s += &format!("{:<w$}", "all");
+    for c in campaigns {
+        let (pick, regrasp) = pooled_errors(c);
+        s += &format!(" {:>16}", cell(pick, regrasp));
+    }
+    s + "\n"
+}
+
+/// Over all parts of a campaign: the mean in-hand error after the pick (all trials) and after
+/// the regrasp (landed trials), mm.
+fn pooled_errors(c: &Campaign) -> (f64, Option<f64>) {
+    let live = || c.parts.iter().filter(|p| p.infeasible.is_none());
+    let trials: usize = live().map(|p| p.trials).sum();
+    let pick = live()
+        .map(|p| p.pick_position_error_mm * p.trials as f64)
+        .sum::<f64>();
+    let (landed, regrasp) = live().fold((0, 0.0), |(n, e), p| {
+        (
+            n + p.successes,
+            e + p.regrasp_position_error_mm.unwrap_or(0.0) * p.successes as f64,
+        )
+    });
+    (
+        pick / trials.max(1) as f64,
+        (landed > 0).then(|| regrasp / landed as f64),
+    )
+}
+
 /// A line plot of a sweep (SVG): the success rate against the values, a line per part and the
 /// rate over all parts in black.
 pub fn sweep_svg(field: &str, values: &[String], campaigns: &[Campaign]) -> String {
-    const COLOURS: [&str; 10] = [
-        "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f",
-        "#bcbd22", "#17becf",
-    ];
-    let (w, h, left, right, bottom, top) = (640.0, 360.0, 50.0, 90.0, 40.0, 30.0);
-    let (plot_w, plot_h) = (w - left - right, h - bottom - top);
-    let x = |k: usize| left + plot_w * (k as f64 + 0.5) / values.len().max(1) as f64;
-    let y = |rate: f64| top + plot_h * (1.0 - rate);
-    let (trials, seed) = campaigns.first().map_or((0, 0), |c| (c.trials, c.seed));
-    let mut s = format!(
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"12\">\n\
-         <text x=\"{}\" y=\"18\" text-anchor=\"middle\">placement success against {field} ({trials} trials per part, seed {seed})</text>\n",
-        w / 2.0
+    line_plot(
+        &format!("placement success against {field}"),
+        (1.0, 0.2, "%", 100.0),
+        values,
+        campaigns,
+        &|p| Some(p.rate),
+        &|c| {
+            let (ok, n) = totals(c);
+            Some(ok as f64 / n.max(1) as f64)
+        },
+    )
+}
+
+/// A line plot of a sweep's in-hand error after the regrasp (SVG, mm, the landed trials): a
+/// line per part, all parts in black, and the error after the pick over all parts dashed.
+pub fn sweep_regrasp_svg(field: &str, values: &[String], campaigns: &[Campaign]) -> String {
+    let worst = (campaigns.iter())
+        .flat_map(|c| {
+            let pick = pooled_errors(c).0;
+            (c.parts.iter())
+                .filter_map(|p| p.regrasp_position_error_mm)
+                .chain([pick])
+        })
+        .fold(0.0, f64::max);
+    // Five grid steps of 1, 2 or 5 × 10^k mm covering the worst.
+    let raw = (worst / 5.0).max(1e-3);
+    let p10 = 10f64.powf(raw.log10().floor());
+    let step = [1.0, 2.0, 5.0, 10.0]
+        .into_iter()
+        .map(|m| m * p10)
+        .find(|s| *s >= raw)
+        .unwrap_or(10.0 * p10);
+    let mut svg = line_plot(
+        &format!("in-hand error after the regrasp (mm) against {field}"),
+        (5.0 * step, step, " mm", 1.0),
+        values,
+        campaigns,
+        &|p| p.regrasp_position_error_mm,
+        &|c| pooled_errors(c).1,
     );
-    for k in 0..=5 {
-        let yy = y(k as f64 / 5.0);
-        s += &format!(
-            "<line x1=\"{left}\" y1=\"{yy}\" x2=\"{}\" y2=\"{yy}\" stroke=\"#ddd\"/><text x=\"{}\" y=\"{}\" text-anchor=\"end\">{}%</text>\n",
-            left + plot_w,
-            left - 6.0,
-            yy + 4.0,
-            k * 20
-        );
+    // The pick's error over all parts, for scale: what the jig was given.
+    let picks: Vec<Option<f64>> = campaigns.iter().map(|c| Some(pooled_errors(c).0)).collect();
+    let dashed = plot_geometry(values.len(), 5.0 * step)
+        .polyline(&picks, "#000", 1.5, "pick")
+        .replace("<polyline", "<polyline stroke-dasharray=\"6,4\"");
+    svg.truncate(svg.len() - "</svg>\n".len());
+    svg + &dashed + "</svg>\n"
+}
+
+/// Where a line plot puts its points.
+struct Geometry {
+    left: f64,
+    top: f64,
+    plot_w: f64,
+    plot_h: f64,
+    levels: usize,
+    y_max: f64,
+}
+
+fn plot_geometry(levels: usize, y_max: f64) -> Geometry {
+    let (w, h, left, right, bottom, top) = (640.0, 360.0, 50.0, 90.0, 40.0, 30.0);
+    Geometry {
+        left,
+        top,
+        plot_w: w - left - right,
+        plot_h: h - bottom - top,
+        levels,
+        y_max,
     }
-    for (k, v) in values.iter().enumerate() {
-        s += &format!(
-            "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{v}</text>\n",
-            x(k),
-            h - bottom + 16.0
-        );
+}
+
+impl Geometry {
+    fn x(&self, k: usize) -> f64 {
+        self.left + self.plot_w * (k as f64 + 0.5) / self.levels.max(1) as f64
     }
-    let parts = campaigns.first().map_or(0, |c| c.parts.len());
-    let line = |points: Vec<(f64, f64)>, colour: &str, width: f64, label: &str| {
+
+    fn y(&self, v: f64) -> f64 {
+        self.top + self.plot_h * (1.0 - v / self.y_max)
+    }
+
+    /// A labelled line through the levels' values (a level without one is skipped).
+    fn polyline(&self, values: &[Option<f64>], colour: &str, width: f64, label: &str) -> String {
+        let points: Vec<(f64, f64)> = (values.iter().enumerate())
+            .filter_map(|(k, v)| v.map(|v| (self.x(k), self.y(v))))
+            .collect();
         let Some(&(lx, ly)) = points.last() else {
             return String::new();
         };
@@ -416,31 +648,71 @@ pub fn sweep_svg(field: &str, values: &[String], campaigns: &[Campaign]) -> Stri
             lx + 6.0,
             ly + 4.0
         )
-    };
+    }
+}
+
+/// A line plot against a sweep's levels: one line per part of `per_part` (none where it is
+/// infeasible or has no value), `all` in black; the y axis from 0 to `y_max` in steps of
+/// `step`, labelled `value × scale` and `unit`.
+fn line_plot(
+    title: &str,
+    (y_max, step, unit, scale): (f64, f64, &str, f64),
+    values: &[String],
+    campaigns: &[Campaign],
+    per_part: &dyn Fn(&PartResult) -> Option<f64>,
+    all: &dyn Fn(&Campaign) -> Option<f64>,
+) -> String {
+    const COLOURS: [&str; 10] = [
+        "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f",
+        "#bcbd22", "#17becf",
+    ];
+    let g = plot_geometry(values.len(), y_max);
+    let (w, h, bottom) = (640.0, 360.0, 40.0);
+    let (trials, seed) = campaigns.first().map_or((0, 0), |c| (c.trials, c.seed));
+    let mut s = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"12\">\n\
+         <text x=\"{}\" y=\"18\" text-anchor=\"middle\">{title} ({trials} trials per part, seed {seed})</text>\n",
+        w / 2.0
+    );
+    let ticks = (y_max / step).round() as usize;
+    for k in 0..=ticks {
+        let v = step * k as f64;
+        let yy = g.y(v);
+        s += &format!(
+            "<line x1=\"{}\" y1=\"{yy}\" x2=\"{}\" y2=\"{yy}\" stroke=\"#ddd\"/><text x=\"{}\" y=\"{}\" text-anchor=\"end\">{}{unit}</text>\n",
+            g.left,
+            g.left + g.plot_w,
+            g.left - 6.0,
+            yy + 4.0,
+            (v * scale * 1e3).round() / 1e3
+        );
+    }
+    for (k, v) in values.iter().enumerate() {
+        s += &format!(
+            "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{v}</text>\n",
+            g.x(k),
+            h - bottom + 16.0
+        );
+    }
+    let parts = campaigns.first().map_or(0, |c| c.parts.len());
     for i in 0..parts {
         // A value where the part is infeasible has no point: nothing was dropped.
-        let points = campaigns
-            .iter()
-            .enumerate()
-            .filter(|(_, c)| c.parts[i].infeasible.is_none())
-            .map(|(k, c)| (x(k), y(c.parts[i].rate)))
+        let points: Vec<Option<f64>> = (campaigns.iter())
+            .map(|c| {
+                Some(&c.parts[i])
+                    .filter(|p| p.infeasible.is_none())
+                    .and_then(per_part)
+            })
             .collect();
-        s += &line(
-            points,
+        s += &g.polyline(
+            &points,
             COLOURS[i % COLOURS.len()],
             1.5,
             &format!("({})", label(&campaigns[0].parts[i].part)),
         );
     }
-    let all = campaigns
-        .iter()
-        .enumerate()
-        .map(|(k, c)| {
-            let (ok, n) = totals(c);
-            (x(k), y(ok as f64 / n.max(1) as f64))
-        })
-        .collect();
-    s += &line(all, "#000", 3.0, "all");
+    let all: Vec<Option<f64>> = campaigns.iter().map(all).collect();
+    s += &g.polyline(&all, "#000", 3.0, "all");
     s + "</svg>\n"
 }
 
@@ -532,12 +804,49 @@ mod tests {
         let t = sweep_table("planner.lambda", &values, &[a.clone(), two]);
         assert_eq!(t.lines().count(), 4, "{t}");
         assert!(t.contains("0.3") && t.contains("all "), "{t}");
-        let plot = sweep_svg("planner.lambda", &values, &[c.clone(), c]);
+        let plot = sweep_svg("planner.lambda", &values, &[c.clone(), c.clone()]);
         assert_eq!(
             plot.matches("<polyline").count(),
             2,
             "g and all: g2 was infeasible at every value"
         );
         assert!(plot.contains(">0.7<"));
+        // The in-hand errors: the pick's of every trial, the regrasp's of those that landed.
+        let g = &a.parts[0];
+        assert!(
+            g.pick_position_error_mm > 0.0 && g.pick_angle_error_deg > 0.0,
+            "{g:?}"
+        );
+        assert_eq!(
+            g.regrasp_position_error_mm.is_some(),
+            g.successes > 0,
+            "{g:?}"
+        );
+        let rt = sweep_regrasp_table("twin.release_sigma_mm", &values, &[a.clone(), c.clone()]);
+        assert_eq!(rt.lines().count(), 4, "{rt}");
+        assert!(rt.contains(" -> "), "{rt}");
+        let rp = sweep_regrasp_svg("twin.release_sigma_mm", &values, &[a.clone(), a.clone()]);
+        assert_eq!(
+            rp.matches("<polyline").count(),
+            3,
+            "g, all and the pick: {rp}"
+        );
+        assert!(rp.contains("stroke-dasharray"));
+        // A feeder and fingers without error: the part is held where the cell believes at the
+        // pick, and a regrasp without slip holds it exactly where it came to rest.
+        let mut exact = cell.clone();
+        exact.twin.release_sigma_mm = 0.0;
+        exact.twin.release_sigma_deg = 0.0;
+        exact.twin.grip_slip_mm = 0.0;
+        exact.twin.grip_slip_deg = 0.0;
+        let e = run(&exact, &parts, &plans, 1, 11, WhatIf::None, 1, &|_, _| {}).unwrap();
+        let g = &e.parts[0];
+        assert_eq!(
+            (g.pick_position_error_mm, g.pick_angle_error_deg),
+            (0.0, 0.0)
+        );
+        if g.successes == 1 {
+            assert_eq!(g.regrasp_position_error_mm, Some(g.mean_position_error_mm));
+        }
     }
 }

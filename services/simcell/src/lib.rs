@@ -35,8 +35,19 @@ pub const SERVICE: ServiceId = ServiceId::Simcell;
 
 /// configure → run → shutdown. Serves the I/O module (Modbus TCP on `[io] host:port`) and runs
 /// the robot thread and the world thread (jig, part, camera) until SIGINT/SIGTERM.
-pub fn run(args: &CommonArgs, seed: Option<u64>) -> Result<Shutdown, RuntimeError> {
+///
+/// With `run_dir`, the twin appends its ground truth of every grasp (the in-hand error) to
+/// `run_dir/twin.jsonl` ([`softjig_shared::runlog::Truth`]), beside the supervisor's run log.
+pub fn run(
+    args: &CommonArgs,
+    seed: Option<u64>,
+    run_dir: Option<&std::path::Path>,
+) -> Result<Shutdown, RuntimeError> {
     let mut rt = Runtime::configure(SERVICE, args)?;
+    let truth_log = run_dir
+        .map(|d| softjig_shared::runlog::RunLog::create_file(d, softjig_shared::runlog::TRUTH_FILE))
+        .transpose()
+        .map_err(RuntimeError::Service)?;
     if let Some(seed) = seed {
         rt.cell.twin.seed = seed;
     }
@@ -106,7 +117,7 @@ pub fn run(args: &CommonArgs, seed: Option<u64>) -> Result<Shutdown, RuntimeErro
                     &stop,
                     &probe,
                     (&slot, &truth_rx, &robot_faults),
-                    rec.as_ref(),
+                    (rec.as_ref(), truth_log),
                 )
             })
             .map_err(|e| RuntimeError::Service(format!("cannot start the world model: {e}")))?
@@ -138,7 +149,10 @@ fn world_thread(
         &std::sync::mpsc::Receiver<softjig_shared::RobotState>,
         &ur_controller::ControllerFaults,
     ),
-    rec: Option<&softjig_shared::telemetry::RecordingStream>,
+    (rec, mut truth_log): (
+        Option<&softjig_shared::telemetry::RecordingStream>,
+        Option<softjig_shared::runlog::RunLog>,
+    ),
 ) -> Result<(), RuntimeError> {
     use iceoryx2::prelude::*;
     use softjig_shared::ipc::{self, Ipc, Pub, Sub};
@@ -155,10 +169,30 @@ fn world_thread(
     let to_jig = nalgebra::Translation3::from(-nalgebra::Vector3::from(
         cell.twin.true_jig_position_m(&cell.jig),
     ));
-    let happened = |h: Result<Option<scene::Happening>, String>| -> Result<(), RuntimeError> {
+    let mut happened = |h: Result<Option<scene::Happening>, String>| -> Result<(), RuntimeError> {
         // The twin's own log of ground truth.
         if let Some(h) = h.map_err(RuntimeError::Service)? {
             tracing::info!("simcell: {h:?}");
+            if let (
+                Some(log),
+                scene::Happening::Grasped {
+                    part,
+                    cycle,
+                    at,
+                    error: Some((pe, ae)),
+                },
+            ) = (truth_log.as_mut(), &h)
+            {
+                log.append(&softjig_shared::runlog::Truth::Grasp {
+                    mono_ns: softjig_shared::time::monotonic_ns(),
+                    cycle: *cycle,
+                    part: part.clone(),
+                    at: *at,
+                    position_error_mm: pe * 1e3,
+                    angle_error_deg: ae.to_degrees(),
+                })
+                .map_err(RuntimeError::Service)?;
+            }
             if let Some(rec) = rec {
                 let _ = rec.log(
                     format!("{}/events", softjig_shared::telemetry::paths::TRUTH),

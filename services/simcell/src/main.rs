@@ -18,6 +18,10 @@ struct Cli {
     /// The seed of the twin's random draws in a cell run (overrides `twin.seed`).
     #[arg(long, env = "SOFTJIG_SEED")]
     seed: Option<u64>,
+    /// The run directory: the twin appends its ground truth of every grasp (the part's in-hand
+    /// error) to RUN_DIR/twin.jsonl, beside the supervisor's run log.
+    #[arg(long, env = "SOFTJIG_RUN_DIR")]
+    run_dir: Option<PathBuf>,
     #[command(subcommand)]
     command: Option<Command>,
 }
@@ -77,6 +81,16 @@ enum Command {
         /// λ values to plan with: `--sweep-plan planner.lambda=L1,L2,…`.
         #[arg(long, value_name = "L1,L2,…", conflicts_with = "plans")]
         lambda: Option<String>,
+        /// How much pick uncertainty the jig absorbs: a campaign per level of the in-hand error
+        /// at the pick, σ of the position (mm; `twin.release_sigma_mm`), paired with
+        /// `--pick-sigma-deg` level by level. The plans are made once (the planner does not
+        /// read the twin's pick error) or taken from `--plans`. sweep.txt and sweep.json add
+        /// each level's in-hand error after the regrasp; sweep-regrasp.svg plots it.
+        #[arg(long, value_name = "MM1,MM2,…", requires = "pick_sigma_deg", conflicts_with_all = ["sweep", "sweep_plan", "lambda"])]
+        pick_sigma_mm: Option<String>,
+        /// σ of the orientation at each level, deg (`twin.release_sigma_deg`).
+        #[arg(long, value_name = "DEG1,DEG2,…", requires = "pick_sigma_mm")]
+        pick_sigma_deg: Option<String>,
     },
 }
 
@@ -98,11 +112,13 @@ fn main() -> ExitCode {
         sweep,
         sweep_plan,
         lambda,
+        pick_sigma_mm,
+        pick_sigma_deg,
     }) = cli.command
     else {
         return service::exit_code(
             softjig_simcell::SERVICE,
-            softjig_simcell::run(&cli.common, cli.seed),
+            softjig_simcell::run(&cli.common, cli.seed, cli.run_dir.as_deref()),
         );
     };
     let what_if = match what_if {
@@ -111,12 +127,13 @@ fn main() -> ExitCode {
         Remedy::Vibration => WhatIf::Vibration,
         Remedy::VibrationRecovery => WhatIf::VibrationRecovery,
     };
-    let sweep = match (sweep, sweep_plan, lambda) {
-        (Some(s), _, _) => Sweep::parse("--sweep", &s, true).map(Some),
-        (_, Some(s), _) => Sweep::parse("--sweep-plan", &s, false).map(Some),
-        (_, _, Some(l)) => {
-            Sweep::parse("--lambda", &format!("planner.lambda={l}"), false).map(Some)
+    let sweep = match (sweep, sweep_plan, lambda, pick_sigma_mm.zip(pick_sigma_deg)) {
+        (Some(s), ..) => Sweep::parse("--sweep", &s, Applies::Cell).map(Some),
+        (_, Some(s), ..) => Sweep::parse("--sweep-plan", &s, Applies::Planner).map(Some),
+        (_, _, Some(l), _) => {
+            Sweep::parse("--lambda", &format!("planner.lambda={l}"), Applies::Planner).map(Some)
         }
+        (.., Some((mm, deg))) => Sweep::pick_sigma(&mm, &deg).map(Some),
         _ => Ok(None),
     };
     let sweep = match sweep {
@@ -150,46 +167,113 @@ struct Plans {
     planner: Option<PathBuf>,
 }
 
-/// One cell-config field and the values a campaign is run at.
+/// Which side of a campaign a sweep's values reach.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Applies {
+    /// The planner and the twin.
+    Cell,
+    /// The planner only: the twin drops with the cell config as it is.
+    Planner,
+    /// The twin only: the plans are made once, with the cell config as it is.
+    Twin,
+}
+
+/// Cell-config fields and the levels a campaign is run at (one field, or fields paired level
+/// by level).
 struct Sweep {
     /// The flag it came from, for errors.
     flag: &'static str,
-    /// `section.field`.
-    field: String,
-    /// Its values, as given (TOML).
-    values: Vec<String>,
-    /// Whether the twin drops with the changed config too (else only the planner plans with it).
-    whole_cell: bool,
+    /// `section.field`, each.
+    fields: Vec<String>,
+    /// Per level, each field's value as given (TOML).
+    levels: Vec<Vec<String>>,
+    applies: Applies,
+}
+
+fn split_values(flag: &str, text: &str, values: &str) -> Result<Vec<String>, String> {
+    let values: Vec<String> = values.split(',').map(|v| v.trim().to_string()).collect();
+    if values.iter().any(String::is_empty) {
+        return Err(format!("{flag} {text:?}: an empty value"));
+    }
+    Ok(values)
 }
 
 impl Sweep {
-    fn parse(flag: &'static str, text: &str, whole_cell: bool) -> Result<Self, String> {
+    fn parse(flag: &'static str, text: &str, applies: Applies) -> Result<Self, String> {
         let (field, values) = text.split_once('=').ok_or_else(|| {
             format!("{flag} {text:?}: must be FIELD=V1,V2,… (planner.lambda=0.3,0.5)")
         })?;
-        let values: Vec<String> = values.split(',').map(|v| v.trim().to_string()).collect();
-        if values.iter().any(String::is_empty) {
-            return Err(format!("{flag} {text:?}: an empty value"));
+        Ok(Self {
+            flag,
+            fields: vec![field.trim().to_string()],
+            levels: (split_values(flag, text, values)?.into_iter())
+                .map(|v| vec![v])
+                .collect(),
+            applies,
+        })
+    }
+
+    /// `--pick-sigma-mm` with `--pick-sigma-deg`: the twin's pick error, level by level.
+    fn pick_sigma(mm: &str, deg: &str) -> Result<Self, String> {
+        let flag = "--pick-sigma-mm/--pick-sigma-deg";
+        let (mm, deg) = (
+            split_values("--pick-sigma-mm", mm, mm)?,
+            split_values("--pick-sigma-deg", deg, deg)?,
+        );
+        if mm.len() != deg.len() {
+            return Err(format!(
+                "{flag}: {} position levels and {} angle levels; they are paired level by level",
+                mm.len(),
+                deg.len()
+            ));
         }
         Ok(Self {
             flag,
-            field: field.trim().to_string(),
-            values,
-            whole_cell,
+            fields: vec![
+                "twin.release_sigma_mm".into(),
+                "twin.release_sigma_deg".into(),
+            ],
+            levels: mm.into_iter().zip(deg).map(|(a, b)| vec![a, b]).collect(),
+            applies: Applies::Twin,
         })
+    }
+
+    /// The fields as one label: `a+b`.
+    fn field(&self) -> String {
+        self.fields.join("+")
+    }
+
+    /// Each level as one label: `1/2`.
+    fn values(&self) -> Vec<String> {
+        self.levels.iter().map(|l| l.join("/")).collect()
+    }
+
+    /// `cell` at level `i`.
+    fn at(&self, cell: &CellConfig, i: usize) -> Result<CellConfig, String> {
+        let mut out = cell.clone();
+        for (field, value) in self.fields.iter().zip(&self.levels[i]) {
+            out =
+                (out.with_field(field, value, Path::new(self.flag))).map_err(|e| e.to_string())?;
+        }
+        Ok(out)
     }
 }
 
-/// `sweep.json`: the campaigns of a sweep, one per value.
+/// `sweep.json`: the campaigns of a sweep, one per level.
 #[derive(serde::Serialize)]
 struct SweepResult<'a> {
-    /// The swept cell-config field.
+    /// The swept cell-config fields, as one label (`a+b` when they are paired).
     field: &'a str,
-    /// `cell` (planner and twin) or `planner` (the planner's config only).
+    /// `cell` (planner and twin), `planner` (the planner's config only) or `twin` (the twin's
+    /// only; the plans made once).
     applies_to: &'static str,
-    /// The values, as given.
+    /// The levels, as labels (`1/2` when fields are paired).
     values: &'a [String],
-    /// One campaign per value, in order (each also in RUN_DIR/<field>=<value>/).
+    /// The swept fields, each.
+    fields: &'a [String],
+    /// Per level, each field's value as given.
+    levels: &'a [Vec<String>],
+    /// One campaign per level, in order (each also in RUN_DIR/<field>=<value>/).
     campaigns: &'a [campaign::Campaign],
 }
 
@@ -222,16 +306,42 @@ fn run_campaign(
         return Ok(());
     };
     // Every value checked before the first campaign starts.
-    let changed: Vec<CellConfig> = sweep
-        .values
-        .iter()
-        .map(|v| cell.with_field(&sweep.field, v, Path::new(sweep.flag)))
-        .collect::<Result<_, _>>()
-        .map_err(|e| e.to_string())?;
+    let changed: Vec<CellConfig> = (0..sweep.levels.len())
+        .map(|i| sweep.at(&cell, i))
+        .collect::<Result<_, _>>()?;
+    let (field, values) = (sweep.field(), sweep.values());
+    // A sweep of the twin alone: the plans do not change with it, so they are made once.
+    let shared_plans = match (sweep.applies, &plans.dir) {
+        (Applies::Twin, Some(dir)) => Some(dir.clone()),
+        (Applies::Twin, None) => {
+            let dir = run_dir.join("plans");
+            plan_parts(common, plans.planner.clone(), &selected, &dir)?;
+            Some(dir)
+        }
+        _ => None,
+    };
     let mut campaigns = Vec::new();
-    for (value, changed) in sweep.values.iter().zip(&changed) {
-        let dir = run_dir.join(format!("{}={value}", sweep.field));
+    for (value, changed) in values.iter().zip(&changed) {
+        let dir = run_dir.join(format!("{field}={}", value.replace('/', "+")));
         std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        if let Some(plan_dir) = &shared_plans {
+            eprintln!("campaign at {field}={value}");
+            campaigns.push(one_campaign(
+                common,
+                Plans {
+                    dir: Some(plan_dir.clone()),
+                    planner: None,
+                },
+                changed,
+                &selected,
+                trials,
+                seed,
+                &dir,
+                what_if,
+                threads,
+            )?);
+            continue;
+        }
         // The planner is another process: it reads the changed config from a file, which the
         // topology's own overrides must leave as it is.
         let file = dir.join("planner-cell.toml");
@@ -240,16 +350,19 @@ fn run_campaign(
         let read = topology.load_cell(Some(&file)).map_err(|e| e.to_string())?;
         if softjig_shared::config::to_toml(&read)? != text {
             return Err(format!(
-                "{} {}={value}: the topology {} overrides it (cell_overrides)",
+                "{} {field}={value}: the topology {} overrides it (cell_overrides)",
                 sweep.flag,
-                sweep.field,
                 common.topology.display()
             ));
         }
-        eprintln!("campaign at {}={value}", sweep.field);
+        eprintln!("campaign at {field}={value}");
         let mut planner_args = common.clone();
         planner_args.config = Some(file);
-        let twin = if sweep.whole_cell { changed } else { &cell };
+        let twin = if sweep.applies == Applies::Cell {
+            changed
+        } else {
+            &cell
+        };
         campaigns.push(one_campaign(
             &planner_args,
             Plans {
@@ -265,12 +378,21 @@ fn run_campaign(
             threads,
         )?);
     }
-    let table = campaign::sweep_table(&sweep.field, &sweep.values, &campaigns);
+    let mut table = campaign::sweep_table(&field, &values, &campaigns);
+    if sweep.applies == Applies::Twin {
+        table += &campaign::sweep_regrasp_table(&field, &values, &campaigns);
+    }
     print!("{table}");
     let result = SweepResult {
-        field: &sweep.field,
-        applies_to: if sweep.whole_cell { "cell" } else { "planner" },
-        values: &sweep.values,
+        field: &field,
+        applies_to: match sweep.applies {
+            Applies::Cell => "cell",
+            Applies::Planner => "planner",
+            Applies::Twin => "twin",
+        },
+        values: &values,
+        fields: &sweep.fields,
+        levels: &sweep.levels,
         campaigns: &campaigns,
     };
     write_files(
@@ -280,12 +402,16 @@ fn run_campaign(
             ("sweep.txt", table),
             (
                 "sweep.svg",
-                campaign::sweep_svg(&sweep.field, &sweep.values, &campaigns),
+                campaign::sweep_svg(&field, &values, &campaigns),
+            ),
+            (
+                "sweep-regrasp.svg",
+                campaign::sweep_regrasp_svg(&field, &values, &campaigns),
             ),
         ],
     )?;
     println!(
-        "wrote {}/sweep.json, sweep.txt, sweep.svg",
+        "wrote {}/sweep.json, sweep.txt, sweep.svg, sweep-regrasp.svg",
         run_dir.display()
     );
     Ok(())

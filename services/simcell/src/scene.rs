@@ -36,6 +36,7 @@ use softjig_model::part::Part;
 use softjig_shared::config::{CellConfig, PartCatalog};
 use softjig_shared::convert::{mm_to_m, pose_to_isometry, vec3};
 use softjig_shared::rng::Rng;
+use softjig_shared::runlog::GraspAt;
 use softjig_shared::{CavityPlan, CellState, Holding, RobotState, SupervisorState};
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -71,8 +72,19 @@ pub struct PartInWorld {
 pub enum Happening {
     /// The feeder presented a part (jig frame).
     Presented(String, Isometry3<f64>),
-    /// The fingers closed on it.
-    Grasped(String),
+    /// The fingers closed on it (the part slipped as they did): which grasp, in which cycle,
+    /// and how far its true pose in the fingers is from the one the cell believes, (m, rad), when
+    /// the twin has the part's plan.
+    Grasped {
+        /// The part.
+        part: String,
+        /// The supervisor's cycle.
+        cycle: u32,
+        /// Which grasp.
+        at: GraspAt,
+        /// The in-hand error: the part's [`Part::pose_error`] in the TCP frame.
+        error: Option<(f64, f64)>,
+    },
     /// It fell and came to rest (jig frame); `settled` false when it still moved at the limit.
     Dropped(String, Isometry3<f64>, bool),
     /// Released away from the jig: handed off.
@@ -97,6 +109,9 @@ pub struct Scene {
     catalog: PartCatalog,
     origin: Vector3<f64>,
     spp: BTreeMap<String, UnitQuaternion<f64>>,
+    /// Per part, where the cell believes it holds the part: its plan's SPP in the TCP frame of
+    /// its regrasp.
+    belief: BTreeMap<String, Isometry3<f64>>,
     built: BTreeMap<String, Built>,
     state: Option<SupervisorState>,
     stamped: BTreeSet<u32>,
@@ -109,6 +124,8 @@ pub struct Scene {
     tcp: Isometry3<f64>,
     holding: Holding,
     rng: Rng,
+    /// The grasps' slips draw from their own stream: the other draws stay as they were.
+    slip_rng: Rng,
 }
 
 impl Scene {
@@ -122,6 +139,7 @@ impl Scene {
             // Where the jig really is (the twin's calibration error included).
             origin: vec3(cell.twin.true_jig_position_m(&cell.jig)),
             spp: BTreeMap::new(),
+            belief: BTreeMap::new(),
             built: BTreeMap::new(),
             state: None,
             stamped: BTreeSet::new(),
@@ -134,6 +152,7 @@ impl Scene {
             tcp: Isometry3::identity(),
             holding: Holding::Nothing,
             rng: Rng::new(cell.twin.seed ^ 0xFEED),
+            slip_rng: Rng::new(cell.twin.seed ^ 0x511F),
         }
     }
 
@@ -141,8 +160,10 @@ impl Scene {
     pub fn on_plan(&mut self, plan: &CavityPlan) {
         if plan.ok {
             let spp = pose_to_isometry(&plan.spp);
-            self.spp
-                .insert(plan.part.as_str().to_string(), spp.rotation);
+            let id = plan.part.as_str().to_string();
+            let regrasp = pose_to_isometry(&plan.regrasp.tcp);
+            self.belief.insert(id.clone(), regrasp.inverse() * spp);
+            self.spp.insert(id, spp.rotation);
         }
     }
 
@@ -281,13 +302,31 @@ impl Scene {
         match (was, r.holding) {
             (Holding::Nothing, Holding::Part) => {
                 let tcp_jig = Translation3::from(-self.origin) * self.tcp;
+                let ring = self.cell.jig.ring_radius_mm * 1e-3;
+                let (cycle, state) = self.state.map_or((0, None), |s| (s.cycle, Some(s.state)));
+                let t = &self.cell.twin;
+                let (sm, sr) = (t.grip_slip_mm * 1e-3, t.grip_slip_deg.to_radians());
                 let Some(p) = self.part.as_mut() else {
                     return Ok(None);
                 };
-                if let PartState::Resting(pose) = p.state {
-                    p.state = PartState::Held(tcp_jig.inverse() * pose);
-                }
-                Ok(Some(Happening::Grasped(p.part.id.clone())))
+                let PartState::Resting(pose) = p.state else {
+                    return Ok(None);
+                };
+                let at = match state {
+                    Some(CellState::Regrasp) => GraspAt::Regrasp,
+                    _ if pose.translation.vector.xy().norm() < ring => GraspAt::RePick,
+                    _ => GraspAt::Pick,
+                };
+                let slipped = drop::slipped(&p.part, &pose, sm, sr, &mut self.slip_rng);
+                let held = tcp_jig.inverse() * slipped;
+                p.state = PartState::Held(held);
+                let error = (self.belief.get(&p.part.id)).map(|b| p.part.pose_error(b, &held));
+                Ok(Some(Happening::Grasped {
+                    part: p.part.id.clone(),
+                    cycle,
+                    at,
+                    error,
+                }))
             }
             (Holding::Part, Holding::Nothing) => self.release(),
             _ => Ok(None),
@@ -472,7 +511,9 @@ mod tests {
 
     #[test]
     fn the_part_is_presented_carried_dropped_onto_the_jig_and_handed_off() {
-        let cell = CellConfig::default();
+        let mut cell = CellConfig::default();
+        // Fingers that hold the part where they close: the carried COM is checked exactly.
+        (cell.twin.grip_slip_mm, cell.twin.grip_slip_deg) = (0.0, 0.0);
         let mut scene = Scene::new(&cell, catalog());
         assert!(
             scene
@@ -499,7 +540,12 @@ mod tests {
         // Grasped there and carried over the jig: the part moves with it.
         assert_eq!(
             scene.on_robot(&robot(tcp, Holding::Part)).unwrap(),
-            Some(Happening::Grasped("f".into()))
+            Some(Happening::Grasped {
+                part: "f".into(),
+                cycle: 0,
+                at: GraspAt::Pick,
+                error: None
+            })
         );
         assert!(scene.graspable().is_none());
         let over = Isometry3::translation(scene.origin.x, scene.origin.y, 0.08);
@@ -537,6 +583,74 @@ mod tests {
             Some(Happening::Cleared("f".into()))
         );
         assert!(scene.part.is_none());
+    }
+
+    #[test]
+    fn the_part_slips_in_the_fingers_as_they_close_and_the_twin_says_by_how_much() {
+        let mut cell = CellConfig::default();
+        (cell.twin.grip_slip_mm, cell.twin.grip_slip_deg) = (1.0, 2.0);
+        let mut scene = Scene::new(&cell, catalog());
+        let Some(Happening::Presented(_, at)) =
+            scene.on_supervisor(&sv(CellState::PickPart, 3)).unwrap()
+        else {
+            panic!("presented");
+        };
+        let tcp = Translation3::from(scene.origin) * at * Isometry3::translation(0.0, 0.0, 0.05);
+        let tcp_jig = Translation3::from(-scene.origin) * tcp;
+        // The cell believes the part sits in the fingers exactly as it rests now.
+        scene.belief.insert("f".into(), tcp_jig.inverse() * at);
+        let n = 400;
+        let (mut pe, mut ae) = (0.0, 0.0);
+        for _ in 0..n {
+            // Put back where it was, the fingers open (not a release: it would hand it off).
+            scene.part.as_mut().unwrap().state = PartState::Resting(at);
+            scene.holding = Holding::Nothing;
+            let Some(Happening::Grasped {
+                cycle,
+                at: GraspAt::Pick,
+                error: Some((p, a)),
+                ..
+            }) = scene.on_robot(&robot(tcp, Holding::Part)).unwrap()
+            else {
+                panic!("a pick with its in-hand error");
+            };
+            assert_eq!(cycle, 3);
+            (pe, ae) = (pe + p, ae + a);
+        }
+        // σ = 1 mm along each axis: the mean distance is σ·√(8/π) = 1.60 mm.
+        let mean_mm = pe / f64::from(n) * 1e3;
+        assert!((1.45..1.75).contains(&mean_mm), "{mean_mm} mm");
+        let mean_deg = (ae / f64::from(n)).to_degrees();
+        assert!((0.5..3.0).contains(&mean_deg), "{mean_deg}°");
+        // Without the slip the fingers hold it where the cell believes.
+        scene.cell.twin.grip_slip_mm = 0.0;
+        scene.cell.twin.grip_slip_deg = 0.0;
+        scene.part.as_mut().unwrap().state = PartState::Resting(at);
+        scene.holding = Holding::Nothing;
+        let Some(Happening::Grasped {
+            error: Some((p, a)),
+            ..
+        }) = scene.on_robot(&robot(tcp, Holding::Part)).unwrap()
+        else {
+            panic!("grasped");
+        };
+        assert!(p < 1e-12 && a < 1e-9, "{p} {a}");
+        // From the jig: a re-pick, or, in the supervisor's Regrasp, the regrasp.
+        let on_jig = Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.01), at.rotation);
+        for (state, want) in [
+            (CellState::PickPart, GraspAt::RePick),
+            (CellState::Regrasp, GraspAt::Regrasp),
+        ] {
+            scene.on_supervisor(&sv(state, 3)).unwrap();
+            scene.part.as_mut().unwrap().state = PartState::Resting(on_jig);
+            scene.holding = Holding::Nothing;
+            let Some(Happening::Grasped { at, .. }) =
+                scene.on_robot(&robot(tcp, Holding::Part)).unwrap()
+            else {
+                panic!("grasped");
+            };
+            assert_eq!(at, want);
+        }
     }
 
     #[test]

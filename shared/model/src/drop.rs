@@ -351,6 +351,20 @@ pub fn perturbed(
     )
 }
 
+/// `pose` (the part's, any frame) after it slipped in closing fingers: a shift of σ =
+/// `sigma_m` along each axis and a turn of σ = `sigma_rad` about a random axis through its COM
+/// (the fingers push the part about, not about its frame's origin).
+pub fn slipped(
+    part: &Part,
+    pose: &Isometry3<f64>,
+    sigma_m: f64,
+    sigma_rad: f64,
+    rng: &mut Rng,
+) -> Isometry3<f64> {
+    let com = Translation3::from(part.com.coords);
+    perturbed(&(pose * com), sigma_m, sigma_rad, rng) * com.inverse()
+}
+
 /// The rigid part's state: COM position, orientation, momentum, angular momentum.
 #[derive(Debug, Clone, Copy)]
 struct Body {

@@ -28,6 +28,11 @@ pub struct TwinConfig {
     pub release_sigma_mm: f64,
     /// ... and of the orientation, deg.
     pub release_sigma_deg: f64,
+    /// The part slips in the fingers as they close, on every grasp (the pick and the regrasp):
+    /// σ of the slip's displacement in a random direction, mm ...
+    pub grip_slip_mm: f64,
+    /// ... and of its rotation about a random axis, deg.
+    pub grip_slip_deg: f64,
     /// Depth noise σ = k·z² of the camera, k in mm per m² (D455-like: about 2 mm at 1 m).
     pub depth_noise_mm_per_m2: f64,
     /// Fraction of the camera's pixels dropped at random.
@@ -89,6 +94,8 @@ impl Default for TwinConfig {
             membrane_stiffness_kpa_per_mm: 60.0,
             release_sigma_mm: 1.0,
             release_sigma_deg: 2.0,
+            grip_slip_mm: 0.2,
+            grip_slip_deg: 0.5,
             depth_noise_mm_per_m2: 2.0,
             dropout_fraction: 0.01,
             physics_step_ms: 0.2,
@@ -159,6 +166,17 @@ impl TwinConfig {
                 field,
                 v,
                 "must be a finite number ≥ 0",
+            )?;
+        }
+        for (field, v, max) in [
+            ("twin.grip_slip_mm", tw.grip_slip_mm, 10.0),
+            ("twin.grip_slip_deg", tw.grip_slip_deg, 20.0),
+        ] {
+            c.that(
+                v.is_finite() && (0.0..=max).contains(&v),
+                field,
+                v,
+                &format!("must be in [0, {max}] (a slip beyond it is a dropped part)"),
             )?;
         }
         c.positive("twin.recover_time_ms", tw.recover_time_ms)?;
