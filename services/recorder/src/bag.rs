@@ -285,9 +285,7 @@ impl BagWriter {
                 self.fail(why);
             }
         }
-        if let Some(e) = self.disk_error.get().cloned() {
-            self.fail(format!("writing {}: {e}", self.stats[index].topic));
-        }
+        self.check_disk(Some(index));
         if log_time_ns >= self.last_flush_ns + FLUSH_PERIOD_NS {
             self.flush(log_time_ns);
         }
@@ -301,11 +299,7 @@ impl BagWriter {
         {
             self.fail(format!("flushing: {e}"));
         }
-        if self.writer.is_some()
-            && let Some(e) = self.disk_error.get().cloned()
-        {
-            self.fail(format!("flushing: {e}"));
-        }
+        self.check_disk(None);
         if self.writer.is_some() {
             for (f, s) in self.flushed.iter_mut().zip(&self.stats) {
                 *f = (s.messages, s.bytes);
@@ -321,6 +315,19 @@ impl BagWriter {
     /// Its path.
     pub fn path(&self) -> &Path {
         &self.path
+    }
+
+    /// Fails the bag once its file has had an I/O error ([`Disk`]), which the MCAP writer
+    /// never sees: while writing a message on channel `writing`, or (`None`) flushing.
+    fn check_disk(&mut self, writing: Option<usize>) {
+        let Some(e) = self.disk_error.get().filter(|_| self.writer.is_some()) else {
+            return;
+        };
+        let why = match writing {
+            Some(i) => format!("writing {}: {e}", self.stats[i].topic),
+            None => format!("flushing: {e}"),
+        };
+        self.fail(why);
     }
 
     fn fail(&mut self, why: String) {
