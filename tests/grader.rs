@@ -292,6 +292,8 @@ fn the_grader_process_grades_a_cavity_cloud_from_the_camera_topic() {
             plans.send(plan).expect("plan");
             requests
                 .send(GradeRequest {
+                    // Any frame: the test's clouds carry the twin's stamps.
+                    stamp_ns: 0,
                     request_id,
                     plan_request_id: plan_id,
                     kind: GradeKind::Cavity,
@@ -405,6 +407,8 @@ fn the_grader_process_grades_a_placement_by_registering_the_part_model() {
             plans.send(p).expect("plan");
             requests
                 .send(GradeRequest {
+                    // Any frame: the test's clouds carry the twin's stamps.
+                    stamp_ns: 0,
                     request_id,
                     plan_request_id: 11,
                     kind: GradeKind::Placement,

@@ -446,6 +446,14 @@ impl GradeWorker {
     }
 }
 
+/// The pending requests a cloud stamped `stamp_ns` answers: those asked at or before it. The
+/// others stay pending for a later frame.
+fn answered_by(pending: &mut Vec<GradeRequest>, stamp_ns: u64) -> Vec<GradeRequest> {
+    let (now, later) = pending.drain(..).partition(|r| r.stamp_ns <= stamp_ns);
+    *pending = later;
+    now
+}
+
 /// configure → run → shutdown.
 pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     let rt = Runtime::configure(SERVICE, args)?;
@@ -510,8 +518,9 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
             }
         }
         // Requests first, whichever event woke us: a request sent before a cloud is pending
-        // when that cloud is taken, so the frame graded is the first one sent after the request
-        // (what a replay of a bag relies on to feed the same frame).
+        // when that cloud is taken, and a cloud stamped before the request is not graded for
+        // it, so the frame graded is the first one stamped after the request (what a replay of
+        // a bag relies on to feed the same frame, and what the recorder keeps).
         if id.has_event_from(&req_guard) || id.has_event_from(&cloud_guard) {
             requests.clear_events();
             while let Some(r) = requests.take()? {
@@ -521,10 +530,13 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
         if id.has_event_from(&cloud_guard) {
             clouds.clear_events();
             while let Some(sample) = clouds.take_cloud()? {
-                if pending.is_empty() {
+                let header = *sample.user_header();
+                // Only the requests asked before this frame: a frame that waited in the buffer
+                // while the grader was slow to wake is older than a request it took with it.
+                let mut now = answered_by(&mut pending, header.stamp_ns);
+                if now.is_empty() {
                     continue;
                 }
-                let header = *sample.user_header();
                 let camera_in_world = convert::pose_to_isometry(&header.camera_pose);
                 let to_jig: Isometry3<f64> =
                     Isometry3::from(jig_in_world).inverse() * camera_in_world;
@@ -535,7 +547,7 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
                     }));
                 // A sighting looks near its expected pose, in the camera frame.
                 let to_camera = camera_in_world.inverse();
-                let sightings: Vec<_> = pending
+                let sightings: Vec<_> = now
                     .iter()
                     .filter(|r| matches!(r.kind, GradeKind::Stamp | GradeKind::Jig))
                     .map(|r| {
@@ -558,14 +570,14 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
                         (r, std::sync::Arc::new(crop))
                     })
                     .collect();
-                pending.retain(|r| !matches!(r.kind, GradeKind::Stamp | GradeKind::Jig));
+                now.retain(|r| !matches!(r.kind, GradeKind::Stamp | GradeKind::Jig));
                 drop(sample);
                 for (r, crop) in sightings {
                     to_worker
                         .send((r, None, crop, header.seq))
                         .map_err(|_| RuntimeError::Service("the grading thread stopped".into()))?;
                 }
-                for r in pending.drain(..) {
+                for r in now {
                     let plan = latest_plans
                         .iter()
                         .find(|p| p.request_id == r.plan_request_id)
@@ -589,4 +601,34 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
     drop(to_worker);
     let _ = thread.join();
     Ok(result?.into())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use softjig_shared::{FrameId, Pose};
+
+    #[test]
+    fn a_frame_from_before_the_ask_does_not_answer_it() {
+        let ask = |request_id, stamp_ns| GradeRequest {
+            stamp_ns,
+            request_id,
+            plan_request_id: 1,
+            kind: GradeKind::Placement,
+            expected: Pose::identity(FrameId::World),
+        };
+        let mut pending = vec![ask(1, 100), ask(2, 0), ask(3, 300)];
+        let ids = |v: &[GradeRequest]| v.iter().map(|r| r.request_id).collect::<Vec<_>>();
+        // A frame stamped at 90 waited in the buffer: only the request for any frame takes it.
+        assert_eq!(ids(&answered_by(&mut pending, 90)), [2]);
+        assert_eq!(
+            ids(&answered_by(&mut pending, 100)),
+            [1],
+            "at the ask itself"
+        );
+        assert_eq!(ids(&pending), [3]);
+        assert!(answered_by(&mut pending, 299).is_empty());
+        assert_eq!(ids(&answered_by(&mut pending, 301)), [3]);
+        assert!(pending.is_empty());
+    }
 }

@@ -320,6 +320,7 @@ mod tests {
 
     fn request(id: u64) -> GradeRequest {
         GradeRequest {
+            stamp_ns: 0,
             request_id: id,
             plan_request_id: 1,
             kind: GradeKind::Cavity,

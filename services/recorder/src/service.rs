@@ -188,7 +188,8 @@ where
             let name = T::INFO.name;
             if let Some(id) = u64_at(&data, self.request_id) {
                 if name == GradeRequests::INFO.name {
-                    pass.filter.requested(id);
+                    pass.filter
+                        .requested(id, u64_at(&data, self.stamp).unwrap_or(0));
                 } else if [
                     CavityGrades::INFO.name,
                     PlacementGrades::INFO.name,
@@ -245,7 +246,7 @@ impl Recorded for CloudTopic {
                     .fetch_add(header.seq - last - 1, Ordering::Relaxed);
             }
             self.last_seq.set(Some(header.seq));
-            if !pass.filter.keep(pass.now_ns) {
+            if !pass.filter.keep(pass.now_ns, header.stamp_ns) {
                 counters.skipped.fetch_add(1, Ordering::Relaxed);
                 continue;
             }

@@ -74,7 +74,11 @@ impl Ports {
             Command::Plan(r) => self.plan_requests.send(*r),
             Command::Motion(m) => self.motion.send(*m),
             Command::Vacuum(v) => self.vacuum.send(*v),
-            Command::Grade(g) => self.grade_requests.send(*g),
+            // Stamped now: the grader takes no frame from before the ask.
+            Command::Grade(g) => self.grade_requests.send(softjig_shared::GradeRequest {
+                stamp_ns: monotonic_ns(),
+                ..*g
+            }),
             Command::State(_) => Ok(0),
         }
         .map(|_| ())

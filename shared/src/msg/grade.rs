@@ -22,6 +22,10 @@ pub enum GradeKind {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, WireLayout, serde::Serialize)]
 pub struct GradeRequest {
+    /// When it was asked, `CLOCK_MONOTONIC` ns (set as it is sent): the grader grades the first
+    /// cloud stamped at or after it, never a frame from before the ask that waited in its
+    /// buffer. 0: any frame.
+    pub stamp_ns: u64,
     /// Echoed in the grade.
     pub request_id: u64,
     /// Which plan the grade compares with.

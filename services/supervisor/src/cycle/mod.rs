@@ -774,6 +774,8 @@ impl Cycle {
                     cal.pending_tcp = tcp;
                 }
                 cmds.push(Command::Grade(GradeRequest {
+                    // Stamped as it is sent (the driver): the cycle has no clock of its own.
+                    stamp_ns: 0,
                     request_id: id,
                     plan_request_id: self.plan.map_or(0, |p| p.request_id),
                     kind,
