@@ -460,48 +460,50 @@ pub fn totals(c: &Campaign) -> (usize, usize) {
 
 /// The table of a sweep: per part and value, the rate and D*; then all parts.
 pub fn sweep_table(field: &str, values: &[String], campaigns: &[Campaign]) -> String {
-    let parts = campaigns.first().map_or(&[][..], |c| &c.parts[..]);
-    let w = parts.iter().map(|p| p.part.len()).fold(6, usize::max);
-    let mut s = format!("{field}: success rate (D*, mm) per value\n{:<w$}", "part");
-    for v in values {
-        s += &format!(" {v:>16}");
-    }
-    s += "\n";
-    for (i, p) in parts.iter().enumerate() {
-        s += &format!("{:<w$}", p.part);
-        for c in campaigns {
-            let r = &c.parts[i];
-            let text = match r.infeasible {
-                Some(_) => "infeasible".to_string(),
-                None => format!("{:.0}% ({:.1})", r.rate * 100.0, r.d_star_mm),
-            };
-            s += &format!(" {text:>16}");
-        }
-        s += "\n";
-    }
-    s += &format!("{:<w$}", "all");
-    for c in campaigns {
-        let (ok, n) = totals(c);
-        let text = format!("{ok}/{n} ({:.0}%)", 100.0 * ok as f64 / n.max(1) as f64);
-        s += &format!(" {text:>16}");
-    }
-    s + "\n"
+    level_table(
+        &format!("{field}: success rate (D*, mm) per value"),
+        values,
+        campaigns,
+        &|r| format!("{:.0}% ({:.1})", r.rate * 100.0, r.d_star_mm),
+        &|c| {
+            let (ok, n) = totals(c);
+            format!("{ok}/{n} ({:.0}%)", 100.0 * ok as f64 / n.max(1) as f64)
+        },
+    )
 }
 
 /// The in-hand errors of a sweep: per part and level, after the pick and after the regrasp
 /// (the landed trials), mm; then all parts.
 pub fn sweep_regrasp_table(field: &str, values: &[String], campaigns: &[Campaign]) -> String {
-    let parts = campaigns.first().map_or(&[][..], |c| &c.parts[..]);
-    let w = parts.iter().map(|p| p.part.len()).fold(6, usize::max);
-    let mut s = format!(
-        "{field}: in-hand error after the pick -> after the regrasp, mm (landed trials)\n{:<w$}",
-        "part"
-    );
     let cell = |pick: f64, regrasp: Option<f64>| {
         regrasp.map_or(format!("{pick:.2} -> -"), |r| {
             format!("{pick:.2} -> {r:.2}")
         })
     };
+    level_table(
+        &format!("{field}: in-hand error after the pick -> after the regrasp, mm (landed trials)"),
+        values,
+        campaigns,
+        &|r| cell(r.pick_position_error_mm, r.regrasp_position_error_mm),
+        &|c| {
+            let (pick, regrasp) = pooled_errors(c);
+            cell(pick, regrasp)
+        },
+    )
+}
+
+/// A table of a sweep: `title`, a column per level, a row per part (`cell`, or "infeasible"),
+/// and the row of all parts (`all`).
+fn level_table(
+    title: &str,
+    values: &[String],
+    campaigns: &[Campaign],
+    cell: &dyn Fn(&PartResult) -> String,
+    all: &dyn Fn(&Campaign) -> String,
+) -> String {
+    let parts = campaigns.first().map_or(&[][..], |c| &c.parts[..]);
+    let w = parts.iter().map(|p| p.part.len()).fold(6, usize::max);
+    let mut s = format!("{title}\n{:<w$}", "part");
     for v in values {
         s += &format!(" {v:>16}");
     }
@@ -512,7 +514,7 @@ pub fn sweep_regrasp_table(field: &str, values: &[String], campaigns: &[Campaign
             let r = &c.parts[i];
             let text = match r.infeasible {
                 Some(_) => "infeasible".to_string(),
-                None => cell(r.pick_position_error_mm, r.regrasp_position_error_mm),
+                None => cell(r),
             };
             s += &format!(" {text:>16}");
         }
@@ -520,8 +522,7 @@ pub fn sweep_regrasp_table(field: &str, values: &[String], campaigns: &[Campaign
     }
     s += &format!("{:<w$}", "all");
     for c in campaigns {
-        let (pick, regrasp) = pooled_errors(c);
-        s += &format!(" {:>16}", cell(pick, regrasp));
+        s += &format!(" {:>16}", all(c));
     }
     s + "\n"
 }

@@ -324,51 +324,48 @@ fn run_campaign(
     for (value, changed) in values.iter().zip(&changed) {
         let dir = run_dir.join(format!("{field}={}", value.replace('/', "+")));
         std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-        if let Some(plan_dir) = &shared_plans {
-            eprintln!("campaign at {field}={value}");
-            campaigns.push(one_campaign(
-                common,
+        eprintln!("campaign at {field}={value}");
+        // (the planner's arguments, where the plans come from, the twin's config)
+        let (planner_args, level_plans, twin) = match &shared_plans {
+            Some(plan_dir) => (
+                common.clone(),
                 Plans {
                     dir: Some(plan_dir.clone()),
                     planner: None,
                 },
                 changed,
-                &selected,
-                trials,
-                seed,
-                &dir,
-                what_if,
-                threads,
-            )?);
-            continue;
-        }
-        // The planner is another process: it reads the changed config from a file, which the
-        // topology's own overrides must leave as it is.
-        let file = dir.join("planner-cell.toml");
-        let text = softjig_shared::config::to_toml(changed)?;
-        std::fs::write(&file, &text).map_err(|e| format!("{}: {e}", file.display()))?;
-        let read = topology.load_cell(Some(&file)).map_err(|e| e.to_string())?;
-        if softjig_shared::config::to_toml(&read)? != text {
-            return Err(format!(
-                "{} {field}={value}: the topology {} overrides it (cell_overrides)",
-                sweep.flag,
-                common.topology.display()
-            ));
-        }
-        eprintln!("campaign at {field}={value}");
-        let mut planner_args = common.clone();
-        planner_args.config = Some(file);
-        let twin = if sweep.applies == Applies::Cell {
-            changed
-        } else {
-            &cell
+            ),
+            None => {
+                // The planner is another process: it reads the changed config from a file,
+                // which the topology's own overrides must leave as it is.
+                let file = dir.join("planner-cell.toml");
+                let text = softjig_shared::config::to_toml(changed)?;
+                std::fs::write(&file, &text).map_err(|e| format!("{}: {e}", file.display()))?;
+                let read = topology.load_cell(Some(&file)).map_err(|e| e.to_string())?;
+                if softjig_shared::config::to_toml(&read)? != text {
+                    return Err(format!(
+                        "{} {field}={value}: the topology {} overrides it (cell_overrides)",
+                        sweep.flag,
+                        common.topology.display()
+                    ));
+                }
+                let mut planner_args = common.clone();
+                planner_args.config = Some(file);
+                let plans = Plans {
+                    dir: None,
+                    planner: plans.planner.clone(),
+                };
+                let twin = if sweep.applies == Applies::Cell {
+                    changed
+                } else {
+                    &cell
+                };
+                (planner_args, plans, twin)
+            }
         };
         campaigns.push(one_campaign(
             &planner_args,
-            Plans {
-                dir: None,
-                planner: plans.planner.clone(),
-            },
+            level_plans,
             twin,
             &selected,
             trials,
