@@ -230,6 +230,126 @@ fn an_exported_scene_loads_in_trimesh_and_agrees_with_its_plan() {
     assert!((f(&got, "ddp_above_spp_m") - f(&scene, "drop_height_m")).abs() < 1e-9);
 }
 
+/// A cell config with `planner.surface_sampling = "shape"`, in `dir`.
+fn shape_config(dir: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(repo().join("config/cell.toml")).unwrap();
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("surface_sampling"))
+        .expect("config/cell.toml sets planner.surface_sampling");
+    let path = dir.join("shape.toml");
+    let shaped = text.replace(line, r#"surface_sampling = "shape""#);
+    std::fs::write(&path, shaped).unwrap();
+    path
+}
+
+/// What a plan decides, for comparing two: D*, feasibility, the drop check, the free grasps,
+/// the margin, the SPP.
+fn decided(p: &Value) -> (f64, bool, Value, u64, f64, Vec<f64>) {
+    let spp = p["spp"]["position_mm"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .chain(p["spp"]["quat_wxyz"].as_array().unwrap())
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    (
+        p["d_star_mm"].as_f64().unwrap(),
+        p["feasible"].as_bool().unwrap(),
+        p["drop_check"].clone(),
+        p["n_grasps"].as_u64().unwrap(),
+        p["margin"].as_f64().unwrap(),
+        spp,
+    )
+}
+
+fn same_plan(what: &str, a: &Value, b: &Value) {
+    let (a, b) = (decided(a), decided(b));
+    assert!(
+        (a.0 - b.0).abs() < 1e-9,
+        "{what}: D* {} against {} mm",
+        a.0,
+        b.0
+    );
+    assert_eq!(
+        (a.1, &a.2, a.3),
+        (b.1, &b.2, b.3),
+        "{what}: feasible, drop check, free grasps"
+    );
+    // The stated tolerance (docs/planner.md): the margin to 1 % of its value, the SPP to
+    // 0.05 mm and 0.1° (both plans here agree to the JSON's last digits; the margin's search
+    // and the settle are iterative, so rounding may still move them a little).
+    assert!(
+        (a.4 - b.4).abs() <= 1e-2 * a.4.abs().max(1e-9),
+        "{what}: margin {} against {}",
+        a.4,
+        b.4
+    );
+    let moved = (0..3)
+        .map(|k| (a.5[k] - b.5[k]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    let dot: f64 = (3..7).map(|k| a.5[k] * b.5[k]).sum();
+    let turned = 2.0 * dot.abs().min(1.0).acos().to_degrees();
+    assert!(
+        moved < 0.05 && turned < 0.1,
+        "{what}: the SPP {moved:.4} mm and {turned:.4}° apart"
+    );
+}
+
+#[test]
+fn with_the_shape_sampling_a_mesh_split_finer_plans_the_same() {
+    let dir = TempDir::new("planner-tessellation");
+    let config = shape_config(dir.path());
+    let config = config.to_str().unwrap();
+    let write = |name: &str, mesh: &softjig_model::mesh::Mesh| {
+        let path = dir.path().join(name);
+        std::fs::write(&path, mesh.to_binary_stl(name)).unwrap();
+        path.to_str().unwrap().to_owned()
+    };
+    let plan = |mesh: &str, mass_g: &str| {
+        plan_json(&[
+            "plan", "--config", config, "--mesh", mesh, "--unit", "m", "--mass-g", mass_g, "--json",
+        ])
+    };
+    // The issue's cube: 12 triangles, and each split into 64 (the mesh sampling planned D*
+    // 16 and 13 mm, 2 and 13 free grasps).
+    let cube = softjig_model::mesh::Mesh::cube(0.02);
+    let split = softjig_model::sampling::subdivide(&softjig_model::sampling::subdivide(
+        &softjig_model::sampling::subdivide(&cube),
+    ));
+    same_plan(
+        "a 20 mm cube as 12 and as 768 triangles",
+        &plan(&write("cube.stl", &cube), "21.6"),
+        &plan(&write("cube-split.stl", &split), "21.6"),
+    );
+    // A catalog part as the planner builds it, and that mesh with every triangle split in
+    // four, as OBJ at full precision.
+    let catalog =
+        softjig_shared::config::PartCatalog::load_dir(&repo().join("config/parts")).unwrap();
+    let d = softjig_model::part::Part::build(catalog.get("d").unwrap(), 0.2).unwrap();
+    let obj = |name: &str, mesh: &softjig_model::mesh::Mesh| {
+        let mut text = String::new();
+        for v in &mesh.vertices {
+            text += &format!("v {:e} {:e} {:e}\n", v.x, v.y, v.z);
+        }
+        for t in &mesh.triangles {
+            text += &format!("f {} {} {}\n", t[0] + 1, t[1] + 1, t[2] + 1);
+        }
+        let path = dir.path().join(name);
+        std::fs::write(&path, text).unwrap();
+        path.to_str().unwrap().to_owned()
+    };
+    let (pa, pb) = (
+        plan(&obj("d.obj", &d.mesh), "12"),
+        plan(
+            &obj("d-split.obj", &softjig_model::sampling::subdivide(&d.mesh)),
+            "12",
+        ),
+    );
+    same_plan("part d as built and split in four", &pa, &pb);
+}
+
 fn scene_grid_n(dir: &Path) -> usize {
     let grid: Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("surface.json")).unwrap()).unwrap();

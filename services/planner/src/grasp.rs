@@ -21,7 +21,7 @@ use parry3d::query;
 use parry3d::shape::{CompositeShapeRef, Cuboid, TriMesh};
 use softjig_model::jig::Jig;
 use softjig_model::mesh::Mesh;
-use softjig_shared::config::{GripperConfig, PlannerConfig};
+use softjig_shared::config::{GripperConfig, PlannerConfig, SurfaceSampling};
 use softjig_shared::rng::Rng;
 
 /// An antipodal grasp in the part frame.
@@ -120,6 +120,76 @@ fn cuboid(half: &Vector3<f64>) -> Cuboid {
     Cuboid::new(Vector::new(half.x as f32, half.y as f32, half.z as f32))
 }
 
+/// Spacing of the points a grasp's first contact is drawn from with the `shape` sampling, m:
+/// more than the 1 mm within which two grasps are one, so that two neighbours of the lattice
+/// are not told apart by rounding.
+const GRASP_SPACING_M: f64 = 1.5e-3;
+
+/// Where a grasp's first contact is drawn from (`planner.surface_sampling`).
+enum FirstContacts {
+    /// An area-weighted triangle (the triangles' areas and their sum), then a uniform point
+    /// in it.
+    Triangles(Vec<f64>, f64),
+    /// One of the faces' points, uniformly (they are one per spacing² of area).
+    Points(Vec<(Point3<f64>, Vector3<f64>)>),
+}
+
+impl FirstContacts {
+    fn new(mesh: &Mesh, sampling: SurfaceSampling) -> Self {
+        match sampling {
+            SurfaceSampling::Mesh => {
+                let areas: Vec<f64> = (0..mesh.triangles.len())
+                    .map(|t| mesh.scaled_normal(t).norm() / 2.0)
+                    .collect();
+                let total = areas.iter().sum();
+                Self::Triangles(areas, total)
+            }
+            SurfaceSampling::Shape => Self::Points(
+                softjig_model::sampling::surface_points(mesh, GRASP_SPACING_M)
+                    .into_iter()
+                    .filter_map(|s| Some((s.p, s.normal?)))
+                    .collect(),
+            ),
+        }
+    }
+
+    fn is_empty(&self) -> bool {
+        match self {
+            Self::Triangles(_, total) => *total <= 0.0,
+            Self::Points(points) => points.is_empty(),
+        }
+    }
+
+    /// A point of the surface and its outward normal.
+    fn draw(&self, mesh: &Mesh, rng: &mut Rng) -> (Point3<f64>, Vector3<f64>) {
+        match self {
+            Self::Triangles(areas, total) => {
+                let mut x = rng.uniform() * total;
+                let t = areas
+                    .iter()
+                    .position(|a| {
+                        x -= a;
+                        x <= 0.0
+                    })
+                    .unwrap_or(areas.len() - 1);
+                let [p0, p1, p2] = mesh.corners(t);
+                let (mut u, mut v) = (rng.uniform(), rng.uniform());
+                if u + v > 1.0 {
+                    (u, v) = (1.0 - u, 1.0 - v);
+                }
+                (
+                    p0 + (p1 - p0) * u + (p2 - p0) * v,
+                    mesh.scaled_normal(t).normalize(),
+                )
+            }
+            Self::Points(points) => {
+                let k = ((rng.uniform() * points.len() as f64) as usize).min(points.len() - 1);
+                points[k]
+            }
+        }
+    }
+}
+
 /// Samples up to `cfg.grasp_candidates` antipodal grasps (part frame), and checks each approach
 /// against the part.
 pub fn sample(
@@ -129,10 +199,10 @@ pub fn sample(
     cfg: &PlannerConfig,
 ) -> Vec<GraspCandidate> {
     let mut rng = Rng::new(cfg.seed ^ 0x6AA5);
-    let areas: Vec<f64> = (0..mesh.triangles.len())
-        .map(|t| mesh.scaled_normal(t).norm() / 2.0)
-        .collect();
-    let total: f64 = areas.iter().sum();
+    let first = FirstContacts::new(mesh, cfg.surface_sampling);
+    if first.is_empty() {
+        return Vec::new();
+    }
     let cos_tol = cfg.antipodal_tolerance_deg.to_radians().cos();
     let want = cfg.grasp_candidates as usize;
     let mut out: Vec<GraspCandidate> = Vec::new();
@@ -140,22 +210,7 @@ pub fn sample(
         if out.len() >= want {
             break;
         }
-        // Area-weighted triangle, uniform point in it.
-        let mut x = rng.uniform() * total;
-        let t = areas
-            .iter()
-            .position(|a| {
-                x -= a;
-                x <= 0.0
-            })
-            .unwrap_or(areas.len() - 1);
-        let [p0, p1, p2] = mesh.corners(t);
-        let (mut u, mut v) = (rng.uniform(), rng.uniform());
-        if u + v > 1.0 {
-            (u, v) = (1.0 - u, 1.0 - v);
-        }
-        let a = p0 + (p1 - p0) * u + (p2 - p0) * v;
-        let n = mesh.scaled_normal(t).normalize();
+        let (a, n) = first.draw(mesh, &mut rng);
         // The opposite finger closes from outside: the outermost surface along −n, found by a
         // ray from beyond the stroke back toward p.
         let origin = a - n * gripper.stroke;
@@ -174,7 +229,16 @@ pub fn sample(
         if nb.dot(&-n) < cos_tol {
             continue;
         }
-        let b = origin + n * hit.time_of_impact as f64;
+        let b = match cfg.surface_sampling {
+            SurfaceSampling::Mesh => origin + n * hit.time_of_impact as f64,
+            // The hit on the triangle's plane in f64 (parry's is f32, and its rounding
+            // differs from triangle to triangle of one face), on the samples' 1 nm grid.
+            SurfaceSampling::Shape => {
+                let p0 = mesh.corners(tri as usize)[0];
+                let t = (p0 - origin).dot(&nb) / n.dot(&nb);
+                (origin + n * t).map(softjig_model::sampling::round_nm)
+            }
+        };
         let width = (b - a).norm();
         if width < 1e-3 || width + 2.0 * gripper.clearance > gripper.stroke {
             continue;

@@ -25,7 +25,7 @@ use serde::Serialize;
 use softjig_model::drop::{DropParams, PartSurface, WhatIf, drop_part, perturbed};
 use softjig_model::jig::{Grid, Jig, SurfaceKind};
 use softjig_model::part::Part;
-use softjig_shared::config::CellConfig;
+use softjig_shared::config::{CellConfig, SurfaceSampling};
 use softjig_shared::plan_file::PoseMm;
 use softjig_shared::progress::Progress;
 use softjig_shared::rng::Rng;
@@ -542,6 +542,7 @@ impl Planner {
             part.com,
             pc.surface_spacing_mm * 1e-3,
             pc.contact_tolerance_mm * 1e-3,
+            pc.surface_sampling,
         )
     }
 
@@ -555,6 +556,7 @@ impl Planner {
             pc.spins as usize,
             pc.random_orientations as usize,
             pc.seed,
+            pc.surface_sampling,
         )
     }
 
@@ -793,6 +795,15 @@ impl Planner {
         lambda: f64,
         progress: &Progress,
     ) -> (Result<Plan, PlanError>, Profile) {
+        // With the shape sampling, the mass properties rounded as the samples are: the same
+        // surface triangulated otherwise gets the same plan, not one a rounding apart.
+        let canonical;
+        let part = if self.cell.planner.surface_sampling == SurfaceSampling::Shape {
+            canonical = softjig_model::sampling::canonical(part);
+            &canonical
+        } else {
+            part
+        };
         let started = std::time::Instant::now();
         let mut profile = Profile::default();
         let mut stages = Stages(started);
@@ -978,8 +989,8 @@ impl Planner {
         let best = if pc.drop_check_trials == 0 {
             order.first().copied()
         } else {
-            let surface =
-                PartSurface::new(part).map_err(|_| PlanError::BadMesh(part.id.clone()))?;
+            let surface = PartSurface::sampled(part, pc.surface_sampling)
+                .map_err(|_| PlanError::BadMesh(part.id.clone()))?;
             let trials = pc.drop_check_trials;
             let needed = pc.drop_check_min_landed.min(trials);
             let grids: Vec<std::sync::OnceLock<Grid>> =

@@ -17,11 +17,21 @@
 use nalgebra::{Matrix3, Point3, Unit, UnitQuaternion, Vector3};
 use softjig_model::jig::{Jig, SurfaceKind};
 use softjig_model::mesh::Mesh;
+use softjig_shared::config::SurfaceSampling;
 use softjig_shared::rng::Rng;
 use std::collections::HashSet;
 
-/// Points on the part's surface, part frame: vertices and samples inside large triangles.
-pub fn surface_samples(mesh: &Mesh, spacing: f64) -> Vec<Point3<f64>> {
+/// Points on the part's surface, part frame, about `spacing` apart (`planner.surface_sampling`):
+/// `Mesh`, its vertices and a grid in each large triangle, one per cell; `Shape`, its corners,
+/// creases and faces, the same for any triangulation of the surface
+/// ([`softjig_model::sampling`]).
+pub fn surface_samples(mesh: &Mesh, spacing: f64, sampling: SurfaceSampling) -> Vec<Point3<f64>> {
+    if sampling == SurfaceSampling::Shape {
+        return softjig_model::sampling::surface_points(mesh, spacing)
+            .into_iter()
+            .map(|s| s.p)
+            .collect();
+    }
     let mut pts: Vec<Point3<f64>> = mesh.vertices.clone();
     for t in 0..mesh.triangles.len() {
         let [a, b, c] = mesh.corners(t);
@@ -32,14 +42,19 @@ pub fn surface_samples(mesh: &Mesh, spacing: f64) -> Vec<Point3<f64>> {
         }
         pts.extend(mesh.triangle_grid(t, m));
     }
-    thin(&pts, spacing)
+    thin(&pts, spacing, sampling)
 }
 
-/// One point per cell of edge `cell`.
-pub fn thin(pts: &[Point3<f64>], cell: f64) -> Vec<Point3<f64>> {
+/// One point per cell of edge `cell` (the first in `pts`' order); `Shape` takes the cells of
+/// [`softjig_model::sampling::cell`], whose faces round coordinates do not fall on.
+pub fn thin(pts: &[Point3<f64>], cell: f64, sampling: SurfaceSampling) -> Vec<Point3<f64>> {
     let mut seen = HashSet::new();
+    let key = |p: &Point3<f64>| match sampling {
+        SurfaceSampling::Mesh => [0, 1, 2].map(|i| (p[i] / cell).floor() as i64),
+        SurfaceSampling::Shape => softjig_model::sampling::cell(p, cell),
+    };
     pts.iter()
-        .filter(|p| seen.insert([0, 1, 2].map(|i| (p[i] / cell).floor() as i64)))
+        .filter(|p| seen.insert(key(p)))
         .copied()
         .collect()
 }
@@ -52,6 +67,7 @@ pub fn orientations(
     spins: usize,
     random: usize,
     seed: u64,
+    sampling: SurfaceSampling,
 ) -> Vec<UnitQuaternion<f64>> {
     let hull = softjig_model::mesh::convex_hull(&mesh.vertices);
     // Hull facets grouped by normal (within 2°), by area.
@@ -71,7 +87,21 @@ pub fn orientations(
             None => faces.push((n, area)),
         }
     }
-    faces.sort_by(|a, b| b.1.total_cmp(&a.1));
+    if sampling == SurfaceSampling::Shape {
+        // Largest first; faces of equal area (to 1 ppm: a cube's six, summed from whatever
+        // triangles the hull has) by their normals, so the choice is the shape's.
+        let largest = faces.iter().map(|f| f.1).fold(0.0, f64::max);
+        let key = |(n, area): &(Vector3<f64>, f64)| {
+            let q = |x: f64, unit: f64| (x / unit).round() as i64;
+            (
+                -q(*area, largest * 1e-6),
+                [q(n.x, 1e-6), q(n.y, 1e-6), q(n.z, 1e-6)],
+            )
+        };
+        faces.sort_by_key(key);
+    } else {
+        faces.sort_by(|a, b| b.1.total_cmp(&a.1));
+    }
     let targets = [-jig.stamp.normals[0], -Vector3::z()];
     let mut out = Vec::new();
     for (n, _) in faces.iter().take(hull_faces) {
@@ -202,10 +232,16 @@ fn run_clear(
 
 impl Seatable {
     /// Samples `mesh` at `spacing` (m).
-    pub fn new(mesh: &Mesh, com: Point3<f64>, spacing: f64, tolerance: f64) -> Self {
-        let fine = surface_samples(mesh, spacing);
-        let coarse = thin(&fine, spacing * 3.0);
-        let dense = surface_samples(mesh, spacing / 4.0);
+    pub fn new(
+        mesh: &Mesh,
+        com: Point3<f64>,
+        spacing: f64,
+        tolerance: f64,
+        sampling: SurfaceSampling,
+    ) -> Self {
+        let fine = surface_samples(mesh, spacing, sampling);
+        let coarse = thin(&fine, spacing * 3.0, sampling);
+        let dense = surface_samples(mesh, spacing / 4.0, sampling);
         Self {
             fine_runs: runs(&fine),
             dense_runs: runs(&dense),
@@ -745,7 +781,7 @@ mod tests {
     fn cube_part(s: f64) -> Seatable {
         let mut m = Mesh::cube(s);
         m.translate(Vector3::new(-s / 2.0, -s / 2.0, -s / 2.0));
-        Seatable::new(&m, Point3::origin(), 1e-3, 0.3e-3)
+        Seatable::new(&m, Point3::origin(), 1e-3, 0.3e-3, SurfaceSampling::Mesh)
     }
 
     /// A jig with a 0.5 mm fillet, a 20 mm cube and the rotation that lays the cube's axes
@@ -826,7 +862,7 @@ mod tests {
         for v in &mut m.vertices {
             *v = Point3::new(v.x * 0.01 - 0.005, v.y * 0.01 - 0.005, v.z * 0.04 - 0.02);
         }
-        let part = Seatable::new(&m, Point3::origin(), 1e-3, 0.3e-3);
+        let part = Seatable::new(&m, Point3::origin(), 1e-3, 0.3e-3, SurfaceSampling::Mesh);
         let start = Vector3::new(-0.12, 0.0, 0.0);
         let upright = seat(&jig, None, &UnitQuaternion::identity(), &part, Some(start));
         assert!((upright.com.z - jig.stamp.height - 0.02).abs() < 0.1e-3);
@@ -888,7 +924,13 @@ mod tests {
         for v in &mut plate.vertices {
             *v = Point3::new(v.x * 0.06 - 0.03, v.y * 0.06 - 0.03, v.z * 0.004 - 0.002);
         }
-        let part = Seatable::new(&plate, Point3::origin(), 2e-3, 0.5e-3);
+        let part = Seatable::new(
+            &plate,
+            Point3::origin(),
+            2e-3,
+            0.5e-3,
+            SurfaceSampling::Mesh,
+        );
         let pts = part.fine.clone();
         let s = seat(&jig, Some(0.005), &UnitQuaternion::identity(), &part, None);
         assert!(s.contacts.iter().any(|c| c.kind == SurfaceKind::Membrane));

@@ -519,6 +519,7 @@ pub fn convex_hull_2d(mut pts: Vec<[f64; 2]>) -> Vec<[f64; 2]> {
 mod tests {
     use super::*;
     use nalgebra::{DMatrix, SVD};
+    use softjig_shared::config::SurfaceSampling;
 
     fn model(contacts: &[([f64; 3], [f64; 3])], com: [f64; 3], mu: f64, rho: f64) -> WrenchModel {
         WrenchModel {
@@ -652,8 +653,8 @@ mod tests {
         let (mut worst, mut checked) = (0.0f64, 0);
         for cfg in &catalog.parts {
             let part = Part::build(cfg, 2.0 * jig.ring_radius).expect("part");
-            let seatable = Seatable::new(&part.mesh, part.com, 2e-3, 0.5e-3);
-            let rotations = seat::orientations(&part.mesh, &jig, 2, 1, 0, 1);
+            let seatable = Seatable::new(&part.mesh, part.com, 2e-3, 0.5e-3, SurfaceSampling::Mesh);
+            let rotations = seat::orientations(&part.mesh, &jig, 2, 1, 0, 1, SurfaceSampling::Mesh);
             for r in &rotations {
                 let s = seat::seat(&jig, None, r, &seatable, None);
                 // Five contacts, one per face (normals 15° apart) before a second from any.

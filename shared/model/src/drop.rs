@@ -38,6 +38,7 @@
 use crate::jig::Grid;
 use crate::part::Part;
 use nalgebra::{Isometry3, Matrix3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
+use softjig_shared::config::SurfaceSampling;
 use softjig_shared::rng::Rng;
 use std::collections::HashMap;
 
@@ -166,66 +167,37 @@ pub struct PartSurface {
 }
 
 impl PartSurface {
-    /// Samples `part`'s surface: area-weighted random points (seeded, so the same part gets the
-    /// same patches), merged per cube of side [`SAMPLE_SPACING_M`]; a patch is the mean of a
-    /// cube's points and carries their share of the area. Independent of how the mesh is
-    /// triangulated (a fan of slivers is covered like one face).
+    /// Samples `part`'s surface as the planner's `mesh` sampling does ([`Self::sampled`]).
     pub fn new(part: &Part) -> Result<Self, String> {
-        let tris: Vec<[Vector3<f64>; 3]> = part
-            .mesh
-            .triangles
-            .iter()
-            .map(|t| t.map(|i| part.mesh.vertices[i as usize].coords))
-            .collect();
-        let areas: Vec<f64> = tris
-            .iter()
-            .map(|[a, b, c]| 0.5 * (b - a).cross(&(c - a)).norm())
-            .collect();
-        let total: f64 = areas.iter().sum();
+        Self::sampled(part, SurfaceSampling::Mesh)
+    }
+
+    /// Samples `part`'s surface.
+    ///
+    /// `Mesh`: area-weighted random points (seeded, so the same part gets the same patches),
+    /// merged per cube of side [`SAMPLE_SPACING_M`]; a patch is the mean of a cube's points and
+    /// carries their share of the area. Statistically independent of the triangulation, but
+    /// the points themselves depend on it.
+    ///
+    /// `Shape`: the points of its faces a third of the spacing apart, scattered in their
+    /// cells ([`crate::sampling::scattered_points`]: about nine per spacing², as irregular as
+    /// random points but the same for any triangulation of the surface), merged per cube of
+    /// three cells. (Points half a spacing apart, in cubes that did not nest their cells, let
+    /// a block held by friction on an incline creep 0.6 mm or slide away.)
+    pub fn sampled(part: &Part, sampling: SurfaceSampling) -> Result<Self, String> {
+        let total: f64 = (0..part.mesh.triangles.len())
+            .map(|t| 0.5 * part.mesh.scaled_normal(t).norm())
+            .sum();
         if !total.is_finite() || total <= 0.0 {
             return Err(format!("part {}: no surface area", part.id));
         }
-        let s = SAMPLE_SPACING_M;
-        let n_raw = ((8.0 * total / (s * s)).ceil() as usize).max(64);
-        let mut cells: HashMap<[i64; 3], (Vector3<f64>, usize)> = HashMap::new();
-        let mut rng = Rng::new(0x5047_4348);
-        let mut cum = Vec::with_capacity(areas.len());
-        let mut acc = 0.0;
-        for a in &areas {
-            acc += a;
-            cum.push(acc);
-        }
-        for _ in 0..n_raw {
-            let pick = rng.uniform() * total;
-            let t = cum.partition_point(|&c| c < pick).min(tris.len() - 1);
-            let [a, b, c] = tris[t];
-            let (mut u, mut v) = (rng.uniform(), rng.uniform());
-            if u + v > 1.0 {
-                (u, v) = (1.0 - u, 1.0 - v);
-            }
-            let p = a + (b - a) * u + (c - a) * v;
-            let key = [0, 1, 2].map(|i| (p[i] / s).floor() as i64);
-            let e = cells.entry(key).or_insert((Vector3::zeros(), 0));
-            e.0 += p;
-            e.1 += 1;
-        }
-        let per_point = total / n_raw as f64;
-        let mut keys: Vec<_> = cells.keys().copied().collect();
-        keys.sort_unstable(); // a stable order: same part, same simulation
-        let patches: Vec<Patch> = keys
-            .iter()
-            .map(|k| {
-                let (sum, n) = cells[k];
-                Patch {
-                    p: sum / n as f64 - part.com.coords,
-                    area: per_point * n as f64,
-                }
-            })
-            .collect();
+        let mut patches = match sampling {
+            SurfaceSampling::Mesh => random_patches(part, total),
+            SurfaceSampling::Shape => shape_patches(part, total)?,
+        };
         let radius = patches.iter().map(|q| q.p.norm()).fold(0.0, f64::max);
-        let mut patches = patches;
         let mut clusters = Vec::new();
-        split(&mut patches, 0, &mut clusters);
+        split(&mut patches, 0, &mut clusters, sampling);
         Ok(Self {
             patches,
             clusters,
@@ -244,9 +216,93 @@ impl PartSurface {
     }
 }
 
+/// The `mesh` sampling's patches ([`PartSurface::sampled`]); `total` is the surface's area.
+fn random_patches(part: &Part, total: f64) -> Vec<Patch> {
+    let tris: Vec<[Vector3<f64>; 3]> = part
+        .mesh
+        .triangles
+        .iter()
+        .map(|t| t.map(|i| part.mesh.vertices[i as usize].coords))
+        .collect();
+    let areas: Vec<f64> = tris
+        .iter()
+        .map(|[a, b, c]| 0.5 * (b - a).cross(&(c - a)).norm())
+        .collect();
+    let s = SAMPLE_SPACING_M;
+    let n_raw = ((8.0 * total / (s * s)).ceil() as usize).max(64);
+    let mut cells: HashMap<[i64; 3], (Vector3<f64>, usize)> = HashMap::new();
+    let mut rng = Rng::new(0x5047_4348);
+    let mut cum = Vec::with_capacity(areas.len());
+    let mut acc = 0.0;
+    for a in &areas {
+        acc += a;
+        cum.push(acc);
+    }
+    for _ in 0..n_raw {
+        let pick = rng.uniform() * total;
+        let t = cum.partition_point(|&c| c < pick).min(tris.len() - 1);
+        let [a, b, c] = tris[t];
+        let (mut u, mut v) = (rng.uniform(), rng.uniform());
+        if u + v > 1.0 {
+            (u, v) = (1.0 - u, 1.0 - v);
+        }
+        let p = a + (b - a) * u + (c - a) * v;
+        let key = [0, 1, 2].map(|i| (p[i] / s).floor() as i64);
+        let e = cells.entry(key).or_insert((Vector3::zeros(), 0));
+        e.0 += p;
+        e.1 += 1;
+    }
+    let per_point = total / n_raw as f64;
+    let mut keys: Vec<_> = cells.keys().copied().collect();
+    keys.sort_unstable(); // a stable order: same part, same simulation
+    let patches: Vec<Patch> = keys
+        .iter()
+        .map(|k| {
+            let (sum, n) = cells[k];
+            Patch {
+                p: sum / n as f64 - part.com.coords,
+                area: per_point * n as f64,
+            }
+        })
+        .collect();
+    patches
+}
+
+/// The `shape` sampling's patches ([`PartSurface::sampled`]).
+fn shape_patches(part: &Part, total: f64) -> Result<Vec<Patch>, String> {
+    let cell = SAMPLE_SPACING_M / 3.0;
+    let mut points = crate::sampling::scattered_points(&part.mesh, cell, 0x5047_4348);
+    points.retain(|q| q.normal.is_some());
+    if points.is_empty() {
+        return Err(format!("part {}: no face to sample", part.id));
+    }
+    let mut cubes: HashMap<[i64; 3], (Vector3<f64>, usize)> = HashMap::new();
+    for q in &points {
+        let key = crate::sampling::cell(&q.p, cell).map(|k| k.div_euclid(3));
+        let e = cubes.entry(key).or_insert((Vector3::zeros(), 0));
+        e.0 += q.p.coords;
+        e.1 += 1;
+    }
+    let per_point = total / points.len() as f64;
+    let mut keys: Vec<_> = cubes.keys().copied().collect();
+    keys.sort_unstable();
+    // Rounded as the points are ([`crate::sampling::round_nm`]): a drop is chaotic.
+    use crate::sampling::{round_nm, round_sig9};
+    Ok(keys
+        .iter()
+        .map(|k| {
+            let (sum, n) = cubes[k];
+            Patch {
+                p: (sum / n as f64 - part.com.coords).map(round_nm),
+                area: round_sig9(per_point * n as f64),
+            }
+        })
+        .collect())
+}
+
 /// Orders `patches` (the run from `offset` of the whole) into clusters of at most [`CLUSTER`]
 /// by halving the run at the median of its box's longest side, and records them.
-fn split(patches: &mut [Patch], offset: usize, out: &mut Vec<Cluster>) {
+fn split(patches: &mut [Patch], offset: usize, out: &mut Vec<Cluster>, sampling: SurfaceSampling) {
     let (mut lo, mut hi) = (
         Vector3::repeat(f64::INFINITY),
         Vector3::repeat(f64::NEG_INFINITY),
@@ -271,10 +327,22 @@ fn split(patches: &mut [Patch], offset: usize, out: &mut Vec<Cluster>) {
     }
     let axis = (hi - lo).imax();
     let mid = patches.len() / 2;
-    patches.select_nth_unstable_by(mid, |a, b| a.p[axis].total_cmp(&b.p[axis]));
+    match sampling {
+        SurfaceSampling::Mesh => {
+            patches.select_nth_unstable_by(mid, |a, b| a.p[axis].total_cmp(&b.p[axis]))
+        }
+        // Ordered along the axis, then the others, each to 1 nm: rounding (a surface
+        // triangulated otherwise) does not reorder the patches.
+        SurfaceSampling::Shape => {
+            let key = |q: &Patch| {
+                [axis, (axis + 1) % 3, (axis + 2) % 3].map(|i| (q.p[i] * 1e9).round() as i64)
+            };
+            patches.select_nth_unstable_by_key(mid, key)
+        }
+    };
     let (a, b) = patches.split_at_mut(mid);
-    split(a, offset, out);
-    split(b, offset + mid, out);
+    split(a, offset, out, sampling);
+    split(b, offset + mid, out, sampling);
 }
 
 /// The highest node of a height field's tiles of `TILE` × `TILE` cells: a bound of the
@@ -635,6 +703,23 @@ mod tests {
             com: Point3::origin(),
             inertia,
             warnings: vec![],
+        }
+    }
+
+    #[test]
+    fn the_patches_are_the_surface_s_not_the_triangles() {
+        let part = box_part(0.03, 0.02, 0.01, 0.05);
+        let mut split = part.clone();
+        split.mesh = crate::sampling::subdivide(&crate::sampling::subdivide(&part.mesh));
+        let (a, b) = (
+            PartSurface::sampled(&part, SurfaceSampling::Shape).expect("patches"),
+            PartSurface::sampled(&split, SurfaceSampling::Shape).expect("patches"),
+        );
+        assert_eq!(a.len(), b.len());
+        let area: f64 = a.patches.iter().map(|q| q.area).sum();
+        assert!((area - 2.0 * (0.03 * 0.02 + 0.03 * 0.01 + 0.02 * 0.01)).abs() < 1e-12);
+        for (x, y) in a.patches.iter().zip(&b.patches) {
+            assert!((x.p - y.p).norm() < 1e-9 && (x.area - y.area).abs() < 1e-12);
         }
     }
 

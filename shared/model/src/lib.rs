@@ -8,6 +8,8 @@
 //!   the one conversion to parry3d's collision shapes.
 //! * [`part`]: a part of the catalog built as a closed mesh (the ten parametric models of the
 //!   paper's Table I, or a user mesh) with its mass, COM and inertia.
+//! * [`sampling`]: points on a part's surface defined by its shape, not its triangulation
+//!   (what the planner seats and grips on, and the drop model's patches).
 //! * [`jig`]: the membrane's dome, the filleted triangular-pyramid stamp, the cavity it leaves,
 //!   C_f, and the height fields ([`jig::Grid`]) the jammed surface is tabulated on.
 //! * [`drop`](mod@drop): a rigid part falling onto the compliant jammed membrane and settling;
@@ -19,3 +21,4 @@ pub mod drop;
 pub mod jig;
 pub mod mesh;
 pub mod part;
+pub mod sampling;

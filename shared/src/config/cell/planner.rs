@@ -16,6 +16,11 @@ pub struct PlannerConfig {
     pub contact_tolerance_mm: f64,
     /// Spacing of the points sampled on the part's surface for seating, mm.
     pub surface_spacing_mm: f64,
+    /// Where the surface points come from: `mesh` (the triangles' corners and a grid in each:
+    /// the same part meshed otherwise plans otherwise) or `shape` (corners, creases and faces
+    /// of the surface, whatever its triangulation; the seats, the grasps and the drop check's
+    /// patches alike). `mesh` is the default the campaign's figures are for.
+    pub surface_sampling: SurfaceSampling,
     /// Grid spacing of the jig's surface model, mm.
     pub grid_mm: f64,
     /// Orientation candidates: the largest convex-hull faces used ...
@@ -63,6 +68,17 @@ pub struct PlannerConfig {
     pub seed: u64,
 }
 
+/// Where the planner's surface points come from (`planner.surface_sampling`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SurfaceSampling {
+    /// From the triangles: every vertex, a grid in each large triangle, one per cell.
+    #[default]
+    Mesh,
+    /// From the shape: the same points for any triangulation of the same surface.
+    Shape,
+}
+
 impl Default for PlannerConfig {
     fn default() -> Self {
         Self {
@@ -70,6 +86,7 @@ impl Default for PlannerConfig {
             torque_scale_mm: 0.0,
             contact_tolerance_mm: 0.5,
             surface_spacing_mm: 2.0,
+            surface_sampling: SurfaceSampling::Mesh,
             grid_mm: 1.0,
             hull_faces: 6,
             spins: 4,
