@@ -299,6 +299,136 @@ fn topology_errors_are_named() {
     assert_eq!(err.field(), "instance", "{err}");
 }
 
+/// A topology over two hosts: each process names its host, `after` stays on a host, and a
+/// topic whose ends run on different hosts must be in `[link] topics`, which may not list the
+/// setpoint stream.
+#[test]
+fn a_topology_over_two_hosts_links_what_crosses_and_nothing_it_may_not() {
+    let dir = TempDir::new("topo-hosts");
+    let base = "name = \"t\"\ninstance = \"t\"\ncell_config = \"c.toml\"\nparts_dir = \"p\"\n";
+    let process =
+        |name: &str, host: &str| format!("[[process]]\nname = \"{name}\"\nhost = \"{host}\"\n");
+    let cell: String = ["trajgen", "vacuum", "supervisor", "robot"]
+        .iter()
+        .map(|n| process(n, "cell-pc"))
+        .collect();
+    let work: String = ["planner", "grader"]
+        .iter()
+        .map(|n| process(n, "workstation"))
+        .collect();
+    let crossing = [
+        "softjig/heartbeat",
+        "softjig/status/request",
+        "softjig/status/report",
+        "softjig/plan/request",
+        "softjig/plan",
+        "softjig/grade/request",
+        "softjig/grade/cavity",
+        "softjig/grade/placement",
+        "softjig/grade/sighting",
+    ];
+    let link = |topics: &[&str]| format!("[link]\ntopics = {topics:?}\n");
+    let load =
+        |name: &str, text: String| Topology::load(&dir.write(name, &format!("{base}{text}")));
+    let good = load("good.toml", format!("{}{cell}{work}", link(&crossing))).expect("two hosts");
+    assert_eq!(good.hosts(), ["cell-pc", "workstation"]);
+    let b = good.on_host("workstation").unwrap();
+    let names: Vec<&str> = b.processes.iter().map(|p| p.name.as_str()).collect();
+    assert_eq!(names, ["planner", "grader"]);
+    let err = good.on_host("lab").unwrap_err();
+    assert!(err.contains("its hosts: cell-pc, workstation"), "{err}");
+    for (name, text, field, says) in [
+        (
+            "unlinked.toml",
+            format!("{cell}{work}"),
+            "link.topics",
+            "softjig/heartbeat goes from planner on host \"workstation\" to supervisor on host \"cell-pc\": list it in [link] topics",
+        ),
+        (
+            "one-missing.toml",
+            format!("{}{cell}{work}", link(&crossing[..8])),
+            "link.topics",
+            "softjig/grade/sighting goes from grader",
+        ),
+        (
+            "setpoints.toml",
+            format!(
+                "{}{cell}{work}",
+                link(&[&crossing[..], &["softjig/robot/setpoint"]].concat())
+            ),
+            "link.topics[9]",
+            "may not cross hosts: the 1 kHz setpoint stream",
+        ),
+        (
+            "split-loop.toml",
+            format!(
+                "{}{}{}{}",
+                link(
+                    &[
+                        &crossing[..],
+                        &[
+                            "softjig/motion/command",
+                            "softjig/motion/status",
+                            "softjig/robot/state",
+                            "softjig/safety/estop"
+                        ]
+                    ]
+                    .concat()
+                ),
+                process("trajgen", "workstation"),
+                ["vacuum", "supervisor", "robot"]
+                    .iter()
+                    .map(|n| process(n, "cell-pc"))
+                    .collect::<String>(),
+                work
+            ),
+            "link.topics",
+            "softjig/robot/setpoint goes from trajgen on host \"workstation\" to robot on host \"cell-pc\", and may not cross hosts",
+        ),
+        (
+            "no-such-topic.toml",
+            format!(
+                "{}{cell}{work}",
+                link(&[&crossing[..], &["softjig/plans"]].concat())
+            ),
+            "link.topics[9]",
+            "is not a topic of the table",
+        ),
+        (
+            "hostless.toml",
+            format!("{}{cell}[[process]]\nname = \"planner\"\n", link(&crossing)),
+            "process[4].host",
+            "planner names no host while trajgen runs on \"cell-pc\"",
+        ),
+        (
+            "after.toml",
+            format!(
+                "{}{cell}{}",
+                link(&crossing),
+                "[[process]]\nname = \"planner\"\nhost = \"workstation\"\nafter = [\"supervisor\"]\n"
+            ),
+            "process[4].after[0]",
+            "a host's launcher waits only for its own host's processes",
+        ),
+        (
+            "bad-host.toml",
+            process("planner", "Work Station"),
+            "process[0].host",
+            "a-z, 0-9",
+        ),
+        (
+            "lonely-link.toml",
+            format!("{}{}", link(&crossing), process("planner", "a")),
+            "link",
+            "a [link] joins hosts",
+        ),
+    ] {
+        let err = load(name, text).expect_err(name);
+        assert_eq!(err.field(), field, "{name}: {err}");
+        assert!(err.to_string().contains(says), "{name}: {err}");
+    }
+}
+
 /// Run from outside the repository, a binary's default topology is not there: the error says
 /// where it looked and which flag or variable names it; the variable does.
 #[test]
@@ -467,6 +597,10 @@ fn xtask_exits_2_on_bad_input_before_building_anything() {
             "planner.lambda",
         ),
         (vec!["sim", "--no-such-flag"], "--no-such-flag"),
+        (
+            vec!["cell", "--no-build", "--host", "lab"],
+            "names no hosts: every process runs on this one",
+        ),
     ] {
         let out = xtask(&args);
         let err = String::from_utf8_lossy(&out.stderr);

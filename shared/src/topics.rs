@@ -66,6 +66,9 @@ pub struct TopicInfo {
     pub consumers: &'static [ServiceId],
     /// QoS.
     pub qos: Qos,
+    /// `None`: the topic may cross to another host, when a topology's `[link]` lists it;
+    /// `Some(why)`: it must stay on one host (a topology that splits its ends is refused).
+    pub local_only: Option<&'static str>,
 }
 
 /// A topic of the cell: implemented only by the marker types of [`TOPICS`].
@@ -85,7 +88,7 @@ macro_rules! topics {
             from [$($producer:ident),*] to [$($consumer:ident),*],
             history $history:literal, buffer $buffer:literal,
             publishers $pubs:literal, subscribers $subs:literal, $overflow:ident
-            $(, slice $slice:expr)?;
+            $(, slice $slice:expr)? $(, local $why:literal)?;
     )*) => {
         $(
             $(#[doc = $doc])*
@@ -111,6 +114,7 @@ macro_rules! topics {
                         overflow: Overflow::$overflow,
                         max_slice_len: 0 $(+ $slice)?,
                     },
+                    local_only: local_only(&[$($why)?]),
                 };
             }
         )*
@@ -124,6 +128,14 @@ macro_rules! topics {
             $( visit_one!(v, $marker $(, $slice)?); )*
         }
     };
+}
+
+/// The macro's optional `local "why"`, as [`TopicInfo::local_only`].
+const fn local_only(why: &[&'static str]) -> Option<&'static str> {
+    match why {
+        [w] => Some(w),
+        _ => None,
+    }
 }
 
 macro_rules! visit_one {
@@ -174,7 +186,8 @@ topics! {
     /// The 1 kHz TCP setpoint stream for the robot.
     RobotSetpoints: "softjig/robot/setpoint" => RobotSetpoint, header (),
         from [Trajgen] to [Robot],
-        history 0, buffer 16, publishers 2, subscribers 4, DropOldest;
+        history 0, buffer 16, publishers 2, subscribers 4, DropOldest,
+        local "the 1 kHz setpoint stream: a network's jitter would be the arm's";
     /// The robot's measured TCP and gripper state, from the arm's controller (the twin's in sim).
     RobotStates: "softjig/robot/state" => RobotState, header (),
         from [Robot] to [Trajgen, Supervisor],
@@ -226,8 +239,8 @@ fn names(list: &[ServiceId]) -> String {
 /// The table as Markdown, as embedded in ARCHITECTURE.md.
 pub fn markdown_table() -> String {
     let mut out = String::from(
-        "| topic (iceoryx2 service) | payload | header | producers | consumers | history | buffer | max pub/sub | overflow |\n\
-         |---|---|---|---|---|---|---|---|---|\n",
+        "| topic (iceoryx2 service) | payload | header | producers | consumers | history | buffer | max pub/sub | overflow | crosses hosts |\n\
+         |---|---|---|---|---|---|---|---|---|---|\n",
     );
     for t in TOPICS {
         let q = &t.qos;
@@ -237,7 +250,7 @@ pub fn markdown_table() -> String {
             format!("`{}`", t.payload)
         };
         out.push_str(&format!(
-            "| `{}` | {} | `{}` | {} | {} | {} | {} | {}/{} | {:?} |\n",
+            "| `{}` | {} | `{}` | {} | {} | {} | {} | {}/{} | {:?} | {} |\n",
             t.name,
             payload,
             t.header,
@@ -248,6 +261,8 @@ pub fn markdown_table() -> String {
             q.max_publishers,
             q.max_subscribers,
             q.overflow,
+            t.local_only
+                .map_or("when linked".to_owned(), |why| format!("no: {why}")),
         ));
     }
     out
@@ -275,6 +290,13 @@ mod tests {
             assert!(t.qos.buffer > 0 && t.qos.max_publishers >= t.producers.len().min(2));
             assert!(t.name.starts_with("softjig/"));
         }
+    }
+
+    #[test]
+    fn only_the_setpoint_stream_must_stay_on_one_host() {
+        let local: Vec<_> = TOPICS.iter().filter(|t| t.local_only.is_some()).collect();
+        assert_eq!(local.len(), 1);
+        assert_eq!(local[0].name, RobotSetpoints::INFO.name);
     }
 
     #[test]

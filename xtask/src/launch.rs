@@ -327,6 +327,14 @@ pub fn with_recorder(
             topology.name
         ));
     }
+    let hosts = topology.hosts();
+    if hosts.len() > 1 {
+        return Err(format!(
+            "--bag: topology {} runs on hosts {}; a bag records one host: add --host",
+            topology.name,
+            hosts.join(", ")
+        ));
+    }
     let mut t = topology.clone();
     for p in &mut t.processes {
         p.after.push("recorder".into());
@@ -354,6 +362,7 @@ pub fn with_recorder(
             ends_run: false,
             restart: Default::default(),
             realtime: Default::default(),
+            host: hosts.first().map(|h| h.to_string()),
         },
     );
     Ok(t)
@@ -393,7 +402,9 @@ pub fn replay_topology(
         p.after.retain(|a| only.contains(a));
         p.ends_run = false;
     }
+    let host = t.processes.first().and_then(|p| p.host.clone());
     t.processes.push(ProcessConfig {
+        host,
         name: "recorder".into(),
         args: play_args,
         env: Default::default(),

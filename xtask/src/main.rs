@@ -295,6 +295,10 @@ struct RunArgs {
     /// Override the topology's iceoryx2 instance (1 to 24 of a-z, 0-9, '_').
     #[arg(long, value_name = "NAME")]
     instance: Option<String>,
+    /// Start only the processes of this host (a topology over several hosts names each
+    /// process's `host`).
+    #[arg(long, value_name = "NAME")]
+    host: Option<String>,
     /// Build and run the release binaries.
     #[arg(long)]
     release: bool,
@@ -800,6 +804,19 @@ fn run_topology(default: &str, args: RunArgs) -> Result<(), Failure> {
     // Every config is checked before any process starts: a bad file stops the launch here.
     let (topology, _, catalog) = launch::preflight(&file, None).map_err(Failure::Input)?;
     catalog.select(&args.parts).map_err(Failure::Input)?;
+    let topology = match &args.host {
+        Some(host) => topology.on_host(host).map_err(Failure::Input)?,
+        None if topology.hosts().len() > 1 => {
+            return Err(Failure::Input(format!(
+                "topology {} ({}) runs on hosts {}: start each host's processes there with \
+                 --host NAME",
+                topology.name,
+                file.display(),
+                topology.hosts().join(", ")
+            )));
+        }
+        None => topology,
+    };
     if args.cycles == 0 {
         return Err(Failure::Input("--cycles 0: at least one cycle".into()));
     }

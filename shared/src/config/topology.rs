@@ -92,6 +92,21 @@ pub struct ProcessConfig {
     /// Real-time settings (default: none).
     #[serde(default)]
     pub realtime: RealtimeConfig,
+    /// The host it runs on (1 to 32 of a-z, 0-9, '_', '-'); none: the one host of a
+    /// single-host topology. In a topology over several hosts every process names its host,
+    /// and `cargo xtask cell --host NAME` starts that host's processes.
+    #[serde(default)]
+    pub host: Option<String>,
+}
+
+/// `[link]`: what crosses between the hosts of a topology over several.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LinkConfig {
+    /// The topics (their iceoryx2 service names, `softjig/plan`) that cross between hosts; an
+    /// allow-list: a topic whose producer and consumer run on different hosts must be in it,
+    /// and one the topic table keeps on one host may not.
+    pub topics: Vec<String>,
 }
 
 fn yes() -> bool {
@@ -123,6 +138,9 @@ pub struct Topology {
     /// be a field of the cell config and is validated with it.
     #[serde(default)]
     pub cell_overrides: toml::Table,
+    /// What crosses between hosts (a topology over several hosts only).
+    #[serde(default)]
+    pub link: Option<LinkConfig>,
     /// The processes, in start order.
     #[serde(rename = "process")]
     pub processes: Vec<ProcessConfig>,
@@ -257,6 +275,42 @@ impl Topology {
         self.processes.iter_mut().find(|p| p.name == name)
     }
 
+    /// The hosts its processes name, in order of first appearance (empty: one host).
+    pub fn hosts(&self) -> Vec<&str> {
+        let mut hosts: Vec<&str> = Vec::new();
+        for h in self.processes.iter().filter_map(|p| p.host.as_deref()) {
+            if !hosts.contains(&h) {
+                hosts.push(h);
+            }
+        }
+        hosts
+    }
+
+    /// This topology's processes on `host` only (`cargo xtask cell --host`); an error lists
+    /// the hosts when it names none of them.
+    pub fn on_host(&self, host: &str) -> Result<Topology, String> {
+        let hosts = self.hosts();
+        if !hosts.contains(&host) {
+            return Err(if hosts.is_empty() {
+                format!(
+                    "--host {host}: topology {} ({}) names no hosts: every process runs on this one",
+                    self.name,
+                    self.file.display()
+                )
+            } else {
+                format!(
+                    "--host {host}: topology {} ({}) has no process on it; its hosts: {}",
+                    self.name,
+                    self.file.display(),
+                    hosts.join(", ")
+                )
+            });
+        }
+        let mut t = self.clone();
+        t.processes.retain(|p| p.host.as_deref() == Some(host));
+        Ok(t)
+    }
+
     /// The services of this topology.
     pub fn services(&self) -> Vec<ServiceId> {
         self.processes
@@ -381,6 +435,128 @@ impl Topology {
             ends_run,
             "at most one process may have ends_run = true",
         )?;
+        self.validate_hosts(&c)
+    }
+
+    /// Hosts and the link: every process names its host or none does; `after` stays on a
+    /// host (a launcher waits for its own host's processes); the link's topics exist and may
+    /// cross; every topic whose ends run on different hosts is in the link.
+    fn validate_hosts(&self, c: &Check) -> Result<(), ConfigError> {
+        let hosts = self.hosts();
+        let named = self.processes.iter().find(|p| p.host.is_some());
+        for (i, p) in self.processes.iter().enumerate() {
+            let field = format!("process[{i}].host");
+            match (&p.host, named) {
+                (Some(h), _) => c.that(
+                    (1..=32).contains(&h.len())
+                        && h.chars().all(|ch| {
+                            ch.is_ascii_lowercase() || ch.is_ascii_digit() || ch == '_' || ch == '-'
+                        }),
+                    &field,
+                    format!("{h:?}"),
+                    "must be 1 to 32 characters of a-z, 0-9, '_' and '-'",
+                )?,
+                (None, Some(q)) => c.that(
+                    false,
+                    &field,
+                    "none",
+                    &format!(
+                        "{} names no host while {} runs on {:?}: in a topology over several \
+                         hosts every process names its host",
+                        p.name,
+                        q.name,
+                        q.host.as_deref().unwrap_or_default()
+                    ),
+                )?,
+                (None, None) => {}
+            }
+            for (k, dep) in p.after.iter().enumerate() {
+                let on = self.process(dep).and_then(|d| d.host.as_deref());
+                c.that(
+                    on == p.host.as_deref(),
+                    &format!("process[{i}].after[{k}]"),
+                    format!("{dep:?}"),
+                    &format!(
+                        "runs on host {:?}, {} on {:?}: a host's launcher waits only for its \
+                         own host's processes",
+                        on.unwrap_or_default(),
+                        p.name,
+                        p.host.as_deref().unwrap_or_default()
+                    ),
+                )?;
+            }
+        }
+        let listed: &[String] = self.link.as_ref().map_or(&[], |l| &l.topics);
+        if self.link.is_some() {
+            c.that(
+                hosts.len() >= 2,
+                "link",
+                format!("{listed:?}"),
+                "a [link] joins hosts: name each process's host, on two or more",
+            )?;
+        }
+        for (k, name) in listed.iter().enumerate() {
+            let field = format!("link.topics[{k}]");
+            let topic = crate::topics::TOPICS.iter().find(|t| t.name == name);
+            c.that(
+                topic.is_some(),
+                &field,
+                format!("{name:?}"),
+                "is not a topic of the table (cargo xtask topics lists them)",
+            )?;
+            if let Some(why) = topic.and_then(|t| t.local_only) {
+                c.that(
+                    false,
+                    &field,
+                    format!("{name:?}"),
+                    &format!("may not cross hosts: {why}"),
+                )?;
+            }
+            c.that(
+                !listed[..k].contains(name),
+                &field,
+                format!("{name:?}"),
+                "is listed twice",
+            )?;
+        }
+        if hosts.len() < 2 {
+            return Ok(());
+        }
+        let host_of = |id: &ServiceId| {
+            self.processes
+                .iter()
+                .find(|p| ServiceId::from_name(&p.name).as_ref() == Some(id))
+                .and_then(|p| p.host.as_deref())
+        };
+        for t in crate::topics::TOPICS {
+            for from in t.producers {
+                for to in t.consumers {
+                    let (Some(a), Some(b)) = (host_of(from), host_of(to)) else {
+                        continue; // not in this topology (or the launcher, on every host)
+                    };
+                    if a == b || listed.iter().any(|n| n == t.name) {
+                        continue;
+                    }
+                    let reason = match t.local_only {
+                        Some(why) => format!(
+                            "{} goes from {} on host {a:?} to {} on host {b:?}, and may not \
+                             cross hosts: {why}; run them on one host",
+                            t.name,
+                            from.name(),
+                            to.name()
+                        ),
+                        None => format!(
+                            "{} goes from {} on host {a:?} to {} on host {b:?}: list it in \
+                             [link] topics",
+                            t.name,
+                            from.name(),
+                            to.name()
+                        ),
+                    };
+                    c.that(false, "link.topics", format!("{listed:?}"), &reason)?;
+                }
+            }
+        }
         Ok(())
     }
 }
