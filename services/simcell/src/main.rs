@@ -92,6 +92,24 @@ enum Command {
         #[arg(long, value_name = "DEG1,DEG2,…", requires = "pick_sigma_mm")]
         pick_sigma_deg: Option<String>,
     },
+    /// The poses parts come to rest in on a flat table, and how often: each part dropped from
+    /// uniformly random orientations (the twin's drop model), its rests grouped by the
+    /// part-frame direction that points down.
+    RestingPoses {
+        /// `all` (the catalog) or a comma-separated list of catalog ids, part TOML files and
+        /// meshes as `mesh:FILE@MASSg` (millimetres).
+        #[arg(long, default_value = "all")]
+        parts: String,
+        /// Drops per part (1 to 10000).
+        #[arg(long, default_value_t = 100)]
+        drops: usize,
+        /// Seed of the orientations.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Print JSON (one object per part) instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 fn main() -> ExitCode {
@@ -99,6 +117,18 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     if cli.command.is_some() {
         service::quiet_broken_pipe();
+    }
+    if let Some(Command::RestingPoses {
+        parts,
+        drops,
+        seed,
+        json,
+    }) = &cli.command
+    {
+        return match resting_poses(&cli.common, parts, *drops, *seed, *json) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => service::fail(&format!("simcell resting-poses: {e}"), *json, 2),
+        };
     }
     let Some(Command::Campaign {
         plans,
@@ -157,6 +187,66 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => service::fail(&format!("simcell campaign: {e}"), false, 2),
     }
+}
+
+/// `simcell resting-poses`: a table (or JSON) of each part's resting poses on a flat table.
+fn resting_poses(
+    common: &CommonArgs,
+    parts: &str,
+    drops: usize,
+    seed: u64,
+    json: bool,
+) -> Result<(), String> {
+    if !(1..=10_000).contains(&drops) {
+        return Err(format!("--drops {drops}: must be 1 to 10000"));
+    }
+    let (topology, cell) = common.load_configs().map_err(|e| e.to_string())?;
+    let catalog = softjig_shared::config::PartCatalog::load_dir(&topology.parts_dir_path())
+        .map_err(|e| e.to_string())?;
+    let params = softjig_model::drop::DropParams::from_config(&cell, WhatIf::None);
+    let ring = 2.0 * cell.jig.ring_radius_mm * 1e-3;
+    for (_, cfg) in catalog.select_specs(parts)? {
+        let part = softjig_model::part::Part::build(&cfg, ring).map_err(|e| e.to_string())?;
+        let mut rng = softjig_shared::rng::Rng::new(seed);
+        let found = softjig_model::resting::resting_poses(&part, &params, drops, &mut rng)?;
+        if json {
+            let poses: Vec<_> = found
+                .poses
+                .iter()
+                .map(|p| {
+                    serde_json::json!({
+                        "down_part": [p.down.x, p.down.y, p.down.z],
+                        "drops": p.drops,
+                        "fraction": p.fraction,
+                        "com_height_mm": p.com_height_m * 1e3,
+                    })
+                })
+                .collect();
+            let out = serde_json::json!({
+                "part": part.id, "drops": drops, "seed": seed,
+                "unsettled": found.unsettled, "poses": poses,
+            });
+            println!("{out}");
+        } else {
+            println!(
+                "part {} ({}): {drops} drops, {} unsettled",
+                part.id, part.name, found.unsettled
+            );
+            println!("  share   drops   COM height   down (part frame)");
+            for p in &found.poses {
+                println!(
+                    "  {:>4.0} %  {:>5}   {:>7.2} mm   ({:+.3}, {:+.3}, {:+.3})",
+                    p.fraction * 100.0,
+                    p.drops,
+                    p.com_height_m * 1e3,
+                    p.down.x,
+                    p.down.y,
+                    p.down.z
+                );
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Where the campaign's plans come from.

@@ -8,6 +8,7 @@
 //!   the one conversion to parry3d's collision shapes.
 //! * [`part`]: a part of the catalog built as a closed mesh (the ten parametric models of the
 //!   paper's Table I, or a user mesh) with its mass, COM and inertia.
+//! * [`resting`]: the poses a part comes to rest in on a flat table, and how often.
 //! * [`sampling`]: points on a part's surface defined by its shape, not its triangulation
 //!   (what the planner seats and grips on, and the drop model's patches).
 //! * [`jig`]: the membrane's dome, the filleted triangular-pyramid stamp, the cavity it leaves,
@@ -21,4 +22,5 @@ pub mod drop;
 pub mod jig;
 pub mod mesh;
 pub mod part;
+pub mod resting;
 pub mod sampling;

@@ -1,0 +1,162 @@
+//! The poses a part comes to rest in on a flat table, and how often: what a tray or a conveyor
+//! presents to the arm when the part arrives in no particular orientation (the paper's
+//! "randomly oriented target part").
+//!
+//! Found by dropping, not by geometry alone: the part is released in uniformly random
+//! orientations 2 mm above a flat table (its lowest point) and dropped with the twin's drop
+//! model ([`crate::drop`]); the poses it settles in are grouped by the part-frame direction that
+//! points down (within [`GROUP_RAD`]), so a pose is "which way down", whatever its yaw and
+//! position. The quasi-static answer (the hull faces whose COM projection lies inside them,
+//! weighted by the solid angle that rolls onto each) gives the same poses; the drops also give
+//! how often a real release reaches each, bounce and roll included. **Limits**: the table is
+//! the membrane's contact law (a soft pad, not a hard plate), the drop is short, and a part
+//! that ends unsettled after the drop's 4 s is counted apart.
+
+use crate::drop::{DropParams, PartSurface, drop_part};
+use crate::jig::Grid;
+use crate::part::Part;
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use softjig_shared::rng::Rng;
+
+/// Two rests whose down directions (part frame) are within this are one pose, rad (10°).
+pub const GROUP_RAD: f64 = 0.175;
+
+/// One resting pose of a part on a flat table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RestingPose {
+    /// The part-frame direction that points down in it (unit).
+    pub down: Vector3<f64>,
+    /// The drops that ended in it.
+    pub drops: usize,
+    /// Its share of the settled drops.
+    pub fraction: f64,
+    /// The COM's height above the table, m (lower is more stable).
+    pub com_height_m: f64,
+    /// One drop's rest in it (part frame → table frame, the table at z = 0).
+    pub example: Isometry3<f64>,
+}
+
+/// What [`resting_poses`] found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RestingPoses {
+    /// The poses, most frequent first.
+    pub poses: Vec<RestingPose>,
+    /// Drops that had not settled when the drop model stopped.
+    pub unsettled: usize,
+}
+
+/// Drops `part` `drops` times onto a flat table, each from a uniformly random orientation drawn
+/// from `rng` with its lowest point 2 mm up, and groups where it rests.
+pub fn resting_poses(
+    part: &Part,
+    params: &DropParams,
+    drops: usize,
+    rng: &mut Rng,
+) -> Result<RestingPoses, String> {
+    let surface = PartSurface::new(part)?;
+    let reach = part.radius_about_com() * 4.0 + 0.02;
+    let table = Grid::tabulate(reach, 0.002, |_, _| 0.0);
+    let mut poses: Vec<RestingPose> = Vec::new();
+    let mut unsettled = 0;
+    for _ in 0..drops {
+        let q = Quaternion::new(rng.normal(), rng.normal(), rng.normal(), rng.normal());
+        let r = UnitQuaternion::from_quaternion(q);
+        let lowest = part
+            .mesh
+            .vertices
+            .iter()
+            .map(|v| (r * v).z)
+            .fold(f64::INFINITY, f64::min);
+        let release = Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.002 - lowest), r);
+        let rest = drop_part(&table, part, &surface, &release, params, rng)?;
+        if !rest.settled {
+            unsettled += 1;
+            continue;
+        }
+        let down = rest.pose.rotation.inverse() * -Vector3::z();
+        let com_height = (rest.pose * part.com).z;
+        match poses.iter_mut().find(|p| p.down.angle(&down) < GROUP_RAD) {
+            Some(p) => {
+                // The running mean of the group's directions and heights.
+                let n = p.drops as f64;
+                p.down = (p.down * n + down).normalize();
+                p.com_height_m = (p.com_height_m * n + com_height) / (n + 1.0);
+                p.drops += 1;
+            }
+            None => poses.push(RestingPose {
+                down,
+                drops: 1,
+                fraction: 0.0,
+                com_height_m: com_height,
+                example: rest.pose,
+            }),
+        }
+    }
+    let settled: usize = poses.iter().map(|p| p.drops).sum();
+    for p in &mut poses {
+        p.fraction = p.drops as f64 / settled.max(1) as f64;
+    }
+    poses.sort_by_key(|p| std::cmp::Reverse(p.drops));
+    Ok(RestingPoses { poses, unsettled })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::Mesh;
+    use nalgebra::{Matrix3, Point3};
+    use softjig_shared::config::CellConfig;
+
+    #[test]
+    fn a_box_rests_on_its_faces_and_most_often_on_its_largest() {
+        // 40 x 24 x 8 mm of aluminium: a plate that lands on its broad faces more often than
+        // on its sides and ends.
+        let (sx, sy, sz, mass) = (0.04, 0.024, 0.008, 2700.0 * 0.04 * 0.024 * 0.008);
+        let part = Part {
+            id: "plate".into(),
+            name: "plate".into(),
+            mesh: Mesh::cuboid([sx, sy, sz]),
+            mass_kg: mass,
+            volume_m3: sx * sy * sz,
+            com: Point3::origin(),
+            inertia: Matrix3::from_diagonal(&Vector3::new(
+                mass * (sy * sy + sz * sz) / 12.0,
+                mass * (sx * sx + sz * sz) / 12.0,
+                mass * (sx * sx + sy * sy) / 12.0,
+            )),
+            warnings: vec![],
+        };
+        let params = DropParams::from_config(&CellConfig::default(), crate::drop::WhatIf::None);
+        let found = resting_poses(&part, &params, 24, &mut Rng::new(3)).unwrap();
+        let settled: usize = found.poses.iter().map(|p| p.drops).sum();
+        assert!(settled >= 20, "{found:?}");
+        for p in &found.poses {
+            // Face down: the down direction is a face normal, the COM half the face's
+            // thickness up.
+            let axis = p.down.iamax();
+            assert!(
+                p.down[axis].abs() > 0.99,
+                "{:?} is no face's normal",
+                p.down
+            );
+            let half = [sx, sy, sz][axis] / 2.0;
+            assert!(
+                (p.com_height_m - half).abs() < 1e-3,
+                "resting on the face normal to {axis}: COM {:.2} mm up, not {:.2}",
+                p.com_height_m * 1e3,
+                half * 1e3
+            );
+        }
+        let broad: f64 = found
+            .poses
+            .iter()
+            .filter(|p| p.down.iamax() == 2)
+            .map(|p| p.fraction)
+            .sum();
+        assert!(
+            broad > 0.5,
+            "on its broad faces {broad:.2} of the time: {found:?}"
+        );
+        assert!((found.poses.iter().map(|p| p.fraction).sum::<f64>() - 1.0).abs() < 1e-9);
+    }
+}
