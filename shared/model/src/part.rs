@@ -141,6 +141,27 @@ impl Part {
         })
     }
 
+    /// A solid of uniform `density_kg_m3` bounded by the closed `mesh` (repaired, then moved so
+    /// that its COM is the part frame's origin): for tests and studies of shapes that are not
+    /// in the catalog.
+    pub fn solid(id: &str, mut mesh: Mesh, density_kg_m3: f64) -> Result<Self, MeshError> {
+        mesh::repair(&mut mesh, 1e-9, std::path::Path::new(id))?;
+        let m = VolumeMoments::of_triangles(&mesh, 0..mesh.triangles.len());
+        mesh.translate(-m.centroid().coords);
+        let m = VolumeMoments::of_triangles(&mesh, 0..mesh.triangles.len());
+        let mass_kg = m.volume * density_kg_m3;
+        Ok(Self {
+            id: id.into(),
+            name: id.into(),
+            mesh,
+            mass_kg,
+            volume_m3: m.volume,
+            com: Point3::origin(),
+            inertia: m.inertia_about_centroid(mass_kg),
+            warnings: vec![],
+        })
+    }
+
     /// The density implied by the mass and the volume, kg/m³.
     pub fn density(&self) -> f64 {
         self.mass_kg / self.volume_m3

@@ -104,28 +104,14 @@ pub fn resting_poses(
 mod tests {
     use super::*;
     use crate::mesh::Mesh;
-    use nalgebra::{Matrix3, Point3};
     use softjig_shared::config::CellConfig;
 
     #[test]
     fn a_box_rests_on_its_faces_and_most_often_on_its_largest() {
         // 40 x 24 x 8 mm of aluminium: a plate that lands on its broad faces more often than
         // on its sides and ends.
-        let (sx, sy, sz, mass) = (0.04, 0.024, 0.008, 2700.0 * 0.04 * 0.024 * 0.008);
-        let part = Part {
-            id: "plate".into(),
-            name: "plate".into(),
-            mesh: Mesh::cuboid([sx, sy, sz]),
-            mass_kg: mass,
-            volume_m3: sx * sy * sz,
-            com: Point3::origin(),
-            inertia: Matrix3::from_diagonal(&Vector3::new(
-                mass * (sy * sy + sz * sz) / 12.0,
-                mass * (sx * sx + sz * sz) / 12.0,
-                mass * (sx * sx + sy * sy) / 12.0,
-            )),
-            warnings: vec![],
-        };
+        let (sx, sy, sz) = (0.04, 0.024, 0.008);
+        let part = Part::solid("plate", Mesh::cuboid([sx, sy, sz]), 2700.0).unwrap();
         let params = DropParams::from_config(&CellConfig::default(), crate::drop::WhatIf::None);
         let found = resting_poses(&part, &params, 24, &mut Rng::new(3)).unwrap();
         let settled: usize = found.poses.iter().map(|p| p.drops).sum();

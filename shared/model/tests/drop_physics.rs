@@ -10,32 +10,17 @@ use softjig_model::drop::{
     DropParams, DropState, PartSurface, WhatIf, drop_part, drop_part_observed, shake_from_rest,
 };
 use softjig_model::jig::{Grid, Jig};
-use softjig_model::mesh::{Mesh, VolumeMoments, repair};
+use softjig_model::mesh::Mesh;
 use softjig_model::part::Part;
 use softjig_shared::config::CellConfig;
 use softjig_shared::rng::Rng;
 use std::f64::consts::{PI, TAU};
-use std::path::Path;
 
 const G: f64 = 9.81;
 
 /// A solid part of `mesh` at `density_kg_m3`, its frame at the COM.
-fn solid(id: &str, mut mesh: Mesh, density_kg_m3: f64) -> Part {
-    repair(&mut mesh, 1e-9, Path::new(id)).expect("a closed test mesh");
-    let m = VolumeMoments::of_triangles(&mesh, 0..mesh.triangles.len());
-    mesh.translate(-m.centroid().coords);
-    let m = VolumeMoments::of_triangles(&mesh, 0..mesh.triangles.len());
-    let mass_kg = m.volume * density_kg_m3;
-    Part {
-        id: id.into(),
-        name: id.into(),
-        mesh,
-        mass_kg,
-        volume_m3: m.volume,
-        com: Point3::origin(),
-        inertia: m.inertia_about_centroid(mass_kg),
-        warnings: vec![],
-    }
+fn solid(id: &str, mesh: Mesh, density_kg_m3: f64) -> Part {
+    Part::solid(id, mesh, density_kg_m3).expect("a closed test mesh")
 }
 
 /// A closed cylinder of radius `r` and length `len` along y, `segments` around.
