@@ -752,6 +752,49 @@ fn planner_process_answers_a_plan_request_over_iceoryx2() {
     );
 }
 
+/// `simcell resting-poses --json`: one object per part, its poses' shares summing to one, each
+/// down direction a unit vector; a bad count is bad input.
+#[test]
+fn resting_poses_cli_prints_each_part_s_poses_as_json() {
+    let simcell = |args: &[&str]| {
+        Command::new(bin_dir().join("simcell"))
+            .current_dir(repo())
+            .args(args)
+            .output()
+            .expect("run simcell resting-poses")
+    };
+    let out = simcell(&["resting-poses", "--parts", "d", "--drops", "6", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let doc: Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+    assert_eq!(doc["part"], "d");
+    assert_eq!(doc["drops"], 6);
+    let poses = doc["poses"].as_array().unwrap();
+    let counted: u64 = poses.iter().map(|p| p["drops"].as_u64().unwrap()).sum();
+    assert_eq!(counted + doc["unsettled"].as_u64().unwrap(), 6, "{doc}");
+    let share: f64 = poses.iter().map(|p| p["fraction"].as_f64().unwrap()).sum();
+    assert!(poses.is_empty() || (share - 1.0).abs() < 1e-9, "{doc}");
+    for p in poses {
+        let d: Vec<f64> = p["down_part"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        assert!(
+            (d.iter().map(|x| x * x).sum::<f64>() - 1.0).abs() < 1e-9,
+            "{p}"
+        );
+        assert!(p["com_height_mm"].as_f64().unwrap() > 0.0, "{p}");
+    }
+    let bad = simcell(&["resting-poses", "--drops", "0"]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--drops 0: must be 1 to 10000"));
+}
+
 #[test]
 fn campaign_cli_writes_its_json_table_and_plot() {
     let dir = TempDir::new("campaign");
