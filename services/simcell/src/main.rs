@@ -217,6 +217,7 @@ fn resting_poses(
                     serde_json::json!({
                         "down_part": [p.down.x, p.down.y, p.down.z],
                         "drops": p.drops,
+                        "rolling": p.rolling,
                         "fraction": p.fraction,
                         "com_height_mm": p.com_height_m * 1e3,
                     })
@@ -232,12 +233,13 @@ fn resting_poses(
                 "part {} ({}): {drops} drops, {} unsettled",
                 part.id, part.name, found.unsettled
             );
-            println!("  share   drops   COM height   down (part frame)");
+            println!("  share   drops  rolling   COM height   down (part frame)");
             for p in &found.poses {
                 println!(
-                    "  {:>4.0} %  {:>5}   {:>7.2} mm   ({:+.3}, {:+.3}, {:+.3})",
+                    "  {:>4.0} %  {:>5}  {:>7}   {:>7.2} mm   ({:+.3}, {:+.3}, {:+.3})",
                     p.fraction * 100.0,
                     p.drops,
+                    p.rolling,
                     p.com_height_m * 1e3,
                     p.down.x,
                     p.down.y,

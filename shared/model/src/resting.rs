@@ -8,9 +8,12 @@
 //! points down (within [`GROUP_RAD`]), so a pose is "which way down", whatever its yaw and
 //! position. The quasi-static answer (the hull faces whose COM projection lies inside them,
 //! weighted by the solid angle that rolls onto each) gives the same poses; the drops also give
-//! how often a real release reaches each, bounce and roll included. **Limits**: the table is
-//! the membrane's contact law (a soft pad, not a hard plate), the drop is short, and a part
-//! that ends unsettled after the drop's 4 s is counted apart.
+//! how often a real release reaches each, bounce and roll included. An axisymmetric part
+//! ([`Part::symmetry_axis`]) is told apart by the angle between down and its axis alone (a turn
+//! about the axis is no other pose), and one still rolling when the drop's 4 s run out (a
+//! shaft on its side: the viscous contact has little rolling resistance) rests in that pose,
+//! counted as rolling. **Limits**: the table is the membrane's contact law (a soft pad, not a
+//! hard plate), the drop is short, and any other part still moving after 4 s is counted apart.
 
 use crate::drop::{DropParams, PartSurface, drop_part};
 use crate::jig::Grid;
@@ -24,11 +27,15 @@ pub const GROUP_RAD: f64 = 0.175;
 /// One resting pose of a part on a flat table.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RestingPose {
-    /// The part-frame direction that points down in it (unit).
+    /// The part-frame direction that points down in it (unit; for an axisymmetric part, one
+    /// rest's, the pose being its angle to the axis).
     pub down: Vector3<f64>,
     /// The drops that ended in it.
     pub drops: usize,
-    /// Its share of the settled drops.
+    /// Of those, how many were still rolling about the axis when the drop ended (an
+    /// axisymmetric part only).
+    pub rolling: usize,
+    /// Its share of the drops that came to rest (rolling included).
     pub fraction: f64,
     /// The COM's height above the table, m (lower is more stable).
     pub com_height_m: f64,
@@ -41,7 +48,8 @@ pub struct RestingPose {
 pub struct RestingPoses {
     /// The poses, most frequent first.
     pub poses: Vec<RestingPose>,
-    /// Drops that had not settled when the drop model stopped.
+    /// Drops that had not settled when the drop model stopped (and were not rolling on a
+    /// pose of an axisymmetric part).
     pub unsettled: usize,
 }
 
@@ -56,6 +64,7 @@ pub fn resting_poses(
     let surface = PartSurface::new(part)?;
     let reach = part.radius_about_com() * 4.0 + 0.02;
     let table = Grid::tabulate(reach, 0.002, |_, _| 0.0);
+    let axis = part.symmetry_axis();
     let mut poses: Vec<RestingPose> = Vec::new();
     let mut unsettled = 0;
     for _ in 0..drops {
@@ -69,23 +78,36 @@ pub fn resting_poses(
             .fold(f64::INFINITY, f64::min);
         let release = Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.002 - lowest), r);
         let rest = drop_part(&table, part, &surface, &release, params, rng)?;
-        if !rest.settled {
+        let down = rest.pose.rotation.inverse() * -Vector3::z();
+        let com_height = (rest.pose * part.com).z;
+        // Still moving when the drop's time ran out: an axisymmetric part rolling on the table
+        // rests in its pose; anything else (or a part that fell off, which ends a drop early)
+        // is unsettled.
+        let rolling = !rest.settled && axis.is_some() && rest.time_s >= 3.99;
+        if !rest.settled && !rolling {
             unsettled += 1;
             continue;
         }
-        let down = rest.pose.rotation.inverse() * -Vector3::z();
-        let com_height = (rest.pose * part.com).z;
-        match poses.iter_mut().find(|p| p.down.angle(&down) < GROUP_RAD) {
+        let same = |p: &RestingPose| match axis {
+            Some(a) => (p.down.angle(&a) - down.angle(&a)).abs() < GROUP_RAD,
+            None => p.down.angle(&down) < GROUP_RAD,
+        };
+        match poses.iter_mut().find(|p| same(p)) {
             Some(p) => {
-                // The running mean of the group's directions and heights.
+                // The running mean of the group's heights (and directions, where a turn
+                // about an axis does not make them differ by the turn).
                 let n = p.drops as f64;
-                p.down = (p.down * n + down).normalize();
+                if axis.is_none() {
+                    p.down = (p.down * n + down).normalize();
+                }
                 p.com_height_m = (p.com_height_m * n + com_height) / (n + 1.0);
                 p.drops += 1;
+                p.rolling += usize::from(rolling);
             }
             None => poses.push(RestingPose {
                 down,
                 drops: 1,
+                rolling: usize::from(rolling),
                 fraction: 0.0,
                 com_height_m: com_height,
                 example: rest.pose,
@@ -144,5 +166,25 @@ mod tests {
             "on its broad faces {broad:.2} of the time: {found:?}"
         );
         assert!((found.poses.iter().map(|p| p.fraction).sum::<f64>() - 1.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_shaft_rests_rolling_on_its_side() {
+        let cfg = crate::part::tests::catalog()
+            .into_iter()
+            .find(|c| c.id == "g")
+            .unwrap();
+        let shaft = Part::build(&cfg, 0.2).unwrap();
+        let axis = shaft.symmetry_axis().expect("a shaft has an axis");
+        let params = DropParams::from_config(&CellConfig::default(), crate::drop::WhatIf::None);
+        let found = resting_poses(&shaft, &params, 8, &mut Rng::new(5)).unwrap();
+        let side = &found.poses[0];
+        assert!(
+            (side.down.angle(&axis) - std::f64::consts::FRAC_PI_2).abs() < GROUP_RAD,
+            "most often on its side: {found:?}"
+        );
+        // On its side the COM is the radius up (5 mm), and it was counted, rolling or not.
+        assert!((side.com_height_m - 0.005).abs() < 0.5e-3, "{found:?}");
+        assert!(side.drops >= 6 && found.unsettled <= 2, "{found:?}");
     }
 }
