@@ -3,9 +3,9 @@
 //! The planner seats a part on points of its surface, grips it between points of it, and the
 //! drop model presses patches of it into the membrane. Points taken from the triangles (their
 //! corners, a grid in each) made the same part plan differently when it was exported finer or
-//! coarser: a 20 mm cube as 12 triangles planned D* 16 mm and one free grasp, as 2 M triangles
-//! 12 mm and 32. Here every point is defined by the surface alone, on a grid fixed in the part
-//! frame with cells of edge `spacing`:
+//! coarser: a 20 mm cube planned D* 16 mm with 2 free grasps as 12 triangles, 13 mm with 13 as
+//! 49 152. Here every point is defined by the surface alone, on a grid fixed in the part frame
+//! with cells of edge `spacing`:
 //!
 //! * **corners**: the vertices where the surface has a point, an angle defect (2π minus the
 //!   angles around the vertex; at a boundary vertex, π minus them) above [`CORNER_RAD`]; a
@@ -17,7 +17,8 @@
 //!   orientation; centres beyond a convex edge or corner land on it), with the face's normal.
 //!
 //! A face split into any number of coplanar triangles, or a crease into collinear pieces, gives
-//! the same points to rounding (the test splits every triangle of the catalog). The grid is
+//! the same points (the test splits every triangle of the catalog); they are put on a 1 nm
+//! grid, so that the rounding of the two triangulations' arithmetic does not show. The grid is
 //! offset from the part frame's origin by irrational fractions of the spacing, so that faces at
 //! round coordinates do not pass through cell centres, where the choice would be a tie. A
 //! curved surface tessellated finer is a different polyhedron: its points move by up to the
@@ -26,7 +27,7 @@
 use crate::mesh::Mesh;
 use crate::part::Part;
 use nalgebra::{Point3, Vector3};
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 
 /// A vertex is a corner above this angle defect, rad (a cube's corner: π/2; a vertex of a
 /// cylinder tessellated into 32 sides: 2π/32 ≈ 0.2 where the side meets a flat end).
@@ -90,11 +91,8 @@ fn points(mesh: &Mesh, spacing: f64, jitter: Option<u64>) -> Vec<SurfacePoint> {
         q.p = q.p.map(round_nm);
     }
     // One point per position (a corner is also its creases' end and faces' closest point).
-    let mut seen: HashMap<[i64; 3], ()> = HashMap::with_capacity(out.len());
-    out.retain(|s| {
-        seen.insert(s.p.coords.map(|x| (x / 1e-7).round() as i64).into(), ())
-            .is_none()
-    });
+    let mut seen: HashSet<[i64; 3]> = HashSet::with_capacity(out.len());
+    out.retain(|s| seen.insert(s.p.coords.map(|x| (x / 1e-7).round() as i64).into()));
     let cell = |p: &Point3<f64>| Vector3::from(cell(p, h));
     let lo = out.iter().fold(Vector3::repeat(i64::MAX), |m, s| {
         m.zip_map(&cell(&s.p), i64::min)
