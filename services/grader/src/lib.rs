@@ -10,12 +10,15 @@
 //!   step, then ICP).
 //! * [`placement`]: the placement grade (the part model registered to the scene near the SPP).
 //! * [`locate`]: calibration sightings (the held stamp, the undisturbed jig), camera frame.
+//! * [`pick`]: a part lying on the pick table in one of its resting poses, found over its
+//!   poses and yaw.
 //! * [`ply`]: PLY in and out.
 //! * [`service`]: the process: grade requests, clouds zero-copy from the camera topic, grades.
 
 pub mod cavity;
 pub mod cloud;
 pub mod locate;
+pub mod pick;
 pub mod placement;
 pub mod ply;
 pub mod registration;

@@ -94,6 +94,15 @@ impl Mesh {
         })
     }
 
+    /// The height of the lowest vertex once the mesh is turned by `r` (what must rest on a
+    /// table at z = 0), m.
+    pub fn lowest(&self, r: &nalgebra::UnitQuaternion<f64>) -> f64 {
+        self.vertices
+            .iter()
+            .map(|v| (r * v).z)
+            .fold(f64::INFINITY, f64::min)
+    }
+
     /// Axis-aligned bounds (min, max).
     pub fn bounds(&self) -> (Point3<f64>, Point3<f64>) {
         let mut lo = Point3::new(f64::INFINITY, f64::INFINITY, f64::INFINITY);

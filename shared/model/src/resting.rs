@@ -70,12 +70,7 @@ pub fn resting_poses(
     for _ in 0..drops {
         let q = Quaternion::new(rng.normal(), rng.normal(), rng.normal(), rng.normal());
         let r = UnitQuaternion::from_quaternion(q);
-        let lowest = part
-            .mesh
-            .vertices
-            .iter()
-            .map(|v| (r * v).z)
-            .fold(f64::INFINITY, f64::min);
+        let lowest = part.mesh.lowest(&r);
         let release = Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.002 - lowest), r);
         let rest = drop_part(&table, part, &surface, &release, params, rng)?;
         let down = rest.pose.rotation.inverse() * -Vector3::z();
