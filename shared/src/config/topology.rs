@@ -522,12 +522,7 @@ impl Topology {
         if hosts.len() < 2 {
             return Ok(());
         }
-        let host_of = |id: &ServiceId| {
-            self.processes
-                .iter()
-                .find(|p| ServiceId::from_name(&p.name).as_ref() == Some(id))
-                .and_then(|p| p.host.as_deref())
-        };
+        let host_of = |id: &ServiceId| self.process(id.name()).and_then(|p| p.host.as_deref());
         for t in crate::topics::TOPICS {
             for from in t.producers {
                 for to in t.consumers {
@@ -537,21 +532,17 @@ impl Topology {
                     if a == b || listed.iter().any(|n| n == t.name) {
                         continue;
                     }
+                    let route = format!(
+                        "{} goes from {} on host {a:?} to {} on host {b:?}",
+                        t.name,
+                        from.name(),
+                        to.name()
+                    );
                     let reason = match t.local_only {
-                        Some(why) => format!(
-                            "{} goes from {} on host {a:?} to {} on host {b:?}, and may not \
-                             cross hosts: {why}; run them on one host",
-                            t.name,
-                            from.name(),
-                            to.name()
-                        ),
-                        None => format!(
-                            "{} goes from {} on host {a:?} to {} on host {b:?}: list it in \
-                             [link] topics",
-                            t.name,
-                            from.name(),
-                            to.name()
-                        ),
+                        Some(why) => {
+                            format!("{route}, and may not cross hosts: {why}; run them on one host")
+                        }
+                        None => format!("{route}: list it in [link] topics"),
                     };
                     c.that(false, "link.topics", format!("{listed:?}"), &reason)?;
                 }
