@@ -494,8 +494,9 @@ fn every_binary_takes_the_shared_flags_and_its_offline_commands_honour_config() 
     let dir = TempDir::new("bad-config");
     let bad = dir.write("cell.toml", "[jig]\ndome_radius_mm = -1\n");
     let topology = softjig_tests::sim_topology_file();
-    let offline: [(&str, &[&str]); 5] = [
+    let offline: [(&str, &[&str]); 6] = [
         ("planner", &["plan", "--part", "j"]),
+        ("supervisor", &["--mode", "replay", "--bag", "x.mcap"]),
         (
             "trajgen",
             &[
@@ -568,6 +569,8 @@ fn xtask_exits_2_on_bad_input_before_building_anything() {
     let missing = missing.to_str().unwrap();
     let bad_config = dir.path().join("bad.toml");
     std::fs::write(&bad_config, "[planner]\nlambda = 3.0\n").unwrap();
+    // A file the replay's checks refuse before they read it as a bag.
+    let bag_file = bad_config.to_str().unwrap();
     let bad_topology = dir.path().join("topology.toml");
     let sim = std::fs::read_to_string(workspace_root().join("config/topologies/sim.toml")).unwrap();
     std::fs::write(
@@ -600,6 +603,14 @@ fn xtask_exits_2_on_bad_input_before_building_anything() {
         (
             vec!["cell", "--no-build", "--host", "lab"],
             "names no hosts: every process runs on this one",
+        ),
+        (
+            vec!["replay", bag_file, "--only", "trajgen"],
+            "\"trajgen\" cannot be replayed",
+        ),
+        (
+            vec!["replay", bag_file, "--only", "supervisor", "--speed", "2"],
+            "--speed and --bag-out are for the live grader and planner",
         ),
     ] {
         let out = xtask(&args);

@@ -1,7 +1,9 @@
 //! Bags end to end: a sim run recorded to MCAP (every topic, its layout as the schema), read
 //! back by the recorder's `info` and by PyPI's `mcap` reader with no softjig code (counts and
 //! decoded messages agree with ours), converted to a rerun recording, replayed through the live grader and planner (plans and
-//! grades bit-identical; a changed grader limit named in each grade's diff); and a SIGKILLed
+//! grades bit-identical; a changed grader limit named in each grade's diff), the supervisor
+//! re-simulated on the bag's clock (every message it sent identical; a changed speed named in
+//! each free move); and a SIGKILLed
 //! recorder's bag read up to its last complete chunk.
 
 use softjig_recorder::info;
@@ -250,6 +252,70 @@ fn a_recorded_run_holds_every_topic_reads_in_python_and_replays_bit_identical_th
             "{d}"
         );
     }
+
+    // The supervisor re-simulated on the bag's clock: every message it sent, identical.
+    let (code, c) = resimulate(&dir, &cell_path, &bag, "same");
+    assert_eq!(code, Some(0), "{c}");
+    let sent = count(&ours, "softjig/plan/request")
+        + count(&ours, "softjig/motion/command")
+        + count(&ours, "softjig/vacuum/command")
+        + count(&ours, "softjig/grade/request")
+        + count(&ours, "softjig/supervisor/state");
+    let compared = c["compared"].as_u64().unwrap_or(0);
+    // All but the status round trip's states (Startup, StatusRoundTrip), which are not the
+    // cycle's.
+    assert_eq!(compared + 2, sent, "{c}");
+    assert_eq!(c["identical"].as_u64(), Some(compared), "{c}");
+    assert_eq!(c["parts"], serde_json::json!(["a"]));
+    // Slower free moves: the re-simulation names the field in each free move it sends.
+    let slower = dir.write(
+        "slower.toml",
+        &softjig_tests::with_keys(&text, &[("free_speed", "0.8")]),
+    );
+    let (code, c) = resimulate(&dir, &slower, &bag, "slower");
+    assert_eq!(code, Some(1), "{c}");
+    let diffs = c["differences"].as_array().cloned().unwrap_or_default();
+    assert!(!diffs.is_empty(), "{c}");
+    for d in &diffs {
+        assert_eq!(d["topic"], "softjig/motion/command", "{d}");
+        assert_eq!(
+            d["fields"],
+            serde_json::json!(["velocity_scale: 1.0 → 0.8"]),
+            "{d}"
+        );
+    }
+}
+
+/// `supervisor --mode replay` of `bag` with `cell`: its exit code and its comparison's JSON.
+fn resimulate(
+    dir: &TempDir,
+    cell: &Path,
+    bag: &Path,
+    tag: &str,
+) -> (Option<i32>, serde_json::Value) {
+    let report = dir.path().join(format!("resim-{tag}.json"));
+    let out = std::process::Command::new(bin_dir().join("supervisor"))
+        .args(["--mode", "replay", "--bag"])
+        .arg(bag)
+        .arg("--topology")
+        .arg(workspace_root().join("config/topologies/sim.toml"))
+        .arg("--config")
+        .arg(cell)
+        .arg("--report")
+        .arg(&report)
+        .output()
+        .expect("supervisor --mode replay");
+    let json = std::fs::read_to_string(&report)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or_else(|| {
+            serde_json::Value::String(format!(
+                "{}{}",
+                String::from_utf8_lossy(&out.stdout),
+                String::from_utf8_lossy(&out.stderr)
+            ))
+        });
+    (out.status.code(), json)
 }
 
 /// Replays `bag` through `only` with `cell` as the cell config: whether it succeeded, the

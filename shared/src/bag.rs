@@ -1,7 +1,13 @@
 //! The bag's settings shared by the recorder and the launcher (`cargo xtask sim --bag-clouds`,
-//! `cargo xtask replay --only --speed`), which checks them before any process starts. The bag's format is in [`crate::wire`].
+//! `cargo xtask replay --only --speed`), which checks them before any process starts, and a
+//! bag read back ([`BagMessage`]; with the `mcap` feature, [`load`] and [`for_each_message`]):
+//! what the recorder's replay and the supervisor's re-simulation both read. The bag's format
+//! is in [`crate::wire`].
 
 use crate::msg::ServiceId;
+use crate::topics::{Clouds, FixedTopicVisitor, Topic, visit_fixed};
+use crate::wire::{self, WireLayout, WireType};
+use iceoryx2::prelude::ZeroCopySend;
 use std::str::FromStr;
 
 /// Which point clouds a bag keeps. A full frame is 4.9 MB: 30 Hz of them is 147 MB/s before
@@ -50,8 +56,13 @@ impl std::fmt::Display for CloudPolicy {
     }
 }
 
-/// The services a replay can run: those whose every answer names its request.
-pub const REPLAYABLE: [ServiceId; 2] = [ServiceId::Grader, ServiceId::Planner];
+/// The services a replay can run: the grader and the planner live (every answer names its
+/// request), the supervisor re-simulated on the bag's clock (`supervisor --mode replay`).
+pub const REPLAYABLE: [ServiceId; 3] =
+    [ServiceId::Grader, ServiceId::Planner, ServiceId::Supervisor];
+
+/// The replayable services that run live beside the player (the rest are re-simulated).
+pub const LIVE: [ServiceId; 2] = [ServiceId::Grader, ServiceId::Planner];
 
 /// How fast a replay feeds the services.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -77,23 +88,154 @@ impl FromStr for Speed {
     }
 }
 
-/// Parses `--only grader,planner`.
+/// Parses `--only grader,planner,supervisor`: the services of [`REPLAYABLE`].
 pub fn parse_only(s: &str) -> Result<Vec<ServiceId>, String> {
+    parse_among(s, &REPLAYABLE, "cannot be replayed (replayable")
+}
+
+/// Parses the player's `--only grader,planner`: the services of [`LIVE`].
+pub fn parse_live(s: &str) -> Result<Vec<ServiceId>, String> {
+    parse_among(s, &LIVE, "does not run live beside the player (live")
+}
+
+fn parse_among(s: &str, allowed: &[ServiceId], refusal: &str) -> Result<Vec<ServiceId>, String> {
     let mut out = Vec::new();
     for name in s.split(',').map(str::trim) {
         let id = ServiceId::from_name(name)
-            .filter(|id| REPLAYABLE.contains(id))
+            .filter(|id| allowed.contains(id))
             .ok_or_else(|| {
-                format!(
-                    "--only {s:?}: {name:?} cannot be replayed (replayable: {})",
-                    REPLAYABLE.map(ServiceId::name).join(", ")
-                )
+                let names: Vec<&str> = allowed.iter().map(|s| s.name()).collect();
+                format!("--only {s:?}: {name:?} {refusal}: {})", names.join(", "))
             })?;
         if !out.contains(&id) {
             out.push(id);
         }
     }
     Ok(out)
+}
+
+/// One message read back.
+#[derive(Debug, Clone)]
+pub struct BagMessage {
+    /// Its channel's topic.
+    pub topic: String,
+    /// Its log time, ns.
+    pub log_ns: u64,
+    /// Its publish time, ns.
+    pub publish_ns: u64,
+    /// Its bytes.
+    pub data: Vec<u8>,
+}
+
+/// The layout of a topic by name: what a channel of this build's bags has as its schema.
+pub fn layout_of(name: &str) -> Option<WireType> {
+    struct Find<'a>(&'a str, Option<WireType>);
+    impl FixedTopicVisitor for Find<'_> {
+        fn visit<T: Topic>(&mut self)
+        where
+            T::Payload: Sized + Copy + ZeroCopySend + WireLayout,
+        {
+            if T::INFO.name == self.0 {
+                self.1 = Some(T::Payload::wire_type());
+            }
+        }
+    }
+    if name == Clouds::INFO.name {
+        return Some(wire::cloud_layout());
+    }
+    let mut f = Find(name, None);
+    visit_fixed(&mut f);
+    f.1
+}
+
+/// The leaves where two decoded messages differ, appended to `out` as `path: old → new`
+/// (`path` is where `a` and `b` sit; `""` at the top).
+pub fn diff(path: &str, a: &serde_json::Value, b: &serde_json::Value, out: &mut Vec<String>) {
+    use serde_json::Value;
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            for (k, va) in x {
+                let p = if path.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{path}.{k}")
+                };
+                diff(&p, va, y.get(k).unwrap_or(&Value::Null), out);
+            }
+        }
+        (Value::Array(x), Value::Array(y)) if x.len() == y.len() => {
+            for (i, (va, vb)) in x.iter().zip(y).enumerate() {
+                diff(&format!("{path}[{i}]"), va, vb, out);
+            }
+        }
+        _ if a != b => out.push(format!("{path}: {a} → {b}")),
+        _ => {}
+    }
+}
+
+/// Reads every message of `path` in file order, calling `each` for each; stops at the end or
+/// at a truncated tail, whose error is returned as `Ok(Some(why))`.
+#[cfg(feature = "mcap")]
+pub fn for_each_message(
+    path: &std::path::Path,
+    mut each: impl FnMut(&mcap::Message<'_>),
+) -> Result<Option<String>, String> {
+    use mcap::read::{MessageStream, Options};
+    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    if !bytes.starts_with(mcap::MAGIC) {
+        return Err(format!(
+            "{}: not an MCAP file (it does not start with the MCAP magic)",
+            path.display()
+        ));
+    }
+    let stream = MessageStream::new_with_options(&bytes, Options::IgnoreEndMagic.into())
+        .map_err(|e| format!("{}: not an MCAP file: {e}", path.display()))?;
+    for m in stream {
+        match m {
+            Ok(m) => each(&m),
+            Err(e) => return Ok(Some(e.to_string())),
+        }
+    }
+    // A complete file ends with its footer and magic.
+    Ok((!bytes.ends_with(mcap::MAGIC)).then(|| "no footer: the recorder did not finish".into()))
+}
+
+/// The messages of the bag at `path` on the topics `wanted` says, in file order, and why it
+/// ends early (a recorder killed mid-run) if it does. Each wanted topic must have this build's
+/// layout as its schema: a bag recorded by another version is refused with the topic's name,
+/// rather than its bytes read as today's types.
+#[cfg(feature = "mcap")]
+pub fn load(
+    path: &std::path::Path,
+    wanted: impl Fn(&str) -> bool,
+) -> Result<(Vec<BagMessage>, Option<String>), String> {
+    let mut out = Vec::new();
+    let mut mismatch = None;
+    let truncated = for_each_message(path, |m| {
+        let topic = m.channel.topic.as_str();
+        if !wanted(topic) {
+            return;
+        }
+        if mismatch.is_none()
+            && let Some(schema) = &m.channel.schema
+            && layout_of(topic).map(|l| l.schema_json().into_bytes()) != Some(schema.data.to_vec())
+        {
+            mismatch = Some(format!(
+                "{}: the bag's layout of {topic} is not this build's (recorded by another version)",
+                path.display()
+            ));
+        }
+        out.push(BagMessage {
+            topic: topic.to_string(),
+            log_ns: m.log_time,
+            publish_ns: m.publish_time,
+            data: m.data.to_vec(),
+        });
+    })?;
+    match mismatch {
+        Some(m) => Err(m),
+        None => Ok((out, truncated)),
+    }
 }
 
 #[cfg(test)]

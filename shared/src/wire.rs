@@ -355,6 +355,23 @@ pub fn decode(ty: &WireType, bytes: &[u8]) -> Result<serde_json::Value, DecodeEr
     })
 }
 
+/// The value of type `T` that `bytes` (exactly its size) hold, checked by [`validate`] first:
+/// a bag's bytes become a Rust value only when they are a valid one.
+pub fn read<T: WireLayout + Copy>(bytes: &[u8]) -> Result<T, String> {
+    let ty = T::wire_type();
+    if bytes.len() != size_of::<T>() || ty.size() != size_of::<T>() {
+        return Err(format!(
+            "{} bytes, not the {} of this build's layout",
+            bytes.len(),
+            size_of::<T>()
+        ));
+    }
+    validate(&ty, bytes)?;
+    // SAFETY: `bytes` holds `size_of::<T>()` bytes that `validate` found a valid value of `T`'s
+    // layout (enums name variants, bools are 0 or 1, texts fit); the read is unaligned-safe.
+    Ok(unsafe { core::ptr::read_unaligned(bytes.as_ptr().cast()) })
+}
+
 /// Checks that `bytes` hold a valid value of layout `ty` (of a fixed-size type): enough bytes,
 /// every enum a variant, every bool 0 or 1, every text within its capacity and UTF-8. What a
 /// replay checks before it hands a bag's bytes to iceoryx2 as the Rust type: bytes from a

@@ -114,12 +114,14 @@ enum Task {
 struct ReplayArgs {
     /// The bag (`sim|cell --bag`).
     bag: PathBuf,
-    /// The services to run live: grader, planner, or both.
+    /// The services to replay: grader and planner (live), supervisor (re-simulated on the
+    /// bag's clock, no IPC).
     #[arg(long, default_value = "grader,planner")]
     only: String,
-    /// max (as fast as they answer, in lock-step) or a factor of the recorded pace (1).
-    #[arg(long, default_value = "max")]
-    speed: String,
+    /// The live services' pace: max (as fast as they answer, in lock-step) or a factor of the
+    /// recorded pace (1). Default max.
+    #[arg(long)]
+    speed: Option<String>,
     /// Also write what they published into this bag.
     #[arg(long, value_name = "OUT.mcap")]
     bag_out: Option<PathBuf>,
@@ -672,8 +674,10 @@ fn build_services(release: bool) -> Result<(), String> {
     run_step("building the services", &mut cmd)
 }
 
-/// `cargo xtask replay`: the chosen services and the player, on a fresh instance.
+/// `cargo xtask replay`: the chosen live services and the player on a fresh instance, and
+/// the supervisor's re-simulation.
 fn replay(args: ReplayArgs) -> Result<(), Failure> {
+    use softjig_shared::bag::{LIVE, parse_only};
     let file = args.topology.unwrap_or_else(|| paths::topology_file("sim"));
     let (topology, _, _) =
         launch::preflight(&file, args.config.as_deref()).map_err(Failure::Input)?;
@@ -681,12 +685,21 @@ fn replay(args: ReplayArgs) -> Result<(), Failure> {
     if !bag.is_file() {
         return Err(Failure::Input(format!("{}: no such bag", bag.display())));
     }
-    let only: Vec<String> = softjig_shared::bag::parse_only(&args.only)
-        .map_err(Failure::Input)?
+    let only = parse_only(&args.only).map_err(Failure::Input)?;
+    let live: Vec<String> = only
         .iter()
+        .filter(|s| LIVE.contains(s))
         .map(|s| s.name().to_string())
         .collect();
-    args.speed
+    let resim = only.contains(&softjig_shared::ServiceId::Supervisor);
+    if live.is_empty() && (args.speed.is_some() || args.bag_out.is_some()) {
+        return Err(Failure::Input(
+            "--speed and --bag-out are for the live grader and planner: the supervisor is re-simulated as fast as it computes"
+                .into(),
+        ));
+    }
+    let speed = args.speed.unwrap_or_else(|| "max".into());
+    speed
         .parse::<softjig_shared::bag::Speed>()
         .map_err(Failure::Input)?;
     let report = args.report.unwrap_or_else(|| {
@@ -697,42 +710,86 @@ fn replay(args: ReplayArgs) -> Result<(), Failure> {
     if let Some(dir) = report.parent() {
         std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     }
-    let mut play = vec![
-        "play".to_string(),
-        bag.display().to_string(),
-        "--only".into(),
-        args.only.clone(),
-        "--speed".into(),
-        args.speed.clone(),
-        "--report".into(),
-        report.display().to_string(),
-    ];
-    if let Some(out) = &args.bag_out {
-        let out = std::path::absolute(out).map_err(|e| format!("{}: {e}", out.display()))?;
-        play.extend(["--bag-out".to_string(), out.display().to_string()]);
-    }
-    let topology = launch::replay_topology(&topology, &only, play).map_err(Failure::Input)?;
-    build_services(false)?;
-    let stop = ctrl_c_stop()?;
-    let opts = LaunchOptions {
-        bin_dir: paths::bin_dir(false),
-        instance: Some(args.instance),
-        log_dir: args.log_dir,
-        env: Vec::new(),
-        cell_config: args.config,
-        rerun: softjig_shared::telemetry::Sink::Off,
+    // The supervisor's comparison beside the live one's when both run.
+    let resim_report = if live.is_empty() {
+        report.clone()
+    } else {
+        report.with_extension("supervisor.json")
     };
-    let outcome = launch::launch(&topology, &opts, &stop, &mut |e| {
-        println!("{}", launch::describe(e))
-    })
-    .map_err(|e| e.to_string())?;
-    println!("[replay] the comparison: {}", report.display());
-    if outcome.success() {
+    build_services(false)?;
+    let mut failures = Vec::new();
+    if !live.is_empty() {
+        let mut play = vec![
+            "play".to_string(),
+            bag.display().to_string(),
+            "--only".into(),
+            live.join(","),
+            "--speed".into(),
+            speed,
+            "--report".into(),
+            report.display().to_string(),
+        ];
+        if let Some(out) = &args.bag_out {
+            let out = std::path::absolute(out).map_err(|e| format!("{}: {e}", out.display()))?;
+            play.extend(["--bag-out".to_string(), out.display().to_string()]);
+        }
+        let topology = launch::replay_topology(&topology, &live, play).map_err(Failure::Input)?;
+        let stop = ctrl_c_stop()?;
+        let opts = LaunchOptions {
+            bin_dir: paths::bin_dir(false),
+            instance: Some(args.instance),
+            log_dir: args.log_dir,
+            env: Vec::new(),
+            cell_config: args.config.clone(),
+            rerun: softjig_shared::telemetry::Sink::Off,
+        };
+        let outcome = launch::launch(&topology, &opts, &stop, &mut |e| {
+            println!("{}", launch::describe(e))
+        })
+        .map_err(|e| e.to_string())?;
+        println!("[replay] the comparison: {}", report.display());
+        if !outcome.success() {
+            failures.push(
+                outcome
+                    .failure
+                    .unwrap_or_else(|| "the replay differs from the bag".into()),
+            );
+        }
+    }
+    if resim {
+        let mut cmd = Command::new(paths::bin_dir(false).join("supervisor"));
+        cmd.arg("--mode")
+            .arg("replay")
+            .arg("--bag")
+            .arg(&bag)
+            .arg("--report")
+            .arg(&resim_report)
+            .arg("--topology")
+            .arg(&file);
+        if let Some(c) = &args.config {
+            cmd.arg("--config").arg(c);
+        }
+        let status = cmd
+            .status()
+            .map_err(|e| format!("supervisor --mode replay: {e}"))?;
+        println!(
+            "[replay] the supervisor's comparison: {}",
+            resim_report.display()
+        );
+        match status.code() {
+            Some(0) => {}
+            Some(2) => {
+                return Err(Failure::Input(
+                    "the supervisor cannot re-simulate this bag (its message above)".into(),
+                ));
+            }
+            _ => failures.push(format!("the supervisor's re-simulation differs ({status})")),
+        }
+    }
+    if failures.is_empty() {
         Ok(())
     } else {
-        Err(Failure::Runtime(outcome.failure.unwrap_or_else(|| {
-            "the replay differs from the bag".into()
-        })))
+        Err(Failure::Runtime(failures.join("; ")))
     }
 }
 

@@ -1,7 +1,6 @@
 //! Reading a bag back: its topics, counts, rates and sizes (`cargo xtask bag info`), also of a
 //! bag whose recorder was killed (read up to its last complete chunk, and said so).
 
-use mcap::read::{MessageStream, Options};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -107,43 +106,7 @@ impl BagInfo {
     }
 }
 
-/// One message read back.
-#[derive(Debug, Clone)]
-pub struct BagMessage {
-    /// Its channel's topic.
-    pub topic: String,
-    /// Its log time, ns.
-    pub log_ns: u64,
-    /// Its publish time, ns.
-    pub publish_ns: u64,
-    /// Its bytes.
-    pub data: Vec<u8>,
-}
-
-/// Reads every message of `path` in file order, calling `each` for each; stops at the end or
-/// at a truncated tail, whose error is returned as `Ok(Some(why))`.
-pub fn for_each_message(
-    path: &Path,
-    mut each: impl FnMut(&mcap::Message<'_>),
-) -> Result<Option<String>, String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    if !bytes.starts_with(mcap::MAGIC) {
-        return Err(format!(
-            "{}: not an MCAP file (it does not start with the MCAP magic)",
-            path.display()
-        ));
-    }
-    let stream = MessageStream::new_with_options(&bytes, Options::IgnoreEndMagic.into())
-        .map_err(|e| format!("{}: not an MCAP file: {e}", path.display()))?;
-    for m in stream {
-        match m {
-            Ok(m) => each(&m),
-            Err(e) => return Ok(Some(e.to_string())),
-        }
-    }
-    // A complete file ends with its footer and magic.
-    Ok((!bytes.ends_with(mcap::MAGIC)).then(|| "no footer: the recorder did not finish".into()))
-}
+pub use softjig_shared::bag::{BagMessage, for_each_message};
 
 /// Reads `path`.
 pub fn read(path: &Path) -> Result<BagInfo, String> {
@@ -208,8 +171,11 @@ pub fn read(path: &Path) -> Result<BagInfo, String> {
 /// The records of the data section, up to the first error.
 fn records(path: &Path, mut each: impl FnMut(mcap::records::Record<'_>)) -> Result<(), String> {
     let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let reader = mcap::read::LinearReader::new_with_options(&bytes, Options::IgnoreEndMagic.into())
-        .map_err(|e| e.to_string())?;
+    let reader = mcap::read::LinearReader::new_with_options(
+        &bytes,
+        mcap::read::Options::IgnoreEndMagic.into(),
+    )
+    .map_err(|e| e.to_string())?;
     for r in reader {
         match r {
             Ok(r) => each(r),

@@ -104,7 +104,7 @@ fn main() -> ExitCode {
                     2,
                 );
             }
-            let only = match play::parse_only(&only) {
+            let only = match play::parse_live(&only) {
                 Ok(o) => o,
                 Err(e) => return runtime::fail(&e, false, 2),
             };

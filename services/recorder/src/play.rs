@@ -8,8 +8,8 @@
 //! `cloud_seq`), then the answer, then the next request; at a finite speed every input goes out at
 //! its recorded time divided by the speed, and the answers are collected as they come.
 
-use crate::info::BagMessage;
-pub use softjig_shared::bag::{REPLAYABLE, Speed, parse_only};
+pub use softjig_shared::bag::{BagMessage, LIVE, Speed, parse_live};
+use softjig_shared::bag::{diff, layout_of};
 use softjig_shared::msg::ServiceId;
 use softjig_shared::topics::{
     CavityGrades, Clouds, GradeRequests, Heartbeats, PlacementGrades, PlanRequests, Plans,
@@ -48,7 +48,7 @@ pub fn outputs(only: &[ServiceId]) -> Vec<&'static TopicInfo> {
 
 /// A topic's `u64` field of a message's bytes.
 pub fn u64_field(topic: &str, field: &str, data: &[u8]) -> Option<u64> {
-    crate::service::u64_at(data, crate::service::layout_of(topic)?.u64_field(field))
+    crate::service::u64_at(data, layout_of(topic)?.u64_field(field))
 }
 
 /// The answer topics of a request topic.
@@ -191,30 +191,6 @@ impl Comparison {
     }
 }
 
-/// The leaves where two decoded messages differ, as `path: old → new`.
-fn diff_json(path: &str, a: &serde_json::Value, b: &serde_json::Value, out: &mut Vec<String>) {
-    use serde_json::Value;
-    match (a, b) {
-        (Value::Object(x), Value::Object(y)) => {
-            for (k, va) in x {
-                let p = if path.is_empty() {
-                    k.clone()
-                } else {
-                    format!("{path}.{k}")
-                };
-                diff_json(&p, va, y.get(k).unwrap_or(&Value::Null), out);
-            }
-        }
-        (Value::Array(x), Value::Array(y)) if x.len() == y.len() => {
-            for (i, (va, vb)) in x.iter().zip(y).enumerate() {
-                diff_json(&format!("{path}[{i}]"), va, vb, out);
-            }
-        }
-        _ if a != b => out.push(format!("{path}: {a} → {b}")),
-        _ => {}
-    }
-}
-
 /// Compares the answers on `only`'s output topics: the bag's (`recorded`) against the
 /// replay's (`replayed`), matched by topic and `request_id`.
 pub fn compare(recorded: &[BagMessage], replayed: &[BagMessage], only: &[ServiceId]) -> Comparison {
@@ -246,17 +222,16 @@ pub fn compare_skipping(
         match again {
             Some(m) if m.data == r.data => c.identical += 1,
             Some(m) => {
-                let layout: WireType =
-                    crate::service::layout_of(&r.topic).unwrap_or(WireType::Text {
-                        capacity: 0,
-                        size: 0,
-                    });
+                let layout: WireType = layout_of(&r.topic).unwrap_or(WireType::Text {
+                    capacity: 0,
+                    size: 0,
+                });
                 let mut fields = Vec::new();
                 match (
                     wire::decode(&layout, &r.data),
                     wire::decode(&layout, &m.data),
                 ) {
-                    (Ok(a), Ok(b)) => diff_json("", &a, &b, &mut fields),
+                    (Ok(a), Ok(b)) => diff("", &a, &b, &mut fields),
                     _ => fields.push("the bytes differ (undecodable)".into()),
                 }
                 if fields.is_empty() {
@@ -352,7 +327,7 @@ mod tests {
 
     #[test]
     fn a_grader_replay_feeds_plans_requests_and_clouds_and_compares_grades() {
-        let only = parse_only("grader").expect("grader");
+        let only = parse_live("grader").expect("grader");
         let ins: Vec<_> = inputs(&only).iter().map(|t| t.name).collect();
         assert_eq!(
             ins,
@@ -372,7 +347,7 @@ mod tests {
             ]
         );
         // With the planner too, the plans are the replayed planner's, not the bag's.
-        let both = parse_only("grader,planner").expect("both");
+        let both = parse_live("grader,planner").expect("both");
         assert!(!inputs(&both).iter().any(|t| t.name == "softjig/plan"));
         assert!(
             inputs(&both)
@@ -450,11 +425,11 @@ mod tests {
     #[test]
     fn bad_replay_settings_name_the_value() {
         assert!(
-            parse_only("grader,supervisor")
+            parse_live("grader,supervisor")
                 .unwrap_err()
                 .contains("\"supervisor\"")
         );
-        assert!(parse_only("").is_err());
+        assert!(parse_live("").is_err());
         assert_eq!("max".parse::<Speed>(), Ok(Speed::Max));
         assert_eq!("2".parse::<Speed>(), Ok(Speed::Factor(2.0)));
         for bad in ["0", "-1", "fast", "inf"] {

@@ -3,7 +3,7 @@
 //! answer, compares it with the bag ([`play::compare`]) and exits 0 when identical, 1 when not.
 
 use crate::bag::BagWriter;
-use crate::info::{self, BagMessage};
+use crate::info::BagMessage;
 use crate::play::{self, Comparison, Speed, Step};
 use crate::service::{SERVICE, layout_of};
 use iceoryx2::port::listener::Listener;
@@ -40,26 +40,15 @@ trait Feed {
     fn publish(&self, data: &[u8]) -> Result<(), RuntimeError>;
 }
 
-/// A fixed topic's publisher and its layout (computed once, checked against every message).
-struct FixedFeed<T: Topic>(Pub<T>, WireType);
+/// A fixed topic's publisher.
+struct FixedFeed<T: Topic>(Pub<T>);
 
 impl<T: Topic> Feed for FixedFeed<T>
 where
     T::Payload: Sized + Copy + ZeroCopySend + WireLayout,
 {
     fn publish(&self, data: &[u8]) -> Result<(), RuntimeError> {
-        let ty = &self.1;
-        if data.len() != ty.size() {
-            return Err(bad(
-                T::INFO.name,
-                &format!("{} bytes, not {}", data.len(), ty.size()),
-            ));
-        }
-        wire::validate(ty, data).map_err(|e| bad(T::INFO.name, &e))?;
-        // SAFETY: `data` holds `size_of::<T::Payload>()` bytes that `validate` found a valid value
-        // of the type's layout (enums name variants, bools are 0 or 1, texts fit); the read is
-        // unaligned-safe.
-        let value: T::Payload = unsafe { core::ptr::read_unaligned(data.as_ptr().cast()) };
+        let value: T::Payload = wire::read(data).map_err(|e| bad(T::INFO.name, &e))?;
         self.0.send(value)?;
         Ok(())
     }
@@ -158,8 +147,7 @@ impl FixedTopicVisitor for Ports<'_> {
         if self.inputs.iter().any(|t| t.name == name) {
             match Pub::<T>::open(self.node) {
                 Ok(p) => {
-                    self.feeds
-                        .insert(name, Box::new(FixedFeed(p, T::Payload::wire_type())));
+                    self.feeds.insert(name, Box::new(FixedFeed(p)));
                 }
                 Err(e) => self.error = Some(e),
             }
@@ -176,33 +164,12 @@ impl FixedTopicVisitor for Ports<'_> {
     }
 }
 
-/// The bag's messages, checked against this build's layouts: a bag whose schema of a topic the
-/// replay feeds differs from this build's is refused with the topic's name.
-fn load(path: &std::path::Path, inputs: &[&TopicInfo]) -> Result<Vec<BagMessage>, String> {
-    let mut out = Vec::new();
-    let mut mismatch = None;
-    let truncated = info::for_each_message(path, |m| {
-        let topic = m.channel.topic.as_str();
-        if inputs.iter().any(|t| t.name == topic)
-            && mismatch.is_none()
-            && let Some(schema) = &m.channel.schema
-            && layout_of(topic).map(|l| l.schema_json().into_bytes()) != Some(schema.data.to_vec())
-        {
-            mismatch = Some(format!(
-                "{}: the bag's layout of {topic} is not this build's (recorded by another version)",
-                path.display()
-            ));
-        }
-        out.push(BagMessage {
-            topic: topic.to_string(),
-            log_ns: m.log_time,
-            publish_ns: m.publish_time,
-            data: m.data.to_vec(),
-        });
-    })?;
-    if let Some(m) = mismatch {
-        return Err(m);
-    }
+/// The bag's messages on the topics the replay feeds and compares, checked against this
+/// build's layouts: a bag whose schema of one differs from this build's is refused with the
+/// topic's name.
+fn load(path: &std::path::Path, topics: &[&TopicInfo]) -> Result<Vec<BagMessage>, String> {
+    let (out, truncated) =
+        softjig_shared::bag::load(path, |topic| topics.iter().any(|t| t.name == topic))?;
     if let Some(why) = truncated {
         tracing::warn!(
             "{}: not finished ({why}); replaying what it holds",
@@ -256,7 +223,8 @@ pub fn run(args: &CommonArgs, opts: &Options) -> Result<Shutdown, RuntimeError> 
     if let Some(how) = live.start()? {
         return Ok(how);
     }
-    let bag = load(&opts.bag, &inputs).map_err(RuntimeError::Service)?;
+    let topics: Vec<&TopicInfo> = inputs.iter().chain(&outputs).copied().collect();
+    let bag = load(&opts.bag, &topics).map_err(RuntimeError::Service)?;
     let steps = play::schedule(&bag, &opts.only, opts.speed);
     rt.set_detail(&format!(
         "replaying {} messages of {} to {}",

@@ -17,7 +17,7 @@ use softjig_shared::topics::{
     CavityGrades, Clouds, FixedTopicVisitor, GradeRequests, PlacementGrades, Sightings, TOPICS,
     Topic, visit_fixed,
 };
-use softjig_shared::wire::{self, Encoder, WireLayout, WireType};
+use softjig_shared::wire::{self, Encoder, WireLayout};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
@@ -573,23 +573,4 @@ fn report(path: &std::path::Path, stats: &[ChannelStats]) {
     }
 }
 
-/// The layout of a topic by name: what a channel of this build's bags has as its schema.
-pub fn layout_of(name: &str) -> Option<WireType> {
-    struct Find<'a>(&'a str, Option<WireType>);
-    impl FixedTopicVisitor for Find<'_> {
-        fn visit<T: Topic>(&mut self)
-        where
-            T::Payload: Sized + Copy + ZeroCopySend + WireLayout,
-        {
-            if T::INFO.name == self.0 {
-                self.1 = Some(T::Payload::wire_type());
-            }
-        }
-    }
-    if name == Clouds::INFO.name {
-        return Some(wire::cloud_layout());
-    }
-    let mut f = Find(name, None);
-    visit_fixed(&mut f);
-    f.1
-}
+pub use softjig_shared::bag::layout_of;

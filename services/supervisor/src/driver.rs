@@ -201,7 +201,7 @@ pub fn run_cycles(
         .map_err(ipc::waitset_error)?;
     let live = rt.attach(&waitset)?;
     let tick = waitset
-        .attach_interval(Duration::from_millis(20))
+        .attach_interval(Duration::from_millis(crate::replay::TICK_MS))
         .map_err(ipc::waitset_error)?;
     let listeners = [
         ports.heartbeats.listener(),

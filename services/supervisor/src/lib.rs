@@ -15,6 +15,7 @@ pub mod calibration;
 pub mod cycle;
 pub mod driver;
 pub mod moves;
+pub mod replay;
 
 use iceoryx2::prelude::*;
 use softjig_shared::ipc::{self, Ipc, IpcError, Pub, Sub};
@@ -45,6 +46,9 @@ pub enum Mode {
     /// The round trip, then the calibration's measurement, compared with the current poses:
     /// nothing written; exit 1 when drifted beyond `calibration.check_*`.
     CalibrateCheck,
+    /// No IPC: the run recorded in `--bag` re-simulated on the bag's clock ([`replay`]),
+    /// compared with what the bag holds; exit 0 when identical, 1 when not.
+    Replay,
 }
 
 /// The round trip's progress: which services have beaten, which have answered.
@@ -219,6 +223,11 @@ pub fn run(
     mode: Mode,
     cycles: &driver::CycleOptions,
 ) -> Result<Shutdown, RuntimeError> {
+    if mode == Mode::Replay {
+        return Err(RuntimeError::Service(
+            "--mode replay runs without IPC (softjig_supervisor::replay), not as a service".into(),
+        ));
+    }
     let rt = Runtime::configure(SERVICE, args)?;
     if mode == Mode::Serve {
         rt.set_detail("serving (no cycle)");

@@ -33,6 +33,76 @@ struct Cli {
     /// thresholds, or none where `calibration.required`); the override is logged.
     #[arg(long)]
     accept_calibration: bool,
+    /// `--mode replay`: the bag of the run to re-simulate (`cargo xtask sim --bag`).
+    #[arg(long, value_name = "PATH.mcap")]
+    bag: Option<PathBuf>,
+    /// `--mode replay`: write the comparison as JSON here.
+    #[arg(long, value_name = "FILE")]
+    report: Option<PathBuf>,
+}
+
+/// `--mode replay`: the bag re-simulated ([`softjig_supervisor::replay`]), the comparison
+/// printed (and written to `--report`); exit 0 identical, 1 not, 2 a bag it cannot start from.
+fn replay(cli: &Cli) -> ExitCode {
+    use softjig_supervisor::replay::{INPUTS, OUTPUTS, resimulate};
+    let Some(bag) = &cli.bag else {
+        return service::fail("--mode replay: --bag PATH.mcap is required", false, 2);
+    };
+    let cell = match cli.common.load_configs() {
+        Ok((_, cell)) => cell,
+        Err(e) => return service::fail(&e.to_string(), false, 2),
+    };
+    let wanted = |t: &str| INPUTS.contains(&t) || OUTPUTS.contains(&t);
+    let (msgs, truncated) = match softjig_shared::bag::load(bag, wanted) {
+        Ok(m) => m,
+        Err(e) => return service::fail(&e, false, 2),
+    };
+    if let Some(why) = truncated {
+        eprintln!(
+            "supervisor: {}: not finished ({why}); re-simulating what it holds",
+            bag.display()
+        );
+    }
+    let c = match resimulate(&cell, &msgs) {
+        Ok(c) => c,
+        Err(e) => return service::fail(&format!("{}: {e}", bag.display()), false, 2),
+    };
+    println!(
+        "[supervisor] re-simulated {} (parts {}): {} inputs on the bag's clock; {} of {} messages identical",
+        bag.display(),
+        c.parts.join(","),
+        c.inputs,
+        c.identical,
+        c.compared,
+    );
+    for l in &c.lags {
+        println!(
+            "  {}: sent live {:.1} ms after the re-simulation on average, {:.0} ms at worst",
+            l.topic, l.mean_ms, l.worst_ms
+        );
+    }
+    const SHOWN: usize = 20;
+    for d in c.differences.iter().take(SHOWN) {
+        println!("  {}[{}]: {}", d.topic, d.index, d.fields.join("; "));
+    }
+    if c.differences.len() > SHOWN {
+        println!("  … and {} more", c.differences.len() - SHOWN);
+    }
+    if let Some(path) = &cli.report {
+        let text = serde_json::to_string_pretty(&c).unwrap_or_default();
+        if let Err(e) = std::fs::write(path, text + "\n") {
+            return service::fail(&format!("{}: {e}", path.display()), false, 1);
+        }
+    }
+    if c.identical() {
+        ExitCode::SUCCESS
+    } else {
+        println!(
+            "[supervisor] the re-simulation differs from the bag in {} messages",
+            c.differences.len()
+        );
+        ExitCode::from(1)
+    }
 }
 
 /// The cell's calibration as a run finds it: a note for the log, or the refusal.
@@ -116,6 +186,12 @@ fn cycle_options(cli: &Cli) -> Result<CycleOptions, String> {
 fn main() -> ExitCode {
     service::init_logging();
     let cli = Cli::parse();
+    if cli.mode == Mode::Replay {
+        return replay(&cli);
+    }
+    if cli.bag.is_some() || cli.report.is_some() {
+        return service::fail("--bag and --report are for --mode replay", false, 2);
+    }
     let opts = if matches!(
         cli.mode,
         Mode::Cycle | Mode::Calibrate | Mode::CalibrateCheck

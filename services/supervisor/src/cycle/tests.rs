@@ -39,6 +39,8 @@ struct Fake {
     placed: Isometry3<f64>,
     /// The state and the TCP of every close of the gripper.
     closes: Vec<(CellState, Isometry3<f64>)>,
+    /// Every event and command as a bag would hold them, in order (a µs apart).
+    tape: Vec<softjig_shared::bag::BagMessage>,
 }
 
 impl Fake {
@@ -66,6 +68,52 @@ impl Fake {
             last_tcp: Isometry3::identity(),
             placed: Isometry3::identity(),
             closes: Vec::new(),
+            tape: Vec::new(),
+        }
+    }
+
+    /// Appends `value` on `topic` to the tape, at the current time.
+    fn taped<T: softjig_shared::wire::WireLayout>(&mut self, topic: &str, value: &T) {
+        let mut data = Vec::new();
+        softjig_shared::wire::encode_into(value, &mut data);
+        let t = 1_000_000_000 + self.now * 1_000_000 + self.tape.len() as u64 * 1_000;
+        self.tape.push(softjig_shared::bag::BagMessage {
+            topic: topic.into(),
+            log_ns: t,
+            publish_ns: t,
+            data,
+        });
+    }
+
+    fn tape_command(&mut self, c: &Command) {
+        use softjig_shared::topics::*;
+        match c {
+            Command::Plan(r) => self.taped(PlanRequests::INFO.name, r),
+            Command::Motion(m) => self.taped(MotionCommands::INFO.name, m),
+            Command::Vacuum(v) => self.taped(VacuumCommands::INFO.name, v),
+            Command::Grade(g) => self.taped(GradeRequests::INFO.name, g),
+            // Stamped as the driver does, as it sends.
+            Command::State(s) => {
+                let t = 1_000_000_000 + self.now * 1_000_000 + self.tape.len() as u64 * 1_000;
+                self.taped(
+                    SupervisorStates::INFO.name,
+                    &SupervisorState { stamp_ns: t, ..*s },
+                )
+            }
+        }
+    }
+
+    fn tape_event(&mut self, e: &Event) {
+        use softjig_shared::topics::*;
+        match e {
+            Event::Tick => {}
+            Event::Plan(p) => self.taped(Plans::INFO.name, p),
+            Event::Motion(m) => self.taped(MotionStatuses::INFO.name, m),
+            Event::Robot(r) => self.taped(RobotStates::INFO.name, r),
+            Event::Vacuum(v) => self.taped(VacuumStates::INFO.name, v),
+            Event::Cavity(g) => self.taped(CavityGrades::INFO.name, g),
+            Event::Placement(g) => self.taped(PlacementGrades::INFO.name, g),
+            Event::Sighting(g) => self.taped(Sightings::INFO.name, g),
         }
     }
 
@@ -129,7 +177,9 @@ impl Fake {
                 break;
             }
             let mut events = Vec::new();
-            for c in cmds.drain(..) {
+            let drained = std::mem::take(&mut cmds);
+            for c in drained {
+                self.tape_command(&c);
                 match c {
                     Command::State(s) => states.push(s.state),
                     Command::Plan(r) => {
@@ -282,8 +332,12 @@ impl Fake {
                 }
             }
             for e in events {
+                self.tape_event(&e);
                 cycle.on(&e, self.now, &mut cmds, &mut recs);
             }
+        }
+        for c in &cmds {
+            self.tape_command(c);
         }
         for c in cmds {
             match c {
@@ -613,5 +667,103 @@ fn a_calibration_shows_the_stamp_fits_the_camera_then_finds_the_jig() {
         ] {
             assert_eq!(cycle.next_state(state, &failed), Done);
         }
+    }
+}
+
+/// The re-simulation of a bag (`supervisor --mode replay`) against the machine's own run: the
+/// tape of events and commands that the fake services produced, as a bag holds them.
+mod replay {
+    use super::*;
+    use crate::replay::resimulate;
+    use softjig_shared::topics::{MotionCommands, Plans, SupervisorStates, Topic};
+
+    fn recorded() -> Vec<softjig_shared::bag::BagMessage> {
+        let mut f = Fake::new();
+        // A re-drop, so that a grade's answer decides what is sent next.
+        f.placement = [GradeOutcome::Fail].into();
+        let mut c = machine(&["a", "b"]);
+        f.run(&mut c);
+        assert_eq!(c.ended().map(|e| e.0), Some(true));
+        f.tape
+    }
+
+    #[test]
+    fn a_recorded_run_re_simulates_to_the_same_messages() {
+        let bag = recorded();
+        let c = resimulate(&CellConfig::default(), &bag).expect("re-simulates");
+        assert!(c.identical(), "{:?}", c.differences);
+        assert_eq!(c.parts, ["a", "b"]);
+        let sent = bag
+            .iter()
+            .filter(|m| crate::replay::OUTPUTS.contains(&m.topic.as_str()))
+            .count();
+        assert_eq!((c.compared, c.identical), (sent, sent));
+        assert!(sent > 40, "{sent}");
+        // In any order of the file (a bag's chunks are per topic): sorted by log time.
+        let mut shuffled = bag.clone();
+        shuffled.reverse();
+        assert!(
+            resimulate(&CellConfig::default(), &shuffled)
+                .unwrap()
+                .identical()
+        );
+    }
+
+    #[test]
+    fn a_changed_input_or_config_is_named_where_it_changes_what_is_sent() {
+        let mut bag = recorded();
+        // The first plan's SPP 1 mm higher: the moves at the DDP differ, in their targets.
+        let m = bag
+            .iter_mut()
+            .find(|m| m.topic == Plans::INFO.name)
+            .expect("a plan");
+        let mut plan: CavityPlan = softjig_shared::wire::read(&m.data).unwrap();
+        plan.ddp.position_m[2] += 0.001;
+        m.data.clear();
+        softjig_shared::wire::encode_into(&plan, &mut m.data);
+        let c = resimulate(&CellConfig::default(), &bag).expect("re-simulates");
+        assert!(!c.identical());
+        assert!(
+            c.differences
+                .iter()
+                .all(|d| d.topic == MotionCommands::INFO.name
+                    && d.fields
+                        .iter()
+                        .all(|f| f.starts_with("target.position_m[2]: "))),
+            "{:?}",
+            c.differences
+        );
+
+        // A config that re-drops no more: the cycle ends where the bag's re-dropped.
+        let mut cell = CellConfig::default();
+        cell.supervisor.max_redrops = 0;
+        let c = resimulate(&cell, &recorded()).expect("re-simulates");
+        assert!(
+            c.differences
+                .iter()
+                .any(|d| d.topic == SupervisorStates::INFO.name
+                    && d.fields.iter().any(|f| f.starts_with("state: "))),
+            "{:?}",
+            c.differences
+        );
+    }
+
+    #[test]
+    fn a_bag_without_the_supervisors_states_is_refused() {
+        let bag: Vec<_> = recorded()
+            .into_iter()
+            .filter(|m| m.topic != SupervisorStates::INFO.name)
+            .collect();
+        let e = resimulate(&CellConfig::default(), &bag).unwrap_err();
+        assert!(e.contains("no supervisor state"), "{e}");
+        // Damaged bytes are an error naming the topic, not a value.
+        let mut bag = recorded();
+        let m = bag
+            .iter_mut()
+            .find(|m| m.topic == Plans::INFO.name)
+            .unwrap();
+        m.data.truncate(10);
+        let e = resimulate(&CellConfig::default(), &bag).unwrap_err();
+        assert!(e.contains(Plans::INFO.name), "{e}");
     }
 }
