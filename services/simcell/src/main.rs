@@ -127,7 +127,7 @@ fn main() -> ExitCode {
     {
         return match resting_poses(&cli.common, parts, *drops, *seed, *json) {
             Ok(()) => ExitCode::SUCCESS,
-            Err(e) => service::fail(&format!("simcell resting-poses: {e}"), *json, 2),
+            Err((code, e)) => service::fail(&format!("simcell resting-poses: {e}"), *json, code),
         };
     }
     let Some(Command::Campaign {
@@ -189,26 +189,42 @@ fn main() -> ExitCode {
     }
 }
 
+/// The topology's cell config and part catalog (`--topology`, `--config`).
+type Configs = (
+    softjig_shared::config::Topology,
+    CellConfig,
+    softjig_shared::config::PartCatalog,
+);
+
+fn configs(common: &CommonArgs) -> Result<Configs, String> {
+    let (topology, cell) = common.load_configs().map_err(|e| e.to_string())?;
+    let catalog = softjig_shared::config::PartCatalog::load_dir(&topology.parts_dir_path())
+        .map_err(|e| e.to_string())?;
+    Ok((topology, cell, catalog))
+}
+
 /// `simcell resting-poses`: a table (or JSON) of each part's resting poses on a flat table.
+/// An error is bad input (exit 2) or a drop that failed (exit 1).
 fn resting_poses(
     common: &CommonArgs,
     parts: &str,
     drops: usize,
     seed: u64,
     json: bool,
-) -> Result<(), String> {
+) -> Result<(), (u8, String)> {
+    let input = |e: String| (2, e);
     if !(1..=10_000).contains(&drops) {
-        return Err(format!("--drops {drops}: must be 1 to 10000"));
+        return Err(input(format!("--drops {drops}: must be 1 to 10000")));
     }
-    let (topology, cell) = common.load_configs().map_err(|e| e.to_string())?;
-    let catalog = softjig_shared::config::PartCatalog::load_dir(&topology.parts_dir_path())
-        .map_err(|e| e.to_string())?;
+    let (_, cell, catalog) = configs(common).map_err(input)?;
     let params = softjig_model::drop::DropParams::from_config(&cell, WhatIf::None);
     let ring = 2.0 * cell.jig.ring_radius_mm * 1e-3;
-    for (_, cfg) in catalog.select_specs(parts)? {
-        let part = softjig_model::part::Part::build(&cfg, ring).map_err(|e| e.to_string())?;
+    for (_, cfg) in catalog.select_specs(parts).map_err(input)? {
+        let part =
+            softjig_model::part::Part::build(&cfg, ring).map_err(|e| input(e.to_string()))?;
         let mut rng = softjig_shared::rng::Rng::new(seed);
-        let found = softjig_model::resting::resting_poses(&part, &params, drops, &mut rng)?;
+        let found = softjig_model::resting::resting_poses(&part, &params, drops, &mut rng)
+            .map_err(|e| (1, e))?;
         if json {
             let poses: Vec<_> = found
                 .poses
@@ -384,9 +400,7 @@ fn run_campaign(
     if trials == 0 {
         return Err("--trials 0: at least one trial per part".into());
     }
-    let (topology, cell) = common.load_configs().map_err(|e| e.to_string())?;
-    let catalog = softjig_shared::config::PartCatalog::load_dir(&topology.parts_dir_path())
-        .map_err(|e| e.to_string())?;
+    let (topology, cell, catalog) = configs(common)?;
     let selected = catalog.select_specs(parts)?;
     std::fs::create_dir_all(run_dir).map_err(|e| format!("{}: {e}", run_dir.display()))?;
     let Some(sweep) = sweep else {

@@ -253,14 +253,7 @@ pub fn run_cycles(
         }
         ports.estops.clear_events();
         while let Some(e) = ports.estops.take()? {
-            if e.engaged {
-                cycle.fault(
-                    &format!("E-stop engaged by {}", e.source),
-                    now,
-                    &mut cmds,
-                    &mut recs,
-                );
-            }
+            cycle.on_estop(&e, now, &mut cmds, &mut recs);
         }
         if id.has_event_from(&tick) {
             let recv = monotonic_ns();

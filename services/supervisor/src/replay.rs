@@ -260,14 +260,7 @@ pub fn resimulate(cell: &CellConfig, bag: &[BagMessage]) -> Result<Comparison, S
             t if t == Sightings::INFO.name => Event::Sighting(value(m)?),
             _ => {
                 let e: EStop = value(m)?;
-                if e.engaged {
-                    cycle.fault(
-                        &format!("E-stop engaged by {}", e.source),
-                        now,
-                        &mut cmds,
-                        &mut recs,
-                    );
-                }
+                cycle.on_estop(&e, now, &mut cmds, &mut recs);
                 take(&mut cmds, now);
                 inputs += 1;
                 continue;

@@ -23,7 +23,7 @@ use softjig_shared::config::{CellConfig, OnCycleFailure};
 use softjig_shared::convert::{isometry_to_pose, pose_to_isometry};
 use softjig_shared::runlog::Record;
 use softjig_shared::{
-    CavityGrade, CavityPlan, CellState, FrameId, GradeKind, GradeOutcome, GradeRequest,
+    CavityGrade, CavityPlan, CellState, EStop, FrameId, GradeKind, GradeOutcome, GradeRequest,
     GripperCommand, Holding, LoopCount, MotionCommand, MotionKind, MotionState, MotionStatus,
     PlacementGrade, PlanRequest, Pose, RobotState, Segment, Sighting, SupervisorState, Text,
     VacuumAction, VacuumCommand, VacuumFault, VacuumPhase, VacuumState,
@@ -683,6 +683,25 @@ impl Cycle {
             .is_some_and(|n| n.index == self.index)
             .then(|| self.ahead.pop_front())
             .flatten()
+    }
+
+    /// An E-stop's message: engaged, it is the safe state; released, nothing (the run that
+    /// stopped stays stopped).
+    pub fn on_estop(
+        &mut self,
+        e: &EStop,
+        now_ms: u64,
+        cmds: &mut Vec<Command>,
+        recs: &mut Vec<Record>,
+    ) {
+        if e.engaged {
+            self.fault(
+                &format!("E-stop engaged by {}", e.source),
+                now_ms,
+                cmds,
+                recs,
+            );
+        }
     }
 
     /// An external safe-state condition (a lost heartbeat, an E-stop).

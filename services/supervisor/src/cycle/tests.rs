@@ -734,6 +734,32 @@ mod replay {
             c.differences
         );
 
+        // An E-stop the run did not have: the re-simulation enters the safe state there.
+        let mut bag = recorded();
+        let at = bag[bag.len() / 2].log_ns;
+        let mut data = Vec::new();
+        let estop = softjig_shared::EStop {
+            stamp_ns: at,
+            engaged: true,
+            source: Text::new("test"),
+        };
+        softjig_shared::wire::encode_into(&estop, &mut data);
+        bag.push(softjig_shared::bag::BagMessage {
+            topic: softjig_shared::topics::EStops::INFO.name.into(),
+            log_ns: at,
+            publish_ns: at,
+            data,
+        });
+        let c = resimulate(&CellConfig::default(), &bag).expect("re-simulates");
+        assert!(
+            c.differences.iter().any(|d| d
+                .fields
+                .iter()
+                .any(|f| f.starts_with("reason: ") && f.contains("E-stop engaged by test"))),
+            "{:?}",
+            c.differences
+        );
+
         // A config that re-drops no more: the cycle ends where the bag's re-dropped.
         let mut cell = CellConfig::default();
         cell.supervisor.max_redrops = 0;
