@@ -152,6 +152,9 @@ fn parts(states: &[SupervisorState], requests: &[PlanRequest]) -> Result<Vec<Str
             set(seen.len(), r.part.to_string())?;
         }
     }
+    if parts.is_empty() {
+        return Err("the bag names no part: its cycle never started".into());
+    }
     parts
         .into_iter()
         .enumerate()
@@ -176,15 +179,20 @@ pub fn resimulate(cell: &CellConfig, bag: &[BagMessage]) -> Result<Comparison, S
             && wire::read::<SupervisorState>(&m.data)
                 .is_ok_and(|s| matches!(s.state, CellState::Startup | CellState::StatusRoundTrip))
     };
-    let start = msgs
+    let Some(start) = msgs
         .iter()
-        .position(|m| m.topic == SupervisorStates::INFO.name && !before_cycle(m));
-    if let Some(start) = start {
-        let skipped: Vec<usize> = (0..start).filter(|&i| before_cycle(msgs[i])).collect();
-        for i in skipped.into_iter().rev() {
-            msgs.remove(i);
-        }
-    }
+        .position(|m| m.topic == SupervisorStates::INFO.name && !before_cycle(m))
+    else {
+        return Err(
+            "the bag holds no state of the cycle: recorded without a supervisor in cycle mode"
+                .into(),
+        );
+    };
+    let mut i = 0;
+    msgs.retain(|m| {
+        i += 1;
+        i > start || !before_cycle(m)
+    });
     let of = |topic: &'static str| msgs.iter().copied().filter(move |m| m.topic == topic);
     let states: Vec<SupervisorState> = of(SupervisorStates::INFO.name)
         .map(value)
@@ -192,11 +200,7 @@ pub fn resimulate(cell: &CellConfig, bag: &[BagMessage]) -> Result<Comparison, S
     let requests: Vec<PlanRequest> = of(PlanRequests::INFO.name)
         .map(value)
         .collect::<Result<_, _>>()?;
-    let Some(first) = states.first() else {
-        return Err(
-            "the bag holds no supervisor state: recorded without a supervisor in cycle mode".into(),
-        );
-    };
+    let first = states[0];
     let parts = parts(&states, &requests)?;
     // The cycle started just before it published its first state (the driver stamps states
     // as it sends them).

@@ -781,7 +781,26 @@ mod replay {
             .filter(|m| m.topic != SupervisorStates::INFO.name)
             .collect();
         let e = resimulate(&CellConfig::default(), &bag).unwrap_err();
-        assert!(e.contains("no supervisor state"), "{e}");
+        assert!(e.contains("no state of the cycle"), "{e}");
+        // Nor a bag of the round trip alone.
+        let bag: Vec<_> = recorded()
+            .into_iter()
+            .filter(|m| m.topic == SupervisorStates::INFO.name)
+            .take(1)
+            .map(|mut m| {
+                let s: SupervisorState = softjig_shared::wire::read(&m.data).unwrap();
+                let s = SupervisorState {
+                    state: CellState::StatusRoundTrip,
+                    part: Text::empty(),
+                    ..s
+                };
+                m.data.clear();
+                softjig_shared::wire::encode_into(&s, &mut m.data);
+                m
+            })
+            .collect();
+        let e = resimulate(&CellConfig::default(), &bag).unwrap_err();
+        assert!(e.contains("no state of the cycle"), "{e}");
         // Damaged bytes are an error naming the topic, not a value.
         let mut bag = recorded();
         let m = bag
