@@ -3,7 +3,8 @@
 //! decoded messages agree with ours), converted to a rerun recording, replayed through the live grader and planner (plans and
 //! grades bit-identical; a changed grader limit named in each grade's diff), the supervisor
 //! re-simulated on the bag's clock (every message it sent identical; a changed speed named in
-//! each free move); and a SIGKILLed
+//! each free move), the trajectory generator re-simulated (every setpoint bit-identical; a
+//! changed jerk limit named); and a SIGKILLed
 //! recorder's bag read up to its last complete chunk.
 
 use softjig_recorder::info;
@@ -254,7 +255,7 @@ fn a_recorded_run_holds_every_topic_reads_in_python_and_replays_bit_identical_th
     }
 
     // The supervisor re-simulated on the bag's clock: every message it sent, identical.
-    let (code, c) = resimulate(&dir, &cell_path, &bag, "same");
+    let (code, c) = resimulate(&dir, "supervisor", &cell_path, &bag, "same");
     assert_eq!(code, Some(0), "{c}");
     let sent = count(&ours, "softjig/plan/request")
         + count(&ours, "softjig/motion/command")
@@ -272,7 +273,7 @@ fn a_recorded_run_holds_every_topic_reads_in_python_and_replays_bit_identical_th
         "slower.toml",
         &softjig_tests::with_keys(&text, &[("free_speed", "0.8")]),
     );
-    let (code, c) = resimulate(&dir, &slower, &bag, "slower");
+    let (code, c) = resimulate(&dir, "supervisor", &slower, &bag, "slower");
     assert_eq!(code, Some(1), "{c}");
     let diffs = c["differences"].as_array().cloned().unwrap_or_default();
     assert!(!diffs.is_empty(), "{c}");
@@ -284,18 +285,59 @@ fn a_recorded_run_holds_every_topic_reads_in_python_and_replays_bit_identical_th
             "{d}"
         );
     }
+
+    // The trajectory generator re-simulated: every setpoint and status, bit for bit, each
+    // command at the cycle that took it.
+    let (code, c) = resimulate(&dir, "trajgen", &cell_path, &bag, "trajgen");
+    assert_eq!(code, Some(0), "{c}");
+    let setpoints = count(&ours, "softjig/robot/setpoint");
+    assert_eq!(c["setpoints_compared"].as_u64(), Some(setpoints), "{c}");
+    assert_eq!(c["setpoints_identical"].as_u64(), Some(setpoints), "{c}");
+    assert_eq!(
+        c["statuses_identical"].as_u64(),
+        Some(count(&ours, "softjig/motion/status")),
+        "{c}"
+    );
+    assert_eq!(
+        c["inputs"].as_array().map(Vec::len),
+        Some(count(&ours, "softjig/motion/command") as usize),
+        "{c}"
+    );
+    // A lower jerk limit: the setpoints from the first motion on differ, by field.
+    let softer = dir.write(
+        "softer.toml",
+        &softjig_tests::with_keys(&text, &[("max_linear_jerk_mm_s3", "18000.0")]),
+    );
+    let (code, c) = resimulate(&dir, "trajgen", &softer, &bag, "softer");
+    assert_eq!(code, Some(1), "{c}");
+    assert!(
+        c["differences"]
+            .as_array()
+            .is_some_and(|d| d.iter().any(|d| d["topic"] == "softjig/robot/setpoint"
+                && d["fields"].as_array().is_some_and(|f| f
+                    .iter()
+                    .any(|f| f.as_str().is_some_and(|f| f.starts_with("acceleration[")))))),
+        "{c}"
+    );
 }
 
-/// `supervisor --mode replay` of `bag` with `cell`: its exit code and its comparison's JSON.
+/// `supervisor --mode replay` or `trajgen replay` (`bin`) of `bag` with `cell`: its exit code
+/// and its comparison's JSON.
 fn resimulate(
     dir: &TempDir,
+    bin: &str,
     cell: &Path,
     bag: &Path,
     tag: &str,
 ) -> (Option<i32>, serde_json::Value) {
     let report = dir.path().join(format!("resim-{tag}.json"));
-    let out = std::process::Command::new(bin_dir().join("supervisor"))
-        .args(["--mode", "replay", "--bag"])
+    let before_bag: &[&str] = if bin == "trajgen" {
+        &["replay"]
+    } else {
+        &["--mode", "replay", "--bag"]
+    };
+    let out = std::process::Command::new(bin_dir().join(bin))
+        .args(before_bag)
         .arg(bag)
         .arg("--topology")
         .arg(workspace_root().join("config/topologies/sim.toml"))

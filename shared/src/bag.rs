@@ -57,9 +57,14 @@ impl std::fmt::Display for CloudPolicy {
 }
 
 /// The services a replay can run: the grader and the planner live (every answer names its
-/// request), the supervisor re-simulated on the bag's clock (`supervisor --mode replay`).
-pub const REPLAYABLE: [ServiceId; 3] =
-    [ServiceId::Grader, ServiceId::Planner, ServiceId::Supervisor];
+/// request); the supervisor (`supervisor --mode replay`) and the trajectory generator
+/// (`trajgen replay`) re-simulated from the bag, without IPC.
+pub const REPLAYABLE: [ServiceId; 4] = [
+    ServiceId::Grader,
+    ServiceId::Planner,
+    ServiceId::Supervisor,
+    ServiceId::Trajgen,
+];
 
 /// The replayable services that run live beside the player (the rest are re-simulated).
 pub const LIVE: [ServiceId; 2] = [ServiceId::Grader, ServiceId::Planner];

@@ -114,8 +114,8 @@ enum Task {
 struct ReplayArgs {
     /// The bag (`sim|cell --bag`).
     bag: PathBuf,
-    /// The services to replay: grader and planner (live), supervisor (re-simulated on the
-    /// bag's clock, no IPC).
+    /// The services to replay: grader and planner (live), supervisor and trajgen
+    /// (re-simulated from the bag, no IPC).
     #[arg(long, default_value = "grader,planner")]
     only: String,
     /// The live services' pace: max (as fast as they answer, in lock-step) or a factor of the
@@ -691,10 +691,20 @@ fn replay(args: ReplayArgs) -> Result<(), Failure> {
         .filter(|s| LIVE.contains(s))
         .map(|s| s.name().to_string())
         .collect();
-    let resim = only.contains(&softjig_shared::ServiceId::Supervisor);
+    // The re-simulated ones: each its binary's replay command, no IPC.
+    let resim: Vec<(&str, Vec<&str>)> = only
+        .iter()
+        .filter_map(|s| match s {
+            softjig_shared::ServiceId::Supervisor => {
+                Some(("supervisor", vec!["--mode", "replay", "--bag"]))
+            }
+            softjig_shared::ServiceId::Trajgen => Some(("trajgen", vec!["replay"])),
+            _ => None,
+        })
+        .collect();
     if live.is_empty() && (args.speed.is_some() || args.bag_out.is_some()) {
         return Err(Failure::Input(
-            "--speed and --bag-out are for the live grader and planner: the supervisor is re-simulated as fast as it computes"
+            "--speed and --bag-out are for the live grader and planner: the supervisor and trajgen are re-simulated as fast as they compute"
                 .into(),
         ));
     }
@@ -710,11 +720,14 @@ fn replay(args: ReplayArgs) -> Result<(), Failure> {
     if let Some(dir) = report.parent() {
         std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     }
-    // The supervisor's comparison beside the live one's when both run.
-    let resim_report = if live.is_empty() {
-        report.clone()
-    } else {
-        report.with_extension("supervisor.json")
+    // A re-simulated service's comparison beside the live one's (`<report>.<name>.json`),
+    // unless it runs alone.
+    let report_of = |name: &str| {
+        if live.is_empty() && resim.len() == 1 {
+            report.clone()
+        } else {
+            report.with_extension(format!("{name}.json"))
+        }
     };
     build_services(false)?;
     let mut failures = Vec::new();
@@ -756,14 +769,13 @@ fn replay(args: ReplayArgs) -> Result<(), Failure> {
             );
         }
     }
-    if resim {
-        let mut cmd = Command::new(paths::bin_dir(false).join("supervisor"));
-        cmd.arg("--mode")
-            .arg("replay")
-            .arg("--bag")
+    for (name, args_before_bag) in &resim {
+        let out = report_of(name);
+        let mut cmd = Command::new(paths::bin_dir(false).join(name));
+        cmd.args(args_before_bag)
             .arg(&bag)
             .arg("--report")
-            .arg(&resim_report)
+            .arg(&out)
             .arg("--topology")
             .arg(&file);
         if let Some(c) = &args.config {
@@ -771,19 +783,16 @@ fn replay(args: ReplayArgs) -> Result<(), Failure> {
         }
         let status = cmd
             .status()
-            .map_err(|e| format!("supervisor --mode replay: {e}"))?;
-        println!(
-            "[replay] the supervisor's comparison: {}",
-            resim_report.display()
-        );
+            .map_err(|e| format!("{name} {}: {e}", args_before_bag.join(" ")))?;
+        println!("[replay] {name}'s comparison: {}", out.display());
         match status.code() {
             Some(0) => {}
             Some(2) => {
-                return Err(Failure::Input(
-                    "the supervisor cannot re-simulate this bag (its message above)".into(),
-                ));
+                return Err(Failure::Input(format!(
+                    "{name} cannot re-simulate this bag (its message above)"
+                )));
             }
-            _ => failures.push(format!("the supervisor's re-simulation differs ({status})")),
+            _ => failures.push(format!("{name}'s re-simulation differs ({status})")),
         }
     }
     if failures.is_empty() {

@@ -11,12 +11,15 @@
 //!   its I/O ([`control::LoopIo`]) so the same loop runs over iceoryx2, in the benchmark and in
 //!   tests.
 //! * [`offline`]: the same model for `trajgen plan` (offline checks).
+//! * [`replay`]: the generator re-simulated from a bag (`trajgen replay`), compared setpoint by
+//!   setpoint.
 //! * [`service`]: the process: iceoryx2 ports, the real-time thread, heartbeats.
 
 pub mod control;
 pub mod limits;
 pub mod motion;
 pub mod offline;
+pub mod replay;
 pub mod service;
 
 use softjig_shared::ServiceId;

@@ -21,6 +21,16 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Re-simulate the control loop recorded in a bag (`cargo xtask sim --bag`): the same
+    /// commands at the cycles that took them, every setpoint and status compared with the bag;
+    /// exit 0 identical, 1 not, 2 a bag it cannot start from.
+    Replay {
+        /// The bag.
+        bag: std::path::PathBuf,
+        /// Write the comparison as JSON here.
+        #[arg(long, value_name = "FILE")]
+        report: Option<std::path::PathBuf>,
+    },
     /// Plan one time-optimal, synchronised 6-DoF motion offline and print it.
     Plan {
         /// Start state: '{"position": [x, y, z, rx, ry, rz], "velocity": [...], "acceleration": [...]}'
@@ -136,12 +146,73 @@ fn plan(r: &Request, common: &CommonArgs) -> Result<(), String> {
     Ok(())
 }
 
+/// `trajgen replay`: see [`softjig_trajgen::replay`].
+fn replay(
+    bag: &std::path::Path,
+    report: Option<&std::path::Path>,
+    common: &CommonArgs,
+) -> ExitCode {
+    use softjig_trajgen::replay::{TOPICS, resimulate};
+    let cell = match common.load_configs() {
+        Ok((_, cell)) => cell,
+        Err(e) => return service::fail(&e.to_string(), false, 2),
+    };
+    let (msgs, truncated) = match softjig_shared::bag::load(bag, |t| TOPICS.contains(&t)) {
+        Ok(m) => m,
+        Err(e) => return service::fail(&e, false, 2),
+    };
+    if let Some(why) = truncated {
+        eprintln!(
+            "trajgen: {}: not finished ({why}); re-simulating what it holds",
+            bag.display()
+        );
+    }
+    let c = match resimulate(&cell, &msgs) {
+        Ok(c) => c,
+        Err(e) => return service::fail(&format!("{}: {e}", bag.display()), false, 2),
+    };
+    let lags: Vec<f64> = c.inputs.iter().map(|t| t.after_log_ms).collect();
+    println!(
+        "[trajgen] re-simulated {}: {} inputs, each taken by the cycle that reproduces the setpoints ({:.1} to {:.1} ms from the recorder's log time); {} of {} setpoints and {} of {} statuses identical",
+        bag.display(),
+        c.inputs.len(),
+        lags.iter().copied().fold(f64::INFINITY, f64::min),
+        lags.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        c.setpoints_identical,
+        c.setpoints_compared,
+        c.statuses_identical,
+        c.statuses_compared
+    );
+    for d in &c.differences {
+        println!("  {} cycle {}: {}", d.topic, d.cycle, d.fields.join("; "));
+    }
+    if c.different > c.differences.len() {
+        println!("  … and {} more", c.different - c.differences.len());
+    }
+    if let Some(path) = report {
+        let text = serde_json::to_string_pretty(&c).unwrap_or_default();
+        if let Err(e) = std::fs::write(path, text + "\n") {
+            return service::fail(&format!("{}: {e}", path.display()), false, 1);
+        }
+    }
+    if c.identical() {
+        ExitCode::SUCCESS
+    } else {
+        println!(
+            "[trajgen] the re-simulation differs from the bag in {} messages",
+            c.different
+        );
+        ExitCode::from(1)
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     if cli.command.is_some() {
         service::quiet_broken_pipe();
     }
     match cli.command {
+        Some(Command::Replay { bag, report }) => replay(&bag, report.as_deref(), &cli.common),
         Some(Command::Plan {
             from,
             to,

@@ -69,8 +69,9 @@ enum Mode {
     Stopping,
 }
 
-/// The generator: feed it commands, call [`step`](Self::step) once per control cycle.
-#[derive(Debug)]
+/// The generator: feed it commands, call [`step`](Self::step) once per control cycle. A clone
+/// goes on exactly as the original would (the re-simulation tries a command at several cycles).
+#[derive(Debug, Clone)]
 pub struct Generator {
     otg: Ruckig<DOF, ThrowErrorHandler>,
     input: InputParameter<DOF>,

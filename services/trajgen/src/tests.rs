@@ -543,3 +543,141 @@ fn a_stall_misses_many_deadlines_in_one_late_cycle() {
     let last = io.statuses.last().expect("final status");
     assert_eq!(last.control, report);
 }
+
+/// The re-simulation (`trajgen replay`) against the generator's own run, taped as a bag holds
+/// it: setpoints and statuses stamped with their cycle's start, commands logged after the cycle
+/// that took them (the recorder's delay).
+mod replay {
+    use super::*;
+    use crate::replay::resimulate;
+    use softjig_shared::bag::BagMessage;
+    use softjig_shared::config::CellConfig;
+    use softjig_shared::topics::{
+        EStops, MotionCommands, MotionStatuses, RobotSetpoints, RobotStates, Topic,
+    };
+
+    fn msg<T: wire::WireLayout>(topic: &str, log_ns: u64, value: &T) -> BagMessage {
+        let mut data = Vec::new();
+        wire::encode_into(value, &mut data);
+        BagMessage {
+            topic: topic.into(),
+            log_ns,
+            publish_ns: log_ns,
+            data,
+        }
+    }
+
+    /// `cycles` cycles of the generator with the cell's limits from `home`, each input taken
+    /// at its cycle (`None`: an E-stop), as a bag.
+    fn taped(inputs: &[(u64, Option<MotionCommand>)], cycles: u64) -> Vec<BagMessage> {
+        let cell = CellConfig::default();
+        let limits = Limits::from_config(&cell.motion);
+        let ws = Workspace::from_config(&cell.motion);
+        let status_every = (cell.motion.rate_hz / cell.motion.status_rate_hz) as u64;
+        let start = RobotState {
+            stamp_ns: 1,
+            tcp: convert::isometry_to_pose(&home(), FrameId::World),
+            gripper_width_m: 0.08,
+            holding: Holding::Nothing,
+        };
+        let mut g = Generator::new(home(), limits, ws, 1.0 / cell.motion.rate_hz).unwrap();
+        let mut bag = vec![msg(RobotStates::INFO.name, 2, &start)];
+        for k in 1..=cycles {
+            let woke = 1_000_000 * k;
+            for (at, input) in inputs {
+                if *at == k {
+                    // Published 0.3 ms before the cycle, logged 0.4 ms after it.
+                    match input {
+                        Some(c) => {
+                            let _ = g.command(c);
+                            bag.push(msg(MotionCommands::INFO.name, woke + 400_000, c));
+                        }
+                        None => {
+                            g.stop("E-stop engaged");
+                            let e = EStop {
+                                stamp_ns: woke - 300_000,
+                                engaged: true,
+                                source: Text::new("test"),
+                            };
+                            bag.push(msg(EStops::INFO.name, woke + 400_000, &e));
+                        }
+                    }
+                }
+            }
+            let sp = g.step(woke);
+            bag.push(msg(RobotSetpoints::INFO.name, woke + 100_000, &sp));
+            if k % status_every == 0 {
+                let s = g.status(
+                    &LoopCount {
+                        cycles: k,
+                        overruns: k / 7,
+                        late_cycles: k / 9,
+                    },
+                    woke,
+                );
+                bag.push(msg(MotionStatuses::INFO.name, woke + 100_000, &s));
+            }
+        }
+        bag
+    }
+
+    fn there() -> Isometry3<f64> {
+        Isometry3::translation(0.05, 0.03, -0.04) * home()
+    }
+
+    fn run() -> Vec<BagMessage> {
+        taped(
+            &[
+                (100, Some(move_to(1, &there()))),
+                // Re-targeted while moving, then an E-stop while moving back.
+                (400, Some(move_to(2, &home()))),
+                (650, None),
+                (900, Some(move_to(3, &there()))),
+            ],
+            2500,
+        )
+    }
+
+    #[test]
+    fn a_taped_loop_re_simulates_bit_identical_with_each_input_at_its_cycle() {
+        let bag = run();
+        let c = resimulate(&CellConfig::default(), &bag).expect("re-simulates");
+        assert!(c.identical(), "{:?}", c.differences);
+        let cycles: Vec<u64> = c.inputs.iter().map(|t| t.cycle).collect();
+        assert_eq!(cycles, [100, 400, 650, 900]);
+        assert!(c.inputs.iter().all(|t| t.found));
+        assert_eq!((c.setpoints_compared, c.setpoints_identical), (2500, 2500));
+        assert_eq!((c.statuses_compared, c.statuses_identical), (125, 125));
+    }
+
+    #[test]
+    fn a_changed_limit_or_a_missing_start_is_named() {
+        let mut cell = CellConfig::default();
+        cell.motion.max_linear_jerk_mm_s3 *= 0.9;
+        let c = resimulate(&cell, &run()).expect("re-simulates");
+        assert!(!c.identical());
+        assert!(
+            c.differences
+                .iter()
+                .any(|d| d.topic == RobotSetpoints::INFO.name
+                    && d.fields.iter().any(|f| f.starts_with("acceleration[0]: "))),
+            "{:?}",
+            c.differences
+        );
+        let no_start: Vec<BagMessage> = run()
+            .into_iter()
+            .filter(|m| m.topic != RobotStates::INFO.name)
+            .collect();
+        let e = resimulate(&CellConfig::default(), &no_start).unwrap_err();
+        assert!(e.contains("no robot state"), "{e}");
+        let late: Vec<BagMessage> = run()
+            .into_iter()
+            .filter(|m| {
+                m.topic != RobotSetpoints::INFO.name
+                    || wire::read::<RobotSetpoint>(&m.data).is_ok_and(|s| s.seq > 10)
+            })
+            .collect();
+        let e = resimulate(&CellConfig::default(), &late).unwrap_err();
+        assert!(e.contains("start after cycle 1"), "{e}");
+    }
+}
