@@ -132,6 +132,49 @@ pub struct BagMessage {
     pub data: Vec<u8>,
 }
 
+impl BagMessage {
+    /// Its value as `T`, checked ([`wire::read`]); the error names the topic and the log time.
+    pub fn value<T: WireLayout + Copy>(&self) -> Result<T, String> {
+        wire::read(&self.data)
+            .map_err(|e| format!("{} at log time {} ns: {e}", self.topic, self.log_ns))
+    }
+}
+
+/// A message's bytes on `topic` as JSON by this build's layout, without the top-level fields
+/// named in `left_out` (stamps, loop counts: what a re-simulation does not reproduce).
+pub fn decoded(topic: &str, data: &[u8], left_out: &[&str]) -> Result<serde_json::Value, String> {
+    let layout = layout_of(topic).ok_or_else(|| format!("{topic}: not a topic of this build"))?;
+    let mut v = wire::decode(&layout, data).map_err(|e| format!("{topic}: {e}"))?;
+    if let Some(o) = v.as_object_mut() {
+        for f in left_out {
+            o.remove(*f);
+        }
+    }
+    Ok(v)
+}
+
+/// What a re-simulation (`supervisor --mode replay`, `trajgen replay`) starts from: the cell
+/// config that `common` names and the messages of the bag at `path` on the topics `wanted`
+/// says. A bag that was not finished is said on stderr, under `who`'s name, and re-simulated
+/// as far as it goes.
+#[cfg(feature = "mcap")]
+pub fn resimulation_input(
+    common: &crate::service::CommonArgs,
+    path: &std::path::Path,
+    wanted: impl Fn(&str) -> bool,
+    who: &str,
+) -> Result<(crate::config::CellConfig, Vec<BagMessage>), String> {
+    let (_, cell) = common.load_configs().map_err(|e| e.to_string())?;
+    let (msgs, truncated) = load(path, wanted)?;
+    if let Some(why) = truncated {
+        eprintln!(
+            "{who}: {}: not finished ({why}); re-simulating what it holds",
+            path.display()
+        );
+    }
+    Ok((cell, msgs))
+}
+
 /// The layout of a topic by name: what a channel of this build's bags has as its schema.
 pub fn layout_of(name: &str) -> Option<WireType> {
     struct Find<'a>(&'a str, Option<WireType>);

@@ -48,21 +48,12 @@ fn replay(cli: &Cli) -> ExitCode {
     let Some(bag) = &cli.bag else {
         return service::fail("--mode replay: --bag PATH.mcap is required", false, 2);
     };
-    let cell = match cli.common.load_configs() {
-        Ok((_, cell)) => cell,
-        Err(e) => return service::fail(&e.to_string(), false, 2),
-    };
     let wanted = |t: &str| INPUTS.contains(&t) || OUTPUTS.contains(&t);
-    let (msgs, truncated) = match softjig_shared::bag::load(bag, wanted) {
-        Ok(m) => m,
-        Err(e) => return service::fail(&e, false, 2),
-    };
-    if let Some(why) = truncated {
-        eprintln!(
-            "supervisor: {}: not finished ({why}); re-simulating what it holds",
-            bag.display()
-        );
-    }
+    let (cell, msgs) =
+        match softjig_shared::bag::resimulation_input(&cli.common, bag, wanted, "supervisor") {
+            Ok(x) => x,
+            Err(e) => return service::fail(&e, false, 2),
+        };
     let c = match resimulate(&cell, &msgs) {
         Ok(c) => c,
         Err(e) => return service::fail(&format!("{}: {e}", bag.display()), false, 2),

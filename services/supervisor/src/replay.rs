@@ -15,14 +15,14 @@
 //! pass of the recorder, by publish time).
 
 use crate::cycle::{Command, Cycle, Event};
-use softjig_shared::bag::{BagMessage, diff, layout_of};
+use softjig_shared::bag::{BagMessage, decoded, diff};
 use softjig_shared::config::CellConfig;
 use softjig_shared::topics::{
     CavityGrades, EStops, GradeRequests, MotionCommands, MotionStatuses, PlacementGrades,
     PlanRequests, Plans, RobotStates, Sightings, SupervisorStates, Topic, VacuumCommands,
     VacuumStates,
 };
-use softjig_shared::wire::{self, WireLayout};
+use softjig_shared::wire;
 use softjig_shared::{CellState, EStop, PlanRequest, SupervisorState};
 
 /// The driver's tick, ms: timeouts and dwells are decided on it.
@@ -96,20 +96,6 @@ impl Comparison {
     pub fn identical(&self) -> bool {
         self.differences.is_empty()
     }
-}
-
-/// A message's value as JSON by its topic's layout, without its send-time stamp.
-fn decoded(topic: &str, data: &[u8]) -> Result<serde_json::Value, String> {
-    let layout = layout_of(topic).ok_or_else(|| format!("{topic}: not a topic of this build"))?;
-    let mut v = wire::decode(&layout, data).map_err(|e| format!("{topic}: {e}"))?;
-    if let Some(o) = v.as_object_mut() {
-        o.remove("stamp_ns");
-    }
-    Ok(v)
-}
-
-fn value<T: WireLayout + Copy>(m: &BagMessage) -> Result<T, String> {
-    wire::read(&m.data).map_err(|e| format!("{} at log time {} ns: {e}", m.topic, m.log_ns))
 }
 
 /// The recorded run's parts by cycle: cycle 0's from its first plan request, each later one
@@ -195,10 +181,10 @@ pub fn resimulate(cell: &CellConfig, bag: &[BagMessage]) -> Result<Comparison, S
     });
     let of = |topic: &'static str| msgs.iter().copied().filter(move |m| m.topic == topic);
     let states: Vec<SupervisorState> = of(SupervisorStates::INFO.name)
-        .map(value)
+        .map(BagMessage::value)
         .collect::<Result<_, _>>()?;
     let requests: Vec<PlanRequest> = of(PlanRequests::INFO.name)
-        .map(value)
+        .map(BagMessage::value)
         .collect::<Result<_, _>>()?;
     let first = states[0];
     let parts = parts(&states, &requests)?;
@@ -255,15 +241,15 @@ pub fn resimulate(cell: &CellConfig, bag: &[BagMessage]) -> Result<Comparison, S
             tick += TICK_MS;
         }
         let ev = match m.topic.as_str() {
-            t if t == Plans::INFO.name => Event::Plan(value(m)?),
-            t if t == MotionStatuses::INFO.name => Event::Motion(value(m)?),
-            t if t == RobotStates::INFO.name => Event::Robot(value(m)?),
-            t if t == VacuumStates::INFO.name => Event::Vacuum(value(m)?),
-            t if t == CavityGrades::INFO.name => Event::Cavity(value(m)?),
-            t if t == PlacementGrades::INFO.name => Event::Placement(value(m)?),
-            t if t == Sightings::INFO.name => Event::Sighting(value(m)?),
+            t if t == Plans::INFO.name => Event::Plan(m.value()?),
+            t if t == MotionStatuses::INFO.name => Event::Motion(m.value()?),
+            t if t == RobotStates::INFO.name => Event::Robot(m.value()?),
+            t if t == VacuumStates::INFO.name => Event::Vacuum(m.value()?),
+            t if t == CavityGrades::INFO.name => Event::Cavity(m.value()?),
+            t if t == PlacementGrades::INFO.name => Event::Placement(m.value()?),
+            t if t == Sightings::INFO.name => Event::Sighting(m.value()?),
             _ => {
-                let e: EStop = value(m)?;
+                let e: EStop = m.value()?;
                 cycle.on_estop(&e, now, &mut cmds, &mut recs);
                 take(&mut cmds, now);
                 inputs += 1;
@@ -297,8 +283,8 @@ pub fn resimulate(cell: &CellConfig, bag: &[BagMessage]) -> Result<Comparison, S
                     let mut fields = Vec::new();
                     diff(
                         "",
-                        &decoded(topic, &r.data)?,
-                        &decoded(topic, data)?,
+                        &decoded(topic, &r.data, &["stamp_ns"])?,
+                        &decoded(topic, data, &["stamp_ns"])?,
                         &mut fields,
                     );
                     if fields.is_empty() {

@@ -153,20 +153,12 @@ fn replay(
     common: &CommonArgs,
 ) -> ExitCode {
     use softjig_trajgen::replay::{TOPICS, resimulate};
-    let cell = match common.load_configs() {
-        Ok((_, cell)) => cell,
-        Err(e) => return service::fail(&e.to_string(), false, 2),
-    };
-    let (msgs, truncated) = match softjig_shared::bag::load(bag, |t| TOPICS.contains(&t)) {
-        Ok(m) => m,
+    let wanted = |t: &str| TOPICS.contains(&t);
+    let (cell, msgs) = match softjig_shared::bag::resimulation_input(common, bag, wanted, "trajgen")
+    {
+        Ok(x) => x,
         Err(e) => return service::fail(&e, false, 2),
     };
-    if let Some(why) = truncated {
-        eprintln!(
-            "trajgen: {}: not finished ({why}); re-simulating what it holds",
-            bag.display()
-        );
-    }
     let c = match resimulate(&cell, &msgs) {
         Ok(c) => c,
         Err(e) => return service::fail(&format!("{}: {e}", bag.display()), false, 2),

@@ -19,7 +19,7 @@
 
 use crate::limits::{Limits, Workspace};
 use crate::motion::Generator;
-use softjig_shared::bag::{BagMessage, diff, layout_of};
+use softjig_shared::bag::{BagMessage, decoded, diff};
 use softjig_shared::config::CellConfig;
 use softjig_shared::convert::pose_to_isometry;
 use softjig_shared::topics::{
@@ -105,10 +105,6 @@ impl Comparison {
     }
 }
 
-fn value<T: WireLayout + Copy>(m: &BagMessage) -> Result<T, String> {
-    wire::read(&m.data).map_err(|e| format!("{} at log time {} ns: {e}", m.topic, m.log_ns))
-}
-
 /// An input of the loop, as its poll delivers it.
 #[derive(Debug, Clone, Copy)]
 enum Input {
@@ -181,7 +177,7 @@ pub fn resimulate(cell: &CellConfig, bag: &[BagMessage]) -> Result<Comparison, S
     msgs.sort_by_key(|m| (m.log_ns, m.publish_ns));
     let of = |topic: &'static str| msgs.iter().copied().filter(move |m| m.topic == topic);
     let sps: Vec<RobotSetpoint> = of(RobotSetpoints::INFO.name)
-        .map(value)
+        .map(BagMessage::value)
         .collect::<Result<_, _>>()?;
     let last = sps.iter().map(|s| s.seq).max().ok_or(
         "the bag holds no setpoint: recorded without the trajectory generator, or with its setpoints off",
@@ -213,7 +209,7 @@ pub fn resimulate(cell: &CellConfig, bag: &[BagMessage]) -> Result<Comparison, S
         .collect();
     let mut orphans = Vec::new();
     for m in of(MotionStatuses::INFO.name) {
-        let s: MotionStatus = value(m)?;
+        let s: MotionStatus = m.value()?;
         match cycle_of_stamp.get(&s.stamp_ns) {
             Some(&i) => rec.statuses[i] = Some(s),
             None => orphans.push(s),
@@ -228,7 +224,7 @@ pub fn resimulate(cell: &CellConfig, bag: &[BagMessage]) -> Result<Comparison, S
     // recorded one.
     let mut start = None;
     for m in of(RobotStates::INFO.name).take_while(|m| m.log_ns <= first.stamp_ns) {
-        let s: RobotState = value(m)?;
+        let s: RobotState = m.value()?;
         let mut g = Generator::new(pose_to_isometry(&s.tcp), limits, workspace, dt)?;
         let sp = g.step(first.stamp_ns);
         if rec.agrees(1, &sp, &g) {
@@ -242,10 +238,10 @@ pub fn resimulate(cell: &CellConfig, bag: &[BagMessage]) -> Result<Comparison, S
     let mut inputs: Vec<(u64, u64, Input)> = Vec::new();
     for m in &msgs {
         if m.topic == MotionCommands::INFO.name {
-            let c: MotionCommand = value(m)?;
+            let c: MotionCommand = m.value()?;
             inputs.push((m.log_ns, c.command_id, Input::Command(c)));
         } else if m.topic == EStops::INFO.name {
-            let e: EStop = value(m)?;
+            let e: EStop = m.value()?;
             if e.engaged {
                 inputs.push((m.log_ns, 0, Input::EStop));
             }
@@ -364,14 +360,7 @@ fn fields<T: WireLayout>(topic: &str, a: &T, b: &T) -> Vec<String> {
     let json = |v: &T| {
         let mut data = Vec::new();
         wire::encode_into(v, &mut data);
-        let mut v = layout_of(topic)
-            .and_then(|l| wire::decode(&l, &data).ok())
-            .unwrap_or_default();
-        if let Some(o) = v.as_object_mut() {
-            o.remove("stamp_ns");
-            o.remove("control");
-        }
-        v
+        decoded(topic, &data, &["stamp_ns", "control"]).unwrap_or_default()
     };
     let mut out = Vec::new();
     diff("", &json(a), &json(b), &mut out);
