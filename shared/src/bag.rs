@@ -175,6 +175,29 @@ pub fn resimulation_input(
     Ok((cell, msgs))
 }
 
+/// A re-simulation's end: its comparison written to `report` as JSON, and the exit code: 0
+/// when there is no difference, 1 when there are `differences` (or the report cannot be
+/// written).
+pub fn resimulation_exit(
+    who: &str,
+    report: Option<&std::path::Path>,
+    comparison: &impl serde::Serialize,
+    differences: usize,
+) -> std::process::ExitCode {
+    if let Some(path) = report {
+        let text = serde_json::to_string_pretty(comparison).unwrap_or_default();
+        if let Err(e) = std::fs::write(path, text + "\n") {
+            return crate::service::fail(&format!("{}: {e}", path.display()), false, 1);
+        }
+    }
+    if differences == 0 {
+        std::process::ExitCode::SUCCESS
+    } else {
+        println!("[{who}] the re-simulation differs from the bag in {differences} messages");
+        std::process::ExitCode::from(1)
+    }
+}
+
 /// The layout of a topic by name: what a channel of this build's bags has as its schema.
 pub fn layout_of(name: &str) -> Option<WireType> {
     struct Find<'a>(&'a str, Option<WireType>);

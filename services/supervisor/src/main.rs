@@ -79,21 +79,12 @@ fn replay(cli: &Cli) -> ExitCode {
     if c.differences.len() > SHOWN {
         println!("  … and {} more", c.differences.len() - SHOWN);
     }
-    if let Some(path) = &cli.report {
-        let text = serde_json::to_string_pretty(&c).unwrap_or_default();
-        if let Err(e) = std::fs::write(path, text + "\n") {
-            return service::fail(&format!("{}: {e}", path.display()), false, 1);
-        }
-    }
-    if c.identical() {
-        ExitCode::SUCCESS
-    } else {
-        println!(
-            "[supervisor] the re-simulation differs from the bag in {} messages",
-            c.differences.len()
-        );
-        ExitCode::from(1)
-    }
+    softjig_shared::bag::resimulation_exit(
+        "supervisor",
+        cli.report.as_deref(),
+        &c,
+        c.differences.len(),
+    )
 }
 
 /// The cell's calibration as a run finds it: a note for the log, or the refusal.

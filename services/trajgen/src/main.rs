@@ -181,21 +181,7 @@ fn replay(
     if c.different > c.differences.len() {
         println!("  … and {} more", c.different - c.differences.len());
     }
-    if let Some(path) = report {
-        let text = serde_json::to_string_pretty(&c).unwrap_or_default();
-        if let Err(e) = std::fs::write(path, text + "\n") {
-            return service::fail(&format!("{}: {e}", path.display()), false, 1);
-        }
-    }
-    if c.identical() {
-        ExitCode::SUCCESS
-    } else {
-        println!(
-            "[trajgen] the re-simulation differs from the bag in {} messages",
-            c.different
-        );
-        ExitCode::from(1)
-    }
+    softjig_shared::bag::resimulation_exit("trajgen", report, &c, c.different)
 }
 
 fn main() -> ExitCode {
