@@ -605,8 +605,8 @@ fn xtask_exits_2_on_bad_input_before_building_anything() {
             "names no hosts: every process runs on this one",
         ),
         (
-            vec!["replay", bag_file, "--only", "vacuum"],
-            "\"vacuum\" cannot be replayed",
+            vec!["replay", bag_file, "--only", "camera"],
+            "\"camera\" cannot be replayed",
         ),
         (
             vec!["replay", bag_file, "--only", "supervisor", "--speed", "2"],

@@ -4,7 +4,8 @@
 //! grades bit-identical; a changed grader limit named in each grade's diff), the supervisor
 //! re-simulated on the bag's clock (every message it sent identical; a changed speed named in
 //! each free move), the trajectory generator re-simulated (every setpoint bit-identical; a
-//! changed jerk limit named); and a SIGKILLed
+//! changed jerk limit named), the vacuum driver's decisions re-simulated from its pressure
+//! trace (every state; a longer settle named); and a SIGKILLed
 //! recorder's bag read up to its last complete chunk.
 
 use softjig_recorder::info;
@@ -293,9 +294,15 @@ fn a_recorded_run_holds_every_topic_reads_in_python_and_replays_bit_identical_th
     let setpoints = count(&ours, "softjig/robot/setpoint");
     assert_eq!(c["setpoints_compared"].as_u64(), Some(setpoints), "{c}");
     assert_eq!(c["setpoints_identical"].as_u64(), Some(setpoints), "{c}");
+    // Every status but one of a cycle whose setpoint the bag's end cut off.
     assert_eq!(
-        c["statuses_identical"].as_u64(),
-        Some(count(&ours, "softjig/motion/status")),
+        c["statuses_identical"].as_u64().unwrap_or(0)
+            + c["statuses_after_the_last_setpoint"].as_u64().unwrap_or(0),
+        count(&ours, "softjig/motion/status"),
+        "{c}"
+    );
+    assert!(
+        c["statuses_after_the_last_setpoint"].as_u64() <= Some(1),
         "{c}"
     );
     assert_eq!(
@@ -319,9 +326,31 @@ fn a_recorded_run_holds_every_topic_reads_in_python_and_replays_bit_identical_th
                     .any(|f| f.as_str().is_some_and(|f| f.starts_with("acceleration[")))))),
         "{c}"
     );
+
+    // The vacuum driver's decisions re-simulated from its pressure trace: every state; a
+    // longer settle time is named where the jam is declared later.
+    let (code, c) = resimulate(&dir, "vacuum", &cell_path, &bag, "vacuum");
+    assert_eq!(code, Some(0), "{c}");
+    let states = count(&ours, "softjig/vacuum/state");
+    assert_eq!(c["compared"].as_u64(), Some(states), "{c}");
+    assert_eq!(c["identical"].as_u64(), Some(states), "{c}");
+    let slower = dir.write(
+        "settle.toml",
+        &softjig_tests::with_keys(&text, &[("jam_settle_ms", "800")]),
+    );
+    let (code, c) = resimulate(&dir, "vacuum", &slower, &bag, "settle");
+    assert_eq!(code, Some(1), "{c}");
+    assert!(
+        c["differences"]
+            .as_array()
+            .is_some_and(|d| d.iter().all(|d| d["fields"].as_array().is_some_and(
+                |f| f.contains(&serde_json::json!("phase: \"Jammed\" → \"Settling\""))
+            ))),
+        "{c}"
+    );
 }
 
-/// `supervisor --mode replay` or `trajgen replay` (`bin`) of `bag` with `cell`: its exit code
+/// `supervisor --mode replay`, `trajgen replay` or `vacuum replay` (`bin`) of `bag` with `cell`: its exit code
 /// and its comparison's JSON.
 fn resimulate(
     dir: &TempDir,
@@ -331,10 +360,10 @@ fn resimulate(
     tag: &str,
 ) -> (Option<i32>, serde_json::Value) {
     let report = dir.path().join(format!("resim-{tag}.json"));
-    let before_bag: &[&str] = if bin == "trajgen" {
-        &["replay"]
-    } else {
+    let before_bag: &[&str] = if bin == "supervisor" {
         &["--mode", "replay", "--bag"]
+    } else {
+        &["replay"]
     };
     let out = std::process::Command::new(bin_dir().join(bin))
         .args(before_bag)

@@ -57,13 +57,14 @@ impl std::fmt::Display for CloudPolicy {
 }
 
 /// The services a replay can run: the grader and the planner live (every answer names its
-/// request); the supervisor (`supervisor --mode replay`) and the trajectory generator
-/// (`trajgen replay`) re-simulated from the bag, without IPC.
-pub const REPLAYABLE: [ServiceId; 4] = [
+/// request); the supervisor (`supervisor --mode replay`), the trajectory generator (`trajgen
+/// replay`) and the vacuum driver (`vacuum replay`) re-simulated from the bag, without IPC.
+pub const REPLAYABLE: [ServiceId; 5] = [
     ServiceId::Grader,
     ServiceId::Planner,
     ServiceId::Supervisor,
     ServiceId::Trajgen,
+    ServiceId::Vacuum,
 ];
 
 /// The replayable services that run live beside the player (the rest are re-simulated).

@@ -114,7 +114,7 @@ enum Task {
 struct ReplayArgs {
     /// The bag (`sim|cell --bag`).
     bag: PathBuf,
-    /// The services to replay: grader and planner (live), supervisor and trajgen
+    /// The services to replay: grader and planner (live), supervisor, trajgen and vacuum
     /// (re-simulated from the bag, no IPC).
     #[arg(long, default_value = "grader,planner")]
     only: String,
@@ -699,12 +699,13 @@ fn replay(args: ReplayArgs) -> Result<(), Failure> {
                 Some(("supervisor", vec!["--mode", "replay", "--bag"]))
             }
             softjig_shared::ServiceId::Trajgen => Some(("trajgen", vec!["replay"])),
+            softjig_shared::ServiceId::Vacuum => Some(("vacuum", vec!["replay"])),
             _ => None,
         })
         .collect();
     if live.is_empty() && (args.speed.is_some() || args.bag_out.is_some()) {
         return Err(Failure::Input(
-            "--speed and --bag-out are for the live grader and planner: the supervisor and trajgen are re-simulated as fast as they compute"
+            "--speed and --bag-out are for the live grader and planner: the supervisor, trajgen and vacuum are re-simulated as fast as they compute"
                 .into(),
         ));
     }

@@ -81,6 +81,9 @@ pub struct Comparison {
     pub statuses_compared: usize,
     /// Identical in every field but the stamp and the loop's counts.
     pub statuses_identical: usize,
+    /// Statuses of cycles after the bag's last setpoint, not compared (a bag that ends between
+    /// a cycle's setpoint and its status).
+    pub statuses_after_the_last_setpoint: usize,
     /// The first differences, with their fields.
     pub differences: Vec<Difference>,
     /// How many differences there are in all.
@@ -207,11 +210,16 @@ pub fn resimulate(cell: &CellConfig, bag: &[BagMessage]) -> Result<Comparison, S
         .enumerate()
         .filter_map(|(i, s)| s.map(|s| (s.stamp_ns, i)))
         .collect();
+    let last_stamp = rec.setpoints[last as usize - 1].map_or(u64::MAX, |s| s.stamp_ns);
     let mut orphans = Vec::new();
+    let mut after_last = 0;
     for m in of(MotionStatuses::INFO.name) {
         let s: MotionStatus = m.value()?;
         match cycle_of_stamp.get(&s.stamp_ns) {
             Some(&i) => rec.statuses[i] = Some(s),
+            // The bag ended between a cycle's setpoint and its status (the recorder took the
+            // setpoints, then the loop sent both, then it took the statuses and stopped).
+            None if s.stamp_ns > last_stamp => after_last += 1,
             None => orphans.push(s),
         }
     }
@@ -248,7 +256,10 @@ pub fn resimulate(cell: &CellConfig, bag: &[BagMessage]) -> Result<Comparison, S
         }
     }
 
-    let mut c = Comparison::default();
+    let mut c = Comparison {
+        statuses_after_the_last_setpoint: after_last,
+        ..Comparison::default()
+    };
     let mut g = Generator::new(pose_to_isometry(&start.tcp), limits, workspace, dt)?;
     // `g` has run `done` cycles; its outputs are compared as they come.
     let mut done = 0u64;

@@ -648,6 +648,22 @@ mod replay {
         assert!(c.inputs.iter().all(|t| t.found));
         assert_eq!((c.setpoints_compared, c.setpoints_identical), (2500, 2500));
         assert_eq!((c.statuses_compared, c.statuses_identical), (125, 125));
+
+        // A bag that ends between the last cycle's setpoint and its status: that status is
+        // not compared, the rest still are.
+        let seq = |m: &BagMessage| {
+            (m.topic == RobotSetpoints::INFO.name)
+                .then(|| m.value::<RobotSetpoint>().ok().map(|s| s.seq))
+                .flatten()
+        };
+        let cut: Vec<BagMessage> = run().into_iter().filter(|m| seq(m) != Some(2500)).collect();
+        let c = resimulate(&CellConfig::default(), &cut).expect("re-simulates");
+        assert!(c.identical(), "{:?}", c.differences);
+        assert_eq!(c.statuses_after_the_last_setpoint, 1);
+        // One missing mid-run is a status that no recorded cycle sent: a difference.
+        let gap: Vec<BagMessage> = run().into_iter().filter(|m| seq(m) != Some(1000)).collect();
+        let c = resimulate(&CellConfig::default(), &gap).expect("re-simulates");
+        assert_eq!(c.different, 1, "{:?}", c.differences);
     }
 
     #[test]

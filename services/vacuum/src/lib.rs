@@ -7,11 +7,14 @@
 //! * [`driver`]: the state machine (reset pulse, jam with hysteresis and settle time, leak,
 //!   sensor range, lost connection) — pure logic, time passed in.
 //! * [`modbus`]: the I/O module behind the [`modbus::IoModule`] seam, over tokio-modbus.
+//! * [`replay`]: the driver's decisions re-simulated from a bag's pressure trace (`vacuum
+//!   replay`).
 //! * [`service`]: the process (commands from `softjig/vacuum/command`, state on
 //!   `softjig/vacuum/state` at `io.state_rate_hz`).
 
 pub mod driver;
 pub mod modbus;
+pub mod replay;
 pub mod service;
 
 #[cfg(test)]

@@ -17,6 +17,16 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Re-simulate the driver's decisions from a bag (`cargo xtask sim --bag`): the recorded
+    /// commands and pressure readings in, each state compared with the bag; exit 0 identical,
+    /// 1 not, 2 a bag it cannot start from.
+    Replay {
+        /// The bag.
+        bag: std::path::PathBuf,
+        /// Write the comparison as JSON here.
+        #[arg(long, value_name = "FILE")]
+        report: Option<std::path::PathBuf>,
+    },
     /// Read the pressure and the valves once and print them.
     Probe {
         /// The I/O module's host (default: [io] host of the config).
@@ -57,12 +67,51 @@ fn probe(target: &ModbusTarget, json: bool) -> Result<(), String> {
     Ok(())
 }
 
+/// `vacuum replay`: see [`softjig_vacuum::replay`].
+fn replay(
+    bag: &std::path::Path,
+    report: Option<&std::path::Path>,
+    common: &CommonArgs,
+) -> ExitCode {
+    use softjig_vacuum::replay::{TOPICS, resimulate};
+    let wanted = |t: &str| TOPICS.contains(&t);
+    let (cell, msgs) = match softjig_shared::bag::resimulation_input(common, bag, wanted, "vacuum")
+    {
+        Ok(x) => x,
+        Err(e) => return service::fail(&e, false, 2),
+    };
+    let c = match resimulate(&cell, &msgs) {
+        Ok(c) => c,
+        Err(e) => return service::fail(&format!("{}: {e}", bag.display()), false, 2),
+    };
+    println!(
+        "[vacuum] re-simulated {}: {} commands; {} of {} states identical",
+        bag.display(),
+        c.commands,
+        c.identical,
+        c.compared
+    );
+    for d in &c.differences {
+        println!(
+            "  state {} at {:.0} ms: {}",
+            d.index,
+            d.t_ms,
+            d.fields.join("; ")
+        );
+    }
+    if c.different > c.differences.len() {
+        println!("  … and {} more", c.different - c.differences.len());
+    }
+    softjig_shared::bag::resimulation_exit("vacuum", report, &c, c.different)
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     if cli.command.is_some() {
         service::quiet_broken_pipe();
     }
     match cli.command {
+        Some(Command::Replay { bag, report }) => replay(&bag, report.as_deref(), &cli.common),
         Some(Command::Probe {
             host,
             port,

@@ -231,3 +231,106 @@ fn release_vents_and_hold_keeps_the_valves() {
     assert!(rig.model.pressure_pa.abs() < 500.0);
     assert!(!rig.driver.state(rig.now, None).jammed);
 }
+
+/// The re-simulation (`vacuum replay`) against the driver's own run on the model, taped as a bag
+/// holds it: a state per tick, the commands logged as they are sent.
+mod replay {
+    use super::*;
+    use crate::replay::resimulate;
+    use softjig_shared::bag::BagMessage;
+    use softjig_shared::topics::{Topic, VacuumCommands, VacuumStates};
+    use softjig_shared::wire;
+
+    fn msg<T: wire::WireLayout>(topic: &str, log_ns: u64, value: &T) -> BagMessage {
+        let mut data = Vec::new();
+        wire::encode_into(value, &mut data);
+        BagMessage {
+            topic: topic.into(),
+            log_ns,
+            publish_ns: log_ns,
+            data,
+        }
+    }
+
+    /// Reset, jam, a leak that faults it, a lost connection, and a release that clears it.
+    /// As the service does: a command is taken, then read, decided and published at once.
+    fn taped() -> Vec<BagMessage> {
+        let mut rig = Rig::new(PneumaticParams::default());
+        let mut bag = Vec::new();
+        let mut id = 0;
+        let mut command = |rig: &mut Rig, bag: &mut Vec<BagMessage>, action| {
+            id += 1;
+            rig.now += 1_000_000;
+            let c = cmd(id, action);
+            bag.push(msg(VacuumCommands::INFO.name, rig.now - 200_000, &c));
+            rig.driver.command(&c, rig.now);
+            let v = rig.driver.update(rig.model.pressure_pa, rig.now);
+            rig.model.vacuum_valve = v.vacuum;
+            rig.model.reset_valve = v.reset;
+            let s = rig.driver.state(rig.now, None);
+            bag.push(msg(VacuumStates::INFO.name, rig.now + 100_000, &s));
+        };
+        let tick = |rig: &mut Rig, bag: &mut Vec<BagMessage>, n: usize| {
+            for _ in 0..n {
+                rig.tick();
+                let s = rig.driver.state(rig.now, None);
+                bag.push(msg(VacuumStates::INFO.name, rig.now + 100_000, &s));
+            }
+        };
+        command(&mut rig, &mut bag, VacuumAction::Reset);
+        tick(&mut rig, &mut bag, 60);
+        command(&mut rig, &mut bag, VacuumAction::Jam);
+        tick(&mut rig, &mut bag, 300);
+        rig.model.leak_pa_s = 20_000.0;
+        tick(&mut rig, &mut bag, 100);
+        rig.model.leak_pa_s = 0.0;
+        command(&mut rig, &mut bag, VacuumAction::Jam);
+        tick(&mut rig, &mut bag, 50);
+        rig.now += TICK_NS;
+        rig.driver
+            .connection_lost("no connection to 127.0.0.1:1", rig.now);
+        let s = rig.driver.state(rig.now, None);
+        bag.push(msg(VacuumStates::INFO.name, rig.now + 100_000, &s));
+        command(&mut rig, &mut bag, VacuumAction::Release);
+        tick(&mut rig, &mut bag, 50);
+        bag
+    }
+
+    #[test]
+    fn a_taped_driver_re_simulates_to_the_same_states() {
+        let bag = taped();
+        let faults: Vec<VacuumFault> = bag
+            .iter()
+            .filter_map(|m| m.value::<softjig_shared::VacuumState>().ok())
+            .map(|s| s.fault)
+            .collect();
+        // The tape has what it is meant to: a leak, then a lost connection.
+        assert!(faults.contains(&VacuumFault::Leak));
+        assert!(faults.contains(&VacuumFault::ConnectionLost));
+        let c = resimulate(&CellConfig::default(), &bag).expect("re-simulates");
+        assert!(c.identical(), "{:?}", c.differences);
+        assert_eq!((c.commands, c.compared), (4, 565));
+    }
+
+    #[test]
+    fn a_changed_threshold_is_named_where_it_changes_a_decision() {
+        let mut cell = CellConfig::default();
+        cell.io.leak_rate_kpa_s = 100.0;
+        let c = resimulate(&cell, &taped()).expect("re-simulates");
+        assert!(!c.identical());
+        assert!(
+            c.differences[0]
+                .fields
+                .iter()
+                .any(|f| f.starts_with("fault: \"Leak\" → ") || f.starts_with("phase: ")),
+            "{:?}",
+            c.differences
+        );
+        let none: Vec<BagMessage> = taped()
+            .into_iter()
+            .filter(|m| m.topic != VacuumStates::INFO.name)
+            .collect();
+        let e = resimulate(&CellConfig::default(), &none).unwrap_err();
+        assert!(e.contains("no vacuum state"), "{e}");
+    }
+}
