@@ -795,6 +795,54 @@ fn resting_poses_cli_prints_each_part_s_poses_as_json() {
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--drops 0: must be 1 to 10000"));
 }
 
+/// `planner pick --json`: per resting pose of part d, the best pick from above (every box over
+/// the table) with its TCP at the DDP within the arm's tilt, or why there is none; a bad count
+/// is bad input.
+#[test]
+fn pick_cli_gives_each_resting_pose_a_pick_and_its_transfer_or_the_reason() {
+    let planner = |args: &[&str]| {
+        Command::new(bin_dir().join("planner"))
+            .current_dir(repo())
+            .args(args)
+            .output()
+            .expect("run planner pick")
+    };
+    let out = planner(&["pick", "--part", "d", "--drops", "12", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let doc: Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+    assert_eq!(doc["part"], "d");
+    let rests = doc["rests"].as_array().unwrap();
+    assert!(rests.len() >= 2, "{doc}");
+    let mut transferred = 0;
+    for r in rests {
+        match (r.get("pick"), r.get("reason")) {
+            (Some(p), None) => {
+                transferred += 1;
+                let max = softjig_planner::pick::MAX_TILT_DEG;
+                assert!(p["tilt_deg"].as_f64().unwrap() <= max, "{r}");
+                assert!(r["at_ddp"]["tilt_deg"].as_f64().unwrap() <= max, "{r}");
+                // The TCP above the table: the fingertips reach 3 mm past the contacts.
+                assert!(
+                    p["tcp_table"]["position_mm"][2].as_f64().unwrap() > 0.0,
+                    "{r}"
+                );
+                assert!(p["width_mm"].as_f64().unwrap() > 0.0, "{r}");
+            }
+            (None, Some(why)) => assert!(why.as_str().is_some_and(|w| !w.is_empty()), "{r}"),
+            _ => panic!("a pick or a reason: {r}"),
+        }
+    }
+    // Part d lies on its base or its top as often as not: one of them goes to the DDP as held.
+    assert!(transferred >= 1, "{doc}");
+    let bad = planner(&["pick", "--part", "d", "--drops", "0"]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--drops 0: must be 1 to 10000"));
+}
+
 #[test]
 fn campaign_cli_writes_its_json_table_and_plot() {
     let dir = TempDir::new("campaign");

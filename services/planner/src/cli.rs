@@ -1,4 +1,4 @@
-//! The offline commands: `planner plan` and `planner stability`.
+//! The offline commands: `planner plan`, `planner pick` and `planner stability`.
 
 use crate::plan::{Plan, Planner};
 use crate::stability::{Contact, WrenchModel};
@@ -296,6 +296,123 @@ pub fn stability(path: &Path, json: bool) -> Result<(), String> {
                 if unit == "mm" { "mm" } else { "× the weight" }
             ),
         }
+    }
+    Ok(())
+}
+
+/// `planner pick`: for each resting pose of the part on the pick table, the best pick and the
+/// TCP at the plan's DDP for it ([`crate::pick`]), as a table or JSON.
+pub fn pick(
+    args: &CommonArgs,
+    what: PartSpec,
+    drops: usize,
+    seed: u64,
+    json: bool,
+) -> Result<(), String> {
+    use crate::grasp::JigShape;
+    use softjig_model::drop::{DropParams, WhatIf};
+    if !(1..=10_000).contains(&drops) {
+        return Err(format!("--drops {drops}: must be 1 to 10000"));
+    }
+    let (_, cell) = args.load_configs().map_err(|e| e.to_string())?;
+    let cfg = part_config(args, &what)?;
+    let planner = Planner::new(&cell);
+    let progress = Progress::new(format!("part {}", cfg.id));
+    let part = build_part(&planner, &cfg, &progress)?;
+    let plan = planner
+        .plan_observed(&part, cell.planner.lambda, &progress)
+        .0
+        .map_err(|e| e.to_string())?;
+    progress.finish();
+    for r in &plan.reasons {
+        eprintln!(
+            "warning: part {} is infeasible on this jig: {}",
+            plan.part, r.message
+        );
+    }
+    let params = DropParams::from_config(&cell, WhatIf::None);
+    let mut rng = softjig_shared::rng::Rng::new(seed);
+    let rests = softjig_model::resting::resting_poses(&part, &params, drops, &mut rng)?;
+    let gripper = &planner.gripper;
+    let grasps = crate::pick::candidates(&part, gripper, &cell.planner)?;
+    let shape = JigShape::new(&planner.jig, plan.d_star_mm * 1e-3);
+    let cavity = plan.cavity_frame.to_iso();
+    let ddp = cavity.inverse() * plan.ddp.to_iso();
+    let mut rows = Vec::new();
+    for rest in &rests.poses {
+        let (found, free) =
+            crate::pick::best(&grasps, gripper, &rest.example, &part.com, |g, k| {
+                crate::pick::transfer(g, k, gripper, &planner.jig, &shape, &ddp)
+            });
+        let mut row = serde_json::json!({
+            "down_part": [rest.down.x, rest.down.y, rest.down.z],
+            "fraction": rest.fraction,
+            "com_height_mm": rest.com_height_m * 1e3,
+            "free_on_table": free,
+        });
+        match found {
+            Ok((p, at_ddp)) => {
+                let at_ddp = cavity * at_ddp;
+                row["pick"] = serde_json::json!({
+                    "tcp_table": PoseMm::from_iso(&p.tcp),
+                    "tilt_deg": p.tilt_deg,
+                    "width_mm": grasps[p.grasp].width() * 1e3,
+                    "com_offset_mm": p.com_offset * 1e3,
+                });
+                row["at_ddp"] = serde_json::json!({
+                    "tcp_jig": PoseMm::from_iso(&at_ddp),
+                    "tilt_deg": crate::pick::tilt_deg(&at_ddp),
+                });
+            }
+            Err(why) => row["reason"] = why.into(),
+        }
+        rows.push(row);
+    }
+    if json {
+        let out = serde_json::json!({
+            "part": plan.part,
+            "d_star_mm": plan.d_star_mm,
+            "candidates": grasps.len(),
+            "rests": rows,
+            "unsettled": rests.unsettled,
+        });
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&out).map_err(|e| e.to_string())?
+        );
+        return Ok(());
+    }
+    println!(
+        "part {}: D* {:.0} mm, {} grasp candidates; per resting pose on the table (down, part frame):",
+        plan.part,
+        plan.d_star_mm,
+        grasps.len()
+    );
+    println!(
+        "{:<22} {:>6} {:>6}  best pick (tilt, width, off the COM) → at the DDP",
+        "down", "share", "free"
+    );
+    for r in &rows {
+        let d = &r["down_part"];
+        let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
+        let what = match r.get("pick") {
+            Some(p) => format!(
+                "{:.0}°, {:.1} mm, {:.1} mm → {:.0}° from down",
+                f(&p["tilt_deg"]),
+                f(&p["width_mm"]),
+                f(&p["com_offset_mm"]),
+                f(&r["at_ddp"]["tilt_deg"])
+            ),
+            None => r["reason"].as_str().unwrap_or("").to_string(),
+        };
+        println!(
+            "[{:>5.2} {:>5.2} {:>5.2}]  {:>5.0}% {:>6}  {what}",
+            f(&d[0]),
+            f(&d[1]),
+            f(&d[2]),
+            100.0 * f(&r["fraction"]),
+            r["free_on_table"]
+        );
     }
     Ok(())
 }

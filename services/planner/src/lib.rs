@@ -17,6 +17,7 @@ pub mod cli;
 pub mod dropcheck;
 pub mod export;
 pub mod grasp;
+pub mod pick;
 pub mod plan;
 pub mod seat;
 pub mod service;

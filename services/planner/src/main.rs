@@ -56,6 +56,23 @@ enum Command {
         #[arg(long, value_name = "DIR")]
         export: Option<PathBuf>,
     },
+    /// For each pose a part rests in on the pick table (found by drops, as `simcell
+    /// resting-poses`), the best pick grasp and the TCP at the plan's DDP for it.
+    Pick {
+        /// Catalog id (a–j) or a part's TOML file.
+        #[arg(long)]
+        part: String,
+        /// Drops from random orientations that find the resting poses.
+        #[arg(long, default_value_t = 30)]
+        drops: usize,
+        /// The drops' seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Print JSON: per resting pose its share, the picks free on the table, the best pick
+        /// (`tcp_table`, mm and wxyz, the table at z = 0) and the TCP at the DDP (`tcp_jig`).
+        #[arg(long)]
+        json: bool,
+    },
     /// Evaluate a given contact set (JSON, metres): {"contacts": [{"point", "normal"}], "com",
     /// "mass_kg", "mu", "torque_scale_m"}; normals point into the part, gravity is −z.
     Stability {
@@ -77,7 +94,11 @@ fn main() -> ExitCode {
     }
     let json = matches!(
         cli.command,
-        Some(Command::Plan { json: true, .. } | Command::Stability { json: true, .. })
+        Some(
+            Command::Plan { json: true, .. }
+                | Command::Stability { json: true, .. }
+                | Command::Pick { json: true, .. }
+        )
     );
     let result = match cli.command {
         None => {
@@ -131,6 +152,19 @@ fn main() -> ExitCode {
                 Ok(false) => return ExitCode::from(3),
                 other => other.map(|_| ()),
             }
+        }
+        Some(Command::Pick {
+            part,
+            drops,
+            seed,
+            json,
+        }) => {
+            let what = if part.ends_with(".toml") {
+                PartSpec::Toml(part.into())
+            } else {
+                PartSpec::Catalog(part)
+            };
+            cli::pick(&cli.common, what, drops, seed, json)
         }
         Some(Command::Stability { contacts, json }) => cli
             .common

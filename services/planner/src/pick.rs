@@ -1,0 +1,249 @@
+//! Pick grasps for a part lying on the pick table in one of its resting poses, and the transfer
+//! of each to the plan's DDP: the grasp the cell would pick a fed part with, before the jig
+//! takes the uncertainty out (`planner pick`).
+//!
+//! The candidates are the planner's own antipodal grasps (part frame, [`grasp::sample`]), each
+//! approach already checked free of the part. On the table, an approach is kept when every box
+//! of the gripper (fingers and palm) stays [`TABLE_CLEARANCE`] above the table's plane (a box is
+//! convex: its corners suffice) and the TCP's direction of travel is within [`MAX_TILT_DEG`] of
+//! straight down (the arm reaches over the table). They are ranked as the regrasp is: most
+//! nearly straight down first, then the grasp centre nearest the COM (less torque in the fingers
+//! as the part is lifted).
+//!
+//! The transfer: a part held by grasp G is dropped from the DDP with the TCP at `DDP · G`. It is
+//! free when that TCP also points within [`MAX_TILT_DEG`] of down and no box of the open gripper
+//! meets the jammed jig at D* ([`JigShape::hits`]). The best pick of a resting pose is the first
+//! in rank whose transfer is free.
+//!
+//! Not modelled: the arm's joints and reach (only the TCP's tilt), and the fingers' sweep as
+//! they open (the boxes are checked at the closed width).
+
+use crate::grasp::{self, GraspCandidate, Gripper, JigShape};
+use nalgebra::{Isometry3, Point3, Translation3, Vector3};
+use softjig_model::jig::Jig;
+
+/// The steepest approach the arm picks and drops with: the TCP's direction of travel within
+/// this of straight down, degrees.
+pub const MAX_TILT_DEG: f64 = 60.0;
+
+/// How far every box of the gripper stays above the table, m.
+pub const TABLE_CLEARANCE: f64 = 0.5e-3;
+
+/// One grasp of a part resting on the table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Pick {
+    /// The candidate, an index into the grasps given.
+    pub grasp: usize,
+    /// Its approach.
+    pub approach: usize,
+    /// The TCP at closing, table frame (the part at its rest), m.
+    pub tcp: Isometry3<f64>,
+    /// The TCP's direction of travel from straight down, degrees.
+    pub tilt_deg: f64,
+    /// The grasp centre's horizontal distance from the COM, m.
+    pub com_offset: f64,
+}
+
+/// The angle between the TCP's direction of travel and straight down, degrees.
+pub fn tilt_deg(tcp: &Isometry3<f64>) -> f64 {
+    let down = -(tcp.rotation * Vector3::z()).z;
+    down.clamp(-1.0, 1.0).acos().to_degrees()
+}
+
+/// The grasps of `grasps` free on the table with the part at `rest` (part frame → table frame,
+/// the table at z = 0), best first; `com` is the part's COM in the part frame.
+pub fn on_table(
+    grasps: &[GraspCandidate],
+    gripper: &Gripper,
+    rest: &Isometry3<f64>,
+    com: &Point3<f64>,
+) -> Vec<Pick> {
+    let com = rest * com;
+    let mut out = Vec::new();
+    for (i, g) in grasps.iter().enumerate() {
+        for k in 0..g.approaches.len() {
+            if !g.free_of_part[k] {
+                continue;
+            }
+            let tcp = rest * g.frame(k);
+            let tilt = tilt_deg(&tcp);
+            if tilt > MAX_TILT_DEG || !above_table(gripper, g.width(), &tcp) {
+                continue;
+            }
+            let c = tcp.translation.vector;
+            out.push(Pick {
+                grasp: i,
+                approach: k,
+                tcp,
+                tilt_deg: tilt,
+                com_offset: (c.xy() - com.coords.xy()).norm(),
+            });
+        }
+    }
+    // Most nearly straight down first (in steps of 5°, so that a grasp nearer the COM wins
+    // among the near-vertical), then nearest the COM.
+    out.sort_by(|a, b| {
+        let bin = |p: &Pick| (p.tilt_deg / 5.0).floor() as i64;
+        bin(a)
+            .cmp(&bin(b))
+            .then(a.com_offset.total_cmp(&b.com_offset))
+    });
+    out
+}
+
+/// Whether every box of the gripper closed to `width` at `tcp` (table frame) stays
+/// [`TABLE_CLEARANCE`] above the table.
+fn above_table(gripper: &Gripper, width: f64, tcp: &Isometry3<f64>) -> bool {
+    gripper.boxes(width).iter().all(|(c, half)| {
+        let iso = tcp * Translation3::from(*c);
+        (0..8).all(|k| {
+            let corner = Vector3::new(
+                if k & 1 == 0 { -half.x } else { half.x },
+                if k & 2 == 0 { -half.y } else { half.y },
+                if k & 4 == 0 { -half.z } else { half.z },
+            );
+            (iso * Point3::from(corner)).z >= TABLE_CLEARANCE
+        })
+    })
+}
+
+/// The TCP at the DDP for a part held by `g`'s approach `k`, in the cavity frame C_f, when the
+/// transfer is free (see the module); `ddp` is the part frame → C_f at the DDP, `shape` the
+/// jig at D*. Otherwise why not.
+pub fn transfer(
+    g: &GraspCandidate,
+    k: usize,
+    gripper: &Gripper,
+    jig: &Jig,
+    shape: &JigShape,
+    ddp: &Isometry3<f64>,
+) -> Result<Isometry3<f64>, String> {
+    let tcp = ddp * g.frame(k);
+    let tilt = tilt_deg(&tcp);
+    if tilt > MAX_TILT_DEG {
+        return Err(format!(
+            "at the DDP the TCP would point {tilt:.0}° from straight down (at most {MAX_TILT_DEG:.0}°)"
+        ));
+    }
+    let hit = gripper
+        .boxes(g.width())
+        .iter()
+        .any(|(c, half)| shape.hits(jig, &(tcp * Translation3::from(*c)), half));
+    if hit {
+        return Err("at the DDP the gripper would meet the jammed jig".into());
+    }
+    Ok(tcp)
+}
+
+/// The best pick of a part at `rest` with a free transfer to the DDP, and how many picks are
+/// free on the table; `Err` says why none is, when none is.
+pub fn best(
+    grasps: &[GraspCandidate],
+    gripper: &Gripper,
+    rest: &Isometry3<f64>,
+    com: &Point3<f64>,
+    transfer_to: impl Fn(&GraspCandidate, usize) -> Result<Isometry3<f64>, String>,
+) -> (Result<(Pick, Isometry3<f64>), String>, usize) {
+    let picks = on_table(grasps, gripper, rest, com);
+    let n = picks.len();
+    let mut why = None;
+    for p in picks {
+        match transfer_to(&grasps[p.grasp], p.approach) {
+            Ok(tcp) => return (Ok((p, tcp)), n),
+            Err(e) => {
+                why.get_or_insert(e);
+            }
+        }
+    }
+    let why = match why {
+        Some(e) => format!("{n} grasps are free on the table, none at the DDP (the best: {e})"),
+        None => format!(
+            "no grasp is free on the table (of {} candidates: the gripper would meet the table or come in steeper than {MAX_TILT_DEG:.0}°)",
+            grasps.len()
+        ),
+    };
+    (Err(why), n)
+}
+
+/// The candidates `planner pick` ranks: the planner's own ([`grasp::sample`]).
+pub fn candidates(
+    part: &softjig_model::part::Part,
+    gripper: &Gripper,
+    cfg: &softjig_shared::config::PlannerConfig,
+) -> Result<Vec<GraspCandidate>, String> {
+    let shape = part
+        .mesh
+        .trimesh()
+        .ok_or_else(|| format!("part {}: its mesh is not a collision shape", part.id))?;
+    Ok(grasp::sample(&part.mesh, &shape, gripper, cfg))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use softjig_model::part::Part;
+    use softjig_shared::config::CellConfig;
+
+    /// A plate 60 × 40 × `t` mm of aluminium lying on its broad face.
+    fn plate(t: f64) -> (Part, Isometry3<f64>) {
+        let mesh = softjig_model::mesh::Mesh::cuboid([0.06, 0.04, t * 1e-3]);
+        let part = Part::solid("plate", mesh, 2700.0).unwrap();
+        let (lo, _) = part.mesh.bounds();
+        (part, Isometry3::translation(0.0, 0.0, -lo.z))
+    }
+
+    #[test]
+    fn a_plate_on_the_table_is_picked_from_above_by_its_sides_and_never_through_the_table() {
+        let cell = CellConfig::default();
+        let gripper = Gripper::from_config(&cell.gripper, &cell.planner);
+        let (part, rest) = plate(20.0);
+        let grasps = candidates(&part, &gripper, &cell.planner).unwrap();
+        let picks = on_table(&grasps, &gripper, &rest, &part.com);
+        assert!(!picks.is_empty());
+        let best = &picks[0];
+        assert!(best.tilt_deg < 5.0, "{best:?}");
+        // Every box above the table, for every pick kept.
+        for p in &picks {
+            assert!(above_table(&gripper, grasps[p.grasp].width(), &p.tcp));
+            assert!(p.tilt_deg <= MAX_TILT_DEG);
+        }
+        // A grasp from below (through the table) is among the candidates but not kept.
+        let from_below = grasps.iter().enumerate().any(|(i, g)| {
+            (0..g.approaches.len()).any(|k| {
+                g.free_of_part[k]
+                    && tilt_deg(&(rest * g.frame(k))) > 120.0
+                    && !picks.iter().any(|p| p.grasp == i && p.approach == k)
+            })
+        });
+        assert!(from_below);
+    }
+
+    #[test]
+    fn a_plate_thinner_than_the_fingertips_reach_cannot_be_picked_by_its_sides() {
+        let cell = CellConfig::default();
+        let gripper = Gripper::from_config(&cell.gripper, &cell.planner);
+        // 4 mm thick: side contacts at 2 mm, the tips 3 mm past them, below the table.
+        let (part, rest) = plate(4.0);
+        let grasps = candidates(&part, &gripper, &cell.planner).unwrap();
+        let picks = on_table(&grasps, &gripper, &rest, &part.com);
+        for p in &picks {
+            let g = &grasps[p.grasp];
+            let axis = (rest.rotation * (g.b - g.a)).normalize();
+            assert!(
+                axis.z.abs() > 0.5,
+                "a side grasp of a 4 mm plate was kept: {p:?}"
+            );
+        }
+        let (chosen, n) = best(&grasps, &gripper, &rest, &part.com, |_, _| {
+            Ok(Isometry3::identity())
+        });
+        assert_eq!(n, picks.len());
+        if n == 0 {
+            assert!(
+                chosen
+                    .unwrap_err()
+                    .contains("no grasp is free on the table")
+            );
+        }
+    }
+}
