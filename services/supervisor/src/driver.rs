@@ -133,6 +133,27 @@ impl Sinks<'_> {
     }
 }
 
+/// Why the cell stops when `service`'s heartbeat is `silent_ms` late. In a topology over several
+/// hosts, a service on another host than the supervisor's beats over the link, and a silence is
+/// the link's as likely as the service's: both are named, the host first.
+pub fn lost_heartbeat(
+    topology: &softjig_shared::config::Topology,
+    service: ServiceId,
+    silent_ms: u64,
+) -> String {
+    let host = |name: &str| topology.process(name).and_then(|p| p.host.clone());
+    match (host(service.name()), host(SERVICE.name())) {
+        (Some(there), here) if here.as_deref() != Some(there.as_str()) => format!(
+            "link to {there} lost, or {} on it: no heartbeat for {silent_ms} ms",
+            service.name()
+        ),
+        _ => format!(
+            "lost the heartbeat of {} ({silent_ms} ms without one)",
+            service.name()
+        ),
+    }
+}
+
 /// Runs the cycles; returns when they are done, on the safe state, or on SIGINT/SIGTERM.
 pub fn run_cycles(
     rt: &Runtime,
@@ -263,11 +284,7 @@ pub fn run_cycles(
                 cycle.fault(&why, now, &mut cmds, &mut recs);
             }
             if let Some((s, t)) = last_beat.iter().find(|(_, t)| recv - **t > timeout_ns) {
-                let why = format!(
-                    "lost the heartbeat of {} ({} ms without one)",
-                    s.name(),
-                    (recv - t) / 1_000_000
-                );
+                let why = lost_heartbeat(&rt.topology, *s, (recv - t) / 1_000_000);
                 cycle.fault(&why, now, &mut cmds, &mut recs);
             }
             cycle.on(&Event::Tick, now, &mut cmds, &mut recs);
@@ -411,4 +428,35 @@ fn flush(
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use softjig_shared::config::Topology;
+
+    fn sim() -> Topology {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        Topology::load(&dir.join("../../config/topologies/sim.toml")).unwrap()
+    }
+
+    #[test]
+    fn a_silent_service_on_another_host_names_the_link_to_it() {
+        let mut t = sim();
+        assert_eq!(
+            lost_heartbeat(&t, ServiceId::Grader, 1200),
+            "lost the heartbeat of grader (1200 ms without one)"
+        );
+        for p in &mut t.processes {
+            p.host = Some(if p.name == "grader" { "lab" } else { "cell" }.into());
+        }
+        assert_eq!(
+            lost_heartbeat(&t, ServiceId::Grader, 1200),
+            "link to lab lost, or grader on it: no heartbeat for 1200 ms"
+        );
+        assert_eq!(
+            lost_heartbeat(&t, ServiceId::Trajgen, 900),
+            "lost the heartbeat of trajgen (900 ms without one)"
+        );
+    }
 }
