@@ -29,8 +29,8 @@ use softjig_shared::wire::{self, WireLayout};
 use softjig_shared::{EStop, MotionCommand, MotionStatus, RobotSetpoint, RobotState};
 
 /// How many cycles before its log time a command may have been taken: the recorder's delay,
-/// bounded (200 ms at 1 kHz).
-pub const WINDOW: u64 = 200;
+/// bounded (2 s at 1 kHz: a recorder late by a loaded host's stall still finds its commands).
+pub const WINDOW: u64 = 2000;
 
 /// The topics the re-simulation reads.
 pub const TOPICS: [&str; 5] = [
@@ -314,20 +314,28 @@ pub fn resimulate(cell: &CellConfig, bag: &[BagMessage]) -> Result<Comparison, S
         while done + 1 < lo {
             step(&mut g, &mut done, &mut c);
         }
-        let found = (lo..=hi).find(|&k| {
-            let mut t = g.clone();
-            for j in done + 1..=until {
-                if j == k {
-                    input.apply(&mut t);
-                }
-                let stamp = rec.setpoints[(j - 1) as usize].map_or(0, |s| s.stamp_ns);
-                let sp = t.step(stamp);
-                if !rec.agrees(j, &sp, &t) {
-                    return false;
-                }
+        // Each candidate from a generator that has run to just before it without the input
+        // (one step more per candidate); once that generator leaves the recording, the input
+        // was taken by then.
+        let stamp = |j: u64| rec.setpoints[(j - 1) as usize].map_or(0, |s| s.stamp_ns);
+        let mut base = g.clone();
+        let mut found = None;
+        for k in lo..=hi {
+            let mut t = base.clone();
+            input.apply(&mut t);
+            let reproduces = (k..=until).all(|j| {
+                let sp = t.step(stamp(j));
+                rec.agrees(j, &sp, &t)
+            });
+            if reproduces {
+                found = Some(k);
+                break;
             }
-            true
-        });
+            let sp = base.step(stamp(k));
+            if !rec.agrees(k, &sp, &base) {
+                break;
+            }
+        }
         let k = found.unwrap_or(at.max(lo));
         while done + 1 < k {
             step(&mut g, &mut done, &mut c);
