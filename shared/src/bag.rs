@@ -134,6 +134,19 @@ pub struct BagMessage {
 }
 
 impl BagMessage {
+    /// `value` as a bag holds it on `topic`, logged and published at `log_ns` (a tape for the
+    /// re-simulations' tests).
+    pub fn of<T: WireLayout>(topic: &str, log_ns: u64, value: &T) -> Self {
+        let mut data = Vec::new();
+        wire::encode_into(value, &mut data);
+        Self {
+            topic: topic.into(),
+            log_ns,
+            publish_ns: log_ns,
+            data,
+        }
+    }
+
     /// Its value as `T`, checked ([`wire::read`]); the error names the topic and the log time.
     pub fn value<T: WireLayout + Copy>(&self) -> Result<T, String> {
         wire::read(&self.data)
@@ -154,26 +167,29 @@ pub fn decoded(topic: &str, data: &[u8], left_out: &[&str]) -> Result<serde_json
     Ok(v)
 }
 
-/// What a re-simulation (`supervisor --mode replay`, `trajgen replay`) starts from: the cell
-/// config that `common` names and the messages of the bag at `path` on the topics `wanted`
-/// says. A bag that was not finished is said on stderr, under `who`'s name, and re-simulated
-/// as far as it goes.
+/// A re-simulation (`supervisor --mode replay`, `trajgen replay`, `vacuum replay`) run by
+/// `resimulate` over the cell config that `common` names and the messages of the bag at `path`
+/// on the topics `wanted` says. A bag that was not finished is said on stderr, under `who`'s
+/// name, and re-simulated as far as it goes; a bag or config it cannot start from is said and
+/// is the exit code 2.
 #[cfg(feature = "mcap")]
-pub fn resimulation_input(
+pub fn resimulated<C>(
     common: &crate::service::CommonArgs,
     path: &std::path::Path,
     wanted: impl Fn(&str) -> bool,
     who: &str,
-) -> Result<(crate::config::CellConfig, Vec<BagMessage>), String> {
-    let (_, cell) = common.load_configs().map_err(|e| e.to_string())?;
-    let (msgs, truncated) = load(path, wanted)?;
+    resimulate: impl FnOnce(&crate::config::CellConfig, &[BagMessage]) -> Result<C, String>,
+) -> Result<C, std::process::ExitCode> {
+    let fail = |e: String| crate::service::fail(&e, false, 2);
+    let (_, cell) = common.load_configs().map_err(|e| fail(e.to_string()))?;
+    let (msgs, truncated) = load(path, wanted).map_err(fail)?;
     if let Some(why) = truncated {
         eprintln!(
             "{who}: {}: not finished ({why}); re-simulating what it holds",
             path.display()
         );
     }
-    Ok((cell, msgs))
+    resimulate(&cell, &msgs).map_err(|e| fail(format!("{}: {e}", path.display())))
 }
 
 /// A re-simulation's end: its comparison written to `report` as JSON, and the exit code: 0

@@ -49,14 +49,15 @@ fn replay(cli: &Cli) -> ExitCode {
         return service::fail("--mode replay: --bag PATH.mcap is required", false, 2);
     };
     let wanted = |t: &str| INPUTS.contains(&t) || OUTPUTS.contains(&t);
-    let (cell, msgs) =
-        match softjig_shared::bag::resimulation_input(&cli.common, bag, wanted, "supervisor") {
-            Ok(x) => x,
-            Err(e) => return service::fail(&e, false, 2),
-        };
-    let c = match resimulate(&cell, &msgs) {
+    let c = match softjig_shared::bag::resimulated(
+        &cli.common,
+        bag,
+        wanted,
+        "supervisor",
+        resimulate,
+    ) {
         Ok(c) => c,
-        Err(e) => return service::fail(&format!("{}: {e}", bag.display()), false, 2),
+        Err(code) => return code,
     };
     println!(
         "[supervisor] re-simulated {} (parts {}): {} inputs on the bag's clock; {} of {} messages identical",

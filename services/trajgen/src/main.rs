@@ -154,14 +154,9 @@ fn replay(
 ) -> ExitCode {
     use softjig_trajgen::replay::{TOPICS, resimulate};
     let wanted = |t: &str| TOPICS.contains(&t);
-    let (cell, msgs) = match softjig_shared::bag::resimulation_input(common, bag, wanted, "trajgen")
-    {
-        Ok(x) => x,
-        Err(e) => return service::fail(&e, false, 2),
-    };
-    let c = match resimulate(&cell, &msgs) {
+    let c = match softjig_shared::bag::resimulated(common, bag, wanted, "trajgen", resimulate) {
         Ok(c) => c,
-        Err(e) => return service::fail(&format!("{}: {e}", bag.display()), false, 2),
+        Err(code) => return code,
     };
     let lags: Vec<f64> = c.inputs.iter().map(|t| t.after_log_ms).collect();
     println!(

@@ -556,17 +556,6 @@ mod replay {
         EStops, MotionCommands, MotionStatuses, RobotSetpoints, RobotStates, Topic,
     };
 
-    fn msg<T: wire::WireLayout>(topic: &str, log_ns: u64, value: &T) -> BagMessage {
-        let mut data = Vec::new();
-        wire::encode_into(value, &mut data);
-        BagMessage {
-            topic: topic.into(),
-            log_ns,
-            publish_ns: log_ns,
-            data,
-        }
-    }
-
     /// `cycles` cycles of the generator with the cell's limits from `home`, each input taken
     /// at its cycle (`None`: an E-stop), as a bag.
     fn taped(inputs: &[(u64, Option<MotionCommand>)], cycles: u64) -> Vec<BagMessage> {
@@ -581,7 +570,7 @@ mod replay {
             holding: Holding::Nothing,
         };
         let mut g = Generator::new(home(), limits, ws, 1.0 / cell.motion.rate_hz).unwrap();
-        let mut bag = vec![msg(RobotStates::INFO.name, 2, &start)];
+        let mut bag = vec![BagMessage::of(RobotStates::INFO.name, 2, &start)];
         for k in 1..=cycles {
             let woke = 1_000_000 * k;
             for (at, input) in inputs {
@@ -590,7 +579,7 @@ mod replay {
                     match input {
                         Some(c) => {
                             let _ = g.command(c);
-                            bag.push(msg(MotionCommands::INFO.name, woke + 400_000, c));
+                            bag.push(BagMessage::of(MotionCommands::INFO.name, woke + 400_000, c));
                         }
                         None => {
                             g.stop("E-stop engaged");
@@ -599,13 +588,17 @@ mod replay {
                                 engaged: true,
                                 source: Text::new("test"),
                             };
-                            bag.push(msg(EStops::INFO.name, woke + 400_000, &e));
+                            bag.push(BagMessage::of(EStops::INFO.name, woke + 400_000, &e));
                         }
                     }
                 }
             }
             let sp = g.step(woke);
-            bag.push(msg(RobotSetpoints::INFO.name, woke + 100_000, &sp));
+            bag.push(BagMessage::of(
+                RobotSetpoints::INFO.name,
+                woke + 100_000,
+                &sp,
+            ));
             if k % status_every == 0 {
                 let s = g.status(
                     &LoopCount {
@@ -615,7 +608,11 @@ mod replay {
                     },
                     woke,
                 );
-                bag.push(msg(MotionStatuses::INFO.name, woke + 100_000, &s));
+                bag.push(BagMessage::of(
+                    MotionStatuses::INFO.name,
+                    woke + 100_000,
+                    &s,
+                ));
             }
         }
         bag

@@ -75,14 +75,9 @@ fn replay(
 ) -> ExitCode {
     use softjig_vacuum::replay::{TOPICS, resimulate};
     let wanted = |t: &str| TOPICS.contains(&t);
-    let (cell, msgs) = match softjig_shared::bag::resimulation_input(common, bag, wanted, "vacuum")
-    {
-        Ok(x) => x,
-        Err(e) => return service::fail(&e, false, 2),
-    };
-    let c = match resimulate(&cell, &msgs) {
+    let c = match softjig_shared::bag::resimulated(common, bag, wanted, "vacuum", resimulate) {
         Ok(c) => c,
-        Err(e) => return service::fail(&format!("{}: {e}", bag.display()), false, 2),
+        Err(code) => return code,
     };
     println!(
         "[vacuum] re-simulated {}: {} commands; {} of {} states identical",

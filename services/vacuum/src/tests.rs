@@ -239,18 +239,6 @@ mod replay {
     use crate::replay::resimulate;
     use softjig_shared::bag::BagMessage;
     use softjig_shared::topics::{Topic, VacuumCommands, VacuumStates};
-    use softjig_shared::wire;
-
-    fn msg<T: wire::WireLayout>(topic: &str, log_ns: u64, value: &T) -> BagMessage {
-        let mut data = Vec::new();
-        wire::encode_into(value, &mut data);
-        BagMessage {
-            topic: topic.into(),
-            log_ns,
-            publish_ns: log_ns,
-            data,
-        }
-    }
 
     /// Reset, jam, a leak that faults it, a lost connection, and a release that clears it.
     /// As the service does: a command is taken, then read, decided and published at once.
@@ -262,19 +250,31 @@ mod replay {
             id += 1;
             rig.now += 1_000_000;
             let c = cmd(id, action);
-            bag.push(msg(VacuumCommands::INFO.name, rig.now - 200_000, &c));
+            bag.push(BagMessage::of(
+                VacuumCommands::INFO.name,
+                rig.now - 200_000,
+                &c,
+            ));
             rig.driver.command(&c, rig.now);
             let v = rig.driver.update(rig.model.pressure_pa, rig.now);
             rig.model.vacuum_valve = v.vacuum;
             rig.model.reset_valve = v.reset;
             let s = rig.driver.state(rig.now, None);
-            bag.push(msg(VacuumStates::INFO.name, rig.now + 100_000, &s));
+            bag.push(BagMessage::of(
+                VacuumStates::INFO.name,
+                rig.now + 100_000,
+                &s,
+            ));
         };
         let tick = |rig: &mut Rig, bag: &mut Vec<BagMessage>, n: usize| {
             for _ in 0..n {
                 rig.tick();
                 let s = rig.driver.state(rig.now, None);
-                bag.push(msg(VacuumStates::INFO.name, rig.now + 100_000, &s));
+                bag.push(BagMessage::of(
+                    VacuumStates::INFO.name,
+                    rig.now + 100_000,
+                    &s,
+                ));
             }
         };
         command(&mut rig, &mut bag, VacuumAction::Reset);
@@ -290,7 +290,11 @@ mod replay {
         rig.driver
             .connection_lost("no connection to 127.0.0.1:1", rig.now);
         let s = rig.driver.state(rig.now, None);
-        bag.push(msg(VacuumStates::INFO.name, rig.now + 100_000, &s));
+        bag.push(BagMessage::of(
+            VacuumStates::INFO.name,
+            rig.now + 100_000,
+            &s,
+        ));
         command(&mut rig, &mut bag, VacuumAction::Release);
         tick(&mut rig, &mut bag, 50);
         bag

@@ -74,15 +74,9 @@ impl Fake {
 
     /// Appends `value` on `topic` to the tape, at the current time.
     fn taped<T: softjig_shared::wire::WireLayout>(&mut self, topic: &str, value: &T) {
-        let mut data = Vec::new();
-        softjig_shared::wire::encode_into(value, &mut data);
         let t = 1_000_000_000 + self.now * 1_000_000 + self.tape.len() as u64 * 1_000;
-        self.tape.push(softjig_shared::bag::BagMessage {
-            topic: topic.into(),
-            log_ns: t,
-            publish_ns: t,
-            data,
-        });
+        self.tape
+            .push(softjig_shared::bag::BagMessage::of(topic, t, value));
     }
 
     fn tape_command(&mut self, c: &Command) {
@@ -737,19 +731,16 @@ mod replay {
         // An E-stop the run did not have: the re-simulation enters the safe state there.
         let mut bag = recorded();
         let at = bag[bag.len() / 2].log_ns;
-        let mut data = Vec::new();
         let estop = softjig_shared::EStop {
             stamp_ns: at,
             engaged: true,
             source: Text::new("test"),
         };
-        softjig_shared::wire::encode_into(&estop, &mut data);
-        bag.push(softjig_shared::bag::BagMessage {
-            topic: softjig_shared::topics::EStops::INFO.name.into(),
-            log_ns: at,
-            publish_ns: at,
-            data,
-        });
+        bag.push(softjig_shared::bag::BagMessage::of(
+            softjig_shared::topics::EStops::INFO.name,
+            at,
+            &estop,
+        ));
         let c = resimulate(&CellConfig::default(), &bag).expect("re-simulates");
         assert!(
             c.differences.iter().any(|d| d
