@@ -752,24 +752,34 @@ fn planner_process_answers_a_plan_request_over_iceoryx2() {
     );
 }
 
+/// `bin args…` run from the repository root.
+fn offline(bin: &str, args: &[&str]) -> std::process::Output {
+    Command::new(bin_dir().join(bin))
+        .current_dir(repo())
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("run {bin}: {e}"))
+}
+
+/// The one JSON object `bin args…` prints, having succeeded.
+fn json_of(bin: &str, args: &[&str]) -> Value {
+    let out = offline(bin, args);
+    assert!(
+        out.status.success(),
+        "{bin} {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("one JSON object")
+}
+
 /// `simcell resting-poses --json`: one object per part, its poses' shares summing to one, each
 /// down direction a unit vector; a bad count is bad input.
 #[test]
 fn resting_poses_cli_prints_each_part_s_poses_as_json() {
-    let simcell = |args: &[&str]| {
-        Command::new(bin_dir().join("simcell"))
-            .current_dir(repo())
-            .args(args)
-            .output()
-            .expect("run simcell resting-poses")
-    };
-    let out = simcell(&["resting-poses", "--parts", "d", "--drops", "6", "--json"]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let doc = json_of(
+        "simcell",
+        &["resting-poses", "--parts", "d", "--drops", "6", "--json"],
     );
-    let doc: Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
     assert_eq!(doc["part"], "d");
     assert_eq!(doc["drops"], 6);
     let poses = doc["poses"].as_array().unwrap();
@@ -790,7 +800,7 @@ fn resting_poses_cli_prints_each_part_s_poses_as_json() {
         );
         assert!(p["com_height_mm"].as_f64().unwrap() > 0.0, "{p}");
     }
-    let bad = simcell(&["resting-poses", "--drops", "0"]);
+    let bad = offline("simcell", &["resting-poses", "--drops", "0"]);
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--drops 0: must be 1 to 10000"));
 }
@@ -800,20 +810,10 @@ fn resting_poses_cli_prints_each_part_s_poses_as_json() {
 /// is bad input.
 #[test]
 fn pick_cli_gives_each_resting_pose_a_pick_and_its_transfer_or_the_reason() {
-    let planner = |args: &[&str]| {
-        Command::new(bin_dir().join("planner"))
-            .current_dir(repo())
-            .args(args)
-            .output()
-            .expect("run planner pick")
-    };
-    let out = planner(&["pick", "--part", "d", "--drops", "12", "--json"]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let doc = json_of(
+        "planner",
+        &["pick", "--part", "d", "--drops", "12", "--json"],
     );
-    let doc: Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
     assert_eq!(doc["part"], "d");
     let rests = doc["rests"].as_array().unwrap();
     assert!(rests.len() >= 2, "{doc}");
@@ -838,7 +838,7 @@ fn pick_cli_gives_each_resting_pose_a_pick_and_its_transfer_or_the_reason() {
     }
     // Part d lies on its base or its top as often as not: one of them goes to the DDP as held.
     assert!(transferred >= 1, "{doc}");
-    let bad = planner(&["pick", "--part", "d", "--drops", "0"]);
+    let bad = offline("planner", &["pick", "--part", "d", "--drops", "0"]);
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--drops 0: must be 1 to 10000"));
 }
