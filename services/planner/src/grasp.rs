@@ -302,6 +302,22 @@ fn perpendicular(n: &Vector3<f64>) -> Vector3<f64> {
 /// checks dominate the planner's time, and a finger is 8 mm thick).
 pub const COLLISION_GRID: f64 = 2e-3;
 
+/// The eight corners of a box (pose, half extents): a convex box is on one side of a surface
+/// that no point of it crosses, and its corners say which.
+pub fn corners<'a>(
+    iso: &'a Isometry3<f64>,
+    half: &'a Vector3<f64>,
+) -> impl Iterator<Item = Point3<f64>> + 'a {
+    (0..8).map(move |k| {
+        let c = Vector3::new(
+            if k & 1 == 0 { -half.x } else { half.x },
+            if k & 2 == 0 { -half.y } else { half.y },
+            if k & 4 == 0 { -half.z } else { half.z },
+        );
+        iso * Point3::from(c)
+    })
+}
+
 /// The jammed jig at one depth as a collision shape, in C_f.
 #[derive(Debug)]
 pub struct JigShape {
@@ -336,16 +352,8 @@ impl JigShape {
     /// Whether a box (pose in C_f, half extents) meets the jig (`jig` is the model this
     /// shape was made from).
     pub fn hits(&self, jig: &Jig, iso: &Isometry3<f64>, half: &Vector3<f64>) -> bool {
-        for k in 0..8 {
-            let c = Vector3::new(
-                if k & 1 == 0 { -half.x } else { half.x },
-                if k & 2 == 0 { -half.y } else { half.y },
-                if k & 4 == 0 { -half.z } else { half.z },
-            );
-            let p = iso * Point3::from(c);
-            if p.z < jig.surface_cf(self.depth, p.x, p.y).0 {
-                return true;
-            }
+        if corners(iso, half).any(|p| p.z < jig.surface_cf(self.depth, p.x, p.y).0) {
+            return true;
         }
         intersects(&pose(iso), &cuboid(half), &Pose::IDENTITY, &self.mesh)
     }

@@ -96,14 +96,7 @@ pub fn on_table(
 fn above_table(gripper: &Gripper, width: f64, tcp: &Isometry3<f64>) -> bool {
     gripper.boxes(width).iter().all(|(c, half)| {
         let iso = tcp * Translation3::from(*c);
-        (0..8).all(|k| {
-            let corner = Vector3::new(
-                if k & 1 == 0 { -half.x } else { half.x },
-                if k & 2 == 0 { -half.y } else { half.y },
-                if k & 4 == 0 { -half.z } else { half.z },
-            );
-            (iso * Point3::from(corner)).z >= TABLE_CLEARANCE
-        })
+        grasp::corners(&iso, half).all(|p| p.z >= TABLE_CLEARANCE)
     })
 }
 
