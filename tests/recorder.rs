@@ -297,7 +297,8 @@ fn a_recorded_run_holds_every_topic_reads_in_python_and_replays_bit_identical_th
     // Every status but one of a cycle whose setpoint the bag's end cut off.
     assert_eq!(
         c["statuses_identical"].as_u64().unwrap_or(0)
-            + c["statuses_after_the_last_setpoint"].as_u64().unwrap_or(0),
+            + c["statuses_after_the_last_setpoint"].as_u64().unwrap_or(0)
+            + c["statuses_unplaced"].as_u64().unwrap_or(0),
         count(&ours, "softjig/motion/status"),
         "{c}"
     );

@@ -84,6 +84,10 @@ pub struct Comparison {
     /// Statuses of cycles after the bag's last setpoint, not compared (a bag that ends between
     /// a cycle's setpoint and its status).
     pub statuses_after_the_last_setpoint: usize,
+    /// Statuses in a run of several cycles whose setpoints the bag lacks (the recorder lost
+    /// them), not compared: which cycle sent each is not known. A status with one setpoint
+    /// missing around it is that cycle's, and is compared.
+    pub statuses_unplaced: usize,
     /// The first differences, with their fields.
     pub differences: Vec<Difference>,
     /// How many differences there are in all.
@@ -211,8 +215,14 @@ pub fn resimulate(cell: &CellConfig, bag: &[BagMessage]) -> Result<Comparison, S
         .filter_map(|(i, s)| s.map(|s| (s.stamp_ns, i)))
         .collect();
     let last_stamp = rec.setpoints[last as usize - 1].map_or(u64::MAX, |s| s.stamp_ns);
-    let mut orphans = Vec::new();
-    let mut after_last = 0;
+    // The recorded cycles by start time, to place a status whose own setpoint the bag lacks.
+    let starts: Vec<(u64, u64)> = rec
+        .setpoints
+        .iter()
+        .flatten()
+        .map(|s| (s.stamp_ns, s.seq))
+        .collect();
+    let (mut after_last, mut unplaced) = (0, 0);
     for m in of(MotionStatuses::INFO.name) {
         let s: MotionStatus = m.value()?;
         match cycle_of_stamp.get(&s.stamp_ns) {
@@ -220,7 +230,17 @@ pub fn resimulate(cell: &CellConfig, bag: &[BagMessage]) -> Result<Comparison, S
             // The bag ended between a cycle's setpoint and its status (the recorder took the
             // setpoints, then the loop sent both, then it took the statuses and stopped).
             None if s.stamp_ns > last_stamp => after_last += 1,
-            None => orphans.push(s),
+            None => {
+                // A setpoint the recorder lost: the status is that cycle's when exactly one
+                // cycle is missing between the recorded ones around it.
+                let next = starts.partition_point(|(t, _)| *t < s.stamp_ns);
+                match (next.checked_sub(1).map(|i| starts[i].1), starts.get(next)) {
+                    (Some(before), Some(&(_, after))) if after == before + 2 => {
+                        rec.statuses[before as usize] = Some(s)
+                    }
+                    _ => unplaced += 1,
+                }
+            }
         }
     }
 
@@ -258,6 +278,7 @@ pub fn resimulate(cell: &CellConfig, bag: &[BagMessage]) -> Result<Comparison, S
 
     let mut c = Comparison {
         statuses_after_the_last_setpoint: after_last,
+        statuses_unplaced: unplaced,
         ..Comparison::default()
     };
     let mut g = Generator::new(pose_to_isometry(&start.tcp), limits, workspace, dt)?;
@@ -360,16 +381,6 @@ pub fn resimulate(cell: &CellConfig, bag: &[BagMessage]) -> Result<Comparison, S
     }
     while done < last {
         step(&mut g, &mut done, &mut c);
-    }
-    for s in orphans {
-        c.differ(
-            MotionStatuses::INFO.name,
-            0,
-            vec![format!(
-                "a status stamped {} ns, when no recorded cycle started",
-                s.stamp_ns
-            )],
-        );
     }
     Ok(c)
 }

@@ -657,10 +657,19 @@ mod replay {
         let c = resimulate(&CellConfig::default(), &cut).expect("re-simulates");
         assert!(c.identical(), "{:?}", c.differences);
         assert_eq!(c.statuses_after_the_last_setpoint, 1);
-        // One missing mid-run is a status that no recorded cycle sent: a difference.
+        // One lost mid-run: its status is that cycle's, and compared.
         let gap: Vec<BagMessage> = run().into_iter().filter(|m| seq(m) != Some(1000)).collect();
         let c = resimulate(&CellConfig::default(), &gap).expect("re-simulates");
-        assert_eq!(c.different, 1, "{:?}", c.differences);
+        assert!(c.identical(), "{:?}", c.differences);
+        assert_eq!((c.statuses_compared, c.statuses_unplaced), (125, 0));
+        // Two lost around a status: which cycle sent it is not known; counted, not compared.
+        let gap: Vec<BagMessage> = run()
+            .into_iter()
+            .filter(|m| !matches!(seq(m), Some(1000 | 1001)))
+            .collect();
+        let c = resimulate(&CellConfig::default(), &gap).expect("re-simulates");
+        assert!(c.identical(), "{:?}", c.differences);
+        assert_eq!((c.statuses_compared, c.statuses_unplaced), (124, 1));
     }
 
     #[test]
