@@ -156,6 +156,28 @@ fn inconsistent_values_are_rejected() {
             "[planner]\ndrop_check_sigma_deg = -1.0\n",
             "planner.drop_check_sigma_deg",
         ),
+        (
+            "[supervisor]\npick_from = \"table\"\npick_station_mm = [450.0, 60.0, 20.0]\n",
+            "supervisor.pick_station_mm",
+        ),
+        (
+            "[supervisor]\npick_from = \"table\"\npick_station_mm = [450.0, 390.0, 20.0]\n",
+            "supervisor.pick_station_mm",
+        ),
+        (
+            "[supervisor]\npick_from = \"belt\"\n",
+            "supervisor.pick_from",
+        ),
+        (
+            "[supervisor]\npick_search_mm = 0.0\n",
+            "supervisor.pick_search_mm",
+        ),
+        ("[grader]\npick_yaw_steps = 0\n", "grader.pick_yaw_steps"),
+        ("[supervisor]\nrefeed_ms = 0\n", "supervisor.refeed_ms"),
+        (
+            "[supervisor]\nmax_refeeds = 100\n",
+            "supervisor.max_refeeds",
+        ),
         ("[twin]\nrestitution = 1.5\n", "twin.restitution"),
         ("[twin]\nphysics_step_ms = 50.0\n", "twin.physics_step_ms"),
         ("[twin]\nsurface_noise_mm = -0.1\n", "twin.surface_noise_mm"),
@@ -586,11 +608,24 @@ fn xtask_exits_2_on_bad_input_before_building_anything() {
         (vec!["sim", "--no-build", "--parts", "zz"], "no part \"zz\""),
         (vec!["sim", "--no-build", "--cycles", "0"], "--cycles 0"),
         (
+            vec!["sim", "--no-build", "--pick-from", "belt"],
+            "\"belt\": fixture or table",
+        ),
+        (
             vec![
                 "sim",
                 "--no-build",
                 "--topology",
                 bad_topology.to_str().unwrap(),
+            ],
+            "planner.lambda",
+        ),
+        (
+            vec![
+                "sim",
+                "--no-build",
+                "--config",
+                bad_config.to_str().unwrap(),
             ],
             "planner.lambda",
         ),

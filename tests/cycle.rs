@@ -278,6 +278,80 @@ fn every_catalog_part_runs_a_full_cycle_through_the_real_processes() {
     );
 }
 
+/// The paper's "randomly oriented target part": the twin's feeder drops each part on the pick
+/// table from a random orientation, the camera finds it there in one of its plan's resting
+/// poses, and the cell picks it with that rest's grasp and carries it so to the DDP. A cycle
+/// either runs through, holding the part after the pick where the camera located it (its COM
+/// within 3 mm: the fingers' slip and the camera's fit), or fails saying why (a rest no pick takes to the DDP:
+/// the part would have to be turned over), after the feeder presented it again three times
+/// (`supervisor.max_refeeds`), each time looked for again.
+#[test]
+fn parts_fed_on_the_table_in_random_rests_are_located_and_picked_with_their_rests_grasp() {
+    let run = run_sim("table", "d,e,j", &[("pick_from", "\"table\"")], |_, _| {});
+    let mut report = runlog::report(&run.records, false);
+    runlog::add_truth(&mut report, &run.truth);
+    println!("{}", runlog::table(&report));
+    assert!(run.outcome.success(), "{:?}", run.outcome.failure);
+    assert_eq!(report.end_state, "Done", "{}", report.end_reason);
+    assert_eq!(report.cycles, 3);
+    let t = run.transitions();
+    for cycle in 0..3u32 {
+        let states: Vec<&str> = (t.iter().filter(|x| x.0 == cycle))
+            .map(|x| x.1.as_str())
+            .collect();
+        let located = states.iter().position(|s| *s == "LocatePart");
+        assert!(
+            located.is_some_and(|k| states[..k].ends_with(&["GradeCavity"])),
+            "cycle {cycle}: the part is looked for after the cavity's grade: {states:?}"
+        );
+        // A part the feeder presented again is looked for again.
+        let refeeds = states.iter().filter(|s| **s == "Refeed").count();
+        assert!(
+            refeeds <= 3 && (states.windows(2)).all(|w| w[0] != "Refeed" || w[1] == "LocatePart"),
+            "cycle {cycle}: {states:?}"
+        );
+        let succeeded = run
+            .records
+            .iter()
+            .any(|r| matches!(r, Record::Cycle { cycle: c, success: true, .. } if *c == cycle));
+        if succeeded {
+            let pick = (run.truth.iter()).find_map(
+                |Truth::Grasp {
+                     cycle: c,
+                     at,
+                     position_error_mm: p,
+                     angle_error_deg: a,
+                     ..
+                 }| (*c == cycle && *at == GraspAt::Pick).then_some((*p, *a)),
+            );
+            // Its COM: a part located turned by its own symmetry (a block end for end) is
+            // held as the cell believes up to that turn, which the angle would count.
+            assert!(
+                pick.is_some_and(|(p, _)| p <= 3.0),
+                "cycle {cycle}: after the pick the part is held {pick:?} (mm, °) from where the \
+                 cell believes"
+            );
+        } else {
+            let why = t
+                .iter()
+                .find(|x| x.0 == cycle && x.1 == "Idle")
+                .map(|x| x.2.clone())
+                .unwrap_or_default();
+            assert!(
+                why.contains("which no pick takes to the DDP")
+                    && why.ends_with("(after 3 re-feeds)"),
+                "cycle {cycle} failed, not for a rest without a pick after the feeder's three \
+                 re-feeds: {why}"
+            );
+        }
+    }
+    assert!(
+        report.successes >= 1,
+        "no cycle ran through:\n{}",
+        runlog::table(&report)
+    );
+}
+
 #[test]
 fn an_injected_bad_cavity_is_stamped_again_and_a_failed_drop_dropped_again() {
     // The terminal block: released 15 mm off its DDP it comes to rest on the jig, off its seat

@@ -524,3 +524,140 @@ fn sample_cavity_refuses_a_spacing_that_would_take_gigabytes() {
     );
     assert!(!out_file.exists());
 }
+
+/// The cell picking from the table, without IPC: the twin's feeder drops each part from a
+/// random orientation onto the pick table, the twin's camera sees it, and the grader finds it
+/// (`GradeKind::Part`) in the plan's rest it truly lies in, where it lies: within 2 mm (its
+/// COM) and 3° (about its axis for a body of revolution), or says why not.
+#[test]
+fn a_part_the_feeder_drops_on_the_table_is_located_in_its_rest() {
+    let mut cell = cell();
+    cell.supervisor.pick_from = softjig_shared::config::PickFrom::Table;
+    let catalog = softjig_shared::config::PartCatalog::load_dir(
+        &softjig_tests::workspace_root().join("config/parts"),
+    )
+    .expect("parts");
+    let cam = softjig_simcell::camera::Camera::new(&cell);
+    let jig = softjig_simcell::jig::JigModel::new(&cell);
+    let j = cell.jig.position_mm;
+    let jig_in_world = Isometry3::translation(j[0] * 1e-3, j[1] * 1e-3, j[2] * 1e-3);
+    let to_jig = jig_in_world.inverse() * cam.believed;
+    let station = isometry_to_pose_world(&cell);
+    let mut report = Vec::new();
+    let mut found = 0;
+    let mut tries = 0;
+    for (k, id) in ["a", "d", "e", "f"].iter().enumerate() {
+        let planned = softjig_tests::planned_part(&cell, id, k as u64 + 1);
+        let rests = planned.plan.table.filled().to_vec();
+        assert!(
+            !rests.is_empty(),
+            "{id}: the plan has no rests on the table"
+        );
+        let mut scene = softjig_simcell::scene::Scene::new(&cell, catalog.clone());
+        scene.on_plan(&planned.plan);
+        for trial in 0..3 {
+            tries += 1;
+            scene.part = None;
+            let truth = match scene.present(id).expect("presented") {
+                softjig_simcell::scene::Happening::Presented(_, pose) => pose,
+                other => panic!("{other:?}"),
+            };
+            let mesh = planned.part.mesh.trimesh().expect("mesh");
+            let mut points = Vec::new();
+            cam.render(
+                &jig,
+                Some((&mesh, &truth)),
+                &mut softjig_shared::rng::Rng::new(trial),
+                &mut points,
+            );
+            let scene_jig = softjig_grader::cloud::Cloud::from_wire(&points).transformed(&to_jig);
+            let r = GradeRequest {
+                stamp_ns: 0,
+                request_id: 9,
+                plan_request_id: planned.plan.request_id,
+                kind: GradeKind::Part,
+                expected: station,
+            };
+            let camera = Point3::from(to_jig.translation.vector);
+            let s = softjig_grader::pick::part_sighting(
+                &cell,
+                &planned.plan,
+                &planned.part,
+                &r,
+                &scene_jig,
+                &camera,
+            );
+            let truth_world = jig_in_world * truth;
+            // Which plan rest the part truly lies in.
+            let rotations: Vec<UnitQuaternion<f64>> = rests
+                .iter()
+                .map(|t| {
+                    let [w, x, y, z] = t.rotation_wxyz;
+                    UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z))
+                })
+                .collect();
+            let true_rest =
+                softjig_model::resting::nearest_rest(&planned.part, &rotations, &truth.rotation)
+                    .expect("a rest");
+            let down = truth.rotation.inverse() * -Vector3::z();
+            if s.outcome != GradeOutcome::Pass {
+                let [w, x, y, z] = rests[true_rest].rotation_wxyz;
+                let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+                report.push(format!(
+                    "{id} trial {trial}: not found: {} (its down {:.0}° from its nearest rest's, {true_rest}; at {:?})",
+                    s.reason,
+                    (q.inverse() * -Vector3::z()).angle(&down).to_degrees(),
+                    truth.translation.vector
+                ));
+                continue;
+            }
+            let at = softjig_shared::convert::pose_to_isometry(&s.estimated);
+            let (moved, turned) = planned.part.pose_error(&truth_world, &at);
+            // Where the part's surface is: a pose the part's own symmetry makes identical
+            // (a block turned end for end, a pulley face down or up) is the same to the
+            // camera and to the fingers.
+            let apart = mean_vertex_distance(&planned.part.mesh, &truth_world, &at);
+            let ok = moved < 2e-3 && apart < 1.5e-3;
+            found += usize::from(ok);
+            report.push(format!(
+                "{id} trial {trial}: rest {} (truly {true_rest}), COM {:.2} mm, {:.2}°, surface {:.2} mm apart, fitness {:.2}{}",
+                s.rest,
+                moved * 1e3,
+                turned.to_degrees(),
+                apart * 1e3,
+                s.fitness,
+                if ok { "" } else { "  <- wrong" }
+            ));
+        }
+    }
+    assert_eq!(found, tries, "{}", report.join("\n"));
+}
+
+/// The mean distance from each vertex of `mesh` at `a` to the nearest vertex of it at `b`, m.
+fn mean_vertex_distance(
+    mesh: &softjig_model::mesh::Mesh,
+    a: &Isometry3<f64>,
+    b: &Isometry3<f64>,
+) -> f64 {
+    let at_b: Vec<Point3<f64>> = mesh.vertices.iter().map(|v| b * v).collect();
+    let sum: f64 = mesh
+        .vertices
+        .iter()
+        .map(|v| {
+            let p = a * v;
+            at_b.iter()
+                .map(|q| (q - p).norm())
+                .fold(f64::INFINITY, f64::min)
+        })
+        .sum();
+    sum / mesh.vertices.len().max(1) as f64
+}
+
+/// The pick station as the supervisor asks for it: its x, y on the table, world frame.
+fn isometry_to_pose_world(cell: &softjig_shared::config::CellConfig) -> Pose {
+    let s = cell.supervisor.pick_station_mm;
+    softjig_shared::convert::isometry_to_pose(
+        &Isometry3::translation(s[0] * 1e-3, s[1] * 1e-3, cell.jig.position_mm[2] * 1e-3),
+        FrameId::World,
+    )
+}

@@ -124,6 +124,29 @@ fn a_recorded_run_holds_every_topic_reads_in_python_and_replays_bit_identical_th
     assert!(count(&ours, "softjig/camera/cloud") >= count(&ours, "softjig/grade/request"));
     // Nothing was dropped at the default settings.
     assert!(recorder_log.contains(" 0 dropped"), "{recorder_log}");
+    // Every setpoint and heartbeat its publisher numbered is in the bag, or counted in the
+    // bag's closing record as missed: the record accounts for each gap in `seq`.
+    for topic in ["softjig/robot/setpoint", "softjig/heartbeat"] {
+        let layout = softjig_recorder::service::layout_of(topic).expect("a topic of the table");
+        let mut last: BTreeMap<String, u64> = BTreeMap::new();
+        let mut gaps = 0;
+        info::for_each_message(&bag, |m| {
+            if m.channel.topic == topic {
+                let v = wire::decode(&layout, &m.data).expect("decodes");
+                let (who, seq) = (v["pid"].to_string(), v["seq"].as_u64().expect("seq"));
+                if let Some(prev) = last.insert(who, seq) {
+                    gaps += seq.saturating_sub(prev + 1);
+                }
+            }
+        })
+        .expect("read");
+        let missed = ours["losses"][topic]["missed"].as_u64();
+        assert_eq!(
+            missed,
+            Some(gaps),
+            "{topic}: the bag's gaps against its record: {ours}"
+        );
+    }
     // The run log says so, with what the bag holds (what `cargo xtask sim --bag` appends).
     let log = dir.path().join("run").join(softjig_shared::runlog::FILE);
     launch::note_bag(&log, &bag, &stats, "exit status: 0").expect("note the bag");

@@ -174,7 +174,7 @@ where
         .publish_subscribe::<T::Payload>()
         .user_header::<T::Header>()
         .history_size(q.history)
-        .subscriber_max_buffer_size(q.buffer)
+        .subscriber_max_buffer_size(q.max_buffer())
         .max_publishers(q.max_publishers)
         .max_subscribers(q.max_subscribers)
         .enable_safe_overflow(q.overflow == Overflow::DropOldest);
@@ -373,10 +373,26 @@ impl<T: Topic> Sub<T> {
     where
         T::Payload: Payload,
     {
+        Self::open_buffered(node, T::INFO.qos.buffer)
+    }
+
+    /// Opens the recorder's subscriber of `T`, with the topic's largest buffer
+    /// ([`Qos::max_buffer`](crate::topics::Qos::max_buffer)).
+    pub fn open_recording(node: &Node<Ipc>) -> Result<Self, IpcError>
+    where
+        T::Payload: Payload,
+    {
+        Self::open_buffered(node, T::INFO.qos.max_buffer())
+    }
+
+    fn open_buffered(node: &Node<Ipc>, buffer: usize) -> Result<Self, IpcError>
+    where
+        T::Payload: Payload,
+    {
         let info = &T::INFO;
         let port = open_service::<T>(node)?
             .subscriber_builder()
-            .buffer_size(info.qos.buffer)
+            .buffer_size(buffer)
             .create()
             .map_err(|e| port_error(info, "create a subscriber", e))?;
         let listener = event::<T>(node)?
@@ -413,6 +429,15 @@ where
         self.port
             .receive()
             .map(|s| s.map(|s| *s.payload()))
+            .map_err(|e| port_error(&T::INFO, "receive", e))
+    }
+
+    /// Takes the next sample, if any, by value, with the id of the publisher that sent it (a
+    /// `seq` counts per publisher: the recorder tells lost samples from a restarted one).
+    pub fn take_with_origin(&self) -> Result<Option<(T::Payload, u128)>, IpcError> {
+        self.port
+            .receive()
+            .map(|s| s.map(|s| (*s.payload(), s.origin().value())))
             .map_err(|e| port_error(&T::INFO, "receive", e))
     }
 }
@@ -835,6 +860,42 @@ mod tests {
         );
         release.send(()).unwrap();
         starter.unwrap().join().unwrap();
+        remove_instance(&instance).unwrap();
+        assert_eq!(leftovers(&instance).unwrap(), Vec::<PathBuf>::new());
+    }
+
+    /// A stream overwrites its oldest samples, silently, once a subscriber's buffer is full:
+    /// the recorder's subscriber holds a quarter of a second of the 1 kHz setpoints where a
+    /// consumer's holds 16, and what it lost shows as a gap in `seq`.
+    #[test]
+    fn the_recorders_subscriber_has_room_for_a_quarter_second_of_setpoints() {
+        use crate::topics::{RECORDER_BUFFER, RobotSetpoints};
+        let instance = format!("recbuf{}", std::process::id());
+        let n = node(&instance, ServiceId::Recorder, false).unwrap();
+        let consumer = Sub::<RobotSetpoints>::open(&n).unwrap();
+        let recorder = Sub::<RobotSetpoints>::open_recording(&n).unwrap();
+        let publisher = Pub::<RobotSetpoints>::open(&n).unwrap();
+        let sent = RECORDER_BUFFER as u64 + 40;
+        for seq in 0..sent {
+            let setpoint = crate::msg::RobotSetpoint {
+                seq,
+                stamp_ns: seq,
+                tcp: crate::msg::Pose::identity(crate::msg::FrameId::World),
+                velocity: [0.0; 6],
+                acceleration: [0.0; 6],
+                gripper: crate::msg::GripperCommand::KEEP,
+            };
+            publisher.send(setpoint).unwrap();
+        }
+        let seqs = |s: &Sub<RobotSetpoints>| {
+            std::iter::from_fn(|| s.take().unwrap().map(|v| v.seq)).collect::<Vec<_>>()
+        };
+        assert_eq!(
+            seqs(&recorder),
+            (sent - RECORDER_BUFFER as u64..sent).collect::<Vec<_>>()
+        );
+        assert_eq!(seqs(&consumer), (sent - 16..sent).collect::<Vec<_>>());
+        drop((consumer, recorder, publisher, n));
         remove_instance(&instance).unwrap();
         assert_eq!(leftovers(&instance).unwrap(), Vec::<PathBuf>::new());
     }

@@ -148,6 +148,10 @@ pub enum Record {
         restamps: u32,
         /// Drops repeated after a failed placement.
         redrops: u32,
+        /// Times the feeder presented the part again (`supervisor.max_refeeds`); 0 in logs
+        /// written before re-feeds.
+        #[serde(default)]
+        refeeds: u32,
         /// The last cavity grade's inlier RMSE, mm.
         cavity_rmse_mm: Option<f64>,
         /// The last placement's position error, mm.
@@ -173,7 +177,8 @@ pub enum Record {
         messages: u64,
         /// Samples the recorder took but did not write (its queue full, or the bag failed).
         dropped: u64,
-        /// Clouds the camera numbered that the recorder never saw (gaps in `seq`).
+        /// Samples their publishers numbered that the recorder never saw (gaps in `seq`:
+        /// setpoints, heartbeats, clouds).
         missed: u64,
         /// Drains that found a subscriber's buffer full (samples may have been overwritten).
         full_buffers: u64,
@@ -335,6 +340,9 @@ pub struct PartRow {
     /// Drops repeated after a failed placement, over its cycles.
     #[serde(default)]
     pub redrops: u32,
+    /// Times the feeder presented the part again, over its cycles.
+    #[serde(default)]
+    pub refeeds: u32,
     /// Sim only, from the twin's truth log: the mean in-hand error of the part's picks (and
     /// re-picks), what it carried to the drop, mm and deg ...
     #[serde(default)]
@@ -414,13 +422,13 @@ pub struct Report {
 pub struct BagRow {
     /// The bag file.
     pub file: String,
-    /// Finished, nothing dropped and no cloud missed.
+    /// Finished, nothing dropped and no sample missed.
     pub whole: bool,
     /// Messages written.
     pub messages: u64,
     /// Samples dropped.
     pub dropped: u64,
-    /// Clouds missed.
+    /// Samples missed (gaps in `seq`).
     pub missed: u64,
     /// The launcher's note.
     pub note: String,
@@ -507,7 +515,7 @@ pub fn report(records: &[Record], truncated: bool) -> Report {
         .iter()
         .map(|p| {
             let (mut ok, mut rmse, mut pe, mut ae) = (0, Vec::new(), Vec::new(), Vec::new());
-            let (mut restamped, mut redropped) = (0, 0);
+            let (mut restamped, mut redropped, mut refed) = (0, 0, 0);
             for r in &by[p] {
                 if let Record::Cycle {
                     success,
@@ -516,12 +524,14 @@ pub fn report(records: &[Record], truncated: bool) -> Report {
                     angle_error_deg,
                     restamps,
                     redrops,
+                    refeeds,
                     ..
                 } = r
                 {
                     ok += u32::from(*success);
                     restamped += *restamps;
                     redropped += *redrops;
+                    refed += *refeeds;
                     rmse.extend(*cavity_rmse_mm);
                     pe.extend(*position_error_mm);
                     ae.extend(*angle_error_deg);
@@ -538,6 +548,7 @@ pub fn report(records: &[Record], truncated: bool) -> Report {
                 mean_angle_error_deg: mean(&ae),
                 restamps: restamped,
                 redrops: redropped,
+                refeeds: refed,
                 in_hand_after_pick: None,
                 in_hand_after_regrasp: None,
             }
@@ -602,7 +613,7 @@ pub fn add_truth(report: &mut Report, truth: &[Truth]) {
 pub fn table(r: &Report) -> String {
     let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
     let mut out = format!(
-        "{:<10} {:>6} {:>9} {:>6} {:>15} {:>12} {:>13} {:>8} {:>7}\n",
+        "{:<10} {:>6} {:>9} {:>6} {:>15} {:>12} {:>13} {:>8} {:>7} {:>7}\n",
         "part",
         "trials",
         "successes",
@@ -611,11 +622,12 @@ pub fn table(r: &Report) -> String {
         "pos_err_mm",
         "ang_err_deg",
         "restamps",
-        "redrops"
+        "redrops",
+        "refeeds"
     );
     for p in &r.parts {
         out.push_str(&format!(
-            "{:<10} {:>6} {:>9} {:>5.0}% {:>15} {:>12} {:>13} {:>8} {:>7}\n",
+            "{:<10} {:>6} {:>9} {:>5.0}% {:>15} {:>12} {:>13} {:>8} {:>7} {:>7}\n",
             p.part,
             p.trials,
             p.successes,
@@ -624,7 +636,8 @@ pub fn table(r: &Report) -> String {
             f(p.mean_position_error_mm),
             f(p.mean_angle_error_deg),
             p.restamps,
-            p.redrops
+            p.redrops,
+            p.refeeds
         ));
     }
     if r.parts.iter().any(|p| p.in_hand_after_pick.is_some()) {
@@ -679,7 +692,7 @@ pub fn table(r: &Report) -> String {
     }
     if let Some(b) = &r.bag {
         out.push_str(&format!(
-            "bag {}: {} messages, {} dropped, {} clouds missed{}{}\n",
+            "bag {}: {} messages, {} dropped, {} missed{}{}\n",
             b.file,
             b.messages,
             b.dropped,
@@ -735,7 +748,16 @@ pub fn bag_record(t_s: f64, bag: &Path, stats: Option<&str>, exit: &str) -> Reco
         ));
     }
     if missed > 0 {
-        note.push(format!("{missed} clouds never reached the recorder"));
+        let topics: Vec<&str> = s["topics"].as_array().map_or(Vec::new(), |t| {
+            t.iter()
+                .filter(|t| t["missed"].as_u64().unwrap_or(0) > 0)
+                .filter_map(|t| t["topic"].as_str())
+                .collect()
+        });
+        note.push(format!(
+            "{missed} samples never reached the recorder (gaps in seq: {})",
+            topics.join(", ")
+        ));
     }
     Record::Bag {
         t_s,
@@ -759,13 +781,17 @@ mod tests {
     fn a_bag_record_says_when_the_bag_is_short() {
         let whole =
             r#"{"messages": 120, "dropped": 0, "topics": [{"missed": 0, "full_buffers": 2}]}"#;
-        let short =
-            r#"{"messages": 90, "dropped": 3, "topics": [{"missed": 1, "full_buffers": 0}]}"#;
+        let short = r#"{"messages": 90, "dropped": 3, "topics": [{"topic": "softjig/robot/setpoint", "missed": 1, "full_buffers": 0}]}"#;
         let failed = r#"{"messages": 40, "dropped": 7, "topics": [], "error": "/runs/a.mcap: flushing: No space left on device (os error 28)"}"#;
         let bag = Path::new("/runs/a.mcap");
         let cases = [
             (Some(whole), true, ""),
             (Some(short), false, "3 samples dropped"),
+            (
+                Some(short),
+                false,
+                "1 samples never reached the recorder (gaps in seq: softjig/robot/setpoint)",
+            ),
             (
                 Some(failed),
                 false,
@@ -806,6 +832,7 @@ mod tests {
             success,
             restamps: 0,
             redrops: 0,
+            refeeds: 0,
             cavity_rmse_mm: Some(1.0),
             position_error_mm: pe,
             angle_error_deg: None,
@@ -868,12 +895,13 @@ mod tests {
         if let Record::Cycle {
             restamps,
             redrops,
+            refeeds,
             reason,
             cycle,
             ..
         } = &mut restamped
         {
-            (*restamps, *redrops, *cycle) = (1, 2, 1);
+            (*restamps, *redrops, *refeeds, *cycle) = (1, 2, 3, 1);
             *reason = "placement failed after 2 re-drops".into();
         }
         let recs = [
@@ -901,7 +929,18 @@ mod tests {
         assert_eq!(r.parts[0].rate, 0.5);
         assert_eq!(r.parts[0].mean_position_error_mm, Some(3.0));
         assert_eq!(r.parts[1].mean_position_error_mm, None);
-        assert_eq!((r.parts[0].restamps, r.parts[0].redrops), (1, 2));
+        assert_eq!(
+            (r.parts[0].restamps, r.parts[0].redrops, r.parts[0].refeeds),
+            (1, 2, 3)
+        );
+        // A log from before re-feeds reads with none.
+        let old: Record = serde_json::from_str(
+            r#"{"kind":"cycle","t_s":1.0,"cycle":0,"part":"a","success":true,"restamps":0,
+                "redrops":0,"cavity_rmse_mm":null,"position_error_mm":null,
+                "angle_error_deg":null,"duration_s":1.0,"reason":""}"#,
+        )
+        .expect("a cycle record without refeeds");
+        assert!(matches!(old, Record::Cycle { refeeds: 0, .. }));
         // The failed cycles with their reasons, in order.
         let failed: Vec<(u32, &str, &str)> = (r.failed.iter())
             .map(|c| (c.cycle, c.part.as_str(), c.reason.as_str()))

@@ -46,6 +46,32 @@ pub struct Qos {
     pub max_slice_len: usize,
 }
 
+/// The room the recorder's subscriber has on a stream topic, samples: it takes the streams every
+/// few ms, and on a loaded host may be off the CPU for longer than a consumer's buffer lasts
+/// (16 samples are 16 ms of the 1 kHz setpoints); 256 are a quarter of a second of them.
+pub const RECORDER_BUFFER: usize = 256;
+
+impl Qos {
+    /// A state stream: fixed-size samples that drop their oldest, with room for a burst. The
+    /// recorder takes these on a timer instead of a wake-up per sample.
+    pub const fn is_stream(&self) -> bool {
+        matches!(self.overflow, Overflow::DropOldest)
+            && self.buffer >= 16
+            && self.max_slice_len == 0
+    }
+
+    /// The largest buffer a subscriber may ask for: the consumers' [`buffer`](Self::buffer), and
+    /// [`RECORDER_BUFFER`] for the recorder on a stream (the slack costs shared memory only on the
+    /// small fixed-size streams, never on clouds).
+    pub const fn max_buffer(&self) -> usize {
+        if self.is_stream() && RECORDER_BUFFER > self.buffer {
+            RECORDER_BUFFER
+        } else {
+            self.buffer
+        }
+    }
+}
+
 /// A topic's row in the table.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct TopicInfo {
@@ -219,7 +245,7 @@ topics! {
         history 1, buffer 8, publishers 2, subscribers 6, DropOldest;
     /// Calibration sightings (the stamp or the jig, camera frame).
     Sightings: "softjig/grade/sighting" => Sighting, header (),
-        from [Grader] to [Supervisor],
+        from [Grader] to [Supervisor, Simcell],
         history 1, buffer 8, publishers 2, subscribers 6, DropOldest;
     /// The supervisor's state on every transition.
     SupervisorStates: "softjig/supervisor/state" => SupervisorState, header (),

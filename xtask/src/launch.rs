@@ -289,6 +289,22 @@ pub fn preflight(
     Ok((topology, cell, catalog))
 }
 
+/// Writes `cell` (loaded from `source`, changed by a flag of the launcher) as `dir/cell.toml`
+/// for every process of a run, and returns its path. A relative `[calibration] file` is made
+/// absolute against `source`'s folder: the copy must read the calibration its source reads.
+pub fn derived_cell(cell: &CellConfig, source: &Path, dir: &Path) -> Result<PathBuf, String> {
+    let mut cell = cell.clone();
+    if let Some(file) = cell.calibration_path(source) {
+        let file = std::path::absolute(&file).map_err(|e| format!("{}: {e}", file.display()))?;
+        cell.calibration.file = file.display().to_string();
+    }
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let path = dir.join("cell.toml");
+    let text = softjig_shared::config::to_toml(&cell)?;
+    std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(path)
+}
+
 /// `topology` with its supervisor's `--mode` set to `mode` (`calibrate`, `calibrate-check`):
 /// the same processes run a calibration instead of the topology's own mode.
 pub fn with_supervisor_mode(topology: &Topology, mode: &str) -> Result<Topology, String> {
@@ -898,5 +914,33 @@ pub fn describe(event: &Event) -> String {
             "[launcher] removed iceoryx2 resources of dead nodes: {}",
             nodes.join(", ")
         ),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_derived_cell_reads_back_with_its_change_and_its_sources_calibration() {
+        let source = crate::paths::workspace_root().join("config/cell.toml");
+        let mut cell = CellConfig::load(&source).expect("config/cell.toml");
+        let from = match cell.supervisor.pick_from {
+            softjig_shared::config::PickFrom::Fixture => softjig_shared::config::PickFrom::Table,
+            softjig_shared::config::PickFrom::Table => softjig_shared::config::PickFrom::Fixture,
+        };
+        cell.supervisor.pick_from = from;
+        let dir = std::env::temp_dir().join(format!("sj_derived_cell_{}", std::process::id()));
+        let path = derived_cell(&cell, &source, &dir).expect("derived");
+        let back = CellConfig::load(&path);
+        let _ = std::fs::remove_dir_all(&dir);
+        let back = back.expect("the copy loads");
+        assert_eq!(back.supervisor.pick_from, from);
+        assert_eq!(
+            back.calibration_path(&path),
+            cell.calibration_path(&source)
+                .map(|f| std::path::absolute(f).unwrap()),
+            "the copy reads the calibration its source names"
+        );
     }
 }

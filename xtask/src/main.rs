@@ -206,9 +206,22 @@ struct SoakArgs {
     /// The run's seed.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// How the parts arrive: fixture (SPP-oriented, picked blind) or table (in a random rest,
+    /// located by the camera): `supervisor.pick_from`.
+    #[arg(long, value_name = "FROM", default_value = "fixture", value_parser = parse_pick_from)]
+    pick_from: softjig_shared::config::PickFrom,
     /// Do not build; run the binaries as they are.
     #[arg(long)]
     no_build: bool,
+}
+
+/// `--pick-from`: `fixture` or `table`.
+fn parse_pick_from(s: &str) -> Result<softjig_shared::config::PickFrom, String> {
+    use softjig_shared::config::PickFrom;
+    PickFrom::ALL
+        .into_iter()
+        .find(|p| p.name() == s)
+        .ok_or_else(|| format!("{s:?}: fixture or table"))
 }
 
 #[derive(Debug, Args)]
@@ -294,6 +307,10 @@ struct RunArgs {
     /// The topology file (default: config/topologies/<sim|cell>.toml).
     #[arg(long, value_name = "FILE")]
     topology: Option<PathBuf>,
+    /// A cell config for every process instead of the topology's (its overrides still apply):
+    /// a copy of config/cell.toml with `supervisor.pick_from = "table"`, say.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
     /// Override the topology's iceoryx2 instance (1 to 24 of a-z, 0-9, '_').
     #[arg(long, value_name = "NAME")]
     instance: Option<String>,
@@ -301,6 +318,10 @@ struct RunArgs {
     /// process's `host`).
     #[arg(long, value_name = "NAME")]
     host: Option<String>,
+    /// How the parts arrive, overriding the config's `supervisor.pick_from`: fixture
+    /// (SPP-oriented, picked blind) or table (in a random rest, located by the camera).
+    #[arg(long, value_name = "FROM", value_parser = parse_pick_from)]
+    pick_from: Option<softjig_shared::config::PickFrom>,
     /// Build and run the release binaries.
     #[arg(long)]
     release: bool,
@@ -869,8 +890,15 @@ fn run_topology(default: &str, args: RunArgs) -> Result<(), Failure> {
         .topology
         .unwrap_or_else(|| paths::topology_file(default));
     // Every config is checked before any process starts: a bad file stops the launch here.
-    let (topology, _, catalog) = launch::preflight(&file, None).map_err(Failure::Input)?;
+    let config = args
+        .config
+        .as_deref()
+        .map(|c| std::path::absolute(c).map_err(|e| format!("{}: {e}", c.display())))
+        .transpose()?;
+    let (topology, cell, catalog) =
+        launch::preflight(&file, config.as_deref()).map_err(Failure::Input)?;
     catalog.select(&args.parts).map_err(Failure::Input)?;
+    let cell_source = topology.cell_path(config.as_deref());
     let topology = match &args.host {
         Some(host) => topology.on_host(host).map_err(Failure::Input)?,
         None if topology.hosts().len() > 1 => {
@@ -893,6 +921,17 @@ fn run_topology(default: &str, args: RunArgs) -> Result<(), Failure> {
     });
     let run_dir =
         std::path::absolute(&run_dir).map_err(|e| format!("{}: {e}", run_dir.display()))?;
+    // A flag that changes the cell: a copy with it, beside the run log, for every process.
+    let config = match args.pick_from {
+        Some(from) if from != cell.supervisor.pick_from => {
+            let mut cell = cell;
+            cell.supervisor.pick_from = from;
+            let path = launch::derived_cell(&cell, &cell_source, &run_dir)?;
+            println!("[launcher] --pick-from {}: {}", from.name(), path.display());
+            Some(path)
+        }
+        _ => config,
+    };
     // The recorder's closing figures go beside the run log, which then says what the bag holds.
     let bag_stats = run_dir.join("bag-stats.json");
     let bag = args
@@ -947,7 +986,7 @@ fn run_topology(default: &str, args: RunArgs) -> Result<(), Failure> {
             ("SOFTJIG_SEED".into(), args.seed.to_string()),
             ("SOFTJIG_RUN_DIR".into(), run_dir.display().to_string()),
         ],
-        cell_config: None,
+        cell_config: config,
         rerun,
     };
     if opts.rerun == softjig_shared::telemetry::Sink::Spawn {
@@ -1160,6 +1199,7 @@ fn soak(args: SoakArgs) -> Result<(), Failure> {
         stall: args.stall,
         parts: args.parts,
         seed: args.seed,
+        pick_from: args.pick_from,
         bin_dir: paths::bin_dir(false),
         run_dir: paths::target_dir()
             .join(format!("runs/soak-{}", softjig_shared::time::unix_secs())),
@@ -1200,6 +1240,9 @@ fn soak(args: SoakArgs) -> Result<(), Failure> {
     if let Some(s) = &opts.stall {
         command += &format!(" --stall {}:{}", s.target, s.ms);
     }
+    if opts.pick_from == softjig_shared::config::PickFrom::Table {
+        command += " --pick-from table";
+    }
     stamp_bench(&name, &command)?;
     println!("[soak] wrote {}", path.display());
     Ok(())
@@ -1231,17 +1274,20 @@ fn bench(which: Bench) -> Result<(), String> {
             bench_campaign()?;
             bench_studies()?;
             bench_recorder()?;
-            for (load, stall) in [
-                (0, None),
-                (2, None),
-                (0, Some("io:150")),
-                (0, Some("grader:150")),
+            use softjig_shared::config::PickFrom::{Fixture, Table};
+            for (load, stall, pick_from) in [
+                (0, None, Fixture),
+                (2, None, Fixture),
+                (0, Some("io:150"), Fixture),
+                (0, Some("grader:150"), Fixture),
+                (0, None, Table),
             ] {
                 soak(SoakArgs {
                     load,
                     stall: stall.map(|s: &str| s.parse()).transpose()?,
                     parts: "all".into(),
                     seed: 1,
+                    pick_from,
                     no_build: false,
                 })
                 .map_err(|f| f.message().to_string())?;
@@ -1563,6 +1609,8 @@ fn bench_recorder() -> Result<(), String> {
                 "wall_s": s["wall_s"],
                 "messages": s["messages"],
                 "dropped": s["dropped"],
+                // Samples their publishers numbered that never reached the recorder.
+                "missed": s["missed"],
                 "file_mb_per_s": s["file_bytes_per_s"].as_f64().unwrap_or(0.0) / 1e6,
                 "file_mb": s["file_bytes"].as_f64().unwrap_or(0.0) / 1e6,
                 "clouds": clouds["messages"],
@@ -1605,18 +1653,19 @@ fn bench_recorder() -> Result<(), String> {
     );
     let json = serde_json::Value::Object(doc);
     println!(
-        "{:<10} {:>8} {:>10} {:>9} {:>8} {:>8}",
-        "recorder", "CPU %", "MB/s disk", "messages", "clouds", "dropped"
+        "{:<10} {:>8} {:>10} {:>9} {:>8} {:>8} {:>8}",
+        "recorder", "CPU %", "MB/s disk", "messages", "clouds", "dropped", "missed"
     );
     for key in ["default", "all"] {
         let v = &json[key];
         println!(
-            "{key:<10} {:>8.1} {:>10.2} {:>9} {:>8} {:>8}",
+            "{key:<10} {:>8.1} {:>10.2} {:>9} {:>8} {:>8} {:>8}",
             v["cpu_percent"].as_f64().unwrap_or(f64::NAN),
             v["file_mb_per_s"].as_f64().unwrap_or(f64::NAN),
-            v["messages"],
-            v["clouds"],
-            v["dropped"]
+            v["messages"].as_u64().unwrap_or(0),
+            v["clouds"].as_u64().unwrap_or(0),
+            v["dropped"].as_u64().unwrap_or(0),
+            v["missed"].as_u64().unwrap_or(0)
         );
     }
     println!(

@@ -58,6 +58,8 @@ pub struct SoakOptions {
     pub parts: String,
     /// The run's seed.
     pub seed: u64,
+    /// How the parts arrive (`supervisor.pick_from`).
+    pub pick_from: softjig_shared::config::PickFrom,
     /// Where the binaries are.
     pub bin_dir: PathBuf,
     /// The run directory.
@@ -73,6 +75,9 @@ impl SoakOptions {
         }
         if let Some(s) = &self.stall {
             parts.push(format!("stall-{}{}", s.target, s.ms));
+        }
+        if self.pick_from == softjig_shared::config::PickFrom::Table {
+            parts.push("table".into());
         }
         if parts.is_empty() {
             "plain".into()
@@ -112,6 +117,11 @@ pub struct SoakResult {
     pub injected: Vec<String>,
     /// How long the first cycle waited for its plan, s (the run log's).
     pub first_plan_wait_s: Option<f64>,
+    /// The mean position error of the part in the fingers after the picks (re-picks
+    /// included), mm: the twin's truth against the cell's belief; None without a truth log.
+    pub in_hand_after_pick_mm: Option<f64>,
+    /// ... and after the regrasps, mm.
+    pub in_hand_after_regrasp_mm: Option<f64>,
 }
 
 /// Busy loops at normal priority, one thread per core asked, until dropped.
@@ -176,20 +186,19 @@ pub fn run(
     std::fs::create_dir_all(&opts.run_dir)
         .map_err(|e| format!("{}: {e}", opts.run_dir.display()))?;
     let mut injected = Vec::new();
-    // The I/O module's stall is the twin's own fault: a cell file with it, beside the run log.
-    let cell_config = match &opts.stall {
+    // The I/O module's stall is the twin's own fault, and a pick from the table the cell's
+    // setting: a cell file with them, beside the run log.
+    let mut cell = topology.load_cell(None).map_err(|e| e.to_string())?;
+    let mut changed = false;
+    match &opts.stall {
         Some(s) if s.target == "io" => {
-            let mut cell = topology.load_cell(None).map_err(|e| e.to_string())?;
             cell.twin.fault_io_stall_cycles = vec![1];
             cell.twin.fault_io_stall_ms = s.ms;
-            let path = opts.run_dir.join("cell.toml");
-            let text = softjig_shared::config::to_toml(&cell)?;
-            std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
+            changed = true;
             injected.push(format!(
                 "the twin's I/O module answers nothing for {} ms once the jig is jammed in cycle 2",
                 s.ms
             ));
-            Some(path)
         }
         Some(s) if topology.process(&s.target).is_none() => {
             return Err(format!(
@@ -199,7 +208,17 @@ pub fn run(
                 topology_file.display()
             ));
         }
-        _ => None,
+        _ => {}
+    }
+    if opts.pick_from != cell.supervisor.pick_from {
+        cell.supervisor.pick_from = opts.pick_from;
+        changed = true;
+    }
+    let cell_config = if changed {
+        let source = topology.cell_path(None);
+        Some(crate::launch::derived_cell(&cell, &source, &opts.run_dir)?)
+    } else {
+        None
     };
     let launch_opts = LaunchOptions {
         bin_dir: opts.bin_dir.clone(),
@@ -259,8 +278,30 @@ pub fn run(
     }
     outcome?;
     let (records, cut) = softjig_shared::runlog::read(&log)?;
-    let r = softjig_shared::runlog::report(&records, cut);
+    let mut r = softjig_shared::runlog::report(&records, cut);
+    if let Ok(truth) = softjig_shared::runlog::read_truth(&opts.run_dir) {
+        softjig_shared::runlog::add_truth(&mut r, &truth);
+    }
     print!("{}", softjig_shared::runlog::table(&r));
+    // The in-hand error over every part's grasps (the twin's truth against the cell's belief).
+    let in_hand = |pick: bool| {
+        let rows: Vec<&softjig_shared::runlog::InHand> = (r.parts.iter())
+            .filter_map(|p| {
+                if pick {
+                    p.in_hand_after_pick.as_ref()
+                } else {
+                    p.in_hand_after_regrasp.as_ref()
+                }
+            })
+            .collect();
+        let n: u32 = rows.iter().map(|h| h.grasps).sum();
+        (n > 0).then(|| {
+            rows.iter()
+                .map(|h| h.position_mm * f64::from(h.grasps))
+                .sum::<f64>()
+                / f64::from(n)
+        })
+    };
     Ok(SoakResult {
         label: opts.label(),
         cycles: r.cycles,
@@ -279,6 +320,8 @@ pub fn run(
         worst_motion_late: r.worst_motion_late,
         injected,
         first_plan_wait_s: r.first_plan_wait_s,
+        in_hand_after_pick_mm: in_hand(true),
+        in_hand_after_regrasp_mm: in_hand(false),
     })
 }
 
@@ -303,6 +346,7 @@ mod tests {
             stall: None,
             parts: "all".into(),
             seed: 1,
+            pick_from: softjig_shared::config::PickFrom::Fixture,
             bin_dir: PathBuf::new(),
             run_dir: PathBuf::new(),
         };
@@ -310,5 +354,7 @@ mod tests {
         o.load = 2;
         o.stall = Some("io:2000".parse().unwrap());
         assert_eq!(o.label(), "load2-stall-io2000");
+        o.pick_from = softjig_shared::config::PickFrom::Table;
+        assert_eq!(o.label(), "load2-stall-io2000-table");
     }
 }

@@ -43,6 +43,27 @@ pub struct LocateParams {
     pub camera: Point3<f64>,
 }
 
+/// The points of `model` (part frame) that the part itself does not hide from `camera` (part
+/// frame): a ray from each toward the camera that meets the part's own surface is blocked
+/// (a terminal block's walls hide the floor between them from an oblique view).
+fn unoccluded(model: Cloud, shape: &parry3d::shape::TriMesh, camera: &Point3<f64>) -> Cloud {
+    use parry3d::query::{Ray, RayCast};
+    let v = |q: Vector3<f64>| parry3d::math::Vector::new(q.x as f32, q.y as f32, q.z as f32);
+    let kept = model
+        .points
+        .into_iter()
+        .filter(|p| {
+            let to = camera - p;
+            let dist = to.norm();
+            let dir = to / dist;
+            // Start just off the surface, so the point's own face does not block it.
+            let ray = Ray::new(v(p.coords + dir * 2e-4), v(dir));
+            !shape.intersects_local_ray(&ray, dist as f32)
+        })
+        .collect();
+    Cloud::new(kept)
+}
+
 /// The part found: its pose (part frame → table frame), which resting pose it was in, and the
 /// fit.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -51,6 +72,13 @@ pub struct Located {
     pub registration: RegistrationResult,
     /// The index into the resting poses given.
     pub rest: usize,
+    /// The scene's points above the table near the station (after the voxel grid).
+    pub points: usize,
+    /// The fraction of the scene's points above the table that the fitted model explains
+    /// (within the finest distance): a pose that fits its own visible model but leaves part
+    /// of what the camera sees unexplained (a block upside down, a bracket turned over) scores
+    /// low here.
+    pub coverage: f64,
 }
 
 /// Locates `mesh` (part frame, its COM at the origin) in `scene` (table frame) over `rests`
@@ -72,6 +100,9 @@ pub fn locate_on_table(
         ));
     }
     crop.estimate_normals(16, &p.camera);
+    let shape = mesh
+        .trimesh()
+        .ok_or("the part's mesh is not a collision shape (no occlusion test)")?;
     let tree = Tree::new(&crop.points).ok_or("the scene's points could not be indexed")?;
     let centroid = |pts: &[Point3<f64>]| {
         pts.iter().fold(Vector3::zeros(), |a, q| a + q.coords) / pts.len().max(1) as f64
@@ -91,7 +122,12 @@ pub fn locate_on_table(
             let yaw = std::f64::consts::TAU * step as f64 / p.yaw_steps.max(1) as f64;
             let r = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw) * rest;
             let at = Isometry3::from_parts(Translation3::new(0.0, 0.0, -lowest), r);
-            let model = visible_model(mesh, &at, &p.camera, p.voxel).voxel_down_sample(p.voxel);
+            let model = unoccluded(
+                visible_model(mesh, &at, &p.camera, p.voxel),
+                &shape,
+                &(at.inverse() * p.camera),
+            )
+            .voxel_down_sample(p.voxel);
             if model.len() < 10 {
                 continue;
             }
@@ -108,18 +144,34 @@ pub fn locate_on_table(
             .total_cmp(&a.0.fitness)
             .then(a.0.inlier_rmse.total_cmp(&b.0.inlier_rmse))
     });
-    let mut best: Option<Located> = None;
+    // The best refined fit by both directions: the model's points matched (fitness) times
+    // the scene's points explained (coverage).
+    let mut best: Option<(f64, Located)> = None;
     for (fit, k, model) in coarse.into_iter().take(REFINED) {
         let fit = [d * 2.0, d].iter().fold(fit, |f, &dist| {
             icp_point_to_plane(&model, &crop, &tree, dist, &f.transformation, &criteria)
         });
-        if best.is_none_or(|b| better(&fit, &b.registration)) {
-            best = Some(Located {
-                registration: fit,
-                rest: k,
-            });
+        let placed = model.transformed(&fit.transformation);
+        let coverage = Tree::new(&placed.points).map_or(0.0, |t| {
+            crate::registration::evaluate(&crop, &t, d, &Isometry3::identity()).fitness
+        });
+        let score = fit.fitness * coverage;
+        let wins = best
+            .as_ref()
+            .is_none_or(|(s, b)| score > *s || (score == *s && better(&fit, &b.registration)));
+        if wins {
+            best = Some((
+                score,
+                Located {
+                    registration: fit,
+                    rest: k,
+                    points: crop.len(),
+                    coverage,
+                },
+            ));
         }
     }
+    let best = best.map(|(_, b)| b);
     let best = best.ok_or("no resting pose shows enough of the part to the camera")?;
     if best.registration.fitness < p.min_fitness {
         return Err(format!(
@@ -128,6 +180,86 @@ pub fn locate_on_table(
         ));
     }
     Ok(best)
+}
+
+/// The answer to a `GradeKind::Part` request: `part` (its plan `plan`) located in `scene`
+/// (jig frame: the table is its plane z = 0) near the station `r.expected` (world frame) over
+/// the plan's resting poses, seen from `camera` (jig frame). The pose is the part frame's in
+/// the world; `rest` indexes the plan's rests. Pure, for the service and the tests.
+pub fn part_sighting(
+    cell: &softjig_shared::config::CellConfig,
+    plan: &softjig_shared::CavityPlan,
+    part: &softjig_model::part::Part,
+    r: &softjig_shared::GradeRequest,
+    scene: &Cloud,
+    camera: &Point3<f64>,
+) -> softjig_shared::Sighting {
+    use softjig_shared::convert::{isometry_to_pose, mm_to_m, pose_to_isometry, vec3};
+    use softjig_shared::{FrameId, GradeOutcome, Sighting, Text};
+    let jig_in_world = Translation3::from(vec3(mm_to_m(cell.jig_position_mm())));
+    let station = jig_in_world.inverse() * pose_to_isometry(&r.expected);
+    let g = &cell.grader;
+    let rests: Vec<UnitQuaternion<f64>> = plan
+        .table
+        .filled()
+        .iter()
+        .map(|t| {
+            let [w, x, y, z] = t.rotation_wxyz;
+            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z))
+        })
+        .collect();
+    // A part that tips over as it lands moves its COM by up to its own size: the search
+    // covers the part twice over beyond the station's spread.
+    let params = LocateParams {
+        station: Point3::new(station.translation.x, station.translation.y, 0.0),
+        radius: 2.0 * part.radius_about_com() + cell.supervisor.pick_search_mm * 1e-3,
+        table_band: g.pick_table_band_mm * 1e-3,
+        yaw_steps: g.pick_yaw_steps as usize,
+        voxel: (g.voxel_mm * 1e-3).clamp(1e-3, 2e-3),
+        max_distance: (g.voxel_mm * 1e-3).clamp(1e-3, 2e-3),
+        min_fitness: g.pick_min_fitness,
+        camera: *camera,
+    };
+    let found = if rests.is_empty() {
+        Err(format!(
+            "the plan of part {} has no resting poses on the table (the planner's \
+             supervisor.pick_from is not \"table\")",
+            plan.part
+        ))
+    } else {
+        locate_on_table(&part.mesh, &rests, scene, &params)
+    };
+    match found {
+        Ok(mut l) => {
+            let t = l.registration.transformation;
+            // The rest it lies in is the one nearest the fitted pose (a fit started from one
+            // rest may have turned into a neighbouring one).
+            if let Some(k) = softjig_model::resting::nearest_rest(part, &rests, &t.rotation) {
+                l.rest = k;
+            }
+            let off = (t.translation.vector.xy() - params.station.coords.xy()).norm();
+            Sighting {
+                request_id: r.request_id,
+                cloud_seq: 0,
+                kind: r.kind,
+                outcome: GradeOutcome::Pass,
+                estimated: isometry_to_pose(&(jig_in_world * t), FrameId::World),
+                rest: l.rest as u32,
+                fitness: l.registration.fitness,
+                inlier_rmse_m: l.registration.inlier_rmse,
+                points: l.points as u32,
+                reason: Text::new(&format!(
+                    "resting pose {} at {:.1} mm from the station; fitness {:.2}, coverage {:.2}, inlier_rmse {:.2} mm",
+                    l.rest,
+                    off * 1e3,
+                    l.registration.fitness,
+                    l.coverage,
+                    l.registration.inlier_rmse * 1e3
+                )),
+            }
+        }
+        Err(why) => Sighting::invalid(r, &why),
+    }
 }
 
 #[cfg(test)]

@@ -263,8 +263,13 @@ pub fn cavity_plan(request_id: u64, depth_m: f64, cavity_frame: &Isometry3<f64>)
             tcp: Pose::identity(FrameId::Jig),
             width_m: 0.05,
         },
+        table: softjig_shared::TableRests::NONE,
     }
 }
+
+/// A part is looked for on the pick table within this of its station (x, y), m: the crop
+/// the worker's search ([`crate::pick::part_sighting`]) narrows to the part's size.
+pub const PICK_CROP_M: f64 = 0.2;
 
 /// The region of the jig frame every grade's crop lies in: a cylinder of twice the ring's
 /// radius about the jig's axis, from 50 mm below the ring plane to 200 mm above the dome's top
@@ -338,6 +343,7 @@ pub fn sighting(
                 kind: r.kind,
                 outcome: GradeOutcome::Pass,
                 estimated: isometry_to_pose(&t, FrameId::Camera),
+                rest: 0,
                 fitness: l.registration.fitness,
                 inlier_rmse_m: l.registration.inlier_rmse,
                 points: l.points as u32,
@@ -350,17 +356,7 @@ pub fn sighting(
                 )),
             }
         }
-        Err(why) => Sighting {
-            request_id: r.request_id,
-            cloud_seq: 0,
-            kind: r.kind,
-            outcome: GradeOutcome::Invalid,
-            estimated: r.expected,
-            fitness: 0.0,
-            inlier_rmse_m: 0.0,
-            points: 0,
-            reason: Text::new(&why),
-        },
+        Err(why) => Sighting::invalid(r, &why),
     }
 }
 
@@ -374,8 +370,33 @@ struct GradeWorker {
     rec: Option<telemetry::RecordingStream>,
 }
 
+/// The plan's part, built once into `parts`.
+fn built<'a>(
+    parts: &'a mut std::collections::HashMap<String, Result<softjig_model::part::Part, String>>,
+    catalog: &PartCatalog,
+    cell: &CellConfig,
+    plan: &CavityPlan,
+) -> &'a Result<softjig_model::part::Part, String> {
+    let id = plan.part.as_str().to_string();
+    parts.entry(id.clone()).or_insert_with(|| {
+        let cfg = catalog
+            .get(&id)
+            .ok_or_else(|| format!("no part {id:?} in the catalog"))?;
+        softjig_model::part::Part::build(cfg, 2.0 * cell.jig.ring_radius_mm * 1e-3)
+            .map_err(|e| e.to_string())
+    })
+}
+
 impl GradeWorker {
-    fn grade(&mut self, r: &GradeRequest, plan: Option<&CavityPlan>, observed: &Cloud) -> Graded {
+    /// `observed` is in the jig frame, cropped for its request; `camera` the camera's position
+    /// there.
+    fn grade(
+        &mut self,
+        r: &GradeRequest,
+        plan: Option<&CavityPlan>,
+        observed: &Cloud,
+        camera: &Point3<f64>,
+    ) -> Graded {
         if let Some(rec) = &self.rec {
             telemetry::set_time(rec, softjig_shared::time::monotonic_ns());
             log_observed(rec, observed);
@@ -384,6 +405,18 @@ impl GradeWorker {
         let graded = match r.kind {
             GradeKind::Stamp | GradeKind::Jig => {
                 Graded::Sighting(sighting(&self.cell, &self.jig, r, observed))
+            }
+            GradeKind::Part => {
+                let invalid = |why: &str| Sighting::invalid(r, why);
+                Graded::Sighting(match plan {
+                    Some(plan) => match built(&mut self.parts, &self.catalog, &self.cell, plan) {
+                        Ok(part) => {
+                            crate::pick::part_sighting(&self.cell, plan, part, r, observed, camera)
+                        }
+                        Err(e) => invalid(e),
+                    },
+                    None => invalid(&no_plan),
+                })
             }
             GradeKind::Cavity => Graded::Cavity(match plan {
                 Some(plan) => cavity_grade(&self.cell, &self.jig, plan, observed, r.request_id),
@@ -400,34 +433,23 @@ impl GradeWorker {
                 },
             }),
             GradeKind::Placement => Graded::Placement(match plan {
-                Some(plan) => {
-                    let id = plan.part.as_str().to_string();
-                    let (catalog, diameter) =
-                        (&self.catalog, 2.0 * self.cell.jig.ring_radius_mm * 1e-3);
-                    let part = self.parts.entry(id.clone()).or_insert_with(|| {
-                        let cfg = catalog
-                            .get(&id)
-                            .ok_or_else(|| format!("no part {id:?} in the catalog"))?;
-                        softjig_model::part::Part::build(cfg, diameter).map_err(|e| e.to_string())
-                    });
-                    match part {
-                        Ok(part) => {
-                            let (grade, placement) = placement_grade(
-                                &self.cell,
-                                plan,
-                                part,
-                                observed,
-                                &self.jig,
-                                r.request_id,
-                            );
-                            if let (Some(rec), Some(p)) = (&self.rec, placement) {
-                                log_placement(rec, part, &p);
-                            }
-                            grade
+                Some(plan) => match built(&mut self.parts, &self.catalog, &self.cell, plan) {
+                    Ok(part) => {
+                        let (grade, placement) = placement_grade(
+                            &self.cell,
+                            plan,
+                            part,
+                            observed,
+                            &self.jig,
+                            r.request_id,
+                        );
+                        if let (Some(rec), Some(p)) = (&self.rec, placement) {
+                            log_placement(rec, part, &p);
                         }
-                        Err(e) => invalid_placement(r.request_id, plan.spp, e),
+                        grade
                     }
-                }
+                    Err(e) => invalid_placement(r.request_id, plan.spp, e),
+                },
                 None => invalid_placement(r.request_id, Pose::identity(FrameId::Jig), &no_plan),
             }),
         };
@@ -473,15 +495,22 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
         rec: telemetry::open(SERVICE, &args.rerun).map_err(RuntimeError::Service)?,
     };
     let over_jig = OverJig::new(&worker.jig);
-    /// A request, its plan, the cloud and that cloud's `seq` (echoed in the grade).
-    type Job = (GradeRequest, Option<CavityPlan>, std::sync::Arc<Cloud>, u64);
+    /// A request, its plan, the cloud, that cloud's `seq` (echoed in the grade) and the
+    /// camera's position in the jig frame.
+    type Job = (
+        GradeRequest,
+        Option<CavityPlan>,
+        std::sync::Arc<Cloud>,
+        u64,
+        Point3<f64>,
+    );
     let (to_worker, jobs) = std::sync::mpsc::channel::<Job>();
     let (done, results) = std::sync::mpsc::channel::<Graded>();
     let thread = std::thread::Builder::new()
         .name("grader-worker".into())
         .spawn(move || {
-            for (r, plan, observed, seq) in jobs {
-                let mut graded = worker.grade(&r, plan.as_ref(), &observed);
+            for (r, plan, observed, seq, camera) in jobs {
+                let mut graded = worker.grade(&r, plan.as_ref(), &observed, &camera);
                 graded.set_cloud_seq(seq);
                 if done.send(graded).is_err() {
                     break;
@@ -571,19 +600,37 @@ pub fn run(args: &CommonArgs) -> Result<Shutdown, RuntimeError> {
                     })
                     .collect();
                 now.retain(|r| !matches!(r.kind, GradeKind::Stamp | GradeKind::Jig));
+                // A part on the pick table: the table around its station, jig frame.
+                let on_table: Vec<_> = now
+                    .iter()
+                    .filter(|r| r.kind == GradeKind::Part)
+                    .map(|r| {
+                        let station = Isometry3::from(jig_in_world).inverse()
+                            * convert::pose_to_isometry(&r.expected);
+                        let c = station.translation.vector.xy();
+                        let crop = Cloud::from_wire_within(sample.payload(), &to_jig, |p| {
+                            (p.coords.xy() - c).norm() <= PICK_CROP_M && p.z.abs() < PICK_CROP_M
+                        });
+                        (*r, std::sync::Arc::new(crop))
+                    })
+                    .collect();
+                now.retain(|r| r.kind != GradeKind::Part);
                 drop(sample);
-                for (r, crop) in sightings {
-                    to_worker
-                        .send((r, None, crop, header.seq))
-                        .map_err(|_| RuntimeError::Service("the grading thread stopped".into()))?;
-                }
-                for r in now {
-                    let plan = latest_plans
+                let camera = Point3::from(to_jig.translation.vector);
+                let plan_of = |r: &GradeRequest| {
+                    latest_plans
                         .iter()
                         .find(|p| p.request_id == r.plan_request_id)
-                        .copied();
+                        .copied()
+                };
+                let jobs = sightings
+                    .into_iter()
+                    .map(|(r, crop)| (r, None, crop))
+                    .chain(on_table.into_iter().map(|(r, crop)| (r, plan_of(&r), crop)))
+                    .chain(now.into_iter().map(|r| (r, plan_of(&r), observed.clone())));
+                for (r, plan, cloud) in jobs {
                     to_worker
-                        .send((r, plan, observed.clone(), header.seq))
+                        .send((r, plan, cloud, header.seq, camera))
                         .map_err(|_| RuntimeError::Service("the grading thread stopped".into()))?;
                 }
             }

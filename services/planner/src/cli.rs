@@ -177,6 +177,25 @@ pub fn plan(
             r.drops_landed.map_or("-".into(), |n| n.to_string())
         );
     }
+    if !plan.table_rests.is_empty() {
+        println!("  on the pick table (supervisor.pick_from = \"table\"), the most stable first:");
+        println!("  rest  down (part frame)          tipping_deg  pick");
+        for (k, r) in plan.table_rests.iter().enumerate() {
+            let [x, y, z] = r.down;
+            let pick = match (&r.pick, &r.reason) {
+                (Some(p), _) => format!(
+                    "width {:.1} mm, {:.0}° from straight down",
+                    p.width_mm, p.tilt_deg
+                ),
+                (None, Some(why)) => format!("none: {why}"),
+                (None, None) => "none".into(),
+            };
+            println!(
+                "  {k:4}  ({x:6.3}, {y:6.3}, {z:6.3})   {:11.1}  {pick}",
+                r.tipping_deg
+            );
+        }
+    }
     Ok(plan.feasible)
 }
 

@@ -158,6 +158,98 @@ pub fn best(
     (Err(why), n)
 }
 
+/// A static rest of the part on the pick table and its pick (the plan's `table_rests`,
+/// `supervisor.pick_from = "table"`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct TableRestPlan {
+    /// The part frame's rotation to the table frame in this rest (one yaw of it), wxyz.
+    pub rotation_wxyz: [f64; 4],
+    /// The part-frame direction pointing down.
+    pub down: [f64; 3],
+    /// How far it tilts before it tips off, degrees.
+    pub tipping_deg: f64,
+    /// The pick with a free transfer, or null.
+    pub pick: Option<TablePickMm>,
+    /// Why there is none, or null.
+    pub reason: Option<String>,
+}
+
+/// A pick grasp of a resting part.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct TablePickMm {
+    /// The TCP at closing in the part frame (the grasp the part is carried in), mm.
+    pub tcp_part: softjig_shared::plan_file::PoseMm,
+    /// The fingers' closed width on the part, mm.
+    pub width_mm: f64,
+    /// The TCP's tilt from straight down on the table, degrees.
+    pub tilt_deg: f64,
+    /// The TCP at the DDP carrying the part so, jig frame, mm.
+    pub tcp_at_ddp: softjig_shared::plan_file::PoseMm,
+}
+
+/// The part's static rests on a flat table ([`softjig_model::resting::static_rests`], the
+/// [`MAX_TABLE_RESTS`](softjig_shared::MAX_TABLE_RESTS) most stable first), each with its best pick ([`best`]) whose transfer
+/// to the DDP is free: `cf` is C_f in the jig frame, `ddp` the part frame's pose at the DDP in
+/// C_f, `shape` the jig at D*.
+pub fn table_rests(
+    part: &softjig_model::part::Part,
+    grasps: &[GraspCandidate],
+    gripper: &Gripper,
+    jig: &Jig,
+    shape: &JigShape,
+    cf: &Isometry3<f64>,
+    ddp: &Isometry3<f64>,
+) -> Vec<TableRestPlan> {
+    use softjig_shared::plan_file::PoseMm;
+    softjig_model::resting::static_rests(part)
+        .into_iter()
+        .take(softjig_shared::MAX_TABLE_RESTS)
+        .map(|r| {
+            let rest = Isometry3::from_parts(
+                Translation3::new(0.0, 0.0, -part.mesh.lowest(&r.rotation)),
+                r.rotation,
+            );
+            let to_ddp = |g: &GraspCandidate, k| transfer(g, k, gripper, jig, shape, ddp);
+            let (found, free) = best(grasps, gripper, &rest, &part.com, to_ddp);
+            // Short enough for the wire's reason (120 bytes): the count and the best's reason.
+            let found =
+                found.map_err(
+                    |_| match on_table(grasps, gripper, &rest, &part.com).first() {
+                        Some(p) => format!(
+                            "{free} picks clear the table, none the DDP: {}",
+                            to_ddp(&grasps[p.grasp], p.approach)
+                                .err()
+                                .unwrap_or_default()
+                        ),
+                        None => {
+                            format!("no grasp clears the table (of {} candidates)", grasps.len())
+                        }
+                    },
+                );
+            let q = r.rotation.into_inner();
+            let (pick, reason) = match found {
+                Ok((p, at_ddp)) => (
+                    Some(TablePickMm {
+                        tcp_part: PoseMm::from_iso(&(rest.inverse() * p.tcp)),
+                        width_mm: grasps[p.grasp].width() * 1e3,
+                        tilt_deg: p.tilt_deg,
+                        tcp_at_ddp: PoseMm::from_iso(&(cf * at_ddp)),
+                    }),
+                    None,
+                ),
+                Err(why) => (None, Some(why)),
+            };
+            TableRestPlan {
+                rotation_wxyz: [q.w, q.i, q.j, q.k],
+                down: [r.down.x, r.down.y, r.down.z],
+                tipping_deg: r.tipping_rad.to_degrees(),
+                pick,
+                reason,
+            }
+        })
+        .collect()
+}
+
 /// The candidates `planner pick` ranks: the planner's own ([`grasp::sample`]).
 pub fn candidates(
     part: &softjig_model::part::Part,

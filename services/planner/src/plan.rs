@@ -25,7 +25,7 @@ use serde::Serialize;
 use softjig_model::drop::{DropParams, PartSurface, WhatIf, drop_part, perturbed};
 use softjig_model::jig::{Grid, Jig, SurfaceKind};
 use softjig_model::part::Part;
-use softjig_shared::config::{CellConfig, SurfaceSampling};
+use softjig_shared::config::{CellConfig, PickFrom, SurfaceSampling};
 use softjig_shared::plan_file::PoseMm;
 use softjig_shared::progress::Progress;
 use softjig_shared::rng::Rng;
@@ -314,6 +314,11 @@ pub struct Plan {
     pub free_grasps_mm: Vec<[[f64; 3]; 2]>,
     /// What was repaired or approximated.
     pub warnings: Vec<String>,
+    /// With `supervisor.pick_from = "table"`: the part's resting poses on the pick table, the
+    /// most stable first, each with its pick grasp ([`crate::pick::table_rests`]); absent
+    /// otherwise.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub table_rests: Vec<crate::pick::TableRestPlan>,
 }
 
 /// Why no plan came out.
@@ -1126,6 +1131,19 @@ impl Planner {
         let ddp = Translation3::new(0.0, 0.0, drop) * spp;
         let regrasp = pick_regrasp(&grasps, free, &spp);
         let reasons = infeasibility(drop_check.as_ref(), scan[k].n_grasps, d);
+        let table_rests = if self.cell.supervisor.pick_from == PickFrom::Table {
+            crate::pick::table_rests(
+                part,
+                &grasps,
+                &self.gripper,
+                &self.jig,
+                &JigShape::new(&self.jig, d),
+                &cf,
+                &(cf.inverse() * ddp),
+            )
+        } else {
+            Vec::new()
+        };
         Ok(Plan {
             part: part.id.clone(),
             d_star_mm: d * 1e3,
@@ -1177,6 +1195,7 @@ impl Planner {
                 })
                 .collect(),
             warnings: part.warnings.clone(),
+            table_rests,
         })
     }
 }

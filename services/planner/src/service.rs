@@ -17,7 +17,9 @@ use softjig_model::part::Part;
 use softjig_shared::config::{CellConfig, PartCatalog};
 use softjig_shared::convert;
 use softjig_shared::ipc::{self, Ipc, Pub, Sub};
-use softjig_shared::msg::{CavityPlan, FrameId, Grasp, PlanRequest, Pose, StabilityTest, Text};
+use softjig_shared::msg::{
+    CavityPlan, FrameId, Grasp, PlanRequest, Pose, StabilityTest, TableRest, TableRests, Text,
+};
 use softjig_shared::plan_file::PoseMm;
 use softjig_shared::service::{CommonArgs, Runtime, RuntimeError, Shutdown};
 use softjig_shared::topics::{PlanRequests, Plans};
@@ -67,6 +69,7 @@ pub fn to_wire(request: &PlanRequest, result: &Result<Plan, String>) -> CavityPl
                     width_m: g.width_mm * 1e-3,
                 },
             ),
+            table: table_to_wire(&plan.table_rests),
         },
         Err(reason) => CavityPlan {
             request_id: request.request_id,
@@ -86,8 +89,29 @@ pub fn to_wire(request: &PlanRequest, result: &Result<Plan, String>) -> CavityPl
                 tcp: Pose::identity(FrameId::Jig),
                 width_m: 0.0,
             },
+            table: TableRests::NONE,
         },
     }
+}
+
+/// The plan's resting poses on the pick table, as the wire carries them (the first
+/// [`MAX_TABLE_RESTS`](softjig_shared::MAX_TABLE_RESTS)).
+fn table_to_wire(rests: &[crate::pick::TableRestPlan]) -> TableRests {
+    let mut out = TableRests::NONE;
+    for (row, r) in out.rests.iter_mut().zip(rests) {
+        *row = TableRest {
+            rotation_wxyz: r.rotation_wxyz,
+            tipping_rad: r.tipping_deg.to_radians(),
+            pickable: r.pick.is_some(),
+            pick: r.pick.as_ref().map_or(TableRest::NONE.pick, |p| Grasp {
+                tcp: convert::isometry_to_pose(&p.tcp_part.to_iso(), FrameId::Part),
+                width_m: p.width_mm * 1e-3,
+            }),
+            reason: Text::new(r.reason.as_deref().unwrap_or("")),
+        };
+        out.count += 1;
+    }
+    out
 }
 
 /// Finished plans by (part, λ's bits), shared by the workers. A plan depends only on the cell

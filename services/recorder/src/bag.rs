@@ -42,8 +42,46 @@ pub struct ChannelStats {
     /// Drains that found the subscriber's buffer full: samples may have been overwritten
     /// before the recorder took them (the topic drops its oldest on overflow).
     pub full_buffers: u64,
-    /// Clouds the camera numbered but the recorder never saw (gaps in `seq`).
+    /// Samples their publisher numbered but the recorder never saw (gaps in `seq`, per
+    /// publisher: setpoints, heartbeats, clouds); the bag lacks them.
     pub missed: u64,
+}
+
+/// The name of the metadata record a finished bag ends with: per topic, a JSON [`Losses`].
+pub const LOSSES: &str = "softjig_losses";
+
+/// What a topic's recording lacks, or left out on purpose, as the recorder counted it.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Losses {
+    /// See [`ChannelStats::dropped`].
+    pub dropped: u64,
+    /// See [`ChannelStats::missed`].
+    pub missed: u64,
+    /// See [`ChannelStats::full_buffers`].
+    pub full_buffers: u64,
+    /// See [`ChannelStats::skipped`].
+    pub skipped: u64,
+}
+
+impl Losses {
+    /// A channel's counts.
+    pub fn of(s: &ChannelStats) -> Self {
+        Self {
+            dropped: s.dropped,
+            missed: s.missed,
+            full_buffers: s.full_buffers,
+            skipped: s.skipped,
+        }
+    }
+
+    /// Samples the bag lacks that the run had (skipped ones were left out on purpose).
+    pub fn lost(&self) -> u64 {
+        self.dropped + self.missed
+    }
+
+    fn to_json(self) -> String {
+        serde_json::to_string(&self).unwrap_or_default()
+    }
 }
 
 /// Why a bag could not be opened or written.
@@ -357,7 +395,20 @@ impl BagWriter {
     /// failed.
     pub fn finish(mut self) -> (Vec<ChannelStats>, Option<String>) {
         if let Some(mut w) = self.writer.take() {
-            let finished = w.finish().err().map(|e| format!("finishing: {e}"));
+            // What the bag lacks goes into the bag: a reader with only the file sees it.
+            let losses = mcap::records::Metadata {
+                name: LOSSES.into(),
+                metadata: self
+                    .stats
+                    .iter()
+                    .map(|s| (s.topic.clone(), Losses::of(s).to_json()))
+                    .collect(),
+            };
+            let finished = w
+                .write_metadata(&losses)
+                .and_then(|()| w.finish())
+                .err()
+                .map(|e| format!("finishing: {e}"));
             // The summary sits in the buffer: only this flush writes it (a dropped buffer
             // would flush it too, and say nothing of a failure).
             let mut disk = w.into_inner();

@@ -1,6 +1,7 @@
 //! Reading a bag back: its topics, counts, rates and sizes (`cargo xtask bag info`), also of a
 //! bag whose recorder was killed (read up to its last complete chunk, and said so).
 
+use crate::bag::{LOSSES, Losses};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -47,6 +48,9 @@ pub struct BagInfo {
     pub truncated: Option<String>,
     /// The `softjig` metadata record.
     pub metadata: BTreeMap<String, String>,
+    /// Per topic, what the recorder counted as lost or left out (the bag's closing record);
+    /// `None` for a bag without one (not finished, or written by an older recorder).
+    pub losses: Option<BTreeMap<String, Losses>>,
     /// Every channel, in the order they were added (the topic table's).
     pub topics: Vec<TopicSummary>,
 }
@@ -102,6 +106,22 @@ impl BagInfo {
                 t.bytes as f64 / 1e6
             );
         }
+        match &self.losses {
+            None => out.push_str("losses: unknown (the bag has no closing record of them)\n"),
+            Some(l) if l.values().all(|l| l.lost() == 0) => {
+                out.push_str("losses: none (nothing dropped, no gap in any seq)\n");
+            }
+            Some(l) => {
+                for (topic, l) in l.iter().filter(|(_, l)| l.lost() > 0) {
+                    let _ = writeln!(
+                        out,
+                        "losses: {topic}: {} dropped by the recorder, {} missed (gaps in seq), \
+                         {} drains found a full buffer",
+                        l.dropped, l.missed, l.full_buffers
+                    );
+                }
+            }
+        }
         out
     }
 }
@@ -141,7 +161,7 @@ pub fn read(path: &Path) -> Result<BagInfo, String> {
         t.first_ns = t.first_ns.min(m.log_time);
         t.last_ns = t.last_ns.max(m.log_time);
     })?;
-    let metadata = read_metadata(path).unwrap_or_default();
+    let (metadata, losses) = read_metadata(path).unwrap_or_default();
     // Channels with no message still belong in the table, with their schema.
     for (topic, schema) in read_channels(path).unwrap_or_default() {
         if !topics.iter().any(|t| t.topic == topic) {
@@ -164,6 +184,7 @@ pub fn read(path: &Path) -> Result<BagInfo, String> {
         file_bytes,
         truncated,
         metadata,
+        losses,
         topics,
     })
 }
@@ -185,14 +206,22 @@ fn records(path: &Path, mut each: impl FnMut(mcap::records::Record<'_>)) -> Resu
     Ok(())
 }
 
-fn read_metadata(path: &Path) -> Result<BTreeMap<String, String>, String> {
-    let mut out = BTreeMap::new();
-    records(path, |r| {
-        if let mcap::records::Record::Metadata(m) = r
-            && m.name == "softjig"
-        {
-            out = m.metadata;
+/// The `softjig` record, and the closing [`LOSSES`] record if the bag has one.
+type Records = (BTreeMap<String, String>, Option<BTreeMap<String, Losses>>);
+
+fn read_metadata(path: &Path) -> Result<Records, String> {
+    let mut out: Records = Default::default();
+    records(path, |r| match r {
+        mcap::records::Record::Metadata(m) if m.name == "softjig" => out.0 = m.metadata,
+        mcap::records::Record::Metadata(m) if m.name == LOSSES => {
+            out.1 = Some(
+                m.metadata
+                    .iter()
+                    .map(|(t, v)| (t.clone(), serde_json::from_str(v).unwrap_or_default()))
+                    .collect(),
+            );
         }
+        _ => {}
     })?;
     Ok(out)
 }
@@ -352,6 +381,9 @@ mod tests {
         }
         let killed = dir.join("killed.mcap");
         std::fs::copy(&path, &killed).expect("copy");
+        // As the recorder merges its counters before it finishes: two samples it never saw.
+        bag.stats[0].missed = 2;
+        bag.stats[0].full_buffers = 1;
         let (stats, error) = bag.finish();
         assert_eq!(error, None);
         assert_eq!(stats[0].messages, 8);
@@ -369,6 +401,28 @@ mod tests {
                 .cloned()
                 .unwrap_or_else(|| panic!("no {topic}: {}", i.table()))
         };
+        let losses = full
+            .losses
+            .clone()
+            .expect("a finished bag records its losses");
+        assert_eq!(
+            losses.get("softjig/supervisor/state").copied(),
+            Some(Losses {
+                missed: 2,
+                full_buffers: 1,
+                ..Losses::default()
+            })
+        );
+        assert_eq!(
+            losses.get("softjig/vacuum/command"),
+            Some(&Losses::default())
+        );
+        assert!(
+            full.table()
+                .contains("losses: softjig/supervisor/state: 0 dropped by the recorder, 2 missed"),
+            "{}",
+            full.table()
+        );
         let t = named(&full, "softjig/supervisor/state");
         assert_eq!(t.messages, 8);
         assert_eq!(t.schema, "SupervisorState");
@@ -388,6 +442,11 @@ mod tests {
 
         let cut = read(&killed).expect("read the killed bag");
         assert!(cut.truncated.is_some(), "{}", cut.table());
+        assert_eq!(
+            cut.losses, None,
+            "a killed recorder wrote no closing record"
+        );
+        assert!(cut.table().contains("losses: unknown"), "{}", cut.table());
         assert_eq!(
             named(&cut, "softjig/supervisor/state").messages,
             5,

@@ -4,6 +4,7 @@
 //!   compressed with lz4 and closed every second (so a killed recorder leaves a readable file);
 //!   a write error stops the bag, not the run.
 //! * [`clouds`]: which point clouds go in (`--clouds graded|all|off|N`).
+//! * [`gaps`]: samples a publisher numbered that the recorder never saw (`missed`).
 //! * [`info`]: reading a bag back, also a truncated one: topics, counts, rates, sizes.
 //! * [`play`]: replay's logic: what it feeds, in which order, and the diff of the answers.
 //! * [`replay`]: the replay process (`recorder play`): feeds the services, compares.
@@ -14,6 +15,7 @@
 
 pub mod bag;
 pub mod clouds;
+pub mod gaps;
 pub mod info;
 pub mod play;
 pub mod replay;

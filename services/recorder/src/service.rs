@@ -7,6 +7,7 @@
 
 use crate::bag::{BagWriter, ChannelStats};
 use crate::clouds::{CloudFilter, CloudPolicy};
+use crate::gaps::Gaps;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
 use softjig_shared::ipc::{self, Ipc, IpcError, Sub};
@@ -59,6 +60,8 @@ pub struct Stats {
     pub messages: u64,
     /// Samples dropped (queue full, or the bag failed).
     pub dropped: u64,
+    /// Samples their publishers numbered that the recorder never saw (gaps in `seq`).
+    pub missed: u64,
     /// Bytes of message data written, before compression.
     pub bytes_raw: u64,
     /// The bag's size on disk, bytes.
@@ -157,6 +160,9 @@ struct Fixed<T: Topic> {
     encoder: Encoder,
     stamp: Option<usize>,
     request_id: Option<usize>,
+    /// The offset of the payload's `seq`, for the topics that number their samples.
+    seq: Option<usize>,
+    gaps: std::cell::RefCell<Gaps>,
     buffer: usize,
 }
 
@@ -181,10 +187,18 @@ where
     fn drain(&self, pass: &mut Pass<'_>) -> Result<(), IpcError> {
         self.sub.clear_events();
         let mut taken = 0;
-        while let Some(value) = self.sub.take()? {
+        while let Some((value, origin)) = self.sub.take_with_origin()? {
             taken += 1;
             let mut data = Vec::with_capacity(core::mem::size_of::<T::Payload>());
             self.encoder.encode_into(&value, &mut data);
+            if let Some(seq) = u64_at(&data, self.seq) {
+                let skipped = self.gaps.borrow_mut().seen(origin, seq);
+                if skipped > 0 {
+                    pass.queue.counters[self.channel]
+                        .missed
+                        .fetch_add(skipped, Ordering::Relaxed);
+                }
+            }
             let name = T::INFO.name;
             if let Some(id) = u64_at(&data, self.request_id) {
                 if name == GradeRequests::INFO.name {
@@ -219,8 +233,9 @@ struct CloudTopic {
     channel: usize,
     header: Encoder,
     points: Encoder,
-    /// The last cloud's `seq` (a cell: drains take `&self`, the waitset holds the listeners).
-    last_seq: std::cell::Cell<Option<u64>>,
+    /// The last cloud `seq` per camera (a cell: drains take `&self`, the waitset holds the
+    /// listeners).
+    gaps: std::cell::RefCell<Gaps>,
 }
 
 impl Recorded for CloudTopic {
@@ -237,15 +252,13 @@ impl Recorded for CloudTopic {
         let counters = &pass.queue.counters[self.channel];
         while let Some(sample) = self.sub.take_cloud()? {
             let header = *sample.user_header();
-            // A new camera (or a restart) numbers from 0 again: only forward gaps are misses.
-            if let Some(last) = self.last_seq.get()
-                && header.seq > last + 1
-            {
-                counters
-                    .missed
-                    .fetch_add(header.seq - last - 1, Ordering::Relaxed);
+            let skipped = self
+                .gaps
+                .borrow_mut()
+                .seen(sample.origin().value(), header.seq);
+            if skipped > 0 {
+                counters.missed.fetch_add(skipped, Ordering::Relaxed);
             }
-            self.last_seq.set(Some(header.seq));
             if !pass.filter.keep(pass.now_ns, header.stamp_ns) {
                 counters.skipped.fetch_add(1, Ordering::Relaxed);
                 continue;
@@ -281,7 +294,7 @@ impl FixedTopicVisitor for Opener<'_> {
             return;
         }
         let layout = T::Payload::wire_type();
-        let opened = Sub::<T>::open(self.node)
+        let opened = Sub::<T>::open_recording(self.node)
             .map_err(RuntimeError::from)
             .and_then(|sub| {
                 let channel = self
@@ -294,7 +307,9 @@ impl FixedTopicVisitor for Opener<'_> {
                     encoder: Encoder::of::<T::Payload>(),
                     stamp: layout.u64_field("stamp_ns"),
                     request_id: layout.u64_field("request_id"),
-                    buffer: T::INFO.qos.buffer,
+                    seq: layout.u64_field("seq"),
+                    gaps: std::cell::RefCell::new(Gaps::new(T::INFO.qos.max_publishers)),
+                    buffer: T::INFO.qos.max_buffer(),
                 })
             });
         match opened {
@@ -347,11 +362,11 @@ pub fn run(args: &CommonArgs, opts: &Options) -> Result<Shutdown, RuntimeError> 
         .add_topic(&Clouds::INFO, &wire::cloud_layout())
         .map_err(|e| RuntimeError::Service(e.to_string()))?;
     out.push(Box::new(CloudTopic {
-        sub: Sub::<Clouds>::open(&rt.node)?,
+        sub: Sub::<Clouds>::open_recording(&rt.node)?,
         channel: cloud_channel,
         header: Encoder::of::<softjig_shared::msg::CloudHeader>(),
         points: Encoder::of::<CloudPoint>(),
-        last_seq: std::cell::Cell::new(None),
+        gaps: std::cell::RefCell::new(Gaps::new(Clouds::INFO.qos.max_publishers)),
     }));
     debug_assert_eq!(out.len(), TOPICS.len());
 
@@ -395,11 +410,9 @@ pub fn run(args: &CommonArgs, opts: &Options) -> Result<Shutdown, RuntimeError> 
     let streamed: Vec<bool> = out
         .iter()
         .map(|r| {
-            TOPICS.iter().any(|t| {
-                t.name == r.topic()
-                    && t.qos.overflow == softjig_shared::topics::Overflow::DropOldest
-                    && t.qos.buffer >= 16
-            })
+            TOPICS
+                .iter()
+                .any(|t| t.name == r.topic() && t.qos.is_stream())
         })
         .collect();
     let guards = out
@@ -485,6 +498,7 @@ pub fn run(args: &CommonArgs, opts: &Options) -> Result<Shutdown, RuntimeError> 
             cpu_percent: 100.0 * cpu_s / wall_s,
             messages: topics.iter().map(|t| t.messages).sum(),
             dropped: topics.iter().map(|t| t.dropped).sum(),
+            missed: topics.iter().map(|t| t.missed).sum(),
             bytes_raw: topics.iter().map(|t| t.bytes).sum(),
             file_bytes,
             file_bytes_per_s: file_bytes as f64 / wall_s,
@@ -523,15 +537,15 @@ fn write_loop(
         if item.log_ns >= last_status + 1_000_000_000 {
             last_status = item.log_ns;
             let written: u64 = bag.stats.iter().map(|s| s.messages).sum();
-            let dropped: u64 = counters
-                .iter()
-                .map(|c| c.dropped.load(Ordering::Relaxed))
-                .sum();
+            let total = |f: fn(&Counters) -> &AtomicU64| -> u64 {
+                counters.iter().map(|c| f(c).load(Ordering::Relaxed)).sum()
+            };
+            let (dropped, missed) = (total(|c| &c.dropped), total(|c| &c.missed));
             if let Ok(mut s) = status.lock() {
                 *s = match bag.error() {
                     Some(e) => format!("bag failed ({e}): the run goes on unrecorded"),
                     None => format!(
-                        "recording to {}: {written} messages, {dropped} dropped",
+                        "recording to {}: {written} messages, {dropped} dropped, {missed} missed",
                         bag.path().display()
                     ),
                 };
@@ -552,10 +566,17 @@ fn write_loop(
 fn report(path: &std::path::Path, stats: &[ChannelStats]) {
     let total: u64 = stats.iter().map(|s| s.messages).sum();
     let dropped: u64 = stats.iter().map(|s| s.dropped).sum();
-    tracing::info!(
-        "bag {} closed: {total} messages, {dropped} dropped",
+    let missed: u64 = stats.iter().map(|s| s.missed).sum();
+    let line = format!(
+        "bag {} closed: {total} messages, {dropped} dropped, {missed} missed",
         path.display()
     );
+    // A bag that lacks samples says so where a reader of the run's logs looks first.
+    if dropped + missed > 0 {
+        tracing::warn!("{line}");
+    } else {
+        tracing::info!("{line}");
+    }
     for s in stats
         .iter()
         .filter(|s| s.messages + s.dropped + s.skipped + s.missed > 0)

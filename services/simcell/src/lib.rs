@@ -156,12 +156,14 @@ fn world_thread(
 ) -> Result<(), RuntimeError> {
     use iceoryx2::prelude::*;
     use softjig_shared::ipc::{self, Ipc, Pub, Sub};
-    use softjig_shared::topics::{Plans, SupervisorStates};
+    use softjig_shared::topics::{Plans, Sightings, SupervisorStates};
     use softjig_shared::{CloudHeader, FrameId, Holding};
     let node = ipc::node(instance, SERVICE, false)?;
     let clouds = Pub::open_clouds(&node)?;
     let plans = Sub::<Plans>::open(&node)?;
     let supervisor = Sub::<SupervisorStates>::open(&node)?;
+    // The grader's sightings: the twin's truth log compares with what the cell believes.
+    let sightings = Sub::<Sightings>::open(&node)?;
     let mut held: Option<nalgebra::Vector3<f64>> = None;
     // The held stamp as the camera sees it (its pose in the true jig frame), and its mesh.
     let mut held_pose: Option<nalgebra::Isometry3<f64>> = None;
@@ -225,6 +227,9 @@ fn world_thread(
         }
         while let Some(s) = supervisor.take()? {
             happened(scene.on_supervisor(&s))?;
+        }
+        while let Some(s) = sightings.take()? {
+            scene.on_sighting(&s);
         }
         while let Ok(state) = truth.try_recv() {
             let tcp = softjig_shared::convert::pose_to_isometry(&state.tcp);

@@ -33,11 +33,13 @@ use parry3d::query::{Ray, RayCast};
 use parry3d::shape::TriMesh;
 use softjig_model::drop::{self, DropParams, WhatIf};
 use softjig_model::part::Part;
-use softjig_shared::config::{CellConfig, PartCatalog};
+use softjig_shared::config::{CellConfig, PartCatalog, PickFrom};
 use softjig_shared::convert::{mm_to_m, pose_to_isometry, vec3};
 use softjig_shared::rng::Rng;
 use softjig_shared::runlog::GraspAt;
-use softjig_shared::{CavityPlan, CellState, Holding, RobotState, SupervisorState};
+use softjig_shared::{
+    CavityPlan, CellState, GradeKind, GradeOutcome, Holding, RobotState, Sighting, SupervisorState,
+};
 use std::collections::{BTreeMap, BTreeSet};
 
 /// How far a faulted press stops short of its depth, m.
@@ -82,7 +84,8 @@ pub enum Happening {
         cycle: u32,
         /// Which grasp.
         at: GraspAt,
-        /// The in-hand error: the part's [`Part::pose_error`] in the TCP frame.
+        /// The in-hand error: the part's [`Part::pose_error_up_to`] its own symmetries, in the
+        /// TCP frame.
         error: Option<(f64, f64)>,
     },
     /// It fell and came to rest (jig frame); `settled` false when it still moved at the limit.
@@ -94,6 +97,10 @@ pub enum Happening {
     /// A fault was injected.
     Fault(String),
 }
+
+/// A rest of a plan's on the pick table: its rotation (part frame → table), and the part in
+/// the TCP frame of its pick (None: no pick).
+type TablePick = (UnitQuaternion<f64>, Option<Isometry3<f64>>);
 
 /// A part as built once: the part, its ray-cast mesh, its drop patches.
 type Built = (Part, TriMesh, drop::PartSurface);
@@ -112,7 +119,16 @@ pub struct Scene {
     /// Per part, where the cell believes it holds the part: its plan's SPP in the TCP frame of
     /// its regrasp.
     belief: BTreeMap<String, Isometry3<f64>>,
+    /// Per part, its plan's rests on the pick table: each rest's rotation, and the part in the
+    /// TCP frame of its pick (None: no pick).
+    table_picks: BTreeMap<String, Vec<TablePick>>,
+    /// Where the grader located the part on the pick table (world frame, as the cell
+    /// believes it), since the feeder presented it: what the cell believes it picks.
+    located: Option<Isometry3<f64>>,
     built: BTreeMap<String, Built>,
+    /// Per part, the turns that map it onto itself ([`Part::discrete_symmetries`]): an in-hand
+    /// error is judged up to them, as the camera and the fingers cannot tell them apart.
+    symmetries: BTreeMap<String, Vec<Isometry3<f64>>>,
     state: Option<SupervisorState>,
     stamped: BTreeSet<u32>,
     released: BTreeSet<u32>,
@@ -140,7 +156,10 @@ impl Scene {
             origin: vec3(cell.twin.true_jig_position_m(&cell.jig)),
             spp: BTreeMap::new(),
             belief: BTreeMap::new(),
+            table_picks: BTreeMap::new(),
+            located: None,
             built: BTreeMap::new(),
+            symmetries: BTreeMap::new(),
             state: None,
             stamped: BTreeSet::new(),
             released: BTreeSet::new(),
@@ -163,7 +182,28 @@ impl Scene {
             let id = plan.part.as_str().to_string();
             let regrasp = pose_to_isometry(&plan.regrasp.tcp);
             self.belief.insert(id.clone(), regrasp.inverse() * spp);
+            let rests = plan
+                .table
+                .filled()
+                .iter()
+                .map(|r| {
+                    let [w, x, y, z] = r.rotation_wxyz;
+                    let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+                    (
+                        q,
+                        r.pickable.then(|| pose_to_isometry(&r.pick.tcp).inverse()),
+                    )
+                })
+                .collect();
+            self.table_picks.insert(id.clone(), rests);
             self.spp.insert(id, spp.rotation);
+        }
+    }
+
+    /// A sighting: the part located on the pick table is what the cell believes it will pick.
+    pub fn on_sighting(&mut self, s: &Sighting) {
+        if s.kind == GradeKind::Part && s.outcome == GradeOutcome::Pass {
+            self.located = Some(pose_to_isometry(&s.estimated));
         }
     }
 
@@ -176,7 +216,23 @@ impl Scene {
         if s.state == CellState::RetractStamp {
             self.stamped.insert(s.cycle);
         }
-        if s.state == CellState::PickPart && self.part.is_none() {
+        // The fixture presents the part as it is picked; on the table it lies there before
+        // the camera looks for it.
+        let presents = match self.cell.supervisor.pick_from {
+            PickFrom::Fixture => CellState::PickPart,
+            PickFrom::Table => CellState::LocatePart,
+        };
+        if s.state == presents && self.part.is_none() {
+            self.located = None;
+            return self.present(s.part.as_str()).map(Some);
+        }
+        // The feeder shakes the part it presented into another rest: dropped again, from a
+        // random orientation, as a flexible feeder does.
+        if s.state == CellState::Refeed
+            && let Some(p) = &self.part
+            && matches!(p.state, PartState::Resting(_))
+        {
+            self.located = None;
             return self.present(s.part.as_str()).map(Some);
         }
         // A new cycle: a part a failed cycle left behind is cleared (the operator's job).
@@ -211,14 +267,48 @@ impl Scene {
             .trimesh()
             .ok_or_else(|| format!("feeder: part {id}: no triangle mesh"))?;
         let patches = drop::PartSurface::new(&part)?;
+        self.symmetries
+            .insert(id.to_string(), part.discrete_symmetries());
         let built = (part, mesh, patches);
         self.built.insert(id.to_string(), built.clone());
         Ok(built)
     }
 
-    /// The feeder puts part `id` at the pick station.
+    /// The feeder puts part `id` at the pick station: in a fixture, SPP-oriented; or on the
+    /// table, dropped from a random orientation 2 mm above it (its lowest point) within
+    /// `twin.feeder_spread_mm` of the station, where it comes to rest under the drop model (the
+    /// table is the membrane's contact law on the plane z = 0: a soft pad, not a hard plate).
     pub fn present(&mut self, id: &str) -> Result<Happening, String> {
         let (part, mesh, patches) = self.build(id)?;
+        if self.cell.supervisor.pick_from == PickFrom::Table {
+            let spread = self.cell.twin.feeder_spread_mm * 1e-3;
+            let station = vec3(mm_to_m(self.cell.supervisor.pick_station_mm)) - self.origin;
+            let (dx, dy) = (
+                (self.rng.uniform() * 2.0 - 1.0) * spread,
+                (self.rng.uniform() * 2.0 - 1.0) * spread,
+            );
+            let q = nalgebra::Quaternion::new(
+                self.rng.normal(),
+                self.rng.normal(),
+                self.rng.normal(),
+                self.rng.normal(),
+            );
+            let r = UnitQuaternion::from_quaternion(q);
+            let release =
+                Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.002 - part.mesh.lowest(&r)), r);
+            let reach = part.radius_about_com() * 4.0 + 0.02;
+            let table = drop::table(reach);
+            let params = DropParams::from_config(&self.cell, WhatIf::None);
+            let rest = drop::drop_part(&table, &part, &patches, &release, &params, &mut self.rng)?;
+            let pose = Translation3::new(station.x + dx, station.y + dy, 0.0) * rest.pose;
+            self.part = Some(PartInWorld {
+                part,
+                mesh,
+                patches,
+                state: PartState::Resting(pose),
+            });
+            return Ok(Happening::Presented(id.to_string(), pose));
+        }
         let rot = self
             .spp
             .get(id)
@@ -320,7 +410,31 @@ impl Scene {
                 let slipped = drop::slipped(&p.part, &pose, sm, sr, &mut self.slip_rng);
                 let held = tcp_jig.inverse() * slipped;
                 p.state = PartState::Held(held);
-                let error = (self.belief.get(&p.part.id)).map(|b| p.part.pose_error(b, &held));
+                // Picked from the table, the cell believes the part is where the grader
+                // located it (in its world, the TCP's too); without a sighting, as the pick of
+                // the rest it lies in (the grader's rule: `resting::nearest_rest`).
+                let from_table = (at == GraspAt::Pick
+                    && self.cell.supervisor.pick_from == PickFrom::Table)
+                    .then(|| {
+                        if let Some(located) = self.located {
+                            return Some(self.tcp.inverse() * located);
+                        }
+                        let rests = self.table_picks.get(&p.part.id)?;
+                        let rotations: Vec<_> = rests.iter().map(|r| r.0).collect();
+                        let k = softjig_model::resting::nearest_rest(
+                            &p.part,
+                            &rotations,
+                            &pose.rotation,
+                        )?;
+                        rests[k].1
+                    })
+                    .flatten();
+                let belief = from_table.or_else(|| self.belief.get(&p.part.id).copied());
+                let symmetries = self
+                    .symmetries
+                    .get(&p.part.id)
+                    .map_or(&[][..], Vec::as_slice);
+                let error = belief.map(|b| p.part.pose_error_up_to(symmetries, &b, &held));
                 Ok(Some(Happening::Grasped {
                     part: p.part.id.clone(),
                     cycle,
@@ -583,6 +697,42 @@ mod tests {
             Some(Happening::Cleared("f".into()))
         );
         assert!(scene.part.is_none());
+    }
+
+    #[test]
+    fn on_the_table_the_feeder_presents_the_part_as_it_is_looked_for_and_again_on_a_refeed() {
+        let mut cell = CellConfig::default();
+        cell.supervisor.pick_from = PickFrom::Table;
+        let mut scene = Scene::new(&cell, catalog());
+        let presented = |h: Option<Happening>| match h {
+            Some(Happening::Presented(id, at)) => (id, at),
+            other => panic!("the feeder should present the part: {other:?}"),
+        };
+        let (id, first) = presented(scene.on_supervisor(&sv(CellState::LocatePart, 0)).unwrap());
+        assert_eq!(id, "f");
+        assert_eq!(scene.part_pose(), Some(first));
+        // A re-feed: dropped anew.
+        let again = scene.on_supervisor(&sv(CellState::Refeed, 0)).unwrap();
+        let (_, second) = presented(again);
+        assert!(
+            (second.translation.vector - first.translation.vector).norm() > 1e-6
+                || second.rotation.angle_to(&first.rotation) > 1e-6,
+            "dropped anew: {first:?} then {second:?}"
+        );
+        // Looked for again: the part stays where it lies.
+        assert!(
+            scene
+                .on_supervisor(&sv(CellState::LocatePart, 0))
+                .unwrap()
+                .is_none(),
+            "a part on the table is not presented twice"
+        );
+        assert_eq!(scene.part_pose(), Some(second));
+        // It rests on the table within the feeder's spread of the station.
+        let station = nalgebra::Vector3::from(cell.supervisor.pick_station_mm) * 1e-3;
+        let off = second.translation.vector - (station - scene.origin);
+        let spread = cell.twin.feeder_spread_mm * 1e-3 + 0.05;
+        assert!(off.x.abs() < spread && off.y.abs() < spread, "{off:?}");
     }
 
     #[test]

@@ -410,7 +410,7 @@ impl UrController {
             match ServoParams::parse(&text) {
                 Ok(p) => {
                     self.runner.start(p, &inputs);
-                    said = Some(format!("control program started: {p:?}"));
+                    said = Some(format!("control program started: {p}"));
                 }
                 Err(e) => {
                     self.runner.halt();

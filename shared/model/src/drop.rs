@@ -467,6 +467,12 @@ pub struct DropState {
     pub touching: bool,
 }
 
+/// A flat table: the plane z = 0 as a height field `half` (m) either way of the origin, in
+/// 2 mm cells (the drop's contact law on it is the membrane's).
+pub fn table(half: f64) -> Grid {
+    Grid::tabulate(half, 0.002, |_, _| 0.0)
+}
+
 /// Drops `part` (its patches `surface`, from [`PartSurface::new`]) at rest from `release` (part
 /// frame → jig frame) onto the jammed height field `grid` (jig frame, m).
 pub fn drop_part(

@@ -200,6 +200,92 @@ impl Part {
         (position, angle)
     }
 
+    /// The turns about the COM that map the part's mesh onto itself (part frame, the identity
+    /// first): half turns about its principal axes and its frame's axes, and quarter turns
+    /// about a principal axis whose other two moments are equal and about its frame's axes,
+    /// kept when its vertices land within 0.3 mm of its surface on average. A block turned end for end, a pulley face down or up: the camera and the fingers
+    /// cannot tell those apart, and neither should an error that judges what the cell believes.
+    /// A body of revolution's turns about its axis are [`symmetry_axis`](Self::symmetry_axis)'s.
+    pub fn discrete_symmetries(&self) -> Vec<nalgebra::Isometry3<f64>> {
+        use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion};
+        let eig = self.inertia.symmetric_eigen();
+        let close = |a: f64, b: f64| (a - b).abs() <= 0.02 * a.abs().max(b.abs());
+        let about_com = |r: UnitQuaternion<f64>| {
+            Translation3::from(self.com.coords) * r * Translation3::from(-self.com.coords)
+        };
+        let mut candidates: Vec<UnitQuaternion<f64>> = Vec::new();
+        let mut add = |q: UnitQuaternion<f64>| {
+            if !candidates.iter().any(|c| c.angle_to(&q) < 1e-6) {
+                candidates.push(q);
+            }
+        };
+        let turns = |axis: &Unit<nalgebra::Vector3<f64>>, quarter: bool| {
+            let fractions: &[f64] = if quarter { &[1.0, 0.5, 1.5] } else { &[1.0] };
+            fractions
+                .iter()
+                .map(|f| UnitQuaternion::from_axis_angle(axis, f * std::f64::consts::PI))
+                .collect::<Vec<_>>()
+        };
+        for k in 0..3 {
+            let axis = Unit::new_normalize(eig.eigenvectors.column(k).into_owned());
+            let (i, j) = ((k + 1) % 3, (k + 2) % 3);
+            for q in turns(&axis, close(eig.eigenvalues[i], eig.eigenvalues[j])) {
+                add(q);
+            }
+        }
+        // The part frame's own axes too: where the moments are all equal (a cube) the
+        // principal axes are any three, and a modelled part is drawn along its frame's.
+        for axis in [
+            nalgebra::Vector3::x_axis(),
+            nalgebra::Vector3::y_axis(),
+            nalgebra::Vector3::z_axis(),
+        ] {
+            for q in turns(&axis, true) {
+                add(q);
+            }
+        }
+        let Some(shape) = self.mesh.trimesh() else {
+            return vec![Isometry3::identity()];
+        };
+        // At most 2000 vertices, each turned and measured to the surface (the mesh's BVH).
+        let v = &self.mesh.vertices;
+        let stride = v.len() / 2000 + 1;
+        let maps_onto_itself = |t: &Isometry3<f64>| {
+            use parry3d::query::PointQuery;
+            let (mut sum, mut n) = (0.0, 0usize);
+            for p in v.iter().step_by(stride) {
+                let q = t * p;
+                let at = parry3d::math::Vector::new(q.x as f32, q.y as f32, q.z as f32);
+                sum += f64::from(shape.distance_to_local_point(at, false));
+                n += 1;
+            }
+            sum / n.max(1) as f64 <= 3e-4
+        };
+        std::iter::once(Isometry3::identity())
+            .chain(
+                candidates
+                    .into_iter()
+                    .map(about_com)
+                    .filter(maps_onto_itself),
+            )
+            .collect()
+    }
+
+    /// [`pose_error`](Self::pose_error) up to `symmetries` ([`discrete_symmetries`](Self::discrete_symmetries)):
+    /// the least error of `actual` against `planned` turned by any of them.
+    pub fn pose_error_up_to(
+        &self,
+        symmetries: &[nalgebra::Isometry3<f64>],
+        planned: &nalgebra::Isometry3<f64>,
+        actual: &nalgebra::Isometry3<f64>,
+    ) -> (f64, f64) {
+        symmetries
+            .iter()
+            .map(|s| self.pose_error(&(planned * s), actual))
+            .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.total_cmp(&b.0)))
+            .unwrap_or_else(|| self.pose_error(planned, actual))
+    }
+
     /// The largest distance of a vertex from the COM, m (the default torque scale).
     pub fn radius_about_com(&self) -> f64 {
         self.mesh
@@ -549,6 +635,44 @@ pub(crate) mod tests {
         softjig_shared::config::PartCatalog::load_dir(&dir)
             .unwrap()
             .parts
+    }
+
+    /// A box maps onto itself by its three half turns; a cube by its quarter turns too; a
+    /// box with one corner pulled up by none but the identity. An error up to them is the turn left after the best.
+    #[test]
+    fn a_part_turned_by_its_own_symmetry_is_no_error_up_to_it() {
+        use nalgebra::{Isometry3, UnitQuaternion, Vector3};
+        let plate = Part::solid("plate", Mesh::cuboid([0.04, 0.024, 0.008]), 2700.0).unwrap();
+        assert_eq!(plate.discrete_symmetries().len(), 4);
+        let cube = Part::solid("cube", Mesh::cuboid([0.02, 0.02, 0.02]), 2700.0).unwrap();
+        // Its frame's half and quarter turns, and whichever other turns its (arbitrary, all
+        // moments equal) principal axes happen to be.
+        assert!(cube.discrete_symmetries().len() >= 10);
+        // One corner of a box pulled up 5 mm: no turn maps it onto itself.
+        let mut mesh = Mesh::cuboid([0.03, 0.02, 0.01]);
+        let corner = (0..mesh.vertices.len())
+            .max_by(|&a, &b| {
+                let s = |v: &nalgebra::Point3<f64>| v.x + v.y + v.z;
+                s(&mesh.vertices[a]).total_cmp(&s(&mesh.vertices[b]))
+            })
+            .unwrap();
+        mesh.vertices[corner].z += 0.005;
+        let pulled = Part::solid("pulled", mesh, 2700.0).unwrap();
+        assert_eq!(pulled.discrete_symmetries().len(), 1, "only the identity");
+        let sym = plate.discrete_symmetries();
+        let planned = Isometry3::translation(0.1, 0.0, 0.0);
+        let turned = planned
+            * Isometry3::from_parts(
+                nalgebra::Translation3::identity(),
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI + 0.03),
+            );
+        let (_, plain) = plate.pose_error(&planned, &turned);
+        let (moved, left) = plate.pose_error_up_to(&sym, &planned, &turned);
+        assert!(plain > 3.0, "{plain}");
+        assert!(
+            (left - 0.03).abs() < 1e-9 && moved < 1e-12,
+            "{left} {moved}"
+        );
     }
 
     #[test]

@@ -16,7 +16,6 @@
 //! hard plate), the drop is short, and any other part still moving after 4 s is counted apart.
 
 use crate::drop::{DropParams, PartSurface, drop_part};
-use crate::jig::Grid;
 use crate::part::Part;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use softjig_shared::rng::Rng;
@@ -62,8 +61,7 @@ pub fn resting_poses(
     rng: &mut Rng,
 ) -> Result<RestingPoses, String> {
     let surface = PartSurface::new(part)?;
-    let reach = part.radius_about_com() * 4.0 + 0.02;
-    let table = Grid::tabulate(reach, 0.002, |_, _| 0.0);
+    let table = crate::drop::table(part.radius_about_com() * 4.0 + 0.02);
     let axis = part.symmetry_axis();
     let mut poses: Vec<RestingPose> = Vec::new();
     let mut unsettled = 0;
@@ -117,6 +115,138 @@ pub fn resting_poses(
     Ok(RestingPoses { poses, unsettled })
 }
 
+/// Hull triangles whose normals are within this are one face, rad.
+const COPLANAR_RAD: f64 = 1e-3;
+
+/// A rest of a part on a flat table found from its shape alone: a face of its convex hull with
+/// the COM's vertical projection inside it. Every pose a part can rest in on a plane stands on
+/// such a face (the plane touches the part at its hull), so these are all the rests there are;
+/// [`resting_poses`] says how often drops reach each.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StaticRest {
+    /// The part frame's rotation to the table frame standing on the face (one yaw of it).
+    pub rotation: UnitQuaternion<f64>,
+    /// The part-frame direction that points down (the face's outward normal).
+    pub down: Vector3<f64>,
+    /// How far the part must tilt to tip off the face: atan(the COM's projection's distance
+    /// to the face's nearest edge / the COM's height), rad.
+    pub tipping_rad: f64,
+    /// The COM's height above the table, m.
+    pub com_height_m: f64,
+}
+
+/// Every static rest of `part`, the most stable (largest tipping angle) first, one per pose:
+/// faces whose down directions are within [`GROUP_RAD`] are one pose (a CAD mesh's hull breaks
+/// a flat face into slivers), and so are the faces of an axisymmetric part
+/// ([`Part::symmetry_axis`]) at the same angle to its axis (a cylinder's side facets).
+pub fn static_rests(part: &Part) -> Vec<StaticRest> {
+    let hull = crate::mesh::convex_hull(&part.mesh.vertices);
+    let com = part.com;
+    // Group the hull's triangles into faces by their normals.
+    let mut faces: Vec<(Vector3<f64>, Vec<usize>)> = Vec::new();
+    for t in 0..hull.triangles.len() {
+        let n = hull.scaled_normal(t);
+        if n.norm() < 1e-15 {
+            continue;
+        }
+        let n = n.normalize();
+        match faces.iter_mut().find(|(m, _)| m.angle(&n) < COPLANAR_RAD) {
+            Some((_, ts)) => ts.push(t),
+            None => faces.push((n, vec![t])),
+        }
+    }
+    let axis = part.symmetry_axis();
+    let mut rests: Vec<StaticRest> = Vec::new();
+    for (n, ts) in &faces {
+        let corners = |t: usize| hull.triangles[t].map(|i| hull.vertices[i as usize]);
+        let a0 = corners(ts[0])[0];
+        let height = n.dot(&(a0 - com));
+        if height <= 0.0 {
+            continue;
+        }
+        // The COM's projection on the face's plane, and its distance inside the face's
+        // boundary (the edges of its triangles that no other of its triangles shares).
+        let q = com + n * height;
+        let edge = |a: u32, b: u32| (a.min(b), a.max(b));
+        let mut count: std::collections::BTreeMap<(u32, u32), usize> = Default::default();
+        for &t in ts {
+            let [i, j, k] = hull.triangles[t];
+            for e in [edge(i, j), edge(j, k), edge(k, i)] {
+                *count.entry(e).or_default() += 1;
+            }
+        }
+        let mut inside = f64::INFINITY;
+        for &t in ts {
+            let [i, j, k] = hull.triangles[t];
+            for (a, b, c) in [(i, j, k), (j, k, i), (k, i, j)] {
+                if count[&edge(a, b)] != 1 {
+                    continue;
+                }
+                let (pa, pb, pc) = (
+                    hull.vertices[a as usize],
+                    hull.vertices[b as usize],
+                    hull.vertices[c as usize],
+                );
+                let along = pb - pa;
+                if along.norm() < 1e-12 {
+                    continue;
+                }
+                let mut inward = n.cross(&along).normalize();
+                if inward.dot(&(pc - pa)) < 0.0 {
+                    inward = -inward;
+                }
+                inside = inside.min(inward.dot(&(q - pa)));
+            }
+        }
+        if !(inside > 0.0 && inside.is_finite()) {
+            continue;
+        }
+        let down = *n;
+        let rotation =
+            UnitQuaternion::rotation_between(&down, &-Vector3::z()).unwrap_or_else(|| {
+                UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+            });
+        let rest = StaticRest {
+            rotation,
+            down,
+            tipping_rad: (inside / height).atan(),
+            com_height_m: height,
+        };
+        let same = |r: &StaticRest| match axis {
+            Some(a) => (r.down.angle(&a) - down.angle(&a)).abs() < GROUP_RAD,
+            None => r.down.angle(&down) < GROUP_RAD,
+        };
+        match rests.iter_mut().find(|r| same(r)) {
+            Some(r) if r.tipping_rad < rest.tipping_rad => *r = rest,
+            Some(_) => {}
+            None => rests.push(rest),
+        }
+    }
+    rests.sort_by(|a, b| b.tipping_rad.total_cmp(&a.tipping_rad));
+    rests
+}
+
+/// Which of `rests` (each a part frame → table rotation) the part at `rotation` lies in: the
+/// one whose down direction is nearest its own, or, for a body of revolution ([`Part::symmetry_axis`]),
+/// whose down direction makes the nearest angle with the axis (a turn about the axis is no other
+/// rest). `None` for no rests.
+pub fn nearest_rest(
+    part: &Part,
+    rests: &[UnitQuaternion<f64>],
+    rotation: &UnitQuaternion<f64>,
+) -> Option<usize> {
+    let down = rotation.inverse() * -Vector3::z();
+    let axis = part.symmetry_axis();
+    let off = |q: &UnitQuaternion<f64>| {
+        let d = q.inverse() * -Vector3::z();
+        match axis {
+            Some(a) => (d.angle(&a) - down.angle(&a)).abs(),
+            None => d.angle(&down),
+        }
+    };
+    (0..rests.len()).min_by(|&a, &b| off(&rests[a]).total_cmp(&off(&rests[b])))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -161,6 +291,47 @@ mod tests {
             "on its broad faces {broad:.2} of the time: {found:?}"
         );
         assert!((found.poses.iter().map(|p| p.fraction).sum::<f64>() - 1.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_box_stands_on_each_of_its_six_faces_the_broad_ones_the_most_stable() {
+        let (sx, sy, sz) = (0.04, 0.024, 0.008);
+        let part = Part::solid("plate", Mesh::cuboid([sx, sy, sz]), 2700.0).unwrap();
+        let rests = static_rests(&part);
+        assert_eq!(rests.len(), 6, "{rests:?}");
+        for r in &rests[..2] {
+            assert!(r.down.z.abs() > 0.999, "the broad faces first: {rests:?}");
+            // atan((12 mm to the nearest edge) / (4 mm up)).
+            assert!((r.tipping_rad - (0.012f64 / 0.004).atan()).abs() < 1e-6);
+            assert!((r.com_height_m - 0.004).abs() < 1e-6);
+            // Standing on it: the face points down, the COM its height over the table.
+            let down = r.rotation * r.down;
+            assert!((down + Vector3::z()).norm() < 1e-9, "{down:?}");
+        }
+        // The ends, 40 mm apart, are the least stable: atan(4 mm / 20 mm).
+        let last = rests.last().unwrap();
+        assert!(last.down.x.abs() > 0.999, "{rests:?}");
+        assert!((last.tipping_rad - (0.004f64 / 0.02).atan()).abs() < 1e-6);
+    }
+
+    /// A leaning block, its top 30 mm over from its base: the COM overhangs both, so neither
+    /// is a rest; it lies on its sides.
+    #[test]
+    fn a_face_the_com_overhangs_is_no_rest() {
+        let mut mesh = Mesh::cuboid([0.01, 0.01, 0.05]);
+        for v in &mut mesh.vertices {
+            v.x += 0.6 * v.z;
+        }
+        let part = Part::solid("leaning", mesh, 2700.0).unwrap();
+        let rests = static_rests(&part);
+        assert!(!rests.is_empty());
+        for r in &rests {
+            assert!(
+                r.down.z.abs() < 0.9,
+                "it cannot stand on its base or top: {r:?}"
+            );
+            assert!(r.tipping_rad > 0.0 && r.com_height_m > 0.0, "{r:?}");
+        }
     }
 
     #[test]

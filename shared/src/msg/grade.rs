@@ -16,6 +16,9 @@ pub enum GradeKind {
     Stamp,
     /// Calibration: the undisturbed dome and ring, located near `expected` (a [`Sighting`]).
     Jig,
+    /// The part on the pick table, located over its plan's resting poses near `expected` (the
+    /// pick station, world frame; a [`Sighting`] in the world frame).
+    Part,
 }
 
 /// Asks the grader to grade the next camera frame against the plan `plan_request_id`.
@@ -111,12 +114,19 @@ pub struct Sighting {
     /// The `seq` of the cloud this was measured on (its [`CloudHeader`](super::CloudHeader)'s):
     /// a replay feeds the same frame again; 0 when no cloud was used.
     pub cloud_seq: u64,
-    /// Stamp or jig.
+    /// Stamp, jig or part.
     pub kind: GradeKind,
     /// `Pass`: located; `Invalid`: not (`reason` says why: out of view, occluded, no fit).
     pub outcome: GradeOutcome,
-    /// The body's pose in the camera's optical frame (the stamp's apex frame or the jig frame).
+    /// The body's pose: in the camera's optical frame for the stamp's apex frame and the jig
+    /// frame (calibration does not trust the camera's pose); in the world frame for a part on
+    /// the pick table (its frame, as the plan's poses are).
     pub estimated: Pose,
+    /// For a part on the pick table: which of its plan's resting poses ([`TableRests`]
+    /// index) it lies in; 0 otherwise.
+    ///
+    /// [`TableRests`]: super::TableRests
+    pub rest: u32,
     /// Registration fitness of the body's model to the cloud.
     pub fitness: f64,
     /// Registration inlier RMSE, m.
@@ -125,4 +135,22 @@ pub struct Sighting {
     pub points: u32,
     /// Why it is invalid; the fit's numbers otherwise.
     pub reason: Reason,
+}
+
+impl Sighting {
+    /// The answer to `r` that found nothing: `Invalid`, its expected pose echoed, and why.
+    pub fn invalid(r: &GradeRequest, why: &str) -> Self {
+        Self {
+            request_id: r.request_id,
+            cloud_seq: 0,
+            kind: r.kind,
+            outcome: GradeOutcome::Invalid,
+            estimated: r.expected,
+            rest: 0,
+            fitness: 0.0,
+            inlier_rmse_m: 0.0,
+            points: 0,
+            reason: Reason::new(why),
+        }
+    }
 }

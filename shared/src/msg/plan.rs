@@ -41,6 +41,67 @@ pub struct Grasp {
     pub width_m: f64,
 }
 
+/// The most resting poses on the pick table a plan carries (the most stable first).
+pub const MAX_TABLE_RESTS: usize = 8;
+
+/// A resting pose of the part on the flat pick table, and how the cell picks it from there.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, WireLayout, serde::Serialize)]
+pub struct TableRest {
+    /// The rest: the part frame's rotation to the table frame at one yaw (any turn about the
+    /// vertical is the same rest), wxyz.
+    pub rotation_wxyz: [f64; 4],
+    /// How far the part must tilt to leave it, rad (the larger, the more often a part comes
+    /// to rest in it).
+    pub tipping_rad: f64,
+    /// A pick grasp exists whose transfer to the DDP is free; `pick` is it.
+    pub pickable: bool,
+    /// The TCP at closing in the part frame (frame `Part`), and the opening; zero width when
+    /// not `pickable`.
+    pub pick: Grasp,
+    /// Why it is not pickable (lying upside down to its DDP, no grasp clear of the table);
+    /// empty when it is.
+    pub reason: Reason,
+}
+
+impl TableRest {
+    /// An empty row.
+    pub const NONE: Self = Self {
+        rotation_wxyz: [1.0, 0.0, 0.0, 0.0],
+        tipping_rad: 0.0,
+        pickable: false,
+        pick: Grasp {
+            tcp: Pose::identity(super::FrameId::Part),
+            width_m: 0.0,
+        },
+        reason: Reason::empty(),
+    };
+}
+
+/// The part's resting poses on the pick table (`supervisor.pick_from = "table"`; none
+/// otherwise).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, WireLayout, serde::Serialize)]
+pub struct TableRests {
+    /// How many of `rests` are filled.
+    pub count: u32,
+    /// The rests, the most stable first.
+    pub rests: [TableRest; MAX_TABLE_RESTS],
+}
+
+impl TableRests {
+    /// No rests: the part is presented by a fixture, not on the table.
+    pub const NONE: Self = Self {
+        count: 0,
+        rests: [TableRest::NONE; MAX_TABLE_RESTS],
+    };
+
+    /// The filled rows.
+    pub fn filled(&self) -> &[TableRest] {
+        &self.rests[..(self.count as usize).min(MAX_TABLE_RESTS)]
+    }
+}
+
 /// The planner's answer for one part: where and how deep to stamp, where to drop, how to regrasp.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, WireLayout, serde::Serialize)]
@@ -73,4 +134,6 @@ pub struct CavityPlan {
     pub ddp: Pose,
     /// The grasp that regrasps the placed part, in the jig frame.
     pub regrasp: Grasp,
+    /// Its resting poses on the pick table, each with its pick grasp.
+    pub table: TableRests,
 }

@@ -50,6 +50,11 @@ pub enum CellState {
     ShowStamp,
     /// Calibration: the stamp goes back to its holder.
     ReturnStamp,
+    /// Locating the part on the pick table (`supervisor.pick_from = "table"`).
+    LocatePart,
+    /// The feeder presents the part again (a flexible feeder shakes it into another rest):
+    /// it was not found, or lay where no pick takes it to the DDP (`supervisor.max_refeeds`).
+    Refeed,
 }
 
 /// Published on every transition.

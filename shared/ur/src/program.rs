@@ -94,6 +94,21 @@ pub struct ServoParams {
     pub cycle_time_s: f64,
 }
 
+/// As a log line says it: the `servoj` parameters with their units.
+impl std::fmt::Display for ServoParams {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "servoj every {} s, lookahead {} s, gain {}; stop after {} silent cycles at {} m/s²",
+            self.cycle_time_s,
+            self.lookahead_time_s,
+            self.gain,
+            self.watchdog_cycles,
+            self.stop_deceleration_m_s2
+        )
+    }
+}
+
 /// A program the twin's script interface refuses, or parameters out of range.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum ProgramError {

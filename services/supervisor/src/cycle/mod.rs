@@ -5,7 +5,9 @@
 //! Per part: `RequestPlan → ResetMembrane → PickStamp → Press → Jam → RetractStamp → GradeCavity
 //! → PickPart → MoveToDdp → Release → GradePlacement → Regrasp → HandOff → (next part)`.
 //! Retries: a failed cavity grade resets and re-stamps (`max_restamps`); a failed placement
-//! picks the part where the grader saw it and drops it again (`max_redrops`). A failed plan,
+//! picks the part where the grader saw it and drops it again (`max_redrops`); a part the camera
+//! does not find on the pick table, or finds in a rest no pick takes to the DDP, is presented
+//! again by the feeder (`Refeed`, `max_refeeds`) and looked for again. A failed plan,
 //! grade or pick ends the cycle with its reason (the run goes on or stops per
 //! `on_cycle_failure`). A motion failure, a vacuum fault, a timeout of a motion or a vacuum
 //! action, a lost heartbeat, an E-stop or an overrun flood is a **safe-state** condition:
@@ -19,7 +21,7 @@
 use crate::calibration::{self, CameraFit, Observation, View};
 use crate::moves::Waypoint;
 use nalgebra::Isometry3;
-use softjig_shared::config::{CellConfig, OnCycleFailure};
+use softjig_shared::config::{CellConfig, OnCycleFailure, PickFrom};
 use softjig_shared::convert::{isometry_to_pose, pose_to_isometry};
 use softjig_shared::runlog::Record;
 use softjig_shared::{
@@ -76,6 +78,9 @@ pub fn stop_command(command_id: u64) -> MotionCommand {
 }
 
 /// An input of the machine.
+// A plan (2.5 KB with its table rests) is the large one; events are handed on by reference,
+// and boxing would allocate in the driver's loop for the one rare message.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Event {
     /// Time passes (timeouts and dwells), ms since the run started.
@@ -170,8 +175,12 @@ pub struct Cycle {
     ahead: VecDeque<NextPlan>,
     /// The part's pose (jig frame) where the grader last saw it, for a re-pick.
     seen: Option<Isometry3<f64>>,
+    /// The part on the pick table as the grader located it (`supervisor.pick_from = "table"`):
+    /// its pose (world frame) and which of the plan's rests it lies in.
+    on_table: Option<(Isometry3<f64>, usize)>,
     restamps: u32,
     redrops: u32,
+    refeeds: u32,
     cycle_start_ms: u64,
     cavity_rmse_mm: Option<f64>,
     placement: Option<(f64, f64)>,
@@ -214,8 +223,10 @@ impl Cycle {
             plan: None,
             ahead: VecDeque::new(),
             seen: None,
+            on_table: None,
             restamps: 0,
             redrops: 0,
+            refeeds: 0,
             cycle_start_ms: 0,
             cavity_rmse_mm: None,
             placement: None,
@@ -257,7 +268,7 @@ impl Cycle {
 
     /// Retries in this cycle.
     pub fn attempt(&self) -> u32 {
-        self.restamps + self.redrops
+        self.restamps + self.redrops + self.refeeds
     }
 
     /// The control loop's counters over the run (from trajgen's statuses).
@@ -352,8 +363,10 @@ impl Cycle {
     fn begin_cycle(&mut self, cmds: &mut Vec<Command>, recs: &mut Vec<Record>) {
         self.plan = None;
         self.seen = None;
+        self.on_table = None;
         self.restamps = 0;
         self.redrops = 0;
+        self.refeeds = 0;
         self.cavity_rmse_mm = None;
         self.placement = None;
         self.cycle_start_ms = self.now_ms;
@@ -387,6 +400,12 @@ impl Cycle {
             {
                 PickPart
             }
+            (LocatePart, Outcome::GradeFailed(_))
+                if sv.pick_from == PickFrom::Table && self.refeeds < sv.max_refeeds =>
+            {
+                Refeed
+            }
+            (Refeed, Outcome::Done) => LocatePart,
             (_, Outcome::GradeFailed(_)) => Idle,
             (RequestPlan, Outcome::Done) => ResetMembrane,
             (ResetMembrane, Outcome::Done) => PickStamp,
@@ -398,7 +417,8 @@ impl Cycle {
             (Press, Outcome::Done) => Jam,
             (Jam, Outcome::Done) => RetractStamp,
             (RetractStamp, Outcome::Done) => GradeCavity,
-            (GradeCavity, Outcome::Done) => PickPart,
+            (GradeCavity, Outcome::Done) if sv.pick_from == PickFrom::Table => LocatePart,
+            (GradeCavity | LocatePart, Outcome::Done) => PickPart,
             (PickPart, Outcome::Done) => MoveToDdp,
             (MoveToDdp, Outcome::Done) => Release,
             (Release, Outcome::Done) => GradePlacement,
@@ -541,6 +561,17 @@ impl Cycle {
                     ))),
                 }
             }
+            (Wait::Grade(id, GradeKind::Part), Event::Sighting(g)) if g.request_id == id => {
+                recs.push(self.grade_record(
+                    "part on the table",
+                    g.outcome,
+                    g.inlier_rmse_m,
+                    g.fitness,
+                    None,
+                    &g.reason,
+                ));
+                self.on_part_sighted(g)
+            }
             (Wait::Grade(id, kind), Event::Sighting(g)) if g.request_id == id => {
                 recs.push(self.grade_record(
                     if kind == GradeKind::Stamp {
@@ -671,6 +702,42 @@ impl Cycle {
             });
         }
         None
+    }
+
+    /// The part located on the pick table: kept when its rest has a pick; else (not found, or
+    /// lying where no grasp takes it to the DDP) a failed grade, which the feeder answers by
+    /// presenting the part again while `max_refeeds` allows, and which then fails the cycle
+    /// saying why.
+    fn on_part_sighted(&mut self, g: &Sighting) -> Option<Outcome> {
+        // The last word says how often the feeder tried (a re-feed's own transition counts).
+        let after = match self.refeeds {
+            n if n < self.cell.supervisor.max_refeeds || n == 0 => String::new(),
+            1 => " (after 1 re-feed)".to_string(),
+            n => format!(" (after {n} re-feeds)"),
+        };
+        if g.outcome != GradeOutcome::Pass {
+            return Some(Outcome::GradeFailed(format!(
+                "the part was not found on the pick table: {}{after}",
+                g.reason
+            )));
+        }
+        let rest = g.rest as usize;
+        let row = self.plan.as_ref().and_then(|p| p.table.filled().get(rest));
+        match row {
+            Some(r) if r.pickable => {
+                self.on_table = Some((pose_to_isometry(&g.estimated), rest));
+                None
+            }
+            Some(r) => Some(Outcome::GradeFailed(format!(
+                "part {} lies in its resting pose {rest}, which no pick takes to the DDP: {} \
+                 (turning a part over is not done){after}",
+                self.part(),
+                r.reason
+            ))),
+            None => Some(Outcome::CycleFailed(format!(
+                "the grader's resting pose {rest} is not in the plan"
+            ))),
+        }
     }
 
     /// This cycle's plan if it was requested ahead (those of skipped cycles are dropped).
@@ -814,23 +881,26 @@ impl Cycle {
             return self.finish_calibration_state(outcome, cmds, recs);
         }
         let next = self.next_state(self.state, &outcome);
+        // A failed grade that `next_state` retries: its counter, and the retry named.
+        let sv = &self.cell.supervisor;
+        let retry = match (self.state, next) {
+            (CellState::GradeCavity, CellState::ResetMembrane) => {
+                Some(("re-stamp", &mut self.restamps, sv.max_restamps))
+            }
+            (CellState::LocatePart, CellState::Refeed) => {
+                Some(("re-feed", &mut self.refeeds, sv.max_refeeds))
+            }
+            (CellState::GradePlacement, CellState::PickPart) => {
+                Some(("re-drop", &mut self.redrops, sv.max_redrops))
+            }
+            _ => None,
+        };
+        if let (Outcome::GradeFailed(why), Some((what, count, max))) = (&outcome, retry) {
+            *count += 1;
+            let why = format!("{what} {count} of {max}: {why}");
+            return self.enter(next, &why, cmds, recs);
+        }
         match (&outcome, self.state, next) {
-            (Outcome::GradeFailed(why), CellState::GradeCavity, CellState::ResetMembrane) => {
-                self.restamps += 1;
-                let why = format!(
-                    "re-stamp {} of {}: {why}",
-                    self.restamps, self.cell.supervisor.max_restamps
-                );
-                self.enter(next, &why, cmds, recs);
-            }
-            (Outcome::GradeFailed(why), CellState::GradePlacement, CellState::PickPart) => {
-                self.redrops += 1;
-                let why = format!(
-                    "re-drop {} of {}: {why}",
-                    self.redrops, self.cell.supervisor.max_redrops
-                );
-                self.enter(next, &why, cmds, recs);
-            }
             (Outcome::Unsafe(why), _, _) => {
                 let why = why.clone();
                 self.end_cycle(false, &why, recs);
@@ -925,6 +995,7 @@ impl Cycle {
             success,
             restamps: self.restamps,
             redrops: self.redrops,
+            refeeds: self.refeeds,
             cavity_rmse_mm: self.cavity_rmse_mm,
             position_error_mm: self.placement.map(|p| p.0),
             angle_error_deg: self.placement.map(|p| p.1),

@@ -134,9 +134,20 @@ impl Cycle {
         let plan = self.plan.as_ref().ok_or("no plan")?;
         let regrasp = pose_to_isometry(&plan.regrasp.tcp);
         let spp = pose_to_isometry(&plan.spp);
-        // The part in the TCP frame, as the planned regrasp holds it.
-        let tcp_to_part = regrasp.inverse() * spp;
-        let open = (plan.regrasp.width_m + 0.02).min(stroke);
+        // The part in the TCP frame: as the planned regrasp holds it, or, picked from the
+        // table (and not picked again from the jig since), as the rest's pick holds it.
+        let table_pick = match (self.on_table, self.seen) {
+            (Some((at, rest)), None) => {
+                let row = plan.table.filled().get(rest).ok_or("no such rest")?;
+                Some((at, pose_to_isometry(&row.pick.tcp), row.pick.width_m))
+            }
+            _ => None,
+        };
+        let (tcp_to_part, width) = match table_pick {
+            Some((_, pick, width)) => (pick.inverse(), width),
+            None => (regrasp.inverse() * spp, plan.regrasp.width_m),
+        };
+        let open = (width + 0.02).min(stroke);
         let cf = self.world(&pose_to_isometry(&plan.cavity_frame));
         // The stamp's apex `height` along the TCP's z, its axis out of the cavity (TCP z down).
         let tcp_to_apex = self.cell.stamp.tcp_to_apex();
@@ -159,12 +170,31 @@ impl Cycle {
                 GradeKind::Cavity,
                 Pose::identity(FrameId::World),
             )],
+            // The fed part is given the dropped part's time to come to rest, then looked for.
+            LocatePart => vec![
+                Step::Dwell(sv.settle_ms),
+                Step::Grade(
+                    GradeKind::Part,
+                    isometry_to_pose(
+                        &Isometry3::translation(
+                            sv.pick_station_mm[0] * 1e-3,
+                            sv.pick_station_mm[1] * 1e-3,
+                            self.cell.jig_position_mm()[2] * 1e-3,
+                        ),
+                        FrameId::World,
+                    ),
+                ),
+            ],
+            // On the cell the feeder (or an operator) presents the part again; the state is
+            // the request. The twin's feeder drops it anew from a random orientation.
+            Refeed => vec![Step::Dwell(sv.refeed_ms)],
             PickPart => {
-                // Fresh: the feeder holds the part's frame at the pick station, SPP-oriented;
-                // a re-pick: where the grader saw it.
-                let part = match self.seen {
-                    Some(seen) => self.world(&seen),
-                    None => Isometry3::from_parts(
+                // Fresh: the fixture holds the part's frame at the pick station, SPP-oriented,
+                // or the camera found it on the table; a re-pick: where the grader saw it.
+                let part = match (self.seen, table_pick) {
+                    (Some(seen), _) => self.world(&seen),
+                    (None, Some((at, _, _))) => at,
+                    (None, None) => Isometry3::from_parts(
                         Translation3::from(vec3(mm_to_m(sv.pick_station_mm))),
                         spp.rotation,
                     ),

@@ -2,8 +2,9 @@
 //! safe-state edge.
 
 use super::*;
+use softjig_shared::config::PickFrom;
 use softjig_shared::config::RegraspAt;
-use softjig_shared::{Grasp, GripperAction, Pose, StabilityTest};
+use softjig_shared::{Grasp, GripperAction, Pose, StabilityTest, TableRest, TableRests};
 use std::collections::VecDeque;
 
 /// The services and the robot as the machine sees them, answering every command at once.
@@ -37,10 +38,19 @@ struct Fake {
     last_tcp: Isometry3<f64>,
     /// Where the placement grade sees the part: this times the SPP (jig frame).
     placed: Isometry3<f64>,
-    /// The state and the TCP of every close of the gripper.
+    /// The state and the TCP of every close of the gripper, and of every opening.
     closes: Vec<(CellState, Isometry3<f64>)>,
+    opens: Vec<(CellState, Isometry3<f64>)>,
+    /// The plan's rests on the pick table, and where the grader finds the part there (world
+    /// frame; which rest), or why not.
+    table: TableRests,
+    on_table: Result<(Isometry3<f64>, u32), String>,
+    /// Sightings answered before `on_table`, first first (the feeder's earlier presentations).
+    table_sightings: VecDeque<Result<(Isometry3<f64>, u32), String>>,
     /// Every event and command as a bag would hold them, in order (a µs apart).
     tape: Vec<softjig_shared::bag::BagMessage>,
+    /// The records of the last run.
+    records: Vec<Record>,
 }
 
 impl Fake {
@@ -68,7 +78,12 @@ impl Fake {
             last_tcp: Isometry3::identity(),
             placed: Isometry3::identity(),
             closes: Vec::new(),
+            opens: Vec::new(),
+            table: TableRests::NONE,
+            on_table: Err("no part on the table".into()),
+            table_sightings: VecDeque::new(),
             tape: Vec::new(),
+            records: Vec::new(),
         }
     }
 
@@ -138,6 +153,7 @@ impl Fake {
                 },
                 width_m: 0.03,
             },
+            table: self.table,
         }
     }
 
@@ -228,8 +244,10 @@ impl Fake {
                             GripperAction::Keep => self.holding,
                         };
                         self.last_tcp = pose_to_isometry(&m.target);
-                        if m.gripper.action == GripperAction::Close {
-                            self.closes.push((cycle.state, self.last_tcp));
+                        match m.gripper.action {
+                            GripperAction::Close => self.closes.push((cycle.state, self.last_tcp)),
+                            GripperAction::Open => self.opens.push((cycle.state, self.last_tcp)),
+                            GripperAction::Keep => {}
                         }
                         events.push(Event::Robot(RobotState {
                             stamp_ns: 0,
@@ -289,10 +307,36 @@ impl Fake {
                                 GradeOutcome::Invalid
                             },
                             estimated: isometry_to_pose(&seen, FrameId::Camera),
+                            rest: 0,
                             fitness: 0.9,
                             inlier_rmse_m: 0.0005,
                             points: 5000,
                             reason: Text::new(if outcome { "" } else { "3 points: out of view" }),
+                        }));
+                    }
+                    Command::Grade(g) if g.kind == GradeKind::Part => {
+                        let sighted = self.table_sightings.pop_front();
+                        let (outcome, at, rest, reason) =
+                            match sighted.as_ref().unwrap_or(&self.on_table) {
+                                Ok((at, rest)) => (GradeOutcome::Pass, *at, *rest, String::new()),
+                                Err(why) => (
+                                    GradeOutcome::Invalid,
+                                    pose_to_isometry(&g.expected),
+                                    0,
+                                    why.clone(),
+                                ),
+                            };
+                        events.push(Event::Sighting(Sighting {
+                            request_id: g.request_id,
+                            cloud_seq: 0,
+                            kind: g.kind,
+                            outcome,
+                            estimated: isometry_to_pose(&at, FrameId::World),
+                            rest,
+                            fitness: 0.9,
+                            inlier_rmse_m: 0.0005,
+                            points: 500,
+                            reason: Text::new(&reason),
                         }));
                     }
                     Command::Grade(g) => {
@@ -330,6 +374,7 @@ impl Fake {
                 cycle.on(&e, self.now, &mut cmds, &mut recs);
             }
         }
+        self.records = recs;
         for c in &cmds {
             self.tape_command(c);
         }
@@ -499,6 +544,177 @@ fn the_regrasp_grasps_the_part_where_the_placement_grade_saw_it() {
         "{seen:?} vs {expected:?}"
     );
     assert!((seen.translation.vector - planned.translation.vector).norm() > 2e-3);
+}
+
+/// Two rests on the table: on its base, picked from above by the grasp `pick` (TCP in the part
+/// frame); upside down, with no pick.
+fn table_rests(pick: &Isometry3<f64>) -> TableRests {
+    let mut t = TableRests::NONE;
+    t.count = 2;
+    t.rests[0] = TableRest {
+        rotation_wxyz: [1.0, 0.0, 0.0, 0.0],
+        tipping_rad: 1.0,
+        pickable: true,
+        pick: Grasp {
+            tcp: isometry_to_pose(pick, FrameId::Part),
+            width_m: 0.025,
+        },
+        reason: Text::empty(),
+    };
+    t.rests[1] = TableRest {
+        rotation_wxyz: [0.0, 1.0, 0.0, 0.0],
+        tipping_rad: 0.5,
+        reason: Text::new("at the DDP the TCP would point 180° from straight down"),
+        ..TableRest::NONE
+    };
+    t
+}
+
+#[test]
+fn a_part_on_the_table_is_located_picked_with_its_rests_grasp_and_carried_so_to_the_ddp() {
+    let mut cell = CellConfig::default();
+    cell.supervisor.pick_from = PickFrom::Table;
+    // The pick: from above, 12 mm over the part frame's origin, fingers along x.
+    let pick = Isometry3::from_parts(
+        nalgebra::Translation3::new(0.0, 0.0, 0.012),
+        nalgebra::UnitQuaternion::from_axis_angle(
+            &nalgebra::Vector3::x_axis(),
+            std::f64::consts::PI,
+        ),
+    );
+    // Found 7 mm off the station, turned 40° about the vertical.
+    let found = Isometry3::from_parts(
+        nalgebra::Translation3::new(0.457, 0.2, 0.0),
+        nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::z_axis(), 40f64.to_radians()),
+    );
+    let mut c = Cycle::new(&cell, vec!["a".into()]);
+    let mut f = Fake::new();
+    f.table = table_rests(&pick);
+    f.on_table = Ok((found, 0));
+    let states = f.run(&mut c);
+    let mut want: Vec<CellState> = ONE_CYCLE.to_vec();
+    let at = want.iter().position(|s| *s == PickPart).unwrap();
+    want.insert(at, LocatePart);
+    want.extend([Idle, Done]);
+    assert_eq!(states, want);
+    assert_eq!(c.successes, 1);
+    let close = |state| {
+        f.closes
+            .iter()
+            .find(|(s, _)| *s == state)
+            .map(|(_, t)| *t)
+            .unwrap_or_else(|| panic!("no close in {state:?}: {:?}", f.closes))
+    };
+    let near = |a: &Isometry3<f64>, b: &Isometry3<f64>| {
+        (a.translation.vector - b.translation.vector).norm() < 1e-9
+            && a.rotation.angle_to(&b.rotation) < 1e-9
+    };
+    let picked = close(PickPart);
+    assert!(near(&picked, &(found * pick)), "{picked:?}");
+    // Carried as picked: released with the TCP at the DDP (world) times the pick.
+    let plan = f.plan(0);
+    let ddp = Isometry3::translation(0.45, 0.0, 0.0) * pose_to_isometry(&plan.ddp);
+    let released = f
+        .opens
+        .iter()
+        .find(|(s, _)| *s == Release)
+        .map(|(_, t)| *t)
+        .expect("an opening at the release");
+    assert!(near(&released, &(ddp * pick)), "{released:?}");
+    // The regrasp is the plan's again.
+    let regrasp = Isometry3::translation(0.45, 0.0, 0.0) * pose_to_isometry(&plan.regrasp.tcp);
+    assert!(near(&close(Regrasp), &regrasp));
+}
+
+#[test]
+fn a_part_lying_where_no_pick_takes_it_or_not_found_fails_its_cycle_saying_why() {
+    let mut cell = CellConfig::default();
+    cell.supervisor.pick_from = PickFrom::Table;
+    cell.supervisor.max_refeeds = 0;
+    for (on_table, says) in [
+        (
+            Ok((Isometry3::translation(0.45, 0.2, 0.01), 1)),
+            "lies in its resting pose 1, which no pick takes to the DDP: at the DDP the TCP \
+             would point 180° from straight down (turning a part over is not done)",
+        ),
+        (
+            Err("nothing on the pick table within 48 mm of the station".to_string()),
+            "the part was not found on the pick table: nothing on the pick table",
+        ),
+    ] {
+        let mut c = Cycle::new(&cell, vec!["a".into(), "b".into()]);
+        let mut f = Fake::new();
+        f.table = table_rests(&Isometry3::identity());
+        f.on_table = on_table;
+        let states = f.run(&mut c);
+        assert_eq!(states.iter().filter(|s| **s == PickPart).count(), 0);
+        assert_eq!((c.successes, c.cycles_done), (0, 2), "the run goes on to b");
+        assert!(!states.contains(&Safe));
+        let said = f.records.iter().any(|r| {
+            matches!(r, Record::Transition { state, reason, .. }
+                if state == "Idle" && reason.contains(says))
+        });
+        assert!(said, "no transition says {says:?}: {:#?}", f.records);
+    }
+}
+
+#[test]
+fn the_feeder_presents_a_part_again_until_it_lies_where_a_pick_takes_it_or_the_refeeds_run_out() {
+    let mut cell = CellConfig::default();
+    cell.supervisor.pick_from = PickFrom::Table;
+    cell.supervisor.max_refeeds = 2;
+    let upside_down = Ok((Isometry3::translation(0.45, 0.2, 0.01), 1));
+    let lost = Err("nothing on the pick table within 48 mm of the station".to_string());
+    let found = Ok((Isometry3::translation(0.452, 0.2, 0.0), 0));
+    // Upside down, then not found, then in the rest with a pick: two re-feeds, then the cycle.
+    let mut c = Cycle::new(&cell, vec!["a".into()]);
+    let mut f = Fake::new();
+    f.table = table_rests(&Isometry3::identity());
+    f.table_sightings = VecDeque::from([upside_down.clone(), lost.clone()]);
+    f.on_table = found;
+    let states = f.run(&mut c);
+    let mut want: Vec<CellState> = ONE_CYCLE.to_vec();
+    let at = want.iter().position(|s| *s == PickPart).unwrap();
+    for s in [LocatePart, Refeed, LocatePart, Refeed, LocatePart]
+        .into_iter()
+        .rev()
+    {
+        want.insert(at, s);
+    }
+    want.extend([Idle, Done]);
+    assert_eq!(states, want);
+    assert_eq!(c.successes, 1);
+    let reasons: Vec<&str> = f
+        .records
+        .iter()
+        .filter_map(|r| match r {
+            Record::Transition { state, reason, .. } if state == "Refeed" => Some(reason.as_str()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(reasons.len(), 2, "{reasons:?}");
+    assert!(reasons[0].starts_with("re-feed 1 of 2: part a lies in its resting pose 1"));
+    assert!(reasons[1].starts_with("re-feed 2 of 2: the part was not found"));
+    assert!(!reasons[1].contains("(after"), "{}", reasons[1]);
+    // Never where a pick takes it: the cycle fails after the last re-feed, saying so, and the
+    // run goes on.
+    let mut c = Cycle::new(&cell, vec!["a".into(), "b".into()]);
+    let mut f = Fake::new();
+    f.table = table_rests(&Isometry3::identity());
+    f.on_table = upside_down;
+    let states = f.run(&mut c);
+    assert_eq!(
+        states.iter().filter(|s| **s == Refeed).count(),
+        4,
+        "two per cycle"
+    );
+    assert_eq!(states.iter().filter(|s| **s == PickPart).count(), 0);
+    assert_eq!((c.successes, c.cycles_done), (0, 2));
+    let failed = f.records.iter().any(|r| {
+        matches!(r, Record::Cycle { success: false, reason, refeeds: 2, .. }
+            if reason.contains("which no pick takes to the DDP") && reason.ends_with("(after 2 re-feeds)"))
+    });
+    assert!(failed, "{:#?}", f.records);
 }
 
 #[test]

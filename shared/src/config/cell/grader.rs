@@ -24,6 +24,13 @@ pub struct GraderConfig {
     pub placement_angle_deg: f64,
     /// A placement fit matching less than this fraction of the model's points found no part.
     pub placement_min_fitness: f64,
+    /// Locating a part on the pick table: points this close to the table are the table, mm
+    /// (above the depth noise there: about 3σ).
+    pub pick_table_band_mm: f64,
+    /// ... turns about the vertical tried per resting pose in the global step.
+    pub pick_yaw_steps: u32,
+    /// ... a fit matching less than this fraction of the part's visible model is no part.
+    pub pick_min_fitness: f64,
 }
 
 impl Default for GraderConfig {
@@ -37,6 +44,9 @@ impl Default for GraderConfig {
             placement_position_mm: 5.0,
             placement_angle_deg: 5.0,
             placement_min_fitness: 0.3,
+            pick_table_band_mm: 2.5,
+            pick_yaw_steps: 12,
+            pick_min_fitness: 0.6,
         }
     }
 }
@@ -64,6 +74,19 @@ impl GraderConfig {
             "grader.placement_min_fitness",
             gr.placement_min_fitness,
             "must be in [0, 1]",
+        )?;
+        c.that(
+            (0.0..=1.0).contains(&gr.pick_min_fitness),
+            "grader.pick_min_fitness",
+            gr.pick_min_fitness,
+            "must be in [0, 1]",
+        )?;
+        c.positive("grader.pick_table_band_mm", gr.pick_table_band_mm)?;
+        c.that(
+            (1..=360).contains(&gr.pick_yaw_steps),
+            "grader.pick_yaw_steps",
+            gr.pick_yaw_steps,
+            "must be 1 to 360",
         )?;
         c.positive("grader.cavity_offset_limit_mm", gr.cavity_offset_limit_mm)?;
         c.positive("grader.placement_position_mm", gr.placement_position_mm)?;

@@ -152,6 +152,11 @@ mod tests {
             .with_field("supervisor.regrasp_at", "plan", flag)
             .unwrap();
         assert_eq!(format!("{:?}", c.supervisor.regrasp_at), "Plan");
+        // The default cell picks from the table as it is: its camera sees the station.
+        let table = cell
+            .with_field("supervisor.pick_from", "table", flag)
+            .unwrap();
+        assert_eq!(table.supervisor.pick_from, PickFrom::Table);
         // The drop check off: the count of landings it would need is not held against it.
         let off = cell
             .with_field("planner.drop_check_trials", "0", flag)

@@ -25,6 +25,32 @@ pub enum RegraspAt {
     Plan,
 }
 
+/// How a part arrives at the pick station.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PickFrom {
+    /// A fixture holds it in its planned SPP's orientation with its frame at
+    /// `pick_station_mm`: the cell picks it with the regrasp's grasp, without looking.
+    Fixture,
+    /// It lies on the table (the jig frame's plane z = 0) near `pick_station_mm`'s x, y, in one
+    /// of its resting poses at any yaw: the camera locates it (`LocatePart`) and the cell picks
+    /// it with the plan's pick grasp for that rest, or fails the cycle saying why.
+    Table,
+}
+
+impl PickFrom {
+    /// Both, as the config and the launcher's `--pick-from` spell them.
+    pub const ALL: [PickFrom; 2] = [PickFrom::Fixture, PickFrom::Table];
+
+    /// Its name in the config (`pick_from = "table"`).
+    pub fn name(self) -> &'static str {
+        match self {
+            PickFrom::Fixture => "fixture",
+            PickFrom::Table => "table",
+        }
+    }
+}
+
 /// The supervisor's regrasp cycle.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -33,6 +59,13 @@ pub struct SupervisorConfig {
     /// part in its planned SPP's orientation (in sim the twin places it so, with the grasp
     /// uncertainty of `twin.release_sigma_*`).
     pub pick_station_mm: [f64; 3],
+    /// How a part is presented: `fixture` (SPP-oriented, picked blind) or `table` (in a resting
+    /// pose, located by the camera).
+    pub pick_from: PickFrom,
+    /// With `pick_from = "table"`: how far from the station's x, y the part may lie, beyond
+    /// twice its own size (a part that tips over as it lands moves by up to its size), mm:
+    /// what the camera's search covers.
+    pub pick_search_mm: f64,
     /// Where the regrasped part is handed off: the TCP, world frame, mm.
     pub handoff_position_mm: [f64; 3],
     /// Free moves approach and leave every station this far above it, mm.
@@ -60,6 +93,13 @@ pub struct SupervisorConfig {
     pub max_restamps: u32,
     /// A placement that fails its grade is picked and dropped again at most this often.
     pub max_redrops: u32,
+    /// With `pick_from = "table"`: a part the camera does not find, or finds in a rest no pick
+    /// takes to the DDP, is presented again by the feeder at most this often (0: the cycle
+    /// fails at once).
+    pub max_refeeds: u32,
+    /// How long the feeder takes to present a part again, ms: a flexible feeder's shake and
+    /// settle (the part is then given `settle_ms` and looked for again).
+    pub refeed_ms: u64,
     /// Where the regrasp grasps the placed part: `seen` (the placement grade's pose) or `plan`.
     /// Why `seen` by default: a passing placement may lie up to `grader.placement_position_mm`
     /// off its SPP, and a grasp on a 4 mm flange planned at the SPP closes beside it.
@@ -76,6 +116,8 @@ impl Default for SupervisorConfig {
     fn default() -> Self {
         Self {
             pick_station_mm: [450.0, 200.0, 20.0],
+            pick_from: PickFrom::Fixture,
+            pick_search_mm: 20.0,
             handoff_position_mm: [300.0, 200.0, 150.0],
             clearance_mm: 30.0,
             free_speed: 1.0,
@@ -88,6 +130,8 @@ impl Default for SupervisorConfig {
             grade_timeout_ms: 30_000,
             max_restamps: 1,
             max_redrops: 2,
+            max_refeeds: 3,
+            refeed_ms: 1500,
             regrasp_at: RegraspAt::Seen,
             on_cycle_failure: OnCycleFailure::Continue,
             max_overrun_fraction: 0.25,
@@ -115,6 +159,40 @@ impl SupervisorConfig {
             }
         }
         c.positive("supervisor.clearance_mm", sv.clearance_mm)?;
+        c.positive("supervisor.pick_search_mm", sv.pick_search_mm)?;
+        if sv.pick_from == PickFrom::Table {
+            let station = sv.pick_station_mm;
+            let jig = cell.jig.position_mm;
+            let off = ((station[0] - jig[0]).powi(2) + (station[1] - jig[1]).powi(2)).sqrt();
+            c.that(
+                off > cell.jig.ring_radius_mm + 2.0 * sv.pick_search_mm,
+                "supervisor.pick_station_mm",
+                format!("{station:?}"),
+                "with pick_from = \"table\" must lie on the table beside the jig (its x, y more \
+                 than ring_radius_mm + 2 × pick_search_mm from the jig's centre)",
+            )?;
+            // The camera that grades the cavity locates the part too: the station, on the
+            // table, must be in its view with room for the search around it.
+            let cam = &cell.camera;
+            let on_table = nalgebra::Point3::new(station[0], station[1], jig[2]) * 1e-3;
+            let at = cam.optical_frame().inverse() * on_table;
+            let margin = 40.0;
+            let seen = at.z > 0.0 && {
+                let (u, v) = (
+                    cam.fx_px * at.x / at.z + cam.cx_px,
+                    cam.fy_px * at.y / at.z + cam.cy_px,
+                );
+                (margin..f64::from(cam.width_px) - margin).contains(&u)
+                    && (margin..f64::from(cam.height_px) - margin).contains(&v)
+            };
+            c.that(
+                seen,
+                "supervisor.pick_station_mm",
+                format!("{station:?}"),
+                "with pick_from = \"table\" must be in the camera's view, 40 px inside its image \
+                 (the camera at [camera] position_mm looking at look_at_mm locates the part there)",
+            )?;
+        }
         c.that(
             sv.max_overrun_fraction > 0.0 && sv.max_overrun_fraction <= 1.0,
             "supervisor.max_overrun_fraction",
@@ -146,6 +224,18 @@ impl SupervisorConfig {
         ] {
             c.that(v > 0, field, v, "must be above 0")?;
         }
+        c.that(
+            (1..=60_000).contains(&sv.refeed_ms),
+            "supervisor.refeed_ms",
+            sv.refeed_ms,
+            "must be in [1, 60000] ms (a feeder's shake and settle)",
+        )?;
+        c.that(
+            sv.max_refeeds <= 20,
+            "supervisor.max_refeeds",
+            sv.max_refeeds,
+            "must be at most 20 (a part twenty shakes do not present is not coming)",
+        )?;
         Ok(())
     }
 }

@@ -28,6 +28,9 @@ pub struct TwinConfig {
     pub release_sigma_mm: f64,
     /// ... and of the orientation, deg.
     pub release_sigma_deg: f64,
+    /// With `supervisor.pick_from = "table"`: the feeder drops the part from a random
+    /// orientation with its x and y uniform within this of the station, mm.
+    pub feeder_spread_mm: f64,
     /// The part slips in the fingers as they close, on every grasp (the pick and the regrasp):
     /// σ of the slip's displacement in a random direction, mm ...
     pub grip_slip_mm: f64,
@@ -93,6 +96,7 @@ impl Default for TwinConfig {
             restitution: 0.1,
             membrane_stiffness_kpa_per_mm: 60.0,
             release_sigma_mm: 1.0,
+            feeder_spread_mm: 10.0,
             release_sigma_deg: 2.0,
             grip_slip_mm: 0.2,
             grip_slip_deg: 0.5,
@@ -159,6 +163,7 @@ impl TwinConfig {
             ),
             ("twin.release_sigma_mm", tw.release_sigma_mm),
             ("twin.release_sigma_deg", tw.release_sigma_deg),
+            ("twin.feeder_spread_mm", tw.feeder_spread_mm),
             ("twin.depth_noise_mm_per_m2", tw.depth_noise_mm_per_m2),
         ] {
             c.that(
