@@ -525,84 +525,131 @@ fn sample_cavity_refuses_a_spacing_that_would_take_gigabytes() {
     assert!(!out_file.exists());
 }
 
-/// The cell picking from the table, without IPC: the twin's feeder drops each part from a
-/// random orientation onto the pick table, the twin's camera sees it, and the grader finds it
-/// (`GradeKind::Part`) in the plan's rest it truly lies in, where it lies: within 2 mm (its
-/// COM) and 3° (about its axis for a body of revolution), or says why not.
+/// The cell picking from the table, without IPC: the twin's feeder, its camera and the grader.
+struct Table {
+    cell: softjig_shared::config::CellConfig,
+    catalog: softjig_shared::config::PartCatalog,
+    cam: softjig_simcell::camera::Camera,
+    jig: softjig_simcell::jig::JigModel,
+    jig_in_world: Isometry3<f64>,
+}
+
+impl Table {
+    fn new() -> Self {
+        let mut cell = softjig_tests::cell();
+        cell.supervisor.pick_from = softjig_shared::config::PickFrom::Table;
+        let catalog = softjig_shared::config::PartCatalog::load_dir(
+            &softjig_tests::workspace_root().join("config/parts"),
+        )
+        .expect("parts");
+        let j = cell.jig.position_mm;
+        Self {
+            cam: softjig_simcell::camera::Camera::new(&cell),
+            jig: softjig_simcell::jig::JigModel::new(&cell),
+            jig_in_world: Isometry3::translation(j[0] * 1e-3, j[1] * 1e-3, j[2] * 1e-3),
+            cell,
+            catalog,
+        }
+    }
+
+    /// The twin's world for `planned`, its feeder ready.
+    fn scene(&self, planned: &softjig_tests::PlannedPart) -> softjig_simcell::scene::Scene {
+        let mut scene = softjig_simcell::scene::Scene::new(&self.cell, self.catalog.clone());
+        scene.on_plan(&planned.plan);
+        scene
+    }
+
+    /// The feeder drops the part from a random orientation onto the table, the camera sees it
+    /// (noise seeded by `trial`), and the grader answers the supervisor's request: the part's
+    /// true pose (jig frame) and the sighting.
+    fn present_and_locate(
+        &self,
+        scene: &mut softjig_simcell::scene::Scene,
+        planned: &softjig_tests::PlannedPart,
+        trial: u64,
+    ) -> (Isometry3<f64>, Sighting) {
+        scene.part = None;
+        let truth = match scene.present(&planned.part.id).expect("presented") {
+            softjig_simcell::scene::Happening::Presented(_, pose) => pose,
+            other => panic!("{other:?}"),
+        };
+        let mesh = planned.part.mesh.trimesh().expect("mesh");
+        let mut points = Vec::new();
+        self.cam.render(
+            &self.jig,
+            Some((&mesh, &truth)),
+            &mut softjig_shared::rng::Rng::new(trial),
+            &mut points,
+        );
+        let to_jig = self.jig_in_world.inverse() * self.cam.believed;
+        let scene_jig = softjig_grader::cloud::Cloud::from_wire(&points).transformed(&to_jig);
+        let s = self.cell.supervisor.pick_station_mm;
+        let station = softjig_shared::convert::isometry_to_pose(
+            &Isometry3::translation(
+                s[0] * 1e-3,
+                s[1] * 1e-3,
+                self.cell.jig.position_mm[2] * 1e-3,
+            ),
+            FrameId::World,
+        );
+        let r = GradeRequest {
+            stamp_ns: 0,
+            request_id: 9,
+            plan_request_id: planned.plan.request_id,
+            kind: GradeKind::Part,
+            expected: station,
+        };
+        let camera = Point3::from(to_jig.translation.vector);
+        let sighting = softjig_grader::pick::part_sighting(
+            &self.cell,
+            &planned.plan,
+            &planned.part,
+            &r,
+            &scene_jig,
+            &camera,
+        );
+        (truth, sighting)
+    }
+}
+
+/// The rotations of the plan's rests on the table.
+fn rest_rotations(plan: &CavityPlan) -> Vec<UnitQuaternion<f64>> {
+    (plan.table.filled().iter())
+        .map(|t| {
+            let [w, x, y, z] = t.rotation_wxyz;
+            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z))
+        })
+        .collect()
+}
+
+/// The grader finds a part the feeder dropped on the table (`GradeKind::Part`) in the plan's
+/// rest it truly lies in, where it lies: within 2 mm (its COM) and 3° (about its axis for a body
+/// of revolution), or says why not.
 #[test]
 fn a_part_the_feeder_drops_on_the_table_is_located_in_its_rest() {
-    let mut cell = cell();
-    cell.supervisor.pick_from = softjig_shared::config::PickFrom::Table;
-    let catalog = softjig_shared::config::PartCatalog::load_dir(
-        &softjig_tests::workspace_root().join("config/parts"),
-    )
-    .expect("parts");
-    let cam = softjig_simcell::camera::Camera::new(&cell);
-    let jig = softjig_simcell::jig::JigModel::new(&cell);
-    let j = cell.jig.position_mm;
-    let jig_in_world = Isometry3::translation(j[0] * 1e-3, j[1] * 1e-3, j[2] * 1e-3);
-    let to_jig = jig_in_world.inverse() * cam.believed;
-    let station = isometry_to_pose_world(&cell);
+    let table = Table::new();
     let mut report = Vec::new();
     let mut found = 0;
     let mut tries = 0;
     for (k, id) in ["a", "d", "e", "f"].iter().enumerate() {
-        let planned = softjig_tests::planned_part(&cell, id, k as u64 + 1);
-        let rests = planned.plan.table.filled().to_vec();
+        let planned = softjig_tests::planned_part(&table.cell, id, k as u64 + 1);
+        let rotations = rest_rotations(&planned.plan);
         assert!(
-            !rests.is_empty(),
+            !rotations.is_empty(),
             "{id}: the plan has no rests on the table"
         );
-        let mut scene = softjig_simcell::scene::Scene::new(&cell, catalog.clone());
-        scene.on_plan(&planned.plan);
+        let mut scene = table.scene(&planned);
         for trial in 0..3 {
             tries += 1;
-            scene.part = None;
-            let truth = match scene.present(id).expect("presented") {
-                softjig_simcell::scene::Happening::Presented(_, pose) => pose,
-                other => panic!("{other:?}"),
-            };
-            let mesh = planned.part.mesh.trimesh().expect("mesh");
-            let mut points = Vec::new();
-            cam.render(
-                &jig,
-                Some((&mesh, &truth)),
-                &mut softjig_shared::rng::Rng::new(trial),
-                &mut points,
-            );
-            let scene_jig = softjig_grader::cloud::Cloud::from_wire(&points).transformed(&to_jig);
-            let r = GradeRequest {
-                stamp_ns: 0,
-                request_id: 9,
-                plan_request_id: planned.plan.request_id,
-                kind: GradeKind::Part,
-                expected: station,
-            };
-            let camera = Point3::from(to_jig.translation.vector);
-            let s = softjig_grader::pick::part_sighting(
-                &cell,
-                &planned.plan,
-                &planned.part,
-                &r,
-                &scene_jig,
-                &camera,
-            );
-            let truth_world = jig_in_world * truth;
+            let (truth, s) = table.present_and_locate(&mut scene, &planned, trial);
+            let truth_world = table.jig_in_world * truth;
             // Which plan rest the part truly lies in.
-            let rotations: Vec<UnitQuaternion<f64>> = rests
-                .iter()
-                .map(|t| {
-                    let [w, x, y, z] = t.rotation_wxyz;
-                    UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z))
-                })
-                .collect();
             let true_rest =
                 softjig_model::resting::nearest_rest(&planned.part, &rotations, &truth.rotation)
                     .expect("a rest");
             let down = truth.rotation.inverse() * -Vector3::z();
             if s.outcome != GradeOutcome::Pass {
-                let [w, x, y, z] = rests[true_rest].rotation_wxyz;
-                let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+                let q = rotations[true_rest];
                 report.push(format!(
                     "{id} trial {trial}: not found: {} (its down {:.0}° from its nearest rest's, {true_rest}; at {:?})",
                     s.reason,
@@ -633,6 +680,63 @@ fn a_part_the_feeder_drops_on_the_table_is_located_in_its_rest() {
     assert_eq!(found, tries, "{}", report.join("\n"));
 }
 
+/// A part located on the table is closed on by the pick of the rest the grader found it in,
+/// at the plan's width: the fingers meet it where the located pose says, although the
+/// location is a millimetre or two off and a block turned end for end looks the same to the
+/// camera (the planner's picks tolerate that, `planner::pick::tolerant`). Before they did, a
+/// terminal block's pick closed at 0.2 mm, or on nothing, where the camera had it turned.
+#[test]
+fn a_part_located_on_the_table_is_closed_on_by_its_rests_pick_at_the_planned_width() {
+    let table = Table::new();
+    let mut report = Vec::new();
+    let (mut picked, mut missed) = (0, 0);
+    for (k, id) in ["d", "e", "j"].iter().enumerate() {
+        let planned = softjig_tests::planned_part(&table.cell, id, k as u64 + 1);
+        let rests = planned.plan.table.filled().to_vec();
+        let mut scene = table.scene(&planned);
+        for trial in 0..8 {
+            let (_, s) = table.present_and_locate(&mut scene, &planned, trial);
+            let Some(row) = (s.outcome == GradeOutcome::Pass)
+                .then(|| &rests[s.rest as usize])
+                .filter(|r| r.pickable)
+            else {
+                continue;
+            };
+            // The supervisor's pick: the TCP at `located · G`, the fingers closing there.
+            let at = softjig_shared::convert::pose_to_isometry(&s.estimated);
+            let tcp = at * softjig_shared::convert::pose_to_isometry(&row.pick.tcp);
+            scene
+                .on_robot(&RobotState {
+                    stamp_ns: 0,
+                    tcp: softjig_shared::convert::isometry_to_pose(&tcp, FrameId::World),
+                    gripper_width_m: row.pick.width_m + 0.02,
+                    holding: Holding::Nothing,
+                })
+                .expect("moved");
+            let g = scene.graspable();
+            let ok = g.is_some_and(|g| {
+                (tcp.translation.vector - g.com).norm() <= g.radius
+                    && (g.width - row.pick.width_m).abs() <= 1e-3
+            });
+            picked += 1;
+            missed += usize::from(!ok);
+            report.push(format!(
+                "{id} trial {trial}: rest {}, planned {:.1} mm, closed at {:?} mm{}",
+                s.rest,
+                row.pick.width_m * 1e3,
+                g.map(|g| (g.width * 1e4).round() / 10.0),
+                if ok { "" } else { "  <- missed" }
+            ));
+        }
+    }
+    assert!(
+        picked >= 12,
+        "too few picks to judge:\n{}",
+        report.join("\n")
+    );
+    assert_eq!(missed, 0, "{}", report.join("\n"));
+}
+
 /// The mean distance from each vertex of `mesh` at `a` to the nearest vertex of it at `b`, m.
 fn mean_vertex_distance(
     mesh: &softjig_model::mesh::Mesh,
@@ -651,13 +755,4 @@ fn mean_vertex_distance(
         })
         .sum();
     sum / mesh.vertices.len().max(1) as f64
-}
-
-/// The pick station as the supervisor asks for it: its x, y on the table, world frame.
-fn isometry_to_pose_world(cell: &softjig_shared::config::CellConfig) -> Pose {
-    let s = cell.supervisor.pick_station_mm;
-    softjig_shared::convert::isometry_to_pose(
-        &Isometry3::translation(s[0] * 1e-3, s[1] * 1e-3, cell.jig.position_mm[2] * 1e-3),
-        FrameId::World,
-    )
 }

@@ -79,6 +79,79 @@ pub struct Located {
     /// of what the camera sees unexplained (a block upside down, a bracket turned over) scores
     /// low here.
     pub coverage: f64,
+    /// `fitness × coverage`: what the fits are ranked by.
+    pub score: f64,
+}
+
+/// The scene above the table near the station, ready for fits.
+struct Prepared {
+    crop: Cloud,
+    tree: Tree,
+    shape: parry3d::shape::TriMesh,
+}
+
+impl Prepared {
+    fn new(mesh: &Mesh, scene: &Cloud, p: &LocateParams) -> Result<Self, String> {
+        let above =
+            scene.filtered(|q| q.z > p.table_band && (q.xy() - p.station.xy()).norm() <= p.radius);
+        let mut crop = above.voxel_down_sample(p.voxel);
+        if crop.len() < 30 {
+            return Err(format!(
+                "nothing on the pick table within {:.0} mm of the station: {} points above it",
+                p.radius * 1e3,
+                crop.len()
+            ));
+        }
+        crop.estimate_normals(16, &p.camera);
+        let shape = mesh
+            .trimesh()
+            .ok_or("the part's mesh is not a collision shape (no occlusion test)")?;
+        let tree = Tree::new(&crop.points).ok_or("the scene's points could not be indexed")?;
+        Ok(Self { crop, tree, shape })
+    }
+
+    /// The part of the model the camera sees with the part at `at`, part frame.
+    fn model(&self, mesh: &Mesh, at: &Isometry3<f64>, p: &LocateParams) -> Cloud {
+        unoccluded(
+            visible_model(mesh, at, &p.camera, p.voxel),
+            &self.shape,
+            &(at.inverse() * p.camera),
+        )
+        .voxel_down_sample(p.voxel)
+    }
+
+    /// `fit` refined at 2× and 1× the finest distance and scored both ways.
+    fn refine(
+        &self,
+        model: &Cloud,
+        fit: RegistrationResult,
+        rest: usize,
+        p: &LocateParams,
+    ) -> Located {
+        let d = p.max_distance;
+        let criteria = IcpCriteria::default();
+        let fit = [d * 2.0, d].iter().fold(fit, |f, &dist| {
+            icp_point_to_plane(
+                model,
+                &self.crop,
+                &self.tree,
+                dist,
+                &f.transformation,
+                &criteria,
+            )
+        });
+        let placed = model.transformed(&fit.transformation);
+        let coverage = Tree::new(&placed.points).map_or(0.0, |t| {
+            crate::registration::evaluate(&self.crop, &t, d, &Isometry3::identity()).fitness
+        });
+        Located {
+            registration: fit,
+            rest,
+            points: self.crop.len(),
+            coverage,
+            score: fit.fitness * coverage,
+        }
+    }
 }
 
 /// Locates `mesh` (part frame, its COM at the origin) in `scene` (table frame) over `rests`
@@ -89,30 +162,14 @@ pub fn locate_on_table(
     scene: &Cloud,
     p: &LocateParams,
 ) -> Result<Located, String> {
-    let above =
-        scene.filtered(|q| q.z > p.table_band && (q.xy() - p.station.xy()).norm() <= p.radius);
-    let mut crop = above.voxel_down_sample(p.voxel);
-    if crop.len() < 30 {
-        return Err(format!(
-            "nothing on the pick table within {:.0} mm of the station: {} points above it",
-            p.radius * 1e3,
-            crop.len()
-        ));
-    }
-    crop.estimate_normals(16, &p.camera);
-    let shape = mesh
-        .trimesh()
-        .ok_or("the part's mesh is not a collision shape (no occlusion test)")?;
-    let tree = Tree::new(&crop.points).ok_or("the scene's points could not be indexed")?;
+    let prepared = Prepared::new(mesh, scene, p)?;
+    let (crop, tree) = (&prepared.crop, &prepared.tree);
     let centroid = |pts: &[Point3<f64>]| {
         pts.iter().fold(Vector3::zeros(), |a, q| a + q.coords) / pts.len().max(1) as f64
     };
     let seen = centroid(&crop.points);
     let criteria = IcpCriteria::default();
     let d = p.max_distance;
-    let better = |a: &RegistrationResult, b: &RegistrationResult| {
-        a.fitness > b.fitness || (a.fitness == b.fitness && a.inlier_rmse < b.inlier_rmse)
-    };
     // The global step: every rest at every yaw, fitted coarsely (4× the finest distance).
     let mut coarse: Vec<(RegistrationResult, usize, Cloud)> = Vec::new();
     for (k, rest) in rests.iter().enumerate() {
@@ -122,56 +179,36 @@ pub fn locate_on_table(
             let yaw = std::f64::consts::TAU * step as f64 / p.yaw_steps.max(1) as f64;
             let r = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw) * rest;
             let at = Isometry3::from_parts(Translation3::new(0.0, 0.0, -lowest), r);
-            let model = unoccluded(
-                visible_model(mesh, &at, &p.camera, p.voxel),
-                &shape,
-                &(at.inverse() * p.camera),
-            )
-            .voxel_down_sample(p.voxel);
+            let model = prepared.model(mesh, &at, p);
             if model.len() < 10 {
                 continue;
             }
             // Its visible points' centroid over the scene's, sideways.
             let offset = seen - (at * Point3::from(centroid(&model.points))).coords;
             let start = Isometry3::from_parts(Translation3::new(offset.x, offset.y, -lowest), r);
-            let fit = icp_point_to_plane(&model, &crop, &tree, d * 4.0, &start, &criteria);
+            let fit = icp_point_to_plane(&model, crop, tree, d * 4.0, &start, &criteria);
             coarse.push((fit, k, model));
         }
     }
-    // Then ICP: the most promising few, refined at 2× and 1×.
+    // Then ICP: the most promising few, refined at 2× and 1×, each scored by both directions:
+    // the model's points matched (fitness) times the scene's points explained (coverage).
     coarse.sort_by(|a, b| {
         b.0.fitness
             .total_cmp(&a.0.fitness)
             .then(a.0.inlier_rmse.total_cmp(&b.0.inlier_rmse))
     });
-    // The best refined fit by both directions: the model's points matched (fitness) times
-    // the scene's points explained (coverage).
-    let mut best: Option<(f64, Located)> = None;
-    for (fit, k, model) in coarse.into_iter().take(REFINED) {
-        let fit = [d * 2.0, d].iter().fold(fit, |f, &dist| {
-            icp_point_to_plane(&model, &crop, &tree, dist, &f.transformation, &criteria)
+    // The highest score wins; of equal scores, the lower RMSE.
+    let best = coarse
+        .into_iter()
+        .take(REFINED)
+        .map(|(fit, k, model)| prepared.refine(&model, fit, k, p))
+        .min_by(|a, b| {
+            b.score.total_cmp(&a.score).then(
+                a.registration
+                    .inlier_rmse
+                    .total_cmp(&b.registration.inlier_rmse),
+            )
         });
-        let placed = model.transformed(&fit.transformation);
-        let coverage = Tree::new(&placed.points).map_or(0.0, |t| {
-            crate::registration::evaluate(&crop, &t, d, &Isometry3::identity()).fitness
-        });
-        let score = fit.fitness * coverage;
-        let wins = best
-            .as_ref()
-            .is_none_or(|(s, b)| score > *s || (score == *s && better(&fit, &b.registration)));
-        if wins {
-            best = Some((
-                score,
-                Located {
-                    registration: fit,
-                    rest: k,
-                    points: crop.len(),
-                    coverage,
-                },
-            ));
-        }
-    }
-    let best = best.map(|(_, b)| b);
     let best = best.ok_or("no resting pose shows enough of the part to the camera")?;
     if best.registration.fitness < p.min_fitness {
         return Err(format!(
@@ -182,9 +219,77 @@ pub fn locate_on_table(
     Ok(best)
 }
 
-/// The answer to a `GradeKind::Part` request: `part` (its plan `plan`) located in `scene`
-/// (jig frame: the table is its plane z = 0) near the station `r.expected` (world frame) over
-/// the plan's resting poses, seen from `camera` (jig frame). The pose is the part frame's in
+/// `part` (its plan `plan`) located in `scene` (jig frame: the table is its plane z = 0) near
+/// the station `r.expected` (world frame) over the plan's resting poses, seen from `camera`
+/// (jig frame): the fit in the jig frame, its `rest` the plan's rest nearest the fitted pose,
+/// and the station (jig frame).
+pub fn locate_part(
+    cell: &softjig_shared::config::CellConfig,
+    plan: &softjig_shared::CavityPlan,
+    part: &softjig_model::part::Part,
+    r: &softjig_shared::GradeRequest,
+    scene: &Cloud,
+    camera: &Point3<f64>,
+) -> Result<(Located, Point3<f64>), String> {
+    use softjig_shared::convert::{mm_to_m, pose_to_isometry, vec3};
+    let jig_in_world = Translation3::from(vec3(mm_to_m(cell.jig_position_mm())));
+    let station = jig_in_world.inverse() * pose_to_isometry(&r.expected);
+    let station = Point3::new(station.translation.x, station.translation.y, 0.0);
+    let rests = plan_rests(plan);
+    let params = locate_params(cell, part, station, camera);
+    if rests.is_empty() {
+        return Err(format!(
+            "the plan of part {} has no resting poses on the table (the planner's \
+             supervisor.pick_from is not \"table\")",
+            plan.part
+        ));
+    }
+    let mut l = locate_on_table(&part.mesh, &rests, scene, &params)?;
+    // The rest it lies in is the one nearest the fitted pose (a fit started from one rest
+    // may have turned into a neighbouring one).
+    if let Some(k) =
+        softjig_model::resting::nearest_rest(part, &rests, &l.registration.transformation.rotation)
+    {
+        l.rest = k;
+    }
+    Ok((l, station))
+}
+
+/// How the cell looks for `part` near `station` (jig frame) from `camera` (jig frame).
+pub fn locate_params(
+    cell: &softjig_shared::config::CellConfig,
+    part: &softjig_model::part::Part,
+    station: Point3<f64>,
+    camera: &Point3<f64>,
+) -> LocateParams {
+    let g = &cell.grader;
+    // A part that tips over as it lands moves its COM by up to its own size: the search
+    // covers the part twice over beyond the station's spread.
+    LocateParams {
+        station,
+        radius: 2.0 * part.radius_about_com() + cell.supervisor.pick_search_mm * 1e-3,
+        table_band: g.pick_table_band_mm * 1e-3,
+        yaw_steps: g.pick_yaw_steps as usize,
+        voxel: (g.voxel_mm * 1e-3).clamp(1e-3, 2e-3),
+        max_distance: (g.voxel_mm * 1e-3).clamp(1e-3, 2e-3),
+        min_fitness: g.pick_min_fitness,
+        camera: *camera,
+    }
+}
+
+/// The plan's resting poses on the table, part frame → table frame.
+fn plan_rests(plan: &softjig_shared::CavityPlan) -> Vec<UnitQuaternion<f64>> {
+    plan.table
+        .filled()
+        .iter()
+        .map(|t| {
+            let [w, x, y, z] = t.rotation_wxyz;
+            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z))
+        })
+        .collect()
+}
+
+/// The answer to a `GradeKind::Part` request ([`locate_part`]): the pose is the part frame's in
 /// the world; `rest` indexes the plan's rests. Pure, for the service and the tests.
 pub fn part_sighting(
     cell: &softjig_shared::config::CellConfig,
@@ -194,50 +299,13 @@ pub fn part_sighting(
     scene: &Cloud,
     camera: &Point3<f64>,
 ) -> softjig_shared::Sighting {
-    use softjig_shared::convert::{isometry_to_pose, mm_to_m, pose_to_isometry, vec3};
+    use softjig_shared::convert::{isometry_to_pose, mm_to_m, vec3};
     use softjig_shared::{FrameId, GradeOutcome, Sighting, Text};
     let jig_in_world = Translation3::from(vec3(mm_to_m(cell.jig_position_mm())));
-    let station = jig_in_world.inverse() * pose_to_isometry(&r.expected);
-    let g = &cell.grader;
-    let rests: Vec<UnitQuaternion<f64>> = plan
-        .table
-        .filled()
-        .iter()
-        .map(|t| {
-            let [w, x, y, z] = t.rotation_wxyz;
-            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z))
-        })
-        .collect();
-    // A part that tips over as it lands moves its COM by up to its own size: the search
-    // covers the part twice over beyond the station's spread.
-    let params = LocateParams {
-        station: Point3::new(station.translation.x, station.translation.y, 0.0),
-        radius: 2.0 * part.radius_about_com() + cell.supervisor.pick_search_mm * 1e-3,
-        table_band: g.pick_table_band_mm * 1e-3,
-        yaw_steps: g.pick_yaw_steps as usize,
-        voxel: (g.voxel_mm * 1e-3).clamp(1e-3, 2e-3),
-        max_distance: (g.voxel_mm * 1e-3).clamp(1e-3, 2e-3),
-        min_fitness: g.pick_min_fitness,
-        camera: *camera,
-    };
-    let found = if rests.is_empty() {
-        Err(format!(
-            "the plan of part {} has no resting poses on the table (the planner's \
-             supervisor.pick_from is not \"table\")",
-            plan.part
-        ))
-    } else {
-        locate_on_table(&part.mesh, &rests, scene, &params)
-    };
-    match found {
-        Ok(mut l) => {
+    match locate_part(cell, plan, part, r, scene, camera) {
+        Ok((l, station)) => {
             let t = l.registration.transformation;
-            // The rest it lies in is the one nearest the fitted pose (a fit started from one
-            // rest may have turned into a neighbouring one).
-            if let Some(k) = softjig_model::resting::nearest_rest(part, &rests, &t.rotation) {
-                l.rest = k;
-            }
-            let off = (t.translation.vector.xy() - params.station.coords.xy()).norm();
+            let off = (t.translation.vector.xy() - station.coords.xy()).norm();
             Sighting {
                 request_id: r.request_id,
                 cloud_seq: 0,

@@ -357,12 +357,20 @@ pub fn pick(
     let shape = JigShape::new(&planner.jig, plan.d_star_mm * 1e-3);
     let cavity = plan.cavity_frame.to_iso();
     let ddp = cavity.inverse() * plan.ddp.to_iso();
+    let part_shape = part
+        .mesh
+        .trimesh()
+        .ok_or_else(|| format!("part {}: its mesh is not a collision shape", part.id))?;
     let mut rows = Vec::new();
     for rest in &rests.poses {
-        let (found, free) =
-            crate::pick::best(&grasps, gripper, &rest.example, &part.com, |g, k| {
-                crate::pick::transfer(g, k, gripper, &planner.jig, &shape, &ddp)
-            });
+        let (found, free) = crate::pick::best(
+            &grasps,
+            gripper,
+            &part_shape,
+            &rest.example,
+            &part.com,
+            |g, k| crate::pick::transfer(g, k, gripper, &planner.jig, &shape, &ddp),
+        );
         let mut row = serde_json::json!({
             "down_part": [rest.down.x, rest.down.y, rest.down.z],
             "fraction": rest.fraction,

@@ -93,6 +93,15 @@ impl Gripper {
         }
     }
 
+    /// The fingers as they close on a part ([`softjig_model::fingers`]).
+    pub fn fingers(&self) -> softjig_model::fingers::Fingers {
+        softjig_model::fingers::Fingers {
+            width: self.finger.x * 2.0,
+            length: self.finger_length,
+            stroke: self.stroke,
+        }
+    }
+
     /// The three boxes for a grasp of `width`, grasp frame: (centre, half extents).
     pub fn boxes(&self, width: f64) -> [(Vector3<f64>, Vector3<f64>); 3] {
         let tip = TIP_PAST_CONTACT;

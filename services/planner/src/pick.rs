@@ -10,6 +10,12 @@
 //! nearly straight down first, then the grasp centre nearest the COM (less torque in the fingers
 //! as the part is lifted).
 //!
+//! A pick must also tolerate the camera's error ([`tolerant`]): with the part located
+//! [`LOCATE_SHIFT`] off in any of eight directions, or turned [`LOCATE_YAW_DEG`] either way, the
+//! fingers ([`softjig_model::fingers`]) still stop at the planned width. A pick whose fingers
+//! meet only a sliver of the part closes on nothing when the part lies a millimetre from where
+//! it was found.
+//!
 //! The transfer: a part held by grasp G is dropped from the DDP with the TCP at `DDP · G`. It is
 //! free when that TCP also points within [`MAX_TILT_DEG`] of down and no box of the open gripper
 //! meets the jammed jig at D* ([`JigShape::hits`]). The best pick of a resting pose is the first
@@ -20,6 +26,7 @@
 
 use crate::grasp::{self, GraspCandidate, Gripper, JigShape};
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
+use softjig_model::fingers::{Fingers, closing_width};
 use softjig_model::jig::Jig;
 
 /// The steepest approach the arm picks and drops with: the TCP's direction of travel within
@@ -28,6 +35,16 @@ pub const MAX_TILT_DEG: f64 = 60.0;
 
 /// How far every box of the gripper stays above the table, m.
 pub const TABLE_CLEARANCE: f64 = 0.5e-3;
+
+/// The camera's error a pick must tolerate: the part located this far off sideways, m ...
+pub const LOCATE_SHIFT: f64 = 1.5e-3;
+
+/// ... or turned this far about the vertical, degrees (the grader's fits on the table land
+/// within about 1 mm and 2°).
+pub const LOCATE_YAW_DEG: f64 = 3.0;
+
+/// ... and the fingers still stop within this of the planned width, m.
+pub const WIDTH_TOLERANCE: f64 = 1e-3;
 
 /// One grasp of a part resting on the table.
 #[derive(Debug, Clone, PartialEq)]
@@ -91,6 +108,40 @@ pub fn on_table(
     out
 }
 
+/// Whether the fingers closing with the TCP at `tcp` (table frame) on the part (its collision
+/// shape, part frame) at `rest` stop within [`WIDTH_TOLERANCE`] of `width`, also with the part
+/// [`LOCATE_SHIFT`] off in any of eight directions sideways or turned [`LOCATE_YAW_DEG`] either
+/// way about its COM's vertical (`com`, part frame).
+pub fn tolerant(
+    shape: &parry3d::shape::TriMesh,
+    fingers: &Fingers,
+    rest: &Isometry3<f64>,
+    com: &Point3<f64>,
+    tcp: &Isometry3<f64>,
+    width: f64,
+) -> bool {
+    let c = (rest * com).coords;
+    let yaw = LOCATE_YAW_DEG.to_radians();
+    let about_com = |a: f64| {
+        Translation3::new(c.x, c.y, 0.0)
+            * nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), a)
+            * Translation3::new(-c.x, -c.y, 0.0)
+    };
+    // Eight directions sideways, and the two turns.
+    let offsets = (0..8)
+        .map(|k| {
+            let a = std::f64::consts::FRAC_PI_4 * k as f64;
+            Isometry3::translation(LOCATE_SHIFT * a.cos(), LOCATE_SHIFT * a.sin(), 0.0)
+        })
+        .chain([Isometry3::identity(), about_com(yaw), about_com(-yaw)])
+        .collect::<Vec<_>>();
+    offsets.iter().all(|off| {
+        let part = off * rest;
+        closing_width(shape, fingers, &(part.inverse() * tcp))
+            .is_some_and(|w| (w - width).abs() <= WIDTH_TOLERANCE)
+    })
+}
+
 /// Whether every box of the gripper closed to `width` at `tcp` (table frame) stays
 /// [`TABLE_CLEARANCE`] above the table.
 fn above_table(gripper: &Gripper, width: f64, tcp: &Isometry3<f64>) -> bool {
@@ -128,19 +179,25 @@ pub fn transfer(
     Ok(tcp)
 }
 
-/// The best pick of a part at `rest` with a free transfer to the DDP, and how many picks are
-/// free on the table; `Err` says why none is, when none is.
+/// The best pick of a part at `rest` that tolerates the camera's error ([`tolerant`], on
+/// `shape`, the part's collision shape) and has a free transfer to the DDP, and how many picks
+/// are free on the table; `Err` says why none is, when none is.
 pub fn best(
     grasps: &[GraspCandidate],
     gripper: &Gripper,
+    shape: &parry3d::shape::TriMesh,
     rest: &Isometry3<f64>,
     com: &Point3<f64>,
     transfer_to: impl Fn(&GraspCandidate, usize) -> Result<Isometry3<f64>, String>,
 ) -> (Result<(Pick, Isometry3<f64>), String>, usize) {
     let picks = on_table(grasps, gripper, rest, com);
     let n = picks.len();
+    let fingers = gripper.fingers();
     let mut why = None;
     for p in picks {
+        if !tolerant(shape, &fingers, rest, com, &p.tcp, grasps[p.grasp].width()) {
+            continue;
+        }
         match transfer_to(&grasps[p.grasp], p.approach) {
             Ok(tcp) => return (Ok((p, tcp)), n),
             Err(e) => {
@@ -149,11 +206,12 @@ pub fn best(
         }
     }
     let why = match why {
-        Some(e) => format!("{n} grasps are free on the table, none at the DDP (the best: {e})"),
-        None => format!(
-            "no grasp is free on the table (of {} candidates: the gripper would meet the table or come in steeper than {MAX_TILT_DEG:.0}°)",
-            grasps.len()
+        Some(e) => format!("{n} picks clear the table, none the DDP: {e}"),
+        None if n > 0 => format!(
+            "{n} picks clear the table, none closes on the part {:.1} mm / {LOCATE_YAW_DEG:.0}° off",
+            LOCATE_SHIFT * 1e3
         ),
+        None => format!("no grasp clears the table (of {} candidates)", grasps.len()),
     };
     (Err(why), n)
 }
@@ -188,11 +246,12 @@ pub struct TablePickMm {
 }
 
 /// The part's static rests on a flat table ([`softjig_model::resting::static_rests`], the
-/// [`MAX_TABLE_RESTS`](softjig_shared::MAX_TABLE_RESTS) most stable first), each with its best pick ([`best`]) whose transfer
-/// to the DDP is free: `cf` is C_f in the jig frame, `ddp` the part frame's pose at the DDP in
-/// C_f, `shape` the jig at D*.
+/// [`MAX_TABLE_RESTS`](softjig_shared::MAX_TABLE_RESTS) most stable first), each with its best
+/// pick ([`best`]) whose transfer to the DDP is free: the part comes with its collision shape,
+/// `cf` is C_f in the jig frame, `ddp` the part frame's pose at the DDP in C_f, `shape` the jig
+/// at D*.
 pub fn table_rests(
-    part: &softjig_model::part::Part,
+    (part, part_shape): (&softjig_model::part::Part, &parry3d::shape::TriMesh),
     grasps: &[GraspCandidate],
     gripper: &Gripper,
     jig: &Jig,
@@ -210,22 +269,8 @@ pub fn table_rests(
                 r.rotation,
             );
             let to_ddp = |g: &GraspCandidate, k| transfer(g, k, gripper, jig, shape, ddp);
-            let (found, free) = best(grasps, gripper, &rest, &part.com, to_ddp);
             // Short enough for the wire's reason (120 bytes): the count and the best's reason.
-            let found =
-                found.map_err(
-                    |_| match on_table(grasps, gripper, &rest, &part.com).first() {
-                        Some(p) => format!(
-                            "{free} picks clear the table, none the DDP: {}",
-                            to_ddp(&grasps[p.grasp], p.approach)
-                                .err()
-                                .unwrap_or_default()
-                        ),
-                        None => {
-                            format!("no grasp clears the table (of {} candidates)", grasps.len())
-                        }
-                    },
-                );
+            let (found, _) = best(grasps, gripper, part_shape, &rest, &part.com, to_ddp);
             let q = r.rotation.into_inner();
             let (pick, reason) = match found {
                 Ok((p, at_ddp)) => (
@@ -319,16 +364,58 @@ mod tests {
                 "a side grasp of a 4 mm plate was kept: {p:?}"
             );
         }
-        let (chosen, n) = best(&grasps, &gripper, &rest, &part.com, |_, _| {
+        let shape = part.mesh.trimesh().unwrap();
+        let (chosen, n) = best(&grasps, &gripper, &shape, &rest, &part.com, |_, _| {
             Ok(Isometry3::identity())
         });
         assert_eq!(n, picks.len());
         if n == 0 {
-            assert!(
-                chosen
-                    .unwrap_err()
-                    .contains("no grasp is free on the table")
-            );
+            assert!(chosen.unwrap_err().contains("no grasp clears the table"));
         }
+    }
+
+    /// Fingers that reach only the plate's edge close on nothing once the camera has located
+    /// the plate 1.5 mm off: such a pick is not taken; one across its middle is.
+    #[test]
+    fn a_pick_that_the_cameras_error_would_close_on_nothing_is_not_taken() {
+        let cell = CellConfig::default();
+        let gripper = Gripper::from_config(&cell.gripper, &cell.planner);
+        let (part, rest) = plate(20.0);
+        let shape = part.mesh.trimesh().unwrap();
+        let fingers = gripper.fingers();
+        // TCP straight down, tips 10 mm above the table, closing across the plate's 40 mm.
+        let down =
+            nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+        let at = |x: f64| Isometry3::from_parts(Translation3::new(x, 0.0, 0.01), down);
+        assert!(tolerant(&shape, &fingers, &rest, &part.com, &at(0.0), 0.04));
+        // The 20 mm fingers over the plate's end (x = 30 mm) by 1 mm: nominally they stop at
+        // 40 mm, but not with the plate 1.5 mm further away.
+        let edge = at(0.030 + fingers.width / 2.0 - 0.001);
+        let w = closing_width(&shape, &fingers, &(rest.inverse() * edge)).expect("nominal");
+        assert!((w - 0.04).abs() < 1e-6, "{w}");
+        assert!(!tolerant(&shape, &fingers, &rest, &part.com, &edge, 0.04));
+        // The planned width must be the width the fingers stop at.
+        assert!(!tolerant(
+            &shape,
+            &fingers,
+            &rest,
+            &part.com,
+            &at(0.0),
+            0.03
+        ));
+        // What `best` picks is tolerant.
+        let grasps = candidates(&part, &gripper, &cell.planner).unwrap();
+        let (chosen, _) = best(&grasps, &gripper, &shape, &rest, &part.com, |_, _| {
+            Ok(Isometry3::identity())
+        });
+        let (p, _) = chosen.expect("a pick");
+        assert!(tolerant(
+            &shape,
+            &fingers,
+            &rest,
+            &part.com,
+            &p.tcp,
+            grasps[p.grasp].width()
+        ));
     }
 }

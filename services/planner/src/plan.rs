@@ -1133,7 +1133,7 @@ impl Planner {
         let reasons = infeasibility(drop_check.as_ref(), scan[k].n_grasps, d);
         let table_rests = if self.cell.supervisor.pick_from == PickFrom::Table {
             crate::pick::table_rests(
-                part,
+                (part, &shape),
                 &grasps,
                 &self.gripper,
                 &self.jig,

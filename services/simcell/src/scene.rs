@@ -28,8 +28,7 @@
 
 use crate::jig::{JigModel, Phase};
 use crate::robot::Graspable;
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use parry3d::query::{Ray, RayCast};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use parry3d::shape::TriMesh;
 use softjig_model::drop::{self, DropParams, WhatIf};
 use softjig_model::part::Part;
@@ -138,6 +137,8 @@ pub struct Scene {
     io_reset: BTreeSet<u32>,
     robot_faulted: BTreeSet<u32>,
     tcp: Isometry3<f64>,
+    /// The gripper's fingers, as they close on a part.
+    fingers: softjig_model::fingers::Fingers,
     holding: Holding,
     rng: Rng,
     /// The grasps' slips draw from their own stream: the other draws stay as they were.
@@ -169,6 +170,7 @@ impl Scene {
             io_reset: BTreeSet::new(),
             robot_faulted: BTreeSet::new(),
             tcp: Isometry3::identity(),
+            fingers: softjig_model::fingers::Fingers::from_config(&cell.gripper),
             holding: Holding::Nothing,
             rng: Rng::new(cell.twin.seed ^ 0xFEED),
             slip_rng: Rng::new(cell.twin.seed ^ 0x511F),
@@ -336,49 +338,17 @@ impl Scene {
         })
     }
 
-    /// What the fingers can close on: the resting part, and its width between the fingers:
-    /// each finger closes along the TCP's y axis until it meets the part's surface (a ray cast
-    /// on the part's mesh along lines through the fingers' footprint: x within half a finger
-    /// width, z over a finger length behind the tips); the widest of those lines is where the
-    /// fingers stop. `None` when no line crosses the part (the fingers would close on nothing).
+    /// What the fingers can close on: the resting part, and its width between the fingers
+    /// ([`softjig_model::fingers::closing_width`] with the TCP where the robot last was);
+    /// `None` when they would close on nothing.
     pub fn graspable(&self) -> Option<Graspable> {
         let p = self.part.as_ref()?;
         let PartState::Resting(pose) = p.state else {
             return None;
         };
-        let g = &self.cell.gripper;
-        let (half, len, reach) = (
-            g.finger_width_mm * 0.5e-3,
-            g.finger_length_mm * 1e-3,
-            g.stroke_mm * 1e-3,
-        );
         let tcp_in_part = pose.inverse() * Translation3::from(-self.origin) * self.tcp;
-        let dir = tcp_in_part.rotation * Vector3::y();
-        let ray = |from: Point3<f64>, d: Vector3<f64>| {
-            let r = Ray::new(
-                parry3d::math::Vector::new(from.x as f32, from.y as f32, from.z as f32),
-                parry3d::math::Vector::new(d.x as f32, d.y as f32, d.z as f32),
-            );
-            p.mesh
-                .cast_local_ray(&r, 2.0 * reach as f32, true)
-                .map(f64::from)
-        };
-        let mut width: Option<f64> = None;
-        for i in 0..5 {
-            for k in 0..5 {
-                let (dx, dz) = (half * (i as f64 / 2.0 - 1.0), -len * k as f64 / 4.0);
-                let c = tcp_in_part * Point3::new(dx, 0.0, dz);
-                if let (Some(t1), Some(t2)) =
-                    (ray(c + dir * reach, -dir), ray(c - dir * reach, dir))
-                {
-                    let w = 2.0 * reach - t1 - t2;
-                    if w > 0.0 && width.is_none_or(|m| w > m) {
-                        width = Some(w);
-                    }
-                }
-            }
-        }
-        width.map(|width| Graspable {
+        let width = softjig_model::fingers::closing_width(&p.mesh, &self.fingers, &tcp_in_part)?;
+        Some(Graspable {
             com: (pose * p.part.com).coords + self.origin,
             radius: p.part.radius_about_com(),
             width,

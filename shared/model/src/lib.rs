@@ -19,6 +19,7 @@
 //! Units are SI (m, kg, s, rad) throughout; frames are the jig frame J and the part frame.
 
 pub mod drop;
+pub mod fingers;
 pub mod jig;
 pub mod mesh;
 pub mod part;
