@@ -175,6 +175,10 @@ fn inconsistent_values_are_rejected() {
         ("[grader]\npick_yaw_steps = 0\n", "grader.pick_yaw_steps"),
         ("[supervisor]\nrefeed_ms = 0\n", "supervisor.refeed_ms"),
         (
+            "[supervisor]\nrepick_min_fitness = 1.5\n",
+            "supervisor.repick_min_fitness",
+        ),
+        (
             "[supervisor]\nmax_refeeds = 100\n",
             "supervisor.max_refeeds",
         ),

@@ -282,9 +282,10 @@ fn every_catalog_part_runs_a_full_cycle_through_the_real_processes() {
 /// table from a random orientation, the camera finds it there in one of its plan's resting
 /// poses, and the cell picks it with that rest's grasp and carries it so to the DDP. A cycle
 /// either runs through, holding the part after the pick where the camera located it (its COM
-/// within 3 mm: the fingers' slip and the camera's fit), or fails saying why (a rest no pick takes to the DDP:
-/// the part would have to be turned over), after the feeder presented it again three times
-/// (`supervisor.max_refeeds`), each time looked for again.
+/// within 3 mm: the fingers' slip and the camera's fit), or fails saying why: a rest no pick
+/// takes to the DDP (the part would have to be turned over), after the feeder presented it
+/// again three times (`supervisor.max_refeeds`), each time looked for again; or a drop that
+/// missed its seat, the part picked as believed.
 #[test]
 fn parts_fed_on_the_table_in_random_rests_are_located_and_picked_with_their_rests_grasp() {
     let run = run_sim("table", "d,e,j", &[("pick_from", "\"table\"")], |_, _| {});
@@ -314,34 +315,41 @@ fn parts_fed_on_the_table_in_random_rests_are_located_and_picked_with_their_rest
             .records
             .iter()
             .any(|r| matches!(r, Record::Cycle { cycle: c, success: true, .. } if *c == cycle));
-        if succeeded {
-            let pick = (run.truth.iter()).find_map(
-                |Truth::Grasp {
-                     cycle: c,
-                     at,
-                     position_error_mm: p,
-                     angle_error_deg: a,
-                     ..
-                 }| (*c == cycle && *at == GraspAt::Pick).then_some((*p, *a)),
-            );
-            // Its COM: a part located turned by its own symmetry (a block end for end) is
-            // held as the cell believes up to that turn, which the angle would count.
+        let pick = (run.truth.iter()).find_map(
+            |Truth::Grasp {
+                 cycle: c,
+                 at,
+                 position_error_mm: p,
+                 angle_error_deg: a,
+                 ..
+             }| (*c == cycle && *at == GraspAt::Pick).then_some((*p, *a)),
+        );
+        // Its COM: a part located turned by its own symmetry (a block end for end) is held as
+        // the cell believes up to that turn, which the angle would count.
+        let held = || {
             assert!(
                 pick.is_some_and(|(p, _)| p <= 3.0),
                 "cycle {cycle}: after the pick the part is held {pick:?} (mm, °) from where the \
                  cell believes"
-            );
+            )
+        };
+        let why = t
+            .iter()
+            .find(|x| x.0 == cycle && x.1 == "Idle")
+            .map(|x| x.2.clone())
+            .unwrap_or_default();
+        if succeeded {
+            held();
+        } else if why.starts_with("placement ") {
+            // Picked as believed and dropped, it missed its seat (the drop check's rate is not
+            // one): the table's part of the cycle ran.
+            held();
         } else {
-            let why = t
-                .iter()
-                .find(|x| x.0 == cycle && x.1 == "Idle")
-                .map(|x| x.2.clone())
-                .unwrap_or_default();
             assert!(
                 why.contains("which no pick takes to the DDP")
                     && why.ends_with("(after 3 re-feeds)"),
-                "cycle {cycle} failed, not for a rest without a pick after the feeder's three \
-                 re-feeds: {why}"
+                "cycle {cycle} failed, neither for a rest without a pick after the feeder's three \
+                 re-feeds nor for its drop: {why}"
             );
         }
     }

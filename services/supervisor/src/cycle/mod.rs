@@ -546,18 +546,33 @@ impl Cycle {
                     errors,
                     &g.reason,
                 ));
-                // Picked again only where the robot can reach it: on the jig.
+                // Picked again only where the robot can reach it (on the jig), and where the
+                // camera's fit says the part is.
                 let ring = self.cell.jig.ring_radius_mm * 1e-3;
-                self.seen = Some(pose_to_isometry(&g.estimated))
-                    .filter(|p| measured && p.translation.vector.xy().norm() <= ring);
+                let seen = pose_to_isometry(&g.estimated);
+                let min = self.cell.supervisor.repick_min_fitness;
+                // (A passing grade's fit is the regrasp's, however loose.)
+                let not_again = match () {
+                    _ if !measured => None,
+                    _ if seen.translation.vector.xy().norm() > ring => Some("off the jig".into()),
+                    _ if g.outcome != GradeOutcome::Pass && g.fitness < min => Some(format!(
+                        "the fit (fitness {:.2}, below supervisor.repick_min_fitness {min:.2}) \
+                         is no pose to pick it by",
+                        g.fitness
+                    )),
+                    _ => None,
+                };
+                self.seen = (measured && not_again.is_none()).then_some(seen);
                 if measured {
                     self.placement = errors;
                 }
                 match g.outcome {
                     GradeOutcome::Pass => None,
                     _ => Some(Outcome::GradeFailed(format!(
-                        "placement {:?}: {}",
-                        g.outcome, g.reason
+                        "placement {:?}: {}{}",
+                        g.outcome,
+                        g.reason,
+                        not_again.map_or(String::new(), |w| format!("; not picked again: {w}"))
                     ))),
                 }
             }

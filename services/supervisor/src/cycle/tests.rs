@@ -36,8 +36,9 @@ struct Fake {
     unseen: Vec<usize>,
     sightings: usize,
     last_tcp: Isometry3<f64>,
-    /// Where the placement grade sees the part: this times the SPP (jig frame).
+    /// Where the placement grade sees the part: this times the SPP (jig frame); its fit.
     placed: Isometry3<f64>,
+    placement_fitness: f64,
     /// The state and the TCP of every close of the gripper, and of every opening.
     closes: Vec<(CellState, Isometry3<f64>)>,
     opens: Vec<(CellState, Isometry3<f64>)>,
@@ -77,6 +78,7 @@ impl Fake {
             sightings: 0,
             last_tcp: Isometry3::identity(),
             placed: Isometry3::identity(),
+            placement_fitness: 0.9,
             closes: Vec::new(),
             opens: Vec::new(),
             table: TableRests::NONE,
@@ -353,7 +355,7 @@ impl Fake {
                             planned: p.spp,
                             position_error_m: 0.001,
                             angle_error_rad: 0.01,
-                            fitness: 0.9,
+                            fitness: self.placement_fitness,
                             inlier_rmse_m: 0.001,
                             reason: Text::empty(),
                         }));
@@ -510,6 +512,24 @@ fn a_failed_placement_is_picked_where_it_lies_and_dropped_again() {
     let states = f.run(&mut c);
     assert_eq!(states.iter().filter(|s| **s == PickPart).count(), 1);
     assert_eq!(c.successes, 0);
+    // Nor is one the grader's fit barely holds (ICP from the SPP caught on a part lying far
+    // off it): the fingers would close where it is not. The cycle fails saying why.
+    let mut c = machine(&["a"]);
+    let mut f = Fake::new();
+    f.placement = [GradeOutcome::Fail].into();
+    f.placement_fitness = 0.44;
+    let states = f.run(&mut c);
+    assert_eq!(states.iter().filter(|s| **s == PickPart).count(), 1);
+    assert_eq!(c.successes, 0);
+    assert!(
+        f.records
+            .iter()
+            .any(|r| matches!(r, Record::Transition { state, reason, .. }
+            if state == "Idle" && reason.contains("not picked again: the fit (fitness 0.44, \
+                below supervisor.repick_min_fitness 0.60)"))),
+        "{:?}",
+        f.records
+    );
 }
 
 #[test]

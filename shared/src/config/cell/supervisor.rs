@@ -93,6 +93,10 @@ pub struct SupervisorConfig {
     pub max_restamps: u32,
     /// A placement that fails its grade is picked and dropped again at most this often.
     pub max_redrops: u32,
+    /// ... and only when the grade's fit of the part matches at least this fraction of its
+    /// visible model: a poorer fit (ICP from the SPP caught on a part lying far off it) is no
+    /// pose to pick by, and the fingers would close on nothing.
+    pub repick_min_fitness: f64,
     /// With `pick_from = "table"`: a part the camera does not find, or finds in a rest no pick
     /// takes to the DDP, is presented again by the feeder at most this often (0: the cycle
     /// fails at once).
@@ -130,6 +134,7 @@ impl Default for SupervisorConfig {
             grade_timeout_ms: 30_000,
             max_restamps: 1,
             max_redrops: 2,
+            repick_min_fitness: 0.6,
             max_refeeds: 3,
             refeed_ms: 1500,
             regrasp_at: RegraspAt::Seen,
@@ -229,6 +234,12 @@ impl SupervisorConfig {
             "supervisor.refeed_ms",
             sv.refeed_ms,
             "must be in [1, 60000] ms (a feeder's shake and settle)",
+        )?;
+        c.that(
+            (0.0..=1.0).contains(&sv.repick_min_fitness),
+            "supervisor.repick_min_fitness",
+            sv.repick_min_fitness,
+            "must be in [0, 1] (a fraction of the part's visible model)",
         )?;
         c.that(
             sv.max_refeeds <= 20,
