@@ -219,44 +219,8 @@ pub fn locate_on_table(
     Ok(best)
 }
 
-/// `part` (its plan `plan`) located in `scene` (jig frame: the table is its plane z = 0) near
-/// the station `r.expected` (world frame) over the plan's resting poses, seen from `camera`
-/// (jig frame): the fit in the jig frame, its `rest` the plan's rest nearest the fitted pose,
-/// and the station (jig frame).
-pub fn locate_part(
-    cell: &softjig_shared::config::CellConfig,
-    plan: &softjig_shared::CavityPlan,
-    part: &softjig_model::part::Part,
-    r: &softjig_shared::GradeRequest,
-    scene: &Cloud,
-    camera: &Point3<f64>,
-) -> Result<(Located, Point3<f64>), String> {
-    use softjig_shared::convert::{mm_to_m, pose_to_isometry, vec3};
-    let jig_in_world = Translation3::from(vec3(mm_to_m(cell.jig_position_mm())));
-    let station = jig_in_world.inverse() * pose_to_isometry(&r.expected);
-    let station = Point3::new(station.translation.x, station.translation.y, 0.0);
-    let rests = plan_rests(plan);
-    let params = locate_params(cell, part, station, camera);
-    if rests.is_empty() {
-        return Err(format!(
-            "the plan of part {} has no resting poses on the table (the planner's \
-             supervisor.pick_from is not \"table\")",
-            plan.part
-        ));
-    }
-    let mut l = locate_on_table(&part.mesh, &rests, scene, &params)?;
-    // The rest it lies in is the one nearest the fitted pose (a fit started from one rest
-    // may have turned into a neighbouring one).
-    if let Some(k) =
-        softjig_model::resting::nearest_rest(part, &rests, &l.registration.transformation.rotation)
-    {
-        l.rest = k;
-    }
-    Ok((l, station))
-}
-
 /// How the cell looks for `part` near `station` (jig frame) from `camera` (jig frame).
-pub fn locate_params(
+fn locate_params(
     cell: &softjig_shared::config::CellConfig,
     part: &softjig_model::part::Part,
     station: Point3<f64>,
@@ -289,8 +253,11 @@ fn plan_rests(plan: &softjig_shared::CavityPlan) -> Vec<UnitQuaternion<f64>> {
         .collect()
 }
 
-/// The answer to a `GradeKind::Part` request ([`locate_part`]): the pose is the part frame's in
-/// the world; `rest` indexes the plan's rests. Pure, for the service and the tests.
+/// The answer to a `GradeKind::Part` request: `part` (its plan `plan`) located in `scene` (jig
+/// frame: the table is its plane z = 0) near the station `r.expected` (world frame) over the
+/// plan's resting poses, seen from `camera` (jig frame). The pose is the part frame's in the
+/// world; `rest` is the plan's rest nearest the fitted pose. Pure, for the service and the
+/// tests.
 pub fn part_sighting(
     cell: &softjig_shared::config::CellConfig,
     plan: &softjig_shared::CavityPlan,
@@ -299,12 +266,34 @@ pub fn part_sighting(
     scene: &Cloud,
     camera: &Point3<f64>,
 ) -> softjig_shared::Sighting {
-    use softjig_shared::convert::{isometry_to_pose, mm_to_m, vec3};
+    use softjig_shared::convert::{isometry_to_pose, mm_to_m, pose_to_isometry, vec3};
     use softjig_shared::{FrameId, GradeOutcome, Sighting, Text};
     let jig_in_world = Translation3::from(vec3(mm_to_m(cell.jig_position_mm())));
-    match locate_part(cell, plan, part, r, scene, camera) {
-        Ok((l, station)) => {
+    let station = jig_in_world.inverse() * pose_to_isometry(&r.expected);
+    let station = Point3::new(station.translation.x, station.translation.y, 0.0);
+    let rests = plan_rests(plan);
+    let found = if rests.is_empty() {
+        Err(format!(
+            "the plan of part {} has no resting poses on the table (the planner's \
+             supervisor.pick_from is not \"table\")",
+            plan.part
+        ))
+    } else {
+        locate_on_table(
+            &part.mesh,
+            &rests,
+            scene,
+            &locate_params(cell, part, station, camera),
+        )
+    };
+    match found {
+        Ok(mut l) => {
             let t = l.registration.transformation;
+            // The rest it lies in is the one nearest the fitted pose (a fit started from one
+            // rest may have turned into a neighbouring one).
+            if let Some(k) = softjig_model::resting::nearest_rest(part, &rests, &t.rotation) {
+                l.rest = k;
+            }
             let off = (t.translation.vector.xy() - station.coords.xy()).norm();
             Sighting {
                 request_id: r.request_id,
