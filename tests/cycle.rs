@@ -445,19 +445,19 @@ fn a_vacuum_leak_while_jammed_is_caught_and_reported() {
 /// Waits (reading the run log every 10 ms, at most 90 s) until `state` is entered.
 fn wait_for_state(run_dir: &Path, state: &str) {
     let log = run_dir.join(runlog::FILE);
-    let start = std::time::Instant::now();
-    loop {
+    wait_until(&format!("the cycle reached {state}"), || {
         let (records, _) = runlog::read(&log).unwrap_or_default();
-        if records
+        records
             .iter()
             .any(|r| matches!(r, Record::Transition { state: s, .. } if s == state))
-        {
-            return;
-        }
-        assert!(
-            start.elapsed().as_secs() < 90,
-            "the cycle never reached {state}"
-        );
+    });
+}
+
+/// Polls `done` every 10 ms until it holds; 90 s without is a failure naming `what`.
+fn wait_until(what: &str, done: impl Fn() -> bool) {
+    let start = std::time::Instant::now();
+    while !done() {
+        assert!(start.elapsed().as_secs() < 90, "never: {what}");
         std::thread::sleep(std::time::Duration::from_millis(10));
     }
 }
@@ -616,6 +616,17 @@ fn a_lost_rtde_connection_or_a_killed_bridge_is_the_safe_state_at_once() {
         killed_at = softjig_shared::time::monotonic_ns();
         // SAFETY: killing a child of this test's launcher.
         unsafe { libc::kill(pids["robot"] as i32, libc::SIGKILL) };
+        // The launcher tears the run down once the cell is safe; on a loaded host that came
+        // before the twin's controller had counted its 50 silent cycles (a CI run on
+        // 2026-12-24). The launcher waits while this hook runs: the twin keeps cycling.
+        let twin_log = run_dir
+            .parent()
+            .expect("the run's folder")
+            .join("simcell.log");
+        wait_until("the twin's control program stopped on its watchdog", || {
+            std::fs::read_to_string(&twin_log)
+                .is_ok_and(|t| t.contains("control program: WatchdogStop"))
+        });
     });
     assert!(!run.outcome.success());
     let safe = run.safe_transition();

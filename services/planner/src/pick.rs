@@ -128,14 +128,13 @@ pub fn tolerant(
             * Translation3::new(-c.x, -c.y, 0.0)
     };
     // Eight directions sideways, and the two turns.
-    let offsets = (0..8)
+    let mut offsets = (0..8)
         .map(|k| {
             let a = std::f64::consts::FRAC_PI_4 * k as f64;
             Isometry3::translation(LOCATE_SHIFT * a.cos(), LOCATE_SHIFT * a.sin(), 0.0)
         })
-        .chain([Isometry3::identity(), about_com(yaw), about_com(-yaw)])
-        .collect::<Vec<_>>();
-    offsets.iter().all(|off| {
+        .chain([Isometry3::identity(), about_com(yaw), about_com(-yaw)]);
+    offsets.all(|off| {
         let part = off * rest;
         closing_width(shape, fingers, &(part.inverse() * tcp))
             .is_some_and(|w| (w - width).abs() <= WIDTH_TOLERANCE)
