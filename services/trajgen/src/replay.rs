@@ -249,9 +249,15 @@ pub fn resimulate(cell: &CellConfig, bag: &[BagMessage]) -> Result<Comparison, S
     let dt = 1.0 / cell.motion.rate_hz;
     let first = rec.setpoints[0].ok_or("cycle 1 is not recorded")?;
     // The loop started from the first robot state it read: the one whose first cycle is the
-    // recorded one.
+    // recorded one. Those stamped before that cycle first; a recorder that subscribed after
+    // the loop had started takes the state the loop read later than the loop did (its log
+    // time after the cycle: a CI run on 2026-12-24), or only later ones, which an arm at rest
+    // reports alike. The first cycle's setpoint and status, bit for bit, are the test of each.
+    let states = of(RobotStates::INFO.name);
+    let (before, after): (Vec<&BagMessage>, Vec<&BagMessage>) =
+        states.partition(|m| m.publish_ns <= first.stamp_ns);
     let mut start = None;
-    for m in of(RobotStates::INFO.name).take_while(|m| m.log_ns <= first.stamp_ns) {
+    for m in before.into_iter().chain(after) {
         let s: RobotState = m.value()?;
         let mut g = Generator::new(pose_to_isometry(&s.tcp), limits, workspace, dt)?;
         let sp = g.step(first.stamp_ns);
@@ -260,8 +266,7 @@ pub fn resimulate(cell: &CellConfig, bag: &[BagMessage]) -> Result<Comparison, S
             break;
         }
     }
-    let start = start
-        .ok_or("no robot state recorded before the loop's first cycle gives its first setpoint")?;
+    let start = start.ok_or("no robot state in the bag gives the loop's first setpoint")?;
 
     let mut inputs: Vec<(u64, u64, Input)> = Vec::new();
     for m in &msgs {

@@ -692,6 +692,19 @@ mod replay {
             .collect();
         let e = resimulate(&CellConfig::default(), &no_start).unwrap_err();
         assert!(e.contains("no robot state"), "{e}");
+        // A recorder that subscribed after the loop started took the state the loop read
+        // later than the loop did: the start is still found, by the state's own stamp.
+        let late_start: Vec<BagMessage> = run()
+            .into_iter()
+            .map(|mut m| {
+                if m.topic == RobotStates::INFO.name {
+                    m.log_ns += 5_000_000_000;
+                }
+                m
+            })
+            .collect();
+        let c = resimulate(&CellConfig::default(), &late_start).expect("re-simulates");
+        assert!(c.identical(), "{:?}", c.differences);
         let late: Vec<BagMessage> = run()
             .into_iter()
             .filter(|m| {
