@@ -79,8 +79,13 @@ pub struct Located {
     /// of what the camera sees unexplained (a block upside down, a bracket turned over) scores
     /// low here.
     pub coverage: f64,
+}
+
+impl Located {
     /// `fitness × coverage`: what the fits are ranked by.
-    pub score: f64,
+    pub fn score(&self) -> f64 {
+        self.registration.fitness * self.coverage
+    }
 }
 
 /// The scene above the table near the station, ready for fits.
@@ -149,7 +154,6 @@ impl Prepared {
             rest,
             points: self.crop.len(),
             coverage,
-            score: fit.fitness * coverage,
         }
     }
 }
@@ -203,7 +207,7 @@ pub fn locate_on_table(
         .take(REFINED)
         .map(|(fit, k, model)| prepared.refine(&model, fit, k, p))
         .min_by(|a, b| {
-            b.score.total_cmp(&a.score).then(
+            b.score().total_cmp(&a.score()).then(
                 a.registration
                     .inlier_rmse
                     .total_cmp(&b.registration.inlier_rmse),
