@@ -612,16 +612,6 @@ impl Table {
     }
 }
 
-/// The rotations of the plan's rests on the table.
-fn rest_rotations(plan: &CavityPlan) -> Vec<UnitQuaternion<f64>> {
-    (plan.table.filled().iter())
-        .map(|t| {
-            let [w, x, y, z] = t.rotation_wxyz;
-            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z))
-        })
-        .collect()
-}
-
 /// The grader finds a part the feeder dropped on the table (`GradeKind::Part`) in the plan's
 /// rest it truly lies in, where it lies: within 2 mm (its COM) and 3° (about its axis for a body
 /// of revolution), or says why not.
@@ -633,7 +623,7 @@ fn a_part_the_feeder_drops_on_the_table_is_located_in_its_rest() {
     let mut tries = 0;
     for (k, id) in ["a", "d", "e", "f"].iter().enumerate() {
         let planned = softjig_tests::planned_part(&table.cell, id, k as u64 + 1);
-        let rotations = rest_rotations(&planned.plan);
+        let rotations = softjig_shared::convert::table_rotations(&planned.plan.table);
         assert!(
             !rotations.is_empty(),
             "{id}: the plan has no rests on the table"

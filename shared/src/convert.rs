@@ -1,16 +1,28 @@
 //! The one seam between wire types and nalgebra: services compute with nalgebra, and cross a
 //! process boundary only through these conversions.
 
-use crate::msg::{FrameId, Pose};
+use crate::msg::{FrameId, Pose, TableRests};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 
 /// Pose → isometry (the frame is dropped: the caller knows it).
 pub fn pose_to_isometry(p: &Pose) -> Isometry3<f64> {
-    let [w, x, y, z] = p.orientation_wxyz;
     Isometry3::from_parts(
         Translation3::new(p.position_m[0], p.position_m[1], p.position_m[2]),
-        UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z)),
+        wxyz_to_rotation(p.orientation_wxyz),
     )
+}
+
+/// A wire quaternion (w, x, y, z) → rotation (normalised).
+pub fn wxyz_to_rotation([w, x, y, z]: [f64; 4]) -> UnitQuaternion<f64> {
+    UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z))
+}
+
+/// The rotations of a plan's rests on the pick table (part frame → table frame).
+pub fn table_rotations(t: &TableRests) -> Vec<UnitQuaternion<f64>> {
+    t.filled()
+        .iter()
+        .map(|r| wxyz_to_rotation(r.rotation_wxyz))
+        .collect()
 }
 
 /// Isometry → pose expressed in `frame`.

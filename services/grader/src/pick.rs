@@ -245,18 +245,6 @@ fn locate_params(
     }
 }
 
-/// The plan's resting poses on the table, part frame → table frame.
-fn plan_rests(plan: &softjig_shared::CavityPlan) -> Vec<UnitQuaternion<f64>> {
-    plan.table
-        .filled()
-        .iter()
-        .map(|t| {
-            let [w, x, y, z] = t.rotation_wxyz;
-            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z))
-        })
-        .collect()
-}
-
 /// The answer to a `GradeKind::Part` request: `part` (its plan `plan`) located in `scene` (jig
 /// frame: the table is its plane z = 0) near the station `r.expected` (world frame) over the
 /// plan's resting poses, seen from `camera` (jig frame). The pose is the part frame's in the
@@ -275,7 +263,7 @@ pub fn part_sighting(
     let jig_in_world = Translation3::from(vec3(mm_to_m(cell.jig_position_mm())));
     let station = jig_in_world.inverse() * pose_to_isometry(&r.expected);
     let station = Point3::new(station.translation.x, station.translation.y, 0.0);
-    let rests = plan_rests(plan);
+    let rests = softjig_shared::convert::table_rotations(&plan.table);
     let found = if rests.is_empty() {
         Err(format!(
             "the plan of part {} has no resting poses on the table (the planner's \

@@ -189,10 +189,8 @@ impl Scene {
                 .filled()
                 .iter()
                 .map(|r| {
-                    let [w, x, y, z] = r.rotation_wxyz;
-                    let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
                     (
-                        q,
+                        softjig_shared::convert::wxyz_to_rotation(r.rotation_wxyz),
                         r.pickable.then(|| pose_to_isometry(&r.pick.tcp).inverse()),
                     )
                 })
