@@ -353,14 +353,28 @@ fn a_topology_over_two_hosts_links_what_crosses_and_nothing_it_may_not() {
         "softjig/grade/placement",
         "softjig/grade/sighting",
     ];
-    let link = |topics: &[&str]| format!("[link]\ntopics = {topics:?}\n");
+    let loopback = "cell-pc = \"tcp/127.0.0.1:7447\"\nworkstation = \"tcp/127.0.0.1:7448\"\n";
+    let link_at = |topics: &[&str], endpoints: &str| {
+        format!("[link]\ntopics = {topics:?}\n[link.endpoints]\n{endpoints}")
+    };
+    let link = |topics: &[&str]| link_at(topics, loopback);
+    // Each host's end of the link.
+    let links = format!(
+        "{}{}",
+        process("link", "cell-pc"),
+        process("link", "workstation")
+    );
     let load =
         |name: &str, text: String| Topology::load(&dir.write(name, &format!("{base}{text}")));
-    let good = load("good.toml", format!("{}{cell}{work}", link(&crossing))).expect("two hosts");
+    let good = load(
+        "good.toml",
+        format!("{}{cell}{work}{links}", link(&crossing)),
+    )
+    .expect("two hosts");
     assert_eq!(good.hosts(), ["cell-pc", "workstation"]);
     let b = good.on_host("workstation").unwrap();
     let names: Vec<&str> = b.processes.iter().map(|p| p.name.as_str()).collect();
-    assert_eq!(names, ["planner", "grader"]);
+    assert_eq!(names, ["planner", "grader", "link"]);
     let err = good.on_host("lab").unwrap_err();
     assert!(err.contains("its hosts: cell-pc, workstation"), "{err}");
     for (name, text, field, says) in [
@@ -372,14 +386,14 @@ fn a_topology_over_two_hosts_links_what_crosses_and_nothing_it_may_not() {
         ),
         (
             "one-missing.toml",
-            format!("{}{cell}{work}", link(&crossing[..8])),
+            format!("{}{cell}{work}{links}", link(&crossing[..8])),
             "link.topics",
             "softjig/grade/sighting goes from grader",
         ),
         (
             "setpoints.toml",
             format!(
-                "{}{cell}{work}",
+                "{}{cell}{work}{links}",
                 link(&[&crossing[..], &["softjig/robot/setpoint"]].concat())
             ),
             "link.topics[9]",
@@ -406,7 +420,7 @@ fn a_topology_over_two_hosts_links_what_crosses_and_nothing_it_may_not() {
                     .iter()
                     .map(|n| process(n, "cell-pc"))
                     .collect::<String>(),
-                work
+                format!("{work}{links}")
             ),
             "link.topics",
             "softjig/robot/setpoint goes from trajgen on host \"workstation\" to robot on host \"cell-pc\", and may not cross hosts",
@@ -414,7 +428,7 @@ fn a_topology_over_two_hosts_links_what_crosses_and_nothing_it_may_not() {
         (
             "no-such-topic.toml",
             format!(
-                "{}{cell}{work}",
+                "{}{cell}{work}{links}",
                 link(&[&crossing[..], &["softjig/plans"]].concat())
             ),
             "link.topics[9]",
@@ -447,6 +461,98 @@ fn a_topology_over_two_hosts_links_what_crosses_and_nothing_it_may_not() {
             format!("{}{}", link(&crossing), process("planner", "a")),
             "link",
             "a [link] joins hosts",
+        ),
+        (
+            "no-link-process.toml",
+            format!(
+                "{}{cell}{work}{}",
+                link(&crossing),
+                process("link", "cell-pc")
+            ),
+            "process",
+            "host \"workstation\" runs no link process",
+        ),
+        (
+            "two-links.toml",
+            format!(
+                "{}{cell}{work}{links}{}",
+                link(&crossing),
+                process("link", "cell-pc")
+            ),
+            "process[8].name",
+            "appears twice in this topology (on one host)",
+        ),
+        (
+            "link-without-link.toml",
+            format!("{}{}", process("planner", "a"), process("link", "a")),
+            "process[1].name",
+            "a link process needs a [link]",
+        ),
+        (
+            "no-endpoint.toml",
+            format!(
+                "{}{cell}{work}{links}",
+                link_at(&crossing, "cell-pc = \"tcp/127.0.0.1:7447\"\n")
+            ),
+            "link.endpoints.workstation",
+            "every host of the link needs its endpoint",
+        ),
+        (
+            "stray-endpoint.toml",
+            format!(
+                "{}{cell}{work}{links}",
+                link_at(
+                    &crossing,
+                    &format!("{loopback}lab = \"tcp/127.0.0.1:7449\"\n")
+                )
+            ),
+            "link.endpoints.lab",
+            "no process runs on host \"lab\"",
+        ),
+        (
+            "no-port.toml",
+            format!(
+                "{}{cell}{work}{links}",
+                link_at(&crossing, &loopback.replace(":7448", ""))
+            ),
+            "link.endpoints.workstation",
+            "must end in :PORT",
+        ),
+        (
+            "udp.toml",
+            format!(
+                "{}{cell}{work}{links}",
+                link_at(
+                    &crossing,
+                    &loopback.replace("tcp/127.0.0.1:7448", "udp/127.0.0.1:7448")
+                )
+            ),
+            "link.endpoints.workstation",
+            "protocol \"udp\": use tcp or tls",
+        ),
+        (
+            "plain-beyond-loopback.toml",
+            format!(
+                "{}{cell}{work}{links}",
+                link_at(
+                    &crossing,
+                    &loopback.replace("127.0.0.1:7448", "10.0.0.2:7448")
+                )
+            ),
+            "link.endpoints.workstation",
+            "plain tcp beyond loopback",
+        ),
+        (
+            "tls-without-certificates.toml",
+            format!(
+                "{}{cell}{work}{links}",
+                link_at(
+                    &crossing,
+                    &loopback.replace("tcp/127.0.0.1:7448", "tls/10.0.0.2:7448")
+                )
+            ),
+            "link.endpoints.workstation",
+            "a tls endpoint needs [link.tls]",
         ),
     ] {
         let err = load(name, text).expect_err(name);

@@ -6,7 +6,7 @@
 use softjig_shared::runlog::{self, GraspAt, Record, Truth};
 use softjig_tests::{MISTYPED_CELL, TempDir, bin_dir, cell_config_with_port, free_port};
 use softjig_tests::{process_exists, workspace_root};
-use softjig_tests::{run_calibration, unique_instance, with_keys};
+use softjig_tests::{run_calibration, unique_instance, wait_for_state, wait_until, with_keys};
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Mutex;
@@ -440,26 +440,6 @@ fn a_vacuum_leak_while_jammed_is_caught_and_reported() {
     };
     assert_eq!(state, "Safe");
     assert!(reason.contains("Leak"), "{reason}");
-}
-
-/// Waits (reading the run log every 10 ms, at most 90 s) until `state` is entered.
-fn wait_for_state(run_dir: &Path, state: &str) {
-    let log = run_dir.join(runlog::FILE);
-    wait_until(&format!("the cycle reached {state}"), || {
-        let (records, _) = runlog::read(&log).unwrap_or_default();
-        records
-            .iter()
-            .any(|r| matches!(r, Record::Transition { state: s, .. } if s == state))
-    });
-}
-
-/// Polls `done` every 10 ms until it holds; 90 s without is a failure naming `what`.
-fn wait_until(what: &str, done: impl Fn() -> bool) {
-    let start = std::time::Instant::now();
-    while !done() {
-        assert!(start.elapsed().as_secs() < 90, "never: {what}");
-        std::thread::sleep(std::time::Duration::from_millis(10));
-    }
 }
 
 #[test]

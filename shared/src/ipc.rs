@@ -238,6 +238,80 @@ fn event<T: Topic>(
         .map_err(|e| port_error(info, "open the event service", e))
 }
 
+/// A topic's two services (the samples' and the wake-ups') held open with the table's QoS, and
+/// no port on them: the link holds every topic that crosses hosts, so that each exists on its
+/// host as the table makes it before the tunnel sees the other side's (a service the tunnel
+/// mirrors first is made with iceoryx2's defaults, which the table's openers would then fail
+/// to open: another buffer, another overflow).
+pub struct Held {
+    topic: &'static TopicInfo,
+    _samples: Box<dyn core::any::Any>,
+    events: iceoryx2::service::port_factory::event::PortFactory<Ipc>,
+}
+
+impl core::fmt::Debug for Held {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Held")
+            .field("topic", &self.topic.name)
+            .finish()
+    }
+}
+
+impl Held {
+    /// The topic's row.
+    pub fn topic(&self) -> &'static TopicInfo {
+        self.topic
+    }
+
+    /// A listener on the topic's wake-ups: it fires when anyone on this host sends on it.
+    pub fn listener(&self) -> Result<Listener<Ipc>, IpcError> {
+        self.events
+            .listener_builder()
+            .create()
+            .map_err(|e| port_error(self.topic, "create a listener", e))
+    }
+}
+
+/// Holds the topic named `name` (its service name, `softjig/plan`) open on `node`; `None` when
+/// the table has no such topic.
+pub fn hold(node: &Node<Ipc>, name: &str) -> Result<Option<Held>, IpcError> {
+    struct Find<'a> {
+        node: &'a Node<Ipc>,
+        name: &'a str,
+        found: Option<Result<Held, IpcError>>,
+    }
+    impl crate::topics::FixedTopicVisitor for Find<'_> {
+        fn visit<T: Topic>(&mut self)
+        where
+            T::Payload: Sized + Copy + ZeroCopySend + crate::wire::WireLayout,
+        {
+            if self.found.is_none() && T::INFO.name == self.name {
+                self.found = Some(held::<T>(self.node));
+            }
+        }
+    }
+    fn held<T: Topic>(node: &Node<Ipc>) -> Result<Held, IpcError>
+    where
+        T::Payload: Payload,
+    {
+        Ok(Held {
+            topic: &T::INFO,
+            _samples: Box::new(open_service::<T>(node)?),
+            events: event::<T>(node)?,
+        })
+    }
+    if name == Clouds::INFO.name {
+        return held::<Clouds>(node).map(Some);
+    }
+    let mut find = Find {
+        node,
+        name,
+        found: None,
+    };
+    crate::topics::visit_fixed(&mut find);
+    find.found.transpose()
+}
+
 /// A publisher of topic `T` and the notifier that wakes its subscribers.
 #[derive(Debug)]
 pub struct Pub<T: Topic> {

@@ -183,15 +183,15 @@ pub trait FixedTopicVisitor {
 topics! {
     /// Liveness of every process; readiness for the launcher, deadlines for the supervisor.
     Heartbeats: "softjig/heartbeat" => Heartbeat, header (),
-        from [Planner, Trajgen, Vacuum, Grader, Supervisor, Simcell, Robot, Camera, Recorder] to [Supervisor, Launcher],
+        from [Planner, Trajgen, Vacuum, Grader, Supervisor, Simcell, Robot, Camera, Recorder, Link] to [Supervisor, Launcher],
         history 0, buffer 64, publishers 10, subscribers 6, DropOldest;
     /// "Report your status": one request, answered by every process.
     StatusRequests: "softjig/status/request" => StatusRequest, header (),
-        from [Supervisor, Launcher] to [Planner, Trajgen, Vacuum, Grader, Supervisor, Simcell, Robot, Camera, Recorder],
+        from [Supervisor, Launcher] to [Planner, Trajgen, Vacuum, Grader, Supervisor, Simcell, Robot, Camera, Recorder, Link],
         history 0, buffer 8, publishers 4, subscribers 10, DropOldest;
     /// The answers to [`StatusRequests`].
     StatusReports: "softjig/status/report" => StatusReport, header (),
-        from [Planner, Trajgen, Vacuum, Grader, Supervisor, Simcell, Robot, Camera, Recorder] to [Supervisor, Launcher],
+        from [Planner, Trajgen, Vacuum, Grader, Supervisor, Simcell, Robot, Camera, Recorder, Link] to [Supervisor, Launcher],
         history 0, buffer 32, publishers 10, subscribers 6, DropOldest;
     /// The supervisor asks for a cavity plan.
     PlanRequests: "softjig/plan/request" => PlanRequest, header (),

@@ -463,3 +463,24 @@ pub fn launch_report(dir: &TempDir, outcome: &xtask::launch::Outcome) -> String 
     }
     out
 }
+
+/// Waits until the run log in `run_dir` records a transition to `state` ([`wait_until`]).
+pub fn wait_for_state(run_dir: &Path, state: &str) {
+    use softjig_shared::runlog::{self, Record};
+    let log = run_dir.join(runlog::FILE);
+    wait_until(&format!("the cycle reached {state}"), || {
+        let (records, _) = runlog::read(&log).unwrap_or_default();
+        records
+            .iter()
+            .any(|r| matches!(r, Record::Transition { state: s, .. } if s == state))
+    });
+}
+
+/// Polls `done` every 10 ms until it holds; 90 s without is a failure naming `what`.
+pub fn wait_until(what: &str, done: impl Fn() -> bool) {
+    let start = std::time::Instant::now();
+    while !done() {
+        assert!(start.elapsed().as_secs() < 90, "never: {what}");
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+}

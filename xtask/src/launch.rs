@@ -21,6 +21,9 @@ use softjig_shared::config::{CellConfig, PartCatalog, ProcessConfig, RestartPoli
 use softjig_shared::ipc::{self, Ipc, IpcError, Sub};
 use softjig_shared::telemetry::{self, Sink};
 use softjig_shared::topics::Heartbeats;
+
+/// The environment variable through which the launcher tells a child its host.
+pub const HOST_ENV: &str = "SOFTJIG_HOST";
 use std::fs::File;
 use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::{Path, PathBuf};
@@ -645,6 +648,8 @@ impl Launch<'_> {
             )
             .args(&p.cfg.args)
             .env(ipc::INSTANCE_ENV, &self.instance)
+            // The host a process runs on, as its topology names it (the link's `--host`).
+            .envs(p.cfg.host.iter().map(|h| (HOST_ENV, h)))
             .envs(p.cfg.env.iter())
             .envs(opts.env.iter().map(|(k, v)| (k, v)))
             .env(telemetry::RERUN_ENV, rerun_for(&opts.rerun, &p.cfg.name))

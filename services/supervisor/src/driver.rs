@@ -195,7 +195,10 @@ pub fn run_cycles(
         .iter()
         .filter(|p| p.critical)
         .filter_map(|p| ServiceId::ALL.into_iter().find(|s| s.name() == p.name))
-        .filter(|s| *s != SERVICE)
+        // Every host's link beats as `link`, so one deadline could not tell whose fell silent;
+        // a lost link shows as the silence of the services beyond it (`lost_heartbeat`), and
+        // this host's own link is the launcher's to watch.
+        .filter(|s| *s != SERVICE && *s != ServiceId::Link)
         .collect();
     let mut last_beat: BTreeMap<ServiceId, u64> =
         critical.iter().map(|s| (*s, monotonic_ns())).collect();

@@ -253,6 +253,9 @@ pub fn run(
     out
 }
 
+/// How long the status round trip waits for answers before it asks again.
+const REASK: Duration = Duration::from_millis(500);
+
 fn round_trip(rt: &Runtime, states: &StatePublisher, last: bool) -> Result<Shutdown, RuntimeError> {
     rt.set_detail("status round trip");
     let ports = Ports {
@@ -266,6 +269,7 @@ fn round_trip(rt: &Runtime, states: &StatePublisher, last: bool) -> Result<Shutd
     let wait_alive = Duration::from_millis(rt.topology.ready_timeout_ms);
     let wait_answers = Duration::from_millis(rt.cell.timing.status_timeout_ms);
     let mut asked_at: Option<Instant> = None;
+    let mut last_ask = Instant::now();
     ports.publish_state(CellState::Startup, "waiting for every service's heartbeat")?;
 
     let waitset = WaitSetBuilder::new()
@@ -296,6 +300,20 @@ fn round_trip(rt: &Runtime, states: &StatePublisher, last: bool) -> Result<Shutd
                 since.elapsed() > limit,
                 noted.elapsed() >= Duration::from_secs(1),
             );
+            // A request is asked again while answers are missing: one sent across a link in
+            // the moment before the other host's subscriber was known there is lost (zenoh
+            // delivers to the subscribers it knows), and the services answer every request.
+            if let Some(request_id) = trip.request_id
+                && last_ask.elapsed() >= REASK
+                && !trip.missing().is_empty()
+            {
+                last_ask = Instant::now();
+                ports.requests.send(StatusRequest {
+                    request_id,
+                    stamp_ns: monotonic_ns(),
+                    from: SERVICE,
+                })?;
+            }
             // Who is still awaited, named only when it is said (not on every beat).
             let missing: Vec<_> = if overdue || due {
                 trip.missing().iter().map(|s| s.name()).collect()
@@ -347,6 +365,7 @@ fn round_trip(rt: &Runtime, states: &StatePublisher, last: bool) -> Result<Shutd
             Next::SendRequest(request_id) => {
                 ports.publish_state(CellState::StatusRoundTrip, "asking every service")?;
                 asked_at = Some(Instant::now());
+                last_ask = Instant::now();
                 ports.requests.send(StatusRequest {
                     request_id,
                     stamp_ns: monotonic_ns(),

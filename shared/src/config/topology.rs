@@ -99,7 +99,9 @@ pub struct ProcessConfig {
     pub host: Option<String>,
 }
 
-/// `[link]`: what crosses between the hosts of a topology over several.
+/// `[link]`: what crosses between the hosts of a topology over several, and how. Each host
+/// runs one `link` process (iceoryx2's zenoh tunnel), which listens on its host's endpoint and
+/// connects to the others'.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LinkConfig {
@@ -107,6 +109,73 @@ pub struct LinkConfig {
     /// allow-list: a topic whose producer and consumer run on different hosts must be in it,
     /// and one the topic table keeps on one host may not.
     pub topics: Vec<String>,
+    /// Each host's zenoh endpoint, `tcp/ADDRESS:PORT` (loopback only: no authentication) or
+    /// `tls/ADDRESS:PORT` (mutual TLS, with `[link.tls]`); its link listens there.
+    pub endpoints: BTreeMap<String, String>,
+    /// The certificates of mutual TLS; needed by a `tls/` endpoint.
+    pub tls: Option<LinkTls>,
+}
+
+/// `[link.tls]`: mutual TLS between the hosts' links, PEM files, relative to the topology
+/// file; `{host}` in a path stands for the host the link runs on. A peer whose certificate the
+/// CA did not sign, or whose name is not its endpoint's address, is refused by both sides.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinkTls {
+    /// The certificate authority that signs every host's certificate.
+    pub ca: PathBuf,
+    /// This host's certificate chain (its subject alternative name: its endpoint's address).
+    pub certificate: PathBuf,
+    /// This host's private key.
+    pub private_key: PathBuf,
+}
+
+impl LinkTls {
+    /// `path` for `host` (`{host}` replaced), relative to `dir` (the topology file's).
+    pub fn path_for(dir: &Path, path: &Path, host: &str) -> PathBuf {
+        dir.join(path.to_string_lossy().replace("{host}", host))
+    }
+}
+
+/// A link endpoint, split: `("tcp" | "tls", address, port)`; an error says what is wrong.
+pub fn parse_endpoint(text: &str) -> Result<(&str, &str, u16), String> {
+    let (proto, rest) = text
+        .split_once('/')
+        .ok_or("must be PROTOCOL/ADDRESS:PORT (tcp/127.0.0.1:7447, tls/10.0.0.2:7447)")?;
+    if proto != "tcp" && proto != "tls" {
+        return Err(format!("protocol {proto:?}: use tcp or tls"));
+    }
+    let (addr, port) = rest
+        .rsplit_once(':')
+        .ok_or("must end in :PORT (tcp/127.0.0.1:7447)")?;
+    let port: u16 = port
+        .parse()
+        .ok()
+        .filter(|p| *p > 0)
+        .ok_or_else(|| format!("port {port:?}: must be 1 to 65535"))?;
+    let bare = addr.trim_start_matches('[').trim_end_matches(']');
+    if bare.is_empty() || !(bare.parse::<std::net::IpAddr>().is_ok() || valid_dns_name(bare)) {
+        return Err(format!("address {addr:?}: an IP address or a host name"));
+    }
+    Ok((proto, addr, port))
+}
+
+fn valid_dns_name(name: &str) -> bool {
+    name.len() <= 253
+        && name.split('.').all(|l| {
+            (1..=63).contains(&l.len())
+                && l.chars().all(|c| c.is_ascii_alphanumeric() || c == '-')
+                && !l.starts_with('-')
+        })
+}
+
+/// Whether an endpoint's address is this machine's loopback (`localhost`, 127.0.0.0/8, `::1`).
+pub fn is_loopback(addr: &str) -> bool {
+    let bare = addr.trim_start_matches('[').trim_end_matches(']');
+    bare == "localhost"
+        || bare
+            .parse::<std::net::IpAddr>()
+            .is_ok_and(|ip| ip.is_loopback())
 }
 
 fn yes() -> bool {
@@ -354,13 +423,15 @@ impl Topology {
                 known.is_some(),
                 &field("name"),
                 format!("{:?}", p.name),
-                "must be one of planner, trajgen, vacuum, grader, supervisor, simcell",
+                "must be one of planner, trajgen, vacuum, grader, supervisor, simcell, robot, camera, recorder, link",
             )?;
             c.that(
-                !self.processes[..i].iter().any(|q| q.name == p.name),
+                !self.processes[..i]
+                    .iter()
+                    .any(|q| q.name == p.name && q.host == p.host),
                 &field("name"),
                 format!("{:?}", p.name),
-                "appears twice in this topology",
+                "appears twice in this topology (on one host)",
             )?;
             for (k, dep) in p.after.iter().enumerate() {
                 c.that(
@@ -438,6 +509,90 @@ impl Topology {
         self.validate_hosts(&c)
     }
 
+    /// The link's processes and endpoints: one `link` process on each host of a `[link]` (none
+    /// without one), an endpoint for each host and none for a host the topology lacks, and
+    /// plain TCP only on loopback.
+    fn validate_link(&self, c: &Check, hosts: &[&str]) -> Result<(), ConfigError> {
+        let link = ServiceId::Link.name();
+        for (i, p) in self.processes.iter().enumerate() {
+            if p.name != link {
+                continue;
+            }
+            let field = format!("process[{i}].name");
+            c.that(
+                self.link.is_some(),
+                &field,
+                "\"link\"",
+                "a link process needs a [link] (the topics that cross, the hosts' endpoints)",
+            )?;
+            let twin = self.processes[..i]
+                .iter()
+                .any(|q| q.name == link && q.host == p.host);
+            c.that(
+                !twin,
+                &field,
+                "\"link\"",
+                &format!(
+                    "host {:?} runs two link processes: one per host",
+                    p.host.as_deref().unwrap_or_default()
+                ),
+            )?;
+        }
+        let Some(l) = &self.link else {
+            return Ok(());
+        };
+        for h in hosts {
+            c.that(
+                self.processes
+                    .iter()
+                    .any(|p| p.name == link && p.host.as_deref() == Some(*h)),
+                "process",
+                format!("{h:?}"),
+                &format!(
+                    "host {h:?} runs no link process: add [[process]] name = \"link\", host = \"{h}\""
+                ),
+            )?;
+            c.that(
+                l.endpoints.contains_key(*h),
+                &format!("link.endpoints.{h}"),
+                "none",
+                "every host of the link needs its endpoint (tcp/ADDRESS:PORT or tls/ADDRESS:PORT)",
+            )?;
+        }
+        for (h, e) in &l.endpoints {
+            let field = format!("link.endpoints.{h}");
+            c.that(
+                hosts.contains(&h.as_str()),
+                &field,
+                format!("{e:?}"),
+                &format!(
+                    "no process runs on host {h:?}; its hosts: {}",
+                    hosts.join(", ")
+                ),
+            )?;
+            let (proto, addr, _) = match parse_endpoint(e) {
+                Ok(parts) => parts,
+                Err(why) => return c.that(false, &field, format!("{e:?}"), &why),
+            };
+            c.that(
+                proto == "tls" || is_loopback(addr),
+                &field,
+                format!("{e:?}"),
+                "plain tcp beyond loopback would carry the cell's commands to anyone on the \
+                 network: use tls/ADDRESS:PORT with [link.tls]",
+            )?;
+            c.that(
+                proto == "tcp" || l.tls.is_some(),
+                &field,
+                format!("{e:?}"),
+                "a tls endpoint needs [link.tls] (ca, certificate, private_key)",
+            )?;
+        }
+        // The certificate files are the link's to check, on its own host: a host holds its own
+        // key, not the others'.
+        Ok(())
+    }
+
     /// Hosts and the link: every process names its host or none does; `after` stays on a
     /// host (a launcher waits for its own host's processes); the link's topics exist and may
     /// cross; every topic whose ends run on different hosts is in the link.
@@ -471,7 +626,11 @@ impl Topology {
                 (None, None) => {}
             }
             for (k, dep) in p.after.iter().enumerate() {
-                let on = self.process(dep).and_then(|d| d.host.as_deref());
+                // The process of that name on this host, else the first of that name.
+                let on = (self.processes.iter())
+                    .find(|d| &d.name == dep && d.host == p.host)
+                    .or_else(|| self.process(dep))
+                    .and_then(|d| d.host.as_deref());
                 c.that(
                     on == p.host.as_deref(),
                     &format!("process[{i}].after[{k}]"),
@@ -495,6 +654,7 @@ impl Topology {
                 "a [link] joins hosts: name each process's host, on two or more",
             )?;
         }
+        self.validate_link(c, &hosts)?;
         for (k, name) in listed.iter().enumerate() {
             let field = format!("link.topics[{k}]");
             let topic = crate::topics::TOPICS.iter().find(|t| t.name == name);

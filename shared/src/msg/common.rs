@@ -181,12 +181,17 @@ pub enum ServiceId {
     /// `cargo xtask topics|nodes`: a read-only look into a running instance (never part of a
     /// topology).
     Inspector,
+    /// The link of one host of a topology over several: the `[link]` topics relayed to the
+    /// other hosts through iceoryx2's zenoh tunnel. Last, so that the wire values of the others
+    /// (in the bags already recorded) stay as they were.
+    Link,
 }
 
 impl ServiceId {
     /// Every process that can appear in a topology, in the order a cell starts them.
-    pub const ALL: [ServiceId; 10] = [
+    pub const ALL: [ServiceId; 11] = [
         ServiceId::Recorder,
+        ServiceId::Link,
         ServiceId::Simcell,
         ServiceId::Vacuum,
         ServiceId::Robot,
@@ -212,6 +217,7 @@ impl ServiceId {
             ServiceId::Recorder => "recorder",
             ServiceId::Launcher => "launcher",
             ServiceId::Inspector => "inspect",
+            ServiceId::Link => "link",
         }
     }
 

@@ -1,0 +1,252 @@
+//! Two hosts on one machine: `config/topologies/sim-two-hosts.toml` launched twice, host
+//! "cell" (the twin, the real-time set, the supervisor) and host "lab" (planner, grader) as two
+//! iceoryx2 instances that share nothing but the links' zenoh sessions on loopback. The runs
+//! take turns: each is two launchers and nine processes on a two-core machine.
+
+use softjig_shared::config::Topology;
+use softjig_shared::runlog::{self, Record};
+use softjig_tests::{TempDir, bin_dir, cell_config_with_port, free_port, process_exists};
+use softjig_tests::{unique_instance, wait_for_state, workspace_root};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use xtask::launch::{self, Event, LaunchOptions, Outcome, StopHandle};
+
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+/// The two-host topology rewritten into `dir`: this run's cell config, the repository's parts,
+/// and both links on loopback ports that were free.
+fn two_hosts(dir: &TempDir, cell: &Path) -> PathBuf {
+    let file = workspace_root().join("config/topologies/sim-two-hosts.toml");
+    let text = std::fs::read_to_string(&file).expect("sim-two-hosts.toml");
+    let parts = workspace_root().join("config/parts");
+    let text = text
+        .replace(
+            "cell_config = \"../cell.toml\"",
+            &format!("cell_config = \"{}\"", cell.display()),
+        )
+        .replace(
+            "parts_dir = \"../parts\"",
+            &format!("parts_dir = \"{}\"", parts.display()),
+        )
+        .replace("127.0.0.1:7447", &format!("127.0.0.1:{}", free_port()))
+        .replace("127.0.0.1:7448", &format!("127.0.0.1:{}", free_port()));
+    dir.write("sim-two-hosts.toml", &text)
+}
+
+/// One host's launch: what it started, how it ended.
+struct Host {
+    instance: String,
+    pids: BTreeMap<String, u32>,
+    outcome: Outcome,
+}
+
+/// Launches `host` of `topology` in `instance`, its logs in `dir/<host>/`; `on_event` sees the
+/// launcher's events (with the pids started so far).
+fn launch_host(
+    topology: &Path,
+    host: &str,
+    instance: &str,
+    dir: &Path,
+    parts: &str,
+    stop: &StopHandle,
+    mut on_event: impl FnMut(&Event, &BTreeMap<String, u32>),
+) -> Host {
+    let t = Topology::load(topology)
+        .expect("the two-host topology")
+        .on_host(host)
+        .expect("the host");
+    let logs = dir.join(host);
+    std::fs::create_dir_all(&logs).expect("log dir");
+    let opts = LaunchOptions {
+        bin_dir: bin_dir(),
+        instance: Some(instance.to_string()),
+        log_dir: Some(logs.clone()),
+        env: vec![
+            ("SOFTJIG_LOG".into(), "info".into()),
+            ("SOFTJIG_PARTS".into(), parts.into()),
+            ("SOFTJIG_CYCLES".into(), "1".into()),
+            ("SOFTJIG_SEED".into(), "1".into()),
+            (
+                "SOFTJIG_RUN_DIR".into(),
+                logs.join("run").display().to_string(),
+            ),
+        ],
+        cell_config: None,
+        rerun: softjig_shared::telemetry::Sink::Off,
+    };
+    let mut pids = BTreeMap::new();
+    let outcome = launch::launch(&t, &opts, stop, &mut |e| {
+        if let Event::Started { name, pid } = e {
+            pids.insert(name.clone(), *pid);
+        }
+        on_event(e, &pids);
+    })
+    .expect("launch");
+    Host {
+        instance: instance.to_string(),
+        pids,
+        outcome,
+    }
+}
+
+/// Nothing of `host` is left: no iceoryx2 file of its instance, no process it started.
+fn assert_clean(host: &Host) {
+    let left = softjig_shared::ipc::leftovers(&host.instance).expect("scan");
+    assert!(left.is_empty(), "{}: left behind {left:?}", host.instance);
+    for (name, pid) in &host.pids {
+        assert!(
+            !process_exists(*pid),
+            "{name} (pid {pid}) outlived its launcher"
+        );
+    }
+}
+
+fn dump_logs(dir: &Path) {
+    for host in ["cell", "lab"] {
+        for entry in std::fs::read_dir(dir.join(host))
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
+            if entry.path().extension().is_some_and(|e| e == "log") {
+                let text = std::fs::read_to_string(entry.path()).unwrap_or_default();
+                let tail: Vec<&str> = text.lines().rev().take(25).collect();
+                eprintln!("--- {}", entry.path().display());
+                for l in tail.iter().rev() {
+                    eprintln!("{l}");
+                }
+            }
+        }
+    }
+}
+
+/// Runs both hosts: "lab" in a thread (until "cell" is over, then stopped), "cell" here with
+/// `on_cell_ready(lab's pids, cell's run dir)` once its processes are up.
+fn run_two_hosts(
+    tag: &str,
+    parts: &str,
+    on_cell_ready: impl FnMut(&BTreeMap<String, u32>, &Path),
+) -> (Host, Host, Vec<Record>, TempDir) {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = TempDir::new(tag);
+    let cell = cell_config_with_port(&dir, free_port());
+    let topology = two_hosts(&dir, &cell);
+    let lab_stop = StopHandle::new();
+    let lab_pids: Arc<Mutex<BTreeMap<String, u32>>> = Arc::default();
+    let lab = std::thread::spawn({
+        let (topology, root, stop, shared) = (
+            topology.clone(),
+            dir.path().to_path_buf(),
+            lab_stop.clone(),
+            lab_pids.clone(),
+        );
+        let instance = unique_instance(&format!("{tag}l"));
+        move || {
+            launch_host(
+                &topology,
+                "lab",
+                &instance,
+                &root,
+                "all",
+                &stop,
+                |_, pids| {
+                    *shared.lock().expect("pids") = pids.clone();
+                },
+            )
+        }
+    });
+    let mut on_ready = on_cell_ready;
+    let cell_host = launch_host(
+        &topology,
+        "cell",
+        &unique_instance(&format!("{tag}c")),
+        dir.path(),
+        parts,
+        &StopHandle::new(),
+        |e, _| {
+            if matches!(e, Event::AllReady) {
+                let pids = lab_pids.lock().expect("pids").clone();
+                on_ready(&pids, &dir.path().join("cell/run"));
+            }
+        },
+    );
+    lab_stop.stop();
+    let lab_host = lab.join().expect("the lab host's launcher");
+    let (records, cut) = runlog::read(&dir.path().join("cell/run").join(runlog::FILE))
+        .unwrap_or_else(|e| {
+            dump_logs(dir.path());
+            panic!(
+                "no run log on the cell host ({e}): {:?}",
+                cell_host.outcome.failure
+            )
+        });
+    assert!(!cut, "every record of the log is complete");
+    (cell_host, lab_host, records, dir)
+}
+
+#[test]
+fn the_sim_with_its_planner_and_grader_on_another_host_cycles_as_on_one() {
+    let (cell, lab, records, dir) = run_two_hosts("link2", "d,e,j", |_, _| {});
+    let report = runlog::report(&records, false);
+    println!("{}", runlog::table(&report));
+    if !cell.outcome.success() || report.end_state != "Done" {
+        dump_logs(dir.path());
+    }
+    assert!(cell.outcome.success(), "{:?}", cell.outcome.failure);
+    assert_eq!(report.end_state, "Done", "{}", report.end_reason);
+    assert_eq!(report.cycles, 3);
+    // Every cycle's plan and grades came from the other host: the cell host ran neither.
+    assert!(!cell.pids.contains_key("planner") && !cell.pids.contains_key("grader"));
+    assert!(lab.pids.contains_key("planner") && lab.pids.contains_key("grader"));
+    let grades = records
+        .iter()
+        .filter(|r| matches!(r, Record::Grade { what, .. } if what == "cavity"))
+        .count();
+    assert_eq!(grades, 3, "a cavity grade per cycle, from the lab's grader");
+    // Stopped by its Ctrl-C (the test's), the lab host exits cleanly.
+    assert!(lab.outcome.failure.is_none(), "{:?}", lab.outcome.failure);
+    let link_log = std::fs::read_to_string(dir.path().join("lab/link.log")).expect("link.log");
+    assert!(link_log.contains("link: connected to cell"), "{link_log}");
+    assert_clean(&cell);
+    assert_clean(&lab);
+}
+
+#[test]
+fn a_killed_link_on_the_other_host_is_the_safe_state_within_the_heartbeat_timeout_named() {
+    let timeout_ms = softjig_tests::cell().timing.heartbeat_timeout_ms as f64;
+    let mut killed_at = 0;
+    let (cell, lab, records, dir) = run_two_hosts("linkkill", "d", |lab_pids, run_dir| {
+        wait_for_state(run_dir, "Press");
+        killed_at = softjig_shared::time::monotonic_ns();
+        // SAFETY: killing a child of the lab host's launcher, in this test.
+        unsafe { libc::kill(lab_pids["link"] as i32, libc::SIGKILL) };
+    });
+    assert!(!cell.outcome.success(), "the cell host's run failed");
+    let (reason, at) = records
+        .iter()
+        .find_map(|r| match r {
+            Record::Transition {
+                state,
+                reason,
+                mono_ns,
+                ..
+            } if state == "Safe" => Some((reason.clone(), *mono_ns)),
+            _ => None,
+        })
+        .unwrap_or_else(|| {
+            dump_logs(dir.path());
+            panic!("no Safe transition")
+        });
+    assert!(reason.contains("link to lab lost"), "{reason}");
+    let ms = (at - killed_at) as f64 * 1e-6;
+    assert!(
+        ms <= timeout_ms + 100.0,
+        "safe state {ms:.0} ms after the link's kill (heartbeat timeout {timeout_ms} ms)"
+    );
+    // The lab's launcher saw its critical link die and stopped its host.
+    let failure = lab.outcome.failure.clone().unwrap_or_default();
+    assert!(failure.contains("link"), "{failure:?}");
+    assert_clean(&cell);
+    assert_clean(&lab);
+}
