@@ -402,7 +402,7 @@ fn a_topology_over_two_hosts_links_what_crosses_and_nothing_it_may_not() {
         (
             "split-loop.toml",
             format!(
-                "{}{}{}{}",
+                "{}{}{}{work}{links}",
                 link(
                     &[
                         &crossing[..],
@@ -420,7 +420,6 @@ fn a_topology_over_two_hosts_links_what_crosses_and_nothing_it_may_not() {
                     .iter()
                     .map(|n| process(n, "cell-pc"))
                     .collect::<String>(),
-                format!("{work}{links}")
             ),
             "link.topics",
             "softjig/robot/setpoint goes from trajgen on host \"workstation\" to robot on host \"cell-pc\", and may not cross hosts",
