@@ -250,3 +250,180 @@ fn a_killed_link_on_the_other_host_is_the_safe_state_within_the_heartbeat_timeou
     assert_clean(&cell);
     assert_clean(&lab);
 }
+
+/// `openssl` with `args` in `dir`; panics with its stderr.
+fn openssl(dir: &Path, args: &[&str]) {
+    let out = std::process::Command::new("openssl")
+        .current_dir(dir)
+        .args(args)
+        .output()
+        .expect("openssl (.ci/run installs it)");
+    assert!(
+        out.status.success(),
+        "openssl {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// A CA (`<ca>.pem`, `<ca>.key`) in `dir`.
+fn make_ca(dir: &Path, ca: &str) {
+    let (pem, key) = (format!("{ca}.pem"), format!("{ca}.key"));
+    openssl(
+        dir,
+        &[
+            "req",
+            "-x509",
+            "-newkey",
+            "ec",
+            "-pkeyopt",
+            "ec_paramgen_curve:prime256v1",
+            "-nodes",
+            "-keyout",
+            &key,
+            "-out",
+            &pem,
+            "-days",
+            "2",
+            "-subj",
+            &format!("/CN={ca}"),
+        ],
+    );
+}
+
+/// `host`'s certificate and key (`<host>.pem`, `<host>.key`) for 127.0.0.1, signed by `ca`.
+fn make_cert(dir: &Path, ca: &str, host: &str) {
+    let (pem, key, csr) = (
+        format!("{host}.pem"),
+        format!("{host}.key"),
+        format!("{host}.csr"),
+    );
+    openssl(
+        dir,
+        &[
+            "req",
+            "-newkey",
+            "ec",
+            "-pkeyopt",
+            "ec_paramgen_curve:prime256v1",
+            "-nodes",
+            "-keyout",
+            &key,
+            "-out",
+            &csr,
+            "-subj",
+            &format!("/CN={host}"),
+        ],
+    );
+    std::fs::write(dir.join("san.ext"), "subjectAltName=IP:127.0.0.1\n").expect("ext");
+    openssl(
+        dir,
+        &[
+            "x509",
+            "-req",
+            "-in",
+            &csr,
+            "-CA",
+            &format!("{ca}.pem"),
+            "-CAkey",
+            &format!("{ca}.key"),
+            "-CAcreateserial",
+            "-out",
+            &pem,
+            "-days",
+            "2",
+            "-extfile",
+            "san.ext",
+        ],
+    );
+}
+
+/// Both hosts' links alone over mutual TLS on loopback, with certificates from `dir`: whether
+/// the cell's link got a session with the lab's, and heard the lab link's heartbeat over it,
+/// within `wait`.
+fn links_over_tls(dir: &TempDir, tag: &str, wait: std::time::Duration) -> bool {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let (a, b) = (free_port(), free_port());
+    let text = format!(
+        "name = \"tls\"\ninstance = \"tls\"\ncell_config = \"{}\"\nparts_dir = \"{}\"\n\
+         [link]\ntopics = [\"softjig/heartbeat\"]\n[link.endpoints]\n\
+         cell = \"tls/127.0.0.1:{a}\"\nlab = \"tls/127.0.0.1:{b}\"\n\
+         [link.tls]\nca = \"ca.pem\"\ncertificate = \"{{host}}.pem\"\nprivate_key = \"{{host}}.key\"\n\
+         [[process]]\nname = \"link\"\nhost = \"cell\"\n[[process]]\nname = \"link\"\nhost = \"lab\"\n",
+        workspace_root().join("config/cell.toml").display(),
+        workspace_root().join("config/parts").display(),
+    );
+    let topology = dir.write("tls.toml", &text);
+    let (cell_i, lab_i) = (
+        unique_instance(&format!("{tag}c")),
+        unique_instance(&format!("{tag}l")),
+    );
+    let (cell_stop, lab_stop) = (StopHandle::new(), StopHandle::new());
+    let lab_pid: Arc<Mutex<Option<u32>>> = Arc::default();
+    let spawn =
+        |host: &'static str, instance: String, stop: StopHandle, pid: Arc<Mutex<Option<u32>>>| {
+            let (topology, root) = (topology.clone(), dir.path().to_path_buf());
+            std::thread::spawn(move || {
+                launch_host(&topology, host, &instance, &root, "all", &stop, |e, _| {
+                    if let Event::Started { pid: p, .. } = e {
+                        *pid.lock().expect("pid") = Some(*p);
+                    }
+                })
+            })
+        };
+    let lab = spawn("lab", lab_i, lab_stop.clone(), lab_pid.clone());
+    let cell = spawn("cell", cell_i.clone(), cell_stop.clone(), Arc::default());
+    // The lab link's heartbeat, heard in the cell's instance: data crossed, not only a session.
+    let node = softjig_shared::ipc::node(&cell_i, softjig_shared::ServiceId::Inspector, false)
+        .expect("a node in the cell's instance");
+    let beats = softjig_shared::ipc::Sub::<softjig_shared::topics::Heartbeats>::open(&node)
+        .expect("heartbeats");
+    let started = std::time::Instant::now();
+    let mut heard = false;
+    while !heard && started.elapsed() < wait {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        let from_lab = *lab_pid.lock().expect("pid");
+        while let Ok(Some(hb)) = beats.take() {
+            heard |= hb.service == softjig_shared::ServiceId::Link && Some(hb.pid) == from_lab;
+        }
+    }
+    drop(beats);
+    drop(node);
+    cell_stop.stop();
+    lab_stop.stop();
+    let (cell, lab) = (cell.join().expect("cell"), lab.join().expect("lab"));
+    assert_clean(&cell);
+    assert_clean(&lab);
+    heard
+}
+
+#[test]
+fn over_mutual_tls_the_hosts_links_connect_and_one_signed_by_another_ca_is_refused() {
+    let dir = TempDir::new("linktls");
+    make_ca(dir.path(), "ca");
+    make_cert(dir.path(), "ca", "cell");
+    make_cert(dir.path(), "ca", "lab");
+    let wait = std::time::Duration::from_secs(60);
+    assert!(
+        links_over_tls(&dir, "tlsok", wait),
+        "no heartbeat from the lab's link over TLS: {}",
+        std::fs::read_to_string(dir.path().join("cell/link.log")).unwrap_or_default()
+    );
+    // The lab's certificate from another CA: neither side takes the other's.
+    make_ca(dir.path(), "rogue");
+    make_cert(dir.path(), "rogue", "lab");
+    for host in ["cell", "lab"] {
+        let _ = std::fs::remove_file(dir.path().join(host).join("link.log"));
+    }
+    // Ten reconnection periods (RETRY_MAX_MS) and more: the good pair took well under one.
+    let wait = std::time::Duration::from_secs(12);
+    assert!(
+        !links_over_tls(&dir, "tlsbad", wait),
+        "a rogue certificate was taken"
+    );
+    let log = std::fs::read_to_string(dir.path().join("cell/link.log")).expect("cell link.log");
+    // zenoh's own refusal, in the cell link's log: the lab's certificate has no known issuer.
+    assert!(
+        log.contains("UnknownIssuer") && !log.contains("connected to lab"),
+        "{log}"
+    );
+}
