@@ -139,6 +139,41 @@ fn install_then_uninstall_leaves_the_prefix_as_it_was_and_the_units_verify() {
     );
 }
 
+/// A host of a topology over several gets its own processes' units, its link's naming the host.
+#[test]
+fn a_host_of_a_two_host_topology_installs_its_share_with_its_link() {
+    let prefix = TempDir::new("prefix2");
+    let t = topology("sim-two-hosts").on_host("lab").expect("host lab");
+    let plan = install::plan(
+        &t,
+        prefix.path(),
+        &bin_dir(),
+        &workspace_root().join("config"),
+        false,
+    )
+    .expect("plan");
+    let text = install::describe(&plan);
+    for p in ["planner", "grader", "link"] {
+        assert!(
+            text.contains(&format!("softjig-sim-two-hosts-{p}.service")),
+            "{text}"
+        );
+    }
+    assert!(
+        !text.contains("softjig-sim-two-hosts-supervisor.service"),
+        "{text}"
+    );
+    let link = plan
+        .files
+        .iter()
+        .find(|f| f.path.ends_with("softjig-sim-two-hosts-link.service"))
+        .expect("the link's unit");
+    let install::Contents::Text(unit) = &link.contents else {
+        panic!("a unit is generated text")
+    };
+    assert!(unit.contains("Environment=SOFTJIG_HOST=lab"), "{unit}");
+}
+
 #[test]
 fn bad_realtime_settings_are_rejected_with_their_field() {
     let dir = TempDir::new("rtbad");

@@ -290,8 +290,9 @@ fn make_ca(dir: &Path, ca: &str) {
     );
 }
 
-/// `host`'s certificate and key (`<host>.pem`, `<host>.key`) for 127.0.0.1, signed by `ca`.
-fn make_cert(dir: &Path, ca: &str, host: &str) {
+/// `host`'s certificate and key (`<host>.pem`, `<host>.key`) for 127.0.0.1, signed by `ca`,
+/// its common name `cn`.
+fn make_cert(dir: &Path, ca: &str, host: &str, cn: &str) {
     let (pem, key, csr) = (
         format!("{host}.pem"),
         format!("{host}.key"),
@@ -311,7 +312,7 @@ fn make_cert(dir: &Path, ca: &str, host: &str) {
             "-out",
             &csr,
             "-subj",
-            &format!("/CN={host}"),
+            &format!("/CN={cn}"),
         ],
     );
     std::fs::write(dir.join("san.ext"), "subjectAltName=IP:127.0.0.1\n").expect("ext");
@@ -397,25 +398,32 @@ fn links_over_tls(dir: &TempDir, tag: &str, wait: std::time::Duration) -> bool {
 }
 
 #[test]
-fn over_mutual_tls_the_hosts_links_connect_and_one_signed_by_another_ca_is_refused() {
+fn over_mutual_tls_the_hosts_links_connect_and_another_name_or_ca_is_refused() {
     let dir = TempDir::new("linktls");
     make_ca(dir.path(), "ca");
-    make_cert(dir.path(), "ca", "cell");
-    make_cert(dir.path(), "ca", "lab");
+    make_cert(dir.path(), "ca", "cell", "cell");
+    make_cert(dir.path(), "ca", "lab", "lab");
     let wait = std::time::Duration::from_secs(60);
     assert!(
         links_over_tls(&dir, "tlsok", wait),
         "no heartbeat from the lab's link over TLS: {}",
         std::fs::read_to_string(dir.path().join("cell/link.log")).unwrap_or_default()
     );
+    // A certificate from the topology's CA for another name than the host's: TLS takes it,
+    // zenoh's access control (the hosts' names) lets nothing of the link's through.
+    make_cert(dir.path(), "ca", "lab", "intruder");
+    // Ten reconnection periods (RETRY_MAX_MS) and more: the good pair took well under one.
+    let wait = std::time::Duration::from_secs(12);
+    assert!(
+        !links_over_tls(&dir, "tlsname", wait),
+        "a certificate for another name was let through"
+    );
     // The lab's certificate from another CA: neither side takes the other's.
     make_ca(dir.path(), "rogue");
-    make_cert(dir.path(), "rogue", "lab");
+    make_cert(dir.path(), "rogue", "lab", "lab");
     for host in ["cell", "lab"] {
         let _ = std::fs::remove_file(dir.path().join(host).join("link.log"));
     }
-    // Ten reconnection periods (RETRY_MAX_MS) and more: the good pair took well under one.
-    let wait = std::time::Duration::from_secs(12);
     assert!(
         !links_over_tls(&dir, "tlsbad", wait),
         "a rogue certificate was taken"

@@ -167,6 +167,9 @@ fn service_unit(t: &Topology, prefix: &Path, index: usize) -> String {
     let _ = writeln!(u, "Group={USER}");
     let _ = writeln!(u, "WorkingDirectory={}", etc.display());
     let _ = writeln!(u, "Environment=SOFTJIG_INSTANCE={}", t.instance);
+    if let Some(host) = &p.host {
+        let _ = writeln!(u, "Environment={}={host}", crate::launch::HOST_ENV);
+    }
     for (k, v) in &p.env {
         let _ = writeln!(u, "Environment=\"{k}={v}\"");
     }

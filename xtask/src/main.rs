@@ -238,6 +238,10 @@ struct InstallArgs {
     /// Install the binaries as they are in target/release (no build).
     #[arg(long)]
     no_build: bool,
+    /// In a topology over several hosts, this host's processes (its units; the topology file
+    /// is installed whole, as each host's link and supervisor read it).
+    #[arg(long, value_name = "NAME")]
+    host: Option<String>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -250,6 +254,10 @@ enum Bench {
     },
     /// The grader: cavity grade on a 50k-point crop and on a full 848x480 frame.
     Grader,
+    /// The link between hosts: one-way latency of a pose and of a 50k-point cloud across two
+    /// `link` processes on loopback, beside the same topics within one host (release); writes
+    /// target/bench/link.json.
+    Link,
     /// The planner: a whole plan (seats, stability, grasps, depth scan) per catalog part.
     Planner,
     /// The robot bridge's RTDE loop against the twin's controller for 10 s: turnaround,
@@ -1253,6 +1261,7 @@ fn bench(which: Bench) -> Result<(), String> {
         Bench::Ipc { samples } => bench_ipc(samples),
         Bench::Trajgen { seconds, load } => bench_trajgen(seconds, load),
         Bench::Grader => bench_harness("softjig-grader", "grader"),
+        Bench::Link => bench_harness("softjig-link", "link"),
         Bench::Planner => bench_harness("softjig-planner", "planner"),
         Bench::Robot => bench_harness("softjig-robot", "robot"),
         Bench::Camera => {
@@ -1269,6 +1278,7 @@ fn bench(which: Bench) -> Result<(), String> {
             bench_harness("softjig-grader", "grader")?;
             bench_harness("softjig-planner", "planner")?;
             bench_harness("softjig-robot", "robot")?;
+            bench_harness("softjig-link", "link")?;
             python_venv()?;
             bench_harness("softjig-camera", "camera")?;
             bench_campaign()?;
@@ -1727,6 +1737,17 @@ fn install(args: InstallArgs) -> Result<(), String> {
     let file = paths::topology_file(&args.topology);
     let topology = Topology::load(&file).map_err(|e| e.to_string())?;
     topology.load_cell(None).map_err(|e| e.to_string())?;
+    let topology = match &args.host {
+        Some(host) => topology.on_host(host)?,
+        None if topology.hosts().len() > 1 => {
+            return Err(format!(
+                "topology {} runs on hosts {}: install each host's share there with --host NAME",
+                topology.name,
+                topology.hosts().join(", ")
+            ));
+        }
+        None => topology,
+    };
     if !args.no_build && !args.dry_run {
         build_services(true)?;
     }

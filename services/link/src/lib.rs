@@ -133,7 +133,8 @@ pub fn zenoh_id(host: &str) -> String {
 /// The zenoh session's configuration (JSON, which is JSON5) for `plan`: a peer with a fixed id,
 /// listening on its endpoint and connecting to the other hosts' (retried in the background
 /// while they are away), no multicast scouting or gossip (no address but the listed ones is
-/// ever reached), and mutual TLS when the plan has its files.
+/// ever reached), access control that lets only the other hosts' links exchange the link's
+/// keys, and mutual TLS when the plan has its files.
 pub fn zenoh_json(plan: &Plan) -> String {
     let mut cfg = serde_json::json!({
         "id": zenoh_id(&plan.host),
@@ -152,6 +153,35 @@ pub fn zenoh_json(plan: &Plan) -> String {
             "gossip": { "enabled": false }
         },
     });
+    // zenoh's access control: the link's keys (`iox2/**`) only, and only with the other
+    // hosts' links (their ids; over TLS also their certificates' common names, the hosts'
+    // names); everything else denied.
+    let mut subject = serde_json::json!({
+        "id": "softjig-hosts",
+        "zids": plan.peers.keys().map(|h| zenoh_id(h)).collect::<Vec<_>>(),
+    });
+    if plan.tls.is_some() {
+        subject["cert_common_names"] = serde_json::json!(plan.peers.keys().collect::<Vec<_>>());
+    }
+    if !plan.peers.is_empty() {
+        cfg["access_control"] = serde_json::json!({
+            "enabled": true,
+            "default_permission": "deny",
+            "rules": [{
+                "id": "softjig-link",
+                "messages": [
+                    "put", "delete", "declare_subscriber", "query", "reply",
+                    "declare_queryable", "liveliness_token", "liveliness_query",
+                    "declare_liveliness_subscriber"
+                ],
+                "flows": ["egress", "ingress"],
+                "permission": "allow",
+                "key_exprs": ["iox2/**"]
+            }],
+            "subjects": [subject],
+            "policies": [{ "rules": ["softjig-link"], "subjects": ["softjig-hosts"] }]
+        });
+    }
     if let Some([ca, cert, key]) = &plan.tls {
         let (ca, cert, key) = (
             ca.display().to_string(),
@@ -291,6 +321,12 @@ mod tests {
         assert_eq!(cfg["scouting"]["gossip"]["enabled"], false);
         assert_eq!(cfg["id"], zenoh_id("cell"));
         assert!(cfg.get("transport").is_none());
+        let acl = &cfg["access_control"];
+        assert_eq!(acl["default_permission"], "deny");
+        assert_eq!(
+            acl["subjects"][0]["zids"],
+            serde_json::json!([zenoh_id("lab")])
+        );
         // zenoh takes it as it is.
         zenoh::Config::from_json5(&zenoh_json(&plan)).expect("a zenoh config");
     }
