@@ -213,42 +213,54 @@ fn the_sim_with_its_planner_and_grader_on_another_host_cycles_as_on_one() {
 }
 
 #[test]
-fn a_killed_link_on_the_other_host_is_the_safe_state_within_the_heartbeat_timeout_named() {
+fn a_killed_link_or_grader_on_the_other_host_is_the_safe_state_within_the_heartbeat_timeout_named()
+{
     let timeout_ms = softjig_tests::cell().timing.heartbeat_timeout_ms as f64;
-    let mut killed_at = 0;
-    let (cell, lab, records, dir) = run_two_hosts("linkkill", "d", |lab_pids, run_dir| {
-        wait_for_state(run_dir, "Press");
-        killed_at = softjig_shared::time::monotonic_ns();
-        // SAFETY: killing a child of the lab host's launcher, in this test.
-        unsafe { libc::kill(lab_pids["link"] as i32, libc::SIGKILL) };
-    });
-    assert!(!cell.outcome.success(), "the cell host's run failed");
-    let (reason, at) = records
-        .iter()
-        .find_map(|r| match r {
-            Record::Transition {
-                state,
-                reason,
-                mono_ns,
-                ..
-            } if state == "Safe" => Some((reason.clone(), *mono_ns)),
-            _ => None,
-        })
-        .unwrap_or_else(|| {
-            dump_logs(dir.path());
-            panic!("no Safe transition")
+    for victim in ["link", "grader"] {
+        let mut killed_at = 0;
+        let tag = format!("kill{victim}");
+        let (cell, lab, records, dir) = run_two_hosts(&tag, "d", |lab_pids, run_dir| {
+            wait_for_state(run_dir, "Press");
+            killed_at = softjig_shared::time::monotonic_ns();
+            // SAFETY: killing a child of the lab host's launcher, in this test.
+            unsafe { libc::kill(lab_pids[victim] as i32, libc::SIGKILL) };
         });
-    assert!(reason.contains("link to lab lost"), "{reason}");
-    let ms = (at - killed_at) as f64 * 1e-6;
-    assert!(
-        ms <= timeout_ms + 100.0,
-        "safe state {ms:.0} ms after the link's kill (heartbeat timeout {timeout_ms} ms)"
-    );
-    // The lab's launcher saw its critical link die and stopped its host.
-    let failure = lab.outcome.failure.clone().unwrap_or_default();
-    assert!(failure.contains("link"), "{failure:?}");
-    assert_clean(&cell);
-    assert_clean(&lab);
+        assert!(
+            !cell.outcome.success(),
+            "{victim}: the cell host's run failed"
+        );
+        let (reason, at) = records
+            .iter()
+            .find_map(|r| match r {
+                Record::Transition {
+                    state,
+                    reason,
+                    mono_ns,
+                    ..
+                } if state == "Safe" => Some((reason.clone(), *mono_ns)),
+                _ => None,
+            })
+            .unwrap_or_else(|| {
+                dump_logs(dir.path());
+                panic!("{victim}: no Safe transition")
+            });
+        // The host first, then whichever of its services fell silent first (a killed grader's
+        // launcher stops the planner and the link at once: either may time out first).
+        assert!(
+            reason.starts_with("link to lab lost, or ") && reason.contains("no heartbeat for"),
+            "{victim}: {reason}"
+        );
+        let ms = (at - killed_at) as f64 * 1e-6;
+        assert!(
+            ms <= timeout_ms + 100.0,
+            "{victim}: safe state {ms:.0} ms after the kill (heartbeat timeout {timeout_ms} ms)"
+        );
+        // The lab's launcher saw its critical process die and stopped its host.
+        let failure = lab.outcome.failure.clone().unwrap_or_default();
+        assert!(failure.contains(victim), "{victim}: {failure:?}");
+        assert_clean(&cell);
+        assert_clean(&lab);
+    }
 }
 
 /// `openssl` with `args` in `dir`; panics with its stderr.
