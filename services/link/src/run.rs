@@ -104,6 +104,7 @@ pub fn run(rt: &Runtime, host: &str) -> Result<Shutdown, RuntimeError> {
     }
     let mut connected: Vec<String> = Vec::new();
     let mut failing = (false, false);
+    let mut seen = (iceoryx2_bb_elementary::generation::Generation::Untracked, 0);
     let mut cycle = |link: &mut Link<_, _>, discover: bool| -> Result<(), RuntimeError> {
         if discover {
             let peers: Vec<(String, PeerId)> = session
@@ -145,8 +146,13 @@ pub fn run(rt: &Runtime, host: &str) -> Result<Shutdown, RuntimeError> {
                 ));
                 connected = now;
             }
+            // The peers' offers, compared when they may have changed (or the peers did).
+            let generation = observer.generation();
             let mut offers = Vec::new();
-            let _ = observer.offers(&mut |o| offers.push(o));
+            if !generation.unchanged_since(seen.0) || hosts.len() != seen.1 {
+                seen = (generation, hosts.len());
+                let _ = observer.offers(&mut |o| offers.push(o));
+            }
             if !offers.is_empty() {
                 let local = local_descriptions(&config, &names)?;
                 let found = disputes(&local, &offers, &hosts);
