@@ -5,7 +5,7 @@
 
 use softjig_shared::runlog::{self, GraspAt, Record, Truth};
 use softjig_tests::{MISTYPED_CELL, TempDir, bin_dir, cell_config_with_port, free_port};
-use softjig_tests::{process_exists, workspace_root};
+use softjig_tests::{dump_log_tails, process_exists, workspace_root};
 use softjig_tests::{run_calibration, unique_instance, wait_for_state, wait_until, with_keys};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -55,16 +55,7 @@ impl Run {
     }
 
     fn dump_logs(&self) {
-        for entry in std::fs::read_dir(self.dir.path()).expect("logs").flatten() {
-            if entry.path().extension().is_some_and(|e| e == "log") {
-                let text = std::fs::read_to_string(entry.path()).unwrap_or_default();
-                let tail: Vec<&str> = text.lines().rev().take(30).collect();
-                eprintln!("--- {}", entry.path().display());
-                for l in tail.iter().rev() {
-                    eprintln!("{l}");
-                }
-            }
-        }
+        dump_log_tails(self.dir.path(), 30);
     }
 }
 

@@ -6,6 +6,7 @@
 use softjig_shared::config::Topology;
 use softjig_shared::runlog::{self, Record};
 use softjig_tests::{TempDir, bin_dir, cell_config_with_port, free_port, process_exists};
+use softjig_tests::{dump_log_tails, topology_text_with_cell};
 use softjig_tests::{unique_instance, wait_for_state, workspace_root};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -17,18 +18,7 @@ static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 /// The two-host topology rewritten into `dir`: this run's cell config, the repository's parts,
 /// and both links on loopback ports that were free.
 fn two_hosts(dir: &TempDir, cell: &Path) -> PathBuf {
-    let file = workspace_root().join("config/topologies/sim-two-hosts.toml");
-    let text = std::fs::read_to_string(&file).expect("sim-two-hosts.toml");
-    let parts = workspace_root().join("config/parts");
-    let text = text
-        .replace(
-            "cell_config = \"../cell.toml\"",
-            &format!("cell_config = \"{}\"", cell.display()),
-        )
-        .replace(
-            "parts_dir = \"../parts\"",
-            &format!("parts_dir = \"{}\"", parts.display()),
-        )
+    let text = topology_text_with_cell("sim-two-hosts.toml", cell)
         .replace("127.0.0.1:7447", &format!("127.0.0.1:{}", free_port()))
         .replace("127.0.0.1:7448", &format!("127.0.0.1:{}", free_port()));
     dir.write("sim-two-hosts.toml", &text)
@@ -104,20 +94,7 @@ fn assert_clean(host: &Host) {
 
 fn dump_logs(dir: &Path) {
     for host in ["cell", "lab"] {
-        for entry in std::fs::read_dir(dir.join(host))
-            .into_iter()
-            .flatten()
-            .flatten()
-        {
-            if entry.path().extension().is_some_and(|e| e == "log") {
-                let text = std::fs::read_to_string(entry.path()).unwrap_or_default();
-                let tail: Vec<&str> = text.lines().rev().take(25).collect();
-                eprintln!("--- {}", entry.path().display());
-                for l in tail.iter().rev() {
-                    eprintln!("{l}");
-                }
-            }
-        }
+        dump_log_tails(&dir.join(host), 25);
     }
 }
 

@@ -209,20 +209,37 @@ impl Drop for InstanceGuard {
 /// The sim topology rewritten into `dir` with `cell` as its cell config (the parts stay the
 /// repository's); returns its path.
 pub fn sim_topology_with_cell(dir: &TempDir, cell: &Path) -> PathBuf {
-    let text = std::fs::read_to_string(sim_topology_file()).expect("sim.toml");
+    dir.write("sim.toml", &topology_text_with_cell("sim.toml", cell))
+}
+
+/// The text of `config/topologies/<name>` with `cell` as its cell config and the repository's
+/// parts, both as absolute paths (for a copy written elsewhere).
+pub fn topology_text_with_cell(name: &str, cell: &Path) -> String {
+    let file = workspace_root().join("config/topologies").join(name);
+    let text = std::fs::read_to_string(&file).unwrap_or_else(|e| panic!("{name}: {e}"));
     let parts = workspace_root().join("config/parts");
-    dir.write(
-        "sim.toml",
-        &text
-            .replace(
-                "cell_config = \"../cell.toml\"",
-                &format!("cell_config = \"{}\"", cell.display()),
-            )
-            .replace(
-                "parts_dir = \"../parts\"",
-                &format!("parts_dir = \"{}\"", parts.display()),
-            ),
+    text.replace(
+        "cell_config = \"../cell.toml\"",
+        &format!("cell_config = \"{}\"", cell.display()),
     )
+    .replace(
+        "parts_dir = \"../parts\"",
+        &format!("parts_dir = \"{}\"", parts.display()),
+    )
+}
+
+/// Prints the last `lines` lines of every `*.log` in `dir` (a failed run's processes).
+pub fn dump_log_tails(dir: &Path, lines: usize) {
+    for entry in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+        if entry.path().extension().is_some_and(|e| e == "log") {
+            let text = std::fs::read_to_string(entry.path()).unwrap_or_default();
+            let tail: Vec<&str> = text.lines().rev().take(lines).collect();
+            eprintln!("--- {}", entry.path().display());
+            for l in tail.iter().rev() {
+                eprintln!("{l}");
+            }
+        }
+    }
 }
 
 /// The sim topology file.

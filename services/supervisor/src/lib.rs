@@ -288,6 +288,15 @@ fn round_trip(rt: &Runtime, states: &StatePublisher, last: bool) -> Result<Shutd
 
     let mut outcome: Option<Result<(), RuntimeError>> = None;
     let mut noted = Instant::now();
+    // Sends the status request `request_id`; when it was sent.
+    let ask = |request_id| -> Result<Instant, RuntimeError> {
+        ports.requests.send(StatusRequest {
+            request_id,
+            stamp_ns: monotonic_ns(),
+            from: SERVICE,
+        })?;
+        Ok(Instant::now())
+    };
     let mut step = |id: WaitSetAttachmentId<Ipc>| -> Result<bool, RuntimeError> {
         let mut next = Next::Wait;
         live.handle(&id)?;
@@ -307,12 +316,7 @@ fn round_trip(rt: &Runtime, states: &StatePublisher, last: bool) -> Result<Shutd
                 && last_ask.elapsed() >= REASK
                 && !trip.missing().is_empty()
             {
-                last_ask = Instant::now();
-                ports.requests.send(StatusRequest {
-                    request_id,
-                    stamp_ns: monotonic_ns(),
-                    from: SERVICE,
-                })?;
+                last_ask = ask(request_id)?;
             }
             // Who is still awaited, named only when it is said (not on every beat).
             let missing: Vec<_> = if overdue || due {
@@ -365,12 +369,7 @@ fn round_trip(rt: &Runtime, states: &StatePublisher, last: bool) -> Result<Shutd
             Next::SendRequest(request_id) => {
                 ports.publish_state(CellState::StatusRoundTrip, "asking every service")?;
                 asked_at = Some(Instant::now());
-                last_ask = Instant::now();
-                ports.requests.send(StatusRequest {
-                    request_id,
-                    stamp_ns: monotonic_ns(),
-                    from: SERVICE,
-                })?;
+                last_ask = ask(request_id)?;
                 Ok(false)
             }
             Next::Done => Ok(true),
