@@ -206,21 +206,10 @@ fn a_killed_link_or_grader_on_the_other_host_is_the_safe_state_within_the_heartb
             !cell.outcome.success(),
             "{victim}: the cell host's run failed"
         );
-        let (reason, at) = records
-            .iter()
-            .find_map(|r| match r {
-                Record::Transition {
-                    state,
-                    reason,
-                    mono_ns,
-                    ..
-                } if state == "Safe" => Some((reason.clone(), *mono_ns)),
-                _ => None,
-            })
-            .unwrap_or_else(|| {
-                dump_logs(dir.path());
-                panic!("{victim}: no Safe transition")
-            });
+        let (reason, at, _) = safe_and_after(&records).unwrap_or_else(|| {
+            dump_logs(dir.path());
+            panic!("{victim}: no Safe transition")
+        });
         // The host first, then whichever of its services fell silent first (a killed grader's
         // launcher stops the planner and the link at once: either may time out first).
         assert!(
@@ -238,6 +227,52 @@ fn a_killed_link_or_grader_on_the_other_host_is_the_safe_state_within_the_heartb
         assert_clean(&cell);
         assert_clean(&lab);
     }
+}
+
+/// The Safe transition's reason and `mono_ns`, and the transitions after it.
+fn safe_and_after(records: &[Record]) -> Option<(String, u64, usize)> {
+    let transitions: Vec<(&str, &str, u64)> = records
+        .iter()
+        .filter_map(|r| match r {
+            Record::Transition {
+                state,
+                reason,
+                mono_ns,
+                ..
+            } => Some((state.as_str(), reason.as_str(), *mono_ns)),
+            _ => None,
+        })
+        .collect();
+    let k = transitions.iter().position(|t| t.0 == "Safe")?;
+    let (_, reason, at) = transitions[k];
+    Some((reason.to_string(), at, transitions.len() - k - 1))
+}
+
+#[test]
+fn a_link_that_drops_and_returns_leaves_the_cell_safe_and_restarts_nothing() {
+    // The lab's link frozen for 1 s (SIGSTOP, then SIGCONT): to the cell host the network is
+    // gone, then back, with every process alive on both sides.
+    let (cell, lab, records, dir) = run_two_hosts("linkdrop", "d", |lab_pids, run_dir| {
+        wait_for_state(run_dir, "Press");
+        let link = lab_pids["link"] as i32;
+        // SAFETY: signalling a child of the lab host's launcher, in this test.
+        unsafe { libc::kill(link, libc::SIGSTOP) };
+        std::thread::sleep(std::time::Duration::from_millis(1000));
+        // SAFETY: as above.
+        unsafe { libc::kill(link, libc::SIGCONT) };
+    });
+    let Some((reason, _, after)) = safe_and_after(&records) else {
+        dump_logs(dir.path());
+        panic!("no Safe transition")
+    };
+    assert!(reason.starts_with("link to lab lost"), "{reason}");
+    // The heartbeats came back: nothing started again, the run ended safe.
+    assert_eq!(after, 0, "transitions after the safe state: {records:?}");
+    assert!(!cell.outcome.success(), "the cell host's run failed");
+    // The lab host ran on (its link woke and went on), until the test stopped it.
+    assert!(lab.outcome.failure.is_none(), "{:?}", lab.outcome.failure);
+    assert_clean(&cell);
+    assert_clean(&lab);
 }
 
 /// `openssl` with `args` in `dir`; panics with its stderr.
