@@ -774,7 +774,15 @@ impl Launch<'_> {
             }
             p.done = true;
             if p.cfg.critical {
-                self.fail(format!("critical process {name} {exit}"), on_event);
+                // Where the process's output goes to a file, its last error says why here too.
+                let why = (self.opts.log_dir.as_ref())
+                    .filter(|_| !exit.success())
+                    .and_then(|d| last_error(&d.join(format!("{name}.log"))));
+                let reason = match why {
+                    Some(why) => format!("critical process {name} {exit}: {why}"),
+                    None => format!("critical process {name} {exit}"),
+                };
+                self.fail(reason, on_event);
             } else if !exit.success() {
                 // A non-critical process failed for good: the run goes on without it.
                 on_event(&Event::Stopping {
@@ -922,9 +930,49 @@ pub fn describe(event: &Event) -> String {
     }
 }
 
+/// The message of the last `ERROR` line of a process's log (`tracing`'s format: time, level,
+/// message), if it has one; only the file's last 64 kB are read.
+pub fn last_error(log: &Path) -> Option<String> {
+    use std::io::{Read, Seek, SeekFrom};
+    let mut f = File::open(log).ok()?;
+    let len = f.metadata().ok()?.len();
+    f.seek(SeekFrom::Start(len.saturating_sub(64 * 1024)))
+        .ok()?;
+    let mut bytes = Vec::new();
+    f.read_to_end(&mut bytes).ok()?;
+    let text = String::from_utf8_lossy(&bytes);
+    text.lines()
+        .rev()
+        .find_map(|l| l.split_once(" ERROR ").map(|(_, m)| m.trim().to_string()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_failed_process_is_explained_by_its_logs_last_error() {
+        let dir = std::env::temp_dir().join(format!("sj_last_error_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let log = dir.join("link.log");
+        std::fs::write(
+            &log,
+            "2026-12-24T09:17:27.817077Z  INFO link: configured\n\
+             2026-12-24T09:17:28.000000Z ERROR link: the first\n\
+             2026-12-24T09:17:28.100000Z  WARN link: a warning\n\
+             2026-12-24T09:17:28.200000Z ERROR link: refused: softjig/plan: host lab offers it\n\
+             2026-12-24T09:17:28.300000Z  INFO link: shut down\n",
+        )
+        .expect("log");
+        let why = last_error(&log);
+        let none = last_error(&dir.join("none.log"));
+        let _ = std::fs::remove_dir_all(&dir);
+        assert_eq!(
+            why.as_deref(),
+            Some("link: refused: softjig/plan: host lab offers it")
+        );
+        assert_eq!(none, None);
+    }
 
     #[test]
     fn a_derived_cell_reads_back_with_its_change_and_its_sources_calibration() {
