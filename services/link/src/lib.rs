@@ -24,7 +24,7 @@
 
 use iceoryx2_link_backend::service_description::{ServiceDescription, ServiceTypes};
 use iceoryx2_link_carrier::{Offer, PeerId};
-use softjig_shared::config::{LinkTls, Topology, parse_endpoint};
+use softjig_shared::config::{LinkTls, Topology};
 use softjig_shared::topics::TOPICS;
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -266,15 +266,6 @@ pub fn disputes(
     out.sort();
     out.dedup();
     out
-}
-
-/// Checks every endpoint of the plan once more (the topology validated them at load), for a
-/// clear error before zenoh's own.
-pub fn check_endpoints(plan: &Plan) -> Result<(), String> {
-    for (host, e) in std::iter::once((&plan.host, &plan.listen)).chain(plan.peers.iter()) {
-        parse_endpoint(e).map_err(|why| format!("link.endpoints.{host} = {e:?}: {why}"))?;
-    }
-    Ok(())
 }
 
 pub mod run;

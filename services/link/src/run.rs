@@ -40,7 +40,6 @@ fn local_descriptions(
 /// types (an error naming them).
 pub fn run(rt: &Runtime, host: &str) -> Result<Shutdown, RuntimeError> {
     let plan = Plan::new(&rt.topology, host).map_err(RuntimeError::Service)?;
-    crate::check_endpoints(&plan).map_err(RuntimeError::Service)?;
     let names = allowed(&plan.topics);
 
     // Every listed topic exists on this host as the table makes it before the tunnel looks.
@@ -116,33 +115,26 @@ pub fn run(rt: &Runtime, host: &str) -> Result<Shutdown, RuntimeError> {
             let hosts = peer_hosts(&plan, peers.iter().cloned());
             let now: Vec<String> = hosts.values().cloned().collect();
             if now != connected {
-                let missing: Vec<&String> =
-                    plan.peers.keys().filter(|h| !now.contains(h)).collect();
+                let listed = if now.is_empty() {
+                    "none".to_string()
+                } else {
+                    now.join(", ")
+                };
+                let missing: Vec<&str> = (plan.peers.keys())
+                    .filter(|h| !now.contains(h))
+                    .map(String::as_str)
+                    .collect();
                 if missing.is_empty() {
-                    tracing::info!("link: connected to {}", now.join(", "));
+                    tracing::info!("link: connected to {listed}");
                 } else {
                     tracing::warn!(
-                        "link: no session with {} (connected: {})",
-                        missing
-                            .iter()
-                            .map(|h| h.as_str())
-                            .collect::<Vec<_>>()
-                            .join(", "),
-                        if now.is_empty() {
-                            "none".into()
-                        } else {
-                            now.join(", ")
-                        }
+                        "link: no session with {} (connected: {listed})",
+                        missing.join(", ")
                     );
                 }
                 rt.set_detail(&format!(
-                    "listening on {}, connected to {}",
-                    plan.listen,
-                    if now.is_empty() {
-                        "none".into()
-                    } else {
-                        now.join(", ")
-                    }
+                    "listening on {}, connected to {listed}",
+                    plan.listen
                 ));
                 connected = now;
             }

@@ -118,13 +118,16 @@ pub struct LinkConfig {
 
 /// `[link.tls]`: mutual TLS between the hosts' links, PEM files, relative to the topology
 /// file; `{host}` in a path stands for the host the link runs on. A peer whose certificate the
-/// CA did not sign, or whose name is not its endpoint's address, is refused by both sides.
+/// CA did not sign, or whose subject alternative name is not its endpoint's address, is
+/// refused; one whose common name is not its host's name gets nothing through (zenoh's access
+/// control).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LinkTls {
     /// The certificate authority that signs every host's certificate.
     pub ca: PathBuf,
-    /// This host's certificate chain (its subject alternative name: its endpoint's address).
+    /// This host's certificate chain (its subject alternative name: its endpoint's address;
+    /// its common name: the host's name).
     pub certificate: PathBuf,
     /// This host's private key.
     pub private_key: PathBuf,
