@@ -289,28 +289,30 @@ fn openssl(dir: &Path, args: &[&str]) {
     );
 }
 
+/// `openssl req` for a new P-256 key written to `key`, with `more` arguments (the subject,
+/// where the request or certificate goes).
+fn new_key_request(dir: &Path, key: &str, more: &[&str]) {
+    let head = [
+        "req",
+        "-newkey",
+        "ec",
+        "-pkeyopt",
+        "ec_paramgen_curve:prime256v1",
+        "-nodes",
+        "-keyout",
+        key,
+    ];
+    openssl(dir, &[&head[..], more].concat());
+}
+
 /// A CA (`<ca>.pem`, `<ca>.key`) in `dir`.
 fn make_ca(dir: &Path, ca: &str) {
     let (pem, key) = (format!("{ca}.pem"), format!("{ca}.key"));
-    openssl(
+    let subject = format!("/CN={ca}");
+    new_key_request(
         dir,
-        &[
-            "req",
-            "-x509",
-            "-newkey",
-            "ec",
-            "-pkeyopt",
-            "ec_paramgen_curve:prime256v1",
-            "-nodes",
-            "-keyout",
-            &key,
-            "-out",
-            &pem,
-            "-days",
-            "2",
-            "-subj",
-            &format!("/CN={ca}"),
-        ],
+        &key,
+        &["-x509", "-out", &pem, "-days", "2", "-subj", &subject],
     );
 }
 
@@ -322,23 +324,7 @@ fn make_cert(dir: &Path, ca: &str, host: &str, cn: &str) {
         format!("{host}.key"),
         format!("{host}.csr"),
     );
-    openssl(
-        dir,
-        &[
-            "req",
-            "-newkey",
-            "ec",
-            "-pkeyopt",
-            "ec_paramgen_curve:prime256v1",
-            "-nodes",
-            "-keyout",
-            &key,
-            "-out",
-            &csr,
-            "-subj",
-            &format!("/CN={cn}"),
-        ],
-    );
+    new_key_request(dir, &key, &["-out", &csr, "-subj", &format!("/CN={cn}")]);
     std::fs::write(dir.join("san.ext"), "subjectAltName=IP:127.0.0.1\n").expect("ext");
     openssl(
         dir,
