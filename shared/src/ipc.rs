@@ -258,11 +258,6 @@ impl core::fmt::Debug for Held {
 }
 
 impl Held {
-    /// The topic's row.
-    pub fn topic(&self) -> &'static TopicInfo {
-        self.topic
-    }
-
     /// A listener on the topic's wake-ups: it fires when anyone on this host sends on it.
     pub fn listener(&self) -> Result<Listener<Ipc>, IpcError> {
         self.events

@@ -25,11 +25,9 @@ fn arg(args: &[String], key: &str) -> Option<String> {
         .and_then(|i| args.get(i + 1).cloned())
 }
 
+/// A loopback port that was free a moment ago, outside the ephemeral range.
 fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .expect("a free port")
+    xtask::ports::free_loopback_port().expect("a free port")
 }
 
 /// The links' topology in `dir`: hosts "a" and "b", only their links, the two topics.
