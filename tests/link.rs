@@ -192,7 +192,9 @@ fn the_sim_with_its_planner_and_grader_on_another_host_cycles_as_on_one() {
 #[test]
 fn a_killed_link_or_grader_on_the_other_host_is_the_safe_state_within_the_heartbeat_timeout_named()
 {
-    let timeout_ms = softjig_tests::cell().timing.heartbeat_timeout_ms as f64;
+    let timing = softjig_tests::cell().timing;
+    let timeout_ms = timing.heartbeat_timeout_ms as f64;
+    let period_ms = timing.heartbeat_period_ms as f64;
     for victim in ["link", "grader"] {
         let mut killed_at = 0;
         let tag = format!("kill{victim}");
@@ -216,10 +218,26 @@ fn a_killed_link_or_grader_on_the_other_host_is_the_safe_state_within_the_heartb
             reason.starts_with("link to lab lost, or ") && reason.contains("no heartbeat for"),
             "{victim}: {reason}"
         );
+        // The bound is the supervisor's: from the last heartbeat it received to its safe state,
+        // as its reason reports it. From the kill, the last beat may still have been crossing
+        // the link (sent up to a period before the kill, relayed by a loaded host's link), so
+        // the kill-to-safe time gets one heartbeat period on top. Both figures are printed.
+        let silent_ms: f64 = reason
+            .split("no heartbeat for ")
+            .nth(1)
+            .and_then(|t| t.strip_suffix(" ms"))
+            .and_then(|t| t.parse().ok())
+            .unwrap_or_else(|| panic!("{victim}: no silence in {reason:?}"));
         let ms = (at - killed_at) as f64 * 1e-6;
+        println!("{victim}: silent {silent_ms} ms when safe, {ms:.0} ms after the kill");
         assert!(
-            ms <= timeout_ms + 100.0,
-            "{victim}: safe state {ms:.0} ms after the kill (heartbeat timeout {timeout_ms} ms)"
+            (timeout_ms..=timeout_ms + 100.0).contains(&silent_ms),
+            "{victim}: safe state after {silent_ms} ms of silence (heartbeat timeout {timeout_ms} ms)"
+        );
+        assert!(
+            ms <= timeout_ms + 100.0 + period_ms,
+            "{victim}: safe state {ms:.0} ms after the kill (heartbeat timeout {timeout_ms} ms, \
+             period {period_ms} ms)"
         );
         // The lab's launcher saw its critical process die and stopped its host.
         let failure = lab.outcome.failure.clone().unwrap_or_default();
