@@ -1,5 +1,5 @@
-//! The drop check's order of work: which simulated drops to run next, so that both cores are
-//! busy and the answer is the one the check defines sequentially.
+//! The drop check's order of work: which simulated drop each core runs next, so that both
+//! cores stay busy and the answer is the one the check defines sequentially.
 //!
 //! **The check** (see [`crate::plan`]): the eligible depths, best first, each dropped
 //! `trials` times: trial 0 from the exact DDP, and only when it lands the others, with the
@@ -7,11 +7,14 @@
 //! stops at the first depth where every drop lands; D* is the first depth with the most.
 //!
 //! **Scheduling.** Run one after the other, a trial 0 leaves the second core idle, and so does
-//! the last odd trial. [`next`] hands out the drops the sequential check certainly runs next
-//! and fills the remaining slots with the trial 0 of the depths after it, which the check
-//! needs if the current depth falls short. The drops are seeded by (depth, trial), so the
-//! order they run in changes nothing: the counts and D* are those of the sequential check,
-//! a speculative drop that turns out unneeded is simply not reported.
+//! the last odd trial; run in pairs, the shorter drop of a pair waits for the longer (a drop
+//! that rolls away runs 4 s of simulated time, one that seats under 1 s). So each core takes
+//! its next drop from [`Schedule::take`] the moment its last one ends: first the drops the
+//! sequential check certainly runs next, then the trial 0 of the depths after it, then the
+//! other trials of those whose trial 0 landed, which the check needs if the current depth falls
+//! short. The drops are seeded by (depth, trial), so the order they run in changes nothing:
+//! the counts and D* are those of the sequential check. Once [`Schedule::reported`] has the
+//! answer, the drops still running are not needed and are stopped.
 
 /// Outcomes per depth (in the check's order) and trial: None = not run yet.
 pub type Outcomes = Vec<Vec<Option<bool>>>;
@@ -43,26 +46,64 @@ pub fn reported(outcomes: &Outcomes) -> Option<Vec<u32>> {
     Some(out)
 }
 
-/// Up to `slots` drops (depth index, trial) to run next: first those of the first undecided
-/// depth, then the trial 0 of the undecided depths after it. Empty once the check is finished.
-pub fn next(outcomes: &Outcomes, slots: usize) -> Vec<(usize, usize)> {
-    let mut out = Vec::new();
-    let Some(current) = first_undecided(outcomes) else {
-        return out;
-    };
-    let unrun = |c: usize| {
-        let trials = &outcomes[c];
-        // Trial 0 first: the others run only after it landed.
-        match trials.first() {
-            Some(None) => vec![0],
-            _ => (0..trials.len()).filter(|&t| trials[t].is_none()).collect(),
+/// The drops of one check: those run, with their outcomes, and those running.
+#[derive(Debug, Clone)]
+pub struct Schedule {
+    outcomes: Outcomes,
+    running: Vec<Vec<bool>>,
+}
+
+impl Schedule {
+    /// `depths` depths of `trials` drops each, none run.
+    pub fn new(depths: usize, trials: usize) -> Self {
+        Self {
+            outcomes: vec![vec![None; trials]; depths],
+            running: vec![vec![false; trials]; depths],
         }
-    };
-    out.extend(unrun(current).into_iter().map(|t| (current, t)));
-    let later = (current + 1..outcomes.len()).filter(|&c| outcomes[c].first() == Some(&None));
-    out.extend(later.map(|c| (c, 0)));
-    out.truncate(slots.max(1));
-    out
+    }
+
+    /// The drop (depth index, trial) to run next, now marked running; None when every drop
+    /// worth starting has been started (the caller waits for a running one, or is done).
+    pub fn take(&mut self) -> Option<(usize, usize)> {
+        if self.reported().is_some() {
+            return None;
+        }
+        let current = first_undecided(&self.outcomes)?;
+        let free = |c: usize, t: usize| self.outcomes[c][t].is_none() && !self.running[c][t];
+        // Trial 0 first; a depth's others once it landed (run earlier, they may be wasted).
+        let runnable = |c: usize| -> Option<usize> {
+            match self.outcomes[c].first()? {
+                None => free(c, 0).then_some(0),
+                Some(true) => (1..self.outcomes[c].len()).find(|&t| free(c, t)),
+                Some(false) => None,
+            }
+        };
+        let later = || current + 1..self.outcomes.len();
+        let pick = runnable(current)
+            .map(|t| (current, t))
+            .or_else(|| (later().find(|&c| free(c, 0))).map(|c| (c, 0)))
+            .or_else(|| later().find_map(|c| runnable(c).map(|t| (c, t))));
+        if let Some((c, t)) = pick {
+            self.running[c][t] = true;
+        }
+        pick
+    }
+
+    /// The outcome of drop (`c`, `t`), taken before.
+    pub fn record(&mut self, c: usize, t: usize, landed: bool) {
+        self.running[c][t] = false;
+        self.outcomes[c][t] = Some(landed);
+    }
+
+    /// Whether any drop taken is still running.
+    pub fn busy(&self) -> bool {
+        self.running.iter().flatten().any(|r| *r)
+    }
+
+    /// The check's counts ([`reported`]), once it has them.
+    pub fn reported(&self) -> Option<Vec<u32>> {
+        reported(&self.outcomes)
+    }
 }
 
 /// The first depth the sequential check would still work on.
@@ -82,16 +123,14 @@ mod tests {
     use super::*;
     use softjig_shared::rng::Rng;
 
-    /// The check run one depth at a time, as it is defined: (counts reported, drops run,
-    /// rounds on two cores when only a depth's trials after trial 0 share them).
-    fn sequential(truth: &[Vec<bool>]) -> (Vec<u32>, usize, usize) {
-        let (mut counts, mut runs, mut paired) = (Vec::new(), 0, 0);
-        for trials in truth {
-            runs += 1;
-            paired += 1;
+    /// The check run one depth at a time, as it is defined: the counts reported and the drops
+    /// run.
+    fn sequential(truth: &[Vec<bool>]) -> (Vec<u32>, Vec<(usize, usize)>) {
+        let (mut counts, mut runs) = (Vec::new(), Vec::new());
+        for (c, trials) in truth.iter().enumerate() {
+            runs.push((c, 0));
             let n = if trials[0] {
-                runs += trials.len() - 1;
-                paired += (trials.len() - 1).div_ceil(2);
+                runs.extend((1..trials.len()).map(|t| (c, t)));
                 trials.iter().filter(|t| **t).count() as u32
             } else {
                 0
@@ -101,13 +140,57 @@ mod tests {
                 break;
             }
         }
-        (counts, runs, paired)
+        (counts, runs)
+    }
+
+    /// The check on `cores` cores, each taking its next drop when its last one ends, drop
+    /// (c, t) lasting `time[c][t]`; the drops still running when it is answered are stopped.
+    /// Its counts, the drops it took in order, and when it was answered.
+    fn pulled(
+        truth: &[Vec<bool>],
+        time: &[Vec<f64>],
+        cores: usize,
+    ) -> (Vec<u32>, Vec<(usize, usize)>, f64) {
+        let mut s = Schedule::new(truth.len(), truth[0].len());
+        let (mut now, mut taken) = (0.0, Vec::new());
+        let mut running: Vec<(f64, usize, usize)> = Vec::new();
+        loop {
+            while running.len() < cores
+                && let Some((c, t)) = s.take()
+            {
+                taken.push((c, t));
+                running.push((now + time[c][t], c, t));
+            }
+            if let Some(counts) = s.reported() {
+                return (counts, taken, now);
+            }
+            assert!(s.busy() && !running.is_empty(), "nothing to run: {truth:?}");
+            running.sort_by(|a, b| b.0.total_cmp(&a.0));
+            let (end, c, t) = running.pop().unwrap();
+            now = end;
+            s.record(c, t, truth[c][t]);
+        }
+    }
+
+    /// The check in rounds of `cores` drops taken together, each round as long as its longest
+    /// drop (how it ran before).
+    fn in_rounds(truth: &[Vec<bool>], time: &[Vec<f64>], cores: usize) -> f64 {
+        let mut s = Schedule::new(truth.len(), truth[0].len());
+        let mut now = 0.0;
+        while s.reported().is_none() {
+            let round: Vec<(usize, usize)> = std::iter::from_fn(|| s.take()).take(cores).collect();
+            now += round.iter().map(|&(c, t)| time[c][t]).fold(0.0, f64::max);
+            for (c, t) in round {
+                s.record(c, t, truth[c][t]);
+            }
+        }
+        now
     }
 
     #[test]
-    fn scheduled_drops_report_what_the_sequential_check_does_in_fewer_rounds() {
+    fn drops_pulled_by_two_cores_report_what_the_sequential_check_does_sooner() {
         let mut rng = Rng::new(9);
-        let (mut rounds_paired, mut rounds_two) = (0, 0);
+        let (mut pulled_two, mut rounds_two, mut one) = (0.0, 0.0, 0.0);
         for _ in 0..2000 {
             let depths = 1 + (rng.uniform() * 6.0) as usize;
             let trials = 1 + (rng.uniform() * 4.0) as usize;
@@ -115,34 +198,34 @@ mod tests {
             let truth: Vec<Vec<bool>> = (0..depths)
                 .map(|_| (0..trials).map(|_| rng.uniform() < p).collect())
                 .collect();
-            let (counts, runs, paired) = sequential(&truth);
-            for slots in [1, 2] {
-                let mut outcomes: Outcomes = vec![vec![None; trials]; depths];
-                let mut rounds = 0;
-                loop {
-                    let batch = next(&outcomes, slots);
-                    if batch.is_empty() {
-                        break;
-                    }
-                    assert!(batch.len() <= slots);
-                    for (c, t) in batch {
-                        assert!(outcomes[c][t].is_none(), "a drop runs once");
-                        outcomes[c][t] = Some(truth[c][t]);
-                    }
-                    rounds += 1;
-                }
-                assert_eq!(reported(&outcomes), Some(counts.clone()), "{truth:?}");
-                if slots == 1 {
-                    assert_eq!(rounds, runs, "one slot: exactly the sequential drops");
-                } else {
-                    assert!(rounds <= paired, "never slower: {truth:?}");
-                    (rounds_two, rounds_paired) = (rounds_two + rounds, rounds_paired + paired);
-                }
-            }
+            // A drop lasts 0.3 to 4 s, as a seated one and one that rolls away do.
+            let time: Vec<Vec<f64>> = (0..depths)
+                .map(|_| (0..trials).map(|_| 0.3 + 3.7 * rng.uniform()).collect())
+                .collect();
+            let (counts, runs) = sequential(&truth);
+            let (alone, taken, t1) = pulled(&truth, &time, 1);
+            assert_eq!(alone, counts, "{truth:?}");
+            assert_eq!(
+                taken, runs,
+                "one core: exactly the sequential drops, in order"
+            );
+            let (two, taken, t2) = pulled(&truth, &time, 2);
+            assert_eq!(two, counts, "{truth:?}");
+            let mut unique = taken.clone();
+            unique.sort();
+            unique.dedup();
+            assert_eq!(unique.len(), taken.len(), "a drop runs once: {taken:?}");
+            assert!(t2 <= t1 + 1e-9, "never slower than one core: {truth:?}");
+            (pulled_two, rounds_two, one) = (
+                pulled_two + t2,
+                rounds_two + in_rounds(&truth, &time, 2),
+                one + t1,
+            );
         }
+        println!("pulled {pulled_two:.0} s, in rounds {rounds_two:.0} s, on one core {one:.0} s");
         assert!(
-            rounds_two * 10 < rounds_paired * 9,
-            "{rounds_two} vs {rounds_paired}"
+            pulled_two < rounds_two * 0.9 && rounds_two < one,
+            "pulled {pulled_two:.0} s, in rounds {rounds_two:.0} s, on one core {one:.0} s"
         );
     }
 
@@ -151,7 +234,18 @@ mod tests {
         assert_eq!(count(&[Some(false), None, None]), Some(0));
         assert_eq!(count(&[Some(true), None, Some(true)]), None);
         assert_eq!(count(&[Some(true), Some(false), Some(true)]), Some(2));
-        let outcomes = vec![vec![Some(false), None], vec![None, None], vec![None, None]];
-        assert_eq!(next(&outcomes, 2), vec![(1, 0), (2, 0)]);
+        let mut s = Schedule::new(3, 2);
+        assert_eq!(s.take(), Some((0, 0)));
+        assert_eq!(s.take(), Some((1, 0)), "the next depth's exact drop, ahead");
+        s.record(0, 0, false);
+        assert_eq!(
+            s.take(),
+            Some((2, 0)),
+            "depth 0 is decided: nothing more of it"
+        );
+        s.record(1, 0, true);
+        assert_eq!(s.take(), Some((1, 1)));
+        assert_eq!(s.take(), None, "all started");
+        assert!(s.busy());
     }
 }

@@ -10,12 +10,15 @@
 //! contacts; [`stability`] is the two-stage test (wrench space by a conic program, margin,
 //! support-polygon fallback); [`grasp`] samples antipodal grasps and checks them with parry3d;
 //! [`plan`] scans the depths and picks D*, checking the candidates by simulated drops (the
-//! model the twin drops parts with), on both cores in the order [`dropcheck`] gives. [`service`] answers plan requests over iceoryx2; [`cli`] is
-//! `planner plan|stability`, and [`export`] writes a plan's scene for other tools; [`telemetry`] logs a plan to rerun.
+//! model the twin drops parts with). Both cores share the work: the shallow seats and the
+//! choice per depth as [`flow`] hands them out, the drops in the order [`dropcheck`] gives.
+//! [`service`] answers plan requests over iceoryx2; [`cli`] is `planner plan|stability`, and
+//! [`export`] writes a plan's scene for other tools; [`telemetry`] logs a plan to rerun.
 
 pub mod cli;
 pub mod dropcheck;
 pub mod export;
+pub mod flow;
 pub mod grasp;
 pub mod pick;
 pub mod plan;

@@ -16,19 +16,20 @@
 //! simulation ([`softjig_model::drop`]) until one lands every drop; D* is the first depth with the most
 //! landings. A seat at rest is not always one a drop from the DDP reaches.
 
-use crate::dropcheck;
 use crate::grasp::{self, GraspCandidate, Gripper, JigShape};
 use crate::seat::{self, Seat, Seatable};
 use crate::stability::{Contact, MARGIN_FLOOR, Method, Verdict, WrenchModel, polygon_margin};
+use crate::{dropcheck, flow};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use serde::Serialize;
-use softjig_model::drop::{DropParams, PartSurface, WhatIf, drop_part, perturbed};
+use softjig_model::drop::{DropParams, PartSurface, WhatIf, drop_part_while, perturbed};
 use softjig_model::jig::{Grid, Jig, SurfaceKind};
 use softjig_model::part::Part;
 use softjig_shared::config::{CellConfig, PickFrom, SurfaceSampling};
 use softjig_shared::plan_file::PoseMm;
 use softjig_shared::progress::Progress;
 use softjig_shared::rng::Rng;
+use std::sync::OnceLock;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Orientations whose cavity-only seat is most stable get a seat searched at every depth where
@@ -49,11 +50,15 @@ pub struct Profile {
     pub deep_seats_ms: f64,
     /// The antipodal grasp candidates, part frame.
     pub grasps_ms: f64,
-    /// The most promising orientations' seats at every shallower depth.
+    /// The depth scan: the most promising orientations' seats at every shallower depth and
+    /// the choice per depth, run together on both cores ([`crate::flow`]) ...
+    pub scan_ms: f64,
+    /// ... of which the shallow seats, summed over the threads ...
     pub shallow_seats_ms: f64,
-    /// The choice per depth (both cores), with the margins and tilt checks it needs.
+    /// ... and the choices, summed over the threads, with the margins and tilt checks they
+    /// need ...
     pub choose_ms: f64,
-    /// ... of which the Ferrari-Canny margins, summed over the threads.
+    /// ... of which the Ferrari-Canny margins, summed over the threads ...
     pub margins_ms: f64,
     /// ... and the tilt checks (re-settles after a tilt), summed over the threads.
     pub tilt_ms: f64,
@@ -71,15 +76,16 @@ pub struct Profile {
 
 impl Profile {
     /// The stages as (name, ms) rows, in order.
-    pub fn rows(&self) -> [(&'static str, f64); 9] {
+    pub fn rows(&self) -> [(&'static str, f64); 10] {
         [
             ("orientations", self.orientations_ms),
             ("deep seats", self.deep_seats_ms),
             ("grasp candidates", self.grasps_ms),
-            ("shallow seats", self.shallow_seats_ms),
-            ("choice", self.choose_ms),
-            ("  wrench margins", self.margins_ms),
-            ("  tilt checks", self.tilt_ms),
+            ("depth scan", self.scan_ms),
+            ("  shallow seats", self.shallow_seats_ms),
+            ("  choice", self.choose_ms),
+            ("    wrench margins", self.margins_ms),
+            ("    tilt checks", self.tilt_ms),
             ("feasible grasps", self.feasible_grasps_ms),
             ("drop check", self.drop_check_ms),
         ]
@@ -592,6 +598,7 @@ impl Planner {
     /// One drop of the check at `depth` (its scan row and `trial` seed the draws): whether it
     /// lands within the grader's placement limits of the depth's SPP. Trial 0 is exactly from
     /// the DDP; the others add the release uncertainty `planner.drop_check_sigma_mm` / `_deg`.
+    /// None when it was stopped because the check had its answer (`answered`).
     fn drop_lands(
         &self,
         part: &Part,
@@ -599,7 +606,8 @@ impl Planner {
         depth: &CheckedDepth,
         trial: u32,
         work: &std::sync::Mutex<(u32, f64)>,
-    ) -> bool {
+        answered: &std::sync::atomic::AtomicBool,
+    ) -> Option<bool> {
         let CheckedDepth {
             k,
             d,
@@ -619,20 +627,28 @@ impl Planner {
             let (sm, sr) = (pc.drop_check_sigma_mm, pc.drop_check_sigma_deg);
             perturbed(&ddp, sm * 1e-3, sr.to_radians(), &mut rng)
         };
-        drop_part(grid, part, surface, &release, &params, &mut rng).is_ok_and(|out| {
-            if let Ok(mut w) = work.lock() {
-                w.0 += 1;
-                w.1 += out.time_s;
-            }
-            let (pe, ae) = part.pose_error(spp, &out.pose);
+        let go_on = |_: &_| !answered.load(Ordering::Relaxed);
+        let Ok(out) = drop_part_while(grid, part, surface, &release, &params, &mut rng, go_on)
+        else {
+            return Some(false);
+        };
+        if answered.load(Ordering::Relaxed) {
+            return None; // stopped: the check no longer needs it
+        }
+        if let Ok(mut w) = work.lock() {
+            w.0 += 1;
+            w.1 += out.time_s;
+        }
+        let (pe, ae) = part.pose_error(spp, &out.pose);
+        Some(
             out.settled
                 && pe * 1e3 <= gr.placement_position_mm
-                && ae.to_degrees() <= gr.placement_angle_deg
-        })
+                && ae.to_degrees() <= gr.placement_angle_deg,
+        )
     }
 
     /// The counts the sequential drop check reports for `checked` ([`dropcheck`]), its drops
-    /// run on both cores.
+    /// run on both cores, each core taking its next drop as soon as its last one ends.
     fn drop_counts(
         &self,
         part: &Part,
@@ -641,20 +657,48 @@ impl Planner {
         work: &std::sync::Mutex<(u32, f64)>,
     ) -> Vec<u32> {
         let trials = self.cell.planner.drop_check_trials as usize;
-        let mut outcomes: dropcheck::Outcomes = vec![vec![None; trials]; checked.len()];
-        loop {
-            let batch = dropcheck::next(&outcomes, self.threads);
-            if batch.is_empty() {
-                break;
+        let schedule = std::sync::Mutex::new(dropcheck::Schedule::new(checked.len(), trials));
+        let ended = std::sync::Condvar::new();
+        // Set once the check has its answer: the drops still running are not needed.
+        let answered = std::sync::atomic::AtomicBool::new(false);
+        let core = || {
+            let Ok(mut s) = schedule.lock() else { return };
+            loop {
+                if s.reported().is_some() {
+                    answered.store(true, Ordering::Relaxed);
+                    ended.notify_all();
+                    return;
+                }
+                let Some((c, t)) = s.take() else {
+                    if !s.busy() {
+                        return; // nothing left to run (cannot happen before an answer)
+                    }
+                    match ended.wait(s) {
+                        Ok(g) => s = g,
+                        Err(_) => return,
+                    }
+                    continue;
+                };
+                drop(s);
+                let landed = self.drop_lands(part, surface, &checked[c], t as u32, work, &answered);
+                let Ok(g) = schedule.lock() else { return };
+                s = g;
+                if let Some(landed) = landed {
+                    s.record(c, t, landed);
+                }
+                ended.notify_all();
             }
-            let landed = self.par_map(&batch, |&(c, t)| {
-                self.drop_lands(part, surface, &checked[c], t as u32, work)
+        };
+        if self.threads < 2 {
+            core();
+        } else {
+            std::thread::scope(|scope| {
+                scope.spawn(core);
+                core();
             });
-            for (&(c, t), l) in batch.iter().zip(landed) {
-                outcomes[c][t] = Some(l);
-            }
         }
-        dropcheck::reported(&outcomes).unwrap_or_default()
+        let s = schedule.into_inner().unwrap_or_else(|p| p.into_inner());
+        s.reported().unwrap_or_default()
     }
 
     /// Up to `planner.drop_check_alternatives` seats besides the chosen ones, for the drop
@@ -673,7 +717,7 @@ impl Planner {
         depths: &[f64],
         chosen: &[Option<(&'a Candidate, Verdict)>],
         deep: &'a [Candidate],
-        sweeps: &'a [Vec<Option<Candidate>>],
+        sweeps: &'a [Vec<OnceLock<Candidate>>],
         fresh: &'a [(usize, Candidate)],
         cf_at: &dyn Fn(f64) -> Isometry3<f64>,
         grasps: &[GraspCandidate],
@@ -688,7 +732,7 @@ impl Planner {
             .map(|&k| {
                 let d = depths[k];
                 let first = chosen[k].map(|(c, _)| c);
-                let shallow = sweeps.iter().filter_map(|s| s[k].as_ref());
+                let shallow = sweeps.iter().filter_map(|s| s[k].get());
                 let fresh = fresh.iter().filter(|(f, _)| *f == k).map(|(_, c)| c);
                 let mut cands: Vec<&Candidate> = (deep.iter())
                     .filter(|c| c.seat.valid_from_depth <= d)
@@ -850,47 +894,93 @@ impl Planner {
 
         let depths = self.depths();
         let tilt = pc.tilt_check_deg.to_radians();
-        // Each shallow candidate sweeps the depths deepest first, so that each seat
-        // warm-starts from its deeper neighbour; the candidates run in parallel.
-        progress.update("seats at the shallow depths", 0, shallow_pool.len());
-        let swept = AtomicUsize::new(0);
-        let sweeps: Vec<Vec<Option<Candidate>>> = self.par_map(&shallow_pool, |&i| {
-            let mut warm = deep[i].seat.translation;
-            let mut out: Vec<Option<Candidate>> = (0..depths.len()).map(|_| None).collect();
-            for (k, &d) in depths.iter().enumerate().rev() {
-                if deep[i].seat.valid_from_depth <= d {
-                    continue;
-                }
-                let seat = seat::seat(&self.jig, Some(d), &rotations[i], &seatable, Some(warm));
-                warm = seat.translation;
-                out[k] = Some(self.candidate(seat, Some(d), rho));
-            }
-            let n = swept.fetch_add(1, Ordering::Relaxed) + 1;
-            progress.update("seats at the shallow depths", n, shallow_pool.len());
-            out
-        });
-        profile.shallow_seats_ms = stages.lap();
-        // The depths on both cores; their seats' margins and tilt checks are computed once,
-        // by whichever depth needs them first.
+        // Each shallow candidate sweeps the depths it does not seat deep at, deepest first, so
+        // that each seat warm-starts from its deeper neighbour; the choice at a depth needs
+        // every sweep's seats down to it. Both run on both cores as that allows ([`flow`]);
+        // the seats' margins and tilt checks are computed once, by whichever depth needs them
+        // first.
+        let steps: Vec<Vec<usize>> = (shallow_pool.iter())
+            .map(|&i| {
+                let valid_from = deep[i].seat.valid_from_depth;
+                (0..depths.len())
+                    .rev()
+                    .filter(|&k| valid_from > depths[k])
+                    .collect()
+            })
+            .collect();
+        // A sweep's steps at depth k and deeper come first.
+        let needs: Vec<Vec<usize>> = (0..depths.len())
+            .map(|k| {
+                steps
+                    .iter()
+                    .map(|s| s.iter().filter(|&&j| j >= k).count())
+                    .collect()
+            })
+            .collect();
+        let sweeps: Vec<Vec<OnceLock<Candidate>>> = (shallow_pool.iter())
+            .map(|_| depths.iter().map(|_| OnceLock::new()).collect())
+            .collect();
+        let chosen: Vec<OnceLock<Option<(&Candidate, Verdict)>>> =
+            depths.iter().map(|_| OnceLock::new()).collect();
         let (tilt_clock, margin_clock) = (Clock::default(), Clock::default());
-        let rows: Vec<(usize, f64)> = depths.iter().copied().enumerate().collect();
-        let chosen_n = AtomicUsize::new(0);
-        let chosen: Vec<Option<(&Candidate, Verdict)>> = self.par_map(&rows, |&(k, d)| {
-            let valid = deep.iter().filter(|c| c.seat.valid_from_depth <= d);
-            let shallow = sweeps.iter().filter_map(|s| s[k].as_ref());
-            let returns = |c: &Candidate| {
-                tilt_clock.time(|| {
-                    tilt <= 0.0
-                        || seat::returns_after_tilt(&self.jig, c.depth, &seatable, &c.seat, tilt)
-                })
-            };
-            let choice = choose(valid.chain(shallow), returns, &margin_clock);
-            let n = chosen_n.fetch_add(1, Ordering::Relaxed) + 1;
-            progress.update("depths: seat and margin", n, rows.len());
-            choice
-        });
-        profile.choose_ms = stages.lap();
+        let (seat_clock, choice_clock) = (Clock::default(), Clock::default());
+        let jobs = steps.iter().map(Vec::len).sum::<usize>() + depths.len();
+        let done = AtomicUsize::new(0);
+        progress.update("depths: seats and margins", 0, jobs);
+        let tick = || {
+            let n = done.fetch_add(1, Ordering::Relaxed) + 1;
+            progress.update("depths: seats and margins", n, jobs);
+        };
+        let starts = (shallow_pool.iter())
+            .zip(&steps)
+            .map(|(&i, s)| (deep[i].seat.translation, s.len()))
+            .collect();
+        flow::run(
+            self.threads,
+            starts,
+            &needs,
+            |p, j, warm| {
+                let (i, k) = (shallow_pool[p], steps[p][j]);
+                let seat = seat_clock.time(|| {
+                    seat::seat(
+                        &self.jig,
+                        Some(depths[k]),
+                        &rotations[i],
+                        &seatable,
+                        Some(warm),
+                    )
+                });
+                let warm = seat.translation;
+                let _ = sweeps[p][k].set(self.candidate(seat, Some(depths[k]), rho));
+                tick();
+                warm
+            },
+            |k| {
+                let d = depths[k];
+                let valid = deep.iter().filter(|c| c.seat.valid_from_depth <= d);
+                let shallow = sweeps.iter().filter_map(|s| s[k].get());
+                let returns = |c: &Candidate| {
+                    tilt_clock.time(|| {
+                        tilt <= 0.0
+                            || seat::returns_after_tilt(
+                                &self.jig, c.depth, &seatable, &c.seat, tilt,
+                            )
+                    })
+                };
+                let choice =
+                    choice_clock.time(|| choose(valid.chain(shallow), returns, &margin_clock));
+                let _ = chosen[k].set(choice);
+                tick();
+            },
+        );
+        let chosen: Vec<Option<(&Candidate, Verdict)>> = chosen
+            .into_iter()
+            .map(|c| c.into_inner().flatten())
+            .collect();
+        profile.scan_ms = stages.lap();
+        (profile.shallow_seats_ms, profile.choose_ms) = (seat_clock.ms(), choice_clock.ms());
         (profile.tilt_ms, profile.margins_ms) = (tilt_clock.ms(), margin_clock.ms());
+        let rows: Vec<(usize, f64)> = depths.iter().copied().enumerate().collect();
 
         // N_g per depth for the chosen seat, on both cores.
         let shapes = self.shapes();

@@ -519,6 +519,24 @@ pub fn drop_part_observed(
     rng: &mut Rng,
     mut observe: impl FnMut(&DropState),
 ) -> Result<DropResult, String> {
+    drop_part_while(grid, part, surface, release, params, rng, |s| {
+        observe(s);
+        true
+    })
+}
+
+/// [`drop_part_observed`] with an observer that may end the drop: the drop stops, not
+/// settled, after the first step `go_on` refuses. Why: the planner's drop check runs drops
+/// ahead of knowing it needs them, and stops those it turns out not to.
+pub fn drop_part_while(
+    grid: &Grid,
+    part: &Part,
+    surface: &PartSurface,
+    release: &Isometry3<f64>,
+    params: &DropParams,
+    rng: &mut Rng,
+    mut go_on: impl FnMut(&DropState) -> bool,
+) -> Result<DropResult, String> {
     let friction = match params.what_if {
         WhatIf::Lubricated => 0.4,
         _ => params.friction,
@@ -653,14 +671,16 @@ pub fn drop_part_observed(
                 ));
             }
         }
-        observe(&DropState {
+        if !go_on(&DropState {
             t,
             com: b.x,
             rotation: b.q,
             velocity: v,
             angular_velocity: w,
             touching,
-        });
+        }) {
+            break;
+        }
         let restless = impact.is_none_or(|t0| shake(t - t0).is_some()); // falling or shaken
         if !restless && v.norm() < 2e-3 && w.norm() < 0.02 {
             calm += dt;
