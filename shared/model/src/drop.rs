@@ -395,6 +395,84 @@ impl TileMax {
     }
 }
 
+/// How far a cluster's centre may move sideways, m, before its [`Clearance`] is taken again.
+const CLEARANCE_SLACK_M: f64 = 1e-3;
+
+/// Steps before a cluster whose widened window was not clear tries one again.
+const CLEARANCE_RETRY: u32 = 16;
+
+/// A cluster's standing proof that it is clear of the surface, so that most steps of a fall or
+/// of a part at rest skip its [`TileMax::over`]: the highest the surface gets over the
+/// cluster's window widened by [`CLEARANCE_SLACK_M`] around where its centre was. While the
+/// centre stays within the slack its window lies inside the widened one (the tiles a window
+/// overlaps grow with it), so a cluster lower point above `max` is above everything its own
+/// window reads: the exact test would say clear, and the drop's steps are the same bits.
+#[derive(Debug, Clone, Copy)]
+struct Clearance {
+    x: f64,
+    y: f64,
+    max: f64,
+    /// The step from which a widened window is tried again (after one that was not clear).
+    retry: u32,
+}
+
+impl Clearance {
+    /// No proof.
+    const NONE: Self = Self {
+        x: f64::NAN,
+        y: f64::NAN,
+        max: f64::INFINITY,
+        retry: 0,
+    };
+
+    /// Whether the cluster centred at (`x`, `y`) with its lowest point at `low` is proven
+    /// clear.
+    #[inline]
+    fn holds(&self, x: f64, y: f64, low: f64) -> bool {
+        low > self.max
+            && (x - self.x).abs() <= CLEARANCE_SLACK_M
+            && (y - self.y).abs() <= CLEARANCE_SLACK_M
+    }
+
+    /// `low > tiles.over(window)` for the cluster centred at `c` (x, y) with a window `w` either
+    /// way of it, at drop step `step`: from the proof while it holds, else from a new one over
+    /// the widened window, else (not clear there, nor tried again for [`CLEARANCE_RETRY`]
+    /// steps) from the window itself.
+    #[inline]
+    fn clear(
+        &mut self,
+        tiles: &TileMax,
+        grid: &Grid,
+        c: (f64, f64),
+        w: f64,
+        low: f64,
+        step: u32,
+    ) -> bool {
+        let (x, y) = c;
+        if self.holds(x, y, low) {
+            return true;
+        }
+        if step >= self.retry {
+            let wide = w + CLEARANCE_SLACK_M + 1e-9;
+            let max = tiles.over(grid, x - wide, x + wide, y - wide, y + wide);
+            if low > max {
+                *self = Self {
+                    x,
+                    y,
+                    max,
+                    retry: 0,
+                };
+                return true;
+            }
+            *self = Self {
+                retry: step + CLEARANCE_RETRY,
+                ..Self::NONE
+            };
+        }
+        low > tiles.over(grid, x - w, x + w, y - w, y + w)
+    }
+}
+
 /// The tiles (along one side) of the cells node `i` is a corner of.
 fn tiles_of_node(i: usize, cells: usize) -> impl Iterator<Item = usize> {
     let first = i.saturating_sub(1).min(cells - 1) / TILE;
@@ -570,6 +648,8 @@ pub fn drop_part_while(
     // Whether a cluster's springs may be other than zero.
     let mut sticky = vec![false; surface.clusters.len()];
     let tiles = TileMax::new(grid);
+    let mut certs = vec![Clearance::NONE; surface.clusters.len()];
+    let mut step = 0u32;
     let weight = Vector3::new(0.0, 0.0, -9.81 * m);
     let top = grid.z.iter().copied().fold(f64::MIN, f64::max);
     let max_time = 4.0;
@@ -589,14 +669,15 @@ pub fn drop_part_while(
         let mut touching = false;
         if b.x.z - surface.radius < top {
             let rz = r.matrix().row(2).transpose();
-            for (cl, sticky) in surface.clusters.iter().zip(sticky.iter_mut()) {
+            let clusters = surface.clusters.iter().zip(sticky.iter_mut());
+            for ((cl, sticky), cert) in clusters.zip(certs.iter_mut()) {
                 // A cluster whose sphere lies above the highest node under it: its patches are
                 // all above the surface (each would find so, with its lookup).
                 let low = b.x.z + rz.dot(&cl.centre) - cl.radius - 1e-9;
                 let clear = low >= top || {
                     let c = b.x + r * cl.centre;
                     let w = cl.radius + 1e-9;
-                    low > tiles.over(grid, c.x - w, c.x + w, c.y - w, c.y + w)
+                    cert.clear(&tiles, grid, (c.x, c.y), w, low, step)
                 };
                 let patches = surface.patches[cl.start..cl.end].iter();
                 let springs = &mut stick[cl.start..cl.end];
@@ -648,6 +729,7 @@ pub fn drop_part_while(
         if touching && impact.is_none() {
             impact = Some(t);
         }
+        step += 1;
         b.p += f * dt;
         b.l += tau * dt;
         let (v, w) = (b.p / m, i_inv * b.l);
@@ -779,6 +861,31 @@ mod tests {
                 assert!(grid.at(x + u * w, y + v * h) <= bound);
             }
         }
+        // A cluster's standing proof answers as the exact test does, at every step of a walk
+        // over the cavity's slopes and the membrane, near the surface and far above it.
+        let (mut proof, mut proven) = (Clearance::NONE, 0);
+        let (mut x, mut y, mut low) = (0.0, 0.0, 0.03);
+        let bottom = grid.z.iter().copied().fold(f64::INFINITY, f64::min);
+        for step in 0..20_000 {
+            let w = 0.004;
+            let exact = low > tiles.over(&grid, x - w, x + w, y - w, y + w);
+            let before = proof;
+            assert_eq!(
+                proof.clear(&tiles, &grid, (x, y), w, low, step),
+                exact,
+                "step {step}"
+            );
+            proven += usize::from(before.holds(x, y, low));
+            let jump = if rng.uniform() < 0.01 { 0.02 } else { 4e-4 };
+            x = (x + jump * (rng.uniform() - 0.5)).clamp(-0.07, 0.07);
+            y = (y + jump * (rng.uniform() - 0.5)).clamp(-0.07, 0.07);
+            low = (low + 2e-3 * (rng.uniform() - 0.5)).clamp(bottom, 0.05);
+        }
+        assert!(
+            proven > 5_000,
+            "the proof is what answers most steps: {proven}"
+        );
+
         let part = box_part(0.03, 0.02, 0.01, 0.05);
         let surface = PartSurface::new(&part).unwrap();
         assert!(surface.clusters.len() > 1);
