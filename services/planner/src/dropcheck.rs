@@ -16,6 +16,48 @@
 //! the counts and D* are those of the sequential check. Once [`Schedule::reported`] has the
 //! answer, the drops still running are not needed and are stopped.
 
+use nalgebra::{UnitQuaternion, Vector3};
+use softjig_model::drop::DropState;
+
+/// How far the pose may wander and still be at rest ([`PoseRest`]), m and rad ...
+const REST_M: f64 = 0.1e-3;
+const REST_RAD: f64 = 0.1 * std::f64::consts::PI / 180.0;
+/// ... for this long, s (the drop model's own rest holds its speeds low as long).
+const REST_S: f64 = 0.2;
+
+/// The check's end of a drop: once the part has touched, a pose that stays within 0.1 mm and
+/// 0.1° of where it was for 0.2 s is at rest, where the check judges it.
+///
+/// Why: the drop model ends a drop once the part's speeds have stayed under 2 mm/s and
+/// 0.02 rad/s for 0.2 s, and a part seated on the membrane's springs rings above those speeds
+/// long after its pose is decided (micrometres at tens of hertz). A pose still for 0.2 s within
+/// 0.1 mm and 0.1° is stricter on a part that creeps (0.5 mm/s, not 2) and ends the ringing.
+/// The drops end sooner and land where they did: with it, every catalog and o2ac plan is byte
+/// for byte what it was (docs/planner.md).
+#[derive(Debug, Default)]
+pub struct PoseRest {
+    /// Where the pose has stayed since when: time, COM, rotation.
+    anchor: Option<(f64, Vector3<f64>, UnitQuaternion<f64>)>,
+    /// Reached.
+    pub at_rest: bool,
+}
+
+impl PoseRest {
+    /// The drop's state after a step: whether the part is now at rest.
+    pub fn reached(&mut self, s: &DropState) -> bool {
+        match self.anchor {
+            None if !s.touching => {} // still falling
+            Some((t0, c0, q0))
+                if (s.com - c0).norm() <= REST_M && s.rotation.angle_to(&q0) <= REST_RAD =>
+            {
+                self.at_rest |= s.t - t0 >= REST_S;
+            }
+            _ => self.anchor = Some((s.t, s.com, s.rotation)),
+        }
+        self.at_rest
+    }
+}
+
 /// Outcomes per depth (in the check's order) and trial: None = not run yet.
 pub type Outcomes = Vec<Vec<Option<bool>>>;
 
@@ -227,6 +269,55 @@ mod tests {
             pulled_two < rounds_two * 0.9 && rounds_two < one,
             "pulled {pulled_two:.0} s, in rounds {rounds_two:.0} s, on one core {one:.0} s"
         );
+    }
+
+    /// The state at `t` of a part at `com`, turned `angle` about z, moving at `v`.
+    fn state(t: f64, com: Vector3<f64>, angle: f64, v: f64, touching: bool) -> DropState {
+        DropState {
+            t,
+            com,
+            rotation: UnitQuaternion::from_euler_angles(0.0, 0.0, angle),
+            velocity: Vector3::new(v, 0.0, 0.0),
+            angular_velocity: Vector3::zeros(),
+            touching,
+        }
+    }
+
+    /// When, stepping `path(t)` (COM, angle, speed) every 0.2 ms for 2 s, the part is at rest.
+    fn rests_at(path: impl Fn(f64) -> (Vector3<f64>, f64, f64), touch_at: f64) -> Option<f64> {
+        let mut rest = PoseRest::default();
+        (1..=10_000).map(|i| i as f64 * 2e-4).find(|&t| {
+            let (com, angle, v) = path(t);
+            rest.reached(&state(t, com, angle, v, t >= touch_at))
+        })
+    }
+
+    #[test]
+    fn a_ringing_part_is_at_rest_and_a_creeping_or_tipping_one_is_not() {
+        // Seated, ringing at 60 Hz with 10 µm: 3.8 mm/s, above the model's 2 mm/s.
+        let ring = |t: f64| {
+            let w = std::f64::consts::TAU * 60.0;
+            (Vector3::new(1e-5 * (w * t).sin(), 0.0, 0.0), 0.0, 1e-5 * w)
+        };
+        let at = rests_at(ring, 0.3).expect("ringing in place is rest");
+        assert!(
+            (0.5..0.5 + 1e-3).contains(&at),
+            "0.2 s after its impact: {at}"
+        );
+        // Falling (not touching) is never rest, however still.
+        assert_eq!(rests_at(|_| (Vector3::zeros(), 0.0, 0.0), 10.0), None);
+        // Creeping at 1 mm/s (under the model's 2 mm/s) or turning 1°/s is not.
+        assert_eq!(
+            rests_at(|t| (Vector3::new(1e-3 * t, 0.0, 0.0), 0.0, 1e-3), 0.0),
+            None
+        );
+        let tipping = |t: f64| (Vector3::zeros(), t.to_radians(), 0.0);
+        assert_eq!(rests_at(tipping, 0.0), None);
+        // A part that slides 5 mm at 5 mm/s and stops rests 0.2 s after it came within 0.1 mm
+        // of where it stopped (0.02 s before it stopped).
+        let slide = |t: f64| (Vector3::new(5e-3 * t.min(1.0), 0.0, 0.0), 0.0, 0.0);
+        let at = rests_at(slide, 0.0).expect("stopped");
+        assert!((1.18..=1.2 + 1e-3).contains(&at), "{at}");
     }
 
     #[test]

@@ -22,7 +22,7 @@ use crate::stability::{Contact, MARGIN_FLOOR, Method, Verdict, WrenchModel, poly
 use crate::{dropcheck, flow};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use serde::Serialize;
-use softjig_model::drop::{DropParams, PartSurface, WhatIf, drop_part_while, perturbed};
+use softjig_model::drop::{DropParams, DropState, PartSurface, WhatIf, drop_part_while, perturbed};
 use softjig_model::jig::{Grid, Jig, SurfaceKind};
 use softjig_model::part::Part;
 use softjig_shared::config::{CellConfig, PickFrom, SurfaceSampling};
@@ -627,11 +627,13 @@ impl Planner {
             let (sm, sr) = (pc.drop_check_sigma_mm, pc.drop_check_sigma_deg);
             perturbed(&ddp, sm * 1e-3, sr.to_radians(), &mut rng)
         };
-        let go_on = |_: &_| !answered.load(Ordering::Relaxed);
-        let Ok(out) = drop_part_while(grid, part, surface, &release, &params, &mut rng, go_on)
+        let mut rest = dropcheck::PoseRest::default();
+        let go_on = |s: &DropState| !answered.load(Ordering::Relaxed) && !rest.reached(s);
+        let Ok(mut out) = drop_part_while(grid, part, surface, &release, &params, &mut rng, go_on)
         else {
             return Some(false);
         };
+        out.settled |= rest.at_rest;
         if answered.load(Ordering::Relaxed) {
             return None; // stopped: the check no longer needs it
         }
