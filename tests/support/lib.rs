@@ -487,6 +487,13 @@ pub fn wait_for_state(run_dir: &Path, state: &str) {
     let log = run_dir.join(runlog::FILE);
     wait_until(&format!("the cycle reached {state}"), || {
         let (records, _) = runlog::read(&log).unwrap_or_default();
+        // A cycle already in the safe state never gets there: say why at once.
+        if state != "Safe"
+            && let Some(Record::Transition { reason, .. }) = (records.iter())
+                .find(|r| matches!(r, Record::Transition { state: s, .. } if s == "Safe"))
+        {
+            panic!("the cycle went Safe before {state}: {reason}");
+        }
         records
             .iter()
             .any(|r| matches!(r, Record::Transition { state: s, .. } if s == state))

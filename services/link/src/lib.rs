@@ -130,11 +130,16 @@ pub fn zenoh_id(host: &str) -> String {
     format!("{:016x}{b:016x}", a | 1 << 63)
 }
 
+/// zenoh's transmit queue for data, in batches (its default 2, its most 16) ...
+const TX_QUEUE_BATCHES: usize = 16;
+/// ... and how long a message waits for room in it before it is dropped, µs (default 1000).
+const WAIT_BEFORE_DROP_US: u64 = 50_000;
+
 /// The zenoh session's configuration (JSON, which is JSON5) for `plan`: a peer with a fixed id,
 /// listening on its endpoint and connecting to the other hosts' (retried in the background
 /// while they are away), no multicast scouting or gossip (no address but the listed ones is
 /// ever reached), access control that lets only the other hosts' links exchange the link's
-/// keys, and mutual TLS when the plan has its files.
+/// keys, mutual TLS when the plan has its files, and room for a camera cloud in flight.
 pub fn zenoh_json(plan: &Plan) -> String {
     let mut cfg = serde_json::json!({
         "id": zenoh_id(&plan.host),
@@ -152,6 +157,14 @@ pub fn zenoh_json(plan: &Plan) -> String {
             "multicast": { "enabled": false },
             "gossip": { "enabled": false }
         },
+        // Room for a camera cloud in flight (~5 MB): with zenoh's default of 2 batches
+        // (64 kB each) per priority and 1 ms before a message is dropped, a host's heartbeats
+        // went missing for 300 ms in most two-host test runs and a grade was once lost
+        // (docs/deployment.md); 16 batches, and 50 ms before a drop.
+        "transport": { "link": { "tx": { "queue": {
+            "size": { "data": TX_QUEUE_BATCHES },
+            "congestion_control": { "drop": { "wait_before_drop": WAIT_BEFORE_DROP_US } }
+        } } } },
     });
     // zenoh's access control: the link's keys (`iox2/**`) only, and only with the other
     // hosts' links (their ids; over TLS also their certificates' common names, the hosts'
@@ -188,7 +201,7 @@ pub fn zenoh_json(plan: &Plan) -> String {
             cert.display().to_string(),
             key.display().to_string(),
         );
-        cfg["transport"] = serde_json::json!({ "link": { "tls": {
+        cfg["transport"]["link"]["tls"] = serde_json::json!({
             "root_ca_certificate": ca,
             "listen_private_key": key,
             "listen_certificate": cert,
@@ -196,7 +209,7 @@ pub fn zenoh_json(plan: &Plan) -> String {
             "connect_private_key": key,
             "connect_certificate": cert,
             "verify_name_on_connect": true
-        } } });
+        });
     }
     cfg.to_string()
 }
@@ -311,7 +324,16 @@ mod tests {
         assert_eq!(cfg["scouting"]["multicast"]["enabled"], false);
         assert_eq!(cfg["scouting"]["gossip"]["enabled"], false);
         assert_eq!(cfg["id"], zenoh_id("cell"));
-        assert!(cfg.get("transport").is_none());
+        assert!(
+            cfg["transport"]["link"].get("tls").is_none(),
+            "plain tcp here"
+        );
+        let queue = &cfg["transport"]["link"]["tx"]["queue"];
+        assert_eq!(queue["size"]["data"], TX_QUEUE_BATCHES);
+        assert_eq!(
+            queue["congestion_control"]["drop"]["wait_before_drop"],
+            WAIT_BEFORE_DROP_US
+        );
         let acl = &cfg["access_control"];
         assert_eq!(acl["default_permission"], "deny");
         assert_eq!(

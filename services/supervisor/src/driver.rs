@@ -287,6 +287,12 @@ pub fn run_cycles(
                 cycle.fault(&why, now, &mut cmds, &mut recs);
             }
             if let Some((s, t)) = last_beat.iter().find(|(_, t)| recv - **t > timeout_ns) {
+                // Every service's silence, for telling a host gone quiet (all beyond a link)
+                // from one service.
+                let silences: Vec<String> = (last_beat.iter())
+                    .map(|(s, t)| format!("{} {} ms", s.name(), (recv - t) / 1_000_000))
+                    .collect();
+                tracing::warn!("heartbeats at the timeout: {}", silences.join(", "));
                 let why = lost_heartbeat(&rt.topology, *s, (recv - t) / 1_000_000);
                 cycle.fault(&why, now, &mut cmds, &mut recs);
             }
