@@ -107,9 +107,7 @@ impl Schedule {
     /// The drop (depth index, trial) to run next, now marked running; None when every drop
     /// worth starting has been started (the caller waits for a running one, or is done).
     pub fn take(&mut self) -> Option<(usize, usize)> {
-        if self.reported().is_some() {
-            return None;
-        }
+        // None once the check has its answer: no depth is undecided then.
         let current = first_undecided(&self.outcomes)?;
         let free = |c: usize, t: usize| self.outcomes[c][t].is_none() && !self.running[c][t];
         // Trial 0 first; a depth's others once it landed (run earlier, they may be wasted).
