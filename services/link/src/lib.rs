@@ -157,10 +157,10 @@ pub fn zenoh_json(plan: &Plan) -> String {
             "multicast": { "enabled": false },
             "gossip": { "enabled": false }
         },
-        // Room for a camera cloud in flight (~5 MB): with zenoh's default of 2 batches
-        // (64 kB each) per priority and 1 ms before a message is dropped, a host's heartbeats
-        // went missing for 300 ms in most two-host test runs and a grade was once lost
-        // (docs/deployment.md); 16 batches, and 50 ms before a drop.
+        // Room for a camera cloud in flight (~5 MB): zenoh's default is 2 batches (64 kB
+        // each) per priority and 1 ms before a message is dropped; 16 batches, and 50 ms
+        // before a drop. (The two-host tests' lost heartbeats were the unoptimised link's CPU,
+        // docs/deployment.md; this queue is for a cloud on a real link.)
         "transport": { "link": { "tx": { "queue": {
             "size": { "data": TX_QUEUE_BATCHES },
             "congestion_control": { "drop": { "wait_before_drop": WAIT_BEFORE_DROP_US } }
