@@ -181,6 +181,8 @@ pub struct Seatable {
     pub com: Point3<f64>,
     /// Contact tolerance, m.
     pub tolerance: f64,
+    /// How far any sample lies from the COM, m.
+    pub extent: f64,
     /// The bounding spheres of `fine` and `dense` in runs of [`RUN`] ([`runs`]).
     fine_runs: Vec<Sphere>,
     dense_runs: Vec<Sphere>,
@@ -242,7 +244,11 @@ impl Seatable {
         let fine = surface_samples(mesh, spacing, sampling);
         let coarse = thin(&fine, spacing * 3.0, sampling);
         let dense = surface_samples(mesh, spacing / 4.0, sampling);
+        let extent = (fine.iter().chain(&dense))
+            .map(|p| (p - com).norm())
+            .fold(0.0, f64::max);
         Self {
+            extent,
             fine_runs: runs(&fine),
             dense_runs: runs(&dense),
             dense,
@@ -325,12 +331,11 @@ pub fn seat(
             .collect()
     };
     let unsettled = Vector3::new(tx, ty, tz);
-    let (rs, ts) = settle(jig, d, fine, com, r, &unsettled);
-    let (rs, ts) = settle(jig, d, &near(&rs, &ts), com, &rs, &ts);
-    let settled = finish(jig, depth, part, rs, &ts, &near(&rs, &ts), true);
-    if settled.rests_in(jig) {
-        settled
-    } else {
+    let settled = settle(jig, d, fine, com, part.extent, r, &unsettled)
+        .and_then(|(rs, ts)| settle(jig, d, &near(&rs, &ts), com, part.extent, &rs, &ts))
+        .map(|(rs, ts)| finish(jig, depth, part, rs, &ts, &near(&rs, &ts), true))
+        .filter(|s| s.rests_in(jig));
+    settled.unwrap_or_else(|| {
         finish(
             jig,
             depth,
@@ -340,7 +345,7 @@ pub fn seat(
             &near(r, &unsettled),
             false,
         )
-    }
+    })
 }
 
 /// The height at which the rotated points `pts`, shifted by (`tx`, `ty`), just clear the
@@ -458,16 +463,24 @@ const SETTLE_SINK: f64 = 0.02e-3;
 /// energy U = z_com + Σ pᵢ² / (2 s), in units of the weight with s = `SETTLE_SINK`, is
 /// minimised by Levenberg–Marquardt over the six rigid-body motions about the COM, each step at
 /// most 1 mm, until a step it takes is shorter than [`SETTLE_TOLERANCE`].
+///
+/// None once the part has slid out of the cavity's reach: every point of it (within `extent`
+/// of the COM) farther from the axis than any point of the cavity ([`Jig::cavity_bound`]).
+/// No seat there touches the cavity, so none rests in the jig, and the part, off the cavity on
+/// the dome's downward slope, would not come back: the settle need not follow it off the jig
+/// (where a frictionless part creeps on the ring's plane for the rest of its iterations).
 pub fn settle(
     jig: &Jig,
     d: f64,
     pts: &[Point3<f64>],
     com: &Point3<f64>,
+    extent: f64,
     r: &UnitQuaternion<f64>,
     t: &Vector3<f64>,
-) -> (UnitQuaternion<f64>, Vector3<f64>) {
+) -> Option<(UnitQuaternion<f64>, Vector3<f64>)> {
     let mut energy = Energy::new(jig, d, pts, com);
     let rho = energy.rho;
+    let off = jig.cavity_bound(d) + extent;
     let (mut r, mut t) = (*r, *t);
     let (mut u0, mut g, mut h) = energy.eval(&r, &t);
     let mut damping = 1.0;
@@ -493,7 +506,11 @@ pub fn settle(
                 (r, t, u0, g, h, accepted) = (r1, t1, u1, g1, h1, true);
                 damping = (damping * 0.3).max(1e-6);
                 if step.norm() < SETTLE_TOLERANCE {
-                    return (r, t);
+                    return Some((r, t));
+                }
+                let c = r * com.coords + t;
+                if c.x.hypot(c.y) > off {
+                    return None;
                 }
                 break;
             }
@@ -503,7 +520,7 @@ pub fn settle(
             break;
         }
     }
-    (r, t)
+    Some((r, t))
 }
 
 /// The settle has converged when a step it took was shorter than this, m (translation and
@@ -699,8 +716,9 @@ pub fn returns_after_tilt(
             })
             .fold(0.0, f64::max);
         t.z += lift;
-        let (r, t) = settle(jig, d, &part.fine, &part.com, &r, &t);
-        (r * part.com.coords + t - seat.com.coords).norm() < RETURN_TOLERANCE
+        settle(jig, d, &part.fine, &part.com, part.extent, &r, &t).is_some_and(|(r, t)| {
+            (r * part.com.coords + t - seat.com.coords).norm() < RETURN_TOLERANCE
+        })
     })
 }
 
@@ -815,6 +833,27 @@ mod tests {
             );
         }
         assert!(seat.valid_from_depth > 0.0 && seat.valid_from_depth < 0.04);
+    }
+
+    #[test]
+    fn a_part_that_slides_off_the_cavity_is_not_followed_off_the_jig() {
+        let (jig, part, _) = cube_in_corner();
+        let d = 0.006;
+        let bound = jig.cavity_bound(d);
+        let r = UnitQuaternion::identity();
+        let at = |x: f64| {
+            let rf = by_height(part.fine.iter().map(|p| r * p.coords).collect());
+            Vector3::new(x, 0.0, lift_clear(&jig, d, &rf, x, 0.0))
+        };
+        // Flat on the dome, wholly beyond the cavity: it slides down the dome, off the jig.
+        let outside = at(bound + part.extent + 2e-3);
+        let settled = settle(&jig, d, &part.fine, &part.com, part.extent, &r, &outside);
+        assert_eq!(settled, None);
+        // Over the cavity it stays: the settle ends with the part in reach of it.
+        let (r1, t1) = settle(&jig, d, &part.fine, &part.com, part.extent, &r, &at(0.0))
+            .expect("a part over the cavity settles");
+        let com = r1 * part.com.coords + t1;
+        assert!(com.x.hypot(com.y) < bound + part.extent, "{com:?}");
     }
 
     #[test]

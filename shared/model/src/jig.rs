@@ -213,6 +213,36 @@ impl Grid {
     }
 }
 
+/// `grid`'s nodes by the depth from which they may be cavity, with the farthest reach of each
+/// and the nodes before it ([`Jig::cavity_bound`]); a node on the border reaches infinitely
+/// far. A cavity point at radius r lies at most as high as the membrane there, d − sag(r),
+/// with sag(r) = R − √(R² − r²) ≥ min(r, a)² / (2R) for a dome of radius R over a ring of
+/// radius a; and its cell's lowest node, at most a cell's diagonal away, is no higher.
+fn nodes_by_depth(grid: &Grid, dome_radius: f64, ring_radius: f64) -> Vec<(f64, f64)> {
+    let n = grid.n;
+    let diagonal = grid.step * std::f64::consts::SQRT_2;
+    let sag = |r: f64| match dome_radius >= ring_radius {
+        true => r.min(ring_radius).powi(2) / (2.0 * dome_radius),
+        false => 0.0,
+    };
+    let mut nodes: Vec<(f64, f64)> = (0..n * n)
+        .map(|k| {
+            let (i, j) = (k / n, k % n);
+            let r = grid.coord(j).hypot(grid.coord(i));
+            let from = grid.z[k] + sag((r - diagonal).max(0.0));
+            let border = i == 0 || j == 0 || i == n - 1 || j == n - 1;
+            (from, if border { f64::INFINITY } else { r })
+        })
+        .collect();
+    nodes.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut farthest = 0.0f64;
+    for node in &mut nodes {
+        farthest = farthest.max(node.1);
+        node.1 = farthest;
+    }
+    nodes
+}
+
 /// The triangles (wound up, +z) of an `n` × `n` grid of vertices stored row by row.
 pub fn grid_triangles(n: usize) -> Vec<[u32; 3]> {
     let mut t = Vec::with_capacity(2 * n.saturating_sub(1).pow(2));
@@ -259,6 +289,9 @@ pub struct Jig {
     slope: f64,
     /// 1 / (R + √(R² − a²)): the membrane lies at most r² times this below the dome's top.
     dome_sag: f64,
+    /// `stamp_grid`'s nodes by the depth from which they may be cavity, and the farthest
+    /// reach from the axis of each and the nodes before it ([`Jig::cavity_bound`]).
+    nodes_by_depth: Vec<(f64, f64)>,
 }
 
 impl Jig {
@@ -274,6 +307,7 @@ impl Jig {
         let half = ra + 5e-3;
         let stamp_grid = Grid::tabulate(half, grid_step, |x, y| stamp.lower_surface(x, y));
         let stamp_top = stamp_grid.z.iter().copied().fold(f64::MIN, f64::max);
+        let nodes_by_depth = nodes_by_depth(&stamp_grid, rd, ra);
         // The membrane is steepest at the ring: |∇| = a / √(R² − a²); the cavity's bilinear
         // patches at most their steepest cell.
         let membrane_slope = match rd * rd - ra * ra {
@@ -282,6 +316,7 @@ impl Jig {
         };
         Self {
             stamp_top,
+            nodes_by_depth,
             slope: stamp_grid.slope().max(membrane_slope),
             dome_sag: 1.0 / (rd + (rd * rd - ra * ra).max(0.0).sqrt()),
             dome_radius: rd,
@@ -334,6 +369,19 @@ impl Jig {
     #[inline]
     pub fn surface_cf_bound(&self, d: f64) -> f64 {
         d.min(self.stamp_top) + 1e-9
+    }
+
+    /// No point of the cavity at depth `d` (of kind [`SurfaceKind::Cavity`]) lies farther than
+    /// this from the axis, m: a cheap, safe bound on [`Jig::cavity_reach`]. A point is cavity
+    /// where the stamp's grid lies no higher than the membrane, which sags below `d` away from
+    /// the axis; a bilinear cell is no lower than its lowest node. Infinite once a node on the
+    /// grid's border qualifies (beyond the grid the surface is its border's, clamped).
+    pub fn cavity_bound(&self, d: f64) -> f64 {
+        let k = self.nodes_by_depth.partition_point(|&(z, _)| z <= d);
+        match k {
+            0 => 0.0,
+            k => self.nodes_by_depth[k - 1].1 + self.stamp_grid.step * std::f64::consts::SQRT_2,
+        }
     }
 
     /// No two points of the jammed surface at any depth (C_f) differ in height by more than
@@ -472,5 +520,33 @@ mod tests {
         assert_eq!(kind, SurfaceKind::Membrane);
         assert!((z - (jig.dome(0.045, 0.0) - jig.dome_top + d)).abs() < 1e-12);
         assert!(jig.cavity_reach(0.025) > jig.cavity_reach(0.01));
+    }
+
+    #[test]
+    fn no_cavity_point_lies_beyond_the_cavity_bound() {
+        let jig = Jig::from_config(&CellConfig::default(), 1e-3);
+        let mut rng = softjig_shared::rng::Rng::new(7);
+        let mut coord = || 0.16 * rng.uniform() - 0.08;
+        for d in [0.004, 0.008, 0.015, 0.022, 0.03, 0.04] {
+            let bound = jig.cavity_bound(d);
+            // Close to the opening the rays find, not a loose guess.
+            let reach = jig.cavity_reach(d);
+            assert!(
+                bound >= reach && bound < reach + 3e-3,
+                "d {d}: {bound} vs {reach}"
+            );
+            for _ in 0..20_000 {
+                let (x, y) = (coord(), coord());
+                if jig.surface_cf(d, x, y).1 == SurfaceKind::Cavity {
+                    assert!(
+                        x.hypot(y) <= bound,
+                        "d {d}: cavity at ({x}, {y}) beyond {bound}"
+                    );
+                }
+            }
+        }
+        // The stamp's own surface (no membrane) is cavity everywhere.
+        assert_eq!(jig.cavity_bound(f64::INFINITY), f64::INFINITY);
+        assert_eq!(jig.cavity_bound(-1.0), 0.0);
     }
 }
