@@ -183,6 +183,9 @@ pub struct Seatable {
     pub tolerance: f64,
     /// How far any sample lies from the COM, m.
     pub extent: f64,
+    /// The bounding spheres of every sample ([`runs`] of `fine` and `dense`): where the
+    /// part is, to within a few millimetres.
+    pub outline: Vec<Sphere>,
     /// The bounding spheres of `fine` and `dense` in runs of [`RUN`] ([`runs`]).
     fine_runs: Vec<Sphere>,
     dense_runs: Vec<Sphere>,
@@ -193,7 +196,7 @@ pub struct Seatable {
 const RUN: usize = 16;
 
 /// A bounding sphere, part frame: centre and radius, m.
-type Sphere = (Vector3<f64>, f64);
+pub type Sphere = (Vector3<f64>, f64);
 
 /// The bounding sphere of every [`RUN`] consecutive points of `pts` (their box's centre).
 fn runs(pts: &[Point3<f64>]) -> Vec<Sphere> {
@@ -247,10 +250,12 @@ impl Seatable {
         let extent = (fine.iter().chain(&dense))
             .map(|p| (p - com).norm())
             .fold(0.0, f64::max);
+        let (fine_runs, dense_runs) = (runs(&fine), runs(&dense));
         Self {
             extent,
-            fine_runs: runs(&fine),
-            dense_runs: runs(&dense),
+            outline: fine_runs.iter().chain(&dense_runs).copied().collect(),
+            fine_runs,
+            dense_runs,
             dense,
             fine,
             coarse,
@@ -269,7 +274,7 @@ pub fn seat(
     part: &Seatable,
     start: Option<Vector3<f64>>,
 ) -> Seat {
-    let (fine, coarse, com) = (&part.fine, &part.coarse, &part.com);
+    let (fine, coarse) = (&part.fine, &part.coarse);
     let d = depth.unwrap_or(f64::INFINITY);
     let rc = by_height(coarse.iter().map(|p| r * p.coords).collect());
     let rf = by_height(fine.iter().map(|p| r * p.coords).collect());
@@ -331,8 +336,8 @@ pub fn seat(
             .collect()
     };
     let unsettled = Vector3::new(tx, ty, tz);
-    let settled = settle(jig, d, fine, com, part.extent, r, &unsettled)
-        .and_then(|(rs, ts)| settle(jig, d, &near(&rs, &ts), com, part.extent, &rs, &ts))
+    let settled = settle(jig, d, fine, part, r, &unsettled)
+        .and_then(|(rs, ts)| settle(jig, d, &near(&rs, &ts), part, &rs, &ts))
         .map(|(rs, ts)| finish(jig, depth, part, rs, &ts, &near(&rs, &ts), true))
         .filter(|s| s.rests_in(jig));
     settled.unwrap_or_else(|| {
@@ -464,23 +469,38 @@ const SETTLE_SINK: f64 = 0.02e-3;
 /// minimised by Levenberg–Marquardt over the six rigid-body motions about the COM, each step at
 /// most 1 mm, until a step it takes is shorter than [`SETTLE_TOLERANCE`].
 ///
-/// None once the part has slid out of the cavity's reach: every point of it (within `extent`
-/// of the COM) farther from the axis than any point of the cavity ([`Jig::cavity_bound`]).
-/// No seat there touches the cavity, so none rests in the jig, and the part, off the cavity on
-/// the dome's downward slope, would not come back: the settle need not follow it off the jig
-/// (where a frictionless part creeps on the ring's plane for the rest of its iterations).
+/// `pts` are some of `part`'s samples (the fine ones, or the dense ones near the surface).
+///
+/// None once the part has slid out of the cavity's reach: every sample of it (its
+/// [`Seatable::outline`]) farther from the axis than any point of the cavity
+/// ([`Jig::cavity_bound`]). No seat there touches the cavity, so none rests in the jig, and the
+/// part, off the cavity on the dome's downward slope, would not come back: the settle need not
+/// follow it off the jig (where a frictionless part creeps on the ring's plane for the rest of
+/// its iterations).
 pub fn settle(
     jig: &Jig,
     d: f64,
     pts: &[Point3<f64>],
-    com: &Point3<f64>,
-    extent: f64,
+    part: &Seatable,
     r: &UnitQuaternion<f64>,
     t: &Vector3<f64>,
 ) -> Option<(UnitQuaternion<f64>, Vector3<f64>)> {
+    let com = &part.com;
     let mut energy = Energy::new(jig, d, pts, com);
     let rho = energy.rho;
-    let off = jig.cavity_bound(d) + extent;
+    let bound = jig.cavity_bound(d);
+    // Every sample beyond the bound: the COM's distance settles it either way when the part
+    // is wholly out or wholly in; in between, its spheres.
+    let beyond = |r: &UnitQuaternion<f64>, t: &Vector3<f64>| {
+        let c = r * com.coords + t;
+        let reach = c.x.hypot(c.y);
+        reach - part.extent > bound
+            || (reach + part.extent > bound
+                && (part.outline.iter()).all(|(o, radius)| {
+                    let q = r * o + t;
+                    q.x.hypot(q.y) - radius > bound
+                }))
+    };
     let (mut r, mut t) = (*r, *t);
     let (mut u0, mut g, mut h) = energy.eval(&r, &t);
     let mut damping = 1.0;
@@ -508,8 +528,7 @@ pub fn settle(
                 if step.norm() < SETTLE_TOLERANCE {
                     return Some((r, t));
                 }
-                let c = r * com.coords + t;
-                if c.x.hypot(c.y) > off {
+                if beyond(&r, &t) {
                     return None;
                 }
                 break;
@@ -716,7 +735,7 @@ pub fn returns_after_tilt(
             })
             .fold(0.0, f64::max);
         t.z += lift;
-        settle(jig, d, &part.fine, &part.com, part.extent, &r, &t).is_some_and(|(r, t)| {
+        settle(jig, d, &part.fine, part, &r, &t).is_some_and(|(r, t)| {
             (r * part.com.coords + t - seat.com.coords).norm() < RETURN_TOLERANCE
         })
     })
@@ -847,10 +866,10 @@ mod tests {
         };
         // Flat on the dome, wholly beyond the cavity: it slides down the dome, off the jig.
         let outside = at(bound + part.extent + 2e-3);
-        let settled = settle(&jig, d, &part.fine, &part.com, part.extent, &r, &outside);
+        let settled = settle(&jig, d, &part.fine, &part, &r, &outside);
         assert_eq!(settled, None);
         // Over the cavity it stays: the settle ends with the part in reach of it.
-        let (r1, t1) = settle(&jig, d, &part.fine, &part.com, part.extent, &r, &at(0.0))
+        let (r1, t1) = settle(&jig, d, &part.fine, &part, &r, &at(0.0))
             .expect("a part over the cavity settles");
         let com = r1 * part.com.coords + t1;
         assert!(com.x.hypot(com.y) < bound + part.extent, "{com:?}");
