@@ -62,7 +62,7 @@ pub struct PlannerConfig {
     /// The time step of the check's drops, ms (the twin's is `twin.physics_step_ms`). The
     /// check's cost is about inversely proportional to it, but a single drop's outcome is
     /// chaotic in it (0.4 ms: 20 % faster, and D* of part d moves to a depth where one of three
-    /// drops lands).
+    /// drops lands; 0.3 ms moves the o2ac terminal block's, which then lands fewer).
     pub drop_check_step_ms: f64,
     /// Seed of every random choice, so a plan is repeatable.
     pub seed: u64,
