@@ -183,9 +183,6 @@ pub struct Seatable {
     pub tolerance: f64,
     /// How far any sample lies from the COM, m.
     pub extent: f64,
-    /// The bounding spheres of every sample ([`runs`] of `fine` and `dense`): where the
-    /// part is, to within a few millimetres.
-    pub outline: Vec<Sphere>,
     /// The bounding spheres of `fine` and `dense` in runs of [`RUN`] ([`runs`]).
     fine_runs: Vec<Sphere>,
     dense_runs: Vec<Sphere>,
@@ -196,7 +193,7 @@ pub struct Seatable {
 const RUN: usize = 16;
 
 /// A bounding sphere, part frame: centre and radius, m.
-pub type Sphere = (Vector3<f64>, f64);
+type Sphere = (Vector3<f64>, f64);
 
 /// The bounding sphere of every [`RUN`] consecutive points of `pts` (their box's centre).
 fn runs(pts: &[Point3<f64>]) -> Vec<Sphere> {
@@ -250,18 +247,22 @@ impl Seatable {
         let extent = (fine.iter().chain(&dense))
             .map(|p| (p - com).norm())
             .fold(0.0, f64::max);
-        let (fine_runs, dense_runs) = (runs(&fine), runs(&dense));
         Self {
             extent,
-            outline: fine_runs.iter().chain(&dense_runs).copied().collect(),
-            fine_runs,
-            dense_runs,
+            fine_runs: runs(&fine),
+            dense_runs: runs(&dense),
             dense,
             fine,
             coarse,
             com,
             tolerance,
         }
+    }
+
+    /// The bounding spheres of every sample, fine and dense ([`runs`]): where the part is, to
+    /// within a few millimetres.
+    fn outline(&self) -> impl Iterator<Item = &Sphere> {
+        self.fine_runs.iter().chain(&self.dense_runs)
     }
 }
 
@@ -472,7 +473,7 @@ const SETTLE_SINK: f64 = 0.02e-3;
 /// `pts` are some of `part`'s samples (the fine ones, or the dense ones near the surface).
 ///
 /// None once the part has slid out of the cavity's reach: every sample of it (its
-/// [`Seatable::outline`]) farther from the axis than any point of the cavity
+/// `Seatable::outline`) farther from the axis than any point of the cavity
 /// ([`Jig::cavity_bound`]). No seat there touches the cavity, so none rests in the jig, and the
 /// part, off the cavity on the dome's downward slope, would not come back: the settle need not
 /// follow it off the jig (where a frictionless part creeps on the ring's plane for the rest of
@@ -496,7 +497,7 @@ pub fn settle(
         let reach = c.x.hypot(c.y);
         reach - part.extent > bound
             || (reach + part.extent > bound
-                && (part.outline.iter()).all(|(o, radius)| {
+                && part.outline().all(|(o, radius)| {
                     let q = r * o + t;
                     q.x.hypot(q.y) - radius > bound
                 }))
