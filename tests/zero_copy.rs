@@ -137,3 +137,62 @@ fn a_cloud_larger_than_a_frame_is_an_error() {
     ipc::remove_instance(&instance).expect("cleanup");
     assert!(ipc::leftovers(&instance).expect("scan").is_empty());
 }
+
+/// What a test binary killed mid-test leaves (its peers' nodes dead, their segments on disk)
+/// goes with the next binary's sweep; an instance with a process still in it stays until that
+/// process is gone too.
+#[test]
+fn the_sweep_removes_what_killed_test_binaries_left_and_keeps_what_still_runs() {
+    // A pid that ran a moment ago and no longer does: the killed test binary's.
+    let dead_pid = {
+        let mut child = Command::new("true").spawn().expect("true");
+        let pid = child.id();
+        child.wait().expect("wait");
+        pid
+    };
+    let start = |instance: &str| {
+        let child = Command::new(env!("CARGO_BIN_EXE_softjig-cloud-echo"))
+            .arg(instance)
+            .stdout(Stdio::piped())
+            .spawn()
+            .expect("start the peer");
+        let mut peer = ChildGuard(child);
+        let mut lines = BufReader::new(peer.0.stdout.take().expect("stdout")).lines();
+        assert_eq!(lines.next().expect("ready").expect("read"), "ready");
+        peer
+    };
+    let killed = format!("t{dead_pid}_sweep_0");
+    let running = format!("t{dead_pid}_sweep_1");
+    let _cleanup = (
+        InstanceGuard(killed.clone()),
+        InstanceGuard(running.clone()),
+    );
+    let mut peer = start(&killed);
+    peer.0.kill().expect("SIGKILL");
+    peer.0.wait().expect("wait");
+    let mut still_running = start(&running);
+    let dir = softjig_tests::TempDir::new("sweep");
+    let dead_dir = std::env::temp_dir().join(format!("softjig-t{dead_pid}_sweep_9"));
+    std::fs::create_dir_all(&dead_dir).expect("a dead binary's temp dir");
+    let files = |instance: &str| ipc::leftovers(instance).expect("scan");
+    assert!(!files(&killed).is_empty(), "the killed peer left nothing");
+
+    let removed = softjig_tests::sweep_dead_test_binaries();
+    assert!(removed.contains(&killed), "removed {removed:?}");
+    assert_eq!(files(&killed), Vec::<std::path::PathBuf>::new());
+    assert!(!removed.contains(&running), "removed {removed:?}");
+    assert!(!files(&running).is_empty(), "a running peer's files went");
+    assert!(
+        dead_dir.exists(),
+        "a temp dir went while its pid's peer runs"
+    );
+    assert!(dir.path().exists(), "this binary's own temp dir went");
+
+    still_running.0.kill().expect("SIGKILL");
+    still_running.0.wait().expect("wait");
+    let removed = softjig_tests::sweep_dead_test_binaries();
+    assert!(removed.contains(&running), "removed {removed:?}");
+    assert_eq!(files(&running), Vec::<std::path::PathBuf>::new());
+    assert!(!dead_dir.exists(), "the dead binary's temp dir stayed");
+    assert!(dir.path().exists(), "this binary's own temp dir went");
+}

@@ -792,17 +792,23 @@ impl InstanceLock {
     }
 }
 
-/// Where iceoryx2 keeps the files of an instance: its root folder and `/dev/shm`.
+/// Where iceoryx2 keeps the files of an instance: `/dev/shm`, its root folder and the folders
+/// two levels below it (a node's port and service tags sit in `nodes/<node id>/`).
 fn resource_dirs(config: &Config) -> Vec<PathBuf> {
+    let subdirs = |dir: &PathBuf| -> Vec<PathBuf> {
+        std::fs::read_dir(dir)
+            .into_iter()
+            .flatten()
+            .filter_map(|e| e.ok())
+            .map(|e| e.path())
+            .filter(|p| p.is_dir())
+            .collect()
+    };
     let root = PathBuf::from(config.global.root_path().to_string());
     let mut dirs = vec![PathBuf::from("/dev/shm"), root.clone()];
-    if let Ok(entries) = std::fs::read_dir(&root) {
-        dirs.extend(
-            entries
-                .filter_map(|e| e.ok())
-                .map(|e| e.path())
-                .filter(|p| p.is_dir()),
-        );
+    for dir in subdirs(&root) {
+        dirs.extend(subdirs(&dir));
+        dirs.push(dir);
     }
     dirs
 }
@@ -810,21 +816,29 @@ fn resource_dirs(config: &Config) -> Vec<PathBuf> {
 /// Every file of the instance still on disk (shared memory, node and service files, sockets).
 /// Empty after a clean shutdown.
 pub fn leftovers(instance: &str) -> Result<Vec<PathBuf>, IpcError> {
-    let config = instance_config(instance)?;
-    let prefix = prefix(instance);
+    Ok(files_named(&instance_config(instance)?, &prefix(instance)))
+}
+
+/// Every file in iceoryx2's folders (of the default root) whose name starts with `start`, of
+/// any instance: how the tests find what killed test binaries left.
+pub fn files_starting_with(start: &str) -> Vec<PathBuf> {
+    files_named(&Config::default(), start)
+}
+
+fn files_named(config: &Config, start: &str) -> Vec<PathBuf> {
     let mut found = Vec::new();
-    for dir in resource_dirs(&config) {
+    for dir in resource_dirs(config) {
         let Ok(entries) = std::fs::read_dir(&dir) else {
             continue;
         };
         for entry in entries.flatten() {
-            if entry.file_name().to_string_lossy().starts_with(&prefix) {
+            if entry.file_name().to_string_lossy().starts_with(start) && !entry.path().is_dir() {
                 found.push(entry.path());
             }
         }
     }
     found.sort();
-    Ok(found)
+    found
 }
 
 #[cfg(test)]

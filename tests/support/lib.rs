@@ -46,12 +46,112 @@ pub fn bin_dir() -> PathBuf {
     dir
 }
 
-/// An iceoryx2 instance name no other test, run or topology uses.
+/// An iceoryx2 instance name no other test, run or topology uses: `t<pid>_<tag>_<n>`. The first
+/// call of a test binary sweeps away what dead test binaries left ([`sweep_dead_test_binaries`]).
 pub fn unique_instance(tag: &str) -> String {
+    static SWEEP: std::sync::Once = std::sync::Once::new();
+    // Before this binary's first name exists, names with its own pid are stale too (an earlier
+    // binary that had the same pid).
+    SWEEP.call_once(|| {
+        sweep(true);
+    });
     static N: AtomicU32 = AtomicU32::new(0);
     let n = N.fetch_add(1, Ordering::SeqCst);
     format!("t{}_{}_{n}", std::process::id(), tag)
 }
+
+/// The pid a name made by [`unique_instance`] (`t<pid>_…`) or [`TempDir`] carries.
+fn test_pid(name: &str) -> Option<u32> {
+    let (digits, _) = name.strip_prefix('t')?.split_once('_')?;
+    digits.parse().ok()
+}
+
+/// Removes what test binaries that died without their teardown (a SIGKILL, a CI job cut off)
+/// left behind, and returns the instances it removed. A test's teardown (the launcher, the
+/// services on their way out) removes its own instance; nothing else would remove those of a
+/// binary killed mid-test, and their segments would stay in /dev/shm until a reboot.
+///
+/// What goes: every instance named after a pid that no longer runs, through
+/// `ipc::remove_instance` (which keeps an instance with a node alive: the orphans of a killed
+/// binary that still run keep theirs); then, for a pid none of whose instances has a node
+/// alive, whatever files of its instances are left (`sj_t<pid>_*` in /dev/shm and iceoryx2's
+/// folders) and its [`TempDir`]s. [`unique_instance`] runs it once per test binary.
+pub fn sweep_dead_test_binaries() -> Vec<String> {
+    sweep(false)
+}
+
+fn sweep(own_is_stale: bool) -> Vec<String> {
+    use softjig_shared::ipc;
+    let own = std::process::id();
+    let stale = |pid: u32| (own_is_stale && pid == own) || (pid != own && !process_exists(pid));
+    let name_pid = |path: &PathBuf| {
+        path.file_name()
+            .and_then(|n| n.to_str()?.strip_prefix("sj_"))
+            .and_then(test_pid)
+    };
+    let mut instances = std::collections::BTreeSet::new();
+    for path in ipc::files_starting_with("sj_t") {
+        if let Some(instance) = path
+            .file_name()
+            .and_then(|n| {
+                n.to_str()?
+                    .strip_prefix("sj_")?
+                    .strip_suffix("_lifecycle.lock")
+            })
+            .filter(|i| test_pid(i).is_some_and(stale))
+        {
+            instances.insert(instance.to_string());
+        }
+    }
+    let mut removed = Vec::new();
+    let mut alive = std::collections::BTreeSet::new();
+    for instance in instances {
+        let _ = ipc::remove_instance(&instance);
+        if ipc::alive_nodes(&instance).unwrap_or(0) > 0 {
+            alive.extend(test_pid(&instance));
+        } else {
+            removed.push(instance);
+        }
+    }
+    let gone = |pid: u32| stale(pid) && !alive.contains(&pid);
+    for path in ipc::files_starting_with("sj_t") {
+        if name_pid(&path).is_some_and(gone) {
+            let _ = std::fs::remove_file(&path);
+            // A node's folder goes once empty; another instance's node keeps its own.
+            if let Some(dir) = path
+                .parent()
+                .filter(|d| d.parent().is_some_and(|p| p.ends_with("nodes")))
+            {
+                let _ = std::fs::remove_dir(dir);
+            }
+        }
+    }
+    let tmp = std::env::temp_dir();
+    for name in file_names(&tmp) {
+        if name
+            .strip_prefix(TEMP_PREFIX)
+            .and_then(test_pid)
+            .is_some_and(gone)
+        {
+            let _ = std::fs::remove_dir_all(tmp.join(name));
+        }
+    }
+    removed
+}
+
+fn file_names(dir: &Path) -> Vec<String> {
+    std::fs::read_dir(dir)
+        .map(|entries| {
+            entries
+                .flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// What a [`TempDir`]'s name starts with, before the pid: the sweep tells them apart by it.
+const TEMP_PREFIX: &str = "softjig-";
 
 /// A temporary folder, removed (with its contents) on drop.
 #[derive(Debug)]
@@ -60,7 +160,7 @@ pub struct TempDir(PathBuf);
 impl TempDir {
     /// Creates a fresh folder under the system's temp dir.
     pub fn new(tag: &str) -> Self {
-        let dir = std::env::temp_dir().join(unique_instance(tag));
+        let dir = std::env::temp_dir().join(format!("{TEMP_PREFIX}{}", unique_instance(tag)));
         std::fs::create_dir_all(&dir).expect("create temp dir");
         Self(dir)
     }
@@ -91,7 +191,9 @@ impl Drop for TempDir {
 /// stays one until PID 1 reaps it, which not every container's init does promptly).
 pub fn process_exists(pid: u32) -> bool {
     // SAFETY: signal 0 only checks for existence and permission.
-    if unsafe { libc::kill(pid as i32, 0) } != 0 {
+    if unsafe { libc::kill(pid as i32, 0) } != 0
+        && std::io::Error::last_os_error().raw_os_error() != Some(libc::EPERM)
+    {
         return false;
     }
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
