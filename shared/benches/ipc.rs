@@ -335,7 +335,7 @@ fn stats(mut ns: Vec<u64>) -> Stats {
 fn run_case(case: Case, transport: Transport, samples: usize) -> Stats {
     let total = (samples + WARMUP) as u64;
     let exe = std::env::current_exe().expect("current_exe");
-    let instance = format!("bench{}", std::process::id());
+    let instance = ipc::pid_instance(ipc::BENCH, "ipc");
     let mut cmd = Command::new(exe);
     cmd.args(["--role", "receiver", "--total", &total.to_string()])
         .args(["--case", if case == Case::Cloud { "cloud" } else { "pose" }])
@@ -447,6 +447,8 @@ fn main() {
         receive(&args);
         return;
     }
+    // What an earlier run cut short (a Ctrl-C, a kill) left behind.
+    ipc::sweep_dead_benchmarks();
     let samples: usize = arg(&args, "--samples")
         .and_then(|v| v.parse().ok())
         .unwrap_or(1000);

@@ -841,6 +841,104 @@ fn files_named(config: &Config, start: &str) -> Vec<PathBuf> {
     found
 }
 
+/// The name of an instance that belongs to one process, not to a cell (a test binary's, a
+/// benchmark's): `<kind><pid>_<tag>`. [`sweep_dead`] removes those whose process is gone.
+pub fn pid_instance(kind: &str, tag: &str) -> String {
+    format!("{kind}{}_{tag}", std::process::id())
+}
+
+/// The pid in an instance name made by [`pid_instance`] with `kind`.
+pub fn instance_pid(kind: &str, name: &str) -> Option<u32> {
+    let (digits, _) = name.strip_prefix(kind)?.split_once('_')?;
+    digits.parse().ok()
+}
+
+/// True while a process with `pid` runs: it exists and is not a zombie (an orphan that exited
+/// stays one until PID 1 reaps it, which not every container's init does promptly).
+pub fn process_runs(pid: u32) -> bool {
+    // SAFETY: signal 0 only checks for existence and permission (EPERM: it exists).
+    if unsafe { libc::kill(pid as i32, 0) } != 0
+        && std::io::Error::last_os_error().raw_os_error() != Some(libc::EPERM)
+    {
+        return false;
+    }
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    // The state follows the parenthesised command name, which may itself contain spaces.
+    let state = stat
+        .rsplit_once(')')
+        .and_then(|(_, rest)| rest.trim_start().chars().next());
+    state != Some('Z')
+}
+
+/// What [`sweep_dead`] did.
+#[derive(Debug, Default)]
+pub struct Swept {
+    /// The instances removed.
+    pub removed: Vec<String>,
+    /// The stale pids that kept an instance, because a node in it is still alive.
+    pub kept: std::collections::BTreeSet<u32>,
+}
+
+/// Removes what processes that died without their teardown (a SIGKILL, a Ctrl-C, a CI job cut
+/// off) left of the instances named after them ([`pid_instance`] with `kind`), for the pids
+/// `stale` says are gone. An instance goes through [`remove_instance`], which keeps one with a
+/// node alive (an orphaned child of the dead process that still runs keeps its own); then,
+/// for a pid none of whose instances has a node alive, whatever files of its instances are
+/// left (`sj_<kind><pid>_*` in /dev/shm and iceoryx2's folders).
+pub fn sweep_dead(kind: &str, stale: impl Fn(u32) -> bool) -> Swept {
+    let start = format!("sj_{kind}");
+    let name_pid = |path: &PathBuf| {
+        path.file_name()
+            .and_then(|n| n.to_str()?.strip_prefix("sj_"))
+            .and_then(|n| instance_pid(kind, n))
+    };
+    let mut instances = std::collections::BTreeSet::new();
+    for path in files_starting_with(&start) {
+        if let Some(instance) = path
+            .file_name()
+            .and_then(|n| {
+                n.to_str()?
+                    .strip_prefix("sj_")?
+                    .strip_suffix("_lifecycle.lock")
+            })
+            .filter(|i| instance_pid(kind, i).is_some_and(&stale))
+        {
+            instances.insert(instance.to_string());
+        }
+    }
+    let mut swept = Swept::default();
+    for instance in instances {
+        let _ = remove_instance(&instance);
+        if alive_nodes(&instance).unwrap_or(0) > 0 {
+            swept.kept.extend(instance_pid(kind, &instance));
+        } else {
+            swept.removed.push(instance);
+        }
+    }
+    for path in files_starting_with(&start) {
+        if name_pid(&path).is_some_and(|pid| stale(pid) && !swept.kept.contains(&pid)) {
+            let _ = std::fs::remove_file(&path);
+            // A node's folder goes once empty; another instance's node keeps its own.
+            if let Some(dir) = path
+                .parent()
+                .filter(|d| d.parent().is_some_and(|p| p.ends_with("nodes")))
+            {
+                let _ = std::fs::remove_dir(dir);
+            }
+        }
+    }
+    swept
+}
+
+/// [`sweep_dead`] for the benchmarks' instances (`b<pid>_…`): each benchmark runs it before
+/// it starts, and `cargo xtask bench` after each one ends (a Ctrl-C ends them unprepared).
+pub fn sweep_dead_benchmarks() -> Swept {
+    sweep_dead(BENCH, |pid| !process_runs(pid))
+}
+
+/// The [`pid_instance`] kind of a benchmark's instances.
+pub const BENCH: &str = "b";
+
 #[cfg(test)]
 mod tests {
     use super::*;

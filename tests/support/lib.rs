@@ -57,13 +57,12 @@ pub fn unique_instance(tag: &str) -> String {
     });
     static N: AtomicU32 = AtomicU32::new(0);
     let n = N.fetch_add(1, Ordering::SeqCst);
-    format!("t{}_{}_{n}", std::process::id(), tag)
+    softjig_shared::ipc::pid_instance("t", &format!("{tag}_{n}"))
 }
 
-/// The pid a name made by [`unique_instance`] (`t<pid>_…`) or [`TempDir`] carries.
-fn test_pid(name: &str) -> Option<u32> {
-    let (digits, _) = name.strip_prefix('t')?.split_once('_')?;
-    digits.parse().ok()
+/// The pid a [`TempDir`]'s name carries (`softjig-t<pid>_…`).
+fn temp_pid(name: &str) -> Option<u32> {
+    softjig_shared::ipc::instance_pid("t", name.strip_prefix(TEMP_PREFIX)?)
 }
 
 /// Removes what test binaries that died without their teardown (a SIGKILL, a CI job cut off)
@@ -71,72 +70,25 @@ fn test_pid(name: &str) -> Option<u32> {
 /// services on their way out) removes its own instance; nothing else would remove those of a
 /// binary killed mid-test, and their segments would stay in /dev/shm until a reboot.
 ///
-/// What goes: every instance named after a pid that no longer runs, through
-/// `ipc::remove_instance` (which keeps an instance with a node alive: the orphans of a killed
-/// binary that still run keep theirs); then, for a pid none of whose instances has a node
-/// alive, whatever files of its instances are left (`sj_t<pid>_*` in /dev/shm and iceoryx2's
-/// folders) and its [`TempDir`]s. [`unique_instance`] runs it once per test binary.
+/// What goes: the instances named after a pid that no longer runs (`ipc::sweep_dead`, which
+/// keeps an instance with a node alive: the orphans of a killed binary that still run keep
+/// theirs), and the [`TempDir`]s of such a pid once none of its instances is kept.
+/// [`unique_instance`] runs it once per test binary.
 pub fn sweep_dead_test_binaries() -> Vec<String> {
     sweep(false)
 }
 
 fn sweep(own_is_stale: bool) -> Vec<String> {
-    use softjig_shared::ipc;
     let own = std::process::id();
     let stale = |pid: u32| (own_is_stale && pid == own) || (pid != own && !process_exists(pid));
-    let name_pid = |path: &PathBuf| {
-        path.file_name()
-            .and_then(|n| n.to_str()?.strip_prefix("sj_"))
-            .and_then(test_pid)
-    };
-    let mut instances = std::collections::BTreeSet::new();
-    for path in ipc::files_starting_with("sj_t") {
-        if let Some(instance) = path
-            .file_name()
-            .and_then(|n| {
-                n.to_str()?
-                    .strip_prefix("sj_")?
-                    .strip_suffix("_lifecycle.lock")
-            })
-            .filter(|i| test_pid(i).is_some_and(stale))
-        {
-            instances.insert(instance.to_string());
-        }
-    }
-    let mut removed = Vec::new();
-    let mut alive = std::collections::BTreeSet::new();
-    for instance in instances {
-        let _ = ipc::remove_instance(&instance);
-        if ipc::alive_nodes(&instance).unwrap_or(0) > 0 {
-            alive.extend(test_pid(&instance));
-        } else {
-            removed.push(instance);
-        }
-    }
-    let gone = |pid: u32| stale(pid) && !alive.contains(&pid);
-    for path in ipc::files_starting_with("sj_t") {
-        if name_pid(&path).is_some_and(gone) {
-            let _ = std::fs::remove_file(&path);
-            // A node's folder goes once empty; another instance's node keeps its own.
-            if let Some(dir) = path
-                .parent()
-                .filter(|d| d.parent().is_some_and(|p| p.ends_with("nodes")))
-            {
-                let _ = std::fs::remove_dir(dir);
-            }
-        }
-    }
+    let swept = softjig_shared::ipc::sweep_dead("t", stale);
     let tmp = std::env::temp_dir();
     for name in file_names(&tmp) {
-        if name
-            .strip_prefix(TEMP_PREFIX)
-            .and_then(test_pid)
-            .is_some_and(gone)
-        {
+        if temp_pid(&name).is_some_and(|pid| stale(pid) && !swept.kept.contains(&pid)) {
             let _ = std::fs::remove_dir_all(tmp.join(name));
         }
     }
-    removed
+    swept.removed
 }
 
 fn file_names(dir: &Path) -> Vec<String> {
@@ -187,21 +139,9 @@ impl Drop for TempDir {
     }
 }
 
-/// True while a process with `pid` runs: it exists and is not a zombie (an orphan that exited
-/// stays one until PID 1 reaps it, which not every container's init does promptly).
+/// True while a process with `pid` runs (`ipc::process_runs`).
 pub fn process_exists(pid: u32) -> bool {
-    // SAFETY: signal 0 only checks for existence and permission.
-    if unsafe { libc::kill(pid as i32, 0) } != 0
-        && std::io::Error::last_os_error().raw_os_error() != Some(libc::EPERM)
-    {
-        return false;
-    }
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
-    // The state follows the parenthesised command name, which may itself contain spaces.
-    let state = stat
-        .rsplit_once(')')
-        .and_then(|(_, rest)| rest.trim_start().chars().next());
-    state != Some('Z')
+    softjig_shared::ipc::process_runs(pid)
 }
 
 /// A 64-bit FNV-1a digest, to compare data that crossed a process boundary.

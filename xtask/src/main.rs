@@ -1257,6 +1257,15 @@ fn soak(args: SoakArgs) -> Result<(), Failure> {
 }
 
 fn bench(which: Bench) -> Result<(), String> {
+    // A Ctrl-C ends the benchmark running (the terminal signals its whole process group), not
+    // this process: what the benchmark's iceoryx2 instances left is swept after it.
+    ctrl_c_stop()?;
+    let result = run_bench(which);
+    softjig_shared::ipc::sweep_dead_benchmarks();
+    result
+}
+
+fn run_bench(which: Bench) -> Result<(), String> {
     match which {
         Bench::Ipc { samples } => bench_ipc(samples),
         Bench::Trajgen { seconds, load } => bench_trajgen(seconds, load),

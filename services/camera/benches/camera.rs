@@ -119,7 +119,9 @@ fn main() {
     let json = softjig_shared::bench::json_path();
     let root = xtask::paths::workspace_root();
     let cell = CellConfig::load(&root.join("config/cell.toml")).expect("cell.toml");
-    let instance = format!("benchcam{}", std::process::id());
+    // What an earlier run cut short (a Ctrl-C, a kill) left behind.
+    ipc::sweep_dead_benchmarks();
+    let instance = ipc::pid_instance(ipc::BENCH, "cam");
     let node = ipc::node(&instance, ServiceId::Simcell, false).expect("node");
     let clouds = CloudPub::open_clouds(&node).expect("publisher");
     // A reader that takes every cloud at once, so samples cycle as in the cell.

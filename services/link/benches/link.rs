@@ -140,9 +140,11 @@ fn main() {
     let dir = std::env::temp_dir().join(format!("sj-bench-link-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     let topology = topology(&dir);
+    // What an earlier run cut short (a Ctrl-C, a kill) left behind.
+    ipc::sweep_dead_benchmarks();
     let (ia, ib) = (
-        format!("benchla{}", std::process::id()),
-        format!("benchlb{}", std::process::id()),
+        ipc::pid_instance(ipc::BENCH, "la"),
+        ipc::pid_instance(ipc::BENCH, "lb"),
     );
     let links = [
         LinkProcess::start(&topology, "a", &ia),

@@ -38,7 +38,12 @@ fn a_peer_offering_a_listed_topic_under_other_types_stops_the_link_named() {
     );
     let topology = dir.join("refusal.toml");
     std::fs::write(&topology, text).expect("topology");
-    let (cell_i, lab_i) = (format!("refuse_c{pid}"), format!("refuse_l{pid}"));
+    // What killed test binaries left (their instances are named like this one's).
+    ipc::sweep_dead("t", |pid| !ipc::process_runs(pid));
+    let (cell_i, lab_i) = (
+        ipc::pid_instance("t", "refuse_c"),
+        ipc::pid_instance("t", "refuse_l"),
+    );
 
     let log = dir.join("cell-link.log");
     let mut cell = Command::new(env!("CARGO_BIN_EXE_link"))

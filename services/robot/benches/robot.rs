@@ -38,6 +38,8 @@ fn row(name: &str, h: &Histogram) -> serde_json::Value {
 }
 
 fn main() {
+    // What an earlier run cut short (a Ctrl-C, a kill) left behind.
+    ipc::sweep_dead_benchmarks();
     let json = softjig_shared::bench::json_path();
     let seconds = 10.0;
     let any = "127.0.0.1:0".parse().expect("addr");
@@ -76,7 +78,7 @@ fn main() {
             }
         })
     };
-    let instance = format!("bench_robot_{}", std::process::id());
+    let instance = ipc::pid_instance(ipc::BENCH, "robot");
     let publisher = {
         let (instance, stop) = (instance.clone(), stop.clone());
         let home = cell.robot.home_position_mm.map(|v| v * 1e-3);
