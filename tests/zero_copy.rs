@@ -51,14 +51,7 @@ fn clouds_from_empty_to_a_full_frame_cross_processes_intact() {
     let node = ipc::node(&instance, ServiceId::Simcell, false).expect("node");
     let publisher = Pub::open_clouds(&node).expect("cloud publisher");
 
-    let child = Command::new(env!("CARGO_BIN_EXE_softjig-cloud-echo"))
-        .arg(&instance)
-        .stdout(Stdio::piped())
-        .spawn()
-        .expect("start the peer");
-    let mut peer = ChildGuard(child);
-    let mut lines = BufReader::new(peer.0.stdout.take().expect("stdout")).lines();
-    assert_eq!(lines.next().expect("ready").expect("read"), "ready");
+    let (mut peer, mut lines) = start_echo(&instance);
     // The peer's subscriber exists now: connect to it before the first cloud.
     publisher.update_connections().expect("connect");
 
@@ -150,17 +143,7 @@ fn the_sweep_removes_what_killed_test_binaries_left_and_keeps_what_still_runs() 
         child.wait().expect("wait");
         pid
     };
-    let start = |instance: &str| {
-        let child = Command::new(env!("CARGO_BIN_EXE_softjig-cloud-echo"))
-            .arg(instance)
-            .stdout(Stdio::piped())
-            .spawn()
-            .expect("start the peer");
-        let mut peer = ChildGuard(child);
-        let mut lines = BufReader::new(peer.0.stdout.take().expect("stdout")).lines();
-        assert_eq!(lines.next().expect("ready").expect("read"), "ready");
-        peer
-    };
+    let start = |instance: &str| start_echo(instance).0;
     let killed = format!("t{dead_pid}_sweep_0");
     let running = format!("t{dead_pid}_sweep_1");
     let _cleanup = (
@@ -195,4 +178,22 @@ fn the_sweep_removes_what_killed_test_binaries_left_and_keeps_what_still_runs() 
     assert_eq!(files(&running), Vec::<std::path::PathBuf>::new());
     assert!(!dead_dir.exists(), "the dead binary's temp dir stayed");
     assert!(dir.path().exists(), "this binary's own temp dir went");
+}
+
+/// The cloud echo peer in `instance`, once its subscriber exists, and its output's lines.
+fn start_echo(
+    instance: &str,
+) -> (
+    ChildGuard,
+    std::io::Lines<BufReader<std::process::ChildStdout>>,
+) {
+    let child = Command::new(env!("CARGO_BIN_EXE_softjig-cloud-echo"))
+        .arg(instance)
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("start the peer");
+    let mut peer = ChildGuard(child);
+    let mut lines = BufReader::new(peer.0.stdout.take().expect("stdout")).lines();
+    assert_eq!(lines.next().expect("ready").expect("read"), "ready");
+    (peer, lines)
 }
