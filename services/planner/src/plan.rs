@@ -621,11 +621,22 @@ impl Planner {
         params.dt = pc.drop_check_step_ms * 1e-3;
         let ddp = Translation3::new(0.0, 0.0, 2.0 * d) * spp;
         let mut rng = Rng::new(pc.seed ^ ((*k as u64) << 32) ^ seat ^ u64::from(trial));
-        let release = if trial == 0 {
-            ddp
+        let noisy;
+        let (release, grid) = if trial == 0 {
+            (ddp, *grid)
         } else {
             let (sm, sr) = (pc.drop_check_sigma_mm, pc.drop_check_sigma_deg);
-            perturbed(&ddp, sm * 1e-3, sr.to_radians(), &mut rng)
+            let release = perturbed(&ddp, sm * 1e-3, sr.to_radians(), &mut rng);
+            if pc.drop_check_surface_noise_mm > 0.0 {
+                let (sigma, corr) = (
+                    pc.drop_check_surface_noise_mm * 1e-3,
+                    pc.drop_check_noise_correlation_mm * 1e-3,
+                );
+                noisy = grid.with_noise(sigma, corr, &mut rng);
+                (release, &noisy)
+            } else {
+                (release, *grid)
+            }
         };
         let mut rest = dropcheck::PoseRest::default();
         let go_on = |s: &DropState| !answered.load(Ordering::Relaxed) && !rest.reached(s);

@@ -136,42 +136,10 @@ impl JigModel {
         self.phase = Phase::Jammed;
     }
 
-    /// Unit-variance noise over the grid, correlated over `noise_corr_nodes` (a separable
-    /// Gaussian blur of white noise, rescaled to unit RMS).
+    /// Unit-variance noise over the grid, correlated over `noise_corr_nodes`
+    /// ([`softjig_model::jig::correlated_noise`]).
     fn noise_field(&mut self) -> Vec<f64> {
-        let n = self.surface.n;
-        let mut e: Vec<f64> = (0..n * n).map(|_| self.rng.normal()).collect();
-        let sigma = self.noise_corr_nodes;
-        if sigma < 0.3 {
-            return e; // below a third of a node: independent per node
-        }
-        let reach = (3.0 * sigma).ceil() as isize;
-        let kernel: Vec<f64> = (-reach..=reach)
-            .map(|k| (-0.5 * (k as f64 / sigma).powi(2)).exp())
-            .collect();
-        let mut tmp = vec![0.0; n * n];
-        let blur = |src: &[f64], dst: &mut [f64], stride: usize, step: usize| {
-            for line in 0..n {
-                for i in 0..n {
-                    let (mut acc, mut wsum) = (0.0, 0.0);
-                    for (k, w) in kernel.iter().enumerate() {
-                        let j = i as isize + k as isize - reach;
-                        if (0..n as isize).contains(&j) {
-                            acc += w * src[line * stride + j as usize * step];
-                            wsum += w;
-                        }
-                    }
-                    dst[line * stride + i * step] = acc / wsum;
-                }
-            }
-        };
-        blur(&e, &mut tmp, n, 1); // along x (rows)
-        blur(&tmp, &mut e, 1, n); // along y (columns)
-        let rms = (e.iter().map(|v| v * v).sum::<f64>() / (n * n) as f64).sqrt();
-        if rms > 0.0 {
-            e.iter_mut().for_each(|v| *v /= rms);
-        }
-        e
+        softjig_model::jig::correlated_noise(self.surface.n, self.noise_corr_nodes, &mut self.rng)
     }
 
     /// The surface as a triangle mesh (jig frame, m), every `stride` grid nodes.

@@ -22,6 +22,7 @@
 
 use nalgebra::{Point3, Vector3};
 use softjig_shared::config::CellConfig;
+use softjig_shared::rng::Rng;
 
 /// A regular triangular pyramid with rounded edges, apex down, in C_f.
 #[derive(Debug, Clone)]
@@ -165,6 +166,17 @@ impl Grid {
     /// The x (or y) of node `j`.
     pub fn coord(&self, j: usize) -> f64 {
         -self.half + j as f64 * self.step
+    }
+
+    /// This surface with correlated Gaussian noise of σ `sigma` (m) added at its nodes
+    /// ([`correlated_noise`], over `correlation` m): a jammed surface as the cell makes it.
+    pub fn with_noise(&self, sigma: f64, correlation: f64, rng: &mut Rng) -> Self {
+        let mut noisy = self.clone();
+        let noise = correlated_noise(self.n, correlation / self.step, rng);
+        for (z, e) in noisy.z.iter_mut().zip(noise) {
+            *z += sigma * e;
+        }
+        noisy
     }
 
     /// Bilinear interpolation.
@@ -433,9 +445,76 @@ impl Jig {
     }
 }
 
+/// Unit-variance noise over an n × n grid, correlated over `sigma_nodes` nodes: white noise
+/// smoothed by a separable Gaussian of that σ and rescaled to unit RMS (a membrane over beads
+/// cannot wrinkle node by node). Independent per node below a third of a node.
+pub fn correlated_noise(n: usize, sigma_nodes: f64, rng: &mut Rng) -> Vec<f64> {
+    let mut e: Vec<f64> = (0..n * n).map(|_| rng.normal()).collect();
+    let sigma = sigma_nodes;
+    if sigma < 0.3 {
+        return e;
+    }
+    let reach = (3.0 * sigma).ceil() as isize;
+    let kernel: Vec<f64> = (-reach..=reach)
+        .map(|k| (-0.5 * (k as f64 / sigma).powi(2)).exp())
+        .collect();
+    let mut tmp = vec![0.0; n * n];
+    let blur = |src: &[f64], dst: &mut [f64], stride: usize, step: usize| {
+        for line in 0..n {
+            for i in 0..n {
+                let (mut acc, mut wsum) = (0.0, 0.0);
+                for (k, w) in kernel.iter().enumerate() {
+                    let j = i as isize + k as isize - reach;
+                    if (0..n as isize).contains(&j) {
+                        acc += w * src[line * stride + j as usize * step];
+                        wsum += w;
+                    }
+                }
+                dst[line * stride + i * step] = acc / wsum;
+            }
+        }
+    };
+    blur(&e, &mut tmp, n, 1); // along x (rows)
+    blur(&tmp, &mut e, 1, n); // along y (columns)
+    let rms = (e.iter().map(|v| v * v).sum::<f64>() / (n * n) as f64).sqrt();
+    if rms > 0.0 {
+        e.iter_mut().for_each(|v| *v /= rms);
+    }
+    e
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The noise is what its parameters say: σ at the nodes, neighbours alike where it is
+    /// correlated over several nodes and unlike where it is white, and repeatable by seed.
+    #[test]
+    fn a_noisy_surface_has_its_sigma_and_its_correlation() {
+        let flat = Grid::tabulate(0.06, 1e-3, |_, _| 0.01);
+        let lag1 = |g: &Grid| {
+            let d: Vec<f64> = g.z.iter().map(|z| z - 0.01).collect();
+            let (mut num, mut den) = (0.0, 0.0);
+            for i in 0..g.n {
+                for j in 0..g.n - 1 {
+                    num += d[i * g.n + j] * d[i * g.n + j + 1];
+                    den += d[i * g.n + j] * d[i * g.n + j];
+                }
+            }
+            num / den
+        };
+        let rms = |g: &Grid| {
+            (g.z.iter().map(|z| (z - 0.01).powi(2)).sum::<f64>() / g.z.len() as f64).sqrt()
+        };
+        let smooth = flat.with_noise(0.2e-3, 3e-3, &mut Rng::new(5));
+        assert!((rms(&smooth) - 0.2e-3).abs() < 1e-9, "{}", rms(&smooth));
+        assert!(lag1(&smooth) > 0.9, "3 mm correlation: {}", lag1(&smooth));
+        let white = flat.with_noise(0.2e-3, 0.0, &mut Rng::new(5));
+        assert!((rms(&white) - 0.2e-3).abs() < 0.02e-3, "{}", rms(&white));
+        assert!(lag1(&white).abs() < 0.05, "white: {}", lag1(&white));
+        assert_eq!(smooth.z, flat.with_noise(0.2e-3, 3e-3, &mut Rng::new(5)).z);
+        assert_ne!(smooth.z, flat.with_noise(0.2e-3, 3e-3, &mut Rng::new(6)).z);
+    }
 
     #[test]
     fn cube_corner_geometry() {

@@ -59,6 +59,11 @@ pub struct PlannerConfig {
     pub drop_check_sigma_mm: f64,
     /// ... and orientation sigma, deg.
     pub drop_check_sigma_deg: f64,
+    /// The jammed surface's noise the check drops its perturbed drops onto (a fresh draw per
+    /// drop; the exact first drop keeps the ideal surface): sigma, mm (0 = none) ...
+    pub drop_check_surface_noise_mm: f64,
+    /// ... correlated over this length, mm (the membrane bridges the beads).
+    pub drop_check_noise_correlation_mm: f64,
     /// The time step of the check's drops, ms (the twin's is `twin.physics_step_ms`). The
     /// check's cost is about inversely proportional to it, but a single drop's outcome is
     /// chaotic in it (0.4 ms: 20 % faster, and D* of part d moves to a depth where one of three
@@ -102,6 +107,8 @@ impl Default for PlannerConfig {
             drop_check_alternatives: 24,
             drop_check_sigma_mm: 1.0,
             drop_check_sigma_deg: 2.0,
+            drop_check_surface_noise_mm: 0.0,
+            drop_check_noise_correlation_mm: 3.0,
             drop_check_step_ms: 0.2,
             seed: 1,
         }
@@ -169,6 +176,20 @@ impl PlannerConfig {
             "planner.drop_check_sigma_deg",
             p.drop_check_sigma_deg,
             "must be in [0, 10] deg",
+        )?;
+        c.that(
+            p.drop_check_surface_noise_mm.is_finite()
+                && (0.0..=2.0).contains(&p.drop_check_surface_noise_mm),
+            "planner.drop_check_surface_noise_mm",
+            p.drop_check_surface_noise_mm,
+            "must be in [0, 2] mm",
+        )?;
+        c.that(
+            p.drop_check_noise_correlation_mm.is_finite()
+                && (0.0..=20.0).contains(&p.drop_check_noise_correlation_mm),
+            "planner.drop_check_noise_correlation_mm",
+            p.drop_check_noise_correlation_mm,
+            "must be in [0, 20] mm",
         )?;
         c.that(
             p.drop_check_step_ms.is_finite() && (0.01..=0.5).contains(&p.drop_check_step_ms),
