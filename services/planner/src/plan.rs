@@ -597,7 +597,9 @@ impl Planner {
 
     /// One drop of the check at `depth` (its scan row and `trial` seed the draws): whether it
     /// lands within the grader's placement limits of the depth's SPP. Trial 0 is exactly from
-    /// the DDP; the others add the release uncertainty `planner.drop_check_sigma_mm` / `_deg`.
+    /// the DDP; the others add the release uncertainty `planner.drop_check_sigma_mm` / `_deg`,
+    /// and fall onto the surface with a fresh draw of its noise when
+    /// `planner.drop_check_surface_noise_mm` is above 0.
     /// None when it was stopped because the check had its answer (`answered`).
     fn drop_lands(
         &self,
