@@ -887,23 +887,20 @@ pub struct Swept {
 /// left (`sj_<kind><pid>_*` in /dev/shm and iceoryx2's folders).
 pub fn sweep_dead(kind: &str, stale: impl Fn(u32) -> bool) -> Swept {
     let start = format!("sj_{kind}");
-    let name_pid = |path: &PathBuf| {
-        path.file_name()
-            .and_then(|n| n.to_str()?.strip_prefix("sj_"))
-            .and_then(|n| instance_pid(kind, n))
+    // A file's name without the `sj_` every instance's files start with.
+    let name = |path: &PathBuf| {
+        path.file_name()?
+            .to_str()?
+            .strip_prefix("sj_")
+            .map(str::to_owned)
     };
     let mut instances = std::collections::BTreeSet::new();
     for path in files_starting_with(&start) {
-        if let Some(instance) = path
-            .file_name()
-            .and_then(|n| {
-                n.to_str()?
-                    .strip_prefix("sj_")?
-                    .strip_suffix("_lifecycle.lock")
-            })
+        if let Some(instance) = name(&path)
+            .and_then(|n| n.strip_suffix("_lifecycle.lock").map(str::to_owned))
             .filter(|i| instance_pid(kind, i).is_some_and(&stale))
         {
-            instances.insert(instance.to_string());
+            instances.insert(instance);
         }
     }
     let mut swept = Swept::default();
@@ -916,7 +913,8 @@ pub fn sweep_dead(kind: &str, stale: impl Fn(u32) -> bool) -> Swept {
         }
     }
     for path in files_starting_with(&start) {
-        if name_pid(&path).is_some_and(|pid| stale(pid) && !swept.kept.contains(&pid)) {
+        let pid = name(&path).and_then(|n| instance_pid(kind, &n));
+        if pid.is_some_and(|pid| stale(pid) && !swept.kept.contains(&pid)) {
             let _ = std::fs::remove_file(&path);
             // A node's folder goes once empty; another instance's node keeps its own.
             if let Some(dir) = path
@@ -938,6 +936,9 @@ pub fn sweep_dead_benchmarks() -> Swept {
 
 /// The [`pid_instance`] kind of a benchmark's instances.
 pub const BENCH: &str = "b";
+
+/// The [`pid_instance`] kind of a test's instances.
+pub const TEST: &str = "t";
 
 #[cfg(test)]
 mod tests {

@@ -57,12 +57,12 @@ pub fn unique_instance(tag: &str) -> String {
     });
     static N: AtomicU32 = AtomicU32::new(0);
     let n = N.fetch_add(1, Ordering::SeqCst);
-    softjig_shared::ipc::pid_instance("t", &format!("{tag}_{n}"))
+    softjig_shared::ipc::pid_instance(softjig_shared::ipc::TEST, &format!("{tag}_{n}"))
 }
 
 /// The pid a [`TempDir`]'s name carries (`softjig-t<pid>_…`).
 fn temp_pid(name: &str) -> Option<u32> {
-    softjig_shared::ipc::instance_pid("t", name.strip_prefix(TEMP_PREFIX)?)
+    softjig_shared::ipc::instance_pid(softjig_shared::ipc::TEST, name.strip_prefix(TEMP_PREFIX)?)
 }
 
 /// Removes what test binaries that died without their teardown (a SIGKILL, a CI job cut off)
@@ -81,7 +81,7 @@ pub fn sweep_dead_test_binaries() -> Vec<String> {
 fn sweep(own_is_stale: bool) -> Vec<String> {
     let own = std::process::id();
     let stale = |pid: u32| (own_is_stale && pid == own) || (pid != own && !process_exists(pid));
-    let swept = softjig_shared::ipc::sweep_dead("t", stale);
+    let swept = softjig_shared::ipc::sweep_dead(softjig_shared::ipc::TEST, stale);
     let tmp = std::env::temp_dir();
     for name in file_names(&tmp) {
         if temp_pid(&name).is_some_and(|pid| stale(pid) && !swept.kept.contains(&pid)) {

@@ -39,10 +39,10 @@ fn a_peer_offering_a_listed_topic_under_other_types_stops_the_link_named() {
     let topology = dir.join("refusal.toml");
     std::fs::write(&topology, text).expect("topology");
     // What killed test binaries left (their instances are named like this one's).
-    ipc::sweep_dead("t", |pid| !ipc::process_runs(pid));
+    ipc::sweep_dead(ipc::TEST, |pid| !ipc::process_runs(pid));
     let (cell_i, lab_i) = (
-        ipc::pid_instance("t", "refuse_c"),
-        ipc::pid_instance("t", "refuse_l"),
+        ipc::pid_instance(ipc::TEST, "refuse_c"),
+        ipc::pid_instance(ipc::TEST, "refuse_l"),
     );
 
     let log = dir.join("cell-link.log");
