@@ -23,3 +23,4 @@ pub mod ports;
 pub mod realsense;
 pub mod rerun_peer;
 pub mod soak;
+pub mod testrun;

@@ -1147,9 +1147,37 @@ fn test() -> Result<(), String> {
         cargo().args(["build", "--workspace", "--bins", "--tests"]),
     )?;
     python_venv()?;
-    // One run over the whole workspace: the cycle tests beside the others made a launcher
-    // test's process miss its stop timeout under the load (a CI run on 2026-12-21).
-    run_step("cargo test", cargo().args(["test", "--workspace"]))
+    // The build above made every test binary; this lists them (it builds nothing).
+    let listed = cargo()
+        .args(["test", "--workspace", "--no-run", "--message-format=json"])
+        .stderr(std::process::Stdio::inherit())
+        .output()
+        .map_err(|e| format!("cargo test --no-run: cannot run: {e}"))?;
+    if !listed.status.success() {
+        return Err(format!("cargo test --no-run failed ({})", listed.status));
+    }
+    let binaries = xtask::testrun::parse_artifacts(&String::from_utf8_lossy(&listed.stdout))?;
+    let lanes: Vec<String> = xtask::testrun::LANES.iter().map(|l| l.join(", ")).collect();
+    eprintln!(
+        "==> the tests: {} binaries in {} lanes ({}; the rest)",
+        binaries.len(),
+        lanes.len() + 1,
+        lanes.join("; ")
+    );
+    let started = std::time::Instant::now();
+    let ran = xtask::testrun::run(&binaries, &paths::target_dir().join("test-logs"))?;
+    eprint!("{}", xtask::testrun::summary(&ran));
+    eprintln!("<== the tests: {:.0} s", started.elapsed().as_secs_f64());
+    let failed: Vec<String> = ran
+        .iter()
+        .filter(|r| !r.passed)
+        .map(|r| r.binary.label())
+        .collect();
+    if failed.is_empty() {
+        Ok(())
+    } else {
+        Err(format!("tests failed: {}", failed.join("; ")))
+    }
 }
 
 /// Creates `target/venv` with the pinned test peers of `tests/requirements.txt` (pymodbus), once
