@@ -28,3 +28,23 @@ pub fn topology_file(name: &str) -> PathBuf {
         .join("config/topologies")
         .join(format!("{name}.toml"))
 }
+
+/// Removes from `cmd`'s environment the variables `cargo run` set for xtask itself
+/// (`CARGO_PKG_*`, `CARGO_MANIFEST_*`, ...): they describe xtask, not what `cmd` runs.
+pub fn without_cargo_run_env(cmd: &mut std::process::Command) {
+    const SET_BY_CARGO_RUN: [&str; 5] = [
+        "CARGO_PKG_",
+        "CARGO_MANIFEST_",
+        "CARGO_CRATE_",
+        "CARGO_BIN_",
+        "CARGO_PRIMARY_",
+    ];
+    for (key, _) in std::env::vars_os() {
+        if SET_BY_CARGO_RUN
+            .iter()
+            .any(|p| key.to_string_lossy().starts_with(p))
+        {
+            cmd.env_remove(&key);
+        }
+    }
+}

@@ -179,12 +179,7 @@ fn run_one(binary: &TestBinary, log_dir: &Path, print: &Mutex<()>) -> Result<Ran
         .stdout(file)
         .stderr(err);
     // As under `cargo test`: the package's own variables, not those `cargo run` gave xtask.
-    for (key, _) in std::env::vars_os() {
-        let k = key.to_string_lossy();
-        if k.starts_with("CARGO_PKG_") || k.starts_with("CARGO_MANIFEST_") {
-            cmd.env_remove(&key);
-        }
-    }
+    crate::paths::without_cargo_run_env(&mut cmd);
     cmd.env("CARGO_MANIFEST_DIR", &binary.dir)
         .env("CARGO_PKG_NAME", &binary.package);
     crate::launch::die_with_launcher(&mut cmd);
