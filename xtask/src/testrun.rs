@@ -22,12 +22,12 @@ use std::time::Instant;
 
 /// The integration tests (of `tests/`) that run in lanes of their own: long, and mostly
 /// waiting for real time. The cycle tests alone take about as long as all the others.
-pub const LANES: &[&[&str]] = &[&["cycle"], &["calibration", "recorder"]];
+pub const LANES: &[&[&str]] = &[&["cycle", "link"], &["calibration", "recorder"]];
 
-/// The integration tests that run at the end of the last lane, after its CPU-bound binaries
-/// (the planner's and the grader's use both cores): the two-host tests' heartbeats cross
-/// zenoh, and beside those binaries and the cycle tests the planner on the other host missed
-/// its 400 ms heartbeat timeout (2026-12-25); beside the cycle tests alone they pass.
+/// The integration tests that run at the end of their lane: the two-host tests' heartbeats
+/// cross zenoh, and beside the CPU-bound binaries and the cycle tests the planner on the other
+/// host missed its 400 ms heartbeat timeout (2026-12-25), once also beside the cycle tests
+/// alone; after the cycle tests, the other lanes have ended.
 pub const LAST: &[&str] = &["link"];
 
 /// One test executable cargo built.
